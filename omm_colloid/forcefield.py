@@ -1,0 +1,81 @@
+"""ForceField XML support: ``ForceField("colloids.xml").createSystem(topology)``.
+
+The XML files in ``forcefields/`` (installed as ``omm_colloid.forcefields``) declare one atom
+type ``colloid``, a one-atom residue ``COL``, the excluded-volume ``CustomNonbondedForce`` and a
+``<CapillaryForce law=... regularization=.../>`` tag handled by :class:`CapillaryForceGenerator`,
+registered here with OpenMM's ForceField parser table.
+
+Extra ``createSystem`` keywords read by the generator: ``radii`` (N floats, a; default 1) and
+``contact_angles`` (N floats, degrees; default 90). The generator sets the per-particle radius
+of the excluded-volume force, names it, sets its cutoff, and adds the capillary force.
+"""
+from __future__ import annotations
+
+import os
+from importlib import resources
+
+import numpy as np
+from openmm import app
+import openmm as mm
+
+from .forces import (CAPILLARY_NAME, REPULSION_NAME, configure_repulsion_cutoff,
+                     make_capillary_force)
+
+__all__ = ["forcefield_path", "load_forcefield", "CapillaryForceGenerator", "POTENTIAL_FILES"]
+
+#: Excluded-volume form -> force field file.
+POTENTIAL_FILES = {"exp": "colloids.xml", "power": "colloids_power.xml"}
+
+
+def forcefield_path(potential="exp") -> str:
+    """Path of the installed force field file for a repulsion form (``exp`` or ``power``)."""
+    if potential not in POTENTIAL_FILES:
+        raise ValueError(f"unknown potential {potential!r} (expected 'exp' or 'power')")
+    return str(resources.files("omm_colloid.forcefields").joinpath(POTENTIAL_FILES[potential]))
+
+
+def load_forcefield(potential="exp") -> app.ForceField:
+    """An OpenMM ForceField for the colloids with the given repulsion form."""
+    return app.ForceField(forcefield_path(potential))
+
+
+class CapillaryForceGenerator:
+    """ForceField generator for ``<CapillaryForce law="fd|volume" regularization="delta"/>``."""
+
+    def __init__(self, forcefield, law, regularization):
+        self.ff = forcefield
+        self.law = law
+        self.regularization = regularization
+        self._params = None
+
+    @staticmethod
+    def parseElement(element, forcefield):
+        law = element.attrib.get("law", "fd")
+        reg = float(element.attrib.get("regularization", "0.05"))
+        gen = CapillaryForceGenerator(forcefield, law, reg)
+        forcefield.registerGenerator(gen)
+
+    def createForce(self, system, data, nonbondedMethod, nonbondedCutoff, args):
+        n = system.getNumParticles()
+        radii = np.asarray(args.get("radii", np.ones(n)), dtype=float)
+        angles = np.asarray(args.get("contact_angles", np.full(n, 90.0)), dtype=float)
+        if radii.shape != (n,) or angles.shape != (n,):
+            raise ValueError(f"radii and contact_angles must have {n} values each")
+        law = args.get("capillary_law", self.law)
+        force = make_capillary_force(n, law)
+        # the regularisation and per-particle data travel with the System for the protocol
+        force.addGlobalParameter("delta_reg", float(args.get("regularization", self.regularization)))
+        system.addForce(force)
+        self._params = radii
+
+    def postprocessSystem(self, system, data, args):
+        radii = self._params
+        for f in system.getForces():
+            if isinstance(f, mm.CustomNonbondedForce):
+                f.setName(REPULSION_NAME)
+                for i in range(f.getNumParticles()):
+                    f.setParticleParameters(i, [float(radii[i])])
+                configure_repulsion_cutoff(f, radii)
+
+
+app.forcefield.parsers["CapillaryForce"] = CapillaryForceGenerator.parseElement

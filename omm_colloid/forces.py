@@ -1,0 +1,193 @@
+"""OpenMM forces of the model: excluded volume and the linear capillary law.
+
+Reduced units (MODEL.md): length ``a`` = OpenMM nm, energy ``gamma_D a^2`` = OpenMM kJ/mol,
+force ``gamma_D a`` = kJ/mol/nm. OpenMM Python subclasses lose their class inside a System,
+so the forces are built by functions and found again by name (``Force.getName()``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import openmm as mm
+
+from .geometry import DropletState
+
+__all__ = [
+    "REPULSION_NAME", "CAPILLARY_NAME", "REPULSION_DEFAULTS", "CAPILLARY_LAWS",
+    "repulsion_expression", "make_repulsion_force", "make_capillary_force",
+    "set_capillary_state", "effective_free_area", "find_force",
+]
+
+REPULSION_NAME = "ExcludedVolume"
+CAPILLARY_NAME = "Capillary"
+
+#: Default excluded-volume parameters, the same for every N, size and contact angle.
+#: ``eps`` (gamma_D a^2), ``p`` (dimensionless steepness), ``cut`` (cutoff in units of d0).
+#: The force at exact contact is eps p / d0 = 5 gamma_D a for d0 = 2a; it grows e-fold every
+#: 0.1 % of overlap, so capillary forces of up to ~500 gamma_D a compress a contact by < 0.5 %.
+REPULSION_DEFAULTS = {"eps": 0.001, "p": 10000.0, "cut": 1.01}
+
+
+def repulsion_expression(form: str) -> str:
+    """Pair energy of the excluded-volume force, smooth at the cutoff (shifted force).
+
+    With ``x = r / d0`` and ``d0 = radius1 + radius2`` (a), ``c`` the cutoff in units of d0:
+
+    - ``exp``:   ``U = eps [exp(p (1 - x)) - exp(p (1 - c)) (1 - p (x - c))]`` for ``x < c``
+    - ``power``: ``U = eps [x^-p - c^-p + p c^(-p-1) (x - c)]`` for ``x < c``
+
+    and 0 beyond; ``U`` and ``dU/dr`` both vanish at ``x = c``, so the minimiser converges
+    (a sharp cutoff stalls it, OPENMM_NOTES.md). Global parameters: ``eps_rep`` (gamma_D a^2),
+    ``p_rep``, ``cut_rep``.
+    """
+    if form == "exp":
+        body = ("eps_rep*(exp(p_rep*(1-x)) - exp(p_rep*(1-cut_rep))*(1 - p_rep*(x-cut_rep)))")
+    elif form == "power":
+        body = ("eps_rep*(x^(-p_rep) - cut_rep^(-p_rep) + p_rep*cut_rep^(-p_rep-1)*(x-cut_rep))")
+    else:
+        raise ValueError(f"unknown repulsion form {form!r} (expected 'exp' or 'power')")
+    return f"step(cut_rep - x)*{body}; x = r/(radius1 + radius2)"
+
+
+def make_repulsion_force(radii, form="exp", eps=None, p=None, cut=None):
+    """Excluded volume between sphere centres as a ``CustomNonbondedForce``.
+
+    Energy per pair: :func:`repulsion_expression`. Per-particle parameter ``radius`` (a).
+    Cutoff ``cut * max(d0)`` with a neighbour list (CutoffNonPeriodic); the step in the
+    expression applies the per-pair cutoff ``cut * d0`` for unequal spheres.
+    The same force is declared in ``forcefields/colloids.xml`` for ``ForceField.createSystem``.
+    """
+    eps = REPULSION_DEFAULTS["eps"] if eps is None else eps
+    p = REPULSION_DEFAULTS["p"] if p is None else p
+    cut = REPULSION_DEFAULTS["cut"] if cut is None else cut
+    f = mm.CustomNonbondedForce(repulsion_expression(form))
+    f.addGlobalParameter("eps_rep", eps)
+    f.addGlobalParameter("p_rep", p)
+    f.addGlobalParameter("cut_rep", cut)
+    f.addPerParticleParameter("radius")
+    for a in np.asarray(radii, dtype=float):
+        f.addParticle([float(a)])
+    configure_repulsion_cutoff(f, radii)
+    f.setName(REPULSION_NAME)
+    return f
+
+
+def configure_repulsion_cutoff(force, radii):
+    """Set the neighbour-list cutoff of an excluded-volume force to ``cut * 2 max(a)``."""
+    cut = REPULSION_DEFAULTS["cut"]
+    for i in range(force.getNumGlobalParameters()):
+        if force.getGlobalParameterName(i) == "cut_rep":
+            cut = force.getGlobalParameterDefaultValue(i)
+    force.setNonbondedMethod(mm.CustomNonbondedForce.CutoffNonPeriodic)
+    force.setCutoffDistance(cut * 2.0 * float(np.max(radii)) * 1.0001)
+    force.setUseSwitchingFunction(False)
+    force.setUseLongRangeCorrection(False)
+
+
+#: The two linear capillary laws. Both give ``F_i = -k_i (u_i + c sum_j u_j)`` for identical
+#: particles, but with different collective coefficients; see make_capillary_force.
+CAPILLARY_LAWS = ("fd", "volume")
+
+
+def make_capillary_force(n, law="fd"):
+    """Capillary pull toward the droplet surface: the linear law of the paper's eq. (fd).
+
+    Let ``u_i = |r_i| - d_i(R0)`` (a) be the radial displacement of particle i from its place on
+    the undeformed droplet of radius ``R0``, ``k_i = 2 pi gamma_D cos(beta_i)`` (gamma_D),
+    ``A_i`` its cap area and ``D`` the free area (a^2), all from :mod:`omm_colloid.geometry`.
+
+    ``law="fd"`` (default): the energy whose gradient is exactly eq. (fd) for identical spheres,
+        ``U = sum_i k_i u_i^2 / 2 + W^2 / (2 D)``,  ``W = sum_i w_i u_i``,
+        ``w_i = sqrt(k_i A_i cos(beta_i))``,
+    so ``F_i = -k (u_i + c sum_j u_j)`` with ``c = A cos(beta) / D`` (paper eq. fd). For unequal
+    spheres eq. (fd)'s force field ``-k_i (u_i + cos(beta_i) S / D)`` is not a gradient; this
+    symmetric form is the conservative law that reduces to it.
+
+    ``law="volume"``: MODEL.md's energy ``U = sum_i k_i/2 (u_i - cos(beta_i) dR)^2`` with the
+    volume-conserving shift ``dR = -S/D``, ``S = sum_i A_i u_i``; in collective variables
+    ``U = P + Q S / D + K S^2 / (2 D^2)``, ``P = sum k_i u_i^2/2``, ``Q = sum k_i cos(beta_i) u_i``,
+    ``K = sum k_i cos(beta_i)^2``. Its gradient for identical spheres is
+    ``-k (u_i + (2c + N c^2) sum_j u_j)``, not eq. (fd): the dependence of dR on the positions
+    adds the pressure terms. MODEL.md says this form "reduces exactly to eq. fd"; it does not.
+
+    Implemented as a ``CustomCVForce`` over ``CustomExternalForce`` collective variables with
+    per-particle parameters ``dd`` (d_i, a) and the weights (``kk``, ``ww``, ``qq``, ``aa``), set
+    by :func:`set_capillary_state`. Global parameters: ``Dfree`` (the regularised free area D,
+    a^2) and ``Kcoll`` (K, gamma_D; law "volume" only).
+    """
+    if law not in CAPILLARY_LAWS:
+        raise ValueError(f"unknown capillary law {law!r} (expected one of {CAPILLARY_LAWS})")
+
+    def cv(weight):
+        e = mm.CustomExternalForce(f"{weight}*(sqrt(x*x + y*y + z*z) - dd)" if weight != "kk"
+                                   else "0.5*kk*(sqrt(x*x + y*y + z*z) - dd)^2")
+        e.addPerParticleParameter("dd")
+        e.addPerParticleParameter(weight)
+        for i in range(n):
+            e.addParticle(i, [1.0, 0.0])
+        return e
+
+    if law == "fd":
+        f = mm.CustomCVForce("P + W*W/(2*Dfree)")
+        f.addCollectiveVariable("P", cv("kk"))
+        f.addCollectiveVariable("W", cv("ww"))
+    else:
+        f = mm.CustomCVForce("P + Q*S/Dfree + Kcoll*S*S/(2*Dfree*Dfree)")
+        f.addCollectiveVariable("P", cv("kk"))
+        f.addCollectiveVariable("Q", cv("qq"))
+        f.addCollectiveVariable("S", cv("aa"))
+        f.addGlobalParameter("Kcoll", 0.0)
+    f.addGlobalParameter("Dfree", 1.0)
+    f.setName(CAPILLARY_NAME)
+    return f
+
+
+def effective_free_area(state: DropletState, regularization: float) -> float:
+    """Regularised free area ``D_eff = max(D, delta 4 pi R0^2)`` (a^2).
+
+    D -> 0 (and below: the spherical-state caps overlap) as the cluster compacts, where the
+    collective coefficient ``c = A cos(beta) / D`` diverges. The floor ``delta`` is the
+    model's one regularisation parameter (documented, measured in the README).
+    """
+    return max(state.free_area, regularization * 4.0 * math.pi * state.R ** 2)
+
+
+def capillary_weights(state: DropletState):
+    """Per-particle coefficients of both laws at a droplet state, clamped where cos(beta) < 0.
+
+    Returns ``k, w, q, A`` with ``k_i = 2 pi cos(beta_i)``, ``w_i = sqrt(k_i A_i cos(beta_i))``,
+    ``q_i = k_i cos(beta_i)`` and ``A_i``. Where ``cos(beta_i) <= 0`` (strongly wetting spheres on a
+    tiny droplet) the linear law means nothing; the coefficients are set to 0 there and the
+    protocol ends the drying before it happens (see protocol).
+    """
+    cb = np.clip(state.cos_beta, 0.0, None)
+    k = 2.0 * np.pi * cb
+    return k, np.sqrt(k * state.area * cb), k * cb, state.area
+
+
+def set_capillary_state(context, force, state: DropletState, regularization: float):
+    """Load the coefficients of droplet radius ``state.R`` into ``force`` inside ``context``."""
+    k, w, q, A = capillary_weights(state)
+    inner = force.getInnerContext(context)
+    inner_system = inner.getSystem()
+    names = [force.getCollectiveVariableName(i) for i in range(force.getNumCollectiveVariables())]
+    weights = {"P": k, "W": w, "Q": q, "S": A}
+    for idx, name in enumerate(names):
+        cvf = inner_system.getForce(idx)
+        vals = weights[name]
+        for i in range(cvf.getNumParticles()):
+            cvf.setParticleParameters(i, i, [float(state.d[i]), float(vals[i])])
+        cvf.updateParametersInContext(inner)
+    D = effective_free_area(state, regularization)
+    context.setParameter("Dfree", D)
+    if "Q" in names:
+        context.setParameter("Kcoll", float(np.sum(q * np.clip(state.cos_beta, 0.0, None))))
+
+
+def find_force(system, name):
+    """The force of ``system`` named ``name`` (and its index)."""
+    for i, f in enumerate(system.getForces()):
+        if f.getName() == name:
+            return i, f
+    raise KeyError(f"no force named {name!r} in the system")

@@ -1,0 +1,176 @@
+"""Geometry of spheres adsorbed on a spherical droplet.
+
+Everything here is plain NumPy and is the one place where the droplet geometry is computed;
+the forces and the protocol take their coefficients from these functions.
+
+Units: lengths in the particle radius ``a`` of the reference sphere (OpenMM's nm), areas in
+``a^2``, volumes in ``a^3``, angles in radians unless a name ends in ``_deg``.
+
+Conventions (see ``docs``/README and MODEL.md): the droplet free surface is a sphere of radius
+``R`` centred at the origin; particle ``i`` has radius ``a_i`` and contact angle ``theta_i``
+measured through the liquid (Young's law), so ``theta -> 0`` is fully wetted.
+
+- ``d_i(R) = sqrt(R^2 + a_i^2 - 2 R a_i cos(theta_i))``: equilibrium distance of the centre from
+  the droplet centre (``theta = 0``: ``R - a``; 90 deg: ``sqrt(R^2 + a^2)``; 180 deg: ``R + a``).
+- ``cos(beta_i) = (R - a_i cos(theta_i)) / d_i``: ``beta_i`` is the angle, seen from the droplet
+  centre, between the particle centre and its contact line; ``d d_i / dR = cos(beta_i)``.
+- ``A_i = 2 pi R^2 (1 - cos(beta_i))``: the cap of the droplet sphere replaced by particle ``i``.
+- ``D = 4 pi R^2 - sum_i A_i``: the free (liquid-gas) area.
+- ``psi_i = asin(a_i / d_i)``: half-angle of the cone (circle) of influence.
+- ``V(R) = 4/3 pi R^3 - sum_i lens(R, a_i, d_i)``: liquid volume, exact (particles do not
+  overlap, so neither do their lenses).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import brentq
+
+__all__ = [
+    "center_distance", "cos_beta", "cap_area", "free_area", "lens_volume", "liquid_volume",
+    "radius_from_volume", "influence_angle", "critical_radius", "critical_volume",
+    "radius_for_coverage", "DropletState", "droplet_state",
+]
+
+
+def _arrays(radii, contact_angles_deg):
+    a = np.atleast_1d(np.asarray(radii, dtype=float))
+    th = np.deg2rad(np.atleast_1d(np.asarray(contact_angles_deg, dtype=float)))
+    a, th = np.broadcast_arrays(a, th)
+    return a, th
+
+
+def center_distance(R, radii, contact_angles_deg):
+    """Equilibrium centre distance ``d_i(R)`` (units of a)."""
+    a, th = _arrays(radii, contact_angles_deg)
+    return np.sqrt(R * R + a * a - 2.0 * R * a * np.cos(th))
+
+
+def cos_beta(R, radii, contact_angles_deg):
+    """``cos(beta_i) = (R - a_i cos theta_i) / d_i`` (dimensionless)."""
+    a, th = _arrays(radii, contact_angles_deg)
+    return (R - a * np.cos(th)) / center_distance(R, a, np.rad2deg(th))
+
+
+def cap_area(R, radii, contact_angles_deg):
+    """Area ``A_i = 2 pi R^2 (1 - cos beta_i)`` of the droplet cap replaced by particle i (a^2)."""
+    return 2.0 * np.pi * R * R * (1.0 - cos_beta(R, radii, contact_angles_deg))
+
+
+def free_area(R, radii, contact_angles_deg):
+    """Free area ``D = 4 pi R^2 - sum_i A_i`` (a^2). Negative once the caps would overlap."""
+    return 4.0 * np.pi * R * R - np.sum(cap_area(R, radii, contact_angles_deg))
+
+
+def lens_volume(R, a, d):
+    """Volume of the intersection of balls of radii ``R`` and ``a`` whose centres are ``d`` apart.
+
+    Exact for all ``d >= 0`` (disjoint, intersecting or nested balls); vectorised over ``a, d``.
+    """
+    a = np.asarray(a, dtype=float)
+    d = np.asarray(d, dtype=float)
+    a, d = np.broadcast_arrays(a, d)
+    out = np.zeros(a.shape)
+    nested = d <= np.abs(R - a)
+    out[nested] = 4.0 / 3.0 * np.pi * np.minimum(R, a[nested]) ** 3
+    cross = (~nested) & (d < R + a)
+    ac, dc = a[cross], d[cross]
+    out[cross] = (np.pi * (R + ac - dc) ** 2
+                  * (dc * dc + 2.0 * dc * ac - 3.0 * ac * ac + 2.0 * dc * R + 6.0 * ac * R - 3.0 * R * R)
+                  / (12.0 * dc))
+    return out
+
+
+def liquid_volume(R, radii, contact_angles_deg):
+    """Liquid volume ``V(R)`` of the spherical state, particles at ``d_i(R)`` (a^3)."""
+    a, th = _arrays(radii, contact_angles_deg)
+    d = center_distance(R, a, np.rad2deg(th))
+    return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, d)))
+
+
+def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
+    """Invert ``V(R) = V`` for the largest root below ``r_hi``.
+
+    The drying goes from large to small R, so the physically continued branch is the largest
+    root under the previous radius ``r_hi``. Returns ``None`` when no root exists down to
+    ``r_lo`` (default ``1e-6``): the liquid volume cannot be that small in the spherical state.
+    """
+    f = lambda r: liquid_volume(r, radii, contact_angles_deg) - V
+    hi = float(r_hi)
+    if f(hi) < 0:
+        raise ValueError(f"volume {V} is above V(r_hi={hi})")
+    lo_limit = 1e-6 if r_lo is None else float(r_lo)
+    # walk down in small steps so that the first sign change found is the largest root
+    step = 0.02 * hi
+    r = hi
+    while r > lo_limit:
+        r_next = max(r - step, lo_limit)
+        if f(r_next) <= 0:
+            return brentq(f, r_next, r, xtol=1e-13, rtol=1e-14)
+        r = r_next
+    return None
+
+
+def influence_angle(R, radii, contact_angles_deg):
+    """Half-angle ``psi_i = asin(a_i / d_i)`` of the circle of influence (radians)."""
+    a, th = _arrays(radii, contact_angles_deg)
+    return np.arcsin(np.clip(a / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
+
+
+def critical_radius(packing_angle_deg, radius=1.0, contact_angle_deg=90.0):
+    """Droplet radius at which identical circles of influence reach a packing angle.
+
+    Two neighbours at angle ``t`` touch when ``d(R) = a / sin(t / 2)``; solving
+    ``R^2 - 2 R a cos(theta) + a^2 = d^2`` for its positive root gives
+    ``R_c = a cos(theta) + sqrt(d^2 - a^2 sin^2(theta))``.
+    """
+    d = radius / np.sin(np.deg2rad(packing_angle_deg) / 2.0)
+    th = np.deg2rad(contact_angle_deg)
+    return radius * np.cos(th) + np.sqrt(d * d - (radius * np.sin(th)) ** 2)
+
+
+def critical_volume(packing_angle_deg, n, radius=1.0, contact_angle_deg=90.0):
+    """Critical liquid volume ``V_c = V(R_c)`` for ``n`` identical spheres (a^3)."""
+    R = critical_radius(packing_angle_deg, radius, contact_angle_deg)
+    return liquid_volume(R, np.full(n, radius), np.full(n, contact_angle_deg))
+
+
+def radius_for_coverage(fraction, radii, contact_angles_deg, r_max=1e4):
+    """Droplet radius at which the circles of influence cover ``fraction`` of the sphere.
+
+    Coverage is ``sum_i (1 - cos psi_i) / 2``; it decreases with R. Used to start the drying
+    well above the critical volume for any mixture of sizes and contact angles.
+    """
+    def g(r):
+        return np.sum(1.0 - np.cos(influence_angle(r, radii, contact_angles_deg))) / 2.0 - fraction
+    a_max = float(np.max(radii))
+    lo = a_max * (1.0 + 1e-9)
+    while g(lo) < 0:  # tiny droplet still under-covered (few particles): shrink further
+        lo *= 0.5
+        if lo < 1e-6:
+            raise ValueError("coverage fraction cannot be reached")
+    return brentq(g, lo, r_max, xtol=1e-12)
+
+
+class DropletState:
+    """All per-particle coefficients of the linear capillary law at droplet radius ``R``.
+
+    Attributes (arrays over particles unless noted): ``R`` (scalar), ``d``, ``cos_beta``,
+    ``area`` (A_i), ``stiffness`` (k_i = 2 pi gamma_D cos beta_i, gamma_D = 1), ``free_area``
+    (D, scalar), ``psi``.
+    """
+
+    __slots__ = ("R", "d", "cos_beta", "area", "stiffness", "free_area", "psi")
+
+    def __init__(self, R, radii, contact_angles_deg):
+        self.R = float(R)
+        self.d = center_distance(R, radii, contact_angles_deg)
+        self.cos_beta = cos_beta(R, radii, contact_angles_deg)
+        self.area = cap_area(R, radii, contact_angles_deg)
+        self.stiffness = 2.0 * np.pi * self.cos_beta
+        self.free_area = 4.0 * np.pi * R * R - float(np.sum(self.area))
+        self.psi = influence_angle(R, radii, contact_angles_deg)
+
+
+def droplet_state(R, radii, contact_angles_deg):
+    """Shortcut for :class:`DropletState`."""
+    return DropletState(R, radii, contact_angles_deg)

@@ -1,0 +1,115 @@
+"""Descriptors of a cluster of spheres: second moment, contacts, angles, shape distance.
+
+Positions are ``(N, 3)`` arrays in units of ``a``; nothing here is O(N^2) in memory except
+where a dense matrix is asked for explicitly (pairs come from ``scipy.spatial.cKDTree``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["CONTACT_TOLERANCE", "second_moment", "contact_pairs", "max_overlap",
+           "min_angle_deg", "shape_distance", "load_reference_packing", "reference_angle_deg"]
+
+#: Two spheres are in contact when their centre distance is below ``(1 + tol) (a_i + a_j)``.
+#: 1 % of d0: the excluded-volume force at that gap is ~1e-4 gamma_D a (forces.py), far below
+#: the capillary forces of a packed cluster, while contacts under load sit within 0.5 %.
+CONTACT_TOLERANCE = 0.01
+
+
+def second_moment(pos):
+    """``M = sum_i |r_i - r_0|^2``, ``r_0`` the centroid (units of a^2), summed, not averaged."""
+    p = np.asarray(pos, dtype=float)
+    c = p - p.mean(axis=0)
+    return float(np.einsum("ij,ij->", c, c))
+
+
+def _pairs(pos, radii, tol):
+    p = np.asarray(pos, dtype=float)
+    r = np.asarray(radii, dtype=float) * np.ones(len(p))
+    tree = cKDTree(p)
+    cand = tree.query_pairs(2.0 * r.max() * (1.0 + tol), output_type="ndarray")
+    if len(cand) == 0:
+        return cand.reshape(0, 2), np.zeros(0), np.zeros(0)
+    dist = np.linalg.norm(p[cand[:, 0]] - p[cand[:, 1]], axis=1)
+    d0 = r[cand[:, 0]] + r[cand[:, 1]]
+    return cand, dist, d0
+
+
+def contact_pairs(pos, radii, tol=CONTACT_TOLERANCE):
+    """Index pairs ``(i, j)``, i < j, whose centre distance is below ``(1 + tol) (a_i + a_j)``."""
+    cand, dist, d0 = _pairs(pos, radii, tol)
+    return cand[dist < (1.0 + tol) * d0]
+
+
+def max_overlap(pos, radii):
+    """Largest overlap ``max(0, 1 - r_ij / d0_ij)`` over all pairs, as a fraction of d0."""
+    cand, dist, d0 = _pairs(pos, radii, 0.0)
+    if len(dist) == 0:
+        return 0.0
+    return float(max(0.0, np.max(1.0 - dist / d0)))
+
+
+def min_angle_deg(pos):
+    """Smallest angle between two particle directions seen from the origin (degrees).
+
+    On a droplet centred at the origin this is the angular separation of the circle packing.
+    """
+    p = np.asarray(pos, dtype=float)
+    u = p / np.linalg.norm(p, axis=1)[:, None]
+    tree = cKDTree(u)
+    dist, _ = tree.query(u, k=2)
+    chord = float(np.min(dist[:, 1]))
+    return float(np.rad2deg(2.0 * np.arcsin(min(1.0, chord / 2.0))))
+
+
+def _kabsch_rmsd(x, y):
+    """RMSD between centred point sets after the best rotation or reflection (same labels)."""
+    h = x.T @ y
+    s = np.linalg.svd(h, compute_uv=False)
+    e = np.einsum("ij,ij->", x, x) + np.einsum("ij,ij->", y, y) - 2.0 * s.sum()
+    return float(np.sqrt(max(e, 0.0) / len(x)))
+
+
+def shape_distance(pos_a, pos_b, scale_free=True):
+    """Distance between two labelled clusters up to translation, rotation and reflection.
+
+    With ``scale_free`` both are first scaled to unit RMS radius, so a uniform compression of the
+    soft contacts does not count as a change of packing. Units: a (or RMS radii if scale-free).
+    """
+    x = np.asarray(pos_a, float) - np.mean(pos_a, axis=0)
+    y = np.asarray(pos_b, float) - np.mean(pos_b, axis=0)
+    if scale_free:
+        x = x / np.sqrt(np.mean(np.einsum("ij,ij->i", x, x)))
+        y = y / np.sqrt(np.mean(np.einsum("ij,ij->i", y, y)))
+    return _kabsch_rmsd(x, y)
+
+
+def _tammes_dir():
+    from importlib import resources
+    return resources.files("omm_colloid.data.tammes")
+
+
+def load_reference_packing(n):
+    """Best-known Tammes packing of ``n`` circles (unit vectors), shipped with the package.
+
+    Sources: Lai, Yue, Hao, Glover & Lv, Computers & Operations Research 151, 106121 (2023)
+    for N = 6..60; Hardin, Sloane & Smith, Tables of spherical codes, for N = 4, 5
+    (see ``omm_colloid/data/tammes/README.md``).
+    """
+    f = _tammes_dir().joinpath(f"tammes_N{int(n):03d}.xyz")
+    if not f.is_file():
+        raise KeyError(f"no reference packing for N={n} (available: 4..60)")
+    return np.loadtxt(str(f), comments="#")
+
+
+def reference_angle_deg(n):
+    """Best-known minimal angular separation of ``n`` circles (degrees), or None."""
+    f = _tammes_dir().joinpath("angles_N004-060.txt")
+    for line in f.read_text().splitlines():
+        if line.startswith("#") or not line.strip():
+            continue
+        k, ang = line.split()[:2]
+        if int(k) == int(n):
+            return float(ang)
+    return None

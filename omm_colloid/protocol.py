@@ -1,0 +1,260 @@
+"""The drying protocol: a volume ramp with a relaxation to equilibrium at every step.
+
+One run (:func:`dry`):
+
+1. Start: the droplet radius at which the circles of influence cover ``start_coverage`` (30 %)
+   of the sphere, well above the critical volume for any N, sizes and contact angles; the
+   particles at random non-overlapping places on the interface (seeded).
+2. Every step: ``V <- V (1 - dv)``; ``R0`` from inverting ``V(R)`` (geometry); the capillary
+   coefficients at ``R0`` are loaded into the context; OpenMM's L-BFGS minimiser relaxes
+   ``U_cap + U_R`` until the largest force on any particle is below ``force_tol`` (checked:
+   the minimiser reports no failure). One frame is recorded per step.
+3. Critical volume: the first step at which a particle is displaced off the interface,
+   ``max_i |u_i| > critical_tol``.
+4. End: the packing no longer changes: after the critical volume, the scale-free shape
+   (:func:`omm_colloid.packing.shape_distance`) moved less than ``end_tol`` over the last
+   ``end_window`` steps. Two other physical ends stop the ramp earlier if they come first: the
+   liquid is gone (``V`` below ``min_volume_fraction`` of the start, or no spherical state of
+   that volume) and the linear law has lost its meaning (``cos(beta_i) < min_cos_beta``).
+   A NaN/inf or an overlap beyond 1 % of d0 ends the run as "failed", keeping every frame.
+
+The parameters in :class:`DryingSettings` are one set for every N, contact angle and size.
+"""
+from __future__ import annotations
+
+import math
+import platform as _platform
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import openmm as mm
+
+from . import __version__
+from .forces import CAPILLARY_NAME, find_force, set_capillary_state
+from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
+from .output import RunWriter
+from .packing import (contact_pairs, max_overlap, min_angle_deg, second_moment,
+                      shape_distance)
+from .system import Colloids, build_system, random_start
+
+__all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms"]
+
+OVERLAP_LIMIT = 0.01
+
+
+@dataclass
+class DryingSettings:
+    """Parameters of one drying run (defaults: the documented set used for every case)."""
+
+    dv: float = 0.01                 #: relative volume decrease per step
+    potential: str = "exp"           #: excluded-volume form, "exp" or "power"
+    law: str = "fd"                  #: capillary law, "fd" (paper eq. fd) or "volume" (MODEL.md)
+    regularization: float = 0.05     #: floor of D as a fraction of 4 pi R0^2
+    start_coverage: float = 0.3      #: fraction of the sphere covered by circles at the start
+    force_tol: float = 1e-4          #: largest force allowed after relaxation (gamma_D a)
+    max_relax_rounds: int = 50       #: minimiser calls per step before giving up on force_tol
+    critical_tol: float = 1e-3       #: |u_i| (a) that marks the critical volume
+    end_window: int = 10             #: steps over which the packing must not change
+    end_tol: float = 1e-4            #: scale-free shape change that counts as no change
+    min_cos_beta: float = 0.05       #: below this the linear law is not used
+    min_volume_fraction: float = 1e-4  #: liquid gone below this fraction of the start volume
+    max_steps: int = 20000           #: hard cap on volume steps
+    platform: str = "auto"           #: OpenMM platform; auto = Reference (double precision)
+    seed: int = 0                    #: random start
+    repulsion: dict = field(default_factory=dict)  #: overrides of eps, p, cut (forces.py)
+
+
+@dataclass
+class DryingResult:
+    """What a run produced. ``frames`` is the table of frames.csv as a list of dicts."""
+
+    colloids: Colloids
+    settings: DryingSettings
+    status: str
+    end_reason: str
+    positions: np.ndarray
+    second_moment: float
+    max_overlap: float
+    n_contacts: int
+    critical: dict | None
+    frames: list
+    paths: dict
+    wall_s: float
+    message: str = ""
+
+    def to_json(self):
+        """The content of final.json."""
+        import MDAnalysis
+        import mdtraj
+        import scipy
+        return {
+            "status": self.status,
+            "end_reason": self.end_reason,
+            "message": self.message,
+            "n_particles": self.colloids.n,
+            "contact_angles_deg": list(self.colloids.contact_angles_deg),
+            "radii": list(self.colloids.radii),
+            "positions": np.asarray(self.positions).tolist(),
+            "units": {"length": "a (particle radius; DCD/PDB Angstrom = 10 a)",
+                      "second_moment": "a^2", "energy": "gamma_D a^2", "volume": "a^3"},
+            "second_moment": self.second_moment,
+            "max_overlap": self.max_overlap,
+            "n_contacts": self.n_contacts,
+            "n_frames": len(self.frames),
+            "critical": self.critical,
+            "parameters": asdict(self.settings),
+            "wall_s": self.wall_s,
+            "versions": {"omm_colloid": __version__, "openmm": mm.version.full_version,
+                         "numpy": np.__version__, "scipy": scipy.__version__,
+                         "MDAnalysis": MDAnalysis.__version__, "mdtraj": mdtraj.__version__,
+                         "python": _platform.python_version()},
+        }
+
+
+def available_platforms():
+    return [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
+
+
+def _platform_for(name, n):
+    if name == "auto":
+        name = "Reference"
+    if name not in available_platforms():
+        raise ValueError(f"--platform {name}: not available (available: "
+                         f"{', '.join(available_platforms())})")
+    plat = mm.Platform.getPlatformByName(name)
+    props = {}
+    if name == "CPU":
+        props["Threads"] = "1"
+    return plat, props
+
+
+class _Relaxer:
+    """Minimise until the largest per-particle force is below tolerance."""
+
+    def __init__(self, context, force_tol, max_rounds):
+        self.context = context
+        self.force_tol = force_tol
+        self.max_rounds = max_rounds
+
+    def relax(self):
+        for _ in range(self.max_rounds):
+            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * self.force_tol, 0)
+            st = self.context.getState(getPositions=True, getForces=True, getEnergy=True)
+            f = st.getForces(asNumpy=True)._value
+            fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f))))
+            if not math.isfinite(fmax) or fmax < self.force_tol:
+                break
+        pos = st.getPositions(asNumpy=True)._value
+        energy = st.getPotentialEnergy()._value
+        return np.array(pos), float(energy), fmax
+
+
+def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None,
+        progress=False):
+    """Dry a droplet carrying ``colloids``; write the run into ``out_dir`` if given.
+
+    Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr.
+    """
+    s = settings or DryingSettings()
+    t0 = time.time()
+    a, th = colloids.a, colloids.theta_deg
+    system, topology = build_system(colloids, s.potential, s.law, s.regularization, s.repulsion)
+    _, cap = find_force(system, CAPILLARY_NAME)
+    plat, props = _platform_for(s.platform, colloids.n)
+    context = mm.Context(system, mm.VerletIntegrator(1e-3), plat, props)
+    relaxer = _Relaxer(context, s.force_tol, s.max_relax_rounds)
+
+    R = radius_for_coverage(s.start_coverage, a, th)
+    V0 = liquid_volume(R, a, th)
+    state = DropletState(R, a, th)
+    rng = np.random.default_rng(s.seed)
+    start = random_start(colloids, state.d, state.psi, rng)
+    context.setPositions(start)
+
+    writer = RunWriter(out_dir, topology, start) if out_dir else None
+    frames, shapes = [], []
+    critical = None
+    status, reason, message = "completed", "", ""
+    V = V0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}")
+    pos = good = start
+    try:
+        for step in range(s.max_steps + 1):
+            if step > 0:
+                V *= 1.0 - s.dv
+                if V < s.min_volume_fraction * V0:
+                    reason = "liquid gone"
+                    break
+                R_new = radius_from_volume(V, a, th, R)
+                if R_new is None:
+                    reason = "liquid gone"
+                    break
+                R = R_new
+                state = DropletState(R, a, th)
+                if np.min(state.cos_beta) < s.min_cos_beta:
+                    reason = f"linear law invalid (cos beta < {s.min_cos_beta})"
+                    break
+            set_capillary_state(context, cap, state, s.regularization)
+            pos, energy, fmax = relaxer.relax()
+            if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
+                status, reason = "failed", "non-finite energy or positions"
+                message = f"NaN/inf at volume {V:.6g} (step {step})"
+                break
+            good = pos
+            u = np.linalg.norm(pos, axis=1) - state.d
+            ov = max_overlap(pos, a)
+            row = {"frame": len(frames), "volume": V, "droplet_radius": R,
+                   "second_moment": second_moment(pos), "energy": energy, "max_force": fmax,
+                   "max_overlap": ov, "n_contacts": int(len(contact_pairs(pos, a))),
+                   "free_area": state.free_area, "min_angle_deg": min_angle_deg(pos)}
+            frames.append(row)
+            if writer:
+                writer.write_frame(pos, row)
+            if ov > OVERLAP_LIMIT:
+                status, reason = "failed", "overlap beyond 1 % of d0"
+                message = (f"overlap {ov:.4f} of d0 at volume {V:.6g} (frame {row['frame']}): "
+                           "the relaxation could not remove it")
+                break
+            if critical is None and np.max(np.abs(u)) > s.critical_tol:
+                critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
+                            "second_moment": row["second_moment"],
+                            "min_angle_deg": row["min_angle_deg"],
+                            "positions": pos.tolist()}
+            if critical is not None:
+                shapes.append(pos)
+                if len(shapes) > s.end_window:
+                    change = shape_distance(shapes[-1 - s.end_window], pos)
+                    shapes.pop(0)
+                    if change < s.end_tol:
+                        reason = "packing unchanged"
+                        break
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",
+                                crit="yes" if critical else "no", refresh=False)
+        else:
+            reason = "max_steps reached"
+    except KeyboardInterrupt:
+        status, reason = "interrupted", "interrupted"
+        message = f"interrupted at volume {V:.6g}"
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+        last = frames[-1] if frames else None
+        result = DryingResult(
+            colloids=colloids, settings=s, status=status, end_reason=reason,
+            positions=good, second_moment=last["second_moment"] if last else float("nan"),
+            max_overlap=last["max_overlap"] if last else float("nan"),
+            n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
+            paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
+            message=message)
+        if writer:
+            writer.close()
+            writer.write_final(result.to_json())
+    return result

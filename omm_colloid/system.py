@@ -1,0 +1,119 @@
+"""The colloids, their OpenMM Topology and System, and random starting positions."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import openmm as mm
+from openmm import app
+
+from .forcefield import load_forcefield
+
+__all__ = ["Colloids", "make_topology", "build_system", "random_start"]
+
+RESIDUE = "COL"
+ATOM = "P1"
+
+
+@dataclass(frozen=True)
+class Colloids:
+    """N spheres: radii (units of a) and contact angles (degrees, through the liquid).
+
+    ``Colloids.uniform(9, 90)`` gives nine identical spheres at 90 degrees.
+    """
+
+    radii: tuple
+    contact_angles_deg: tuple
+
+    def __post_init__(self):
+        r = np.asarray(self.radii, dtype=float)
+        t = np.asarray(self.contact_angles_deg, dtype=float)
+        if r.ndim != 1 or r.shape != t.shape:
+            raise ValueError("radii and contact angles must be two lists of the same length")
+        if len(r) < 2:
+            raise ValueError(f"need at least 2 particles, got {len(r)}")
+        if not np.all(np.isfinite(r)) or np.any(r <= 0):
+            raise ValueError(f"radii must be positive and finite, got {list(r)}")
+        if not np.all(np.isfinite(t)) or np.any((t <= 0) | (t >= 180)):
+            raise ValueError(f"contact angles must lie in (0, 180) degrees, got {list(t)}")
+        object.__setattr__(self, "radii", tuple(float(x) for x in r))
+        object.__setattr__(self, "contact_angles_deg", tuple(float(x) for x in t))
+
+    @classmethod
+    def uniform(cls, n, contact_angle_deg=90.0, radius=1.0):
+        return cls((radius,) * int(n), (float(contact_angle_deg),) * int(n))
+
+    @property
+    def n(self):
+        return len(self.radii)
+
+    @property
+    def a(self):
+        return np.asarray(self.radii)
+
+    @property
+    def theta_deg(self):
+        return np.asarray(self.contact_angles_deg)
+
+    @property
+    def identical(self):
+        return len(set(self.radii)) == 1 and len(set(self.contact_angles_deg)) == 1
+
+
+def make_topology(n):
+    """One chain, one element-less atom ``P1`` in residue ``COL`` per colloid."""
+    top = app.Topology()
+    chain = top.addChain("A")
+    for _ in range(n):
+        res = top.addResidue(RESIDUE, chain)
+        top.addAtom(ATOM, None, res)
+    return top
+
+
+def build_system(colloids: Colloids, potential="exp", law="fd", regularization=0.05,
+                 repulsion=None):
+    """OpenMM ``System`` and ``Topology`` of the colloids, built from the force field XML.
+
+    ``repulsion`` optionally overrides the excluded-volume global parameters
+    (``{"eps": ..., "p": ...}``). Returns ``(system, topology)``.
+    """
+    top = make_topology(colloids.n)
+    ff = load_forcefield(potential)
+    system = ff.createSystem(top, nonbondedMethod=app.CutoffNonPeriodic,
+                             nonbondedCutoff=2.1 * max(colloids.radii), removeCMMotion=False,
+                             radii=colloids.a, contact_angles=colloids.theta_deg,
+                             capillary_law=law, regularization=regularization)
+    if repulsion:
+        for f in system.getForces():
+            if isinstance(f, mm.CustomNonbondedForce):
+                for i in range(f.getNumGlobalParameters()):
+                    key = f.getGlobalParameterName(i).replace("_rep", "")
+                    if key in repulsion:
+                        f.setGlobalParameterDefaultValue(i, float(repulsion[key]))
+    return system, top
+
+
+def random_start(colloids: Colloids, d, psi, rng, max_tries=200000):
+    """Random non-overlapping directions, particle i at distance ``d[i]`` from the origin.
+
+    Random sequential addition of the circles of influence (half-angles ``psi``), with 5 %
+    clearance so the first relaxation starts force-free. Raises if the droplet is too crowded.
+    """
+    n = colloids.n
+    dirs = np.zeros((n, 3))
+    placed = 0
+    tries = 0
+    while placed < n:
+        tries += 1
+        if tries > max_tries:
+            raise RuntimeError("could not place the particles without overlap")
+        v = rng.normal(size=3)
+        v /= np.linalg.norm(v)
+        if placed:
+            ang = np.arccos(np.clip(dirs[:placed] @ v, -1.0, 1.0))
+            if np.any(ang < 1.05 * (psi[:placed] + psi[placed])):
+                continue
+        dirs[placed] = v
+        placed += 1
+    return dirs * np.asarray(d)[:, None]
