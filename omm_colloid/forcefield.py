@@ -27,11 +27,20 @@ __all__ = ["forcefield_path", "load_forcefield", "CapillaryForceGenerator", "POT
 POTENTIAL_FILES = {"exp": "colloids.xml", "power": "colloids_power.xml"}
 
 
+def _forcefield_dir():
+    """``omm_colloid.forcefields`` when installed; the repository's ``forcefields/`` when the
+    package is imported from a source checkout (where that subpackage is not mapped)."""
+    try:
+        return resources.files("omm_colloid.forcefields")
+    except ModuleNotFoundError:
+        return resources.files("omm_colloid").joinpath("..", "forcefields")
+
+
 def forcefield_path(potential="exp") -> str:
     """Path of the installed force field file for a repulsion form (``exp`` or ``power``)."""
     if potential not in POTENTIAL_FILES:
         raise ValueError(f"unknown potential {potential!r} (expected 'exp' or 'power')")
-    return str(resources.files("omm_colloid.forcefields").joinpath(POTENTIAL_FILES[potential]))
+    return os.path.normpath(str(_forcefield_dir().joinpath(POTENTIAL_FILES[potential])))
 
 
 def load_forcefield(potential="exp") -> app.ForceField:

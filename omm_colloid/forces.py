@@ -38,13 +38,15 @@ def repulsion_expression(form: str) -> str:
     - ``power``: ``U = eps [x^-p - c^-p + p c^(-p-1) (x - c)]`` for ``x < c``
 
     and 0 beyond; ``U`` and ``dU/dr`` both vanish at ``x = c``, so the minimiser converges
-    (a sharp cutoff stalls it, OPENMM_NOTES.md). Global parameters: ``eps_rep`` (gamma_D a^2),
+    (a sharp cutoff stalls it, OPENMM_NOTES.md). The exponent is capped at 600 (an overlap of
+    6 %, far past the 1 % limit) so that a wild trial step of the minimiser sees a huge but
+    finite energy instead of an overflow. Global parameters: ``eps_rep`` (gamma_D a^2),
     ``p_rep``, ``cut_rep``.
     """
     if form == "exp":
-        body = ("eps_rep*(exp(p_rep*(1-x)) - exp(p_rep*(1-cut_rep))*(1 - p_rep*(x-cut_rep)))")
+        body = ("eps_rep*(exp(min(p_rep*(1-x), 600)) - exp(p_rep*(1-cut_rep))*(1 - p_rep*(x-cut_rep)))")
     elif form == "power":
-        body = ("eps_rep*(x^(-p_rep) - cut_rep^(-p_rep) + p_rep*cut_rep^(-p_rep-1)*(x-cut_rep))")
+        body = ("eps_rep*(exp(min(-p_rep*log(x), 600)) - cut_rep^(-p_rep) + p_rep*cut_rep^(-p_rep-1)*(x-cut_rep))")
     else:
         raise ValueError(f"unknown repulsion form {form!r} (expected 'exp' or 'power')")
     return f"step(cut_rep - x)*{body}; x = r/(radius1 + radius2)"

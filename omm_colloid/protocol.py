@@ -11,11 +11,14 @@ One run (:func:`dry`):
    the minimiser reports no failure). One frame is recorded per step.
 3. Critical volume: the first step at which a particle is displaced off the interface,
    ``max_i |u_i| > critical_tol``.
-4. End: the packing no longer changes: after the critical volume, the scale-free shape
-   (:func:`omm_colloid.packing.shape_distance`) moved less than ``end_tol`` over the last
-   ``end_window`` steps. Two other physical ends stop the ramp earlier if they come first: the
-   liquid is gone (``V`` below ``min_volume_fraction`` of the start, or no spherical state of
-   that volume) and the linear law has lost its meaning (``cos(beta_i) < min_cos_beta``).
+4. End: the packing no longer changes: after the critical volume, its scale-free shape
+   (:func:`omm_colloid.packing.shape_distance`, so the compression of soft contacts does not
+   count) stayed within ``end_tol`` of an anchor frame while the volume fell a hundredfold
+   (``end_volume_ratio``). Rearrangements do happen far below V_c (N = 11 and 8 change at
+   V ~ 0.5 V_c and 0.06 V_c, after plateaus spanning up to a factor 16 in volume), so a
+   short window would stop on a plateau. The ramp also ends
+   when the liquid is gone (``V < liquid_gone_fraction * V_c``, or no spherical state of that
+   volume) or when the linear law loses its meaning (``cos(beta_i) < min_cos_beta``).
    A NaN/inf or an overlap beyond 1 % of d0 ends the run as "failed", keeping every frame.
 
 The parameters in :class:`DryingSettings` are one set for every N, contact angle and size.
@@ -54,12 +57,13 @@ class DryingSettings:
     regularization: float = 0.05     #: floor of D as a fraction of 4 pi R0^2
     start_coverage: float = 0.3      #: fraction of the sphere covered by circles at the start
     force_tol: float = 1e-4          #: largest force allowed after relaxation (gamma_D a)
-    max_relax_rounds: int = 50       #: minimiser calls per step before giving up on force_tol
+    max_relax_rounds: int = 20       #: minimiser calls per step before giving up on force_tol
+    max_iterations: int = 2000       #: L-BFGS iterations per minimiser call
     critical_tol: float = 1e-3       #: |u_i| (a) that marks the critical volume
-    end_window: int = 10             #: steps over which the packing must not change
-    end_tol: float = 1e-4            #: scale-free shape change that counts as no change
+    end_volume_ratio: float = 100.0  #: volume factor over which the packing must not change
+    end_tol: float = 1e-3            #: scale-free shape change (RMS radii) that counts as change
     min_cos_beta: float = 0.05       #: below this the linear law is not used
-    min_volume_fraction: float = 1e-4  #: liquid gone below this fraction of the start volume
+    liquid_gone_fraction: float = 1e-3  #: liquid gone below this fraction of V_c
     max_steps: int = 20000           #: hard cap on volume steps
     platform: str = "auto"           #: OpenMM platform; auto = Reference (double precision)
     seed: int = 0                    #: random start
@@ -133,14 +137,16 @@ def _platform_for(name, n):
 class _Relaxer:
     """Minimise until the largest per-particle force is below tolerance."""
 
-    def __init__(self, context, force_tol, max_rounds):
+    def __init__(self, context, force_tol, max_rounds, max_iterations):
         self.context = context
         self.force_tol = force_tol
         self.max_rounds = max_rounds
+        self.max_iterations = max_iterations
 
     def relax(self):
         for _ in range(self.max_rounds):
-            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * self.force_tol, 0)
+            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * self.force_tol,
+                                             self.max_iterations)
             st = self.context.getState(getPositions=True, getForces=True, getEnergy=True)
             f = st.getForces(asNumpy=True)._value
             fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f))))
@@ -164,7 +170,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     _, cap = find_force(system, CAPILLARY_NAME)
     plat, props = _platform_for(s.platform, colloids.n)
     context = mm.Context(system, mm.VerletIntegrator(1e-3), plat, props)
-    relaxer = _Relaxer(context, s.force_tol, s.max_relax_rounds)
+    relaxer = _Relaxer(context, s.force_tol, s.max_relax_rounds, s.max_iterations)
 
     R = radius_for_coverage(s.start_coverage, a, th)
     V0 = liquid_volume(R, a, th)
@@ -174,7 +180,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     context.setPositions(start)
 
     writer = RunWriter(out_dir, topology, start) if out_dir else None
-    frames, shapes = [], []
+    frames = []
+    anchor = None  # (positions, volume, frame) of the last change of packing
     critical = None
     status, reason, message = "completed", "", ""
     V = V0
@@ -187,7 +194,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         for step in range(s.max_steps + 1):
             if step > 0:
                 V *= 1.0 - s.dv
-                if V < s.min_volume_fraction * V0:
+                if critical is not None and V < s.liquid_gone_fraction * critical["volume"]:
                     reason = "liquid gone"
                     break
                 R_new = radius_from_volume(V, a, th, R)
@@ -226,13 +233,11 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             "min_angle_deg": row["min_angle_deg"],
                             "positions": pos.tolist()}
             if critical is not None:
-                shapes.append(pos)
-                if len(shapes) > s.end_window:
-                    change = shape_distance(shapes[-1 - s.end_window], pos)
-                    shapes.pop(0)
-                    if change < s.end_tol:
-                        reason = "packing unchanged"
-                        break
+                if anchor is None or shape_distance(anchor[0], pos) > s.end_tol:
+                    anchor = (pos, V, row["frame"])
+                elif V < anchor[1] / s.end_volume_ratio:
+                    reason = f"packing unchanged since frame {anchor[2]}"
+                    break
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",

@@ -13,7 +13,7 @@ from .forcefield import load_forcefield
 __all__ = ["Colloids", "make_topology", "build_system", "random_start"]
 
 RESIDUE = "COL"
-ATOM = "P1"
+ATOM = "QC"
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ class Colloids:
 
 
 def make_topology(n):
-    """One chain, one element-less atom ``P1`` in residue ``COL`` per colloid."""
+    """One chain, one element-less atom ``QC`` in residue ``COL`` per colloid."""
     top = app.Topology()
     chain = top.addChain("A")
     for _ in range(n):

@@ -1,0 +1,101 @@
+"""End-to-end drying runs, their files, and the command line."""
+import csv
+import json
+import os
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from omm_colloid.packing import contact_pairs, second_moment
+from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.system import Colloids
+
+
+@pytest.fixture(scope="module")
+def tetrahedron_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("n4")
+    return dry(Colloids.uniform(4, 90.0), DryingSettings(seed=1), out_dir=str(out)), out
+
+
+def test_tetrahedron(tetrahedron_run):
+    r, _ = tetrahedron_run
+    assert r.status == "completed"
+    assert r.second_moment == pytest.approx(6.0, rel=5e-3)
+    assert len(contact_pairs(r.positions, r.colloids.a)) == 6
+    assert all(f["max_overlap"] < 0.01 for f in r.frames)
+    assert r.critical is not None
+    assert r.critical["min_angle_deg"] == pytest.approx(109.4712, abs=0.05)
+
+
+def test_octahedron_and_n9():
+    r6 = dry(Colloids.uniform(6, 90.0), DryingSettings(seed=2))
+    assert r6.second_moment == pytest.approx(12.0, rel=5e-3)
+    assert len(contact_pairs(r6.positions, r6.colloids.a)) == 12
+    r9 = dry(Colloids.uniform(9, 90.0), DryingSettings(seed=0))
+    assert r9.second_moment == pytest.approx(25.899, rel=5e-3)
+    assert max(f["max_overlap"] for f in r9.frames) < 0.01
+
+
+def test_files_read_back(tetrahedron_run):
+    r, out = tetrahedron_run
+    import MDAnalysis as mda
+    import mdtraj
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = mda.Universe(str(out / "topology.pdb"), str(out / "trajectory.dcd"))
+    with open(out / "frames.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert u.trajectory.n_frames == len(rows) == len(r.frames)
+    fin = json.loads((out / "final.json").read_text())
+    assert fin["status"] == "completed" and fin["n_particles"] == 4
+    u.trajectory[-1]
+    np.testing.assert_allclose(u.atoms.positions / 10.0, fin["positions"], atol=1e-5)
+    # every frame's second moment in the CSV matches the DCD (Angstrom -> a)
+    for ts, row in zip(u.trajectory[::50], rows[::50]):
+        assert second_moment(u.atoms.positions / 10.0) == pytest.approx(
+            float(row["second_moment"]), rel=1e-5)
+    t = mdtraj.load(str(out / "trajectory.dcd"), top=str(out / "topology.pdb"))
+    np.testing.assert_allclose(t.xyz[-1], fin["positions"], atol=1e-5)  # mdtraj: nm = a
+    assert fin["critical"]["frame"] < len(rows)
+    assert fin["parameters"]["dv"] == 0.01 and "openmm" in fin["versions"]
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "omm_colloid.cli", *args], cwd=cwd,
+                          capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["-n", "1"], "-n"), (["-n", "x"], "-n"), (["--contact-angle", "0"], "--contact-angle"),
+    (["--contact-angle", "180"], "--contact-angle"), (["--contact-angle", "nan"], "--contact-angle"),
+    (["--dv", "0.5"], "--dv"), (["--dv", "0"], "--dv"), (["-n", "3", "--radii", "1,1"], "--radii"),
+    (["-n", "3", "--radii", "1,-1,1"], "--radii"),
+    (["-n", "3", "--contact-angles", "90,90"], "--contact-angles"),
+    (["--platform", "Nope"], "--platform"),
+])
+def test_cli_bad_input(tmp_path, args, needle):
+    p = _cli("dry", *args, "--out", "o", cwd=tmp_path)
+    assert p.returncode == 2
+    last = p.stderr.strip().splitlines()[-1]
+    assert needle in last and "Traceback" not in p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_refuses_overwrite(tmp_path):
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "keep.txt").write_text("x")
+    p = _cli("dry", "-n", "3", "--out", "o", "--quiet", cwd=tmp_path)
+    assert p.returncode == 2 and "--overwrite" in p.stderr
+    assert os.listdir(tmp_path / "o") == ["keep.txt"]
+
+
+def test_cli_runs_and_reports(tmp_path):
+    p = _cli("dry", "-n", "3", "--out", "o", "--quiet", "--json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    fin = json.loads(p.stdout)
+    assert fin["second_moment"] == pytest.approx(4.0, rel=5e-3)
+    assert sorted(os.listdir(tmp_path / "o")) == ["final.json", "frames.csv", "topology.pdb",
+                                                  "trajectory.dcd"]

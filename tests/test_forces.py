@@ -1,0 +1,154 @@
+"""Forces: finite differences, eq. (fd), smoothness of the repulsion, the force field XML."""
+import re
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import openmm as mm
+import pytest
+
+from omm_colloid.forcefield import forcefield_path
+from omm_colloid.forces import (CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
+                                effective_free_area, find_force, make_capillary_force,
+                                make_repulsion_force, repulsion_expression, set_capillary_state)
+from omm_colloid.geometry import DropletState
+from omm_colloid.system import Colloids, build_system
+
+REF = mm.Platform.getPlatformByName("Reference")
+
+
+def _context(system):
+    return mm.Context(system, mm.VerletIntegrator(1e-3), REF)
+
+
+def _energy_forces(ctx, pos):
+    ctx.setPositions(pos)
+    st = ctx.getState(getEnergy=True, getForces=True)
+    return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
+
+
+def _capillary_context(colloids, R, law, reg=0.05):
+    s = mm.System()
+    for _ in range(colloids.n):
+        s.addParticle(1.0)
+    f = make_capillary_force(colloids.n, law)
+    s.addForce(f)
+    ctx = _context(s)
+    state = DropletState(R, colloids.a, colloids.theta_deg)
+    set_capillary_state(ctx, f, state, reg)
+    return ctx, state
+
+
+def _positions_near_interface(state, rng, scale=0.2):
+    dirs = rng.normal(size=(len(state.d), 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    return dirs * (state.d + scale * rng.uniform(-1, 1, len(state.d)))[:, None]
+
+
+@pytest.mark.parametrize("law", ["fd", "volume"])
+def test_capillary_finite_differences_mixed(law):
+    col = Colloids((1.0, 0.7, 1.3, 1.0, 0.9), (20.0, 90.0, 160.0, 60.0, 120.0))
+    ctx, state = _capillary_context(col, 2.5, law)
+    rng = np.random.default_rng(3)
+    pos = _positions_near_interface(state, rng)
+    _, F = _energy_forces(ctx, pos)
+    h = 1e-5
+    for i in range(col.n):
+        for k in range(3):
+            p1, p2 = pos.copy(), pos.copy()
+            p1[i, k] += h
+            p2[i, k] -= h
+            fd = -(_energy_forces(ctx, p1)[0] - _energy_forces(ctx, p2)[0]) / (2 * h)
+            assert F[i, k] == pytest.approx(fd, rel=1e-6, abs=1e-8)
+
+
+@pytest.mark.parametrize("theta", [30.0, 90.0, 150.0])
+def test_fd_law_is_paper_eq_fd_for_identical_spheres(theta):
+    n, R = 7, 2.2
+    col = Colloids.uniform(n, theta)
+    ctx, st = _capillary_context(col, R, "fd")
+    pos = _positions_near_interface(st, np.random.default_rng(5))
+    _, F = _energy_forces(ctx, pos)
+    r = np.linalg.norm(pos, axis=1)
+    u = r - st.d
+    k = 2 * np.pi * st.cos_beta[0]
+    A = st.area[0]
+    D = effective_free_area(st, 0.05)
+    assert D == pytest.approx(4 * np.pi * R * R - n * A)  # no regularisation here
+    c = A * st.cos_beta[0] / D
+    expected = -k * (u + c * u.sum())[:, None] * pos / r[:, None]
+    np.testing.assert_allclose(F, expected, rtol=1e-9, atol=1e-12)
+
+
+def test_volume_law_collective_coefficient():
+    """MODEL.md's energy gives -k (u + (2c + N c^2) sum u): documented, not eq. (fd)."""
+    n, R = 6, 2.0
+    col = Colloids.uniform(n, 90.0)
+    ctx, st = _capillary_context(col, R, "volume")
+    pos = _positions_near_interface(st, np.random.default_rng(7))
+    _, F = _energy_forces(ctx, pos)
+    r = np.linalg.norm(pos, axis=1)
+    u = r - st.d
+    k, cb, A = 2 * np.pi * st.cos_beta[0], st.cos_beta[0], st.area[0]
+    c = A * cb / (4 * np.pi * R * R - n * A)
+    expected = -k * (u + (2 * c + n * c * c) * u.sum())[:, None] * pos / r[:, None]
+    np.testing.assert_allclose(F, expected, rtol=1e-9, atol=1e-12)
+
+
+def test_regularisation_floor():
+    st = DropletState(1.1, np.ones(9), np.full(9, 90.0))
+    assert st.free_area < 0
+    assert effective_free_area(st, 0.05) == pytest.approx(0.05 * 4 * np.pi * 1.1 ** 2)
+
+
+def _pair_energy(form, r, a1=1.0, a2=1.0):
+    s = mm.System()
+    s.addParticle(1.0)
+    s.addParticle(1.0)
+    s.addForce(make_repulsion_force([a1, a2], form))
+    ctx = _context(s)
+    e, F = _energy_forces(ctx, np.array([[0, 0, 0], [r, 0, 0]]))
+    return e, F[1, 0]
+
+
+@pytest.mark.parametrize("form", ["exp", "power"])
+def test_repulsion_smooth_at_cutoff(form):
+    cut = REPULSION_DEFAULTS["cut"]
+    for a1, a2 in [(1.0, 1.0), (0.6, 1.4)]:
+        rc = cut * (a1 + a2)
+        e_in, f_in = _pair_energy(form, rc * (1 - 1e-7), a1, a2)
+        e_out, f_out = _pair_energy(form, rc * (1 + 1e-7), a1, a2)
+        assert e_out == 0.0 and f_out == 0.0
+        assert abs(e_in) < 1e-12 and abs(f_in) < 1e-8
+
+
+@pytest.mark.parametrize("form", ["exp", "power"])
+def test_repulsion_force_is_gradient_and_dominates_at_one_percent(form):
+    h = 1e-7
+    for r in [1.990, 1.998, 2.003, 2.015]:
+        e, f = _pair_energy(form, r)
+        fd = -(_pair_energy(form, r + h)[0] - _pair_energy(form, r - h)[0]) / (2 * h)
+        assert f == pytest.approx(fd, rel=1e-4, abs=1e-9)
+    # at 1 % overlap the contact force exceeds any capillary force of the model (k u < 2 pi a)
+    assert _pair_energy(form, 1.98)[1] > 1e3
+
+
+def test_forcefield_xml_matches_python():
+    for form, name in [("exp", "colloids.xml"), ("power", "colloids_power.xml")]:
+        root = ET.parse(forcefield_path(form)).getroot()
+        nb = root.find("CustomNonbondedForce")
+        assert nb.attrib["energy"] == repulsion_expression(form)
+        defaults = {p.attrib["name"]: float(p.attrib["defaultValue"])
+                    for p in nb.findall("GlobalParameter")}
+        assert defaults == {f"{k}_rep": v for k, v in REPULSION_DEFAULTS.items()}
+        assert root.find("CapillaryForce") is not None
+
+
+def test_create_system_polydisperse():
+    col = Colloids((1.0, 0.5, 2.0), (90.0, 30.0, 150.0))
+    system, top = build_system(col)
+    assert top.getNumAtoms() == 3
+    _, rep = find_force(system, REPULSION_NAME)
+    assert [rep.getParticleParameters(i)[0] for i in range(3)] == [1.0, 0.5, 2.0]
+    assert rep.getCutoffDistance()._value >= REPULSION_DEFAULTS["cut"] * 4.0
+    find_force(system, CAPILLARY_NAME)
+    assert not any(isinstance(f, mm.CMMotionRemover) for f in system.getForces())

@@ -1,0 +1,90 @@
+"""Droplet geometry against analytic limits and numerical integration."""
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from omm_colloid import geometry as g
+from omm_colloid.packing import load_reference_packing, reference_angle_deg
+
+
+@pytest.mark.parametrize("R", [0.7, 1.5, 4.0])
+def test_center_distance_limits(R):
+    a = 0.8
+    assert g.center_distance(R, a, 1e-9)[0] == pytest.approx(abs(R - a), abs=1e-8)
+    assert g.center_distance(R, a, 90.0)[0] == pytest.approx(np.hypot(R, a))
+    assert g.center_distance(R, a, 180.0 - 1e-9)[0] == pytest.approx(R + a, abs=1e-8)
+
+
+@pytest.mark.parametrize("theta", [20.0, 90.0, 150.0])
+def test_cos_beta_is_dd_dR(theta):
+    R, a, h = 2.3, 1.1, 1e-6
+    dd = (g.center_distance(R + h, a, theta) - g.center_distance(R - h, a, theta)) / (2 * h)
+    assert dd[0] == pytest.approx(g.cos_beta(R, a, theta)[0], rel=1e-8)
+
+
+def test_cap_area_limits():
+    # 90 degrees, huge droplet: the replaced cap tends to the particle's cross-section pi a^2
+    assert g.cap_area(1e4, 1.0, 90.0)[0] == pytest.approx(np.pi, rel=1e-6)
+    # free area of a bare droplet is the sphere
+    assert g.free_area(3.0, np.ones(0), np.ones(0)) == pytest.approx(4 * np.pi * 9)
+
+
+def _lens_by_quadrature(R, a, d):
+    # cross-section of the intersection along the axis of centres
+    def area(z):
+        r1 = R * R - z * z
+        r2 = a * a - (z - d) ** 2
+        return np.pi * max(0.0, min(r1, r2))
+    pts = [(R * R - a * a + d * d) / (2 * d)] if d > 0 else None
+    return quad(area, -R, R, points=pts, limit=200, epsabs=1e-12)[0]
+
+
+@pytest.mark.parametrize("R,a,d", [(2.0, 1.0, 2.2), (1.0, 1.0, 1.3), (3.0, 0.5, 2.7),
+                                   (0.5, 1.0, 0.8), (2.0, 1.0, 0.5), (2.0, 1.0, 3.5)])
+def test_lens_volume_against_quadrature(R, a, d):
+    assert g.lens_volume(R, a, d) == pytest.approx(_lens_by_quadrature(R, a, d), abs=1e-9)
+
+
+def test_liquid_volume_monte_carlo():
+    """V(R) for 6 mixed spheres at their equilibrium distances, against Monte Carlo."""
+    R = 2.0
+    radii = np.array([1.0, 0.8, 1.2, 1.0, 0.9, 1.1])
+    angles = np.array([90.0, 40.0, 130.0, 70.0, 110.0, 90.0])
+    dirs = load_reference_packing(6)  # octahedron: no two particles overlap
+    centres = dirs * g.center_distance(R, radii, angles)[:, None]
+    rng = np.random.default_rng(1)
+    n = 400_000
+    p = rng.uniform(-R, R, size=(n, 3))
+    inside = np.einsum("ij,ij->i", p, p) < R * R
+    for c, a in zip(centres, radii):
+        inside &= np.einsum("ij,ij->i", p - c, p - c) > a * a
+    mc = inside.mean() * (2 * R) ** 3
+    err = (2 * R) ** 3 * np.sqrt(inside.mean() * (1 - inside.mean()) / n)
+    assert abs(g.liquid_volume(R, radii, angles) - mc) < 4 * err
+
+
+def test_radius_from_volume_round_trip():
+    radii, angles = np.ones(9), np.full(9, 60.0)
+    for R in [1.6, 2.5, 5.0]:
+        V = g.liquid_volume(R, radii, angles)
+        assert g.radius_from_volume(V, radii, angles, 10.0) == pytest.approx(R, rel=1e-10)
+
+
+@pytest.mark.parametrize("theta", [30.0, 90.0, 150.0])
+def test_critical_radius(theta):
+    ang = reference_angle_deg(9)
+    Rc = g.critical_radius(ang, 1.0, theta)
+    d = g.center_distance(Rc, 1.0, theta)[0]
+    assert d == pytest.approx(1.0 / np.sin(np.deg2rad(ang) / 2))
+    # the circles of influence of touching neighbours span the packing angle
+    assert 2 * np.rad2deg(g.influence_angle(Rc, 1.0, theta)[0]) == pytest.approx(ang)
+    # N = 9 at 90 degrees: d_c = sqrt(3), R_c = sqrt(2)
+    if theta == 90.0:
+        assert Rc == pytest.approx(np.sqrt(2.0), rel=1e-6)
+
+
+def test_coverage_radius():
+    radii, angles = np.ones(12), np.full(12, 90.0)
+    R = g.radius_for_coverage(0.3, radii, angles)
+    cov = np.sum(1 - np.cos(g.influence_angle(R, radii, angles))) / 2
+    assert cov == pytest.approx(0.3)
