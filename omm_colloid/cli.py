@@ -1,13 +1,22 @@
-"""Command line: ``omm-colloid dry ...`` (a thin layer over :func:`omm_colloid.protocol.dry`)."""
+"""Command line ``omm-colloid``: a thin layer over the Python API.
+
+Each subcommand lives in a module that defines ``register(subparsers)``; ``register`` adds
+the subparser and sets ``handler=f(args, parser) -> exit code`` with ``set_defaults``. Input
+errors go through ``parser.error`` (one line, exit 2) before any work starts.
+"""
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
 import sys
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES"]
+
+#: Modules providing subcommands (``register(subparsers)``), in the order of ``--help``.
+COMMAND_MODULES = ["omm_colloid.cli"]
 
 
 def _float_list(text, what):
@@ -25,7 +34,13 @@ def build_parser():
         prog="omm-colloid",
         description="Evaporation-driven assembly of colloidal spheres on a droplet (OpenMM).")
     sub = p.add_subparsers(dest="command", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return p
 
+
+def register(sub):
+    """The ``dry`` subcommand."""
     d = sub.add_parser("dry", help="dry one droplet carrying N spheres",
                        description="Dry one droplet: volume ramp, relaxation at every step, "
                                    "DCD trajectory, frames.csv and final.json in --out.")
@@ -51,7 +66,7 @@ def build_parser():
     d.add_argument("--overwrite", action="store_true", help="allow a non-empty --out")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.add_argument("--json", action="store_true", help="print final.json on stdout")
-    return p
+    d.set_defaults(handler=_cmd_dry, parser=d)
 
 
 def _parse_dry(args, parser):
@@ -153,10 +168,7 @@ def _cmd_dry(args, parser):
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
-    sub = parser._subparsers._group_actions[0].choices[args.command]
-    if args.command == "dry":
-        return _cmd_dry(args, sub)
-    return 2
+    return args.handler(args, args.parser)
 
 
 if __name__ == "__main__":

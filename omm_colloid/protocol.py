@@ -46,6 +46,10 @@ __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms"]
 
 OVERLAP_LIMIT = 0.01
 
+#: Engines other than OpenMM: name -> module whose ``dry(colloids, settings, out_dir, progress)``
+#: returns a DryingResult with the same files and fields as the OpenMM engine.
+ENGINES = {}
+
 
 @dataclass
 class DryingSettings:
@@ -67,6 +71,7 @@ class DryingSettings:
     max_steps: int = 20000           #: hard cap on volume steps
     platform: str = "auto"           #: OpenMM platform; auto = Reference (double precision)
     seed: int = 0                    #: random start
+    engine: str = "openmm"           #: "openmm" (this module) or another engine in ENGINES
     repulsion: dict = field(default_factory=dict)  #: overrides of eps, p, cut (forces.py)
 
 
@@ -164,6 +169,12 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr.
     """
     s = settings or DryingSettings()
+    if s.engine != "openmm":
+        import importlib
+        if s.engine not in ENGINES:
+            raise ValueError(f"unknown engine {s.engine!r} (available: openmm, "
+                             f"{', '.join(ENGINES)})")
+        return importlib.import_module(ENGINES[s.engine]).dry(colloids, s, out_dir, progress)
     t0 = time.time()
     a, th = colloids.a, colloids.theta_deg
     system, topology = build_system(colloids, s.potential, s.law, s.regularization, s.repulsion)
