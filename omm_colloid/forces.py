@@ -25,31 +25,41 @@ CAPILLARY_NAME = "Capillary"
 #: Default excluded-volume parameters, the same for every N, size and contact angle.
 #: ``eps`` (gamma_D a^2), ``p`` (dimensionless steepness), ``cut`` (cutoff in units of d0).
 #: The force at exact contact is eps p / d0 = 5 gamma_D a for d0 = 2a; it grows e-fold every
-#: 0.1 % of overlap, so capillary forces of up to ~500 gamma_D a compress a contact by < 0.5 %.
+#: 0.01 % of overlap, so contact forces of up to ~1e5 gamma_D a compress a contact by < 0.1 %.
 REPULSION_DEFAULTS = {"eps": 0.001, "p": 10000.0, "cut": 1.01}
+
+
+#: Beyond this exponent (an overlap of 0.1 % of d0, force ~1e5 gamma_D a, 100 times any contact
+#: force of a drying) the exponential is continued by its second-order Taylor polynomial, so a
+#: trial step of the minimiser into a deep overlap meets a stiff but finite force instead of
+#: exp(250) and an overflow to NaN. The force still grows without bound (1e7 at 1 % overlap).
+REPULSION_TAYLOR_EXPONENT = 10.0
 
 
 def repulsion_expression(form: str) -> str:
     """Pair energy of the excluded-volume force, smooth at the cutoff (shifted force).
 
-    With ``x = r / d0`` and ``d0 = radius1 + radius2`` (a), ``c`` the cutoff in units of d0:
+    With ``x = r / d0``, ``d0 = radius1 + radius2`` (a), ``c`` the cutoff in units of d0 and
+    ``E(z) = exp(z)`` (continued as ``exp(Z) (1 + (z-Z) + (z-Z)^2/2)`` above ``Z``,
+    :data:`REPULSION_TAYLOR_EXPONENT`):
 
-    - ``exp``:   ``U = eps [exp(p (1 - x)) - exp(p (1 - c)) (1 - p (x - c))]`` for ``x < c``
-    - ``power``: ``U = eps [x^-p - c^-p + p c^(-p-1) (x - c)]`` for ``x < c``
+    - ``exp``:   ``U = eps [E(p (1 - x)) - exp(p (1 - c)) (1 - p (x - c))]``, i.e.
+      ``eps exp(p (1 - r/d0))`` shifted;
+    - ``power``: ``U = eps [E(-p ln x) - c^-p + p c^(-p-1) (x - c)]``, i.e. ``eps (d0/r)^p`` shifted;
 
-    and 0 beyond; ``U`` and ``dU/dr`` both vanish at ``x = c``, so the minimiser converges
-    (a sharp cutoff stalls it, OPENMM_NOTES.md). The exponent is capped at 600 (an overlap of
-    6 %, far past the 1 % limit) so that a wild trial step of the minimiser sees a huge but
-    finite energy instead of an overflow. Global parameters: ``eps_rep`` (gamma_D a^2),
-    ``p_rep``, ``cut_rep``.
+    for ``x < c`` and 0 beyond; ``U`` and ``dU/dr`` both vanish at ``x = c``, so the minimiser
+    converges (a sharp cutoff stalls it, OPENMM_NOTES.md). Global parameters: ``eps_rep``
+    (gamma_D a^2), ``p_rep``, ``cut_rep``.
     """
     if form == "exp":
-        body = ("eps_rep*(exp(min(p_rep*(1-x), 600)) - exp(p_rep*(1-cut_rep))*(1 - p_rep*(x-cut_rep)))")
+        z, shift = "p_rep*(1-x)", "exp(p_rep*(1-cut_rep))*(1 - p_rep*(x-cut_rep))"
     elif form == "power":
-        body = ("eps_rep*(exp(min(-p_rep*log(x), 600)) - cut_rep^(-p_rep) + p_rep*cut_rep^(-p_rep-1)*(x-cut_rep))")
+        z, shift = "-p_rep*log(x)", "cut_rep^(-p_rep) - p_rep*cut_rep^(-p_rep-1)*(x-cut_rep)"
     else:
         raise ValueError(f"unknown repulsion form {form!r} (expected 'exp' or 'power')")
-    return f"step(cut_rep - x)*{body}; x = r/(radius1 + radius2)"
+    Z = repr(REPULSION_TAYLOR_EXPONENT)
+    return (f"step(cut_rep - x)*eps_rep*(exp(zm)*(1 + dz + 0.5*dz*dz) - ({shift})); "
+            f"dz = z - zm; zm = min(z, {Z}); z = {z}; x = r/(radius1 + radius2)")
 
 
 def make_repulsion_force(radii, form="exp", eps=None, p=None, cut=None):

@@ -46,8 +46,8 @@ __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms"]
 
 OVERLAP_LIMIT = 0.01
 
-#: Engines other than OpenMM: name -> module whose ``dry(colloids, settings, out_dir, progress)``
-#: returns a DryingResult with the same files and fields as the OpenMM engine.
+#: Engines other than OpenMM: name -> module defining ``Backend(colloids, settings)`` with the
+#: interface of :class:`OpenMMBackend`; the protocol, outputs and end criteria are shared.
 ENGINES = {}
 
 
@@ -72,6 +72,9 @@ class DryingSettings:
     platform: str = "auto"           #: OpenMM platform; auto = Reference (double precision)
     seed: int = 0                    #: random start
     engine: str = "openmm"           #: "openmm" (this module) or another engine in ENGINES
+    shake: float = 0.0               #: RMS random tangential kick (a) before each relaxation
+                                     #: above V_c: thermal agitation against kinetic traps
+    stop_at_critical: bool = False   #: end the run at the critical volume
     repulsion: dict = field(default_factory=dict)  #: overrides of eps, p, cut (forces.py)
 
 
@@ -139,27 +142,62 @@ def _platform_for(name, n):
     return plat, props
 
 
-class _Relaxer:
-    """Minimise until the largest per-particle force is below tolerance."""
+class OpenMMBackend:
+    """The OpenMM engine: one System and Context for the whole run.
 
-    def __init__(self, context, force_tol, max_rounds, max_iterations):
-        self.context = context
-        self.force_tol = force_tol
-        self.max_rounds = max_rounds
-        self.max_iterations = max_iterations
+    Backend interface used by :func:`dry` (another engine provides the same four members):
+    ``topology``; ``set_positions(pos)``; ``set_droplet(state)`` loads the capillary
+    coefficients of a :class:`~omm_colloid.geometry.DropletState`; ``relax()`` minimises
+    until the largest per-particle force is below ``force_tol`` (or the round budget is spent)
+    and returns ``(positions (N, 3) in a, energy in gamma_D a^2, largest force in gamma_D a)``.
+    """
+
+    def __init__(self, colloids: Colloids, s: "DryingSettings"):
+        self.system, self.topology = build_system(colloids, s.potential, s.law,
+                                                  s.regularization, s.repulsion)
+        _, self.capillary = find_force(self.system, CAPILLARY_NAME)
+        plat, props = _platform_for(s.platform, colloids.n)
+        self.context = mm.Context(self.system, mm.VerletIntegrator(1e-3), plat, props)
+        self.settings = s
+
+    def set_positions(self, pos):
+        self.context.setPositions(np.asarray(pos))
+
+    def set_droplet(self, state):
+        set_capillary_state(self.context, self.capillary, state, self.settings.regularization)
 
     def relax(self):
-        for _ in range(self.max_rounds):
-            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * self.force_tol,
-                                             self.max_iterations)
+        s = self.settings
+        for _ in range(s.max_relax_rounds):
+            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * s.force_tol, s.max_iterations)
             st = self.context.getState(getPositions=True, getForces=True, getEnergy=True)
             f = st.getForces(asNumpy=True)._value
             fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f))))
-            if not math.isfinite(fmax) or fmax < self.force_tol:
+            if not math.isfinite(fmax) or fmax < s.force_tol:
                 break
         pos = st.getPositions(asNumpy=True)._value
         energy = st.getPotentialEnergy()._value
         return np.array(pos), float(energy), fmax
+
+
+def _kick(pos, sigma, rng):
+    """Random tangential displacements of RMS ``sigma`` (a), radial distances kept."""
+    r = np.linalg.norm(pos, axis=1)[:, None]
+    e = pos / r
+    k = rng.normal(scale=sigma / np.sqrt(2.0), size=pos.shape)
+    k -= np.einsum("ij,ij->i", k, e)[:, None] * e
+    q = pos + k
+    return q * (r / np.linalg.norm(q, axis=1)[:, None])
+
+
+def make_backend(colloids: Colloids, s: "DryingSettings"):
+    """The relaxation backend of engine ``s.engine`` (see :class:`OpenMMBackend`)."""
+    if s.engine == "openmm":
+        return OpenMMBackend(colloids, s)
+    if s.engine not in ENGINES:
+        raise ValueError(f"unknown engine {s.engine!r} (available: openmm, {', '.join(ENGINES)})")
+    import importlib
+    return importlib.import_module(ENGINES[s.engine]).Backend(colloids, s)
 
 
 def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None,
@@ -169,28 +207,18 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr.
     """
     s = settings or DryingSettings()
-    if s.engine != "openmm":
-        import importlib
-        if s.engine not in ENGINES:
-            raise ValueError(f"unknown engine {s.engine!r} (available: openmm, "
-                             f"{', '.join(ENGINES)})")
-        return importlib.import_module(ENGINES[s.engine]).dry(colloids, s, out_dir, progress)
     t0 = time.time()
     a, th = colloids.a, colloids.theta_deg
-    system, topology = build_system(colloids, s.potential, s.law, s.regularization, s.repulsion)
-    _, cap = find_force(system, CAPILLARY_NAME)
-    plat, props = _platform_for(s.platform, colloids.n)
-    context = mm.Context(system, mm.VerletIntegrator(1e-3), plat, props)
-    relaxer = _Relaxer(context, s.force_tol, s.max_relax_rounds, s.max_iterations)
+    backend = make_backend(colloids, s)
 
     R = radius_for_coverage(s.start_coverage, a, th)
     V0 = liquid_volume(R, a, th)
     state = DropletState(R, a, th)
     rng = np.random.default_rng(s.seed)
     start = random_start(colloids, state.d, state.psi, rng)
-    context.setPositions(start)
+    backend.set_positions(start)
 
-    writer = RunWriter(out_dir, topology, start) if out_dir else None
+    writer = RunWriter(out_dir, backend.topology, start) if out_dir else None
     frames = []
     anchor = None  # (positions, volume, frame) of the last change of packing
     critical = None
@@ -217,8 +245,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 if np.min(state.cos_beta) < s.min_cos_beta:
                     reason = f"linear law invalid (cos beta < {s.min_cos_beta})"
                     break
-            set_capillary_state(context, cap, state, s.regularization)
-            pos, energy, fmax = relaxer.relax()
+            backend.set_droplet(state)
+            if s.shake > 0 and critical is None and step > 0:
+                backend.set_positions(_kick(pos, s.shake, rng))
+            pos, energy, fmax = backend.relax()
             if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
                 status, reason = "failed", "non-finite energy or positions"
                 message = f"NaN/inf at volume {V:.6g} (step {step})"
@@ -243,6 +273,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             "second_moment": row["second_moment"],
                             "min_angle_deg": row["min_angle_deg"],
                             "positions": pos.tolist()}
+                if s.stop_at_critical:
+                    reason = "critical volume reached"
+                    break
             if critical is not None:
                 if anchor is None or shape_distance(anchor[0], pos) > s.end_tol:
                     anchor = (pos, V, row["frame"])
