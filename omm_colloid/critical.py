@@ -1,0 +1,357 @@
+"""The critical packing: dry down to the critical volume, with restarts against kinetic traps.
+
+Above the critical volume ``V_c`` the spheres feel no capillary force; they are pushed around
+only by their excluded volume as the droplet shrinks, i.e. their circles of influence (half-angle
+``psi_i = asin(a_i / d_i(R))``, :mod:`omm_colloid.geometry`) are compressed on the droplet sphere
+until they jam. ``V_c`` is reached when they jam: one sphere must leave the interface. The
+critical packing is therefore a jammed packing of circles on the sphere, and for identical
+spheres the best it can be is the best-known Tammes packing (``omm_colloid/data/tammes``).
+A deterministic compression from random positions can jam in a worse packing (a kinetic trap).
+
+What :func:`critical_packing` does, with one parameter set for every N, size and contact angle
+(:class:`CriticalSettings`):
+
+1. **Drying.** :func:`omm_colloid.protocol.dry` with ``stop_at_critical=True`` and a tangential
+   ``shake`` (random kicks of RMS ``shake`` a before every relaxation above ``V_c``: thermal
+   agitation that lets the circles escape loose jams). The protocol's critical frame is the first
+   volume step at which ``max_i |u_i| > 10^-3 a``.
+2. **Refinement to the continuous ramp (dv -> 0).** A volume step ``dv`` moves the droplet radius
+   by about ``dv / 3`` and the contact angle ``2 psi`` by about as much, so the critical frame
+   is compressed by up to ``~dv/3`` (0.3 % at ``dv = 0.01``): too coarse for a 0.3 % test. The
+   limit ``dv -> 0`` of the same jam is the smallest droplet radius ``R_c`` at which the circles
+   of influence, moved continuously from the critical frame, still fit:
+
+   .. math::
+
+       R_c = \\min_{R,\\, \\hat e_i} R \\quad \\text{s.t.}\\quad
+       \\hat e_i \\cdot \\hat e_j \\le \\cos(\\psi_i(R) + \\psi_j(R)),\\quad |\\hat e_i| = 1,
+
+   solved locally (SLSQP) from the critical frame's directions. It is the slow ramp near
+   ``V_c`` done exactly: the jammed packing of that run's basin, not a global search. The RMS
+   angular displacement of the directions is reported (``refinement.rms_shift_deg``); the
+   drying's own numbers are kept in ``drying``. ``V_c = V(R_c)`` (geometry, exact), the
+   positions are ``d_i(R_c) e_i`` and the minimal angular separation is
+   ``min_{i<j} acos(e_i . e_j)``; for identical spheres it equals ``2 psi(R_c)``.
+3. **Restarts.** Seeds ``seed, seed + 1, ...`` are dried in turn. The search stops when the
+   smallest ``R_c`` found (the densest jam) has been found by ``confirm`` different seeds
+   (``R_c`` equal to a relative ``same_tol``), or after ``max_seeds`` seeds, or once
+   ``budget_s`` seconds are spent (at least ``min_seeds`` seeds are always run). No reference
+   value is used by the search: the best-known angle only appears in the report.
+
+Contacts (``n_c``) are counted on the refined packing: pairs with
+``acos(e_i . e_j) <= (1 + CONTACT_ANGLE_TOL) (psi_i + psi_j)`` at ``R_c``. With
+:mod:`omm_colloid.rigidity` present, ``n_c``, ``n_f``, ``n_m`` come from it instead.
+"""
+from __future__ import annotations
+
+import importlib
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+from scipy.optimize import brentq, minimize
+
+from .geometry import center_distance, cos_beta, influence_angle, liquid_volume
+from .protocol import DryingSettings, dry
+from .system import Colloids
+
+__all__ = ["CONTACT_ANGLE_TOL", "CriticalSettings", "critical_packing", "refine_jammed",
+           "angular_contacts", "min_separation_deg", "rigidity_counts"]
+
+#: Two circles of influence touch when the angle between their directions is below
+#: ``(1 + CONTACT_ANGLE_TOL) (psi_i + psi_j)``. The refined packing holds its contacts to
+#: ~1e-9 (SLSQP tolerance); 1e-4 relative (0.005 deg at N = 12) keeps genuine near-misses of
+#: the best-known packings (their second-nearest gaps are >= 1e-3) out of the contact graph.
+CONTACT_ANGLE_TOL = 1e-4
+
+
+@dataclass
+class CriticalSettings:
+    """One parameter set for all N, sizes and contact angles (see the module docstring)."""
+
+    dv: float = 0.01              #: relative volume step of the drying (protocol default)
+    shake: float = 0.02           #: RMS tangential kick above V_c (units of a)
+    start_coverage: float = 0.3   #: coverage of the sphere by the circles at the start
+    min_seeds: int = 3            #: always run at least this many seeds
+    max_seeds: int = 40           #: never run more
+    confirm: int = 2              #: stop once the best jam was found by this many seeds
+    same_tol: float = 1e-6        #: relative tolerance on R_c for "the same jam"
+    budget_s: float = 120.0       #: stop starting new seeds after this wall time (s)
+    refine: bool = True           #: refine the critical frame to dv -> 0 (SLSQP)
+    drying: dict = field(default_factory=dict)  #: further DryingSettings overrides
+
+
+def min_separation_deg(dirs):
+    """Smallest angle between two of the directions ``dirs`` (any lengths), degrees."""
+    from .packing import min_angle_deg
+    return min_angle_deg(dirs)
+
+
+def _unit(p):
+    p = np.asarray(p, float)
+    return p / np.linalg.norm(p, axis=1)[:, None]
+
+
+def _psi_and_slope(R, a, th):
+    """``psi_i(R)`` (rad) and ``d psi_i / dR = -a_i cos(beta_i) / (d_i^2 cos(psi_i))`` (1/a)."""
+    d = center_distance(R, a, th)
+    psi = np.arcsin(np.clip(a / d, -1.0, 1.0))
+    slope = -a * cos_beta(R, a, th) / (d * d * np.cos(psi))
+    return psi, slope
+
+
+def _fit_radius(e, a, th, pairs, r_hi):
+    """Smallest R at which the directions ``e`` are a valid packing, ``R >= R_min``: the root
+    of ``min_pairs [acos(e_i.e_j) - psi_i(R) - psi_j(R)] = 0`` (the gap grows with R)."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[i], e[j]), -1.0, 1.0))
+
+    def gap(R):
+        psi = influence_angle(R, a, th)
+        return float(np.min(ang - psi[i] - psi[j]))
+
+    lo = float(np.max(a)) * (1.0 + 1e-9)
+    hi = float(r_hi)
+    while gap(hi) < 0:
+        hi *= 1.5
+    if gap(lo) >= 0:
+        return lo
+    return brentq(gap, lo, hi, xtol=1e-14, rtol=1e-14)
+
+
+def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-13):
+    """Local limit ``dv -> 0`` of a critical frame: the smallest ``R`` at which the circles fit.
+
+    Solves ``min R`` over the droplet radius ``R`` and unit directions ``e_i`` subject to
+    ``e_i . e_j <= cos(psi_i(R) + psi_j(R))`` for the pairs within 1.5 contact angles (checked
+    against all pairs afterwards, and re-solved with the violated ones added), ``|e_i|^2 = 1``,
+    by SLSQP started from the directions of ``positions`` (units of a) and the smallest radius
+    at which they fit (``<= R_start`` up to compression).
+
+    Returns ``(e, R_c, info)``: unit directions ``(N, 3)``, the critical droplet radius (a) and
+    ``{"success", "message", "iterations", "rms_shift_deg", "max_violation_deg"}``. On failure
+    the starting directions and radius are returned with ``success = False``.
+    """
+    a, th = colloids.a, colloids.theta_deg
+    n = colloids.n
+    e0 = _unit(positions)
+    iu, ju = np.triu_indices(n, 1)
+    all_pairs = np.stack([iu, ju], axis=1)
+    R0 = _fit_radius(e0, a, th, all_pairs, R_start)
+    psi0 = influence_angle(R0, a, th)
+    ang0 = np.arccos(np.clip(np.einsum("ij,ij->i", e0[iu], e0[ju]), -1.0, 1.0))
+    sel = ang0 < 1.5 * (psi0[iu] + psi0[ju])
+    pairs = all_pairs[sel]
+    x0 = np.concatenate([e0.ravel(), [R0]])
+    info = {"success": False, "message": "", "iterations": 0}
+    best = (e0, R0)
+    for _ in range(max_rounds):
+        i, j = pairs[:, 0], pairs[:, 1]
+        m = len(pairs)
+
+        def ineq(x):
+            e = x[:-1].reshape(n, 3)
+            psi, _ = _psi_and_slope(x[-1], a, th)
+            return np.cos(psi[i] + psi[j]) - np.einsum("ij,ij->i", e[i], e[j])
+
+        def ineq_jac(x):
+            e = x[:-1].reshape(n, 3)
+            psi, dpsi = _psi_and_slope(x[-1], a, th)
+            J = np.zeros((m, 3 * n + 1))
+            rows = np.arange(m)
+            for k in range(3):
+                J[rows, 3 * i + k] = -e[j, k]
+                J[rows, 3 * j + k] = -e[i, k]
+            J[:, -1] = -np.sin(psi[i] + psi[j]) * (dpsi[i] + dpsi[j])
+            return J
+
+        def eq(x):
+            e = x[:-1].reshape(n, 3)
+            return np.einsum("ij,ij->i", e, e) - 1.0
+
+        def eq_jac(x):
+            e = x[:-1].reshape(n, 3)
+            J = np.zeros((n, 3 * n + 1))
+            for k in range(3):
+                J[np.arange(n), 3 * np.arange(n) + k] = 2.0 * e[:, k]
+            return J
+
+        grad = np.zeros(3 * n + 1)
+        grad[-1] = 1.0
+        res = minimize(lambda x: x[-1], x0, jac=lambda x: grad, method="SLSQP",
+                       constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac},
+                                    {"type": "eq", "fun": eq, "jac": eq_jac}],
+                       bounds=[(-1.5, 1.5)] * (3 * n) + [(float(np.max(a)) * 1.000001, None)],
+                       options={"maxiter": 500, "ftol": ftol})
+        info["iterations"] += int(res.nit)
+        info["message"] = str(res.message)
+        e = _unit(res.x[:-1].reshape(n, 3))
+        # the radius at which the normalised directions really fit, over all pairs
+        R = _fit_radius(e, a, th, all_pairs, res.x[-1] * 1.01)
+        psi = influence_angle(R, a, th)
+        ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[iu], e[ju]), -1.0, 1.0))
+        near = ang < 1.5 * (psi[iu] + psi[ju])
+        missing = near & ~sel
+        if R < best[1]:
+            best = (e, R)
+            info["success"] = bool(res.success)
+        if not np.any(missing):
+            break
+        sel |= near
+        pairs = all_pairs[sel]
+        x0 = np.concatenate([e.ravel(), [R]])
+    e, R = best
+    dots = np.clip(np.einsum("ij,ij->i", e, e0), -1.0, 1.0)
+    info["rms_shift_deg"] = float(np.rad2deg(np.sqrt(np.mean(np.arccos(dots) ** 2))))
+    psi = influence_angle(R, a, th)
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[iu], e[ju]), -1.0, 1.0))
+    info["max_violation_deg"] = float(np.rad2deg(max(0.0, np.max(psi[iu] + psi[ju] - ang))))
+    return e, float(R), info
+
+
+def angular_contacts(dirs, colloids: Colloids, R, tol=CONTACT_ANGLE_TOL):
+    """Touching circles of influence at droplet radius ``R``: index pairs ``(i, j)``, i < j,
+    with ``acos(e_i . e_j) <= (1 + tol) (psi_i(R) + psi_j(R))``."""
+    e = _unit(dirs)
+    n = len(e)
+    iu, ju = np.triu_indices(n, 1)
+    psi = influence_angle(R, colloids.a, colloids.theta_deg)
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[iu], e[ju]), -1.0, 1.0))
+    keep = ang <= (1.0 + tol) * (psi[iu] + psi[ju])
+    return np.stack([iu[keep], ju[keep]], axis=1)
+
+
+def rigidity_counts(positions, colloids: Colloids, R):
+    """``(n_c, n_f, n_m, source)`` of a critical packing.
+
+    Uses :mod:`omm_colloid.rigidity` when it is installed (issue 3, written separately);
+    otherwise ``n_c`` from :func:`angular_contacts` and ``n_f = n_m = None``.
+    """
+    try:
+        rig = importlib.import_module("omm_colloid.rigidity")
+    except ImportError:
+        rig = None
+    if rig is not None:
+        for name in ("critical_rigidity", "rigidity", "analyse", "analyze"):
+            fn = getattr(rig, name, None)
+            if callable(fn):
+                try:
+                    out = fn(np.asarray(positions), colloids)
+                except TypeError:
+                    continue
+                get = (out.get if isinstance(out, dict) else
+                       lambda k, o=out: getattr(o, k, None))
+                if get("n_c") is not None:
+                    return (int(get("n_c")), _int_or_none(get("n_f")), _int_or_none(get("n_m")),
+                            f"omm_colloid.rigidity.{name}")
+    n_c = len(angular_contacts(positions, colloids, R))
+    return n_c, None, None, f"angular contacts (tol {CONTACT_ANGLE_TOL:g}); rigidity module absent"
+
+
+def _int_or_none(v):
+    return None if v is None else int(v)
+
+
+def _one_seed(colloids, cs: CriticalSettings, seed, platform):
+    ds = DryingSettings(dv=cs.dv, shake=cs.shake, start_coverage=cs.start_coverage,
+                        stop_at_critical=True, seed=seed, platform=platform, **cs.drying)
+    t0 = time.time()
+    r = dry(colloids, ds)
+    c = r.critical
+    rec = {"seed": seed, "status": r.status, "end_reason": r.end_reason,
+           "frames": len(r.frames)}
+    if c is None:
+        rec.update({"ok": False, "wall_s": time.time() - t0})
+        return rec, None
+    pos = np.asarray(c["positions"])
+    rec["drying"] = {"frame": c["frame"], "volume": c["volume"],
+                     "droplet_radius": c["droplet_radius"], "min_angle_deg": c["min_angle_deg"]}
+    if cs.refine:
+        e, R, info = refine_jammed(pos, colloids, c["droplet_radius"])
+    else:
+        e, R, info = _unit(pos), c["droplet_radius"], {"success": False, "message": "off"}
+    rec["refinement"] = info
+    rec["R_c"] = R
+    rec["min_angle_deg"] = min_separation_deg(e)
+    rec["ok"] = True
+    rec["wall_s"] = time.time() - t0
+    return rec, e
+
+
+def critical_packing(colloids: Colloids, settings: CriticalSettings | None = None, seed=0,
+                     platform="auto", progress=None):
+    """Critical packing of ``colloids``: best of several drying runs (see module docstring).
+
+    Parameters
+    ----------
+    colloids : Colloids
+        Radii (a) and contact angles (degrees).
+    settings : CriticalSettings, optional
+        The restart and drying parameters (defaults: the documented set).
+    seed : int
+        First seed; seeds ``seed, seed + 1, ...`` are tried.
+    platform : str
+        OpenMM platform of the drying runs.
+    progress : callable, optional
+        Called with each seed's record as it finishes.
+
+    Returns
+    -------
+    dict
+        ``n``, ``min_angle_deg`` (minimal angular separation of the directions, degrees),
+        ``reference_angle_deg`` (best-known Tammes angle for identical spheres where shipped,
+        else None), ``volume`` (``V_c = V(R_c)``, a^3), ``droplet_radius`` (``R_c``, a),
+        ``positions`` (``d_i(R_c) e_i``, a), ``n_c``, ``n_f``, ``n_m``, ``best_seed``,
+        ``seeds_run``, ``times_found`` (seeds that reached the best jam), ``drying`` and
+        ``refinement`` of the best seed, ``restarts`` (one record per seed), ``settings``,
+        ``wall_s``.
+    """
+    from .packing import reference_angle_deg
+    cs = settings or CriticalSettings()
+    t0 = time.time()
+    records, best, best_e = [], None, None
+    for k in range(cs.max_seeds):
+        if k >= cs.min_seeds and time.time() - t0 > cs.budget_s:
+            break
+        rec, e = _one_seed(colloids, cs, seed + k, platform)
+        records.append(rec)
+        if progress:
+            progress(rec)
+        if not rec["ok"]:
+            continue
+        if best is None or rec["R_c"] < best["R_c"] * (1.0 - cs.same_tol):
+            best, best_e = rec, e
+        found = sum(1 for r in records
+                    if r["ok"] and abs(r["R_c"] - best["R_c"]) <= cs.same_tol * best["R_c"])
+        best["times_found"] = found
+        if k + 1 >= cs.min_seeds and found >= cs.confirm:
+            break
+    ref = reference_angle_deg(colloids.n) if colloids.identical else None
+    out = {"n": colloids.n, "radii": list(colloids.radii),
+           "contact_angles_deg": list(colloids.contact_angles_deg)}
+    if best is None:
+        out.update({"min_angle_deg": None, "reference_angle_deg": ref, "volume": None,
+                    "positions": None, "n_c": None, "n_f": None, "n_m": None,
+                    "restarts": records, "seeds_run": len(records),
+                    "settings": asdict(cs), "wall_s": time.time() - t0})
+        return out
+    R = best["R_c"]
+    pos = best_e * center_distance(R, colloids.a, colloids.theta_deg)[:, None]
+    n_c, n_f, n_m, src = rigidity_counts(pos, colloids, R)
+    out.update({
+        "min_angle_deg": best["min_angle_deg"],
+        "reference_angle_deg": ref,
+        "relative_deficit": (None if ref is None else 1.0 - best["min_angle_deg"] / ref),
+        "volume": float(liquid_volume(R, colloids.a, colloids.theta_deg)),
+        "droplet_radius": R,
+        "positions": pos.tolist(),
+        "n_c": n_c, "n_f": n_f, "n_m": n_m, "counts_from": src,
+        "best_seed": best["seed"], "seeds_run": len(records),
+        "times_found": best.get("times_found", 1),
+        "drying": best["drying"], "refinement": best["refinement"],
+        "restarts": [{k: v for k, v in r.items() if k != "refinement"} for r in records],
+        "settings": asdict(cs), "wall_s": time.time() - t0,
+        "units": {"length": "a", "volume": "a^3", "angle": "degrees"},
+    })
+    return out
