@@ -39,8 +39,8 @@ Counts (:func:`rigidity`):
   first-order motion; ``freedoms[i]`` is 2 (free), 1 (in a slot) or 0 (moves only together
   with other mobile particles) with all other particles held fixed.
 
-Ranks use singular values above ``rank_tol`` times the largest; the default
-:data:`RANK_TOLERANCE` suits packings known to ~1e-9 (the reference data have 12 digits).
+Ranks count singular values above :data:`RANK_TOLERANCE`; a contact (or an F_i, or a pair
+angle under a flex) counts as non-zero on a subspace when its projection exceeds it too.
 """
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-__all__ = ["PACKING_ANGLE_TOLERANCE", "RANK_TOLERANCE", "SIMULATED_RANK_TOLERANCE",
+__all__ = ["PACKING_ANGLE_TOLERANCE", "RANK_TOLERANCE",
            "unit_directions", "packing_contacts", "equilibrium_matrix", "rigidity_matrix",
            "Rigidity", "rigidity"]
 
@@ -58,13 +58,11 @@ __all__ = ["PACKING_ANGLE_TOLERANCE", "RANK_TOLERANCE", "SIMULATED_RANK_TOLERANC
 #: N = 4..29 at 4.3e-7 (N = 28), so 1e-9 separates them for every N.
 PACKING_ANGLE_TOLERANCE = 1e-9
 
-#: Relative singular-value threshold for ranks of exactly known packings.
+#: Singular-value threshold of every rank (the matrices have O(1) entries). The reference
+#: packings (12 digits) give exact zeros below 1e-10; the simulated critical packings of
+#: N = 4..29 give zeros below 1e-15 and their smallest non-zero singular value is 4e-2, so
+#: the counts do not depend on this value over many decades.
 RANK_TOLERANCE = 1e-7
-
-#: Relative singular-value threshold for simulated packings, whose contact angles scatter by
-#: ~1e-3 around their mean (soft contacts, float32 DCD): a rank deficiency of the ideal packing
-#: shows up as a singular value of that order, so ranks are taken above 1e-2.
-SIMULATED_RANK_TOLERANCE = 1e-2
 
 
 def unit_directions(pos):
@@ -229,9 +227,9 @@ def rigidity(directions, pairs=None, tol=PACKING_ANGLE_TOLERANCE, rank_tol=RANK_
     # every column has norm 1 (F) or |e_i - e_j| sqrt(2) (contacts): scale-free threshold
     Z, _ = _null_space(A, rank_tol, scale=1.0)
     n_s = Z.shape[1]
-    n_f = _rank(Z[:n], rank_tol ** 0.5) if n_s else 0
+    n_f = _rank(Z[:n], rank_tol) if n_s else 0
     n_m = 2 * n - 2 + n_f - nc
-    load = np.linalg.norm(Z[n:], axis=1) > rank_tol ** 0.5 if n_s else np.zeros(nc, bool)
+    load = np.linalg.norm(Z[n:], axis=1) > rank_tol if n_s else np.zeros(nc, bool)
     bearing = np.zeros(n, bool)
     for (i, j), ld in zip(pairs, load):
         if ld:
@@ -239,12 +237,12 @@ def rigidity(directions, pairs=None, tol=PACKING_ANGLE_TOLERANCE, rank_tol=RANK_
     Rm, T = rigidity_matrix(e, pairs)
     K, rank_r = _null_space(Rm, rank_tol, scale=1.0) if nc else (np.eye(2 * n), 0)
     n_d = 2 * n - 3 - rank_r
-    backbone = _backbone(e, K, T, rank_tol ** 0.5) if n_d > 0 else list(range(n))
+    backbone = _backbone(e, K, T, rank_tol) if n_d > 0 else list(range(n))
     mobile = [i for i in range(n) if i not in backbone]
     freedoms = []
     for m in mobile:
         rows = np.any(pairs == m, axis=1)
-        freedoms.append(2 - _rank(Rm[rows][:, 2 * m:2 * m + 2], rank_tol ** 0.5))
+        freedoms.append(2 - _rank(Rm[rows][:, 2 * m:2 * m + 2], rank_tol))
     th = _angles(e)[np.triu_indices(n, 1)]
     return Rigidity(n=n, n_c=nc, n_f=int(n_f), n_s=int(n_s), n_m=int(n_m), n_d=int(n_d),
                     rattlers=[int(i) for i in np.flatnonzero(~bearing)], mobile=mobile,

@@ -1,0 +1,201 @@
+"""Trajectory analysis of drying runs with MDAnalysis (``AnalysisBase`` subclasses).
+
+A run's ``topology.pdb`` + ``trajectory.dcd`` hold Angstrom = 10 a (OpenMM nm stands for a);
+every class here converts back with :data:`ANGSTROM_PER_A` and reports lengths in units of a.
+The droplet centre is the origin of the simulation box.
+
+- :class:`SecondMoment`: ``M = sum_i |r_i - r_0|^2`` (a^2, summed, not averaged; ``r_0`` the
+  centroid) and the radius of gyration ``R_g = sqrt(M / N)`` (a), per frame.
+- :class:`Contacts`: the contact pairs of every frame, by
+  :func:`omm_colloid.packing.contact_pairs`: centre distance below ``(1 + tol)(a_i + a_j)`` with
+  ``tol`` = :data:`omm_colloid.packing.CONTACT_TOLERANCE` = 1 % of d0 (the excluded-volume force
+  at that gap is ~1e-4 gamma_D a, while loaded contacts sit within 0.1 %: a critical packing's
+  touching pairs are at gaps of 5e-4 to 9e-3 d0, its nearest open pairs at 1e-2 or more).
+- :class:`AngularPacking`: the packing seen from the droplet centre: directions ``e_i``,
+  minimal angular separation ``min_{i<j} acos(e_i . e_j)`` (degrees), half-angles of the circles
+  of influence ``psi_i = asin(a_i / |r_i|)`` (equal to
+  :func:`omm_colloid.geometry.influence_angle` on the undeformed interface, where
+  ``|r_i| = d_i(R)``), their coverage ``sum_i (1 - cos psi_i) / 2`` of the sphere, and the
+  smallest circle gap ``min_{i<j} [theta_ij - (psi_i + psi_j)]`` (degrees; 0 when two circles
+  touch, negative when spheres are pushed off the interface).
+
+Example
+-------
+>>> import MDAnalysis as mda                                    # doctest: +SKIP
+>>> u = mda.Universe("run/topology.pdb", "run/trajectory.dcd")  # doctest: +SKIP
+>>> SecondMoment(u.atoms).run().results.second_moment           # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import os
+import warnings
+
+import numpy as np
+from MDAnalysis.analysis.base import AnalysisBase
+
+from .packing import CONTACT_TOLERANCE, contact_pairs
+
+__all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
+           "analyze_run", "ANALYSIS_COLUMNS"]
+
+#: DCD/PDB length unit per unit of a (OpenMM nm = a, written as Angstrom).
+ANGSTROM_PER_A = 10.0
+
+#: Columns of ``analysis.csv`` (units: -, a^2, a, count, deg, deg, fraction of the sphere).
+ANALYSIS_COLUMNS = ["frame", "second_moment", "radius_of_gyration", "n_contacts",
+                    "min_angle_deg", "min_circle_gap_deg", "coverage"]
+
+
+def _positions_a(atomgroup):
+    return atomgroup.positions.astype(float) / ANGSTROM_PER_A
+
+
+class SecondMoment(AnalysisBase):
+    """Second moment and radius of gyration of an AtomGroup, per frame.
+
+    ``M = sum_i |r_i - r_0|^2`` (a^2), ``R_g = sqrt(M / N)`` (a). Results:
+    ``results.second_moment`` and ``results.radius_of_gyration``, arrays over frames.
+    """
+
+    _analysis_algorithm_is_parallelizable = True
+
+    def __init__(self, atomgroup, **kwargs):
+        super().__init__(atomgroup.universe.trajectory, **kwargs)
+        self._ag = atomgroup
+
+    @classmethod
+    def get_supported_backends(cls):
+        return ("serial", "multiprocessing", "dask")
+
+    def _prepare(self):
+        self.results.second_moment = np.zeros(self.n_frames)
+
+    def _single_frame(self):
+        r = _positions_a(self._ag)
+        c = r - r.mean(axis=0)
+        self.results.second_moment[self._frame_index] = np.einsum("ij,ij->", c, c)
+
+    def _conclude(self):
+        self.results.radius_of_gyration = np.sqrt(self.results.second_moment / self._ag.n_atoms)
+
+    def _get_aggregator(self):
+        from MDAnalysis.analysis.results import ResultsGroup
+        return ResultsGroup(lookup={"second_moment": ResultsGroup.ndarray_hstack,
+                                    "radius_of_gyration": ResultsGroup.ndarray_hstack})
+
+
+class Contacts(AnalysisBase):
+    """Contact pairs per frame (see the module docstring for the criterion).
+
+    Parameters
+    ----------
+    atomgroup : AtomGroup
+    radii : float or (N,) array
+        Sphere radii in units of a (default 1).
+    tol : float
+        Relative gap counted as contact (default ``CONTACT_TOLERANCE`` = 0.01).
+
+    Results: ``results.pairs`` (list of ``(n_c, 2)`` int arrays), ``results.n_contacts``.
+    """
+
+    def __init__(self, atomgroup, radii=1.0, tol=CONTACT_TOLERANCE, **kwargs):
+        super().__init__(atomgroup.universe.trajectory, **kwargs)
+        self._ag = atomgroup
+        self.radii = np.broadcast_to(np.asarray(radii, dtype=float), (atomgroup.n_atoms,))
+        self.tol = tol
+
+    def _prepare(self):
+        self.results.pairs = []
+
+    def _single_frame(self):
+        self.results.pairs.append(contact_pairs(_positions_a(self._ag), self.radii, self.tol))
+
+    def _conclude(self):
+        self.results.n_contacts = np.array([len(p) for p in self.results.pairs], dtype=int)
+
+
+class AngularPacking(AnalysisBase):
+    """The circle packing on the droplet seen from its centre (the origin), per frame.
+
+    Results (arrays over frames): ``min_angle_deg`` (smallest angle between two directions),
+    ``min_circle_gap_deg`` (``min theta_ij - psi_i - psi_j``), ``coverage``
+    (``sum (1 - cos psi_i) / 2``); ``directions`` (``(n_frames, N, 3)`` unit vectors) and
+    ``psi_deg`` (``(n_frames, N)``, circle half-angles ``asin(a_i / |r_i|)``).
+    """
+
+    def __init__(self, atomgroup, radii=1.0, **kwargs):
+        super().__init__(atomgroup.universe.trajectory, **kwargs)
+        self._ag = atomgroup
+        self.radii = np.broadcast_to(np.asarray(radii, dtype=float), (atomgroup.n_atoms,))
+
+    def _prepare(self):
+        n, f = self._ag.n_atoms, self.n_frames
+        self.results.directions = np.zeros((f, n, 3))
+        self.results.psi_deg = np.zeros((f, n))
+        self.results.min_angle_deg = np.zeros(f)
+        self.results.min_circle_gap_deg = np.zeros(f)
+        self.results.coverage = np.zeros(f)
+        self._iu = np.triu_indices(n, 1)
+
+    def _single_frame(self):
+        r = _positions_a(self._ag)
+        dist = np.linalg.norm(r, axis=1)
+        e = r / dist[:, None]
+        psi = np.arcsin(np.clip(self.radii / dist, -1.0, 1.0))
+        th = np.arccos(np.clip(e @ e.T, -1.0, 1.0))[self._iu]
+        k = self._frame_index
+        self.results.directions[k] = e
+        self.results.psi_deg[k] = np.rad2deg(psi)
+        self.results.min_angle_deg[k] = np.rad2deg(th.min())
+        gap = th - psi[self._iu[0]] - psi[self._iu[1]]
+        self.results.min_circle_gap_deg[k] = np.rad2deg(gap.min())
+        self.results.coverage[k] = float(np.sum(1.0 - np.cos(psi)) / 2.0)
+
+
+def load_run(run_dir):
+    """MDAnalysis Universe of a run folder (``topology.pdb`` + ``trajectory.dcd``).
+
+    Raises ``FileNotFoundError`` when the folder does not hold a run.
+    """
+    import MDAnalysis as mda
+
+    top = os.path.join(run_dir, "topology.pdb")
+    traj = os.path.join(run_dir, "trajectory.dcd")
+    missing = [os.path.basename(p) for p in (top, traj) if not os.path.isfile(p)]
+    if missing:
+        raise FileNotFoundError(f"{run_dir}: not a drying run (missing {', '.join(missing)})")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # element-less atoms, no box: expected
+        return mda.Universe(top, traj)
+
+
+def _run_radii(run_dir, n):
+    import json
+
+    path = os.path.join(run_dir, "final.json")
+    if os.path.isfile(path):
+        with open(path) as fh:
+            radii = json.load(fh).get("radii")
+        if radii is not None and len(radii) == n:
+            return np.asarray(radii, dtype=float)
+    return np.ones(n)
+
+
+def analyze_run(run_dir):
+    """All per-frame descriptors of a run folder, as a dict of lists (keys: ANALYSIS_COLUMNS).
+
+    Radii come from ``final.json`` when present (an interrupted run has none: radius 1).
+    """
+    u = load_run(run_dir)
+    ag = u.atoms
+    radii = _run_radii(run_dir, ag.n_atoms)
+    m = SecondMoment(ag).run()
+    c = Contacts(ag, radii).run()
+    a = AngularPacking(ag, radii).run()
+    return {"frame": list(range(m.n_frames)),
+            "second_moment": m.results.second_moment.tolist(),
+            "radius_of_gyration": m.results.radius_of_gyration.tolist(),
+            "n_contacts": c.results.n_contacts.tolist(),
+            "min_angle_deg": a.results.min_angle_deg.tolist(),
+            "min_circle_gap_deg": a.results.min_circle_gap_deg.tolist(),
+            "coverage": a.results.coverage.tolist()}

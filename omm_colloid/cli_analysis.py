@@ -1,0 +1,172 @@
+"""Subcommands ``analyze`` (a run's DCD through MDAnalysis) and ``rigidity`` (Table 1).
+
+``omm-colloid analyze DIR [--json]``: per-frame second moment (a^2), radius of gyration (a),
+contacts, minimal angle and circle gap of the run in DIR; writes ``DIR/analysis.csv``.
+
+``omm-colloid rigidity -n RANGE --source reference|simulated [--json]``: contacts n_c,
+independent capillary forces n_f, modes n_m = 2N - 2 + n_f - n_c, continuous freedoms n_d and
+rattlers of the critical packings (see :mod:`omm_colloid.rigidity`). ``reference``: the
+best-known Tammes packings shipped in ``omm_colloid/data/tammes``; ``simulated``: the critical
+frame of a drying run (``DryingSettings(stop_at_critical=True)``), contacts by
+:func:`omm_colloid.packing.contact_pairs` (1 % of d0).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import sys
+
+__all__ = ["register", "parse_range", "rigidity_rows"]
+
+
+def parse_range(text):
+    """``"4-29"`` or ``"4,9,12"`` (or a mix, ``"4-6,12"``) -> sorted list of ints.
+
+    Raises ``ValueError`` with a one-line message on bad input.
+    """
+    out = set()
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            raise ValueError(f"empty item in {text!r}")
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise ValueError(f"not an integer or a range like 4-29: {part!r}") from None
+        if b < a:
+            raise ValueError(f"empty range {part!r}")
+        out.update(range(a, b + 1))
+    return sorted(out)
+
+
+def register(sub):
+    """Add ``analyze`` and ``rigidity`` to the ``omm-colloid`` subparsers."""
+    a = sub.add_parser("analyze", help="analyse a run folder's trajectory with MDAnalysis",
+                       description="Read DIR/topology.pdb and DIR/trajectory.dcd with MDAnalysis; "
+                                   "print the second moment of every frame (units of a^2) and "
+                                   "write DIR/analysis.csv.")
+    a.add_argument("dir", metavar="DIR", help="folder written by omm-colloid dry")
+    a.add_argument("--json", action="store_true",
+                   help='print {"second_moment": [...], "radius_of_gyration": [...], ...}')
+    a.set_defaults(handler=_cmd_analyze, parser=a)
+
+    r = sub.add_parser("rigidity", help="contacts, forces and modes of critical packings (Table 1)",
+                       description="Table 1 of Lauga & Brenner (2004): n_c, n_f, "
+                                   "n_m = 2N - 2 + n_f - n_c, n_d and rattlers of critical packings.")
+    r.add_argument("-n", "--n", dest="n", default="4-29",
+                   help="numbers of spheres: a range 4-29 or a list 4,9,12 (default 4-29)")
+    r.add_argument("--source", choices=["reference", "simulated"], default="reference",
+                   help="best-known Tammes packings, or the critical frame of a drying run")
+    r.add_argument("--seed", default="0", help="seed of the simulated runs (default 0)")
+    r.add_argument("--contact-angle", dest="contact_angle", default="90",
+                   help="contact angle of the simulated runs, degrees (default 90)")
+    r.add_argument("--json", action="store_true", help="print a JSON list of rows")
+    r.set_defaults(handler=_cmd_rigidity, parser=r)
+
+
+def _cmd_analyze(args, parser):
+    from .analysis import ANALYSIS_COLUMNS, analyze_run
+    from .output import atomic_write_text
+
+    d = args.dir
+    if not os.path.isdir(d):
+        parser.error(f"DIR: {d} is not a folder")
+    try:
+        res = analyze_run(d)
+    except FileNotFoundError as e:
+        parser.error(str(e))
+    except Exception as e:  # unreadable DCD/PDB: one line, exit 2
+        parser.error(f"{d}: cannot read the run ({type(e).__name__}: {e})".splitlines()[0])
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(ANALYSIS_COLUMNS)
+    for row in zip(*(res[c] for c in ANALYSIS_COLUMNS)):
+        w.writerow([f"{x:.10g}" if isinstance(x, float) else x for x in row])
+    out = os.path.join(d, "analysis.csv")
+    try:
+        atomic_write_text(out, buf.getvalue())
+    except OSError as e:
+        print(f"omm-colloid: cannot write {out}: {e}", file=sys.stderr)
+        return 1
+    if args.json:
+        res["n_frames"] = len(res["frame"])
+        res["units"] = {"second_moment": "a^2", "radius_of_gyration": "a",
+                        "min_angle_deg": "deg", "min_circle_gap_deg": "deg",
+                        "coverage": "fraction of the sphere"}
+        print(json.dumps(res))
+    else:
+        print("frame second_moment(a^2)")
+        for k, m in zip(res["frame"], res["second_moment"]):
+            print(f"{k} {m:.6f}")
+        print(f"{len(res['frame'])} frames; written {out}")
+    return 0
+
+
+def _simulated_positions(n, seed, angle):
+    from .protocol import DryingSettings, dry
+    from .system import Colloids
+
+    r = dry(Colloids.uniform(n, angle), DryingSettings(seed=seed, stop_at_critical=True))
+    if r.critical is None:
+        raise RuntimeError(f"N={n}: the run ended ({r.end_reason}) before the critical volume")
+    return r.critical["positions"]
+
+
+def rigidity_rows(ns, source="reference", seed=0, contact_angle=90.0):
+    """One :meth:`omm_colloid.rigidity.Rigidity.summary` dict per N (plus ``"n"`` first)."""
+    import numpy as np
+
+    from .packing import CONTACT_TOLERANCE, contact_pairs, load_reference_packing
+    from .rigidity import rigidity
+
+    rows = []
+    for n in ns:
+        if source == "reference":
+            res = rigidity(load_reference_packing(n))
+        else:
+            pos = np.asarray(_simulated_positions(n, seed, contact_angle))
+            res = rigidity(pos, pairs=contact_pairs(pos, 1.0, CONTACT_TOLERANCE))
+        rows.append(res.summary())
+    return rows
+
+
+def _cmd_rigidity(args, parser):
+    try:
+        ns = parse_range(args.n)
+    except ValueError as e:
+        parser.error(f"-n: {e}")
+    lo = 4 if args.source == "reference" else 3
+    hi = 60 if args.source == "reference" else 1000
+    bad = [n for n in ns if not lo <= n <= hi]
+    if bad:
+        parser.error(f"-n: {bad[0]} is outside {lo}..{hi} for --source {args.source}")
+    try:
+        seed = int(args.seed)
+    except ValueError:
+        parser.error(f"--seed: not an integer: {args.seed!r}")
+    try:
+        angle = float(args.contact_angle)
+    except ValueError:
+        parser.error(f"--contact-angle: not a number: {args.contact_angle!r}")
+    if not 0.0 < angle < 180.0:
+        parser.error(f"--contact-angle: {angle} is outside the open interval (0, 180) degrees")
+    try:
+        rows = rigidity_rows(ns, args.source, seed, angle)
+    except RuntimeError as e:
+        print(f"omm-colloid: {e}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"{'N':>3} {'n_c':>4} {'n_f':>4} {'n_m':>4} {'n_d':>4} {'1+n_d=n_m':>9}  "
+          f"{'min angle':>11}  rattlers / mobile(freedoms)")
+    for r in rows:
+        mob = ",".join(f"{i}({f})" for i, f in zip(r["mobile"], r["freedoms"])) or "-"
+        rat = ",".join(str(i) for i in r["rattlers"]) or "-"
+        print(f"{r['n']:>3} {r['n_c']:>4} {r['n_f']:>4} {r['n_m']:>4} {r['n_d']:>4} "
+              f"{'yes' if r['check'] else 'NO':>9}  {r['min_angle_deg']:11.6f}  {rat} / {mob}")
+    return 0

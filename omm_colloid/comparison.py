@@ -1,0 +1,192 @@
+"""Are two clusters the same packing, up to rotation, reflection and relabelling?
+
+Two ``(N, 3)`` point sets ``X`` and ``Y`` (units of a, or unit vectors) are compared by
+
+1. a fingerprint: the sorted list of the ``N(N-1)/2`` pair distances, invariant under every
+   rotation, reflection and permutation; ``fingerprint_distance = max_k |dX_k - dY_k|``;
+2. an alignment: the distance
+
+   .. math::
+
+       \\mathrm{rmsd}(X, Y) = \\min_{Q \\in O(3),\\ \\pi \\in S_N}
+       \\Big( \\frac1N \\sum_i |Q x_i - y_{\\pi(i)}|^2 \\Big)^{1/2},
+
+   found by seeding ``Q`` from every way of matching a reference triple of X (a point, its
+   nearest neighbour and its second nearest, with the origin as a fourth point) onto a triple
+   of Y with similar distances, then alternating the optimal assignment
+   (``scipy.optimize.linear_sum_assignment`` on squared distances) with the optimal orthogonal
+   ``Q`` (Kabsch / orthogonal Procrustes without the determinant correction, so reflections
+   are allowed) until the assignment is stable. The best over the seeds is kept.
+
+Before comparing, ``center=True`` subtracts each centroid (free clusters) and ``scale_free=True``
+scales each set to unit RMS distance from its centre (so a uniform compression of soft contacts
+is no difference); for packings on a droplet use ``center=False`` and unit vectors (the droplet
+centre is the origin). Units of ``rmsd``: those of the (scaled) input. Two sets are the same
+packing when ``rmsd <= tol``, default :data:`SAME_PACKING_TOL` = 0.02 (RMS radii).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist, pdist
+
+__all__ = ["SAME_PACKING_TOL", "PackingComparison", "compare_packings", "same_packing",
+           "pair_distance_fingerprint"]
+
+#: Largest RMS deviation (in RMS radii, i.e. ~radians for unit vectors) of the same packing.
+#: A simulated critical packing deviates from its ideal circle packing by ~1e-3 (soft contacts)
+#: plus the free motion of rattlers in their cages; distinct packings of the same N
+#: (e.g. N = 5's square pyramid and triangular bipyramid) differ by 0.1 or more.
+SAME_PACKING_TOL = 0.02
+
+
+@dataclass
+class PackingComparison:
+    """Result of :func:`compare_packings`.
+
+    Attributes
+    ----------
+    rmsd : float
+        Minimal RMS deviation after the best orthogonal map and relabelling.
+    max_deviation : float
+        Largest ``|Q x_i - y_pi(i)|`` at that alignment.
+    fingerprint_distance : float
+        Largest difference of the sorted pair distances.
+    permutation : ndarray of int
+        ``permutation[i]`` is the point of Y matched to point i of X.
+    rotation : (3, 3) ndarray
+        The orthogonal ``Q`` (``det = -1`` for a reflection), acting as ``x -> Q x``.
+    same : bool
+        ``rmsd <= tol``.
+    tol : float
+    """
+
+    rmsd: float
+    max_deviation: float
+    fingerprint_distance: float
+    permutation: np.ndarray
+    rotation: np.ndarray
+    same: bool
+    tol: float
+
+    def summary(self):
+        return {"same": bool(self.same), "rmsd": self.rmsd, "max_deviation": self.max_deviation,
+                "fingerprint_distance": self.fingerprint_distance, "tol": self.tol,
+                "reflection": bool(np.linalg.det(self.rotation) < 0)}
+
+
+def _prepare(p, center, scale_free):
+    x = np.asarray(p, dtype=float).reshape(-1, 3)
+    if center:
+        x = x - x.mean(axis=0)
+    if scale_free:
+        x = x / np.sqrt(np.mean(np.einsum("ij,ij->i", x, x)))
+    return x
+
+
+def pair_distance_fingerprint(pos, center=True, scale_free=True):
+    """Sorted pair distances of the prepared set (invariant under O(3) and relabelling)."""
+    return np.sort(pdist(_prepare(pos, center, scale_free)))
+
+
+def _procrustes(x, y):
+    """Orthogonal ``Q`` minimising ``sum |Q x_i - y_i|^2`` (reflections allowed)."""
+    u, _, vt = np.linalg.svd(y.T @ x)
+    return u @ vt
+
+
+def _refine(x, y, q, max_iter=20):
+    perm = None
+    for _ in range(max_iter):
+        cost = cdist(x @ q.T, y, "sqeuclidean")
+        _, new = linear_sum_assignment(cost)
+        if perm is not None and np.array_equal(new, perm):
+            break
+        perm = new
+        q = _procrustes(x, y[perm])
+    dev = np.linalg.norm(x @ q.T - y[perm], axis=1)
+    return float(np.sqrt(np.mean(dev ** 2))), float(dev.max()), perm, q
+
+
+def compare_packings(pos_a, pos_b, center=True, scale_free=True, tol=SAME_PACKING_TOL,
+                     n_seeds=48, seed_tol=0.15, max_seeds=4000, exclude_a=()):
+    """Compare two clusters up to rotation, reflection and relabelling (see module docstring).
+
+    Parameters
+    ----------
+    pos_a, pos_b : (N, 3) array_like
+        The two clusters (same N; a different N is never the same packing).
+    center, scale_free : bool
+        Subtract the centroids; scale to unit RMS radius.
+    tol : float
+        ``same`` when ``rmsd <= tol``.
+    exclude_a : sequence of int
+        Points of X left out of the alignment after the preparation (e.g. the rattlers of a
+        reference packing, free to sit anywhere in their cages): each remaining point of X is
+        matched to a distinct point of Y. The fingerprint is then not defined (NaN).
+    n_seeds, seed_tol, max_seeds : int, float, int
+        Starting alignments: every triple of Y whose summed distance mismatch with the
+        reference triple of X is below ``seed_tol``, at least the ``n_seeds`` best ones and at
+        most ``max_seeds``; the search stops early at ``rmsd <= 1e-3 tol``.
+
+    Returns
+    -------
+    PackingComparison
+    """
+    x, y = _prepare(pos_a, center, scale_free), _prepare(pos_b, center, scale_free)
+    if len(y) != len(x):
+        return PackingComparison(np.inf, np.inf, np.inf, np.zeros(0, int), np.eye(3), False, tol)
+    fp = float(np.max(np.abs(np.sort(pdist(x)) - np.sort(pdist(y))))) if len(x) > 1 else 0.0
+    if len(exclude_a):
+        x = np.delete(x, np.asarray(exclude_a, dtype=int), axis=0)
+        fp = float("nan")
+    n = len(x)
+    if n < 3:
+        return _small(x, y, fp, tol)
+    dx, dy, m = cdist(x, x), cdist(y, y), len(y)
+    i0 = 0
+    order = np.argsort(dx[i0])
+    j0, k0 = int(order[1]), int(order[2])
+    target = np.array([dx[i0, j0], dx[i0, k0], dx[j0, k0]])
+    # mismatch of every ordered triple (i, j, k) of Y against the reference triple of X
+    mis = (np.abs(dy[:, :, None] - target[0]) + np.abs(dy[:, None, :] - target[1])
+           + np.abs(dy[None, :, :] - target[2]))
+    ii = np.arange(m)
+    mis[ii, ii, :] = np.inf
+    mis[ii, :, ii] = np.inf
+    mis[:, ii, ii] = np.inf
+    flat = np.argsort(mis, axis=None)
+    # every triple within seed_tol of the reference triple (ties of symmetric packings), and
+    # at least the n_seeds best ones
+    flat = flat[:max(n_seeds, int(np.sum(mis < seed_tol)))][:max_seeds]
+    ref = np.vstack([x[[i0, j0, k0]], np.zeros(3)])
+    best = None
+    for f in flat:
+        i, j, k = np.unravel_index(f, mis.shape)
+        q = _procrustes(ref, np.vstack([y[[i, j, k]], np.zeros(3)]))
+        res = _refine(x, y, q)
+        if best is None or res[0] < best[0]:
+            best = res
+            if best[0] <= 1e-3 * tol:
+                break
+    rmsd, dmax, perm, q = best
+    return PackingComparison(rmsd, dmax, fp, perm, q, rmsd <= tol, tol)
+
+
+def _small(x, y, fp, tol):
+    best = None
+    for perm in ([0, 1], [1, 0])[: len(x)]:
+        perm = np.array(perm[: len(x)])
+        q = _procrustes(x, y[perm])
+        dev = np.linalg.norm(x @ q.T - y[perm], axis=1)
+        r = float(np.sqrt(np.mean(dev ** 2)))
+        if best is None or r < best[0]:
+            best = (r, float(dev.max()), perm, q)
+    return PackingComparison(best[0], best[1], fp, best[2], best[3], best[0] <= tol, tol)
+
+
+def same_packing(pos_a, pos_b, **kw):
+    """``compare_packings(...).same``."""
+    return compare_packings(pos_a, pos_b, **kw).same
