@@ -1,0 +1,146 @@
+"""MDAnalysis analyses of runs, the packing comparison and the ``analyze`` command."""
+import csv
+import json
+import warnings
+
+import MDAnalysis as mda
+import numpy as np
+import pytest
+from MDAnalysis.coordinates.memory import MemoryReader
+from scipy.spatial.transform import Rotation
+
+from omm_colloid.analysis import AngularPacking, Contacts, SecondMoment, analyze_run
+from omm_colloid.cli import main
+from omm_colloid.comparison import compare_packings, pair_distance_fingerprint
+from omm_colloid.packing import load_reference_packing
+from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.system import Colloids
+
+
+def universe(frames_a):
+    """In-memory Universe from frames in units of a (stored, like a DCD, in Angstrom)."""
+    frames = np.asarray(frames_a, float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = mda.Universe.empty(frames.shape[1], trajectory=True)
+    u.load_new((10.0 * frames).astype(np.float32), format=MemoryReader)
+    return u
+
+
+TRIANGLE = np.array([[0, 0, 0], [2, 0, 0], [1, 3 ** 0.5, 0]], float)
+TETRA = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) / 2 ** 0.5  # edge 2
+OCTA = np.vstack([np.eye(3), -np.eye(3)]) * 2 ** 0.5                                 # edge 2
+
+
+@pytest.mark.parametrize("cluster, m, nc", [(TRIANGLE, 4.0, 3), (TETRA, 6.0, 6), (OCTA, 12.0, 12)])
+def test_second_moment_and_contacts_of_known_clusters(cluster, m, nc):
+    shifted = cluster + [5.0, -2.0, 1.0]  # M is translation invariant
+    u = universe([cluster, shifted, 1.5 * cluster])
+    sm = SecondMoment(u.atoms).run()
+    np.testing.assert_allclose(sm.results.second_moment, [m, m, 2.25 * m], rtol=1e-6)
+    np.testing.assert_allclose(sm.results.radius_of_gyration, np.sqrt([m, m, 2.25 * m]) /
+                               len(cluster) ** 0.5, rtol=1e-6)
+    c = Contacts(u.atoms).run()
+    assert list(c.results.n_contacts) == [nc, nc, 0]
+
+
+def test_angular_packing_of_octahedron():
+    """Six spheres at |r| = d on the axes: min angle 90 deg, psi = asin(1/d)."""
+    d = 1.0 / np.sin(np.pi / 4)  # circles of 45 deg touch at 90 deg: gap 0
+    u = universe([np.vstack([np.eye(3), -np.eye(3)]) * d])
+    a = AngularPacking(u.atoms).run()
+    assert a.results.min_angle_deg[0] == pytest.approx(90.0, abs=1e-4)
+    np.testing.assert_allclose(a.results.psi_deg[0], 45.0, atol=1e-4)
+    assert a.results.min_circle_gap_deg[0] == pytest.approx(0.0, abs=1e-4)
+    assert a.results.coverage[0] == pytest.approx(6 * (1 - np.cos(np.pi / 4)) / 2, rel=1e-5)
+
+
+def random_copy(x, rng, noise=0.0):
+    q = Rotation.random(random_state=rng).as_matrix() @ np.diag([1.0, 1.0, -1.0])  # reflection
+    y = (x @ q.T + [0.3, -1.0, 2.0])[rng.permutation(len(x))]
+    return y + noise * rng.standard_normal(y.shape)
+
+
+@pytest.mark.parametrize("n", [4, 5, 9, 12, 19, 29])
+def test_comparison_recognises_rotated_reflected_relabelled_copy(n):
+    rng = np.random.default_rng(n)
+    x = 3.0 * load_reference_packing(n)
+    c = compare_packings(x, random_copy(x, rng))
+    assert c.same and c.rmsd < 1e-7 and c.fingerprint_distance < 1e-9
+    noisy = compare_packings(x, random_copy(x, rng, noise=1e-3))
+    assert noisy.same and noisy.rmsd < 5e-3
+
+
+def test_comparison_reflection_of_chiral_cluster():
+    rng = np.random.default_rng(7)
+    x = rng.standard_normal((9, 3))  # generic: chiral, no symmetry
+    c = compare_packings(x, random_copy(x, rng))
+    assert c.same and c.rmsd < 1e-7 and np.linalg.det(c.rotation) == pytest.approx(-1.0)
+
+
+def test_comparison_rejects_different_packing_same_n():
+    # N = 5: triangular bipyramid (reference) against the square pyramid family member
+    bip = load_reference_packing(5)
+    sq = np.array([[0, 0, 1], [0, 0, -1], [1, 0, 0], [0, 1, 0], [-1, 0, 0]], float)
+    c = compare_packings(bip, sq, center=False)
+    assert not c.same and c.rmsd > 0.1
+    # N = 12: icosahedron against cuboctahedron
+    ico = load_reference_packing(12)
+    cub = np.array([[s1, s2, 0] for s1 in (1, -1) for s2 in (1, -1)]
+                   + [[s1, 0, s2] for s1 in (1, -1) for s2 in (1, -1)]
+                   + [[0, s1, s2] for s1 in (1, -1) for s2 in (1, -1)], float)
+    c = compare_packings(ico, cub)
+    assert not c.same and c.fingerprint_distance > 0.1
+    assert not compare_packings(ico, ico[:11]).same  # a different N is never the same
+    np.testing.assert_allclose(pair_distance_fingerprint(cub), pair_distance_fingerprint(
+        random_copy(cub, np.random.default_rng(0))), atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def n4_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("n4run")
+    r = dry(Colloids.uniform(4, 90.0), DryingSettings(seed=1), out_dir=str(out))
+    return r, out
+
+
+def test_analysis_of_written_dcd_equals_simulation_record(n4_run):
+    r, out = n4_run
+    res = analyze_run(str(out))
+    with open(out / "frames.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(res["frame"]) == len(rows) == len(r.frames)
+    np.testing.assert_allclose(res["second_moment"], [float(x["second_moment"]) for x in rows],
+                               rtol=1e-5)  # DCD float32
+    assert res["n_contacts"] == [int(x["n_contacts"]) for x in rows]
+    np.testing.assert_allclose(res["min_angle_deg"], [float(x["min_angle_deg"]) for x in rows],
+                               atol=1e-3)
+    assert res["second_moment"][-1] == pytest.approx(6.0, rel=5e-3)  # tetrahedron, edge 2
+    # the critical packing is the reference tetrahedron (directions from the droplet centre)
+    crit = np.asarray(r.critical["positions"])
+    c = compare_packings(load_reference_packing(4), crit, center=False)
+    assert c.same and c.rmsd < 5e-3
+
+
+def test_cli_analyze(n4_run, capsys):
+    r, out = n4_run
+    assert main(["analyze", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(data["second_moment"], [f["second_moment"] for f in r.frames],
+                               rtol=1e-5)
+    with open(out / "analysis.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(r.frames) and float(rows[-1]["second_moment"]) == pytest.approx(
+        data["second_moment"][-1], rel=1e-8)
+    assert main(["analyze", str(out)]) == 0
+    text = capsys.readouterr().out.splitlines()
+    assert text[0].startswith("frame") and len(text) == len(r.frames) + 2
+
+
+@pytest.mark.parametrize("make", ["empty", "missing"])
+def test_cli_analyze_errors(tmp_path, capsys, make):
+    d = tmp_path / "x" if make == "missing" else tmp_path
+    with pytest.raises(SystemExit) as ex:
+        main(["analyze", str(d)])
+    assert ex.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "error:" in err[-1] and ("not a drying run" in err[-1] or "not a folder" in err[-1])

@@ -1,0 +1,119 @@
+"""Force balance, rearrangement modes and rattlers of circle packings (Table 1)."""
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from omm_colloid.cli import main
+from omm_colloid.cli_analysis import parse_range
+from omm_colloid.packing import load_reference_packing
+from omm_colloid.rigidity import equilibrium_matrix, packing_contacts, rigidity
+
+# the paper's Table 1 (MODEL.md), used only as the reference of the comparison
+PAPER_TABLE1 = {4: (6, 1, 1), 5: (6, 1, 3), 6: (12, 3, 1), 7: (12, 1, 1), 8: (16, 3, 1),
+                9: (18, 3, 1), 10: (19, 2, 1), 11: (25, 6, 1), 12: (30, 9, 1), 13: (24, 1, 1),
+                14: (28, 3, 1), 15: (30, 3, 1), 16: (32, 3, 1), 17: (34, 3, 1), 18: (34, 1, 1),
+                19: (34, 1, 3), 20: (39, 6, 5), 21: (40, 1, 1), 22: (42, 1, 1), 23: (43, 2, 3),
+                24: (60, 15, 1), 25: (48, 1, 1), 26: (46, 1, 5), 27: (52, 1, 1), 28: (52, 1, 3),
+                29: (54, 1, 3)}
+
+
+def tetrahedron():
+    return np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(3.0)
+
+
+def octahedron():
+    return np.vstack([np.eye(3), -np.eye(3)])
+
+
+def icosahedron():
+    g = (1 + 5 ** 0.5) / 2
+    v = []
+    for s1 in (1, -1):
+        for s2 in (1, -1):
+            v += [[0, s1, s2 * g], [s1, s2 * g, 0], [s2 * g, 0, s1]]
+    v = np.array(v, float)
+    return v / np.linalg.norm(v, axis=1)[:, None]
+
+
+@pytest.mark.parametrize("make, nc, nf", [(tetrahedron, 6, 1), (octahedron, 12, 3),
+                                          (icosahedron, 30, 9)])
+def test_platonic_counts(make, nc, nf):
+    e = make()
+    rng = np.random.default_rng(3)
+    q = Rotation.random(random_state=rng).as_matrix()
+    r = rigidity((e @ q.T)[rng.permutation(len(e))] * 3.7)  # rotated, relabelled, scaled
+    assert (r.n_c, r.n_f, r.n_m, r.n_d) == (nc, nf, 1, 0)
+    assert r.n_s == nf and r.rattlers == [] and r.mobile == [] and r.check
+    assert r.n_f <= r.n - 3
+
+
+def test_equilibrium_matrix_solution_tetrahedron():
+    """The symmetric state: equal contact forces f, radial F = -3 f (1 - cos theta)."""
+    e = tetrahedron()
+    pairs = packing_contacts(e)
+    A = equilibrium_matrix(e, pairs)
+    assert A.shape == (12, 10)
+    x = np.concatenate([np.full(4, -3.0 * (1.0 + 1.0 / 3.0)), np.ones(6)])
+    np.testing.assert_allclose(A @ x, 0.0, atol=1e-12)
+
+
+def test_reference_table1_matches_paper():
+    rows = {n: rigidity(load_reference_packing(n)) for n in PAPER_TABLE1}
+    for n, r in rows.items():
+        assert (r.n_c, r.n_f, r.n_m) == PAPER_TABLE1[n], n
+        assert r.n_m == 2 * n - 2 + r.n_f - r.n_c
+        assert r.check, n  # n_m = 1 + n_d with n_d from the kinematics
+    # N = 5: two equatorial circles each free in a slot (the third is fixed by the rotation)
+    assert rows[5].n_d == 2 and rows[5].freedoms == [1, 1] and rows[5].rattlers == []
+    # N = 19: one free rattler; N = 20 and 26: two
+    assert len(rows[19].rattlers) == 1 and rows[19].freedoms == [2]
+    assert len(rows[20].rattlers) == 2 and rows[26].freedoms == [2, 2]
+
+
+def test_contact_tolerance_is_in_a_gap():
+    """The counts do not change when the angular tolerance moves by two decades."""
+    for n in (23, 27, 28):
+        e = load_reference_packing(n)
+        assert len(packing_contacts(e, 1e-10)) == len(packing_contacts(e, 1e-8))
+
+
+def test_square_pyramid_differs_from_bipyramid():
+    """N = 5 with the equator at 90/90/180 deg: 8 contacts, rigid, no continuous freedom."""
+    e = np.array([[0, 0, 1], [0, 0, -1], [1, 0, 0], [0, 1, 0], [-1, 0, 0]], float)
+    r = rigidity(e)
+    assert r.n_c == 8 and r.check and r.n_m == 1 + r.n_d
+
+
+def test_parse_range():
+    assert parse_range("4-6") == [4, 5, 6]
+    assert parse_range("4,9,12") == [4, 9, 12]
+    assert parse_range("12,4-5") == [4, 5, 12]
+    for bad in ("4-x", "x", "6-4", "4,,5", ""):
+        with pytest.raises(ValueError):
+            parse_range(bad)
+
+
+def test_cli_rigidity_json(capsys):
+    assert main(["rigidity", "-n", "4,6,12", "--source", "reference", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["n"], r["n_c"], r["n_f"], r["n_m"], r["rattlers"]) for r in rows] == \
+        [(4, 6, 1, 1, []), (6, 12, 3, 1, []), (12, 30, 9, 1, [])]
+    assert rows[0]["min_angle_deg"] == pytest.approx(109.4712206, abs=1e-6)
+
+
+def test_cli_rigidity_simulated_json(capsys):
+    assert main(["rigidity", "-n", "4", "--source", "simulated", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert (row["n"], row["n_c"], row["n_f"], row["n_m"]) == (4, 6, 1, 1)
+
+
+@pytest.mark.parametrize("argv, msg", [(["-n", "4-x"], "-n"), (["-n", "3"], "outside"),
+                                       (["-n", "4", "--seed", "a"], "--seed")])
+def test_cli_rigidity_errors(capsys, argv, msg):
+    with pytest.raises(SystemExit) as ex:
+        main(["rigidity"] + argv)
+    assert ex.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert msg in err[-1] and "Traceback" not in "\n".join(err)
