@@ -39,29 +39,43 @@ def build_parser():
     return p
 
 
+#: Options of ``dry`` that a TOML config may set (same names, dashes or underscores), defaults.
+DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": None, "seed": 0,
+                "dv": 0.01, "potential": "exp", "law": "fd", "regularization": 0.05,
+                "platform": "auto", "engine": "openmm", "out": None, "repulsion": None,
+                "shake": 0.0}
+
+
 def register(sub):
     """The ``dry`` subcommand."""
     d = sub.add_parser("dry", help="dry one droplet carrying N spheres",
                        description="Dry one droplet: volume ramp, relaxation at every step, "
-                                   "DCD trajectory, frames.csv and final.json in --out.")
-    d.add_argument("-n", "--n", dest="n", default="9",
-                   help="number of spheres (default 9)")
+                                   "DCD trajectory, frames.csv and final.json in --out. "
+                                   "Options override those of --config.")
+    d.add_argument("-n", "--n", dest="n", default=None, help="number of spheres (default 9)")
     g = d.add_mutually_exclusive_group()
     g.add_argument("--contact-angle", dest="contact_angle", default=None,
                    help="contact angle of every sphere, degrees in (0, 180) (default 90)")
     g.add_argument("--contact-angles", dest="contact_angles", default=None,
                    help="N comma-separated contact angles, degrees")
     d.add_argument("--radii", default=None, help="N comma-separated radii, units of a (default 1)")
-    d.add_argument("--seed", default="0", help="random seed of the start (default 0)")
-    d.add_argument("--dv", default="0.01", help="relative volume step, in (0, 0.1] (default 0.01)")
-    d.add_argument("--potential", choices=["exp", "power"], default="exp",
+    d.add_argument("--seed", default=None, help="random seed of the start (default 0)")
+    d.add_argument("--dv", default=None,
+                   help="relative volume step where the packing changes, in (0, 0.1] "
+                        "(default 0.01)")
+    d.add_argument("--potential", choices=["exp", "power"], default=None,
                    help="excluded-volume form (default exp)")
-    d.add_argument("--law", choices=["fd", "volume"], default="fd",
+    d.add_argument("--law", choices=["fd", "volume"], default=None,
                    help="capillary law: fd = paper eq. (fd), volume = MODEL.md energy (default fd)")
-    d.add_argument("--regularization", default="0.05",
+    d.add_argument("--regularization", default=None,
                    help="floor of the free area D as a fraction of 4 pi R^2 (default 0.05)")
-    d.add_argument("--platform", default="auto",
-                   help="OpenMM platform: Reference, CPU, CUDA, OpenCL (default auto = Reference)")
+    d.add_argument("--platform", default=None,
+                   help="OpenMM platform: Reference, CPU, CUDA, OpenCL (default auto)")
+    d.add_argument("--engine", default=None,
+                   help="engine: openmm (default) or another installed engine")
+    d.add_argument("--config", default=None, help="TOML file with any of these options")
+    d.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the interrupted run in DIR (other options are ignored)")
     d.add_argument("--out", default=None, help="output folder (default dry-N<n>-seed<seed>)")
     d.add_argument("--overwrite", action="store_true", help="allow a non-empty --out")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -69,83 +83,157 @@ def register(sub):
     d.set_defaults(handler=_cmd_dry, parser=d)
 
 
+def _load_config(path, fail):
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python < 3.11
+        import tomli as tomllib
+    try:
+        with open(path, "rb") as fh:
+            cfg = tomllib.load(fh)
+    except OSError as e:
+        fail(f"--config: cannot read {path}: {e.strerror}")
+    except tomllib.TOMLDecodeError as e:
+        fail(f"--config: {path} is not valid TOML: {e}")
+    out = {}
+    for k, v in cfg.items():
+        key = k.replace("-", "_")
+        if key not in DRY_DEFAULTS:
+            fail(f"--config: unknown option {k!r} in {path} "
+                 f"(known: {', '.join(sorted(DRY_DEFAULTS))})")
+        if isinstance(v, list):
+            v = ",".join(str(x) for x in v)
+        out[key] = v
+    if out.get("repulsion") is not None and not isinstance(out["repulsion"], dict):
+        fail(f"--config: repulsion must be a table like {{eps = 0.001, p = 10000}}")
+    return out
+
+
 def _parse_dry(args, parser):
-    """Validate every input before any work; errors go through parser.error (exit 2)."""
-    from .protocol import DryingSettings, available_platforms
+    """Merge defaults < config < command line; validate everything before any work (exit 2)."""
+    from .protocol import ENGINES, DryingSettings, available_platforms
     from .system import Colloids
 
     def fail(msg):
         parser.error(msg)
 
-    try:
-        n = int(args.n)
-    except ValueError:
-        fail(f"-n: not an integer: {args.n!r}")
+    opts = dict(DRY_DEFAULTS)
+    if args.config:
+        opts.update(_load_config(args.config, fail))
+    for k in DRY_DEFAULTS:
+        v = getattr(args, k, None)
+        if v is not None:
+            opts[k] = v
+    if args.contact_angle is not None:
+        opts["contact_angles"] = None
+    if args.contact_angles is not None:
+        opts["contact_angle"] = None
+
+    def number(key, kind, flag):
+        try:
+            v = kind(opts[key]) if kind is float else int(str(opts[key]))
+        except (TypeError, ValueError):
+            fail(f"{flag}: not {'a number' if kind is float else 'an integer'}: {opts[key]!r}")
+        return v
+
+    n = number("n", int, "-n")
     if n < 2:
         fail(f"-n: need at least 2 spheres, got {n}")
-    try:
-        seed = int(args.seed)
-    except ValueError:
-        fail(f"--seed: not an integer: {args.seed!r}")
-    try:
-        dv = float(args.dv)
-    except ValueError:
-        fail(f"--dv: not a number: {args.dv!r}")
+    seed = number("seed", int, "--seed")
+    dv = number("dv", float, "--dv")
     if not (math.isfinite(dv) and 0.0 < dv <= 0.1):
-        fail(f"--dv: must lie in (0, 0.1], got {args.dv}")
-    try:
-        reg = float(args.regularization)
-    except ValueError:
-        fail(f"--regularization: not a number: {args.regularization!r}")
+        fail(f"--dv: must lie in (0, 0.1], got {opts['dv']}")
+    reg = number("regularization", float, "--regularization")
     if not (math.isfinite(reg) and 0.0 < reg < 1.0):
-        fail(f"--regularization: must lie in (0, 1), got {args.regularization}")
+        fail(f"--regularization: must lie in (0, 1), got {opts['regularization']}")
+    shake = number("shake", float, "shake")
+    if not (math.isfinite(shake) and shake >= 0):
+        fail(f"shake: must be a non-negative number, got {opts['shake']}")
+    for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume"))):
+        if opts[key] not in choices:
+            fail(f"--{key}: {opts[key]!r} is not one of {', '.join(choices)}")
+    engines = ["openmm", *ENGINES]
+    if opts["engine"] not in engines:
+        fail(f"--engine: {opts['engine']!r} is not available (available: {', '.join(engines)})")
     try:
-        if args.contact_angles is not None:
-            angles = _float_list(args.contact_angles, "--contact-angles")
+        if opts["contact_angles"] is not None:
+            angles = _float_list(str(opts["contact_angles"]), "--contact-angles")
             if len(angles) != n:
                 fail(f"--contact-angles: expected {n} values (one per sphere), got {len(angles)}")
+            opt = "--contact-angles"
         else:
-            text = "90" if args.contact_angle is None else args.contact_angle
+            text = "90" if opts["contact_angle"] is None else str(opts["contact_angle"])
             angles = _float_list(text, "--contact-angle")
             if len(angles) != 1:
                 fail(f"--contact-angle: expected one value, got {text!r}")
             angles = angles * n
+            opt = "--contact-angle"
         radii = [1.0] * n
-        if args.radii is not None:
-            radii = _float_list(args.radii, "--radii")
+        if opts["radii"] is not None:
+            radii = _float_list(str(opts["radii"]), "--radii")
             if len(radii) != n:
                 fail(f"--radii: expected {n} values (one per sphere), got {len(radii)}")
     except argparse.ArgumentTypeError as e:
         fail(str(e))
-    opt = "--contact-angles" if args.contact_angles is not None else "--contact-angle"
     for t in angles:
         if not (math.isfinite(t) and 0.0 < t < 180.0):
             fail(f"{opt}: {t} is outside the open interval (0, 180) degrees")
     for r in radii:
         if not (math.isfinite(r) and r > 0.0):
             fail(f"--radii: {r} is not a positive radius")
+    rep = opts["repulsion"] or {}
+    for k, v in rep.items():
+        if k not in ("eps", "p", "cut") or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v <= 0:
+            fail(f"--config: repulsion.{k} = {v!r} is not a positive number for eps, p or cut")
     plats = available_platforms()
-    if args.platform != "auto" and args.platform not in plats:
-        fail(f"--platform: {args.platform!r} is not available (available: {', '.join(plats)})")
-    out = args.out or f"dry-N{n}-seed{seed}"
+    if opts["platform"] != "auto" and opts["platform"] not in plats:
+        fail(f"--platform: {opts['platform']!r} is not available (available: {', '.join(plats)})")
+    out = opts["out"] or f"dry-N{n}-seed{seed}"
     if os.path.exists(out) and (not os.path.isdir(out) or (os.listdir(out) and not args.overwrite)):
         fail(f"--out: {out} exists and is not empty (use --overwrite)")
     colloids = Colloids(tuple(radii), tuple(angles))
-    settings = DryingSettings(dv=dv, potential=args.potential, law=args.law,
-                              regularization=reg, platform=args.platform, seed=seed)
+    settings = DryingSettings(dv=dv, potential=opts["potential"], law=opts["law"],
+                              regularization=reg, platform=opts["platform"], seed=seed,
+                              engine=opts["engine"], repulsion=dict(rep), shake=shake)
     return colloids, settings, out
 
 
+def _parse_resume(args, parser):
+    """Colloids and settings of the interrupted run in ``args.resume`` (from its final.json)."""
+    from dataclasses import fields
+    from .protocol import CHECKPOINT_JSON, DryingSettings
+    from .system import Colloids
+    out = args.resume
+    path = os.path.join(out, "final.json")
+    try:
+        with open(path) as fh:
+            fin = json.load(fh)
+    except (OSError, ValueError):
+        parser.error(f"--resume: {out} holds no readable final.json (not a run folder?)")
+    if fin.get("status") != "interrupted" or not os.path.exists(os.path.join(out, CHECKPOINT_JSON)):
+        parser.error(f"--resume: the run in {out} has status {fin.get('status')!r}, "
+                     "not an interrupted run with a checkpoint")
+    names = {f.name for f in fields(DryingSettings)}
+    settings = DryingSettings(**{k: v for k, v in fin["parameters"].items() if k in names})
+    return Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"])), settings, out
+
+
 def _cmd_dry(args, parser):
+    import signal
     from .protocol import dry
 
-    colloids, settings, out = _parse_dry(args, parser)
-    os.makedirs(out, exist_ok=True)
-    try:
-        result = dry(colloids, settings, out_dir=out, progress=not args.quiet)
-    except KeyboardInterrupt:
-        print(f"omm-colloid: interrupted; frames so far kept in {out}", file=sys.stderr)
-        return 130
+    if args.resume:
+        colloids, settings, out = _parse_resume(args, parser)
+    else:
+        colloids, settings, out = _parse_dry(args, parser)
+        os.makedirs(out, exist_ok=True)
+    result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
+                 resume=bool(args.resume))
+    if result.status == "interrupted":
+        print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "
+              f"continue with: omm-colloid dry --resume {out}", file=sys.stderr)
+        return 143 if result.signal == signal.SIGTERM else 130
     if args.json:
         with open(result.paths["final"]) as fh:
             sys.stdout.write(fh.read())

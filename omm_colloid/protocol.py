@@ -5,7 +5,10 @@ One run (:func:`dry`):
 1. Start: the droplet radius at which the circles of influence cover ``start_coverage`` (30 %)
    of the sphere, well above the critical volume for any N, sizes and contact angles; the
    particles at random non-overlapping places on the interface (seeded).
-2. Every step: ``V <- V (1 - dv)``; ``R0`` from inverting ``V(R)`` (geometry); the capillary
+2. Every step: ``V <- V (1 - dv)`` (adaptive: ``dv`` wherever the packing can change; above V_c
+   a larger step where the gaps between the circles of influence allow it, below V_c a step
+   growing by 1.5x up to ``dv_max`` while the packing stays unchanged, back to ``dv`` at the
+   first change); ``R0`` from inverting ``V(R)`` (geometry); the capillary
    coefficients at ``R0`` are loaded into the context; OpenMM's L-BFGS minimiser relaxes
    ``U_cap + U_R`` until the largest force on any particle is below ``force_tol`` (checked:
    the minimiser reports no failure). One frame is recorded per step.
@@ -26,6 +29,7 @@ The parameters in :class:`DryingSettings` are one set for every N, contact angle
 from __future__ import annotations
 
 import math
+import os
 import platform as _platform
 import sys
 import time
@@ -35,7 +39,7 @@ import numpy as np
 import openmm as mm
 
 from . import __version__
-from .forces import CAPILLARY_NAME, find_force, set_capillary_state
+from .forces import CAPILLARY_NAME, REPULSION_NAME, find_force, set_capillary_state
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter
 from .packing import (contact_pairs, max_overlap, min_angle_deg, second_moment,
@@ -48,14 +52,16 @@ OVERLAP_LIMIT = 0.01
 
 #: Engines other than OpenMM: name -> module defining ``Backend(colloids, settings)`` with the
 #: interface of :class:`OpenMMBackend`; the protocol, outputs and end criteria are shared.
-ENGINES = {}
+ENGINES = {"numpy": "omm_colloid.numpy_engine"}
 
 
 @dataclass
 class DryingSettings:
     """Parameters of one drying run (defaults: the documented set used for every case)."""
 
-    dv: float = 0.01                 #: relative volume decrease per step
+    dv: float = 0.01                 #: relative volume decrease per step where the packing changes
+    dv_max: float = 0.1              #: largest step where nothing can change (adaptive)
+    adaptive: bool = True            #: adapt the step (see _clearance_step and the end test)
     potential: str = "exp"           #: excluded-volume form, "exp" or "power"
     law: str = "fd"                  #: capillary law, "fd" (paper eq. fd) or "volume" (MODEL.md)
     regularization: float = 0.05     #: floor of D as a fraction of 4 pi R0^2
@@ -69,7 +75,7 @@ class DryingSettings:
     min_cos_beta: float = 0.05       #: below this the linear law is not used
     liquid_gone_fraction: float = 1e-3  #: liquid gone below this fraction of V_c
     max_steps: int = 20000           #: hard cap on volume steps
-    platform: str = "auto"           #: OpenMM platform; auto = Reference (double precision)
+    platform: str = "auto"           #: OpenMM platform; auto: Reference to N=200, CPU above
     seed: int = 0                    #: random start
     engine: str = "openmm"           #: "openmm" (this module) or another engine in ENGINES
     shake: float = 0.0               #: RMS random tangential kick (a) before each relaxation
@@ -95,6 +101,7 @@ class DryingResult:
     paths: dict
     wall_s: float
     message: str = ""
+    signal: int | None = None
 
     def to_json(self):
         """The content of final.json."""
@@ -117,6 +124,9 @@ class DryingResult:
             "n_frames": len(self.frames),
             "critical": self.critical,
             "parameters": asdict(self.settings),
+            "config": {"n": self.colloids.n, "radii": list(self.colloids.radii),
+                       "contact_angles": list(self.colloids.contact_angles_deg),
+                       **asdict(self.settings)},
             "wall_s": self.wall_s,
             "versions": {"omm_colloid": __version__, "openmm": mm.version.full_version,
                          "numpy": np.__version__, "scipy": scipy.__version__,
@@ -129,9 +139,19 @@ def available_platforms():
     return [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
 
 
+#: ``platform="auto"`` uses Reference (double precision) up to this many particles, CPU above.
+AUTO_CPU_ABOVE = 200
+
+
 def _platform_for(name, n):
+    """OpenMM platform and properties for ``--platform name`` and ``n`` particles.
+
+    ``auto``: Reference (double precision) for ``n <= AUTO_CPU_ABOVE``, CPU (one thread, its
+    pair forces in single precision) above. CPU runs one thread (runs go in parallel, not
+    threads, OPENMM_NOTES.md); CUDA and OpenCL run in mixed precision.
+    """
     if name == "auto":
-        name = "Reference"
+        name = "Reference" if n <= AUTO_CPU_ABOVE else "CPU"
     if name not in available_platforms():
         raise ValueError(f"--platform {name}: not available (available: "
                          f"{', '.join(available_platforms())})")
@@ -139,6 +159,8 @@ def _platform_for(name, n):
     props = {}
     if name == "CPU":
         props["Threads"] = "1"
+    elif name in ("CUDA", "OpenCL"):
+        props["Precision"] = "mixed"
     return plat, props
 
 
@@ -150,15 +172,52 @@ class OpenMMBackend:
     coefficients of a :class:`~omm_colloid.geometry.DropletState`; ``relax()`` minimises
     until the largest per-particle force is below ``force_tol`` (or the round budget is spent)
     and returns ``(positions (N, 3) in a, energy in gamma_D a^2, largest force in gamma_D a)``.
+
+    Precision-aware tolerance: on the CPU platform (and CUDA/OpenCL in mixed precision) the
+    excluded-volume pair force is single precision. Its rounding error is not a fixed
+    fraction of the force: a centre distance rounded by ``2^-24 |r|`` shifts the exponent
+    ``p (1 - r/d0)`` by ``p 2^-24 |r| / d0``, about 0.6 % of the contact force at
+    ``|r| = 30 a`` with ``p = 1e4``, so near contacts the minimiser cannot bring the largest
+    force below ``force_tol``. When a relaxation round ends above ``force_tol`` on such a
+    platform, the noise is measured: the excluded-volume forces (force group
+    :data:`REPULSION_GROUP`) are evaluated at the positions and at the positions translated by
+    ``1e-3 a`` (exactly the same forces in exact arithmetic, the pair potential being
+    translation invariant) and ``noise = max_i |F_i(r + t) - F_i(r)|``; the tolerance of
+    that step becomes ``max(force_tol, NOISE_FACTOR noise)`` (kept in ``self.tolerance``).
+    On Reference (double precision) nothing changes.
     """
+
+    #: force group of the excluded-volume force (the capillary force stays in group 0)
+    REPULSION_GROUP = 1
+    #: tolerance = max(force_tol, NOISE_FACTOR * measured rounding noise) on single precision
+    NOISE_FACTOR = 4.0
 
     def __init__(self, colloids: Colloids, s: "DryingSettings"):
         self.system, self.topology = build_system(colloids, s.potential, s.law,
                                                   s.regularization, s.repulsion)
         _, self.capillary = find_force(self.system, CAPILLARY_NAME)
+        find_force(self.system, REPULSION_NAME)[1].setForceGroup(self.REPULSION_GROUP)
         plat, props = _platform_for(s.platform, colloids.n)
         self.context = mm.Context(self.system, mm.VerletIntegrator(1e-3), plat, props)
+        self.platform = plat.getName()
+        self.single_precision = self.platform != "Reference" and props.get(
+            "Precision", "single") != "double"
         self.settings = s
+        self.tolerance = s.force_tol
+
+    def force_noise(self, pos):
+        """Largest rounding error of the excluded-volume force on any particle (gamma_D a).
+
+        ``max_i |F_i(r + t) - F_i(r)|`` with the translation ``t = (3, 7, 5) 1e-4 a``;
+        the context is left at ``pos``.
+        """
+        grp = {self.REPULSION_GROUP}
+        f0 = self.context.getState(getForces=True, groups=grp).getForces(asNumpy=True)._value
+        self.context.setPositions(pos + np.array([3e-4, 7e-4, 5e-4]))
+        f1 = self.context.getState(getForces=True, groups=grp).getForces(asNumpy=True)._value
+        self.context.setPositions(pos)
+        d = f1 - f0
+        return float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d))))
 
     def set_positions(self, pos):
         self.context.setPositions(np.asarray(pos))
@@ -168,13 +227,20 @@ class OpenMMBackend:
 
     def relax(self):
         s = self.settings
-        for _ in range(s.max_relax_rounds):
-            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * s.force_tol, s.max_iterations)
+        tol = s.force_tol
+        for k in range(s.max_relax_rounds):
+            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * tol, s.max_iterations)
             st = self.context.getState(getPositions=True, getForces=True, getEnergy=True)
             f = st.getForces(asNumpy=True)._value
             fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f))))
-            if not math.isfinite(fmax) or fmax < s.force_tol:
+            if not math.isfinite(fmax) or fmax < tol:
                 break
+            if k == 0 and self.single_precision:
+                noise = self.force_noise(st.getPositions(asNumpy=True)._value)
+                tol = max(tol, self.NOISE_FACTOR * noise)
+                if fmax < tol:
+                    break
+        self.tolerance = tol
         pos = st.getPositions(asNumpy=True)._value
         energy = st.getPotentialEnergy()._value
         return np.array(pos), float(energy), fmax
@@ -200,110 +266,239 @@ def make_backend(colloids: Colloids, s: "DryingSettings"):
     return importlib.import_module(ENGINES[s.engine]).Backend(colloids, s)
 
 
+class _Interrupt:
+    """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly.
+
+    A second signal of the same kind falls through to Python's default behaviour.
+    """
+
+    def __init__(self):
+        self.signum = None
+        self._old = {}
+
+    def __enter__(self):
+        import signal
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        import signal
+        if self.signum is not None:
+            signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __exit__(self, *exc):
+        import signal
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+
+CHECKPOINT_JSON = "checkpoint.json"
+CHECKPOINT_OPENMM = "checkpoint.chk"
+
+
+def _clearance_step(state, pos, colloids, s, V):
+    """Volume step above V_c: as large as the gaps between circles of influence allow.
+
+    The smallest angular gap between neighbouring circles, ``g = min(angle_ij - psi_i - psi_j)``,
+    bounds how far the circles may grow before two touch; the radius step is chosen so that no
+    psi grows by more than ``g / 4`` (linearised, ``dpsi/dR = -a cos(beta) / (d^2 cos(psi))``).
+    Where circles touch (g ~ 0) this gives back ``dv``; the step is capped at ``dv_max``.
+    """
+    from scipy.spatial import cKDTree
+    n = colloids.n
+    e = pos / np.linalg.norm(pos, axis=1)[:, None]
+    k = min(n, 7)
+    dist, idx = cKDTree(e).query(e, k=k)
+    ang = 2.0 * np.arcsin(np.clip(dist[:, 1:] / 2.0, 0.0, 1.0))
+    gap = float(np.min(ang - state.psi[:, None] - state.psi[idx[:, 1:]]))
+    if gap <= 0:
+        return s.dv
+    a = colloids.a
+    dpsi = np.abs(a * state.cos_beta / (state.d ** 2 * np.cos(state.psi)))
+    dR = 0.25 * gap / float(np.max(dpsi))
+    R_new = max(state.R - dR, 0.5 * state.R)
+    V_new = liquid_volume(R_new, a, colloids.theta_deg)
+    return float(np.clip(1.0 - V_new / V, s.dv, s.dv_max))
+
+
 def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None,
-        progress=False):
+        progress=False, resume=False):
     """Dry a droplet carrying ``colloids``; write the run into ``out_dir`` if given.
 
-    Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr.
+    Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr. ``resume`` continues
+    the interrupted run in ``out_dir`` from its checkpoint (same settings, same result as an
+    uninterrupted run). SIGINT/SIGTERM end the run after the current step with status
+    "interrupted", every frame flushed and a checkpoint written.
     """
     s = settings or DryingSettings()
     t0 = time.time()
     a, th = colloids.a, colloids.theta_deg
     backend = make_backend(colloids, s)
-
-    R = radius_for_coverage(s.start_coverage, a, th)
-    V0 = liquid_volume(R, a, th)
-    state = DropletState(R, a, th)
     rng = np.random.default_rng(s.seed)
-    start = random_start(colloids, state.d, state.psi, rng)
-    backend.set_positions(start)
-
-    writer = RunWriter(out_dir, backend.topology, start) if out_dir else None
-    frames = []
-    anchor = None  # (positions, volume, frame) of the last change of packing
-    critical = None
+    if resume:
+        ck, frames = _load_checkpoint(out_dir, backend)
+        rng.bit_generator.state = ck["rng"]
+        step0, V, R, dv_now = ck["step"] + 1, ck["volume"], ck["droplet_radius"], ck["dv_now"]
+        critical = ck["critical"]
+        anchor = ck["anchor"] and (np.asarray(ck["anchor"][0]), ck["anchor"][1], ck["anchor"][2])
+        pos = good = prev = np.asarray(ck["positions"])
+        state = DropletState(R, a, th)
+        t0 -= ck.get("wall_s", 0.0)
+        writer = RunWriter(out_dir, backend.topology, pos, append=True)
+    else:
+        R = radius_for_coverage(s.start_coverage, a, th)
+        V = liquid_volume(R, a, th)
+        state = DropletState(R, a, th)
+        pos = good = prev = random_start(colloids, state.d, state.psi, rng)
+        backend.set_positions(pos)
+        frames, critical, anchor, step0, dv_now = [], None, None, 0, s.dv
+        writer = RunWriter(out_dir, backend.topology, pos) if out_dir else None
     status, reason, message = "completed", "", ""
-    V = V0
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}")
-    pos = good = start
-    try:
-        for step in range(s.max_steps + 1):
-            if step > 0:
-                V *= 1.0 - s.dv
-                if critical is not None and V < s.liquid_gone_fraction * critical["volume"]:
-                    reason = "liquid gone"
+        bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}",
+                   initial=len(frames))
+    with _Interrupt() as stop:
+        try:
+            for step in range(step0, s.max_steps + 1):
+                if stop.signum is not None:
+                    status, reason = "interrupted", "interrupted"
+                    message = f"interrupted by signal {stop.signum} at volume {V:.6g}"
                     break
-                R_new = radius_from_volume(V, a, th, R)
-                if R_new is None:
-                    reason = "liquid gone"
+                if step > 0:
+                    V_new = V * (1.0 - dv_now)
+                    if critical is not None and V_new < s.liquid_gone_fraction * critical["volume"]:
+                        reason = "liquid gone"
+                        break
+                    R_new = radius_from_volume(V_new, a, th, R)
+                    if R_new is None:
+                        reason = "liquid gone"
+                        break
+                    state_new = DropletState(R_new, a, th)
+                    if np.min(state_new.cos_beta) < s.min_cos_beta:
+                        reason = f"linear law invalid (cos beta < {s.min_cos_beta})"
+                        break
+                    V, R, state = V_new, R_new, state_new
+                backend.set_droplet(state)
+                if s.shake > 0 and critical is None and step > 0:
+                    backend.set_positions(_kick(pos, s.shake, rng))
+                pos, energy, fmax = backend.relax()
+                if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
+                    status, reason = "failed", "non-finite energy or positions"
+                    message = f"NaN/inf at volume {V:.6g} (step {step}); last good frame kept"
                     break
-                R = R_new
-                state = DropletState(R, a, th)
-                if np.min(state.cos_beta) < s.min_cos_beta:
-                    reason = f"linear law invalid (cos beta < {s.min_cos_beta})"
+                good = pos
+                u = np.linalg.norm(pos, axis=1) - state.d
+                ov = max_overlap(pos, a)
+                row = {"frame": len(frames), "volume": V, "droplet_radius": R,
+                       "second_moment": second_moment(pos), "energy": energy, "max_force": fmax,
+                       "max_overlap": ov, "n_contacts": int(len(contact_pairs(pos, a))),
+                       "free_area": state.free_area, "min_angle_deg": min_angle_deg(pos)}
+                frames.append(row)
+                if writer:
+                    writer.write_frame(pos, row)
+                if ov > OVERLAP_LIMIT:
+                    status, reason = "failed", "overlap beyond 1 % of d0"
+                    message = (f"overlap {ov:.4f} of d0 at volume {V:.6g} (frame {row['frame']})"
+                               ": the relaxation could not remove it")
                     break
-            backend.set_droplet(state)
-            if s.shake > 0 and critical is None and step > 0:
-                backend.set_positions(_kick(pos, s.shake, rng))
-            pos, energy, fmax = backend.relax()
-            if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
-                status, reason = "failed", "non-finite energy or positions"
-                message = f"NaN/inf at volume {V:.6g} (step {step})"
-                break
-            good = pos
-            u = np.linalg.norm(pos, axis=1) - state.d
-            ov = max_overlap(pos, a)
-            row = {"frame": len(frames), "volume": V, "droplet_radius": R,
-                   "second_moment": second_moment(pos), "energy": energy, "max_force": fmax,
-                   "max_overlap": ov, "n_contacts": int(len(contact_pairs(pos, a))),
-                   "free_area": state.free_area, "min_angle_deg": min_angle_deg(pos)}
-            frames.append(row)
-            if writer:
-                writer.write_frame(pos, row)
-            if ov > OVERLAP_LIMIT:
-                status, reason = "failed", "overlap beyond 1 % of d0"
-                message = (f"overlap {ov:.4f} of d0 at volume {V:.6g} (frame {row['frame']}): "
-                           "the relaxation could not remove it")
-                break
-            if critical is None and np.max(np.abs(u)) > s.critical_tol:
-                critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
-                            "second_moment": row["second_moment"],
-                            "min_angle_deg": row["min_angle_deg"],
-                            "positions": pos.tolist()}
-                if s.stop_at_critical:
-                    reason = "critical volume reached"
-                    break
-            if critical is not None:
-                if anchor is None or shape_distance(anchor[0], pos) > s.end_tol:
-                    anchor = (pos, V, row["frame"])
-                elif V < anchor[1] / s.end_volume_ratio:
-                    reason = f"packing unchanged since frame {anchor[2]}"
-                    break
+                if critical is None and np.max(np.abs(u)) > s.critical_tol:
+                    critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
+                                "second_moment": row["second_moment"],
+                                "min_angle_deg": row["min_angle_deg"], "positions": pos.tolist()}
+                    if s.stop_at_critical:
+                        reason = "critical volume reached"
+                        break
+                # adaptive step: dv where the packing changes, larger where provably nothing does
+                if critical is None:
+                    dv_now = _clearance_step(state, pos, colloids, s, V) if s.adaptive else s.dv
+                else:
+                    change = (np.inf if anchor is None else shape_distance(anchor[0], pos))
+                    if change > s.end_tol:
+                        anchor = (pos, V, row["frame"])
+                        dv_now = s.dv
+                    elif V < anchor[1] / s.end_volume_ratio:
+                        reason = f"packing unchanged since frame {anchor[2]}"
+                        break
+                    elif s.adaptive and shape_distance(prev, pos) < 0.01 * s.end_tol:
+                        dv_now = min(s.dv_max, 1.5 * dv_now)
+                    else:
+                        dv_now = s.dv
+                prev = pos
+                last_step = {"step": step, "volume": V, "droplet_radius": R, "dv_now": dv_now}
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",
+                                    crit="yes" if critical else "no", refresh=False)
+            else:
+                reason = "max_steps reached"
+        finally:
             if bar is not None:
-                bar.update(1)
-                bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",
-                                crit="yes" if critical else "no", refresh=False)
-        else:
-            reason = "max_steps reached"
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted"
-        message = f"interrupted at volume {V:.6g}"
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
-        last = frames[-1] if frames else None
-        result = DryingResult(
-            colloids=colloids, settings=s, status=status, end_reason=reason,
-            positions=good, second_moment=last["second_moment"] if last else float("nan"),
-            max_overlap=last["max_overlap"] if last else float("nan"),
-            n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
-            paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
-            message=message)
-        if writer:
-            writer.close()
-            writer.write_final(result.to_json())
+                bar.close()
+            last = frames[-1] if frames else None
+            result = DryingResult(
+                colloids=colloids, settings=s, status=status, end_reason=reason,
+                positions=good, second_moment=last["second_moment"] if last else float("nan"),
+                max_overlap=last["max_overlap"] if last else float("nan"),
+                n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
+                paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
+                message=message)
+            if writer:
+                writer.close()
+                if status == "interrupted" or sys.exc_info()[0] is not None:
+                    result.status = "interrupted"
+                    if frames:
+                        _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,
+                                         rng, result.wall_s)
+                else:
+                    for f in (CHECKPOINT_JSON, CHECKPOINT_OPENMM):
+                        if os.path.exists(os.path.join(out_dir, f)):
+                            os.unlink(os.path.join(out_dir, f))
+                writer.write_final(result.to_json())
+    result.signal = stop.signum
     return result
+
+
+def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wall_s):
+    """Protocol state after the last written frame (JSON, exact floats) + OpenMM checkpoint."""
+    from .output import write_json
+    data = dict(last_step, positions=np.asarray(pos).tolist(), critical=critical,
+                anchor=None if anchor is None else [np.asarray(anchor[0]).tolist(), anchor[1],
+                                                    anchor[2]],
+                rng=rng.bit_generator.state, wall_s=wall_s)
+    ctx = getattr(backend, "context", None)
+    if ctx is not None:
+        backend.set_positions(pos)
+        with open(os.path.join(out_dir, CHECKPOINT_OPENMM), "wb") as fh:
+            fh.write(ctx.createCheckpoint())
+    write_json(os.path.join(out_dir, CHECKPOINT_JSON), data)
+
+
+def _load_checkpoint(out_dir, backend):
+    """Read a checkpoint: protocol state, frames.csv rows (truncated to it), backend state."""
+    import csv
+    import json
+    path = os.path.join(out_dir, CHECKPOINT_JSON)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"--resume {out_dir}: no checkpoint ({CHECKPOINT_JSON}) there")
+    with open(path) as fh:
+        ck = json.load(fh)
+    with open(os.path.join(out_dir, "frames.csv")) as fh:
+        rows = list(csv.DictReader(fh))
+    frames = [{k: (int(v) if k in ("frame", "n_contacts") else float(v)) for k, v in r.items()}
+              for r in rows]
+    ctx = getattr(backend, "context", None)
+    chk = os.path.join(out_dir, CHECKPOINT_OPENMM)
+    if ctx is not None and os.path.exists(chk):
+        with open(chk, "rb") as fh:
+            ctx.loadCheckpoint(fh.read())
+    else:
+        backend.set_positions(np.asarray(ck["positions"]))
+    return ck, frames

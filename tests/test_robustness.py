@@ -1,0 +1,108 @@
+"""Interruption and resume, TOML configuration, numerical faults."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+
+import pytest
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "omm_colloid.cli", *args], cwd=cwd,
+                          capture_output=True, text=True)
+
+
+def _rows(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def _dcd_frames(out):
+    import MDAnalysis as mda
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return mda.Universe(os.path.join(out, "topology.pdb"),
+                            os.path.join(out, "trajectory.dcd")).trajectory.n_frames
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interrupt_then_resume_equals_straight_run(tmp_path, sig, code):
+    args = ["dry", "-n", "9", "--seed", "4", "--quiet"]
+    straight = _cli(*args, "--out", "straight", "--json", cwd=tmp_path)
+    assert straight.returncode == 0, straight.stderr
+    m_straight = json.loads(straight.stdout)["second_moment"]
+    n_straight = len(_rows(tmp_path / "straight" / "frames.csv"))
+
+    p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", *args, "--out", "cut"],
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    frames = tmp_path / "cut" / "frames.csv"
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        if frames.exists() and len(frames.read_text().splitlines()) > 80:
+            break
+        time.sleep(0.02)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    assert "Traceback" not in err and "--resume" in err
+    fin = json.loads((tmp_path / "cut" / "final.json").read_text())
+    assert fin["status"] == "interrupted"
+    rows = _rows(frames)
+    assert 80 <= len(rows) < n_straight
+    assert _dcd_frames(tmp_path / "cut") == len(rows)
+    assert (tmp_path / "cut" / "checkpoint.json").exists()
+
+    resumed = _cli("dry", "--resume", "cut", "--quiet", "--json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    fin2 = json.loads(resumed.stdout)
+    assert fin2["status"] == "completed"
+    assert fin2["second_moment"] == pytest.approx(m_straight, rel=1e-6)
+    assert len(_rows(frames)) == n_straight == _dcd_frames(tmp_path / "cut")
+    assert not (tmp_path / "cut" / "checkpoint.json").exists()
+
+
+def test_resume_refuses_a_completed_or_missing_run(tmp_path):
+    p = _cli("dry", "--resume", "nowhere", cwd=tmp_path)
+    assert p.returncode == 2 and "--resume" in p.stderr.splitlines()[-1]
+    assert _cli("dry", "-n", "3", "--out", "done", "--quiet", cwd=tmp_path).returncode == 0
+    p = _cli("dry", "--resume", "done", cwd=tmp_path)
+    assert p.returncode == 2 and "not an interrupted run" in p.stderr
+
+
+def test_config_file_and_override(tmp_path):
+    (tmp_path / "run.toml").write_text('n = 4\nseed = 2\ncontact-angle = 120\ndv = 0.02\n')
+    p = _cli("dry", "--config", "run.toml", "--seed", "5", "--out", "o", "--quiet", "--json",
+             cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    fin = json.loads(p.stdout)
+    assert fin["n_particles"] == 4 and fin["contact_angles_deg"] == [120.0] * 4
+    assert fin["parameters"]["seed"] == 5 and fin["parameters"]["dv"] == 0.02
+    assert fin["config"]["n"] == 4 and fin["config"]["seed"] == 5
+
+
+@pytest.mark.parametrize("text,needle", [("n = [", "not valid TOML"), ("colour = 3", "unknown option"),
+                                          ("n = 4\ncontact-angles = [90, 90]", "--contact-angles"),
+                                          ("[repulsion]\neps = -1", "repulsion.eps")])
+def test_bad_config(tmp_path, text, needle):
+    (tmp_path / "bad.toml").write_text(text)
+    p = _cli("dry", "--config", "bad.toml", "--out", "o", cwd=tmp_path)
+    assert p.returncode == 2 and needle in p.stderr.splitlines()[-1]
+    assert not (tmp_path / "o").exists()
+    p = _cli("dry", "--config", "missing.toml", "--out", "o", cwd=tmp_path)
+    assert p.returncode == 2 and "cannot read" in p.stderr
+
+
+def test_forced_fault_keeps_frames(tmp_path):
+    # an absurdly weak repulsion cannot keep the spheres apart: overlap beyond 1 % of d0
+    (tmp_path / "weak.toml").write_text("n = 6\n[repulsion]\neps = 1e-6\np = 20\n")
+    p = _cli("dry", "--config", "weak.toml", "--out", "o", "--quiet", cwd=tmp_path)
+    assert p.returncode == 1 and "overlap" in p.stderr and "Traceback" not in p.stderr
+    fin = json.loads((tmp_path / "o" / "final.json").read_text())
+    assert fin["status"] == "failed" and "volume" in fin["message"]
+    rows = _rows(tmp_path / "o" / "frames.csv")
+    assert len(rows) == fin["n_frames"] == _dcd_frames(tmp_path / "o") > 0
+    assert float(rows[-1]["max_overlap"]) > 0.01 > float(rows[-2]["max_overlap"])
