@@ -9,8 +9,10 @@ The droplet centre is the origin of the simulation box.
 - :class:`Contacts`: the contact pairs of every frame, by
   :func:`omm_colloid.packing.contact_pairs`: centre distance below ``(1 + tol)(a_i + a_j)`` with
   ``tol`` = :data:`omm_colloid.packing.CONTACT_TOLERANCE` = 1 % of d0 (the excluded-volume force
-  at that gap is ~1e-4 gamma_D a, while loaded contacts sit within 0.1 %: a critical packing's
-  touching pairs are at gaps of 5e-4 to 9e-3 d0, its nearest open pairs at 1e-2 or more).
+  at that gap is ~1e-4 gamma_D a). In the simulated critical packings of N = 4..29
+  (``runs/table1.py``) the counted pairs sit at gaps of 4e-4 to 9.3e-3 d0 (below 1.2e-3 for
+  N <= 18) and the nearest uncounted pair at 1.0e-2 d0 or more, so for N >= 19 the count
+  depends on the tolerance (README, Table 1).
 - :class:`AngularPacking`: the packing seen from the droplet centre: directions ``e_i``,
   minimal angular separation ``min_{i<j} acos(e_i . e_j)`` (degrees), half-angles of the circles
   of influence ``psi_i = asin(a_i / |r_i|)`` (equal to
