@@ -45,9 +45,8 @@ Contacts (``n_c``) are counted on the refined packing: pairs with
 from __future__ import annotations
 
 import importlib
-import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy.optimize import brentq, minimize
@@ -223,34 +222,22 @@ def angular_contacts(dirs, colloids: Colloids, R, tol=CONTACT_ANGLE_TOL):
 
 
 def rigidity_counts(positions, colloids: Colloids, R):
-    """``(n_c, n_f, n_m, source)`` of a critical packing.
+    """``(n_c, n_f, n_m, source)`` of a critical packing at droplet radius ``R`` (a).
 
-    Uses :mod:`omm_colloid.rigidity` when it is installed (issue 3, written separately);
-    otherwise ``n_c`` from :func:`angular_contacts` and ``n_f = n_m = None``.
+    The contacts are :func:`angular_contacts` (so unequal circles are handled too). With
+    :mod:`omm_colloid.rigidity` (issue 3, written separately) importable, ``n_f`` and
+    ``n_m = 2N - 2 + n_f - n_c`` come from its ``rigidity(directions, pairs)``; otherwise
+    ``n_f = n_m = None``.
     """
+    pairs = angular_contacts(positions, colloids, R)
+    n_c = len(pairs)
     try:
         rig = importlib.import_module("omm_colloid.rigidity")
     except ImportError:
-        rig = None
-    if rig is not None:
-        for name in ("critical_rigidity", "rigidity", "analyse", "analyze"):
-            fn = getattr(rig, name, None)
-            if callable(fn):
-                try:
-                    out = fn(np.asarray(positions), colloids)
-                except TypeError:
-                    continue
-                get = (out.get if isinstance(out, dict) else
-                       lambda k, o=out: getattr(o, k, None))
-                if get("n_c") is not None:
-                    return (int(get("n_c")), _int_or_none(get("n_f")), _int_or_none(get("n_m")),
-                            f"omm_colloid.rigidity.{name}")
-    n_c = len(angular_contacts(positions, colloids, R))
-    return n_c, None, None, f"angular contacts (tol {CONTACT_ANGLE_TOL:g}); rigidity module absent"
-
-
-def _int_or_none(v):
-    return None if v is None else int(v)
+        return n_c, None, None, f"angular contacts (tol {CONTACT_ANGLE_TOL:g}); no rigidity module"
+    r = rig.rigidity(_unit(positions), pairs=pairs)
+    return (int(r.n_c), int(r.n_f), int(r.n_m),
+            f"angular contacts (tol {CONTACT_ANGLE_TOL:g}); omm_colloid.rigidity.rigidity")
 
 
 def _one_seed(colloids, cs: CriticalSettings, seed, platform):
