@@ -5,10 +5,9 @@ One run (:func:`dry`):
 1. Start: the droplet radius at which the circles of influence cover ``start_coverage`` (30 %)
    of the sphere, well above the critical volume for any N, sizes and contact angles; the
    particles at random non-overlapping places on the interface (seeded).
-2. Every step: ``V <- V (1 - dv)`` (adaptive: ``dv`` wherever the packing can change; above V_c
-   a larger step where the gaps between the circles of influence allow it, below V_c a step
-   growing by 1.5x up to ``dv_max`` while the packing stays unchanged, back to ``dv`` at the
-   first change); ``R0`` from inverting ``V(R)`` (geometry); the capillary
+2. Every step: the next volume from a schedule (:mod:`omm_colloid.schedules`; default
+   ``Adaptive``: ``V <- V (1 - dv)`` wherever the packing can change, larger steps up to
+   ``dv_max`` only where the circle gaps above V_c, or an unchanged packing below it, allow); ``R0`` from inverting ``V(R)`` (geometry); the capillary
    coefficients at ``R0`` are loaded into the context; OpenMM's L-BFGS minimiser relaxes
    ``U_cap + U_R`` until the largest force on any particle is below ``force_tol`` (checked:
    the minimiser reports no failure). One frame is recorded per step.
@@ -42,6 +41,7 @@ from . import __version__
 from .forces import CAPILLARY_NAME, REPULSION_NAME, find_force, set_capillary_state
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter
+from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
 from .packing import (contact_pairs, max_overlap, min_angle_deg, second_moment,
                       shape_distance)
 from .system import Colloids, build_system, random_start
@@ -61,7 +61,7 @@ class DryingSettings:
 
     dv: float = 0.01                 #: relative volume decrease per step where the packing changes
     dv_max: float = 0.1              #: largest step where nothing can change (adaptive)
-    adaptive: bool = True            #: adapt the step (see _clearance_step and the end test)
+    adaptive: bool = True            #: schedules.Adaptive (else schedules.Geometric(dv))
     potential: str = "exp"           #: excluded-volume form, "exp" or "power"
     law: str = "fd"                  #: capillary law, "fd" (paper eq. fd) or "volume" (MODEL.md)
     regularization: float = 0.05     #: floor of D as a fraction of 4 pi R0^2
@@ -102,6 +102,7 @@ class DryingResult:
     wall_s: float
     message: str = ""
     signal: int | None = None
+    schedule: dict | None = None
 
     def to_json(self):
         """The content of final.json."""
@@ -124,6 +125,7 @@ class DryingResult:
             "n_frames": len(self.frames),
             "critical": self.critical,
             "parameters": asdict(self.settings),
+            "schedule": self.schedule,
             "config": {"n": self.colloids.n, "radii": list(self.colloids.radii),
                        "contact_angles": list(self.colloids.contact_angles_deg),
                        **asdict(self.settings)},
@@ -302,49 +304,35 @@ CHECKPOINT_JSON = "checkpoint.json"
 CHECKPOINT_OPENMM = "checkpoint.chk"
 
 
-def _clearance_step(state, pos, colloids, s, V):
-    """Volume step above V_c: as large as the gaps between circles of influence allow.
-
-    The smallest angular gap between neighbouring circles, ``g = min(angle_ij - psi_i - psi_j)``,
-    bounds how far the circles may grow before two touch; the radius step is chosen so that no
-    psi grows by more than ``g / 4`` (linearised, ``dpsi/dR = -a cos(beta) / (d^2 cos(psi))``).
-    Where circles touch (g ~ 0) this gives back ``dv``; the step is capped at ``dv_max``.
-    """
-    from scipy.spatial import cKDTree
-    n = colloids.n
-    e = pos / np.linalg.norm(pos, axis=1)[:, None]
-    k = min(n, 7)
-    dist, idx = cKDTree(e).query(e, k=k)
-    ang = 2.0 * np.arcsin(np.clip(dist[:, 1:] / 2.0, 0.0, 1.0))
-    gap = float(np.min(ang - state.psi[:, None] - state.psi[idx[:, 1:]]))
-    if gap <= 0:
-        return s.dv
-    a = colloids.a
-    dpsi = np.abs(a * state.cos_beta / (state.d ** 2 * np.cos(state.psi)))
-    dR = 0.25 * gap / float(np.max(dpsi))
-    R_new = max(state.R - dR, 0.5 * state.R)
-    V_new = liquid_volume(R_new, a, colloids.theta_deg)
-    return float(np.clip(1.0 - V_new / V, s.dv, s.dv_max))
+def default_schedule(s: DryingSettings):
+    """The schedule of the settings: Adaptive(dv, dv_max) or, unless adaptive, Geometric(dv)."""
+    if s.adaptive:
+        return Adaptive(s.dv, s.dv_max, quiet_tol=0.01 * s.end_tol)
+    return Geometric(s.dv)
 
 
 def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None,
-        progress=False, resume=False):
+        progress=False, resume=False, schedule: VolumeSchedule | None = None):
     """Dry a droplet carrying ``colloids``; write the run into ``out_dir`` if given.
 
     Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr. ``resume`` continues
     the interrupted run in ``out_dir`` from its checkpoint (same settings, same result as an
     uninterrupted run). SIGINT/SIGTERM end the run after the current step with status
-    "interrupted", every frame flushed and a checkpoint written.
+    "interrupted", every frame flushed and a checkpoint written. ``schedule`` (a
+    :class:`~omm_colloid.schedules.VolumeSchedule`) replaces the settings' default ramp; a
+    resumed run must be given the same schedule.
     """
     s = settings or DryingSettings()
     t0 = time.time()
     a, th = colloids.a, colloids.theta_deg
     backend = make_backend(colloids, s)
+    schedule = schedule or default_schedule(s)
     rng = np.random.default_rng(s.seed)
     if resume:
         ck, frames = _load_checkpoint(out_dir, backend)
         rng.bit_generator.state = ck["rng"]
-        step0, V, R, dv_now = ck["step"] + 1, ck["volume"], ck["droplet_radius"], ck["dv_now"]
+        step0, V, R, V_next = ck["step"] + 1, ck["volume"], ck["droplet_radius"], ck["next_volume"]
+        schedule.set_state(ck["schedule"])
         critical = ck["critical"]
         anchor = ck["anchor"] and (np.asarray(ck["anchor"][0]), ck["anchor"][1], ck["anchor"][2])
         pos = good = prev = np.asarray(ck["positions"])
@@ -357,7 +345,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         state = DropletState(R, a, th)
         pos = good = prev = random_start(colloids, state.d, state.psi, rng)
         backend.set_positions(pos)
-        frames, critical, anchor, step0, dv_now = [], None, None, 0, s.dv
+        frames, critical, anchor, step0, V_next = [], None, None, 0, None
         writer = RunWriter(out_dir, backend.topology, pos) if out_dir else None
     status, reason, message = "completed", "", ""
     bar = None
@@ -373,7 +361,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     message = f"interrupted by signal {stop.signum} at volume {V:.6g}"
                     break
                 if step > 0:
-                    V_new = V * (1.0 - dv_now)
+                    V_new = V_next
                     if critical is not None and V_new < s.liquid_gone_fraction * critical["volume"]:
                         reason = "liquid gone"
                         break
@@ -416,23 +404,21 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     if s.stop_at_critical:
                         reason = "critical volume reached"
                         break
-                # adaptive step: dv where the packing changes, larger where provably nothing does
-                if critical is None:
-                    dv_now = _clearance_step(state, pos, colloids, s, V) if s.adaptive else s.dv
-                else:
-                    change = (np.inf if anchor is None else shape_distance(anchor[0], pos))
-                    if change > s.end_tol:
+                changed = True
+                if critical is not None:
+                    changed = anchor is None or shape_distance(anchor[0], pos) > s.end_tol
+                    if changed:
                         anchor = (pos, V, row["frame"])
-                        dv_now = s.dv
                     elif V < anchor[1] / s.end_volume_ratio:
                         reason = f"packing unchanged since frame {anchor[2]}"
                         break
-                    elif s.adaptive and shape_distance(prev, pos) < 0.01 * s.end_tol:
-                        dv_now = min(s.dv_max, 1.5 * dv_now)
-                    else:
-                        dv_now = s.dv
+                V_next = schedule.next_volume(StepInfo(
+                    volume=V, droplet=state, positions=pos, radii=a, contact_angles_deg=th,
+                    critical=critical is not None, packing_changed=changed,
+                    step_change=shape_distance(prev, pos) if critical is not None else np.inf))
                 prev = pos
-                last_step = {"step": step, "volume": V, "droplet_radius": R, "dv_now": dv_now}
+                last_step = {"step": step, "volume": V, "droplet_radius": R,
+                             "next_volume": V_next, "schedule": schedule.get_state()}
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",
@@ -450,6 +436,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
                 paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
                 message=message)
+            result.schedule = schedule.describe()
             if writer:
                 writer.close()
                 if status == "interrupted" or sys.exc_info()[0] is not None:

@@ -1,0 +1,145 @@
+"""Volume schedules: how the liquid volume is lowered from one relaxed step to the next.
+
+A schedule is a small object with one method, ``next_volume(info) -> float``, called after
+every relaxed step with a :class:`StepInfo`; it returns the next target volume (a^3). Its
+mutable state must be a JSON-serialisable dict (``get_state`` / ``set_state``) so that an
+interrupted run resumes exactly. Subclass :class:`VolumeSchedule` to write your own::
+
+    class Halving(VolumeSchedule):
+        def next_volume(self, info):
+            return 0.5 * info.volume
+
+The protocol stops when the volume reaches an end (liquid gone, packing unchanged), not the
+schedule. Provided: :class:`Geometric` (fixed relative step, the paper's "1 % or less"),
+:class:`ConstantRate` (fixed absolute step) and :class:`Adaptive` (the default: ``dv``
+wherever the packing can change, larger steps only where it provably cannot).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .geometry import DropletState, liquid_volume
+
+__all__ = ["StepInfo", "VolumeSchedule", "Geometric", "ConstantRate", "Adaptive",
+           "schedule_from_dict"]
+
+
+@dataclass
+class StepInfo:
+    """What a schedule may look at after a relaxed step.
+
+    ``volume`` (a^3), ``droplet`` (:class:`~omm_colloid.geometry.DropletState` of that step),
+    ``positions`` (N, 3; a), ``radii``, ``contact_angles_deg``, ``critical`` (True once the
+    critical volume is passed), ``packing_changed`` (the packing left the last anchor shape;
+    always True above V_c) and ``step_change`` (scale-free shape change since the previous
+    frame, RMS radii).
+    """
+
+    volume: float
+    droplet: DropletState
+    positions: np.ndarray
+    radii: np.ndarray
+    contact_angles_deg: np.ndarray
+    critical: bool
+    packing_changed: bool
+    step_change: float
+
+
+class VolumeSchedule:
+    """Base class: ``next_volume(info)`` returns the next volume; stateless unless overridden."""
+
+    def next_volume(self, info: StepInfo) -> float:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def get_state(self) -> dict:
+        return {}
+
+    def set_state(self, state: dict) -> None:
+        pass
+
+    def describe(self) -> dict:
+        """A JSON description (type and parameters) recorded in final.json."""
+        return {"type": type(self).__name__, **{k: v for k, v in vars(self).items()
+                                                 if not k.startswith("_")}}
+
+
+class Geometric(VolumeSchedule):
+    """``V <- V (1 - dv)`` at every step (the paper: "by one percent or less")."""
+
+    def __init__(self, dv=0.01):
+        if not 0.0 < dv < 1.0:
+            raise ValueError(f"dv must lie in (0, 1), got {dv}")
+        self.dv = float(dv)
+
+    def next_volume(self, info):
+        return info.volume * (1.0 - self.dv)
+
+
+class ConstantRate(VolumeSchedule):
+    """``V <- V - dV`` (a^3 per step): a constant evaporation rate; ends at V = 0."""
+
+    def __init__(self, dV):
+        if not dV > 0:
+            raise ValueError(f"dV must be positive, got {dV}")
+        self.dV = float(dV)
+
+    def next_volume(self, info):
+        return max(info.volume - self.dV, 0.0)
+
+
+class Adaptive(VolumeSchedule):
+    """``dv`` wherever the packing can change; larger steps (up to ``dv_max``) where it cannot.
+
+    - Above the critical volume: the step is as large as the gaps between the circles of
+      influence allow. With ``g = min_ij(angle_ij - psi_i - psi_j)`` over neighbours, the radius
+      step keeps every psi from growing by more than ``g / 4`` (linearised,
+      ``dpsi/dR = -a cos(beta) / (d^2 cos(psi))``); where circles touch (g <= 0) it is ``dv``.
+    - Below it: the step grows by 1.5x per step, up to ``dv_max``, while the scale-free shape
+      changes by less than ``quiet_tol`` per step, and returns to ``dv`` at the first change.
+    """
+
+    def __init__(self, dv=0.01, dv_max=0.1, quiet_tol=1e-5):
+        self.dv = float(dv)
+        self.dv_max = float(max(dv_max, dv))
+        self.quiet_tol = float(quiet_tol)
+        self._dv_now = self.dv
+
+    def get_state(self):
+        return {"dv_now": self._dv_now}
+
+    def set_state(self, state):
+        self._dv_now = float(state.get("dv_now", self.dv))
+
+    def _clearance_step(self, info):
+        st, pos = info.droplet, info.positions
+        e = pos / np.linalg.norm(pos, axis=1)[:, None]
+        k = min(len(pos), 7)
+        dist, idx = cKDTree(e).query(e, k=k)
+        ang = 2.0 * np.arcsin(np.clip(dist[:, 1:] / 2.0, 0.0, 1.0))
+        gap = float(np.min(ang - st.psi[:, None] - st.psi[idx[:, 1:]]))
+        if gap <= 0:
+            return self.dv
+        dpsi = np.abs(info.radii * st.cos_beta / (st.d ** 2 * np.cos(st.psi)))
+        R_new = max(st.R - 0.25 * gap / float(np.max(dpsi)), 0.5 * st.R)
+        V_new = liquid_volume(R_new, info.radii, info.contact_angles_deg)
+        return float(np.clip(1.0 - V_new / info.volume, self.dv, self.dv_max))
+
+    def next_volume(self, info):
+        if not info.critical:
+            self._dv_now = self._clearance_step(info)
+        elif info.packing_changed or info.step_change >= self.quiet_tol:
+            self._dv_now = self.dv
+        else:
+            self._dv_now = min(self.dv_max, 1.5 * self._dv_now)
+        return info.volume * (1.0 - self._dv_now)
+
+
+def schedule_from_dict(d):
+    """Rebuild a provided schedule from its :meth:`VolumeSchedule.describe` dict."""
+    kinds = {"Geometric": Geometric, "ConstantRate": ConstantRate, "Adaptive": Adaptive}
+    d = dict(d)
+    cls = kinds[d.pop("type")]
+    return cls(**d)
