@@ -119,7 +119,7 @@ def _fit_radius(e, a, th, pairs, r_hi):
     return brentq(gap, lo, hi, xtol=1e-14, rtol=1e-14)
 
 
-def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-13):
+def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-13, maxiter=100):
     """Local limit ``dv -> 0`` of a critical frame: the smallest ``R`` at which the circles fit.
 
     Solves ``min R`` over the droplet radius ``R`` and unit directions ``e_i`` subject to
@@ -182,7 +182,7 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
                        constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac},
                                     {"type": "eq", "fun": eq, "jac": eq_jac}],
                        bounds=[(-1.5, 1.5)] * (3 * n) + [(float(np.max(a)) * 1.000001, None)],
-                       options={"maxiter": 500, "ftol": ftol})
+                       options={"maxiter": maxiter, "ftol": ftol})
         info["iterations"] += int(res.nit)
         info["message"] = str(res.message)
         e = _unit(res.x[:-1].reshape(n, 3))
