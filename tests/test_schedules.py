@@ -38,9 +38,10 @@ def test_adaptive_is_dv_where_circles_touch_and_larger_where_they_cannot():
     big = sched.next_volume(_info(6.0, dirs * np.hypot(6.0, 1.0), V=V6))
     assert big == pytest.approx(0.9 * V6)
     # below V_c: grows while nothing changes, back to dv at a change
+    assert sched.next_volume(_info(1.0, dirs, critical=True, changed=True)) == pytest.approx(9.9)
     v = [sched.next_volume(_info(1.0, dirs, critical=True, changed=False, step_change=0.0))
          for _ in range(3)]
-    assert v[0] > v[1] > v[2] >= 9.0
+    assert 9.9 > v[0] > v[1] > v[2] >= 9.0
     assert sched.next_volume(_info(1.0, dirs, critical=True, changed=True)) == pytest.approx(9.9)
     state = sched.get_state()
     again = schedule_from_dict(sched.describe())
