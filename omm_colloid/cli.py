@@ -16,7 +16,8 @@ import sys
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 #: Modules providing subcommands (``register(subparsers)``), in the order of ``--help``.
-COMMAND_MODULES = ["omm_colloid.cli", "omm_colloid.cli_analysis", "omm_colloid.cli_packings"]
+COMMAND_MODULES = ["omm_colloid.cli", "omm_colloid.cli_analysis", "omm_colloid.cli_packings",
+                   "omm_colloid.sweep"]
 
 
 def _float_list(text, what):
@@ -152,7 +153,7 @@ def _parse_dry(args, parser):
     for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume"))):
         if opts[key] not in choices:
             fail(f"--{key}: {opts[key]!r} is not one of {', '.join(choices)}")
-    engines = ["openmm", *ENGINES]
+    engines = ["openmm", *ENGINES, "evolver"]
     if opts["engine"] not in engines:
         fail(f"--engine: {opts['engine']!r} is not available (available: {', '.join(engines)})")
     try:
@@ -228,8 +229,16 @@ def _cmd_dry(args, parser):
     else:
         colloids, settings, out = _parse_dry(args, parser)
         os.makedirs(out, exist_ok=True)
-    result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
-                 resume=bool(args.resume))
+    if settings.engine == "evolver":   # Surface Evolver: its own driver (omm_colloid/evolver.py)
+        from . import evolver
+        try:
+            evolver.find_evolver()
+        except evolver.EvolverNotFound as e:
+            parser.error(f"--engine evolver: {e}")
+        result = evolver.dry(colloids, settings, out_dir=out, progress=not args.quiet)
+    else:
+        result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
+                     resume=bool(args.resume))
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "
               f"continue with: omm-colloid dry --resume {out}", file=sys.stderr)

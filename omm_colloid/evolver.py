@@ -1,0 +1,611 @@
+r"""The Surface Evolver engine: the paper's full surface-energy minimisation (its eq. 1).
+
+Brakke's Surface Evolver (Debian package ``evolver-nox``) runs as a subprocess; this module
+writes its datafile, drives it through a pipe and reads the sphere centres back.
+
+Representation
+--------------
+Rigid spheres as level-set constraints with Young's-law contact angles (not, as in the paper,
+spheres modelled as droplets of high surface tension). The droplet is one body with a volume
+constraint; its free (liquid-gas) surface ``D`` is the only triangulated surface. Sphere ``i``
+is the constraint :math:`|x - c_i| = a_i` whose centre coordinates :math:`c_i` are Evolver
+``optimizing_parameter`` s; the contact-line vertices slide on it. The wetted cap ``DP_i``
+is not meshed: its energy and its share of the droplet volume are line integrals over the
+contact line (constraint ``energy`` and ``content`` integrands). Why: the paper's soft
+droplet-spheres need a second, stiff mesh per sphere (tension 10-100 times gamma_D), which
+makes the problem stiff and 10-20 times larger, and only approximates both the spherical shape
+and Young's law; a rigid constraint is exact in both and costs one contact line per sphere.
+
+Energy (units gamma_D a^2, gamma_D = 1), eq. (1) of the paper up to a constant, with Young's law
+:math:`\gamma_P - \gamma_{DP} = \gamma_D \cos\theta_i`:
+
+.. math::
+
+    U = |D| - \sum_i \cos\theta_i\, |DP_i| + U_R,\qquad
+    U_R = \epsilon \sum_{i<j} e^{p (1 - r_{ij}/d_{0,ij})},\ d_{0,ij} = a_i + a_j,
+
+with :math:`\epsilon = 10^{-3}` and :math:`p = 10^3` by default (force :math:`\epsilon p/d_0`
+= 0.5 gamma_D a at contact, e-folding per 0.1 % of overlap; it dominates once spheres overlap
+by about 1 %, as in the paper's footnote). :math:`U_R` depends on the parameters only; it is
+attached to one isolated fixed vertex as a ``vertex_scalar_integral``.
+
+Wetted area as a line integral: with :math:`r = x - c_i`, a unit vector :math:`q_i` inside the
+wetted cap (set to the inward radial direction at every volume step) and the contact line
+oriented as the boundary of the outward-oriented free surface (counter-clockwise about the
+outward sphere normal),
+
+.. math::
+
+    |DP_i| = \oint \frac{a_i (a_i - r\cdot q_i)}{|r|^2 - (r\cdot q_i)^2}\,(q_i\times r)\cdot dr ,
+
+exact for any closed curve on the sphere that encircles :math:`q_i` but not :math:`-q_i`. The
+volume uses Evolver's ``symmetric_content`` :math:`V = \tfrac13\oint x\cdot n\,dS`; the wetted
+cap (outward normal :math:`-r/a_i`) adds
+
+.. math::
+
+    V_i = -\tfrac16 \oint (c_i\times r)\cdot dr - \tfrac{a_i}{3} |DP_i| .
+
+The droplet and sphere 1 would translate freely together: sphere 1's centre is held fixed
+(a gauge choice; everything reported is translation invariant or measured from the droplet's
+best-fit centre).
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+
+import numpy as np
+
+__all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text",
+           "EvolverSession", "Backend", "EVOLVER_DEFAULTS"]
+
+#: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
+EVOLVER_NAMES = ("evolver", "evolver-nox-d")
+
+#: Engine parameters (all lengths in a, energies in gamma_D a^2).
+EVOLVER_DEFAULTS = {
+    "line_points": 12,      # vertices on each contact line at the start
+    "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
+    "p": 1000.0,            # excluded-volume steepness
+    "etol": 1e-6,           # relaxed when |dE| over one block < etol (gamma_D a^2)
+    "block": 10,            # 'g' iterations per convergence check
+    "max_blocks": 40,       # blocks per volume step before giving up on etol
+}
+
+_MARK = "@@OMMC_DONE@@"
+
+
+class EvolverNotFound(RuntimeError):
+    """The Surface Evolver binary is not installed."""
+
+
+def find_evolver(path=None):
+    """Path of the Surface Evolver binary; raises :class:`EvolverNotFound` with a one-line hint.
+
+    ``path`` or the environment variable ``OMM_COLLOID_EVOLVER`` override the search of
+    :data:`EVOLVER_NAMES` on ``PATH``.
+    """
+    cand = path or os.environ.get("OMM_COLLOID_EVOLVER")
+    if cand:
+        found = shutil.which(cand)
+        if found:
+            return found
+        raise EvolverNotFound(f"Surface Evolver binary {cand!r} not found")
+    for name in EVOLVER_NAMES:
+        found = shutil.which(name)
+        if found:
+            return found
+    raise EvolverNotFound("Surface Evolver not found on PATH (install it: "
+                          "apt-get install evolver-nox)")
+
+
+def _frame(e):
+    """Two unit vectors completing the unit vector ``e`` to a right-handed frame."""
+    t = np.array([1.0, 0.0, 0.0]) if abs(e[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(e, t)
+    u /= np.linalg.norm(u)
+    return u, np.cross(e, u)
+
+
+def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
+    """Triangulation of a droplet sphere of radius ``R`` with one circular hole per sphere.
+
+    Parameters
+    ----------
+    R : float
+        Droplet radius (a), centre at the origin.
+    dirs : (N, 3) array
+        Unit vectors towards the sphere centres.
+    cos_beta : (N,) array
+        Cosine of the angular radius of each contact circle seen from the droplet centre.
+    line_points : int
+        Vertices on each contact line.
+    spacing : float, optional
+        Target edge length on the free surface (a); default the mean contact-line spacing.
+
+    Returns
+    -------
+    verts : (M, 3) array
+        Vertex positions (a).
+    tris : (T, 3) int array
+        Free-surface triangles, counter-clockwise seen from outside (outward normal).
+    on_line : (M,) int array
+        Index of the contact line of each vertex, -1 for free-surface vertices.
+    """
+    dirs = np.asarray(dirs, float)
+    cb = np.asarray(cos_beta, float)
+    sb = np.sqrt(np.clip(1.0 - cb * cb, 0.0, None))
+    pts, lab = [], []
+    for i, (e, c, s) in enumerate(zip(dirs, cb, sb)):
+        u, v = _frame(e)
+        phi = 2.0 * np.pi * np.arange(line_points) / line_points
+        ring = R * (c * e + s * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v))
+        pts.append(ring)
+        lab += [i] * line_points
+    h = spacing or float(np.mean(2.0 * np.pi * R * sb / line_points))
+    n_f = max(12, int(4.0 * np.pi * R * R / (0.5 * math.sqrt(3.0) * h * h)))
+    k = np.arange(n_f) + 0.5
+    z = 1.0 - 2.0 * k / n_f
+    ph = np.pi * (1.0 + 5.0 ** 0.5) * k
+    fib = np.column_stack([np.sqrt(1 - z * z) * np.cos(ph), np.sqrt(1 - z * z) * np.sin(ph), z])
+    beta = np.arccos(np.clip(cb, -1, 1))
+    ang = np.arccos(np.clip(fib @ dirs.T, -1.0, 1.0))
+    keep = np.all(ang > beta[None, :] + 0.6 * h / R, axis=1)
+    pts.append(R * fib[keep])
+    lab += [-1] * int(keep.sum())
+    verts = np.vstack(pts)
+    on_line = np.asarray(lab)
+    from scipy.spatial import ConvexHull
+    hull = ConvexHull(verts)
+    tris = []
+    for t in hull.simplices:
+        ll = on_line[t]
+        if ll[0] >= 0 and ll[0] == ll[1] == ll[2]:
+            continue  # inside hole ll[0]
+        a, b, c = verts[t]
+        if np.dot(np.cross(b - a, c - a), a + b + c) < 0:
+            t = t[[0, 2, 1]]
+        tris.append(t)
+    return verts, np.asarray(tris, int), on_line
+
+
+def _edges(tris):
+    """Unique edges and signed facet-edge lists (Evolver numbering from 1)."""
+    index = {}
+    edges = []
+    fe = []
+    for t in tris:
+        row = []
+        for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])):
+            key = (min(a, b), max(a, b))
+            if key not in index:
+                edges.append((a, b))          # stored in its orientation in the first facet
+                index[key] = len(edges)
+            k = index[key]
+            row.append(k if edges[k - 1] == (a, b) else -k)
+        fe.append(row)
+    return np.asarray(edges, int), fe
+
+
+def _sphere_integrands(i):
+    """Energy and content 1-forms of sphere ``i`` (1-based parameter names), as strings.
+
+    ``wA`` gives the wetted area, ``wV`` the wetted cap's share of the symmetric content
+    (see the module docstring).
+    """
+    cx, cy, cz, qx, qy, qz, a = (f"cx{i}", f"cy{i}", f"cz{i}", f"qx{i}", f"qy{i}", f"qz{i}",
+                                 f"ra{i}")
+    rx, ry, rz = f"(x-{cx})", f"(y-{cy})", f"(z-{cz})"
+    rq = f"({rx}*{qx}+{ry}*{qy}+{rz}*{qz})"
+    fac = f"({a}*({a}-{rq})/({rx}^2+{ry}^2+{rz}^2-{rq}^2))"
+    qxr = (f"({qy}*{rz}-{qz}*{ry})", f"({qz}*{rx}-{qx}*{rz})", f"({qx}*{ry}-{qy}*{rx})")
+    cxr = (f"({cy}*{rz}-{cz}*{ry})", f"({cz}*{rx}-{cx}*{rz})", f"({cx}*{ry}-{cy}*{rx})")
+    wA = [f"{fac}*{c}" for c in qxr]
+    wE = [f"-cth{i}*{w}" for w in wA]
+    wV = [f"(-{c}/6-{a}/3*{w})" for c, w in zip(cxr, wA)]
+    return wE, wV
+
+
+def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, eps=None, p=None,
+                  optimize=False):
+    """The Surface Evolver datafile of a droplet carrying rigid spheres.
+
+    Parameters
+    ----------
+    centres : (N, 3) array
+        Sphere centres (a); sphere 1's is held fixed, the others are optimising parameters.
+    radii, cos_theta : (N,) arrays
+        Sphere radii (a) and cosines of the contact angles (through the liquid).
+    q : (N, 3) array
+        Unit vectors pointing into each wetted cap (reference poles of the area 1-form).
+    verts, tris, on_line
+        Mesh from :func:`contact_mesh`.
+    volume : float
+        Target liquid volume (a^3).
+    eps, p : float, optional
+        Excluded-volume amplitude (gamma_D a^2) and steepness of a ``repulsion`` quantity in the
+        datafile; None (default): no repulsion in Evolver (the :class:`Backend` adds U_R).
+    optimize : bool
+        Declare the centres of spheres 2..N ``optimizing_parameter`` (Evolver's own,
+        finite-difference, minimisation over the centres: correct, but about ten times slower
+        per iteration and parameter than :class:`Backend`'s scheme).
+    """
+    n = len(radii)
+    L = ["// omm-colloid: droplet with rigid spheres (Young's law), written by evolver.py",
+         "symmetric_content", ""]
+    for i in range(1, n + 1):
+        c = centres[i - 1]
+        kind = "parameter" if (i == 1 or not optimize) else "optimizing_parameter"
+        for k, ax in enumerate("xyz"):
+            L.append(f"{kind} c{ax}{i} = {c[k]:.17g}")
+        for k, ax in enumerate("xyz"):
+            L.append(f"parameter q{ax}{i} = {q[i - 1][k]:.17g}")
+        L.append(f"parameter ra{i} = {radii[i - 1]:.17g}")
+        L.append(f"parameter cth{i} = {cos_theta[i - 1]:.17g}")
+    L.append("")
+    terms = [] if eps is None else [""]
+    if eps is not None:
+        L += [f"parameter eps_rep = {eps:.17g}", f"parameter p_rep = {p:.17g}", ""]
+    for i in range(1, n + 1 if eps is not None else 0):
+        for j in range(i + 1, n + 1):
+            d0 = radii[i - 1] + radii[j - 1]
+            terms.append(f"exp(p_rep*(1-sqrt((cx{i}-cx{j})^2+(cy{i}-cy{j})^2+(cz{i}-cz{j})^2)"
+                         f"/{d0:.17g}))")
+    if eps is not None:
+        L.append("quantity repulsion energy method vertex_scalar_integral")
+        L.append("scalar_integrand: eps_rep*(" + (" + ".join(terms[1:]) or "0") + ")")
+        L.append("")
+    for i in range(1, n + 1):
+        wE, wV = _sphere_integrands(i)
+        L.append(f"constraint {i}")
+        L.append(f"formula: (x-cx{i})^2+(y-cy{i})^2+(z-cz{i})^2 = ra{i}^2")
+        L.append("energy:")
+        L += [f"e{k + 1}: {w}" for k, w in enumerate(wE)]
+        L.append("content:")
+        L += [f"c{k + 1}: {w}" for k, w in enumerate(wV)]
+        L.append("")
+    edges, fe = _edges(tris)
+    count = {}
+    for row in fe:
+        for k in row:
+            count[abs(k)] = count.get(abs(k), 0) + 1
+    L.append("vertices")
+    off = 1
+    if eps is not None:
+        L.append(f"1 {1e3:.1f} 0 0 fixed repulsion")   # isolated carrier of U_R
+        off = 2
+    for k, (x, lab) in enumerate(zip(verts, on_line)):
+        con = f" constraint {lab + 1}" if lab >= 0 else ""
+        L.append(f"{k + off} {x[0]:.17g} {x[1]:.17g} {x[2]:.17g}{con}")
+    L += ["", "edges"]
+    for k, (a, b) in enumerate(edges):
+        con = ""
+        if on_line[a] >= 0 and on_line[a] == on_line[b] and count[k + 1] == 1:
+            con = f" constraint {on_line[a] + 1}"
+        L.append(f"{k + 1} {a + off} {b + off}{con}")
+    L += ["", "faces"]
+    for k, row in enumerate(fe):
+        L.append(f"{k + 1} " + " ".join(str(x) for x in row))
+    L += ["", "bodies", f"1 " + " ".join(str(k + 1) for k in range(len(fe)))
+          + f" volume {volume:.17g}", ""]
+    return "\n".join(L)
+
+
+class EvolverSession:
+    """A running Surface Evolver process fed through a pipe.
+
+    :meth:`run` sends commands and returns their printed output (up to a sentinel line).
+    """
+
+    def __init__(self, datafile, binary=None, workdir=None):
+        self.binary = find_evolver(binary)
+        self.proc = subprocess.Popen([self.binary, "-x", datafile], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, bufsize=1, cwd=workdir)
+        self.run("")  # wait until the datafile is loaded
+
+    def run(self, commands):
+        """Send ``commands`` (Evolver command language); return their output lines."""
+        if self.proc.poll() is not None:
+            raise RuntimeError(f"Surface Evolver exited (code {self.proc.returncode})")
+        self.proc.stdin.write(commands + f'\nprint "{_MARK}"\n')
+        self.proc.stdin.flush()
+        out = []
+        while True:
+            line = self.proc.stdout.readline()
+            if not line:
+                raise RuntimeError("Surface Evolver exited unexpectedly:\n"
+                                   + "".join(out[-20:]))
+            if _MARK in line and "print" not in line:
+                break
+            out.append(line)
+        return [l.replace("Enter command:", "").strip() for l in out]
+
+    def values(self, expr_list):
+        """Evaluate a list of Evolver expressions; returns floats."""
+        fmt = " ".join(["%.17g"] * len(expr_list))
+        lines = self.run(f'printf "@V {fmt}\\n", ' + ", ".join(expr_list))
+        for l in lines:
+            if l.startswith("@V"):
+                return [float(x) for x in l.split()[1:]]
+        raise RuntimeError("no value from Surface Evolver: " + " | ".join(lines[-5:]))
+
+    def close(self):
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.write("quit\nq\n")
+                self.proc.stdin.flush()
+                self.proc.wait(timeout=5)
+            except Exception:
+                self.proc.kill()
+                self.proc.wait()
+
+
+class Backend:
+    r"""Relaxation backend driving Surface Evolver (interface of ``protocol.OpenMMBackend``).
+
+    ``set_positions(pos)`` places the sphere centres (a, droplet centre at the origin);
+    ``set_droplet(state)`` sets the target liquid volume :math:`V = V(R)` of the
+    :class:`~omm_colloid.geometry.DropletState` (the exact inverse of the protocol's
+    ``radius_from_volume``; the first call writes the datafile: a spherical droplet of radius
+    ``R`` with a circular contact line at Young's angle around every sphere) and points the
+    area 1-forms' poles :math:`q_i` inward; ``relax()`` minimises
+    :math:`U = |D| - \sum_i \cos\theta_i |DP_i| + U_R` over the surface and the centres of
+    spheres 2..N (Evolver ``optimizing_parameter`` s, conjugate gradients) until the energy
+    changes by less than ``etol`` gamma_D a^2 over ``block`` iterations, and returns
+    ``(positions (N, 3) in a about the droplet's best-fit centre, U in gamma_D a^2, nan)``:
+    Evolver's parameter gradients are finite differences before the volume projection, so
+    no constrained force is available; convergence is judged on the energy.
+    """
+
+    def __init__(self, colloids, settings, options=None):
+        from .system import make_topology
+        self.opt = {**EVOLVER_DEFAULTS, **(options or {})}
+        self.binary = find_evolver(self.opt.get("binary"))
+        self.colloids = colloids
+        self.settings = settings
+        self.topology = make_topology(colloids.n)
+        self.a = colloids.a
+        self.th = colloids.theta_deg
+        self.cth = np.cos(np.deg2rad(self.th))
+        self.centres = None
+        self.offset = np.zeros(3)
+        self.session = None
+        self.state = None
+        self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
+        self.n_iterations = 0
+        self.converged = False
+        self.surface_area = float("nan")
+        self.fit_radius = float("nan")
+        self.fit_residual = float("nan")
+        self.wall_evolver = 0.0
+
+    # -- interface -------------------------------------------------------------------------
+    def set_positions(self, pos):
+        new = np.asarray(pos, float) + self.offset
+        if self.session is not None:
+            self._move(new - self.centres)
+        self.centres = new
+
+    def set_droplet(self, state):
+        from .geometry import liquid_volume
+        self.state = state
+        self.volume = liquid_volume(state.R, self.a, self.th)
+        if self.session is None:
+            self._start(state)
+        else:
+            self.session.run(f"set body[1] target {self.volume:.17g}")
+        q = -(self.centres - self.offset)
+        q /= np.linalg.norm(q, axis=1)[:, None]
+        cmd = []
+        for i, v in enumerate(q, start=1):
+            cmd += [f"qx{i} := {v[0]:.17g}", f"qy{i} := {v[1]:.17g}", f"qz{i} := {v[2]:.17g}"]
+        self.session.run("; ".join(cmd) + "; recalc")
+
+    def relax(self):
+        o = self.opt
+        t0 = time.time()
+        e_old = self.session.values(["total_energy"])[0]
+        e = e_old
+        self.converged = False
+        for it in range(o["max_blocks"]):
+            self.session.run(f"g {o['block']}")
+            e = self.session.values(["total_energy"])[0]
+            if not math.isfinite(e):
+                raise RuntimeError("Surface Evolver: non-finite energy")
+            if abs(e - e_old) < o["etol"]:
+                self.converged = True
+                break
+            e_old = e
+        self.n_iterations = (it + 1) * o["block"]
+        self.last_change = abs(e - e_old)
+        self.wall_evolver += time.time() - t0
+        self.centres = self._read_centres()
+        self._fit_droplet()
+        return self.centres - self.offset, float(e), float("nan")
+
+    def close(self):
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        shutil.rmtree(self.workdir, ignore_errors=True)
+
+    # -- internals -------------------------------------------------------------------------
+    def _start(self, state):
+        o = self.opt
+        c = self.centres - self.offset
+        e = c / np.linalg.norm(c, axis=1)[:, None]
+        self.centres = e * state.d[:, None]
+        self.offset = np.zeros(3)
+        verts, tris, on_line = contact_mesh(state.R, e, state.cos_beta, o["line_points"],
+                                            o.get("spacing"))
+        text = datafile_text(self.centres, self.a, self.cth, -e, verts, tris, on_line,
+                             self.volume, o["eps"], o["p"], optimize=True)
+        path = os.path.join(self.workdir, "droplet.fe")
+        with open(path, "w") as fh:
+            fh.write(text)
+        self.session = EvolverSession(path, self.binary, self.workdir)
+        self.session.run("conj_grad off")
+        self.n_vertices = len(verts)
+
+    def _move(self, delta):
+        """Translate sphere centres by ``delta`` (N, 3), their contact lines with them."""
+        cmd = []
+        for i, dv in enumerate(np.asarray(delta), start=1):
+            if not np.any(dv):
+                continue
+            cmd += [f"cx{i} := cx{i} + {dv[0]:.17g}", f"cy{i} := cy{i} + {dv[1]:.17g}",
+                    f"cz{i} := cz{i} + {dv[2]:.17g}",
+                    f"foreach vertex ommv where on_constraint {i} do {{ ommv.x := ommv.x + "
+                    f"{dv[0]:.17g}; ommv.y := ommv.y + {dv[1]:.17g}; ommv.z := ommv.z + "
+                    f"{dv[2]:.17g} }}"]
+        if cmd:
+            self.session.run("; ".join(cmd) + "; recalc")
+
+    def _read_centres(self):
+        n = self.colloids.n
+        v = self.session.values([f"c{ax}{i}" for i in range(1, n + 1) for ax in "xyz"])
+        return np.asarray(v).reshape(n, 3)
+
+    def _fit_droplet(self):
+        """Best-fit sphere of the free-surface vertices off the contact lines (centre, radius,
+        largest radial residual, all in a) and the free-surface area (a^2)."""
+        lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 0 and id > 1 do '
+                                 'printf "@P %.15g %.15g %.15g\\n", ommv.x, ommv.y, ommv.z')
+        P = np.array([[float(x) for x in l.split()[1:4]] for l in lines if l.startswith("@P")])
+        A = np.column_stack([2.0 * P, np.ones(len(P))])
+        sol = np.linalg.lstsq(A, (P * P).sum(1), rcond=None)[0]
+        self.offset = sol[:3]
+        self.fit_radius = float(np.sqrt(sol[3] + sol[:3] @ sol[:3]))
+        self.fit_residual = float(np.max(np.abs(np.linalg.norm(P - self.offset, axis=1)
+                                                - self.fit_radius)))
+        self.surface_area = self.session.values(["total_area"])[0]
+
+
+def dry(colloids, settings=None, out_dir=None, progress=False, options=None):
+    """Dry a droplet with the Surface Evolver engine; same files as :func:`protocol.dry`.
+
+    A driver loop of its own (``protocol.dry`` is not used: its critical-volume test compares
+    ``|r_i|`` with the analytic ``d_i(R)``, which a triangulated droplet misses by its
+    discretisation error, and its end test needs a hundredfold volume decrease, far beyond
+    what a mesh of the shrinking droplet survives). Steps: the protocol's random start at
+    ``start_coverage``; ``V <- V (1 - dv)`` with ``dv <= 0.01``; :meth:`Backend.relax` at
+    every step; one DCD frame and frames.csv row per step (``free_area`` is the evolved
+    free-surface area, ``max_force`` is nan). Critical volume: the first step at which the
+    radial offsets ``u_i = |r_i| - d_i(R)`` from the droplet's best-fit centre, less their
+    first-step values scaled by ``R/R_0`` (the mesh's discretisation offset), spread by more
+    than ``options['critical_tol']`` (2e-3 a) between spheres. End: the scale-free packing did not change by more
+    than ``settings.end_tol`` while the volume fell by ``options['end_volume_ratio']`` (2), or
+    ``settings.max_steps`` / ``options['max_steps']`` steps, or Evolver could not go on
+    (reported in ``end_reason``; status "completed" when the critical volume was passed).
+    """
+    from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
+    from .output import RunWriter
+    from .packing import contact_pairs, max_overlap, min_angle_deg, second_moment, shape_distance
+    from .protocol import OVERLAP_LIMIT, DryingResult, DryingSettings
+    from .system import random_start
+
+    s = settings or DryingSettings(engine="evolver")
+    o = {"critical_tol": 2e-3, "end_volume_ratio": 2.0, "max_steps": None,
+         "start_coverage": None, **(options or {})}
+    t0 = time.time()
+    a, th = colloids.a, colloids.theta_deg
+    backend = Backend(colloids, s, o)
+    dv = min(s.dv, 0.01)
+    R = radius_for_coverage(o["start_coverage"] or s.start_coverage, a, th)
+    V = liquid_volume(R, a, th)
+    state = DropletState(R, a, th)
+    rng = np.random.default_rng(s.seed)
+    start = random_start(colloids, state.d, state.psi, rng)
+    backend.set_positions(start)
+    writer = RunWriter(out_dir, backend.topology, start) if out_dir else None
+    frames, critical, anchor, u0 = [], None, None, None
+    status, reason, message = "completed", "", ""
+    pos = good = start
+    max_steps = o["max_steps"] if o["max_steps"] is not None else s.max_steps
+    bar = None
+    if progress:
+        import sys
+        from tqdm import tqdm
+        bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"evolver N={colloids.n}")
+    try:
+        for step in range(max_steps + 1):
+            if step > 0:
+                V *= 1.0 - dv
+                R_new = radius_from_volume(V, a, th, R)
+                if R_new is None:
+                    reason = "liquid gone"
+                    break
+                R = R_new
+                state = DropletState(R, a, th)
+            try:
+                backend.set_droplet(state)
+                pos, energy, fmax = backend.relax()
+            except RuntimeError as e:
+                status = "completed" if critical is not None else "failed"
+                reason = "Surface Evolver could not go on"
+                message = f"{str(e).splitlines()[0]} (volume {V:.6g}, step {step})"
+                break
+            good = pos
+            u = np.linalg.norm(pos, axis=1) - state.d
+            if u0 is None:
+                u0, R0 = u, R
+            shift = u - u0 * (R / R0)   # change of the radial offsets, mesh offset scaled out
+            ov = max_overlap(pos, a)
+            row = {"frame": len(frames), "volume": V, "droplet_radius": R,
+                   "second_moment": second_moment(pos), "energy": energy, "max_force": fmax,
+                   "max_overlap": ov, "n_contacts": int(len(contact_pairs(pos, a))),
+                   "free_area": backend.surface_area, "min_angle_deg": min_angle_deg(pos)}
+            frames.append(row)
+            if writer:
+                writer.write_frame(pos, row)
+            if ov > OVERLAP_LIMIT:
+                status, reason = "failed", "overlap beyond 1 % of d0"
+                message = f"overlap {ov:.4f} of d0 at volume {V:.6g} (frame {row['frame']})"
+                break
+            if critical is None and np.ptp(shift) > o["critical_tol"]:
+                critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
+                            "second_moment": row["second_moment"],
+                            "min_angle_deg": row["min_angle_deg"], "positions": pos.tolist()}
+                if s.stop_at_critical:
+                    reason = "critical volume reached"
+                    break
+            if critical is not None:
+                if anchor is None or shape_distance(anchor[0], pos) > s.end_tol:
+                    anchor = (pos, V, row["frame"])
+                elif V < anchor[1] / o["end_volume_ratio"]:
+                    reason = f"packing unchanged since frame {anchor[2]}"
+                    break
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",
+                                crit="yes" if critical else "no", refresh=False)
+        else:
+            reason = "max_steps reached"
+    finally:
+        if bar is not None:
+            bar.close()
+        backend.close()
+        last = frames[-1] if frames else None
+        result = DryingResult(
+            colloids=colloids, settings=s, status=status, end_reason=reason,
+            positions=good, second_moment=last["second_moment"] if last else float("nan"),
+            max_overlap=last["max_overlap"] if last else float("nan"),
+            n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
+            paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
+            message=message)
+        result.evolver = {"options": backend.opt | {k: v for k, v in o.items()},
+                          "binary": backend.binary, "wall_evolver_s": backend.wall_evolver,
+                          "n_vertices_start": getattr(backend, "n_vertices", None)}
+        if writer:
+            writer.close()
+            data = result.to_json()
+            data["parameters"]["engine"] = "evolver"
+            data["evolver"] = result.evolver
+            writer.write_final(data)
+    return result
