@@ -9,12 +9,15 @@ from __future__ import annotations
 import csv
 import json
 import os
+import struct
 import tempfile
+import time
 
 import numpy as np
 from openmm import app, unit
 
-__all__ = ["FRAME_COLUMNS", "RunWriter", "atomic_write_text", "write_json", "check_out_dir"]
+__all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
+           "check_out_dir"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2, deg).
 FRAME_COLUMNS = ["frame", "volume", "droplet_radius", "second_moment", "energy", "max_force",
@@ -64,29 +67,103 @@ def check_out_dir(path, overwrite):
     os.makedirs(path, exist_ok=True)
 
 
+class DCDWriter:
+    """Append-only CHARMM DCD writer, vectorised: one ``write`` per frame, flushed.
+
+    The bytes are those of ``openmm.app.DCDFile`` for a non-periodic topology (little-endian
+    CHARMM header, frame count and last step updated in the header at every frame, X, Y, Z
+    as float32 records in Angstrom = 10 nm), so OpenMM can append to it and MDAnalysis, mdtraj
+    and VMD read it. OpenMM's writer converts coordinates in a Python loop (11 ms per frame at
+    N = 1e4); this one costs one ``astype`` and three writes per frame (OPENMM_NOTES.md; the
+    library writers of MDAnalysis and mdtraj cannot append, which a resumed run needs).
+
+    Parameters
+    ----------
+    fh : binary file object
+        Opened ``"wb"`` (new file) or ``"r+b"`` (``append=True``: the header is checked and the
+        frame count read from it).
+    n_atoms : int
+        Atoms per frame.
+    append : bool
+        Continue an existing file instead of writing a header.
+    """
+
+    def __init__(self, fh, n_atoms, append=False):
+        self._fh = fh
+        self.n_atoms = int(n_atoms)
+        self._record = struct.pack("<i", 4 * self.n_atoms)
+        if append:
+            fh.seek(0, os.SEEK_SET)
+            magic = fh.read(8)
+            if magic[4:8] != b"CORD" or struct.unpack("<i", magic[:4])[0] != 84:
+                raise ValueError("cannot append to a file with an invalid DCD header")
+            self.n_frames = struct.unpack("<i", fh.read(4))[0]
+            fh.seek(92, os.SEEK_SET)
+            comments = struct.unpack("<i", fh.read(4))[0]
+            fh.seek(104 + comments, os.SEEK_SET)
+            n = struct.unpack("<i", fh.read(4))[0]
+            if n != self.n_atoms:
+                raise ValueError(f"cannot append {self.n_atoms} atoms to a DCD file of {n} atoms")
+            fh.seek(0, os.SEEK_END)
+        else:
+            self.n_frames = 0
+            dt = 1.0 / 0.04888821  # 1 ps in AKMA time units, as openmm.app.DCDFile writes it
+            header = struct.pack("<i4c9if", 84, b"C", b"O", b"R", b"D", 0, 0, 1, 0, 0, 0, 0, 0, 0,
+                                 dt)
+            header += struct.pack("<13i", 0, 0, 0, 0, 0, 0, 0, 0, 0, 24, 84, 164, 2)
+            header += struct.pack("<80s", b"Created by omm-colloid")
+            header += struct.pack("<80s", b"Created " + time.asctime().encode("ascii"))
+            header += struct.pack("<4i", 164, 4, self.n_atoms, 4)
+            fh.write(header)
+            fh.flush()
+
+    def write(self, positions):
+        """Append one frame, ``positions`` (N, 3) in nm (= a), and flush it to the OS."""
+        x = np.asarray(positions, dtype=float)
+        if x.shape != (self.n_atoms, 3):
+            raise ValueError(f"expected positions of shape ({self.n_atoms}, 3), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("non-finite position in a DCD frame")
+        xyz = np.ascontiguousarray((10.0 * x).T, dtype="<f4")  # nm -> Angstrom
+        fh = self._fh
+        fh.seek(0, os.SEEK_END)
+        for row in xyz:
+            fh.write(self._record)
+            fh.write(row.tobytes())
+            fh.write(self._record)
+        self.n_frames += 1
+        fh.seek(8, os.SEEK_SET)
+        fh.write(struct.pack("<i", self.n_frames))
+        fh.seek(20, os.SEEK_SET)
+        fh.write(struct.pack("<i", self.n_frames - 1))
+        fh.seek(0, os.SEEK_END)
+        fh.flush()
+
+
 class RunWriter:
     """Writes one run's topology, trajectory and frame table into a folder."""
 
-    def __init__(self, out_dir, topology, first_positions):
+    def __init__(self, out_dir, topology, first_positions, append=False):
         self.out_dir = out_dir
         self.topology = topology
         self.paths = {k: os.path.join(out_dir, f) for k, f in
                       [("topology", "topology.pdb"), ("trajectory", "trajectory.dcd"),
                        ("frames", "frames.csv"), ("final", "final.json")]}
-        with open(self.paths["topology"], "w") as fh:
-            app.PDBFile.writeFile(topology, np.asarray(first_positions) * unit.nanometer, fh)
-        self._dcd_fh = open(self.paths["trajectory"], "wb")
-        self._dcd = app.DCDFile(self._dcd_fh, topology, 1.0 * unit.picoseconds)
-        self._csv_fh = open(self.paths["frames"], "w", newline="")
+        if not append:
+            with open(self.paths["topology"], "w") as fh:
+                app.PDBFile.writeFile(topology, np.asarray(first_positions) * unit.nanometer, fh)
+        self._dcd_fh = open(self.paths["trajectory"], "r+b" if append else "wb")
+        self._dcd = DCDWriter(self._dcd_fh, topology.getNumAtoms(), append=append)
+        self._csv_fh = open(self.paths["frames"], "a" if append else "w", newline="")
         self._csv = csv.DictWriter(self._csv_fh, fieldnames=FRAME_COLUMNS)
-        self._csv.writeheader()
+        if not append:
+            self._csv.writeheader()
         self._csv_fh.flush()
         self.n_frames = 0
 
     def write_frame(self, positions, row):
         """Append one DCD frame (positions in a) and its CSV row; both flushed."""
-        self._dcd.writeModel(np.asarray(positions) * unit.nanometer)
-        self._dcd_fh.flush()
+        self._dcd.write(positions)
         self._csv.writerow({k: row[k] for k in FRAME_COLUMNS})
         self._csv_fh.flush()
         self.n_frames += 1

@@ -94,14 +94,30 @@ def build_system(colloids: Colloids, potential="exp", law="fd", regularization=0
     return system, top
 
 
-def random_start(colloids: Colloids, d, psi, rng, max_tries=200000):
+def random_start(colloids: Colloids, d, psi, rng, max_tries=None):
     """Random non-overlapping directions, particle i at distance ``d[i]`` from the origin.
 
-    Random sequential addition of the circles of influence (half-angles ``psi``), with 5 %
-    clearance so the first relaxation starts force-free. Raises if the droplet is too crowded.
+    Random sequential addition of the circles of influence (half-angles ``psi``, radians):
+    candidate directions ``v`` are drawn uniformly on the unit sphere (``rng.normal(size=3)``,
+    normalised) and particle ``i`` is accepted when its angle to every placed ``j`` is at
+    least ``1.05 (psi_i + psi_j)`` (5 % clearance, so the first relaxation starts force-free).
+
+    Conflicts are searched in a uniform 3-D cell grid of the unit vectors, cell edge
+    ``h = 2 sin(min(pi, 2.1 max psi) / 2)`` (the largest forbidden chord), so only the 27
+    cells around a candidate are examined: O(N) time and memory for a fixed coverage,
+    instead of comparing each candidate with all placed particles. The candidates and the
+    acceptance test are those of the plain rejection loop, so a seed gives the same start as
+    before. ``max_tries`` (default ``200000 + 100 N``) bounds the candidates drawn; raises
+    ``RuntimeError`` if the droplet is too crowded.
     """
     n = colloids.n
+    psi = np.asarray(psi, dtype=float)
+    max_tries = 200000 + 100 * n if max_tries is None else int(max_tries)
+    h = 2.0 * math.sin(min(math.pi, 2.1 * float(np.max(psi))) / 2.0)
+    h = max(h, 1e-6)
+    cells: dict = {}
     dirs = np.zeros((n, 3))
+    offsets = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)]
     placed = 0
     tries = 0
     while placed < n:
@@ -110,10 +126,15 @@ def random_start(colloids: Colloids, d, psi, rng, max_tries=200000):
             raise RuntimeError("could not place the particles without overlap")
         v = rng.normal(size=3)
         v /= np.linalg.norm(v)
-        if placed:
-            ang = np.arccos(np.clip(dirs[:placed] @ v, -1.0, 1.0))
-            if np.any(ang < 1.05 * (psi[:placed] + psi[placed])):
+        c = tuple(int(x) for x in np.floor(v / h))
+        near = [j for o in offsets
+                for j in cells.get((c[0] + o[0], c[1] + o[1], c[2] + o[2]), ())]
+        if near:
+            near = np.asarray(near)
+            ang = np.arccos(np.clip(dirs[near] @ v, -1.0, 1.0))
+            if np.any(ang < 1.05 * (psi[near] + psi[placed])):
                 continue
         dirs[placed] = v
+        cells.setdefault(c, []).append(placed)
         placed += 1
     return dirs * np.asarray(d)[:, None]

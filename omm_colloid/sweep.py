@@ -1,0 +1,329 @@
+"""Sweeps: many drying runs (N x contact angle x size ratio x seed) as Dask tasks.
+
+``omm-colloid sweep -n 3-14 --seeds 0-3 --contact-angle 30,90,150 --workers 2 --out S``
+
+Every combination is one task of :func:`run_one` on a ``dask.distributed`` cluster: by default
+a ``LocalCluster`` of ``--workers`` single-threaded worker processes (one drying per core:
+OPENMM_NOTES.md, small runs in parallel beat threads inside one run), or the existing
+scheduler at ``--scheduler ADDRESS`` (``tcp://host:8786``; how it runs on a real cluster, the
+workers there must have omm-colloid installed and see ``--out``).
+
+Files: each run's folder ``DIR/runs/<key>/`` (topology.pdb, trajectory.dcd, frames.csv,
+final.json, as ``omm-colloid dry``), ``key = n<N>-theta<deg>-ratio<r>-seed<s>``;
+``DIR/results.csv``, one row per run (:data:`RESULT_COLUMNS`), appended and flushed as runs
+finish and rewritten sorted at the end; ``DIR/sweep.json``, the protocol settings of the sweep.
+
+Rerunning the same command skips every run that has a row in ``results.csv`` (completed or
+failed) and leaves those rows unchanged; a run interrupted before its row was written is
+started again from scratch. A run that fails (the drying ends "failed", or raises) gets a row
+with status ``failed`` and its message; the others go on. A rerun with other protocol
+settings into the same ``DIR`` is refused.
+
+Size ratio ``r`` (``--radii-ratio``): a binary mixture, the first ``ceil(N/2)`` spheres of
+radius 1 (a) and the other ``floor(N/2)`` of radius ``r``; ``r = 1`` is identical spheres.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import os
+import shutil
+import sys
+import time
+
+from .output import atomic_write_text, write_json
+
+__all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", "run_sweep",
+           "read_results", "parse_range", "register"]
+
+#: Columns of results.csv. Units: contact_angle deg, radii_ratio 1, second_moment a^2,
+#: max_overlap fraction of d0, critical_volume a^3, critical_min_angle_deg deg, wall_s s.
+RESULT_COLUMNS = ["key", "n", "contact_angle", "radii_ratio", "seed", "status", "end_reason",
+                  "second_moment", "n_contacts", "max_overlap", "critical_volume",
+                  "critical_second_moment", "critical_min_angle_deg", "n_frames", "wall_s",
+                  "message"]
+
+
+def parse_range(text, what="range"):
+    """``"3-14"``, ``"0-3,7"``, ``"4,6,9"`` -> sorted unique ints (ranges inclusive)."""
+    out = set()
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            if "-" in part[1:]:
+                i = part.index("-", 1)
+                lo, hi = int(part[:i]), int(part[i + 1:])
+                if hi < lo:
+                    raise ValueError
+                out.update(range(lo, hi + 1))
+            else:
+                out.add(int(part))
+        except ValueError:
+            raise ValueError(f"{what}: not an integer or range A-B: {part!r}") from None
+    if not out:
+        raise ValueError(f"{what}: empty")
+    return sorted(out)
+
+
+def job_key(job):
+    """Folder name of a run: ``n<N>-theta<deg>-ratio<r>-seed<s>``."""
+    return (f"n{job['n']}-theta{job['contact_angle']:g}-ratio{job['radii_ratio']:g}"
+            f"-seed{job['seed']}")
+
+
+def make_jobs(ns, contact_angles, seeds, radii_ratios=(1.0,)):
+    """Every combination as a job dict ``{n, contact_angle, radii_ratio, seed, key}``."""
+    jobs = []
+    for n, th, r, s in itertools.product(ns, contact_angles, radii_ratios, seeds):
+        j = {"n": int(n), "contact_angle": float(th), "radii_ratio": float(r), "seed": int(s)}
+        j["key"] = job_key(j)
+        jobs.append(j)
+    return jobs
+
+
+def job_colloids(job):
+    """The :class:`~omm_colloid.system.Colloids` of a job (binary mixture of size ratio r)."""
+    from .system import Colloids
+    n = job["n"]
+    n_big = (n + 1) // 2
+    radii = (1.0,) * n_big + (float(job["radii_ratio"]),) * (n - n_big)
+    return Colloids(radii, (float(job["contact_angle"]),) * n)
+
+
+def run_one(job, run_dir, settings=None):
+    """Dry one job into ``run_dir`` (emptied first) and return its results.csv row.
+
+    ``settings``: keyword arguments of :class:`~omm_colloid.protocol.DryingSettings` other
+    than the seed. Never raises for a failing run: an exception becomes status ``failed``.
+    """
+    from .protocol import DryingSettings, dry
+    t0 = time.time()
+    row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
+    try:
+        colloids = job_colloids(job)
+        s = DryingSettings(seed=int(job["seed"]), **(settings or {}))
+        if os.path.isdir(run_dir):
+            shutil.rmtree(run_dir)  # left by an interrupted sweep: start it again
+        os.makedirs(run_dir)
+        r = dry(colloids, s, out_dir=run_dir)
+        c = r.critical or {}
+        row.update(status=r.status, end_reason=r.end_reason, second_moment=r.second_moment,
+                   n_contacts=r.n_contacts, max_overlap=r.max_overlap,
+                   critical_volume=c.get("volume"), critical_second_moment=c.get("second_moment"),
+                   critical_min_angle_deg=c.get("min_angle_deg"), n_frames=len(r.frames),
+                   message=r.message)
+    except Exception as e:  # recorded, the sweep goes on
+        row.update(status="failed", end_reason=f"exception {type(e).__name__}",
+                   message=str(e).splitlines()[0] if str(e) else "")
+    row["wall_s"] = time.time() - t0
+    return row
+
+
+def _cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def read_results(path):
+    """Rows of a results.csv as dicts of strings, keyed by ``key`` (incomplete lines dropped)."""
+    rows = {}
+    if not os.path.exists(path):
+        return rows
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row.get("key") and row.get("status") and row.get("wall_s") not in (None, ""):
+                rows[row["key"]] = row
+    return rows
+
+
+def _sort_key(row):
+    return (int(row["n"]), float(row["contact_angle"]), float(row["radii_ratio"]),
+            int(row["seed"]))
+
+
+def _write_results(path, rows):
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for row in sorted(rows.values(), key=_sort_key):
+        w.writerow({k: row.get(k, "") for k in RESULT_COLUMNS})
+    atomic_write_text(path, buf.getvalue())
+
+
+def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=False, client=None):
+    """Run ``jobs`` (from :func:`make_jobs`) on Dask; return all rows of results.csv.
+
+    ``client``: an existing ``distributed.Client``; else one on ``scheduler`` (address) or on
+    a new ``LocalCluster(n_workers=workers, threads_per_worker=1)``, closed at the end.
+    Runs that already have a row in ``out/results.csv`` are skipped.
+    """
+    settings = dict(settings or {})
+    os.makedirs(os.path.join(out, "runs"), exist_ok=True)
+    meta_path = os.path.join(out, "sweep.json")
+    if os.path.exists(meta_path):
+        with open(meta_path) as fh:
+            old = json.load(fh).get("settings", {})
+        if old != json.loads(json.dumps(settings)):
+            raise ValueError(f"--out {out}: holds a sweep with other settings ({old}); "
+                             "use another folder")
+    else:
+        write_json(meta_path, {"settings": settings})
+    res_path = os.path.join(out, "results.csv")
+    rows = read_results(res_path)
+    todo = [j for j in jobs if j["key"] not in rows]
+    _write_results(res_path, rows)  # a clean file (header, complete rows) to append to
+    if todo:
+        own = client is None
+        cluster = None
+        if own:
+            from distributed import Client, LocalCluster
+            if scheduler:
+                client = Client(scheduler)
+            else:
+                cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
+                                       processes=True, dashboard_address=None)
+                client = Client(cluster)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
+                       file=sys.stderr, desc="sweep")
+        try:
+            from distributed import as_completed
+            futures = [client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
+                                     pure=False) for j in todo]
+            by_future = dict(zip(futures, todo))
+            with open(res_path, "a", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+                for fut in as_completed(futures):
+                    job = by_future[fut]
+                    try:
+                        row = fut.result()
+                    except Exception as e:  # the worker died or the task was lost
+                        row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio",
+                                                   "seed")}
+                        row.update(status="failed", end_reason=f"task lost: {type(e).__name__}",
+                                   message=str(e).splitlines()[0] if str(e) else "",
+                                   wall_s=float("nan"))
+                    row = {k: _cell(row.get(k)) for k in RESULT_COLUMNS}
+                    rows[row["key"]] = row
+                    w.writerow(row)
+                    fh.flush()
+                    if bar is not None:
+                        failed = sum(r["status"] != "completed" for r in rows.values())
+                        bar.set_postfix(failed=failed, refresh=False)
+                        bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+            if own:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    _write_results(res_path, rows)
+    return [rows[k] for k in sorted(rows, key=lambda k: _sort_key(rows[k]))]
+
+
+def register(sub):
+    """The ``sweep`` subcommand."""
+    p = sub.add_parser("sweep", help="many drying runs on Dask (N x angle x ratio x seed)",
+                       description="Every combination of N, contact angle, size ratio and "
+                                   "seed as a Dask task; runs under --out/runs/, one row per "
+                                   "run in --out/results.csv; a rerun skips what is done.")
+    p.add_argument("-n", "--n", dest="n", required=True, help="numbers of spheres: 3-14, 4,6,9")
+    p.add_argument("--seeds", default="0", help="seeds: 0-3 or 0,5 (default 0)")
+    p.add_argument("--contact-angle", dest="contact_angle", default="90",
+                   help="comma-separated contact angles, degrees in (0, 180) (default 90)")
+    p.add_argument("--radii-ratio", dest="radii_ratio", default="1",
+                   help="comma-separated size ratios r > 0: ceil(N/2) spheres of radius 1, "
+                        "the others of radius r (default 1)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", default=None,
+                   help="single-threaded workers of a LocalCluster (default: CPU count)")
+    g.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    p.add_argument("--engine", choices=["openmm", "numpy"], default="openmm",
+                   help="relaxation engine (default openmm)")
+    p.add_argument("--dv", default="0.01", help="relative volume step, in (0, 0.1]")
+    p.add_argument("--platform", default="auto", help="OpenMM platform (default auto)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_cmd_sweep, parser=p)
+
+
+def _parse_sweep(args, parser):
+    def floats(text, what):
+        try:
+            vals = [float(x) for x in text.split(",") if x.strip()]
+        except ValueError:
+            parser.error(f"{what}: not a comma-separated list of numbers: {text!r}")
+        if not vals:
+            parser.error(f"{what}: empty list")
+        return vals
+
+    try:
+        ns = parse_range(args.n, "-n")
+        seeds = parse_range(args.seeds, "--seeds")
+    except ValueError as e:
+        parser.error(str(e))
+    if min(ns) < 2:
+        parser.error(f"-n: need at least 2 spheres, got {min(ns)}")
+    angles = floats(args.contact_angle, "--contact-angle")
+    for t in angles:
+        if not (math.isfinite(t) and 0.0 < t < 180.0):
+            parser.error(f"--contact-angle: {t} is outside the open interval (0, 180) degrees")
+    ratios = floats(args.radii_ratio, "--radii-ratio")
+    for r in ratios:
+        if not (math.isfinite(r) and r > 0.0):
+            parser.error(f"--radii-ratio: {r} is not a positive ratio")
+    try:
+        dv = float(args.dv)
+    except ValueError:
+        parser.error(f"--dv: not a number: {args.dv!r}")
+    if not (math.isfinite(dv) and 0.0 < dv <= 0.1):
+        parser.error(f"--dv: must lie in (0, 0.1], got {args.dv}")
+    workers = os.cpu_count() or 1
+    if args.workers is not None:
+        try:
+            workers = int(args.workers)
+        except ValueError:
+            parser.error(f"--workers: not an integer: {args.workers!r}")
+        if workers < 1:
+            parser.error(f"--workers: need at least 1, got {workers}")
+    from .protocol import available_platforms
+    if args.platform != "auto" and args.platform not in available_platforms():
+        parser.error(f"--platform: {args.platform!r} is not available (available: "
+                     f"{', '.join(available_platforms())})")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        parser.error(f"--out: {args.out} exists and is not a folder")
+    settings = {"dv": dv, "engine": args.engine, "platform": args.platform}
+    return make_jobs(ns, angles, seeds, ratios), settings, workers
+
+
+def _cmd_sweep(args, parser):
+    jobs, settings, workers = _parse_sweep(args, parser)
+    t0 = time.time()
+    try:
+        rows = run_sweep(jobs, args.out, settings, workers=workers, scheduler=args.scheduler,
+                         progress=not args.quiet)
+    except ValueError as e:
+        parser.error(str(e))
+    except KeyboardInterrupt:
+        print(f"omm-colloid: sweep interrupted; finished runs kept in {args.out}/results.csv",
+              file=sys.stderr)
+        return 130
+    keys = {j["key"] for j in jobs}
+    mine = [r for r in rows if r["key"] in keys]
+    failed = [r for r in mine if r["status"] != "completed"]
+    print(f"{len(mine)} runs ({len(mine) - len(failed)} completed, {len(failed)} failed) in "
+          f"{time.time() - t0:.1f} s; results in {os.path.join(args.out, 'results.csv')}")
+    for r in failed:
+        print(f"failed: {r['key']}: {r['end_reason']} {r['message']}", file=sys.stderr)
+    return 1 if failed else 0

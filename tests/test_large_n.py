@@ -1,0 +1,170 @@
+"""Pieces of the large-N path: scalable random start, fast DCD writer, platform choice and
+the precision-aware force tolerance of the OpenMM engine."""
+import os
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import openmm as mm
+import pytest
+from openmm import app, unit
+from scipy.spatial import cKDTree
+
+from omm_colloid.geometry import DropletState, radius_for_coverage
+from omm_colloid.output import DCDWriter
+from omm_colloid.protocol import AUTO_CPU_ABOVE, DryingSettings, OpenMMBackend, _platform_for
+from omm_colloid.system import Colloids, make_topology, random_start
+
+
+def _plain_random_start(colloids, d, psi, rng):
+    """The O(N^2) rejection loop that random_start replaces (the reference)."""
+    dirs = np.zeros((colloids.n, 3))
+    placed = 0
+    while placed < colloids.n:
+        v = rng.normal(size=3)
+        v /= np.linalg.norm(v)
+        if placed:
+            ang = np.arccos(np.clip(dirs[:placed] @ v, -1.0, 1.0))
+            if np.any(ang < 1.05 * (psi[:placed] + psi[placed])):
+                continue
+        dirs[placed] = v
+        placed += 1
+    return dirs * np.asarray(d)[:, None]
+
+
+def _start(colloids, coverage=0.3):
+    R = radius_for_coverage(coverage, colloids.a, colloids.theta_deg)
+    return DropletState(R, colloids.a, colloids.theta_deg)
+
+
+@pytest.mark.parametrize("colloids", [
+    Colloids.uniform(3, 90.0), Colloids.uniform(14, 150.0), Colloids.uniform(300, 30.0),
+    Colloids(tuple(np.linspace(0.5, 2.0, 40)), tuple(np.linspace(20.0, 160.0, 40))),
+])
+def test_random_start_same_as_plain_rejection(colloids):
+    st = _start(colloids)
+    for seed in (0, 1):
+        a = random_start(colloids, st.d, st.psi, np.random.default_rng(seed))
+        b = _plain_random_start(colloids, st.d, st.psi, np.random.default_rng(seed))
+        np.testing.assert_array_equal(a, b)
+
+
+def test_random_start_large_n_no_conflict():
+    c = Colloids.uniform(5000, 90.0)
+    st = _start(c)
+    pos = random_start(c, st.d, st.psi, np.random.default_rng(3))
+    np.testing.assert_allclose(np.linalg.norm(pos, axis=1), st.d)
+    u = pos / np.linalg.norm(pos, axis=1)[:, None]
+    sep = 1.05 * 2.0 * st.psi[0]
+    pairs = cKDTree(u).query_pairs(2.0 * np.sin(sep / 2.0) * 1.01, output_type="ndarray")
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", u[pairs[:, 0]], u[pairs[:, 1]]), -1, 1))
+    assert len(pairs) > 0 and np.all(ang >= sep)
+    with pytest.raises(RuntimeError):
+        random_start(c, st.d, st.psi * 3.0, np.random.default_rng(0), max_tries=20000)
+
+
+def _openmm_dcd(path, top, frames):
+    with open(path, "wb") as fh:
+        w = app.DCDFile(fh, top, 1.0 * unit.picoseconds)
+        for f in frames:
+            w.writeModel(f * unit.nanometer)
+
+
+def test_dcd_writer_bytes_and_append(tmp_path):
+    n = 50
+    top = make_topology(n)
+    rng = np.random.default_rng(0)
+    frames = [rng.normal(size=(n, 3)) * 5.0 for _ in range(4)]
+    _openmm_dcd(tmp_path / "omm.dcd", top, frames)
+    with open(tmp_path / "ours.dcd", "wb") as fh:
+        w = DCDWriter(fh, n)
+        for f in frames[:2]:
+            w.write(f)
+    with open(tmp_path / "ours.dcd", "r+b") as fh:  # append: as a resumed run does
+        w = DCDWriter(fh, n, append=True)
+        assert w.n_frames == 2
+        for f in frames[2:]:
+            w.write(f)
+    a = (tmp_path / "omm.dcd").read_bytes()
+    b = (tmp_path / "ours.dcd").read_bytes()
+    assert len(a) == len(b)
+    # identical but for the two 80-byte remark lines (text and date) at bytes 100..260
+    assert a[:100] == b[:100] and a[260:] == b[260:]
+    # OpenMM's writer can append to our file
+    with open(tmp_path / "ours.dcd", "r+b") as fh:
+        app.DCDFile(fh, top, 1.0 * unit.picoseconds, append=True).writeModel(
+            frames[0] * unit.nanometer)
+    import MDAnalysis as mda
+    import mdtraj
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = mda.Universe(top, str(tmp_path / "ours.dcd"))
+    assert u.trajectory.n_frames == 5
+    u.trajectory[3]
+    np.testing.assert_allclose(u.atoms.positions / 10.0, frames[3], atol=1e-5)
+    t = mdtraj.load(str(tmp_path / "ours.dcd"), top=mdtraj.Topology.from_openmm(top))
+    np.testing.assert_allclose(t.xyz[4], frames[0], atol=1e-5)
+    with open(tmp_path / "ours.dcd", "r+b") as fh:
+        with pytest.raises(ValueError):
+            DCDWriter(fh, n + 1, append=True)
+    with pytest.raises(ValueError):
+        DCDWriter(open(tmp_path / "x.dcd", "wb"), n).write(np.full((n, 3), np.nan))
+
+
+def test_dcd_frames_survive_a_killed_process(tmp_path):
+    """Every frame is flushed: a process that dies without closing keeps all its frames."""
+    code = ("import os, numpy as np\n"
+            "from omm_colloid.output import DCDWriter\n"
+            f"fh = open({str(tmp_path / 'k.dcd')!r}, 'wb')\n"
+            "w = DCDWriter(fh, 7)\n"
+            "for i in range(3):\n"
+            "    w.write(np.full((7, 3), float(i)))\n"
+            "os._exit(9)\n")
+    p = subprocess.run([sys.executable, "-c", code])
+    assert p.returncode == 9
+    import mdtraj
+    t = mdtraj.load(str(tmp_path / "k.dcd"), top=mdtraj.Topology.from_openmm(make_topology(7)))
+    assert t.n_frames == 3
+    np.testing.assert_allclose(t.xyz[2], 2.0)
+
+
+def test_platform_auto():
+    assert _platform_for("auto", AUTO_CPU_ABOVE)[0].getName() == "Reference"
+    plat, props = _platform_for("auto", AUTO_CPU_ABOVE + 1)
+    assert plat.getName() == "CPU" and props == {"Threads": "1"}
+    assert _platform_for("Reference", 10**5)[0].getName() == "Reference"
+    with pytest.raises(ValueError):
+        _platform_for("Nope", 10)
+
+
+def _compressed_ring(n=40, R=30.0, squeeze=0.9995):
+    """Spheres in a ring of radius ~R in the plane z = 0, each pair of neighbours overlapping
+    by 0.05 % (pair force ~700 gamma_D a): far from the origin, so float32 rounding of the
+    positions (2^-24 R) is large against the steepness 1/p of the repulsion."""
+    step = 2.0 * squeeze
+    phi = 2.0 * np.arcsin(step / (2.0 * R))
+    t = np.arange(n) * phi
+    return np.c_[R * np.cos(t), R * np.sin(t), np.zeros(n)]
+
+
+@pytest.mark.parametrize("name", ["Reference", "CPU"])
+def test_precision_aware_tolerance(name):
+    c = Colloids.uniform(40, 90.0)
+    b = OpenMMBackend(c, DryingSettings(platform=name))
+    pos = _compressed_ring()
+    b.set_positions(pos)
+    f = b.context.getState(getForces=True, groups={b.REPULSION_GROUP}).getForces(
+        asNumpy=True)._value
+    noise = b.force_noise(pos)
+    np.testing.assert_array_equal(
+        b.context.getState(getPositions=True).getPositions(asNumpy=True)._value, pos)
+    fscale = np.max(np.linalg.norm(f, axis=1))
+    if name == "Reference":
+        assert not b.single_precision
+        assert noise < 1e-9 * fscale
+    else:
+        assert b.single_precision
+        # the rounding noise of the single-precision pair force is far above force_tol here
+        assert noise > 100 * b.settings.force_tol
+        assert noise < 0.1 * fscale

@@ -1,0 +1,126 @@
+"""The dense NumPy engine against the OpenMM engine: same energy, same forces, same packings."""
+import numpy as np
+import openmm as mm
+import pytest
+
+from omm_colloid import numpy_engine as ne
+from omm_colloid.forces import (CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME, find_force,
+                                set_capillary_state)
+from omm_colloid.geometry import DropletState
+from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.system import Colloids, build_system
+
+
+def _openmm_parts(colloids, state, pos, law, potential, repulsion=None, reg=0.05):
+    """(E_cap, F_cap, E_rep, F_rep) from OpenMM's Reference platform, forces in groups 0/1."""
+    system, _ = build_system(colloids, potential, law, reg, repulsion)
+    _, cap = find_force(system, CAPILLARY_NAME)
+    find_force(system, REPULSION_NAME)[1].setForceGroup(1)
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName("Reference"))
+    set_capillary_state(ctx, cap, state, reg)
+    ctx.setPositions(pos)
+    out = []
+    for g in (0, 1):
+        st = ctx.getState(getEnergy=True, getForces=True, groups={g})
+        out += [st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value]
+    return out
+
+
+def _random_config(rng, n, state, radii, gaps=(1.003, 0.9995, 0.997)):
+    """Random directions near the interface, with a near-contact, a 0.05 % and a 0.3 % overlap
+    (the last beyond the Taylor exponent Z = 10, i.e. beyond 0.1 % of d0)."""
+    v = rng.normal(size=(n, 3))
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    pos = v * (state.d + rng.normal(scale=0.05, size=n))[:, None]
+    for (i, j), gap in zip([(0, 1), (2, 3), (4, 5)], gaps):
+        e = pos[j] - pos[i]
+        pos[j] = pos[i] + e / np.linalg.norm(e) * (radii[i] + radii[j]) * gap
+    return pos
+
+
+@pytest.mark.parametrize("law", ["fd", "volume"])
+@pytest.mark.parametrize("potential", ["exp", "power"])
+def test_energy_and_forces_match_openmm(law, potential):
+    rng = np.random.default_rng(7)
+    for trial in range(3):
+        n = 12
+        c = Colloids(tuple(rng.uniform(0.8, 1.2, n)), tuple(rng.uniform(30.0, 150.0, n)))
+        state = DropletState(rng.uniform(2.0, 4.0), c.a, c.theta_deg)
+        pos = _random_config(rng, n, state, c.a)
+        e_cap, f_cap, e_rep, f_rep = _openmm_parts(c, state, pos, law, potential)
+        ec, gc = ne.capillary_energy(pos, state, law, 0.05)
+        er, gr = ne.repulsion_energy(pos, c.a, potential)
+        assert e_rep > 0 and np.max(np.abs(f_rep)) > 1e3  # the overlaps are really there
+        assert ec == pytest.approx(e_cap, rel=1e-8, abs=1e-12)
+        np.testing.assert_allclose(-gc, f_cap, rtol=1e-8, atol=1e-10 * np.max(np.abs(f_cap)))
+        assert er == pytest.approx(e_rep, rel=1e-6)
+        np.testing.assert_allclose(-gr, f_rep, rtol=1e-6, atol=1e-8 * np.max(np.abs(f_rep)))
+
+
+def test_repulsion_overrides_and_cutoff():
+    """settings.repulsion reaches both engines; U_R and F vanish at the cutoff c d0."""
+    rep = {"eps": 0.002, "p": 5000.0}
+    c = Colloids.uniform(6, 90.0)
+    state = DropletState(2.2, c.a, c.theta_deg)
+    pos = _random_config(np.random.default_rng(3), 6, state, c.a)
+    _, _, e_rep, f_rep = _openmm_parts(c, state, pos, "fd", "exp", rep)
+    b = ne.Backend(c, DryingSettings(engine="numpy", repulsion=rep))
+    b.set_droplet(state)
+    er, gr = ne.repulsion_energy(pos, c.a, "exp", **{k: b.repulsion[k] for k in ("eps", "p", "cut")})
+    assert er == pytest.approx(e_rep, rel=1e-6)
+    np.testing.assert_allclose(-gr, f_rep, rtol=1e-6, atol=1e-8 * np.max(np.abs(f_rep)))
+    cut = REPULSION_DEFAULTS["cut"]
+    for form in ("exp", "power"):
+        two = np.array([[0.0, 0.0, 0.0], [2.0 * cut * (1 - 1e-9), 0.0, 0.0]])
+        e, g = ne.repulsion_energy(two, [1.0, 1.0], form)
+        assert abs(e) < 1e-12 and np.max(np.abs(g)) < 1e-8
+        e, g = ne.repulsion_energy(two * 1.01, [1.0, 1.0], form)
+        assert e == 0.0 and not np.any(g)
+
+
+def test_gradient_is_the_derivative_of_the_energy():
+    """Central differences of the NumPy total energy (law volume, power form)."""
+    rng = np.random.default_rng(15)
+    c = Colloids(tuple(rng.uniform(0.9, 1.1, 8)), tuple(rng.uniform(40.0, 140.0, 8)))
+    state = DropletState(6.0, c.a, c.theta_deg)
+    # a near contact and a 0.05 % overlap, no other: the energy stays small, so differences
+    # with h = 1e-7 a stay accurate
+    pos = _random_config(rng, 8, state, c.a, gaps=(1.003, 0.9995))
+    e0, g = ne.total_energy(pos, state, c.a, "volume", 0.05, "power")
+    assert 0.01 < ne.repulsion_energy(pos, c.a, "power")[0] < 1e3
+    h = 1e-7
+    for i, k in [(0, 0), (1, 2), (3, 1), (7, 2)]:
+        p1, p2 = pos.copy(), pos.copy()
+        p1[i, k] += h
+        p2[i, k] -= h
+        fd = (ne.total_energy(p1, state, c.a, "volume", 0.05, "power")[0]
+              - ne.total_energy(p2, state, c.a, "volume", 0.05, "power")[0]) / (2 * h)
+        assert fd == pytest.approx(g[i, k], rel=1e-4, abs=1e-3)
+
+
+def test_backend_relaxes_below_force_tol():
+    c = Colloids.uniform(5, 90.0)
+    s = DryingSettings(engine="numpy")
+    b = ne.Backend(c, s)
+    state = DropletState(2.0, c.a, c.theta_deg)
+    b.set_droplet(state)
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(5, 3))
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    b.set_positions(v * (state.d[:, None] + 0.1))
+    pos, energy, fmax = b.relax()
+    assert fmax < s.force_tol
+    _, g = b.energy(pos)
+    assert np.sqrt(np.max(np.sum(g * g, axis=1))) == pytest.approx(fmax)
+    assert b.topology.getNumAtoms() == 5
+
+
+@pytest.mark.parametrize("n", [4, 6, 9])
+def test_engines_give_the_same_packing(n):
+    r_omm = dry(Colloids.uniform(n, 90.0), DryingSettings(seed=0))
+    r_np = dry(Colloids.uniform(n, 90.0), DryingSettings(seed=0, engine="numpy"))
+    assert r_omm.status == r_np.status == "completed"
+    assert r_np.second_moment == pytest.approx(r_omm.second_moment, rel=2e-3)
+    assert r_np.n_contacts == r_omm.n_contacts
+    assert r_np.critical["min_angle_deg"] == pytest.approx(r_omm.critical["min_angle_deg"],
+                                                           abs=0.05)

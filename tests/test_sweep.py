@@ -1,0 +1,100 @@
+"""omm-colloid sweep on a LocalCluster of 2 workers: results, skip on rerun, a failing run."""
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from omm_colloid.sweep import (RESULT_COLUMNS, job_colloids, make_jobs, parse_range,
+                               read_results, run_sweep)
+
+pytest.importorskip("distributed")
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "omm_colloid.cli", "sweep", *args], cwd=cwd,
+                          capture_output=True, text=True)
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_parse_range_and_jobs():
+    assert parse_range("3-5,9") == [3, 4, 5, 9]
+    assert parse_range("0") == [0]
+    with pytest.raises(ValueError):
+        parse_range("5-3")
+    with pytest.raises(ValueError):
+        parse_range("a")
+    jobs = make_jobs([3, 4], [90.0, 150.0], [0, 1], [1.0, 1.5])
+    assert len(jobs) == 16 and len({j["key"] for j in jobs}) == 16
+    c = job_colloids({"n": 5, "contact_angle": 30.0, "radii_ratio": 1.5, "seed": 0})
+    assert c.radii == (1.0, 1.0, 1.0, 1.5, 1.5) and c.contact_angles_deg == (30.0,) * 5
+
+
+def test_sweep_cli_runs_and_resumes(tmp_path):
+    args = ["-n", "3-4", "--seeds", "0-1", "--contact-angle", "90", "--workers", "2",
+            "--out", "s", "--quiet"]
+    p = _cli(*args, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    res = tmp_path / "s" / "results.csv"
+    rows = _rows(res)
+    assert [r["key"] for r in rows] == ["n3-theta90-ratio1-seed0", "n3-theta90-ratio1-seed1",
+                                        "n4-theta90-ratio1-seed0", "n4-theta90-ratio1-seed1"]
+    assert list(rows[0]) == RESULT_COLUMNS
+    expect = {3: 4.0, 4: 6.0}
+    for r in rows:
+        assert r["status"] == "completed"
+        assert float(r["second_moment"]) == pytest.approx(expect[int(r["n"])], rel=5e-3)
+        fin = json.loads((tmp_path / "s" / "runs" / r["key"] / "final.json").read_text())
+        assert fin["second_moment"] == pytest.approx(float(r["second_moment"]), rel=1e-12)
+        assert fin["parameters"]["seed"] == int(r["seed"])
+    before = res.read_bytes()
+    stamp = os.stat(tmp_path / "s" / "runs" / rows[0]["key"] / "final.json").st_mtime_ns
+    # the same command again: nothing is rerun, results.csv is unchanged
+    p = _cli(*args, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert res.read_bytes() == before
+    assert os.stat(tmp_path / "s" / "runs" / rows[0]["key"] / "final.json").st_mtime_ns == stamp
+    # a larger grid runs only the new combinations
+    p = _cli(*args[:2], "--seeds", "0-2", *args[4:], cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    rows2 = _rows(res)
+    assert len(rows2) == 6
+    assert {r["key"]: r for r in rows2 if r["key"] in {x["key"] for x in rows}} == \
+        {r["key"]: r for r in rows}
+    # other protocol settings into the same folder are refused
+    p = _cli(*args, "--dv", "0.02", cwd=tmp_path)
+    assert p.returncode == 2 and "other settings" in p.stderr
+
+
+def test_sweep_records_a_failing_run(tmp_path):
+    from distributed import Client, LocalCluster
+    jobs = make_jobs([3], [90.0], [0, 1])
+    bad = {"n": 4, "contact_angle": 90.0, "radii_ratio": -1.0, "seed": 0,
+           "key": "n4-theta90-ratio-1-seed0"}  # a negative radius: Colloids refuses it
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        rows = run_sweep(jobs + [bad], str(tmp_path / "s"), client=client)
+    by_key = {r["key"]: r for r in rows}
+    assert by_key[bad["key"]]["status"] == "failed"
+    assert "ValueError" in by_key[bad["key"]]["end_reason"]
+    assert "radii" in by_key[bad["key"]]["message"]
+    for j in jobs:
+        assert by_key[j["key"]]["status"] == "completed"
+        assert float(by_key[j["key"]]["second_moment"]) == pytest.approx(4.0, rel=5e-3)
+    assert set(read_results(str(tmp_path / "s" / "results.csv"))) == set(by_key)
+
+
+def test_sweep_cli_bad_input(tmp_path):
+    for args, needle in [(["-n", "1"], "-n"), (["-n", "x"], "-n"),
+                         (["-n", "3", "--contact-angle", "180"], "--contact-angle"),
+                         (["-n", "3", "--radii-ratio", "0"], "--radii-ratio"),
+                         (["-n", "3", "--workers", "0"], "--workers")]:
+        p = _cli(*args, "--out", "o", cwd=tmp_path)
+        assert p.returncode == 2 and needle in p.stderr.strip().splitlines()[-1]
+        assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
