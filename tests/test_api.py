@@ -1,0 +1,132 @@
+"""The public API: a plain OpenMM System + Simulation driven by hand gives dry()'s packing."""
+import io
+
+import numpy as np
+import openmm as mm
+import pytest
+from openmm import app
+
+import omm_colloid as oc
+from omm_colloid import (Colloids, DryingSettings, Geometric, SecondMomentReporter, StepInfo,
+                         add_colloid_forces, build, compare_packings, dry, make_topology,
+                         relax, report, set_droplet_radius, set_droplet_volume)
+from omm_colloid.geometry import liquid_volume
+from omm_colloid.packing import second_moment
+
+N, SEED = 6, 2
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """dry() with the fixed geometric ramp (no adaptive steps), written to disk."""
+    out = tmp_path_factory.mktemp("dry")
+    settings = DryingSettings(adaptive=False, seed=SEED)
+    return dry(Colloids.uniform(N, 90.0), settings, out_dir=str(out)), settings
+
+
+def test_public_names():
+    for name in oc.__all__:
+        assert getattr(oc, name) is not None, name
+    assert oc.dry is oc.protocol.dry
+    assert oc.Colloids is oc.system.Colloids
+    with pytest.raises(AttributeError):
+        oc.no_such_name
+
+
+def test_build_matches_dry_start(reference):
+    res, _ = reference
+    b = build(res.colloids, seed=SEED)
+    u = oc.load_run(str(res.paths["trajectory"]).rsplit("/", 1)[0])
+    assert b.system.getNumParticles() == N
+    assert b.topology.getNumAtoms() == N
+    assert b.capillary_force.getName() == "Capillary"
+    assert b.repulsion_force.getName() == "ExcludedVolume"
+    # the start is dry()'s start: the first relaxed frame differs from it by < 1e-3 a
+    # (above V_c the spheres only settle onto the interface)
+    first = u.trajectory[0].positions / 10.0
+    assert np.max(np.abs(first - b.xyz)) < 1e-3
+    assert b.droplet.R == pytest.approx(res.frames[0]["droplet_radius"], rel=1e-12)
+
+
+def test_plain_openmm_simulation_reproduces_dry(reference):
+    res, settings = reference
+    col = res.colloids
+    # a System made with the plain OpenMM API
+    system = mm.System()
+    for _ in range(col.n):
+        system.addParticle(1.0)
+    repulsion, capillary = add_colloid_forces(system, col, potential=settings.potential,
+                                              law=settings.law)
+    assert system.getNumForces() == 2
+    assert repulsion.getName() == "ExcludedVolume" and capillary.getName() == "Capillary"
+    sim = app.Simulation(make_topology(col.n), system, mm.VerletIntegrator(1e-3),
+                         mm.Platform.getPlatformByName("Reference"))
+    log = io.StringIO()
+    reporter = SecondMomentReporter(file=log)
+    sim.reporters.append(reporter)
+
+    start = build(col, seed=SEED)          # same rng, same start as dry()
+    sim.context.setPositions(start.positions)
+    schedule = Geometric(settings.dv)      # dry()'s ramp with adaptive=False
+    V = liquid_volume(start.droplet.R, col.a, col.theta_deg)
+    state = set_droplet_radius(sim.context, capillary, col, start.droplet.R,
+                               settings.regularization)
+    for k, row in enumerate(res.frames):
+        if k > 0:
+            state = set_droplet_volume(sim.context, capillary, col, V, settings.regularization,
+                                       previous_radius=state.R)
+        assert V == pytest.approx(row["volume"], rel=1e-12)
+        assert state.R == pytest.approx(row["droplet_radius"], rel=1e-10)
+        fmax = relax(sim, settings.force_tol, settings.max_relax_rounds, settings.max_iterations)
+        assert fmax < settings.force_tol
+        reporter.current_volume = V
+        report(sim)
+        pos = sim.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+        V = schedule.next_volume(StepInfo(
+            volume=V, droplet=state, positions=pos, radii=col.a,
+            contact_angles_deg=col.theta_deg, critical=True, packing_changed=True,
+            step_change=0.0))
+
+    final = np.asarray(pos)
+    assert len(reporter.second_moment) == len(res.frames)
+    assert len(log.getvalue().splitlines()) == len(res.frames)
+    M = reporter.second_moment[-1]
+    assert M == pytest.approx(second_moment(final), rel=1e-12)
+    assert M == pytest.approx(res.second_moment, rel=1e-3)
+    # the whole M(V) curve follows dry()'s
+    np.testing.assert_allclose(reporter.second_moment,
+                               [r["second_moment"] for r in res.frames], rtol=1e-3)
+    np.testing.assert_allclose(reporter.volume, [r["volume"] for r in res.frames], rtol=1e-12)
+    cmp = compare_packings(final, res.positions)
+    assert cmp.same, cmp.summary()
+    # N = 6 ends as the octahedron, M = 12 a^2 (paper Table 2)
+    assert M == pytest.approx(12.0, rel=1e-3)
+
+
+def test_add_colloid_forces_checks_particle_count():
+    system = mm.System()
+    for _ in range(3):
+        system.addParticle(1.0)
+    with pytest.raises(ValueError, match="3 particles"):
+        add_colloid_forces(system, Colloids.uniform(4, 90.0))
+
+
+def test_set_droplet_volume_inverts_volume():
+    col = Colloids((1.0, 1.2, 0.8, 1.0), (90.0, 60.0, 120.0, 150.0))
+    system = mm.System()
+    for _ in range(col.n):
+        system.addParticle(1.0)
+    _, cap = add_colloid_forces(system, col, law="volume")
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName("Reference"))
+    V = liquid_volume(4.0, col.a, col.theta_deg)
+    st = set_droplet_volume(ctx, cap, col, V)
+    assert st.R == pytest.approx(4.0, rel=1e-10)
+    # spheres placed on the undeformed interface feel no capillary force
+    e = np.random.default_rng(0).normal(size=(col.n, 3))
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    e *= 4.0  # far apart: no repulsion either
+    ctx.setPositions(e / np.linalg.norm(e, axis=1)[:, None] * st.d[:, None])
+    f = ctx.getState(getForces=True).getForces(asNumpy=True)._value
+    assert np.max(np.abs(f)) < 1e-9
+    with pytest.raises(ValueError, match="liquid is gone"):
+        set_droplet_volume(ctx, cap, col, -1.0)
