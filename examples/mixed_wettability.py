@@ -1,0 +1,66 @@
+"""A droplet carrying spheres of two wettabilities (the paper's Fig. 5 setting).
+
+    python examples/mixed_wettability.py                    # N = 9: 2 spheres at 160, 7 at 20 deg
+    python examples/mixed_wettability.py --n1 4 --angle1 160 --angle2 20
+    python examples/mixed_wettability.py -n 6 --n1 2        # quicker
+
+n1 spheres have contact angle ``--angle1`` (degrees through the liquid: 160 is hydrophobic,
+sitting mostly outside the droplet), the other N - n1 ``--angle2``. The critical packing is a
+circle packing of unequal circles of influence psi_i = asin(a / d_i(R)); the final cluster
+differs from the single-wettability one. Writes ``OUT/run`` and ``OUT/summary.json`` (final and
+critical second moments, the paper's full-simulation value for N = 9 where it gives one).
+N = 9 takes about 20 s.
+"""
+import argparse
+import json
+import os
+
+import numpy as np
+
+import omm_colloid as oc
+
+#: Lauga & Brenner (2004) Fig. 5, N = 9, n1 spheres at 160 deg and 9 - n1 at 20 deg:
+#: final second moment (a^2) of their full simulation.
+PAPER_FIG5 = {2: 27.706, 4: 27.706, 6: 29.780, 8: 30.754}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("-n", type=int, default=9)
+    p.add_argument("--n1", type=int, default=2, help="spheres at --angle1 (default 2)")
+    p.add_argument("--angle1", type=float, default=160.0)
+    p.add_argument("--angle2", type=float, default=20.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="mixed_wettability")
+    args = p.parse_args(argv)
+    if not 0 <= args.n1 <= args.n:
+        p.error("--n1 must lie in [0, n]")
+
+    angles = (args.angle1,) * args.n1 + (args.angle2,) * (args.n - args.n1)
+    colloids = oc.Colloids((1.0,) * args.n, angles)
+    os.makedirs(os.path.join(args.out, "run"), exist_ok=True)
+    res = oc.dry(colloids, oc.DryingSettings(seed=args.seed),
+                 out_dir=os.path.join(args.out, "run"))
+
+    # the circles of influence at the critical volume: larger for the wetting spheres
+    Rc = res.critical["droplet_radius"]
+    psi = np.rad2deg(oc.DropletState(Rc, colloids.a, colloids.theta_deg).psi)
+    summary = {
+        "n": args.n, "n1": args.n1, "angles_deg": list(angles), "status": res.status,
+        "end_reason": res.end_reason, "final_second_moment": res.second_moment,
+        "critical_second_moment": res.critical["second_moment"],
+        "critical_volume": res.critical["volume"], "critical_radius": Rc,
+        "psi_deg_at_critical": {f"{args.angle1:g}": float(psi[0]) if args.n1 else None,
+                                f"{args.angle2:g}": float(psi[-1]) if args.n1 < args.n else None},
+        "paper_fig5_final_second_moment": (PAPER_FIG5.get(args.n1) if
+                                           (args.n, args.angle1, args.angle2) == (9, 160.0, 20.0)
+                                           else None),
+    }
+    with open(os.path.join(args.out, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=2)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

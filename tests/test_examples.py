@@ -1,0 +1,71 @@
+"""Every script in examples/ runs (small cases) and writes what it promises."""
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def _run(tmp_path, script, *args, timeout=120):
+    proc = subprocess.run([sys.executable, str(EXAMPLES / script), *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc.stdout
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_every_example_is_tested():
+    scripts = {p.name for p in EXAMPLES.glob("*.py")}
+    assert scripts == {"dry_droplet.py", "own_simulation.py", "mixed_wettability.py",
+                       "sweep_seeds.py"}
+
+
+def test_dry_droplet(tmp_path):
+    pytest.importorskip("matplotlib")
+    out = _run(tmp_path, "dry_droplet.py", "-n", "9", "--out", "d9")
+    png = tmp_path / "d9" / "m_vs_volume.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    final = json.loads((tmp_path / "d9" / "run" / "final.json").read_text())
+    assert final["status"] == "completed"
+    assert final["second_moment"] == pytest.approx(25.899, abs=0.01)   # paper Table 2, N = 9
+    assert "final second moment" in out
+
+
+def test_own_simulation(tmp_path):
+    out = _run(tmp_path, "own_simulation.py", "-n", "6", "--dv", "0.02", "--out", "own")
+    rows = _rows(tmp_path / "own" / "second_moment.csv")
+    assert len(rows) > 100
+    vols = [float(r["volume"]) for r in rows]
+    assert all(b < a for a, b in zip(vols, vols[1:]))
+    assert float(rows[-1]["second_moment"]) == pytest.approx(12.0, rel=2e-3)  # octahedron
+    assert int(rows[-1]["n_contacts"]) == 12
+    assert "M = 12.0" in out
+
+
+def test_mixed_wettability(tmp_path):
+    _run(tmp_path, "mixed_wettability.py", "-n", "6", "--n1", "2", "--out", "mix")
+    s = json.loads((tmp_path / "mix" / "summary.json").read_text())
+    assert s["status"] == "completed" and s["angles_deg"] == [160.0] * 2 + [20.0] * 4
+    assert os.path.isfile(tmp_path / "mix" / "run" / "trajectory.dcd")
+    # the wetting spheres (20 deg) sit deeper in the droplet: larger circles of influence
+    assert s["psi_deg_at_critical"]["20"] > s["psi_deg_at_critical"]["160"]
+    assert s["final_second_moment"] < s["critical_second_moment"]
+
+
+def test_sweep_seeds(tmp_path):
+    _run(tmp_path, "sweep_seeds.py", "-n", "5", "--seeds", "2", "--out", "sw")
+    rows = _rows(tmp_path / "sw" / "sweep.csv")
+    assert [r["seed"] for r in rows] == ["0", "1"]
+    assert rows[0]["same_as_seed0"] == "True"
+    for r in rows:
+        assert r["status"] == "completed"
+        assert float(r["final_second_moment"]) == pytest.approx(9.333, abs=0.01)  # Table 2
