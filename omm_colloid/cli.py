@@ -17,7 +17,7 @@ __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 #: Modules providing subcommands (``register(subparsers)``), in the order of ``--help``.
 COMMAND_MODULES = ["omm_colloid.cli", "omm_colloid.cli_analysis", "omm_colloid.cli_packings",
-                   "omm_colloid.sweep"]
+                   "omm_colloid.sweep", "omm_colloid.cli_paper"]
 
 
 def _float_list(text, what):

@@ -1,0 +1,110 @@
+"""``omm-colloid paper``: a --quick run end to end, its files, and the refusal of a full --out."""
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from omm_colloid.cli import main
+from omm_colloid.paper import PAPER_FIG5, modal, packing_classes
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+FIGURES = ["fig3_evolution.png", "fig2_clusters.png", "fig5_wetting.png", "uniqueness.png"]
+OCTA = np.vstack([np.eye(3), -np.eye(3)]) * 2 ** 0.5
+PYRAMID = np.array([[1, 1, 0], [1, -1, 0], [-1, 1, 0], [-1, -1, 0], [0, 0, 2 ** 0.5]], float)
+BIPYRAMID = np.array([[0, 0, 2 ** 0.5], [0, 0, -2 ** 0.5], [2 / 3 ** 0.5, 0, 0],
+                      [-1 / 3 ** 0.5, 1, 0], [-1 / 3 ** 0.5, -1, 0]], float)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper") / "out"
+    cache = tmp_path_factory.mktemp("cache")
+    old = os.environ.get("OMM_COLLOID_CACHE")
+    os.environ["OMM_COLLOID_CACHE"] = str(cache)  # min-moment cache: not the user's
+    try:
+        rc = main(["paper", "--out", str(out), "--quick"])
+    finally:
+        if old is None:
+            os.environ.pop("OMM_COLLOID_CACHE", None)
+        else:
+            os.environ["OMM_COLLOID_CACHE"] = old
+    assert rc == 0
+    return out
+
+
+def test_quick_paper_summary(quick_run):
+    s = json.loads((quick_run / "summary.json").read_text())
+    for key in ("table1", "table2", "fig3", "fig5", "uniqueness"):
+        assert key in s
+    assert set(s["table2"]) == {"3", "4"}
+    # triangle and tetrahedron: the final clusters are the touching ones (soft contacts)
+    assert s["table2"]["3"] == pytest.approx(4.0, rel=2e-3)
+    assert s["table2"]["4"] == pytest.approx(6.0, rel=2e-3)
+    # Figure 3 is the full N = 9 run even in --quick: the issue's criteria
+    assert abs(s["fig3"]["M_critical"] - 27.0) / 27.0 < 0.01
+    assert abs(s["fig3"]["M_final"] - 25.899) / 25.899 < 0.005
+    assert set(s["fig5"]) == set(PAPER_FIG5) == {"2,7", "4,5", "6,3", "8,1"}
+    assert all(math.isfinite(m) and m > 20.0 for m in s["fig5"].values())
+    assert s["table1"]["4"]["reference_packing"] == [6, 1, 1]
+    assert s["table1"]["4"]["simulated"] == [6, 1, 1]
+    u = s["uniqueness"]["fraction"]
+    assert set(u) == {"3", "4"} and set(u["3"]) == {"50", "90"}
+    assert all(0.0 < f <= 1.0 for row in u.values() for f in row.values())
+    # the paper's numbers only under paper_reference
+    assert s["paper_reference"]["fig5"] == PAPER_FIG5
+
+
+def test_quick_paper_report_and_figures(quick_run):
+    rep = (quick_run / "REPORT.md").read_text()
+    for head in ("## Table 2", "## Figure 3", "## Figure 5", "## Uniqueness", "## Table 1"):
+        assert head in rep
+    assert "paper (reference" in rep and "27.706" in rep and "Why the linear law" in rep
+    for name in FIGURES:
+        data = (quick_run / name).read_bytes()
+        assert data[:8] == PNG_MAGIC, name
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        img = plt.imread(str(quick_run / name))
+        assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100
+        assert img[..., :3].std() > 0.05, f"{name} is blank"
+        assert f"({name})" in rep
+    # every drying run wrote its trajectory
+    runs = sorted((quick_run / "runs").iterdir())
+    assert any(r.name.startswith("N09_mixed_2x160_7x20") for r in runs)
+    assert all((r / "trajectory.dcd").stat().st_size > 0 for r in runs)
+    assert (quick_run / "table1" / "table1.md").exists()
+    assert (quick_run / "table2" / "table2.csv").exists()
+
+
+def test_paper_refuses_non_empty_out(tmp_path, capsys):
+    (tmp_path / "x.txt").write_text("keep me")
+    with pytest.raises(SystemExit) as e:
+        main(["paper", "--out", str(tmp_path), "--quick"])
+    assert e.value.code == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (tmp_path / "x.txt").read_text() == "keep me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]
+
+
+def test_paper_rejects_bad_options(tmp_path, capsys):
+    for argv, msg in ((["--fig5-engine", "nope"], "--fig5-engine"),
+                      (["--angles", "0,90"], "--angles"), (["--table1-ns", "2-5"], "--table1-ns"),
+                      (["--workers", "0"], "--workers")):
+        with pytest.raises(SystemExit) as e:
+            main(["paper", "--out", str(tmp_path / "o"), *argv])
+        assert e.value.code == 2
+        assert msg in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_packing_classes_and_modal():
+    rot = Rotation.from_euler("xyz", [0.3, -1.1, 2.0]).as_matrix()
+    mirrored = (OCTA @ rot.T)[::-1] * [1, 1, -1] * 1.003 + 4.0  # rotated, reflected, relabelled
+    classes = packing_classes([PYRAMID, OCTA, BIPYRAMID, mirrored, PYRAMID + 1.0])
+    assert classes == [[0, 4], [1, 3], [2]]
+    m, frac = modal([25.90, 25.91, 27.5, 25.899])
+    assert m == pytest.approx(25.90) and frac == 0.75
