@@ -69,6 +69,24 @@ def make_repulsion_force(radii, form="exp", eps=None, p=None, cut=None):
     Cutoff ``cut * max(d0)`` with a neighbour list (CutoffNonPeriodic); the step in the
     expression applies the per-pair cutoff ``cut * d0`` for unequal spheres.
     The same force is declared in ``forcefields/colloids.xml`` for ``ForceField.createSystem``.
+
+    Parameters
+    ----------
+    radii : (N,) array_like
+        Sphere radii (a); per-particle parameter ``radius``.
+    form : {"exp", "power"}
+        ``eps exp(p (1 - r/d0))`` or ``eps (d0/r)^p``, both shifted to vanish at ``cut d0``.
+    eps : float, optional
+        Prefactor (gamma_D a^2), global parameter ``eps_rep``; default 0.001.
+    p : float, optional
+        Steepness (dimensionless), global parameter ``p_rep``; default 10000.
+    cut : float, optional
+        Cutoff in units of d0, global parameter ``cut_rep``; default 1.01.
+
+    Returns
+    -------
+    openmm.CustomNonbondedForce
+        Named ``"ExcludedVolume"`` (:data:`REPULSION_NAME`).
     """
     eps = REPULSION_DEFAULTS["eps"] if eps is None else eps
     p = REPULSION_DEFAULTS["p"] if p is None else p
@@ -110,8 +128,10 @@ def make_capillary_force(n, law="fd"):
     ``A_i`` its cap area and ``D`` the free area (a^2), all from :mod:`omm_colloid.geometry`.
 
     ``law="fd"`` (default): the energy whose gradient is exactly eq. (fd) for identical spheres,
+
         ``U = sum_i k_i u_i^2 / 2 + W^2 / (2 D)``,  ``W = sum_i w_i u_i``,
         ``w_i = sqrt(k_i A_i cos(beta_i))``,
+
     so ``F_i = -k (u_i + c sum_j u_j)`` with ``c = A cos(beta) / D`` (paper eq. fd). For unequal
     spheres eq. (fd)'s force field ``-k_i (u_i + cos(beta_i) S / D)`` is not a gradient; this
     symmetric form is the conservative law that reduces to it.
@@ -127,6 +147,19 @@ def make_capillary_force(n, law="fd"):
     per-particle parameters ``dd`` (d_i, a) and the weights (``kk``, ``ww``, ``qq``, ``aa``), set
     by :func:`set_capillary_state`. Global parameters: ``Dfree`` (the regularised free area D,
     a^2) and ``Kcoll`` (K, gamma_D; law "volume" only).
+
+    Parameters
+    ----------
+    n : int
+        Number of spheres: particles ``0 .. n-1`` of the System.
+    law : {"fd", "volume"}
+        Which energy (above).
+
+    Returns
+    -------
+    openmm.CustomCVForce
+        Named ``"Capillary"`` (:data:`CAPILLARY_NAME`); its coefficients are meaningless until
+        :func:`set_capillary_state` loads a droplet state into the Context.
     """
     if law not in CAPILLARY_LAWS:
         raise ValueError(f"unknown capillary law {law!r} (expected one of {CAPILLARY_LAWS})")
@@ -179,7 +212,19 @@ def capillary_weights(state: DropletState):
 
 
 def set_capillary_state(context, force, state: DropletState, regularization: float):
-    """Load the coefficients of droplet radius ``state.R`` into ``force`` inside ``context``."""
+    """Load the coefficients of droplet radius ``state.R`` into ``force`` inside ``context``.
+
+    Parameters
+    ----------
+    context : openmm.Context
+        A Context of the System holding ``force``.
+    force : openmm.CustomCVForce
+        The capillary force (:func:`make_capillary_force`).
+    state : DropletState
+        Droplet state at the radius ``R0`` of the current volume.
+    regularization : float
+        Floor ``delta`` of the free area (:func:`effective_free_area`).
+    """
     k, w, q, A = capillary_weights(state)
     inner = force.getInnerContext(context)
     inner_system = inner.getSystem()

@@ -69,7 +69,7 @@ class DryingSettings:
     force_tol: float = 1e-4          #: largest force allowed after relaxation (gamma_D a)
     max_relax_rounds: int = 20       #: minimiser calls per step before giving up on force_tol
     max_iterations: int = 2000       #: L-BFGS iterations per minimiser call
-    critical_tol: float = 1e-3       #: |u_i| (a) that marks the critical volume
+    critical_tol: float = 1e-3       #: ``|u_i|`` (a) that marks the critical volume
     end_volume_ratio: float = 100.0  #: volume factor over which the packing must not change
     end_tol: float = 1e-3            #: scale-free shape change (RMS radii) that counts as change
     min_cos_beta: float = 0.05       #: below this the linear law is not used
