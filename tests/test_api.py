@@ -1,5 +1,7 @@
 """The public API: a plain OpenMM System + Simulation driven by hand gives dry()'s packing."""
+import doctest
 import io
+import os
 
 import numpy as np
 import openmm as mm
@@ -36,7 +38,7 @@ def test_public_names():
 def test_build_matches_dry_start(reference):
     res, _ = reference
     b = build(res.colloids, seed=SEED)
-    u = oc.load_run(str(res.paths["trajectory"]).rsplit("/", 1)[0])
+    u = oc.load_run(os.path.dirname(str(res.paths["trajectory"])))
     assert b.system.getNumParticles() == N
     assert b.topology.getNumAtoms() == N
     assert b.capillary_force.getName() == "Capillary"
@@ -130,3 +132,10 @@ def test_set_droplet_volume_inverts_volume():
     assert np.max(np.abs(f)) < 1e-9
     with pytest.raises(ValueError, match="liquid is gone"):
         set_droplet_volume(ctx, cap, col, -1.0)
+
+
+def test_api_doctest():
+    """The example in omm_colloid.api's docstring runs and gives what it says."""
+    import omm_colloid.api
+    res = doctest.testmod(omm_colloid.api, verbose=False)
+    assert res.attempted >= 8 and res.failed == 0
