@@ -1,46 +1,54 @@
-"""The critical packing: dry down to the critical volume, with restarts against kinetic traps.
+r"""The critical packing: dry down to the critical volume, with restarts against kinetic traps.
 
 Above the critical volume ``V_c`` the spheres feel no capillary force; they are pushed around
-only by their excluded volume as the droplet shrinks, i.e. their circles of influence (half-angle
-``psi_i = asin(a_i / d_i(R))``, :mod:`omm_colloid.geometry`) are compressed on the droplet sphere
-until they jam. ``V_c`` is reached when they jam: one sphere must leave the interface. The
-critical packing is therefore a jammed packing of circles on the sphere, and for identical
-spheres the best it can be is the best-known Tammes packing (``omm_colloid/data/tammes``).
-A deterministic compression from random positions can jam in a worse packing (a kinetic trap).
+only by their excluded volume as the droplet shrinks: sphere i sits at ``d_i(R) e_i``
+(:mod:`omm_colloid.geometry`, ``e_i`` a unit vector) and two spheres touch when
+``|d_i e_i - d_j e_j| = a_i + a_j``, i.e. when the angle between their directions reaches
+
+.. math::
+
+    \cos t_{ij}(R) = \frac{d_i^2 + d_j^2 - (a_i + a_j)^2}{2 d_i d_j}
+
+(for identical spheres ``t = 2 psi``, ``psi = asin(a / d)`` the circle of influence, so the
+packing is a packing of equal circles on the sphere; for unequal spheres at unequal depths it
+is not exactly ``psi_i + psi_j``). ``V_c`` is reached when they jam and one sphere must leave
+the interface: the critical packing is a jammed packing, and for identical spheres the best it
+can be is the best-known Tammes packing (``omm_colloid/data/tammes``). A deterministic
+compression from random positions can jam in a worse packing (a kinetic trap).
 
 What :func:`critical_packing` does, with one parameter set for every N, size and contact angle
 (:class:`CriticalSettings`):
 
 1. **Drying.** :func:`omm_colloid.protocol.dry` with ``stop_at_critical=True`` and a tangential
    ``shake`` (random kicks of RMS ``shake`` a before every relaxation above ``V_c``: thermal
-   agitation that lets the circles escape loose jams). The protocol's critical frame is the first
-   volume step at which ``max_i |u_i| > 10^-3 a``.
+   agitation that lets the spheres escape loose jams). The protocol's critical frame is the
+   first volume step at which ``max_i |u_i| > 10^-3 a``.
 2. **Refinement to the continuous ramp (dv -> 0).** A volume step ``dv`` moves the droplet radius
-   by about ``dv / 3`` and the contact angle ``2 psi`` by about as much, so the critical frame
-   is compressed by up to ``~dv/3`` (0.3 % at ``dv = 0.01``): too coarse for a 0.3 % test. The
-   limit ``dv -> 0`` of the same jam is the smallest droplet radius ``R_c`` at which the circles
-   of influence, moved continuously from the critical frame, still fit:
+   by about ``dv / 3`` and the contact angle ``t`` by about as much, so the critical frame is
+   compressed by up to ``~dv/3`` (0.3 % at ``dv = 0.01``): too coarse for a 0.3 % test. The
+   limit ``dv -> 0`` of the same jam is the smallest droplet radius ``R_c`` at which the
+   spheres, moved continuously from the critical frame, still fit on the interface:
 
    .. math::
 
-       R_c = \\min_{R,\\, \\hat e_i} R \\quad \\text{s.t.}\\quad
-       \\hat e_i \\cdot \\hat e_j \\le \\cos(\\psi_i(R) + \\psi_j(R)),\\quad |\\hat e_i| = 1,
+       R_c = \min_{R,\, e_i} R \quad \text{s.t.}\quad
+       e_i \cdot e_j \le \cos t_{ij}(R),\quad |e_i| = 1,
 
-   solved locally (SLSQP) from the critical frame's directions. It is the slow ramp near
-   ``V_c`` done exactly: the jammed packing of that run's basin, not a global search. The RMS
-   angular displacement of the directions is reported (``refinement.rms_shift_deg``); the
-   drying's own numbers are kept in ``drying``. ``V_c = V(R_c)`` (geometry, exact), the
-   positions are ``d_i(R_c) e_i`` and the minimal angular separation is
-   ``min_{i<j} acos(e_i . e_j)``; for identical spheres it equals ``2 psi(R_c)``.
+   solved locally (SLSQP, :func:`refine_jammed`) from the critical frame's directions. It is the
+   slow ramp near ``V_c`` done exactly: the jammed packing of that run's basin, not a global
+   search. The RMS angular displacement of the directions is reported
+   (``refinement.rms_shift_deg``); the drying's own numbers are kept in ``drying``.
+   ``V_c = V(R_c)`` (geometry, exact), the positions are ``d_i(R_c) e_i`` (a), and the minimal
+   angular separation is ``min_{i<j} acos(e_i . e_j)`` (degrees).
 3. **Restarts.** Seeds ``seed, seed + 1, ...`` are dried in turn. The search stops when the
    smallest ``R_c`` found (the densest jam) has been found by ``confirm`` different seeds
    (``R_c`` equal to a relative ``same_tol``), or after ``max_seeds`` seeds, or once
    ``budget_s`` seconds are spent (at least ``min_seeds`` seeds are always run). No reference
    value is used by the search: the best-known angle only appears in the report.
 
-Contacts (``n_c``) are counted on the refined packing: pairs with
-``acos(e_i . e_j) <= (1 + CONTACT_ANGLE_TOL) (psi_i + psi_j)`` at ``R_c``. With
-:mod:`omm_colloid.rigidity` present, ``n_c``, ``n_f``, ``n_m`` come from it instead.
+Contacts (``n_c``, :func:`touching_pairs`) are counted on the refined packing: pairs with
+``|r_i - r_j| <= (1 + CONTACT_TOL) (a_i + a_j)`` at ``R_c``. With :mod:`omm_colloid.rigidity`
+importable, ``n_f`` and ``n_m`` come from its ``rigidity(directions, pairs)`` on these pairs.
 """
 from __future__ import annotations
 
@@ -51,18 +59,18 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import brentq, minimize
 
-from .geometry import center_distance, cos_beta, influence_angle, liquid_volume
+from .geometry import center_distance, cos_beta, liquid_volume
 from .protocol import DryingSettings, dry
 from .system import Colloids
 
-__all__ = ["CONTACT_ANGLE_TOL", "CriticalSettings", "critical_packing", "refine_jammed",
-           "angular_contacts", "min_separation_deg", "rigidity_counts"]
+__all__ = ["CONTACT_TOL", "CriticalSettings", "critical_packing", "refine_jammed",
+           "touching_pairs", "contact_cosine", "min_separation_deg", "rigidity_counts"]
 
-#: Two circles of influence touch when the angle between their directions is below
-#: ``(1 + CONTACT_ANGLE_TOL) (psi_i + psi_j)``. The refined packing holds its contacts to
-#: ~1e-9 (SLSQP tolerance); 1e-4 relative (0.005 deg at N = 12) keeps genuine near-misses of
-#: the best-known packings (their second-nearest gaps are >= 1e-3) out of the contact graph.
-CONTACT_ANGLE_TOL = 1e-4
+#: Two spheres of the refined packing touch when ``|r_i - r_j| <= (1 + CONTACT_TOL)(a_i + a_j)``.
+#: SLSQP holds the active contacts to ~1e-10; the nearest non-touching pair of the best-known
+#: packings N = 4..29 is 4.3e-7 (relative, N = 28; see omm_colloid.rigidity), so 1e-7 keeps
+#: such near-misses out of the contact graph.
+CONTACT_TOL = 1e-7
 
 
 @dataclass
@@ -92,25 +100,38 @@ def _unit(p):
     return p / np.linalg.norm(p, axis=1)[:, None]
 
 
-def _psi_and_slope(R, a, th):
-    """``psi_i(R)`` (rad) and ``d psi_i / dR = -a_i cos(beta_i) / (d_i^2 cos(psi_i))`` (1/a)."""
+def _r_min(a, th):
+    """Smallest droplet radius at which every ``d_i(R) >= a_i`` (the model's range):
+    ``R >= 2 a_i cos(theta_i)`` and ``R > 0``; a relative margin of 1e-9 (units of a)."""
+    a = np.asarray(a, float) * np.ones(len(np.atleast_1d(th)))
+    lo = float(np.max(np.maximum(2.0 * a * np.cos(np.deg2rad(th)), 1e-6 * a)))
+    return lo * (1.0 + 1e-9)
+
+
+def contact_cosine(R, a, th, i, j):
+    """``cos t_ij(R) = (d_i^2 + d_j^2 - (a_i + a_j)^2) / (2 d_i d_j)`` of the pairs ``(i, j)``
+    and its derivative in R (1/a), with ``d d_i / dR = cos(beta_i)``:
+    ``dc/dR = (d_i d_i' + d_j d_j') / (d_i d_j) - c (d_i'/d_i + d_j'/d_j)``."""
     d = center_distance(R, a, th)
-    psi = np.arcsin(np.clip(a / d, -1.0, 1.0))
-    slope = -a * cos_beta(R, a, th) / (d * d * np.cos(psi))
-    return psi, slope
+    dp = cos_beta(R, a, th)
+    a = np.asarray(a, float) * np.ones(len(d))
+    di, dj, s = d[i], d[j], a[i] + a[j]
+    c = (di * di + dj * dj - s * s) / (2.0 * di * dj)
+    dc = (di * dp[i] + dj * dp[j]) / (di * dj) - c * (dp[i] / di + dp[j] / dj)
+    return c, dc
 
 
 def _fit_radius(e, a, th, pairs, r_hi):
-    """Smallest R at which the directions ``e`` are a valid packing, ``R >= R_min``: the root
-    of ``min_pairs [acos(e_i.e_j) - psi_i(R) - psi_j(R)] = 0`` (the gap grows with R)."""
+    """Smallest R at which the directions ``e`` are a valid packing: the root of
+    ``min_pairs [cos t_ij(R) - e_i . e_j] = 0`` (the margin grows with R), or the model's
+    lower limit of R when they fit there."""
     i, j = pairs[:, 0], pairs[:, 1]
-    ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[i], e[j]), -1.0, 1.0))
+    dots = np.einsum("ij,ij->i", e[i], e[j])
 
     def gap(R):
-        psi = influence_angle(R, a, th)
-        return float(np.min(ang - psi[i] - psi[j]))
+        return float(np.min(contact_cosine(R, a, th, i, j)[0] - dots))
 
-    lo = float(np.max(a)) * (1.0 + 1e-9)
+    lo = _r_min(a, th)
     hi = float(r_hi)
     while gap(hi) < 0:
         hi *= 1.5
@@ -119,18 +140,28 @@ def _fit_radius(e, a, th, pairs, r_hi):
     return brentq(gap, lo, hi, xtol=1e-14, rtol=1e-14)
 
 
-def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-13, maxiter=100):
-    """Local limit ``dv -> 0`` of a critical frame: the smallest ``R`` at which the circles fit.
+def _near_pairs(e, a, th, R, all_pairs, factor=1.5):
+    """Pairs whose angle is below ``factor`` times their contact angle at R."""
+    i, j = all_pairs[:, 0], all_pairs[:, 1]
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[i], e[j]), -1.0, 1.0))
+    t = np.arccos(np.clip(contact_cosine(R, a, th, i, j)[0], -1.0, 1.0))
+    return ang < factor * t
 
-    Solves ``min R`` over the droplet radius ``R`` and unit directions ``e_i`` subject to
-    ``e_i . e_j <= cos(psi_i(R) + psi_j(R))`` for the pairs within 1.5 contact angles (checked
-    against all pairs afterwards, and re-solved with the violated ones added), ``|e_i|^2 = 1``,
-    by SLSQP started from the directions of ``positions`` (units of a) and the smallest radius
-    at which they fit (``<= R_start`` up to compression).
+
+def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-13, maxiter=100):
+    """Local limit ``dv -> 0`` of a critical frame: the smallest ``R`` at which the spheres fit.
+
+    Solves ``min R`` over the droplet radius ``R`` (a) and unit directions ``e_i`` subject to
+    ``e_i . e_j <= cos t_ij(R)`` (:func:`contact_cosine`: spheres at ``d_i(R) e_i`` do not
+    overlap) for the pairs closer than 1.5 contact angles (checked against all pairs
+    afterwards, and re-solved with the new ones added) and ``|e_i|^2 = 1``, by SLSQP started
+    from the directions of ``positions`` (units of a) and the smallest radius at which they fit.
 
     Returns ``(e, R_c, info)``: unit directions ``(N, 3)``, the critical droplet radius (a) and
-    ``{"success", "message", "iterations", "rms_shift_deg", "max_violation_deg"}``. On failure
-    the starting directions and radius are returned with ``success = False``.
+    ``{"success", "message", "iterations", "rms_shift_deg", "max_overlap"}`` (largest
+    ``1 - |r_i - r_j| / (a_i + a_j)`` at ``R_c``, >= 0). ``R_c`` is always the radius at which
+    the returned directions fit exactly (root of the tightest pair), never the optimiser's
+    unchecked value; if SLSQP does not improve it, the start is returned (``success = False``).
     """
     a, th = colloids.a, colloids.theta_deg
     n = colloids.n
@@ -138,31 +169,28 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
     iu, ju = np.triu_indices(n, 1)
     all_pairs = np.stack([iu, ju], axis=1)
     R0 = _fit_radius(e0, a, th, all_pairs, R_start)
-    psi0 = influence_angle(R0, a, th)
-    ang0 = np.arccos(np.clip(np.einsum("ij,ij->i", e0[iu], e0[ju]), -1.0, 1.0))
-    sel = ang0 < 1.5 * (psi0[iu] + psi0[ju])
+    sel = _near_pairs(e0, a, th, R0, all_pairs)
     pairs = all_pairs[sel]
     x0 = np.concatenate([e0.ravel(), [R0]])
     info = {"success": False, "message": "", "iterations": 0}
     best = (e0, R0)
+    r_lo = _r_min(a, th)
     for _ in range(max_rounds):
         i, j = pairs[:, 0], pairs[:, 1]
         m = len(pairs)
+        rows = np.arange(m)
 
         def ineq(x):
             e = x[:-1].reshape(n, 3)
-            psi, _ = _psi_and_slope(x[-1], a, th)
-            return np.cos(psi[i] + psi[j]) - np.einsum("ij,ij->i", e[i], e[j])
+            return contact_cosine(x[-1], a, th, i, j)[0] - np.einsum("ij,ij->i", e[i], e[j])
 
         def ineq_jac(x):
             e = x[:-1].reshape(n, 3)
-            psi, dpsi = _psi_and_slope(x[-1], a, th)
             J = np.zeros((m, 3 * n + 1))
-            rows = np.arange(m)
             for k in range(3):
                 J[rows, 3 * i + k] = -e[j, k]
                 J[rows, 3 * j + k] = -e[i, k]
-            J[:, -1] = -np.sin(psi[i] + psi[j]) * (dpsi[i] + dpsi[j])
+            J[:, -1] = contact_cosine(x[-1], a, th, i, j)[1]
             return J
 
         def eq(x):
@@ -178,23 +206,21 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
 
         grad = np.zeros(3 * n + 1)
         grad[-1] = 1.0
-        res = minimize(lambda x: x[-1], x0, jac=lambda x: grad, method="SLSQP",
+        res = minimize(lambda x: x[-1], x0, jac=lambda x: grad.copy(), method="SLSQP",
                        constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac},
                                     {"type": "eq", "fun": eq, "jac": eq_jac}],
-                       bounds=[(-1.5, 1.5)] * (3 * n) + [(float(np.max(a)) * 1.000001, None)],
+                       bounds=[(-1.5, 1.5)] * (3 * n) + [(r_lo, None)],
                        options={"maxiter": maxiter, "ftol": ftol})
         info["iterations"] += int(res.nit)
         info["message"] = str(res.message)
         e = _unit(res.x[:-1].reshape(n, 3))
         # the radius at which the normalised directions really fit, over all pairs
-        R = _fit_radius(e, a, th, all_pairs, res.x[-1] * 1.01)
-        psi = influence_angle(R, a, th)
-        ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[iu], e[ju]), -1.0, 1.0))
-        near = ang < 1.5 * (psi[iu] + psi[ju])
+        R = _fit_radius(e, a, th, all_pairs, max(res.x[-1], r_lo) * 1.01)
+        near = _near_pairs(e, a, th, R, all_pairs)
         missing = near & ~sel
         if R < best[1]:
             best = (e, R)
-            info["success"] = bool(res.success)
+            info["success"] = True
         if not np.any(missing):
             break
         sel |= near
@@ -203,41 +229,39 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
     e, R = best
     dots = np.clip(np.einsum("ij,ij->i", e, e0), -1.0, 1.0)
     info["rms_shift_deg"] = float(np.rad2deg(np.sqrt(np.mean(np.arccos(dots) ** 2))))
-    psi = influence_angle(R, a, th)
-    ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[iu], e[ju]), -1.0, 1.0))
-    info["max_violation_deg"] = float(np.rad2deg(max(0.0, np.max(psi[iu] + psi[ju] - ang))))
+    p = e * center_distance(R, a, th)[:, None]
+    dist = np.linalg.norm(p[iu] - p[ju], axis=1)
+    info["max_overlap"] = float(max(0.0, np.max(1.0 - dist / (a[iu] + a[ju]))))
     return e, float(R), info
 
 
-def angular_contacts(dirs, colloids: Colloids, R, tol=CONTACT_ANGLE_TOL):
-    """Touching circles of influence at droplet radius ``R``: index pairs ``(i, j)``, i < j,
-    with ``acos(e_i . e_j) <= (1 + tol) (psi_i(R) + psi_j(R))``."""
-    e = _unit(dirs)
-    n = len(e)
-    iu, ju = np.triu_indices(n, 1)
-    psi = influence_angle(R, colloids.a, colloids.theta_deg)
-    ang = np.arccos(np.clip(np.einsum("ij,ij->i", e[iu], e[ju]), -1.0, 1.0))
-    keep = ang <= (1.0 + tol) * (psi[iu] + psi[ju])
+def touching_pairs(positions, colloids: Colloids, tol=CONTACT_TOL):
+    """Index pairs ``(i, j)``, i < j, of touching spheres: ``|r_i - r_j| <= (1 + tol)(a_i + a_j)``
+    (positions in a)."""
+    p = np.asarray(positions, float)
+    iu, ju = np.triu_indices(len(p), 1)
+    dist = np.linalg.norm(p[iu] - p[ju], axis=1)
+    keep = dist <= (1.0 + tol) * (colloids.a[iu] + colloids.a[ju])
     return np.stack([iu[keep], ju[keep]], axis=1)
 
 
-def rigidity_counts(positions, colloids: Colloids, R):
-    """``(n_c, n_f, n_m, source)`` of a critical packing at droplet radius ``R`` (a).
+def rigidity_counts(positions, colloids: Colloids):
+    """``(n_c, n_f, n_m, source)`` of a critical packing (positions in a, on the interface).
 
-    The contacts are :func:`angular_contacts` (so unequal circles are handled too). With
+    The contacts are :func:`touching_pairs` (so unequal spheres are handled too). With
     :mod:`omm_colloid.rigidity` (issue 3, written separately) importable, ``n_f`` and
     ``n_m = 2N - 2 + n_f - n_c`` come from its ``rigidity(directions, pairs)``; otherwise
     ``n_f = n_m = None``.
     """
-    pairs = angular_contacts(positions, colloids, R)
+    pairs = touching_pairs(positions, colloids)
     n_c = len(pairs)
+    src = f"touching pairs (tol {CONTACT_TOL:g})"
     try:
         rig = importlib.import_module("omm_colloid.rigidity")
     except ImportError:
-        return n_c, None, None, f"angular contacts (tol {CONTACT_ANGLE_TOL:g}); no rigidity module"
+        return n_c, None, None, src + "; no rigidity module"
     r = rig.rigidity(_unit(positions), pairs=pairs)
-    return (int(r.n_c), int(r.n_f), int(r.n_m),
-            f"angular contacts (tol {CONTACT_ANGLE_TOL:g}); omm_colloid.rigidity.rigidity")
+    return int(r.n_c), int(r.n_f), int(r.n_m), src + "; omm_colloid.rigidity.rigidity"
 
 
 def _one_seed(colloids, cs: CriticalSettings, seed, platform):
@@ -325,7 +349,7 @@ def critical_packing(colloids: Colloids, settings: CriticalSettings | None = Non
         return out
     R = best["R_c"]
     pos = best_e * center_distance(R, colloids.a, colloids.theta_deg)[:, None]
-    n_c, n_f, n_m, src = rigidity_counts(pos, colloids, R)
+    n_c, n_f, n_m, src = rigidity_counts(pos, colloids)
     out.update({
         "min_angle_deg": best["min_angle_deg"],
         "reference_angle_deg": ref,

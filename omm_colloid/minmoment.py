@@ -52,7 +52,7 @@ MAX_N = 32
 #: Pairs closer than ``2 (1 + CONTACT_TOL) a`` count as contacts of a polished cluster (SLSQP
 #: leaves gaps of up to ~3e-6 a on the contacts of degenerate minima such as N = 5).
 CONTACT_TOL = 1e-5
-_ALGORITHM = "minmoment-v2"
+_ALGORITHM = "minmoment-v3"
 
 
 @dataclass(frozen=True)
@@ -132,8 +132,10 @@ def local_minimum(x0):
 
 def polish(x0, cutoff=2.5):
     """Exact constrained minimum near ``x0``: SLSQP on ``M`` with ``|r_i - r_j|^2 >= 4`` for
-    the pairs closer than ``cutoff`` a. Returns ``(positions, M)``; if SLSQP fails or leaves
-    an overlap above 1e-8 a, the input (pushed apart to feasibility by scaling) is returned."""
+    the pairs closer than ``cutoff`` a, started from a penalty minimum (:class:`Compressor`).
+    Returns ``(positions, M)``, scaled about the centroid by ``max(1, 2 a / d_min)`` so that
+    no pair overlaps; if SLSQP leaves an overlap above 1e-8 a or a larger M, the input
+    (scaled the same way) is returned."""
     x = np.asarray(x0, float)
     n = len(x)
     iu, ju = np.triu_indices(n, 1)
@@ -168,9 +170,15 @@ def polish(x0, cutoff=2.5):
     y = res.x.reshape(n, 3)
     y = y - y.mean(axis=0)
     dmin = float(np.min(np.linalg.norm(y[iu] - y[ju], axis=1)))
-    if not res.success or dmin < 2.0 - 1e-8:
-        dmin0 = float(np.min(d))
-        y = (x - x.mean(axis=0)) * max(1.0, 2.0 / dmin0)
+    # SLSQP often ends on "Positive directional derivative for linesearch" at the optimum:
+    # the flag is not trusted, the result is (feasibility to 1e-8 a, then scaled to exact)
+    x0c = (x - x.mean(axis=0)) * max(1.0, 2.0 / float(np.min(d)))
+    if not np.all(np.isfinite(y)) or dmin < 2.0 - 1e-8:
+        y = x0c
+    else:
+        y = y * max(1.0, 2.0 / dmin)
+        if _moment(y) > _moment(x0c):
+            y = x0c
     return y, _moment(y)
 
 

@@ -1,0 +1,144 @@
+"""Critical packings (omm_colloid.critical) and the critical / reference command lines."""
+import json
+
+import numpy as np
+import pytest
+
+from omm_colloid.cli import main
+from omm_colloid.critical import (CriticalSettings, critical_packing, refine_jammed,
+                                  touching_pairs)
+from omm_colloid.geometry import center_distance, influence_angle
+from omm_colloid.packing import load_reference_packing, reference_angle_deg
+from omm_colloid.system import Colloids
+
+#: Lauga & Brenner Table 1: n_c, n_f, n_m of the critical packings.
+TABLE1 = {4: (6, 1, 1), 6: (12, 3, 1), 12: (30, 9, 1)}
+
+
+def _unit(p):
+    p = np.asarray(p, float)
+    return p / np.linalg.norm(p, axis=1)[:, None]
+
+
+def _same_directions(e, ref):
+    """RMS distance of two sets of unit vectors after the best rotation/reflection and
+    relabelling (omm_colloid.comparison if present, else a local sorted-angle check)."""
+    try:
+        from omm_colloid.comparison import compare_packings
+    except ImportError:
+        compare_packings = None
+    if compare_packings is not None:
+        return compare_packings(e, ref, center=False, scale_free=False).rmsd
+    # local fallback: sorted pair angles are invariant under rotation, reflection, relabelling
+    a = np.sort(np.arccos(np.clip((e @ e.T)[np.triu_indices(len(e), 1)], -1, 1)))
+    b = np.sort(np.arccos(np.clip((ref @ ref.T)[np.triu_indices(len(ref), 1)], -1, 1)))
+    return float(np.max(np.abs(a - b)))
+
+
+@pytest.fixture(scope="module")
+def platonic():
+    cs = CriticalSettings(min_seeds=2, max_seeds=4)
+    return {n: critical_packing(Colloids.uniform(n, 90.0), cs) for n in (4, 6, 12)}
+
+
+@pytest.mark.parametrize("n", [4, 6, 12])
+def test_tetrahedron_octahedron_icosahedron(platonic, n):
+    r = platonic[n]
+    ref = load_reference_packing(n)
+    e = _unit(r["positions"])
+    assert r["min_angle_deg"] == pytest.approx(reference_angle_deg(n), rel=1e-6)
+    assert r["reference_angle_deg"] == pytest.approx(reference_angle_deg(n))
+    assert _same_directions(e, ref) < 1e-4
+    # the same check must reject a different packing (the octahedron is not a distorted one)
+    if n == 6:
+        wrong = e.copy()
+        wrong[0] = _unit((e[0] + np.array([0.3, -0.2, 0.25]))[None])[0]
+        assert _same_directions(wrong, ref) > 1e-2
+    assert r["n_c"] == TABLE1[n][0]
+    if r["n_f"] is not None:
+        assert (r["n_f"], r["n_m"]) == TABLE1[n][1:]
+    # positions sit on the interface at R_c and the nearest spheres just touch (t = 2 psi)
+    d = np.linalg.norm(r["positions"], axis=1)
+    assert np.allclose(d, center_distance(r["droplet_radius"], 1.0, 90.0))
+    psi = influence_angle(r["droplet_radius"], 1.0, 90.0)[0]
+    assert r["min_angle_deg"] == pytest.approx(np.rad2deg(2 * psi), rel=1e-7)
+    assert r["seeds_run"] == len(r["restarts"]) >= 2
+    assert r["volume"] > 0
+
+
+def test_refinement_recovers_a_compressed_packing():
+    """A slightly scrambled icosahedron at too small a droplet refines back to the exact one."""
+    ref = load_reference_packing(12)
+    rng = np.random.default_rng(3)
+    e = _unit(ref + rng.normal(scale=5e-3, size=ref.shape))
+    c = Colloids.uniform(12, 90.0)
+    R_guess = 1.6
+    e2, R, info = refine_jammed(e * center_distance(R_guess, 1.0, 90.0), c, R_guess)
+    # icosahedron: psi = (1/2) acos(1/sqrt 5), sin psi = 1/sqrt(R^2+1)
+    R_exact = np.sqrt(1.0 / np.sin(0.5 * np.arccos(1 / np.sqrt(5))) ** 2 - 1.0)
+    assert R == pytest.approx(R_exact, rel=1e-7)
+    assert info["max_overlap"] < 1e-12 and info["success"]
+    assert len(touching_pairs(e2 * center_distance(R, 1.0, 90.0), c)) == 30
+
+
+@pytest.mark.parametrize("radii,angles", [
+    ((1.0,) * 5 + (1.5,) * 4, (90.0,) * 9),
+    ((1.0,) * 8, (160.0,) * 4 + (20.0,) * 4),
+])
+def test_unequal_circles_do_not_overlap(radii, angles):
+    c = Colloids(radii, angles)
+    r = critical_packing(c, CriticalSettings(min_seeds=1, max_seeds=2, confirm=1))
+    assert r["min_angle_deg"] is not None and r["reference_angle_deg"] is None
+    R = r["droplet_radius"]
+    p = np.asarray(r["positions"])
+    assert np.allclose(np.linalg.norm(p, axis=1), center_distance(R, c.a, c.theta_deg))
+    iu, ju = np.triu_indices(c.n, 1)
+    gap = np.linalg.norm(p[iu] - p[ju], axis=1) / (c.a[iu] + c.a[ju]) - 1.0
+    assert gap.min() > -1e-9                      # no overlapping spheres at R_c
+    assert np.sum(gap < 1e-7) == r["n_c"] >= 3    # but jammed: several exact contacts
+    # ... and the jam is real: at a 0.1 % smaller droplet the same directions overlap
+    e = _unit(p)
+    p2 = e * center_distance(0.999 * R, c.a, c.theta_deg)[:, None]
+    assert np.min(np.linalg.norm(p2[iu] - p2[ju], axis=1) / (c.a[iu] + c.a[ju])) < 1.0
+    assert r["volume"] < r["drying"]["volume"] * 1.05
+
+
+def test_cli_critical_json(capsys):
+    assert main(["critical", "-n", "4", "--max-seeds", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("n", "min_angle_deg", "reference_angle_deg", "volume", "positions",
+                "n_c", "n_f", "n_m", "restarts", "seeds_run"):
+        assert key in out
+    assert out["n"] == 4 and out["seeds_run"] == 1 and out["n_c"] == 6
+    assert out["min_angle_deg"] == pytest.approx(109.4712206, rel=1e-7)
+
+
+def test_cli_reference_tammes(capsys):
+    assert main(["reference", "tammes", "-n", "12", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n"] == 12 and len(out["positions"]) == 12
+    assert out["min_angle_deg"] == pytest.approx(63.4349488, rel=1e-8)
+
+
+@pytest.mark.parametrize("argv,msg", [
+    (["critical", "-n", "x"], "-n: not an integer"),
+    (["critical", "-n", "1"], "at least 2"),
+    (["critical", "-n", "3", "--contact-angles", "90,90"], "expected 3 values"),
+    (["critical", "-n", "3", "--contact-angles", "90,180,90"], "outside the open interval"),
+    (["critical", "-n", "2", "--contact-angle", "0"], "outside the open interval"),
+    (["critical", "-n", "2", "--contact-angle", "abc"], "not a comma-separated list"),
+    (["critical", "-n", "2", "--radii", "1,-1"], "not a positive radius"),
+    (["critical", "-n", "2", "--radii", "1"], "expected 2 values"),
+    (["critical", "-n", "2", "--budget", "-3"], "--budget"),
+    (["reference", "tammes", "-n", "70"], "4..60"),
+    (["reference", "min-moment", "-n", "4-x"], "not a range of integers"),
+    (["reference", "min-moment", "-n", "3-40"], "outside 2..32"),
+    (["reference", "min-moment", "-n", "9-4"], "empty range"),
+    (["reference"], "required"),
+])
+def test_cli_errors(capsys, argv, msg):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert msg in err[-1] and "Traceback" not in "\n".join(err)
