@@ -346,6 +346,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         pos = good = prev = random_start(colloids, state.d, state.psi, rng)
         backend.set_positions(pos)
         frames, critical, anchor, step0, V_next = [], None, None, 0, None
+        if out_dir:
+            os.makedirs(out_dir, exist_ok=True)
         writer = RunWriter(out_dir, backend.topology, pos) if out_dir else None
     status, reason, message = "completed", "", ""
     bar = None
