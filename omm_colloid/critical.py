@@ -86,6 +86,9 @@ class CriticalSettings:
     same_tol: float = 1e-6        #: relative tolerance on R_c for "the same jam"
     budget_s: float = 120.0       #: stop starting new seeds after this wall time (s)
     refine: bool = True           #: refine the critical frame to dv -> 0 (SLSQP)
+    anneal_sigma: float = 0.15    #: kick of the annealing at V_c, RMS, in contact angles
+    anneal_patience: int = 15     #: stop annealing after this many kicks without gain
+    anneal_budget_s: float = 60.0  #: no new annealing kick after this wall time (s)
     drying: dict = field(default_factory=dict)  #: further DryingSettings overrides
 
 
@@ -124,7 +127,7 @@ def contact_cosine(R, a, th, i, j):
 def _fit_radius(e, a, th, pairs, r_hi):
     """Smallest R at which the directions ``e`` are a valid packing: the root of
     ``min_pairs [cos t_ij(R) - e_i . e_j] = 0`` (the margin grows with R), or the model's
-    lower limit of R when they fit there."""
+    lower limit of R when they fit there; ``inf`` when no radius up to 1000 r_hi fits."""
     i, j = pairs[:, 0], pairs[:, 1]
     dots = np.einsum("ij,ij->i", e[i], e[j])
 
@@ -132,9 +135,11 @@ def _fit_radius(e, a, th, pairs, r_hi):
         return float(np.min(contact_cosine(R, a, th, i, j)[0] - dots))
 
     lo = _r_min(a, th)
-    hi = float(r_hi)
+    hi = max(float(r_hi), lo)
     while gap(hi) < 0:
         hi *= 1.5
+        if hi > 1e3 * max(float(r_hi), lo) or not np.isfinite(hi):
+            return np.inf   # (nearly) coincident directions: no radius fits
     if gap(lo) >= 0:
         return lo
     return brentq(gap, lo, hi, xtol=1e-14, rtol=1e-14)
@@ -153,7 +158,7 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
 
     Solves ``min R`` over the droplet radius ``R`` (a) and unit directions ``e_i`` subject to
     ``e_i . e_j <= cos t_ij(R)`` (:func:`contact_cosine`: spheres at ``d_i(R) e_i`` do not
-    overlap) for the pairs closer than 1.5 contact angles (checked against all pairs
+    overlap) for the pairs closer than 1.5 contact angles at ``min(R_start, R_0)`` (checked against all pairs
     afterwards, and re-solved with the new ones added) and ``|e_i|^2 = 1``, by SLSQP started
     from the directions of ``positions`` (units of a) and the smallest radius at which they fit.
 
@@ -169,7 +174,12 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
     iu, ju = np.triu_indices(n, 1)
     all_pairs = np.stack([iu, ju], axis=1)
     R0 = _fit_radius(e0, a, th, all_pairs, R_start)
-    sel = _near_pairs(e0, a, th, R0, all_pairs)
+    if not np.isfinite(R0):
+        return e0, R0, {"success": False, "message": "directions coincide", "iterations": 0,
+                        "rms_shift_deg": 0.0, "max_overlap": 1.0}
+    # pairs that can come into contact: near at the smaller of R0 and R_start (a kicked or
+    # loose start has R0 >> R_c, where every contact angle is too small to select them)
+    sel = _near_pairs(e0, a, th, min(R0, float(R_start)), all_pairs)
     pairs = all_pairs[sel]
     x0 = np.concatenate([e0.ravel(), [R0]])
     info = {"success": False, "message": "", "iterations": 0}
@@ -215,7 +225,11 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
         info["message"] = str(res.message)
         e = _unit(res.x[:-1].reshape(n, 3))
         # the radius at which the normalised directions really fit, over all pairs
+        if not np.all(np.isfinite(res.x)):
+            break
         R = _fit_radius(e, a, th, all_pairs, max(res.x[-1], r_lo) * 1.01)
+        if not np.isfinite(R):
+            break
         near = _near_pairs(e, a, th, R, all_pairs)
         missing = near & ~sel
         if R < best[1]:
@@ -262,6 +276,45 @@ def rigidity_counts(positions, colloids: Colloids):
         return n_c, None, None, src + "; no rigidity module"
     r = rig.rigidity(_unit(positions), pairs=pairs)
     return int(r.n_c), int(r.n_f), int(r.n_m), src + "; omm_colloid.rigidity.rigidity"
+
+
+def anneal_jammed(e, colloids: Colloids, R, sigma=0.15, patience=15, budget_s=60.0,
+                  same_tol=1e-6, rng=None):
+    """Thermal agitation at the critical volume: kick the jammed packing, recompress, keep gains.
+
+    Each kick moves every direction tangentially by a Gaussian of RMS ``sigma t_min``
+    (``t_min`` the smallest angle between two directions, radians), which opens overlaps; the
+    exact compression :func:`refine_jammed` then finds the smallest droplet radius of the
+    kicked packing. The result replaces the current one when its ``R_c`` is smaller by more
+    than the relative ``same_tol`` (a denser jam). It stops after ``patience`` kicks in a row
+    without gain or when ``budget_s`` seconds are spent. This is the annealing of a jammed
+    packing at ``V ~ V_c`` (noise plus a slow ramp, both done exactly), a monotonic basin
+    hopping over jams; it never accepts a looser packing.
+
+    Returns ``(e, R, record)``, record = ``{"kicks", "accepted", "R_start", "wall_s"}``.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    a, th = colloids.a, colloids.theta_deg
+    t0 = time.time()
+    rec = {"kicks": 0, "accepted": 0, "R_start": float(R)}
+    fails = 0
+    while fails < patience and time.time() - t0 < budget_s:
+        c = np.clip(e @ e.T, -1.0, 1.0)
+        np.fill_diagonal(c, -1.0)
+        t_min = float(np.arccos(c.max()))
+        k = rng.normal(scale=sigma * t_min / np.sqrt(2.0), size=e.shape)
+        k -= np.einsum("ij,ij->i", k, e)[:, None] * e
+        trial = _unit(e + k)
+        e2, R2, _ = refine_jammed(trial * center_distance(R, a, th)[:, None], colloids, R)
+        rec["kicks"] += 1
+        if R2 < R * (1.0 - same_tol):
+            e, R = e2, R2
+            rec["accepted"] += 1
+            fails = 0
+        else:
+            fails += 1
+    rec["wall_s"] = time.time() - t0
+    return e, float(R), rec
 
 
 def _one_seed(colloids, cs: CriticalSettings, seed, platform):
@@ -347,11 +400,18 @@ def critical_packing(colloids: Colloids, settings: CriticalSettings | None = Non
                     "restarts": records, "seeds_run": len(records),
                     "settings": asdict(cs), "wall_s": time.time() - t0})
         return out
+    anneal = None
     R = best["R_c"]
+    if cs.anneal_patience > 0:
+        best_e, R, anneal = anneal_jammed(best_e, colloids, R, cs.anneal_sigma,
+                                          cs.anneal_patience, cs.anneal_budget_s,
+                                          cs.same_tol, np.random.default_rng([seed, 1]))
+        anneal["min_angle_deg_start"] = best["min_angle_deg"]
     pos = best_e * center_distance(R, colloids.a, colloids.theta_deg)[:, None]
     n_c, n_f, n_m, src = rigidity_counts(pos, colloids)
     out.update({
-        "min_angle_deg": best["min_angle_deg"],
+        "min_angle_deg": min_separation_deg(best_e),
+        "min_angle_deg_seeds": best["min_angle_deg"],
         "reference_angle_deg": ref,
         "relative_deficit": (None if ref is None else 1.0 - best["min_angle_deg"] / ref),
         "volume": float(liquid_volume(R, colloids.a, colloids.theta_deg)),
@@ -360,7 +420,7 @@ def critical_packing(colloids: Colloids, settings: CriticalSettings | None = Non
         "n_c": n_c, "n_f": n_f, "n_m": n_m, "counts_from": src,
         "best_seed": best["seed"], "seeds_run": len(records),
         "times_found": best.get("times_found", 1),
-        "drying": best["drying"], "refinement": best["refinement"],
+        "drying": best["drying"], "refinement": best["refinement"], "annealing": anneal,
         "restarts": [{k: v for k, v in r.items() if k != "refinement"} for r in records],
         "settings": asdict(cs), "wall_s": time.time() - t0,
         "units": {"length": "a", "volume": "a^3", "angle": "degrees"},

@@ -2,18 +2,23 @@
 
 Runs :func:`omm_colloid.critical.critical_packing` with its default settings (one parameter
 set for every N: dv = 0.01, shake = 0.02 a, start coverage 0.3, at least 3 seeds, stop when
-the densest jam was found by 2 seeds, at most 40 seeds, no new seed after 120 s) at a 90 degree
-contact angle (the critical packing does not depend on theta) and writes
-``runs/out/critical/table.{md,csv,json}`` (one JSON per N under ``per_n/``, reused on rerun).
+the densest jam was found by 2 seeds, at most 40 seeds, no new seed after 120 s; then
+annealing at V_c, kicks of 0.15 contact angles until 15 kicks in a row bring nothing or 60 s
+are spent) at a 90 degree contact angle (the critical packing does not depend on theta) and
+writes ``runs/out/critical/table.{md,csv,json}`` (one JSON per N under ``per_n/``, reused on
+rerun, so the table is rebuilt instantly).
 
-Best-known angles: the shipped ``omm_colloid/data/tammes`` (N = 4..60) and, for N = 61..100,
+Columns: "reached" is the final critical packing; "drying frame" the protocol's own critical
+frame of the best seed (compressed by the finite volume step); "seeds-only" the best seed after
+the dv -> 0 refinement but before the annealing. Best-known angles: the shipped
+``omm_colloid/data/tammes`` (N = 4..60) and, for N = 61..100,
 ``runs/data/tammes_angles_N061-100.txt`` (same source, Lai et al. 2023); Table 1 of the paper
 (n_c n_f n_m) is the labelled comparison column of the counts. Both are used for reporting
-only. "first seed within 0.3 %" counts the seeds dried until the first whose refined angle is
-within 0.3 % of the best-known one (post hoc; the search itself does not know it).
+only. "first seed <= 0.3 %" counts the seeds dried until the first whose refined angle is
+within 0.3 % of the best-known one, before annealing (post hoc; the search does not know it).
 
-Usage: ``python runs/critical_table.py [--ns 4-30,35,40] [--workers 2]``. Wall times are on a
-shared 2-core machine and include the load of other jobs.
+Usage: ``python runs/critical_table.py [--ns 4-30,40] [--workers 2]``. Wall times are on a
+shared 2-core machine (load average 6-10 from other jobs) and include that load.
 """
 from __future__ import annotations
 
@@ -27,7 +32,7 @@ from multiprocessing import Pool
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "out", "critical")
-DEFAULT_NS = "4-30,35,40,45,50,60,70,80,90,100"
+DEFAULT_NS = "4-30,40,50,60,70,80,90,100"
 
 #: Lauga & Brenner Table 1 (n_c, n_f, n_m), from MODEL.md; comparison column only.
 PAPER_TABLE1 = {4: (6, 1, 1), 5: (6, 1, 3), 6: (12, 3, 1), 7: (12, 1, 1), 8: (16, 3, 1),
@@ -81,11 +86,16 @@ def row_of(res):
                 first = k + 1
                 break
     raw = res["drying"]["min_angle_deg"] if res.get("drying") else None
+    seeds_only = res.get("min_angle_deg_seeds")
+    ann = res.get("annealing") or {}
     t1 = PAPER_TABLE1.get(n)
     return {
         "N": n, "reached_deg": got, "best_known_deg": ref, "deficit_pct": deficit,
         "within_0.3pct": None if deficit is None else deficit <= 0.3,
         "drying_frame_deficit_pct": None if (ref is None or raw is None) else 100 * (1 - raw / ref),
+        "seeds_only_deficit_pct": (None if (ref is None or seeds_only is None)
+                                   else 100 * (1 - seeds_only / ref)),
+        "anneal_kicks": ann.get("kicks"), "anneal_accepted": ann.get("accepted"),
         "seeds_run": res["seeds_run"], "best_seed": res.get("best_seed"),
         "times_found": res.get("times_found"), "first_seed_within_0.3pct": first,
         "n_c": res.get("n_c"), "n_f": res.get("n_f"), "n_m": res.get("n_m"),
@@ -129,16 +139,18 @@ def main(argv=None):
         w.writeheader()
         w.writerows(rows)
     lines = ["| N | reached (deg) | best-known (deg) [ref] | deficit % | <= 0.3 % | drying frame "
-             "deficit % | seeds run | first seed <= 0.3 % | found by | n_c n_f n_m | paper Table 1 "
-             "[ref] | time (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "deficit % | seeds-only deficit % | seeds run | first seed <= 0.3 % | found by | "
+             "kicks (accepted) | n_c n_f n_m | paper Table 1 [ref] | time (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         counts = " ".join(fmt(r[k], "d") for k in ("n_c", "n_f", "n_m"))
         lines.append(
             f"| {r['N']} | {fmt(r['reached_deg'], '.5f')} | {fmt(r['best_known_deg'], '.5f')} | "
             f"{fmt(r['deficit_pct'], '.4f')} | {fmt(r['within_0.3pct'], '')} | "
-            f"{fmt(r['drying_frame_deficit_pct'], '.3f')} | {r['seeds_run']} | "
+            f"{fmt(r['drying_frame_deficit_pct'], '.3f')} | "
+            f"{fmt(r['seeds_only_deficit_pct'], '.4f')} | {r['seeds_run']} | "
             f"{fmt(r['first_seed_within_0.3pct'], 'd')} | {fmt(r['times_found'], 'd')} | "
+            f"{fmt(r['anneal_kicks'], 'd')} ({fmt(r['anneal_accepted'], 'd')}) | "
             f"{counts} | {r['paper_n_c_n_f_n_m'] or '-'} | {r['wall_s']:.0f} |")
     with open(os.path.join(OUT, "table.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")

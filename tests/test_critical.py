@@ -142,3 +142,17 @@ def test_cli_errors(capsys, argv, msg):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert msg in err[-1] and "Traceback" not in "\n".join(err)
+
+
+def test_annealing_keeps_an_optimal_packing_and_never_loosens():
+    """Kicks + exact recompression at V_c: the best-known N = 8 packing (square antiprism)
+    cannot be improved, and a loose N = 8 jam is never replaced by a looser one."""
+    from omm_colloid.critical import anneal_jammed, _fit_radius
+    c = Colloids.uniform(8, 90.0)
+    ref = load_reference_packing(8)
+    iu, ju = np.triu_indices(8, 1)
+    R_ref = _fit_radius(ref, c.a, c.theta_deg, np.stack([iu, ju], 1), 2.0)
+    e, R, rec = anneal_jammed(ref, c, R_ref, patience=5, rng=np.random.default_rng(2))
+    assert rec["kicks"] == 5 and rec["accepted"] == 0 and R == R_ref
+    assert np.rad2deg(2 * influence_angle(R, 1.0, 90.0)[0]) == pytest.approx(
+        reference_angle_deg(8), rel=1e-8)
