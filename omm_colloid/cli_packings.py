@@ -59,7 +59,8 @@ def register(sub):
     c = sub.add_parser("critical", help="critical packing of N spheres (dry down to V_c)",
                        description="Dry down to the critical volume only, from several seeds "
                                    "with tangential shaking, refine the critical frame to the "
-                                   "continuous ramp and report the densest jam found.")
+                                   "continuous ramp, anneal the densest jam at V_c (kicks and "
+                                   "exact recompression) and report it with every restart.")
     c.add_argument("-n", "--n", dest="n", required=True, help="number of spheres")
     g = c.add_mutually_exclusive_group()
     g.add_argument("--contact-angle", dest="contact_angle", default=None,
@@ -175,14 +176,18 @@ def _cmd_critical(args, parser):
         print(f"N = {colloids.n}: no seed reached the critical volume")
     else:
         ref = out["reference_angle_deg"]
-        refs = (f" (best-known {ref:.6f} deg, deficit {100 * out['relative_deficit']:.4f} %)"
+        ann = out.get("annealing") or {}
+        deficit = round(100 * out["relative_deficit"], 6) + 0.0 if ref is not None else None
+        refs = (f" (best-known {ref:.6f} deg, deficit {deficit:.4f} %)"
                 if ref is not None else "")
         print(f"N = {out['n']}: critical packing, min angular separation "
               f"{out['min_angle_deg']:.6f} deg{refs}\n"
               f"V_c = {out['volume']:.6g} a^3, R_c = {out['droplet_radius']:.6f} a; "
               f"n_c = {out['n_c']}, n_f = {out['n_f']}, n_m = {out['n_m']}\n"
               f"best seed {out['best_seed']} of {out['seeds_run']} run "
-              f"(found by {out['times_found']}), {out['wall_s']:.1f} s")
+              f"(found by {out['times_found']}; {out['min_angle_deg_seeds']:.6f} deg before "
+              f"annealing: {ann.get('kicks', 0)} kicks, {ann.get('accepted', 0)} accepted), "
+              f"{out['wall_s']:.1f} s")
     return 0 if out["min_angle_deg"] is not None else 1
 
 

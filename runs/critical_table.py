@@ -78,7 +78,7 @@ def row_of(res):
     n = res["n"]
     ref = best_known(n)
     got = res["min_angle_deg"]
-    deficit = None if (ref is None or got is None) else 100.0 * (1.0 - got / ref)
+    deficit = None if (ref is None or got is None) else round(100.0 * (1.0 - got / ref), 7) + 0.0
     first = None
     if ref is not None:
         for k, r in enumerate(res["restarts"]):
