@@ -52,7 +52,7 @@ def register(sub):
     p.add_argument("--angles", default=None,
                    help="contact angles of the uniqueness grid (default 10,50,90,130,170)")
     p.add_argument("--table1-ns", default=None, help="N of Table 1 (default 4-29)")
-    p.add_argument("--fig5-seeds", default=None, help="seeds of Figure 5 (default 0-2)")
+    p.add_argument("--fig5-seeds", default=None, help="seeds of Figure 5 (default 0-1)")
     p.add_argument("--fig5-engine", default="openmm",
                    help="engine of the Figure 5 runs: openmm (default, the linear law), "
                         "evolver (Surface Evolver, the full surface energy; slow) or another "

@@ -915,6 +915,20 @@ def _fig3_png(path, r, snaps, summary):
                     fontsize=9)
     ax.set_xscale("log")
     ax.invert_xaxis()
+    if summary["critical_frame"] is not None:  # zoom on the compaction below V_c
+        k0 = max(0, summary["critical_frame"] - 5)
+        ins = ax.inset_axes([0.47, 0.3, 0.5, 0.38])
+        ins.plot(v[k0:], m[k0:], "k-", lw=1)
+        ins.axhline(summary["paper_reference"]["M_critical"], ls="--", color="tab:red", lw=1)
+        ins.axhline(summary["paper_reference"]["M_final_theory"], ls="-", color="tab:blue", lw=1)
+        ins.set_xscale("log")
+        ins.invert_xaxis()
+        lo = min(m[k0:].min(), summary["paper_reference"]["M_final_theory"])
+        hi = max(m[k0:].max(), summary["paper_reference"]["M_critical"])
+        ins.set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
+        ins.tick_params(labelsize=7)
+        ins.set_title("below V$_c$ (zoom)", fontsize=7)
+        ins.grid(alpha=0.3)
     ax.set_xlabel("droplet volume V (a$^3$), drying from left to right")
     ax.set_ylabel("second moment M (a$^2$)")
     ax.set_title(f"Figure 3: N = 9; M$_c$ = {summary['M_critical']:.3f}, final M = "
@@ -1151,12 +1165,16 @@ def uniqueness_jobs(root, ns=range(3, 15), angles=(10.0, 50.0, 90.0, 130.0, 170.
 
 
 def uniqueness_assemble(results, root, ns=range(3, 15), angles=(10.0, 50.0, 90.0, 130.0, 170.0),
-                        seeds=(0, 1, 2), png=None):
+                        seeds=(0, 1, 2), png=None, minmoment=None):
     """Fraction of seeds giving the modal packing, per N and contact angle.
 
     Packings are identified by :func:`packing_classes` on the final clusters (shape up to
     rotation, reflection, relabelling and scale, rmsd <= 0.02). Per N the runs of all angles
-    are also grouped together: "one packing for all angles" is the paper's claim.
+    are also grouped together: "one packing for all angles" is the paper's claim. The critical
+    packings (M at V_c) of all angles are compared too, and the end of every run is counted,
+    to tell where the angles part: at the circle packing or in the compaction below V_c.
+    ``minmoment`` (N -> result of the minimal-moment search) adds the second heat-map panel
+    ``(M_modal - M_2) / M_2``.
 
     Returns
     -------
@@ -1177,34 +1195,80 @@ def uniqueness_assemble(results, root, ns=range(3, 15), angles=(10.0, 50.0, 90.0
                 "M_modal": head["second_moment"],
                 "M_all_seeds": [r["second_moment"] for r in rs],
                 "end_reasons": [r["end_reason"] for r in rs],
+                "M_critical_modal": head["critical"]["second_moment"] if head["critical"] else None,
+                "R_final_modal": head["final_droplet_radius"],
                 "failed": sum(r["status"] == "failed" for r in rs)}
         cl = packing_classes([r["positions"] for r in all_runs])
+        crit = [r["critical"]["positions"] for r in all_runs if r["critical"]]
+        ccl = packing_classes(crit) if crit else []
+        mc = [r["critical"]["second_moment"] for r in all_runs if r["critical"]]
         per_n[str(n)] = {"fraction_all_angles": len(cl[0]) / len(all_runs),
                          "n_packings_all_angles": len(cl),
-                         "M_modal_all_angles": all_runs[cl[0][0]]["second_moment"]}
+                         "M_modal_all_angles": all_runs[cl[0][0]]["second_moment"],
+                         "n_critical_packings_all_angles": len(ccl),
+                         "M_critical_min": min(mc) if mc else None,
+                         "M_critical_max": max(mc) if mc else None}
+        mm = (minmoment or {}).get(n)
+        if mm and mm.get("available"):
+            for a in angles:
+                c = cells[str(n)][f"{a:g}"]
+                c["rel_to_M_2"] = (c["M_modal"] - mm["second_moment"]) / mm["second_moment"]
     fr = [c["fraction"] for row in cells.values() for c in row.values()]
     n_unique_cells = sum(f == 1.0 for f in fr)
+    ends = {}
+    for a in angles:
+        cnt = {}
+        for n in ns:
+            for e in cells[str(n)][f"{a:g}"]["end_reasons"]:
+                e = "packing unchanged" if e.startswith("packing unchanged") else e
+                cnt[e] = cnt.get(e, 0) + 1
+        ends[f"{a:g}"] = cnt
     summary = {"ns": ns, "angles": angles, "seeds": list(seeds), "cells": cells, "per_n": per_n,
                "cells_all_seeds_same": n_unique_cells, "n_cells": len(fr),
                "mean_fraction": float(np.mean(fr)),
                "n_single_packing_all_angles": sum(p["n_packings_all_angles"] == 1
-                                                  for p in per_n.values())}
+                                                  for p in per_n.values()),
+               "n_single_critical_packing_all_angles": sum(
+                   p["n_critical_packings_all_angles"] == 1 for p in per_n.values()),
+               "end_reasons_per_angle": ends}
     md = [f"Fraction of the {len(seeds)} seeds giving the modal packing (compare_packings of the "
           "final clusters, rmsd <= 0.02 after scaling), with the modal final M (a^2):", "",
-          "| N | " + " | ".join(f"{a:g} deg" for a in angles) + " | all angles: packings, "
-          "modal fraction |", "|---" * (len(angles) + 2) + "|"]
+          "| N | " + " | ".join(f"{a:g} deg" for a in angles) + " | all angles: final "
+          "packings, modal fraction | all angles: critical packings, M at V_c |",
+          "|---" * (len(angles) + 3) + "|"]
     for n in ns:
-        row = cells[str(n)]
+        row, pn = cells[str(n)], per_n[str(n)]
+        mc = (f"{pn['M_critical_min']:.3f}-{pn['M_critical_max']:.3f}"
+              if pn["M_critical_min"] is not None else "-")
         md.append(f"| {n} | " + " | ".join(
             f"{100 * row[f'{a:g}']['fraction']:.0f} % ({row[f'{a:g}']['M_modal']:.3f})"
-            for a in angles) + f" | {per_n[str(n)]['n_packings_all_angles']}, "
-            f"{100 * per_n[str(n)]['fraction_all_angles']:.0f} % |")
+            for a in angles) + f" | {pn['n_packings_all_angles']}, "
+            f"{100 * pn['fraction_all_angles']:.0f} % | {pn['n_critical_packings_all_angles']}, "
+            f"{mc} |")
+    md += ["", "How the runs end, per contact angle (all N and seeds), and the median droplet "
+           "radius at the end of the modal runs:", "",
+           "| contact angle | " + " | ".join(sorted({e for c in ends.values() for e in c}))
+           + " | median final R (a) |", "|---" * (len({e for c in ends.values() for e in c}) + 2)
+           + "|"]
+    kinds = sorted({e for c in ends.values() for e in c})
+    for a in angles:
+        rf = [cells[str(n)][f"{a:g}"]["R_final_modal"] for n in ns]
+        md.append(f"| {a:g} deg | " + " | ".join(str(ends[f"{a:g}"].get(k, 0)) for k in kinds)
+                  + f" | {float(np.median(rf)):.2f} |")
     md.append("")
     md.append(f"{n_unique_cells} of {len(fr)} (N, angle) cells give one packing for every seed "
               f"(mean fraction {100 * summary['mean_fraction']:.0f} %); "
-              f"{summary['n_single_packing_all_angles']} of {len(ns)} N give one packing over "
-              "all angles and seeds. The paper (reference) reports unique packings over "
-              "10 <= theta <= 170 deg and all initial conditions.")
+              f"{summary['n_single_packing_all_angles']} of {len(ns)} N give one final packing "
+              "over all angles and seeds, while "
+              f"{summary['n_single_critical_packing_all_angles']} of {len(ns)} N give one "
+              "critical packing over all angles and seeds. The paper (reference) reports unique "
+              "packings over 10 <= theta <= 170 deg and all initial conditions.")
+    one_final = [n for n in ns if per_n[str(n)]["n_packings_all_angles"] == 1]
+    multi_crit = [n for n in ns if per_n[str(n)]["n_critical_packings_all_angles"] > 1]
+    md.append("")
+    md.append(f"One final packing for every angle and seed: N = {', '.join(map(str, one_final)) or 'none'}"
+              f". More than one critical packing (kinetic traps already at V_c): N = "
+              f"{', '.join(map(str, multi_crit)) or 'none'}.")
     if png:
         _uniqueness_png(png, summary)
     return summary, "\n".join(md) + "\n"
@@ -1213,21 +1277,42 @@ def uniqueness_assemble(results, root, ns=range(3, 15), angles=(10.0, 50.0, 90.0
 def _uniqueness_png(path, summary):
     plt = _mpl()
     ns, angles = summary["ns"], summary["angles"]
-    f = np.array([[summary["cells"][str(n)][f"{a:g}"]["fraction"] for a in angles] for n in ns])
-    fig, ax = plt.subplots(figsize=(1.3 + 1.05 * len(angles), 1.2 + 0.42 * len(ns)))
+    cells = summary["cells"]
+    f = np.array([[cells[str(n)][f"{a:g}"]["fraction"] for a in angles] for n in ns])
+    has_rel = all("rel_to_M_2" in cells[str(n)][f"{a:g}"] for n in ns for a in angles)
+    ncols = 2 if has_rel else 1
+    w = 1.3 + 1.05 * len(angles)
+    fig, axes = plt.subplots(1, ncols, figsize=(w * ncols, 1.2 + 0.42 * len(ns)), squeeze=False)
+    ax = axes[0, 0]
     im = ax.imshow(f, cmap="viridis", vmin=0, vmax=1, aspect="auto", origin="lower")
     k = len(summary["seeds"])
     for i, n in enumerate(ns):
         for j, a in enumerate(angles):
-            c = summary["cells"][str(n)][f"{a:g}"]
+            c = cells[str(n)][f"{a:g}"]
             ax.text(j, i, f"{round(c['fraction'] * k)}/{k}\nM={c['M_modal']:.2f}", ha="center",
                     va="center", fontsize=6.5, color="white" if f[i, j] < 0.6 else "black")
-    ax.set_xticks(range(len(angles)), [f"{a:g}" for a in angles])
-    ax.set_yticks(range(len(ns)), [str(n) for n in ns])
-    ax.set_xlabel("contact angle (deg)")
-    ax.set_ylabel("N")
-    ax.set_title("Uniqueness: fraction of seeds giving the modal packing", fontsize=9)
+    ax.set_title("fraction of seeds giving the modal packing", fontsize=9)
     fig.colorbar(im, ax=ax, label="fraction of seeds")
+    if has_rel:
+        ax2 = axes[0, 1]
+        rel = 100 * np.array([[cells[str(n)][f"{a:g}"]["rel_to_M_2"] for a in angles]
+                              for n in ns])
+        im2 = ax2.imshow(rel, cmap="magma_r", vmin=0, vmax=max(1.0, float(np.nanmax(rel))),
+                         aspect="auto", origin="lower")
+        for i in range(len(ns)):
+            for j in range(len(angles)):
+                ax2.text(j, i, f"{rel[i, j]:+.1f}", ha="center", va="center", fontsize=6.5,
+                         color="white" if rel[i, j] > 0.6 * np.nanmax(rel) else "black")
+        ax2.set_title("modal final M above the minimal moment M$_2$ (our search), %",
+                      fontsize=9)
+        fig.colorbar(im2, ax=ax2, label="(M - M$_2$) / M$_2$ (%)")
+    for ax in axes[0]:
+        ax.set_xticks(range(len(angles)), [f"{a:g}" for a in angles])
+        ax.set_yticks(range(len(ns)), [str(n) for n in ns])
+        ax.set_xlabel("contact angle (deg)")
+        ax.set_ylabel("N")
+    fig.suptitle(f"Uniqueness of the final packings ({k} seeds per cell)", fontsize=10)
+    fig.tight_layout()
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
@@ -1249,6 +1334,23 @@ def uniqueness(out, ns=range(3, 15), angles=(10.0, 50.0, 90.0, 130.0, 170.0), se
                       + md)
     write_json(os.path.join(out, "uniqueness.json"), summary)
     return summary
+
+
+UNIQUENESS_EXPLANATION = """\
+Reading the table. Within one (N, angle) cell the seeds almost always agree: the random start
+matters little. Across contact angles the critical packings mostly agree as well (the paper's
+point (i): the circle packing at V_c does not depend on theta; the exceptions, listed above,
+are kinetic traps at the circle packing), so for most N the angles part during the compaction
+below V_c, where the linear law's coefficients depend on theta. At small angles
+the spheres sit almost inside the droplet and the liquid runs out ("liquid gone") while the
+droplet radius is still about 2 a: the spherical-droplet law has no way to pull the spheres
+closer, and the cluster often stays near the critical packing compressed (e.g. M a little below
+M at V_c). At 170 deg the droplet shrinks to a small fraction of a; the compaction path differs
+again. The paper reports one packing for 10 <= theta <= 170 deg from its full surface-energy
+simulations; with the linear law carried to the end of drying we find one packing over all
+angles only for the N counted above. Kinetic traps of the deterministic descent (no thermal
+shake, `DryingSettings.shake = 0`) explain the cells where seeds disagree.
+"""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1326,7 +1428,7 @@ class PaperConfig:
     seeds: tuple = (0, 1, 2)                   #: seeds of Table 2 and uniqueness
     angles: tuple = (10.0, 50.0, 90.0, 130.0, 170.0)  #: contact angles of uniqueness
     fig3_seed: int = 0
-    fig5_seeds: tuple = (0, 1, 2)
+    fig5_seeds: tuple = (0, 1)                 #: seeds of Figure 5 (its runs are the longest)
     fig5_settings: dict = field(default_factory=dict)  #: DryingSettings overrides for Figure 5
     fig5_engine: str = "openmm"
     minmoment: bool = True                     #: compute minimal-moment clusters (Figure 2)
@@ -1351,7 +1453,8 @@ def _all_jobs(root, c: PaperConfig):
     return jobs
 
 
-def reproduce(out, config: PaperConfig | None = None, workers=None, progress=True):
+def reproduce(out, config: PaperConfig | None = None, workers=None, progress=True,
+              results=None):
     """Run every reproduction into ``out``: REPORT.md, summary.json, the figures, the runs.
 
     Parameters
@@ -1364,6 +1467,9 @@ def reproduce(out, config: PaperConfig | None = None, workers=None, progress=Tru
         Worker processes (default ``os.cpu_count()``).
     progress : bool
         Progress on stderr.
+    results : dict, optional
+        Results of an earlier call (``out/jobs.json``, key -> result): only the missing jobs
+        are run, then everything is assembled again.
 
     Returns
     -------
@@ -1378,8 +1484,10 @@ def reproduce(out, config: PaperConfig | None = None, workers=None, progress=Tru
     if progress:
         _log(f"omm-colloid paper: {len({j['key'] for j in jobs})} jobs on {workers} workers "
              f"-> {out}")
-    res = run_jobs(jobs, workers, progress)
+    res = dict(results or {})
+    res.update(run_jobs([j for j in jobs if j["key"] not in res], workers, progress))
     t_runs = time.time() - t0
+    write_json(os.path.join(out, "jobs.json"), res)  # raw results, for a re-assembly
     if progress:
         _log(f"all runs done in {t_runs:.0f} s; assembling tables and figures")
     mm = {}
@@ -1402,7 +1510,7 @@ def reproduce(out, config: PaperConfig | None = None, workers=None, progress=Tru
     f5_sum, f5_md = fig5_assemble(res, out, c.fig5_seeds, c.fig5_settings, c.fig5_engine,
                                   png=os.path.join(out, "fig5_wetting.png"))
     u_sum, u_md = uniqueness_assemble(res, out, c.table2_ns, c.angles, c.seeds,
-                                      png=os.path.join(out, "uniqueness.png"))
+                                      png=os.path.join(out, "uniqueness.png"), minmoment=mm)
     f2_md = fig2_assemble(t2_sum, mm, os.path.join(out, "fig2_clusters.png"))
     wall = time.time() - t0
 
@@ -1470,9 +1578,15 @@ def _table2_notes(t2):
             s += ". The drying reaches the minimal second moment here, where the paper's model " \
                  "(M_m) stops above it: with the regularised free area the last compaction " \
                  "goes further than the paper's."
-        elif t["M"] > t["M_m"]:
+        elif t["M"] > t["M_m"] * (1 + 2e-3):
             s += ". Above the paper's model: a kinetic trap or a different compaction path " \
                  "(see the uniqueness table for other seeds and angles)."
+        elif t["M"] < t["M_m"] * (1 - 2e-3):
+            s += ". Below the paper's model M_m and closer to the experiment M_exp: our " \
+                 "compaction goes further than the paper's, but not to M_2."
+        elif abs(t["M"] - t["M_m"]) / t["M_m"] < 5e-3:
+            s += ". Within 0.5 % of the paper's model M_m: the linear law, as in the paper, " \
+                 "stops above M_2."
         else:
             s += "."
         notes.append(s)
@@ -1497,7 +1611,8 @@ def _report(c, workers, wall, t_runs, cpu, n_jobs, t1_md, t1_rows, t2, t2_md, f3
              f"{', '.join(map(str, c.fig5_seeds))}, engine {c.fig5_engine}"
              + (f", settings {c.fig5_settings}" if c.fig5_settings else ""))
     L.append("- every drying run is in `runs/` (topology.pdb, trajectory.dcd, frames.csv, "
-             "final.json); tables also as CSV/JSON in `table1/` and `table2/`; figures: "
+             "final.json; `jobs.json`: the raw results of every job); tables also as CSV/JSON "
+             "in `table1/` and `table2/`; figures: "
              "`fig3_evolution.png`, `fig2_clusters.png`, `fig5_wetting.png`, `uniqueness.png`\n")
 
     L.append("## Table 2: final second moments (90 deg)\n")
@@ -1532,10 +1647,7 @@ def _report(c, workers, wall, t_runs, cpu, n_jobs, t1_md, t1_rows, t2, t2_md, f3
     L.append("## Uniqueness of the final packings\n")
     L.append(u_md)
     L.append("![uniqueness](uniqueness.png)\n")
-    L.append("Non-unique cells come from kinetic traps of the deterministic descent (no thermal "
-             "shake, `DryingSettings.shake = 0`) and, at the extreme angles, from runs that end "
-             "when the linear law loses its meaning (cos beta < 0.05) before the cluster is "
-             "compact; see `end_reasons` in the summary.\n")
+    L.append(UNIQUENESS_EXPLANATION)
 
     L.append(t1_md.replace("# Table 1", "## Table 1", 1).replace("\n## ", "\n### "))
     L.append("Differences in the simulated rows: kinetic traps (other circle packings), the "
