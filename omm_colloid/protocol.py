@@ -178,7 +178,7 @@ class OpenMMBackend:
     Precision-aware tolerance: on the CPU platform (and CUDA/OpenCL in mixed precision) the
     excluded-volume pair force is single precision. Its rounding error is not a fixed
     fraction of the force: a centre distance rounded by ``2^-24 |r|`` shifts the exponent
-    ``p (1 - r/d0)`` by ``p 2^-24 |r| / d0``, about 0.6 % of the contact force at
+    ``p (1 - r/d0)`` by ``p 2^-24 |r| / d0``, about 0.9 % of the contact force at
     ``|r| = 30 a`` with ``p = 1e4``, so near contacts the minimiser cannot bring the largest
     force below ``force_tol``. When a relaxation round ends above ``force_tol`` on such a
     platform, the noise is measured: the excluded-volume forces (force group

@@ -315,6 +315,9 @@ def _cmd_sweep(args, parser):
                          progress=not args.quiet)
     except ValueError as e:
         parser.error(str(e))
+    except OSError as e:  # e.g. no scheduler at --scheduler
+        print(f"omm-colloid sweep: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"omm-colloid: sweep interrupted; finished runs kept in {args.out}/results.csv",
               file=sys.stderr)
