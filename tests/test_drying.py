@@ -71,6 +71,8 @@ def _cli(*args, cwd):
 @pytest.mark.parametrize("args,needle", [
     (["-n", "1"], "-n"), (["-n", "x"], "-n"), (["--contact-angle", "0"], "--contact-angle"),
     (["--contact-angle", "180"], "--contact-angle"), (["--contact-angle", "nan"], "--contact-angle"),
+    (["--contact-angle", "inf"], "--contact-angle"), (["-n", "2.5"], "-n"),
+    (["-n", "3", "--contact-angles", "90,x,90"], "--contact-angles"),
     (["--dv", "0.5"], "--dv"), (["--dv", "0"], "--dv"), (["-n", "3", "--radii", "1,1"], "--radii"),
     (["-n", "3", "--radii", "1,-1,1"], "--radii"),
     (["-n", "3", "--contact-angles", "90,90"], "--contact-angles"),
