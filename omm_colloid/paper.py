@@ -1100,7 +1100,8 @@ def _fig5_png(path, mixtures, summary):
     for ax, (key, m) in zip(np.atleast_1d(axes), mixtures.items()):
         cols = [_angle_color(a) for a in m["contact_angles"]]
         draw_cluster(ax, m["positions"], colors=cols, extent=ext,
-                     title=f"{{{key}}}: M = {m['M']:.3f}\npaper (reference) {m['paper_reference']:.3f}"
+                     title=f"{{{key}}}: M = {m['M']:.3f}\npaper (reference) "
+                           f"{m['paper_reference']:.3f}"
                            f" ({_pct(m['err_vs_paper'], 1)})")
     handles = [Line2D([], [], marker="o", ls="", color=ANGLE_COLORS[a], ms=9,
                       label=f"contact angle {a:g} deg") for a in FIG5_ANGLES]
@@ -1266,7 +1267,8 @@ def uniqueness_assemble(results, root, ns=range(3, 15), angles=(10.0, 50.0, 90.0
     one_final = [n for n in ns if per_n[str(n)]["n_packings_all_angles"] == 1]
     multi_crit = [n for n in ns if per_n[str(n)]["n_critical_packings_all_angles"] > 1]
     md.append("")
-    md.append(f"One final packing for every angle and seed: N = {', '.join(map(str, one_final)) or 'none'}"
+    md.append("One final packing for every angle and seed: N = "
+              f"{', '.join(map(str, one_final)) or 'none'}"
               f". More than one critical packing (kinetic traps already at V_c): N = "
               f"{', '.join(map(str, multi_crit)) or 'none'}.")
     if png:
@@ -1485,6 +1487,7 @@ def reproduce(out, config: PaperConfig | None = None, workers=None, progress=Tru
         _log(f"omm-colloid paper: {len({j['key'] for j in jobs})} jobs on {workers} workers "
              f"-> {out}")
     res = dict(results or {})
+    reused = len({j["key"] for j in jobs} & set(res))
     res.update(run_jobs([j for j in jobs if j["key"] not in res], workers, progress))
     t_runs = time.time() - t0
     write_json(os.path.join(out, "jobs.json"), res)  # raw results, for a re-assembly
@@ -1506,7 +1509,8 @@ def reproduce(out, config: PaperConfig | None = None, workers=None, progress=Tru
     t2_sum, t2_md, t2_rows = table2_assemble(res, out, c.table2_ns, c.seeds, (90.0,),
                                              minmoment=mm)
     write_table2(os.path.join(out, "table2"), t2_sum, t2_md, t2_rows)
-    f3_sum, f3_md = fig3_assemble(res, out, c.fig3_seed, png=os.path.join(out, "fig3_evolution.png"))
+    f3_sum, f3_md = fig3_assemble(res, out, c.fig3_seed,
+                                  png=os.path.join(out, "fig3_evolution.png"))
     f5_sum, f5_md = fig5_assemble(res, out, c.fig5_seeds, c.fig5_settings, c.fig5_engine,
                                   png=os.path.join(out, "fig5_wetting.png"))
     u_sum, u_md = uniqueness_assemble(res, out, c.table2_ns, c.angles, c.seeds,
@@ -1550,11 +1554,11 @@ def reproduce(out, config: PaperConfig | None = None, workers=None, progress=Tru
             "table2_model_mean_err_exp": paper_model_mean_error(),
             "fig3": dict(PAPER_FIG3), "fig5": dict(PAPER_FIG5)},
         "config": asdict(c), "workers": workers, "wall_s": wall, "runs_wall_s": t_runs,
-        "job_seconds": cpu, "n_jobs": len(res),
+        "job_seconds": cpu, "n_jobs": len(res), "jobs_reused": reused,
         "minmoment_available": any(v.get("available") for v in mm.values()),
     }
     report = _report(c, workers, wall, t_runs, cpu, len(res), t1_md, t1_rows, t2_sum, t2_md,
-                     f3_sum, f3_md, f5_sum, f5_md, u_sum, u_md, f2_md)
+                     f3_sum, f3_md, f5_sum, f5_md, u_sum, u_md, f2_md, reused)
     atomic_write_text(os.path.join(out, "REPORT.md"), report)
     write_json(os.path.join(out, "summary.json"), summary)
     if progress:
@@ -1594,14 +1598,19 @@ def _table2_notes(t2):
 
 
 def _report(c, workers, wall, t_runs, cpu, n_jobs, t1_md, t1_rows, t2, t2_md, f3, f3_md, f5,
-            f5_md, u, u_md, f2_md):
+            f5_md, u, u_md, f2_md, reused=0):
     L = []
     L.append("# Reproduction of Lauga & Brenner, PRL 93, 238301 (2004)\n")
     L.append("Written by `omm-colloid paper`. The paper's numbers appear only in columns "
              "labelled *paper* / *reference*; every other number is computed by this run. "
              "Units: lengths a, second moments a^2, volumes a^3.\n")
-    L.append(f"- wall time: {wall:.0f} s ({t_runs:.0f} s of runs, the rest tables and figures), "
-             f"{workers} worker processes, {n_jobs} distinct jobs on {os.cpu_count()} CPUs")
+    if reused:
+        L.append(f"- re-assembled from earlier results ({reused} of {n_jobs} jobs reused from "
+                 f"jobs.json): the wall time of this call ({wall:.0f} s) is not that of the runs")
+    else:
+        L.append(f"- wall time: {wall:.0f} s ({t_runs:.0f} s of runs, the rest tables and "
+                 f"figures), {workers} worker processes, {n_jobs} distinct jobs on "
+                 f"{os.cpu_count()} CPUs")
     L.append("- job seconds per part (summed over workers; shared runs counted in each part): "
              + ", ".join(f"{k} {v:.0f} s" for k, v in cpu.items()))
     L.append(f"- grid: Table 1 N = {c.table1_ns[0]}..{c.table1_ns[-1]} (seed {c.table1_seed}); "
@@ -1616,7 +1625,8 @@ def _report(c, workers, wall, t_runs, cpu, n_jobs, t1_md, t1_rows, t2, t2_md, f3
              "`fig3_evolution.png`, `fig2_clusters.png`, `fig5_wetting.png`, `uniqueness.png`\n")
 
     L.append("## Table 2: final second moments (90 deg)\n")
-    L.append(f"Our M: the modal final M over seeds {', '.join(map(str, c.seeds))} (runs agreeing to "
+    L.append(f"Our M: the modal final M over seeds {', '.join(map(str, c.seeds))} (runs agreeing to"
+             " "
              "0.2 %). M_exp (experiments), M_m (the paper's model), M_2 (minimal second moment, "
              "Sloane et al.): the paper's Table 2, reference.\n")
     L.append(t2_md)
@@ -1630,10 +1640,10 @@ def _report(c, workers, wall, t_runs, cpu, n_jobs, t1_md, t1_rows, t2, t2_md, f3
     L.append("![Figure 3](fig3_evolution.png)\n")
     L.append("The paper finds a smooth evolution through the critical packing (M = 27, its "
              "dashed line) down to the minimal-moment cluster; so does the linear-law drying "
-             "here. The paper's own simulation ends at 25.946, slightly above M_2; ours ends "
-             "closer to M_2 because our excluded-volume repulsion lets contacts compress by "
-             "~1e-4 of d0 only, and the run goes on until the shape is unchanged over a "
-             "hundredfold volume decrease.\n")
+             "here (the zoom in the figure). The paper's own simulation stops 0.18 % above "
+             "M_2 (25.946, reference); ours ends at M_2 to within the compression of its soft "
+             "contacts (the max overlap column of Table 2), after the packing stayed unchanged "
+             "over a hundredfold volume decrease.\n")
 
     L.append("## Figure 5: mixed wettability (N = 9, 160 and 20 deg)\n")
     L.append(f5_md)
