@@ -6,8 +6,9 @@ One run (:func:`dry`):
    of the sphere, well above the critical volume for any N, sizes and contact angles; the
    particles at random non-overlapping places on the interface (seeded).
 2. Every step: the next volume from a schedule (:mod:`omm_colloid.schedules`; default
-   ``Adaptive``: ``V <- V (1 - dv)`` wherever the packing can change, larger steps up to
-   ``dv_max`` only where the circle gaps above V_c, or an unchanged packing below it, allow); ``R0`` from inverting ``V(R)`` (geometry); the capillary
+   ``Geometric(dv)``: ``V <- V (1 - dv)``; ``adaptive=True`` takes larger steps above V_c
+   where the gaps between circles allow, which is faster but changes N = 8's final packing
+   for some seeds, so it is not the default); ``R0`` from inverting ``V(R)`` (geometry); the capillary
    coefficients at ``R0`` are loaded into the context; OpenMM's L-BFGS minimiser relaxes
    ``U_cap + U_R`` until the largest force on any particle is below ``force_tol`` (checked:
    the minimiser reports no failure). One frame is recorded per step.
@@ -61,7 +62,7 @@ class DryingSettings:
 
     dv: float = 0.01                 #: relative volume decrease per step where the packing changes
     dv_max: float = 0.1              #: largest step where nothing can change (adaptive)
-    adaptive: bool = True            #: schedules.Adaptive (else schedules.Geometric(dv))
+    adaptive: bool = False           #: schedules.Adaptive instead of Geometric(dv); changes N = 8
     potential: str = "exp"           #: excluded-volume form, "exp" or "power"
     law: str = "fd"                  #: capillary law, "fd" (paper eq. fd) or "volume" (MODEL.md)
     regularization: float = 0.05     #: floor of D as a fraction of 4 pi R0^2

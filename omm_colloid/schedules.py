@@ -97,14 +97,19 @@ class Adaptive(VolumeSchedule):
       influence allow. With ``g = min_ij(angle_ij - psi_i - psi_j)`` over neighbours, the radius
       step keeps every psi from growing by more than ``g / 4`` (linearised,
       ``dpsi/dR = -a cos(beta) / (d^2 cos(psi))``); where circles touch (g <= 0) it is ``dv``.
-    - Below it: the step grows by 1.5x per step, up to ``dv_max``, while the scale-free shape
-      changes by less than ``quiet_tol`` per step, and returns to ``dv`` at the first change.
+    - Below it, only with ``grow_below_critical``: the step grows by 1.5x per step, up to
+      ``dv_max``, while the scale-free shape changes by less than ``quiet_tol`` per step, and
+      returns to ``dv`` at the first change. Off by default: a packing that is quiet for a long
+      plateau can still rearrange later (N = 8 does at V ~ 0.06 V_c), and large steps can
+      carry it over that instability into another final packing (measured: N = 8 ends at
+      M = 21.654 instead of 21.156 for some seeds).
     """
 
-    def __init__(self, dv=0.01, dv_max=0.1, quiet_tol=1e-5):
+    def __init__(self, dv=0.01, dv_max=0.1, quiet_tol=1e-5, grow_below_critical=False):
         self.dv = float(dv)
         self.dv_max = float(max(dv_max, dv))
         self.quiet_tol = float(quiet_tol)
+        self.grow_below_critical = bool(grow_below_critical)
         self._dv_now = self.dv
 
     def get_state(self):
@@ -130,7 +135,8 @@ class Adaptive(VolumeSchedule):
     def next_volume(self, info):
         if not info.critical:
             self._dv_now = self._clearance_step(info)
-        elif info.packing_changed or info.step_change >= self.quiet_tol:
+        elif (not self.grow_below_critical or info.packing_changed
+              or info.step_change >= self.quiet_tol):
             self._dv_now = self.dv
         else:
             self._dv_now = min(self.dv_max, 1.5 * self._dv_now)

@@ -29,7 +29,7 @@ def test_geometric_and_constant_rate():
 
 def test_adaptive_is_dv_where_circles_touch_and_larger_where_they_cannot():
     dirs = load_reference_packing(6)
-    sched = Adaptive(0.01, 0.1)
+    sched = Adaptive(0.01, 0.1, grow_below_critical=True)
     # octahedron at its critical radius: neighbouring circles touch -> dv
     Rc = 1.0  # d = sqrt(2) = 1 / sin(45 deg): touching
     assert sched.next_volume(_info(Rc, dirs * np.sqrt(2.0))) == pytest.approx(10.0 * 0.99)
@@ -43,6 +43,9 @@ def test_adaptive_is_dv_where_circles_touch_and_larger_where_they_cannot():
          for _ in range(3)]
     assert 9.9 > v[0] > v[1] > v[2] >= 9.0
     assert sched.next_volume(_info(1.0, dirs, critical=True, changed=True)) == pytest.approx(9.9)
+    plain = Adaptive(0.01, 0.1)
+    assert plain.next_volume(_info(1.0, dirs, critical=True, changed=False,
+                                   step_change=0.0)) == pytest.approx(9.9)
     state = sched.get_state()
     again = schedule_from_dict(sched.describe())
     again.set_state(state)
