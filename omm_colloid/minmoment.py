@@ -52,7 +52,7 @@ MAX_N = 32
 #: Pairs closer than ``2 (1 + CONTACT_TOL) a`` count as contacts of a polished cluster (SLSQP
 #: leaves gaps of up to ~3e-6 a on the contacts of degenerate minima such as N = 5).
 CONTACT_TOL = 1e-5
-_ALGORITHM = "minmoment-v3"
+_ALGORITHM = "minmoment-v4"
 
 
 @dataclass(frozen=True)
@@ -133,9 +133,9 @@ def local_minimum(x0):
 def polish(x0, cutoff=2.5):
     """Exact constrained minimum near ``x0``: SLSQP on ``M`` with ``|r_i - r_j|^2 >= 4`` for
     the pairs closer than ``cutoff`` a, started from a penalty minimum (:class:`Compressor`).
-    Returns ``(positions, M)``, scaled about the centroid by ``max(1, 2 a / d_min)`` so that
-    no pair overlaps; if SLSQP leaves an overlap above 1e-8 a or a larger M, the input
-    (scaled the same way) is returned."""
+    SLSQP is restarted (up to 3 runs) while it leaves overlaps above 1e-10 a. Returns
+    ``(positions, M)``: the best of the runs and of the input, each scaled about its centroid
+    by ``max(1, 2 a / d_min)`` so that no pair overlaps."""
     x = np.asarray(x0, float)
     n = len(x)
     iu, ju = np.triu_indices(n, 1)
@@ -164,21 +164,26 @@ def polish(x0, cutoff=2.5):
             J[rows, 3 * j + k] = -2.0 * dx[:, k]
         return J
 
-    res = minimize(fun, x.ravel(), jac=True, method="SLSQP",
-                   constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
-                   options={"maxiter": 1000, "ftol": 1e-14})
-    y = res.x.reshape(n, 3)
-    y = y - y.mean(axis=0)
-    dmin = float(np.min(np.linalg.norm(y[iu] - y[ju], axis=1)))
-    # SLSQP often ends on "Positive directional derivative for linesearch" at the optimum:
-    # the flag is not trusted, the result is (feasibility to 1e-8 a, then scaled to exact)
     x0c = (x - x.mean(axis=0)) * max(1.0, 2.0 / float(np.min(d)))
-    if not np.all(np.isfinite(y)) or dmin < 2.0 - 1e-8:
-        y = x0c
-    else:
-        y = y * max(1.0, 2.0 / dmin)
-        if _moment(y) > _moment(x0c):
-            y = x0c
+    best, start = x0c, x.ravel()
+    for _ in range(3):
+        res = minimize(fun, start, jac=True, method="SLSQP",
+                       constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
+                       options={"maxiter": 1000, "ftol": 1e-14})
+        if not np.all(np.isfinite(res.x)):
+            break
+        y = res.x.reshape(n, 3)
+        y = y - y.mean(axis=0)
+        dmin = float(np.min(np.linalg.norm(y[iu] - y[ju], axis=1)))
+        # SLSQP often ends on "Positive directional derivative for linesearch" at the
+        # optimum: the flag is not trusted; the result is scaled to exact feasibility
+        ys = y * max(1.0, 2.0 / dmin)
+        if _moment(ys) < _moment(best):
+            best = ys
+        if dmin >= 2.0 - 1e-10:
+            break
+        start = res.x          # overlaps left: restart SLSQP from where it stopped
+    y = best
     return y, _moment(y)
 
 
