@@ -9,6 +9,7 @@ import openmm as mm
 from openmm import app
 
 from .forcefield import load_forcefield
+from .forces import configure_repulsion_cutoff
 
 __all__ = ["Colloids", "make_topology", "build_system", "random_start"]
 
@@ -91,6 +92,7 @@ def build_system(colloids: Colloids, potential="exp", law="fd", regularization=0
                     key = f.getGlobalParameterName(i).replace("_rep", "")
                     if key in repulsion:
                         f.setGlobalParameterDefaultValue(i, float(repulsion[key]))
+                configure_repulsion_cutoff(f, colloids.radii)  # a new cut moves the cutoff
     return system, top
 
 
