@@ -58,13 +58,7 @@ __all__ = ["NS_TABLE2", "PAPER_TABLE1", "PAPER_FIG5", "FIG5_MIXTURES", "TABLE2_V
            "uniqueness_jobs", "uniqueness_assemble", "uniqueness", "minmoment_jobs",
            "fig2_assemble", "draw_cluster", "reproduce"]
 
-#: The paper's Table 1 (N: n_c, n_f, n_m), reference column only (15a and 15b are equal).
-PAPER_TABLE1 = {4: (6, 1, 1), 5: (6, 1, 3), 6: (12, 3, 1), 7: (12, 1, 1), 8: (16, 3, 1),
-                9: (18, 3, 1), 10: (19, 2, 1), 11: (25, 6, 1), 12: (30, 9, 1), 13: (24, 1, 1),
-                14: (28, 3, 1), 15: (30, 3, 1), 16: (32, 3, 1), 17: (34, 3, 1), 18: (34, 1, 1),
-                19: (34, 1, 3), 20: (39, 6, 5), 21: (40, 1, 1), 22: (42, 1, 1), 23: (43, 2, 3),
-                24: (60, 15, 1), 25: (48, 1, 1), 26: (46, 1, 5), 27: (52, 1, 1), 28: (52, 1, 3),
-                29: (54, 1, 3)}
+from .reference import PAPER_TABLE1  # noqa: E402  (reference column only)
 
 #: The paper's Figure 5 (N = 9; key "n1,n2": n1 spheres at 160 deg, n2 at 20 deg): final M
 #: of its full surface-energy simulations (a^2), reference column only.

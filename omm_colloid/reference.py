@@ -22,3 +22,13 @@ def paper_model_mean_error():
 
 #: Figure 3 (N = 9): second moment at the critical packing and at the end.
 PAPER_FIG3 = {"M_critical": 27.0, "M_final_simulation": 25.946, "M_final_theory": 25.899}
+
+
+#: Table 1 (critical packings; N: n_c, n_f, n_m with n_m = 2N - 2 + n_f - n_c; 15a and 15b
+#: have the same counts).
+PAPER_TABLE1 = {4: (6, 1, 1), 5: (6, 1, 3), 6: (12, 3, 1), 7: (12, 1, 1), 8: (16, 3, 1),
+                9: (18, 3, 1), 10: (19, 2, 1), 11: (25, 6, 1), 12: (30, 9, 1), 13: (24, 1, 1),
+                14: (28, 3, 1), 15: (30, 3, 1), 16: (32, 3, 1), 17: (34, 3, 1), 18: (34, 1, 1),
+                19: (34, 1, 3), 20: (39, 6, 5), 21: (40, 1, 1), 22: (42, 1, 1), 23: (43, 2, 3),
+                24: (60, 15, 1), 25: (48, 1, 1), 26: (46, 1, 5), 27: (52, 1, 1), 28: (52, 1, 3),
+                29: (54, 1, 3)}
