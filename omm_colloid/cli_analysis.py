@@ -18,29 +18,14 @@ import json
 import os
 import sys
 
+from .ranges import parse_range as _parse_range
+
 __all__ = ["register", "parse_range", "rigidity_rows"]
 
 
 def parse_range(text):
-    """``"4-29"`` or ``"4,9,12"`` (or a mix, ``"4-6,12"``) -> sorted list of ints.
-
-    Raises ``ValueError`` with a one-line message on bad input.
-    """
-    out = set()
-    for part in str(text).split(","):
-        part = part.strip()
-        if not part:
-            raise ValueError(f"empty item in {text!r}")
-        lo, sep, hi = part.partition("-")
-        try:
-            a = int(lo)
-            b = int(hi) if sep else a
-        except ValueError:
-            raise ValueError(f"not an integer or a range like 4-29: {part!r}") from None
-        if b < a:
-            raise ValueError(f"empty range {part!r}")
-        out.update(range(a, b + 1))
-    return sorted(out)
+    """``"4-29"`` or ``"4,9,12"`` -> sorted list of ints (see :func:`omm_colloid.ranges.parse_range`)."""
+    return _parse_range(text)
 
 
 def register(sub):

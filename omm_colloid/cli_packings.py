@@ -18,6 +18,8 @@ import json
 import math
 import sys
 
+from .ranges import parse_range as _parse_range
+
 __all__ = ["register", "parse_range"]
 
 
@@ -27,31 +29,8 @@ def _float_list(text, what):
 
 
 def parse_range(text, lo, hi):
-    """``"3-14"``, ``"5"``, ``"3,5,10-12"`` -> sorted list of distinct ints in ``[lo, hi]``.
-
-    Raises ``ValueError`` with a one-line message on anything else.
-    """
-    out = set()
-    parts = [p.strip() for p in str(text).split(",")]
-    if not parts or any(p == "" for p in parts):
-        raise ValueError(f"not a range of integers: {text!r} (use e.g. 3-14, 5 or 3,5,10-12)")
-    for p in parts:
-        ab = p.split("-")
-        try:
-            if len(ab) == 1:
-                a = b = int(ab[0])
-            elif len(ab) == 2:
-                a, b = int(ab[0]), int(ab[1])
-            else:
-                raise ValueError
-        except ValueError:
-            raise ValueError(f"not a range of integers: {text!r} (use e.g. 3-14, 5 or 3,5,10-12)")
-        if a > b:
-            raise ValueError(f"empty range {p!r} (first value above the last)")
-        if a < lo or b > hi:
-            raise ValueError(f"{p!r} is outside {lo}..{hi}")
-        out.update(range(a, b + 1))
-    return sorted(out)
+    """Sorted distinct ints of ``text`` within ``[lo, hi]`` (:func:`omm_colloid.ranges.parse_range`)."""
+    return _parse_range(text, lo, hi)
 
 
 def register(sub):

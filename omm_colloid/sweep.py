@@ -35,6 +35,7 @@ import sys
 import time
 
 from .output import atomic_write_text, write_json
+from .ranges import parse_range as _parse_range
 
 __all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", "run_sweep",
            "read_results", "parse_range", "register"]
@@ -48,26 +49,11 @@ RESULT_COLUMNS = ["key", "n", "contact_angle", "radii_ratio", "seed", "status", 
 
 
 def parse_range(text, what="range"):
-    """``"3-14"``, ``"0-3,7"``, ``"4,6,9"`` -> sorted unique ints (ranges inclusive)."""
-    out = set()
-    for part in str(text).split(","):
-        part = part.strip()
-        if not part:
-            continue
-        try:
-            if "-" in part[1:]:
-                i = part.index("-", 1)
-                lo, hi = int(part[:i]), int(part[i + 1:])
-                if hi < lo:
-                    raise ValueError
-                out.update(range(lo, hi + 1))
-            else:
-                out.add(int(part))
-        except ValueError:
-            raise ValueError(f"{what}: not an integer or range A-B: {part!r}") from None
-    if not out:
-        raise ValueError(f"{what}: empty")
-    return sorted(out)
+    """``"3-14"``, ``"0-3,7"`` -> sorted unique ints; errors name the option ``what``."""
+    try:
+        return _parse_range(text)
+    except ValueError as e:
+        raise ValueError(f"{what}: {e}") from None
 
 
 def job_key(job):
