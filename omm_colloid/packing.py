@@ -9,7 +9,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = ["CONTACT_TOLERANCE", "second_moment", "contact_pairs", "max_overlap",
-           "min_angle_deg", "shape_distance", "load_reference_packing", "reference_angle_deg"]
+           "min_angle_deg", "shape_distance", "overlap_and_contacts", "load_reference_packing",
+           "reference_angle_deg"]
 
 #: Two spheres are in contact when their centre distance is below ``(1 + tol) (a_i + a_j)``.
 #: 1 % of d0: the excluded-volume force at that gap is ~1e-4 gamma_D a (forces.py), far below
@@ -34,6 +35,18 @@ def _pairs(pos, radii, tol):
     dist = np.linalg.norm(p[cand[:, 0]] - p[cand[:, 1]], axis=1)
     d0 = r[cand[:, 0]] + r[cand[:, 1]]
     return cand, dist, d0
+
+
+def overlap_and_contacts(pos, radii, tol=CONTACT_TOLERANCE):
+    """``(max_overlap(pos, radii), len(contact_pairs(pos, radii, tol)))`` from one neighbour search.
+
+    The per-frame numbers of a drying; one cKDTree instead of two.
+    """
+    cand, dist, d0 = _pairs(pos, radii, tol)
+    if len(dist) == 0:
+        return 0.0, 0
+    return (float(max(0.0, np.max(1.0 - dist / d0))),
+            int(np.count_nonzero(dist < (1.0 + tol) * d0)))
 
 
 def contact_pairs(pos, radii, tol=CONTACT_TOLERANCE):

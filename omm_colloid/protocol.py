@@ -43,8 +43,7 @@ from .forces import CAPILLARY_NAME, REPULSION_NAME, find_force, set_capillary_st
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
-from .packing import (contact_pairs, max_overlap, min_angle_deg, second_moment,
-                      shape_distance)
+from .packing import min_angle_deg, overlap_and_contacts, second_moment, shape_distance
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms"]
@@ -387,10 +386,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     break
                 good = pos
                 u = np.linalg.norm(pos, axis=1) - state.d
-                ov = max_overlap(pos, a)
+                ov, n_contacts = overlap_and_contacts(pos, a)
                 row = {"frame": len(frames), "volume": V, "droplet_radius": R,
                        "second_moment": second_moment(pos), "energy": energy, "max_force": fmax,
-                       "max_overlap": ov, "n_contacts": int(len(contact_pairs(pos, a))),
+                       "max_overlap": ov, "n_contacts": n_contacts,
                        "free_area": state.free_area, "min_angle_deg": min_angle_deg(pos)}
                 frames.append(row)
                 if writer:
