@@ -16,7 +16,8 @@ from .geometry import DropletState
 __all__ = [
     "REPULSION_NAME", "CAPILLARY_NAME", "REPULSION_DEFAULTS", "CAPILLARY_LAWS",
     "repulsion_expression", "make_repulsion_force", "make_capillary_force",
-    "set_capillary_state", "effective_free_area", "find_force",
+    "set_capillary_state", "effective_free_area", "find_force", "ALL_PAIRS_MAX",
+    "all_pairs_repulsion", "use_all_pairs_repulsion",
 ]
 
 REPULSION_NAME = "ExcludedVolume"
@@ -113,6 +114,57 @@ def configure_repulsion_cutoff(force, radii):
     force.setCutoffDistance(cut * 2.0 * float(np.max(radii)) * 1.0001)
     force.setUseSwitchingFunction(False)
     force.setUseLongRangeCorrection(False)
+
+
+#: Largest N for which the Reference platform evaluates the excluded volume over all pairs
+#: (:func:`all_pairs_repulsion`): measured per force evaluation on this machine
+#: (``benchmarks/bench_small.py --pairs``), the all-pairs bond force costs 1.5 / 12 / 120 /
+#: 490 us at N = 9 / 30 / 100 / 200 against 63 / 87 / 280 / 560 us for the neighbour-listed
+#: ``CustomNonbondedForce``, whose fixed cost per call dominates at small N.
+ALL_PAIRS_MAX = 200
+
+
+def all_pairs_repulsion(nonbonded):
+    """The excluded-volume force of ``nonbonded`` as a ``CustomBondForce`` over all N(N-1)/2 pairs.
+
+    Same energy expression (:func:`repulsion_expression`), same global parameters (their
+    current default values) and the per-particle radii as per-bond parameters ``radius1``,
+    ``radius2``; the ``step(cut_rep - x)`` factor of the expression is the cutoff, so no
+    neighbour list is needed. The energy is identical pair by pair; only the cost differs
+    (:data:`ALL_PAIRS_MAX`). O(N^2) pairs: for small N only.
+
+    Parameters
+    ----------
+    nonbonded : openmm.CustomNonbondedForce
+        The excluded-volume force (:func:`make_repulsion_force` or the force field's).
+
+    Returns
+    -------
+    openmm.CustomBondForce
+        Named ``"ExcludedVolume"``, in the same force group.
+    """
+    bond = mm.CustomBondForce(nonbonded.getEnergyFunction())
+    for i in range(nonbonded.getNumGlobalParameters()):
+        bond.addGlobalParameter(nonbonded.getGlobalParameterName(i),
+                                nonbonded.getGlobalParameterDefaultValue(i))
+    bond.addPerBondParameter("radius1")
+    bond.addPerBondParameter("radius2")
+    radii = [nonbonded.getParticleParameters(i)[0] for i in range(nonbonded.getNumParticles())]
+    for i, ai in enumerate(radii):
+        for j in range(i + 1, len(radii)):
+            bond.addBond(i, j, [ai, radii[j]])
+    bond.setName(REPULSION_NAME)
+    bond.setForceGroup(nonbonded.getForceGroup())
+    return bond
+
+
+def use_all_pairs_repulsion(system):
+    """Replace the excluded-volume force of ``system`` by :func:`all_pairs_repulsion` (in place)."""
+    idx, nb = find_force(system, REPULSION_NAME)
+    bond = all_pairs_repulsion(nb)
+    system.removeForce(idx)
+    system.addForce(bond)
+    return bond
 
 
 #: The two linear capillary laws. Both give ``F_i = -k_i (u_i + c sum_j u_j)`` for identical

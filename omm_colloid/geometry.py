@@ -69,21 +69,27 @@ def lens_volume(R, a, d):
     a = np.asarray(a, dtype=float)
     d = np.asarray(d, dtype=float)
     a, d = np.broadcast_arrays(a, d)
-    out = np.zeros(a.shape)
     nested = d <= np.abs(R - a)
-    out[nested] = 4.0 / 3.0 * np.pi * np.minimum(R, a[nested]) ** 3
     cross = (~nested) & (d < R + a)
-    ac, dc = a[cross], d[cross]
-    out[cross] = (np.pi * (R + ac - dc) ** 2
-                  * (dc * dc + 2.0 * dc * ac - 3.0 * ac * ac + 2.0 * dc * R + 6.0 * ac * R - 3.0 * R * R)
-                  / (12.0 * dc))
+    if cross.all():  # the drying's case: every sphere straddles the interface (no masking)
+        return _lens_cross(R, a, d)
+    out = np.zeros(a.shape)
+    out[nested] = 4.0 / 3.0 * np.pi * np.minimum(R, a[nested]) ** 3
+    out[cross] = _lens_cross(R, a[cross], d[cross])
     return out
+
+
+def _lens_cross(R, a, d):
+    """Lens volume of intersecting balls (``|R - a| < d < R + a``)."""
+    return (np.pi * (R + a - d) ** 2
+            * (d * d + 2.0 * d * a - 3.0 * a * a + 2.0 * d * R + 6.0 * a * R - 3.0 * R * R)
+            / (12.0 * d))
 
 
 def liquid_volume(R, radii, contact_angles_deg):
     """Liquid volume ``V(R)`` of the spherical state, particles at ``d_i(R)`` (a^3)."""
     a, th = _arrays(radii, contact_angles_deg)
-    d = center_distance(R, a, np.rad2deg(th))
+    d = np.sqrt(R * R + a * a - 2.0 * R * a * np.cos(th))  # center_distance, inlined (hot path)
     return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, d)))
 
 
@@ -94,12 +100,33 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     root under the previous radius ``r_hi``. Returns ``None`` when no root exists down to
     ``r_lo`` (default ``1e-6``): the liquid volume cannot be that small in the spherical state.
     """
-    f = lambda r: liquid_volume(r, radii, contact_angles_deg) - V
+    a, th = _arrays(radii, contact_angles_deg)
+    cth = np.cos(th)
+
+    def f(r):  # liquid_volume(r) - V without re-validating the arrays (hot path)
+        d = np.sqrt(r * r + a * a - 2.0 * r * a * cth)
+        return 4.0 / 3.0 * np.pi * r ** 3 - float(np.sum(lens_volume(r, a, d))) - V
     hi = float(r_hi)
-    if f(hi) < 0:
+    f_hi = f(hi)
+    if f_hi < 0:
         raise ValueError(f"volume {V} is above V(r_hi={hi})")
     lo_limit = 1e-6 if r_lo is None else float(r_lo)
-    # walk down in small steps so that the first sign change found is the largest root
+    # a small volume step: secant iterations from hi and the bare-sphere estimate
+    # (dV/dR = 4 pi R^2) converge in ~3 evaluations; accepted only if the root lies within
+    # twice that estimate below hi (the nearest root, i.e. the largest one). Otherwise walk
+    # down in steps of 2 % so that the first sign change found is the largest root.
+    est = f_hi / (4.0 * np.pi * hi * hi)
+    r0, f0, r1 = hi, f_hi, hi - est
+    if r1 > lo_limit:
+        for _ in range(8):
+            f1 = f(r1)
+            if f1 == f0:
+                break
+            r0, f0, r1 = r1, f1, r1 - f1 * (r1 - r0) / (f1 - f0)
+            if abs(r1 - r0) <= 1e-13 * hi:
+                if hi - 2.0 * est <= r1 <= hi:
+                    return r1
+                break
     step = 0.02 * hi
     r = hi
     while r > lo_limit:

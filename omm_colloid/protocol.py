@@ -39,7 +39,8 @@ import numpy as np
 import openmm as mm
 
 from . import __version__
-from .forces import CAPILLARY_NAME, REPULSION_NAME, find_force, set_capillary_state
+from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_NAME, find_force,
+                     set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
@@ -200,6 +201,8 @@ class OpenMMBackend:
         _, self.capillary = find_force(self.system, CAPILLARY_NAME)
         find_force(self.system, REPULSION_NAME)[1].setForceGroup(self.REPULSION_GROUP)
         plat, props = _platform_for(s.platform, colloids.n)
+        if plat.getName() == "Reference" and colloids.n <= ALL_PAIRS_MAX:
+            use_all_pairs_repulsion(self.system)   # same energy, 40x cheaper at N = 9
         self.context = mm.Context(self.system, mm.VerletIntegrator(1e-3), plat, props)
         self.platform = plat.getName()
         self.single_precision = self.platform != "Reference" and props.get(

@@ -152,3 +152,31 @@ def test_create_system_polydisperse():
     assert rep.getCutoffDistance()._value >= REPULSION_DEFAULTS["cut"] * 4.0
     find_force(system, CAPILLARY_NAME)
     assert not any(isinstance(f, mm.CMMotionRemover) for f in system.getForces())
+
+
+@pytest.mark.parametrize("potential", ["exp", "power"])
+def test_all_pairs_repulsion_equals_neighbour_listed(potential):
+    """The all-pairs bond form used on Reference for small N: same energy and forces."""
+    from omm_colloid.forces import all_pairs_repulsion
+    radii = np.array([1.0, 0.5, 2.0, 1.0, 1.3, 0.8])
+    nb = make_repulsion_force(radii, potential)
+    bond = all_pairs_repulsion(nb)
+    assert isinstance(bond, mm.CustomBondForce) and bond.getName() == REPULSION_NAME
+    assert bond.getNumBonds() == 15
+    rng = np.random.default_rng(3)
+    # pairs straddling contact and the cutoff: place 0 at the origin, others near d0 from it
+    pos = np.zeros((6, 3))
+    for i in range(1, 6):
+        v = rng.normal(size=3)
+        pos[i] = v / np.linalg.norm(v) * (radii[0] + radii[i]) * rng.uniform(0.9995, 1.012)
+    results = []
+    for f in (nb, bond):
+        s = mm.System()
+        for _ in radii:
+            s.addParticle(1.0)
+        s.addForce(f)
+        results.append(_energy_forces(_context(s), pos))
+    (e0, f0), (e1, f1) = results
+    assert e0 > 0
+    assert e1 == pytest.approx(e0, rel=1e-12)
+    np.testing.assert_allclose(f1, f0, rtol=1e-10, atol=1e-12 * np.abs(f0).max())
