@@ -157,6 +157,10 @@ class Backend:
         return total_energy(pos, self.state, self.radii, s.law, s.regularization,
                             s.potential, self.repulsion)
 
+    def forces(self, pos):
+        """Forces (N, 3; gamma_D a) at ``pos`` for the current droplet state."""
+        return -self.energy(np.asarray(pos, dtype=float))[1]
+
     def _fun(self, flat):
         self.n_evaluations += 1
         e, g = self.energy(flat.reshape(-1, 3))

@@ -9,9 +9,18 @@ One run (:func:`dry`):
    ``Geometric(dv)``: ``V <- V (1 - dv)``; ``adaptive=True`` takes larger steps above V_c
    where the gaps between circles allow, which is faster but changes N = 8's final packing
    for some seeds, so it is not the default); ``R0`` from inverting ``V(R)`` (geometry); the capillary
-   coefficients at ``R0`` are loaded into the context; OpenMM's L-BFGS minimiser relaxes
-   ``U_cap + U_R`` until the largest force on any particle is below ``force_tol`` (checked:
-   the minimiser reports no failure). One frame is recorded per step.
+   coefficients at ``R0`` are loaded into the context; every particle is displaced
+   tangentially at random (RMS ``saddle_kick`` = 3e-4 a, seeded) and OpenMM's L-BFGS
+   minimiser relaxes ``U_cap + U_R`` until the largest force on any particle is below
+   ``force_tol`` (checked: the minimiser reports no failure). One frame is recorded per step.
+   Why the kick: a minimiser stops wherever the force vanishes, and in a symmetric packing
+   it vanishes by symmetry at saddle points too. Without it N = 8 stayed on the square
+   antiprism (M = 21.654) below 0.7 V_c although that state has two negative Hessian
+   eigenvalues there (down to -9 gamma_D), and N = 7 followed a symmetric ridge of saddles
+   into M = 17.142; which seeds did so depended on rounding (the force tolerance, the order
+   of the pair sums). A kick of 3e-4 a moves a saddle's force past ``force_tol`` once the
+   curvature is below about -0.3, and is relaxed away at a minimum (M changes < 1e-4).
+   :func:`omm_colloid.stability.hessian_spectrum` checks a final state.
 3. Critical volume: the first step at which a particle is displaced off the interface,
    ``max_i |u_i| > critical_tol``.
 4. End: the packing no longer changes: after the critical volume, its scale-free shape
@@ -81,6 +90,9 @@ class DryingSettings:
     engine: str = "openmm"           #: "openmm" (this module) or another engine in ENGINES
     shake: float = 0.0               #: RMS random tangential kick (a) before each relaxation
                                      #: above V_c: thermal agitation against kinetic traps
+    saddle_kick: float = 3e-4        #: RMS random tangential displacement (a) before every
+                                     #: relaxation (where shake is off): breaks the symmetry
+                                     #: of saddle points, which the minimiser cannot leave
     stop_at_critical: bool = False   #: end the run at the critical volume
     repulsion: dict = field(default_factory=dict)  #: overrides of eps, p, cut (forces.py)
 
@@ -104,6 +116,7 @@ class DryingResult:
     message: str = ""
     signal: int | None = None
     schedule: dict | None = None
+    stability: dict | None = None
 
     def to_json(self):
         """The content of final.json."""
@@ -127,6 +140,7 @@ class DryingResult:
             "critical": self.critical,
             "parameters": asdict(self.settings),
             "schedule": self.schedule,
+            "stability": self.stability,
             "config": {"n": self.colloids.n, "radii": list(self.colloids.radii),
                        "contact_angles": list(self.colloids.contact_angles_deg),
                        **asdict(self.settings)},
@@ -170,8 +184,8 @@ def _platform_for(name, n):
 class OpenMMBackend:
     """The OpenMM engine: one System and Context for the whole run.
 
-    Backend interface used by :func:`dry` (another engine provides the same four members):
-    ``topology``; ``set_positions(pos)``; ``set_droplet(state)`` loads the capillary
+    Backend interface used by :func:`dry` (another engine provides the same five members):
+    ``topology``; ``set_positions(pos)``; ``forces(pos)``; ``set_droplet(state)`` loads the capillary
     coefficients of a :class:`~omm_colloid.geometry.DropletState`; ``relax()`` minimises
     until the largest per-particle force is below ``force_tol`` (or the round budget is spent)
     and returns ``(positions (N, 3) in a, energy in gamma_D a^2, largest force in gamma_D a)``.
@@ -226,6 +240,11 @@ class OpenMMBackend:
 
     def set_positions(self, pos):
         self.context.setPositions(np.asarray(pos))
+
+    def forces(self, pos):
+        """Forces (N, 3; gamma_D a) at ``pos`` for the current droplet state (moves the context)."""
+        self.context.setPositions(np.asarray(pos))
+        return self.context.getState(getForces=True).getForces(asNumpy=True)._value
 
     def set_droplet(self, state):
         set_capillary_state(self.context, self.capillary, state, self.settings.regularization)
@@ -380,8 +399,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                         break
                     V, R, state = V_new, R_new, state_new
                 backend.set_droplet(state)
-                if s.shake > 0 and critical is None and step > 0:
-                    backend.set_positions(_kick(pos, s.shake, rng))
+                kick = s.shake if (s.shake > 0 and critical is None) else s.saddle_kick
+                if step > 0 and kick > 0:
+                    backend.set_positions(_kick(pos, kick, rng))
                 pos, energy, fmax = backend.relax()
                 if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
                     status, reason = "failed", "non-finite energy or positions"
@@ -442,6 +462,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
                 message=message)
             result.schedule = schedule.describe()
+            if status == "completed" and frames and sys.exc_info()[0] is None:
+                result.stability = final_stability(backend, good, colloids.n)
             if writer:
                 writer.close()
                 if status == "interrupted" or sys.exc_info()[0] is not None:
@@ -456,6 +478,26 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 writer.write_final(result.to_json())
     result.signal = stop.signum
     return result
+
+
+#: A Hessian eigenvalue below -NEGATIVE_CURVATURE (gamma_D) makes the final state a saddle.
+NEGATIVE_CURVATURE = 1e-2
+
+
+def final_stability(backend, pos, n):
+    """``{"lowest_eigenvalue", "n_negative", "minimum"}`` of the final packing, or None.
+
+    The Hessian spectrum (:func:`omm_colloid.stability.hessian_spectrum`, rotations removed)
+    at the last droplet state, for ``n <= stability.MAX_N``; ``minimum`` is False when an
+    eigenvalue is below ``-NEGATIVE_CURVATURE``: the minimiser stopped on a saddle.
+    """
+    from .stability import MAX_N, hessian_spectrum
+    if n > MAX_N or n < 2:
+        return None
+    w = hessian_spectrum(backend.forces, pos)
+    backend.set_positions(pos)
+    neg = int(np.sum(w < -NEGATIVE_CURVATURE))
+    return {"lowest_eigenvalue": float(w[0]), "n_negative": neg, "minimum": neg == 0}
 
 
 def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wall_s):

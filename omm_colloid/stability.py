@@ -1,0 +1,60 @@
+"""Is a relaxed packing a minimum? The Hessian of ``U_cap + U_R`` at a droplet state.
+
+A minimiser stops wherever the forces vanish, at saddle points too (a symmetric packing has
+zero force by symmetry along its unstable modes). The Hessian ``H = d^2 U / dr dr`` (gamma_D,
+3N x 3N) tells them apart: at a minimum every eigenvalue is >= 0 (three are zero, the global
+rotations, since U depends only on distances from the droplet centre and between particles);
+a negative eigenvalue is a direction in which the packing can still lower its energy.
+
+``H`` is built by central differences of the engine's forces,
+``H[:, k] = -(F(r + h e_k) - F(r - h e_k)) / (2 h)``, ``h = 1e-6 a`` (6N force evaluations:
+for small N; :data:`MAX_N`), then symmetrised.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["hessian", "hessian_spectrum", "MAX_N"]
+
+#: Largest N for which final.json records the spectrum (6N force evaluations, 3N x 3N eigvalsh).
+MAX_N = 100
+
+
+def hessian(force_fn, positions, h=1e-6):
+    """Central-difference Hessian (gamma_D) of the energy whose forces are ``force_fn(pos)``.
+
+    Parameters
+    ----------
+    force_fn : callable
+        ``(N, 3) positions (a) -> (N, 3) forces (gamma_D a)``, at a fixed droplet state.
+    positions : (N, 3) array
+        The relaxed packing (a).
+    h : float
+        Finite-difference step (a).
+    """
+    pos = np.asarray(positions, dtype=float)
+    n = pos.size
+    H = np.empty((n, n))
+    for k in range(n):
+        d = np.zeros(n)
+        d[k] = h
+        d = d.reshape(pos.shape)
+        H[:, k] = -(np.ravel(force_fn(pos + d)) - np.ravel(force_fn(pos - d))) / (2.0 * h)
+    return 0.5 * (H + H.T)
+
+
+def hessian_spectrum(force_fn, positions, h=1e-6):
+    """Eigenvalues of :func:`hessian` without the three rotational zero modes (gamma_D).
+
+    The rotations ``omega x r_i`` are projected out exactly (they are zero modes of the exact
+    Hessian); the remaining ``3N - 3`` eigenvalues are returned in ascending order, so
+    ``spectrum[0] < 0`` means the packing is a saddle, not a minimum.
+    """
+    pos = np.asarray(positions, dtype=float)
+    H = hessian(force_fn, pos, h)
+    # orthonormal basis of the complement of the rotations
+    rot = np.stack([np.cross(np.eye(3)[a], pos).ravel() for a in range(3)], axis=1)
+    q, _ = np.linalg.qr(rot)
+    full, _ = np.linalg.qr(np.hstack([q, np.eye(pos.size)]))
+    comp = full[:, 3:]
+    return np.linalg.eigvalsh(comp.T @ H @ comp)

@@ -1,0 +1,66 @@
+"""Saddle points: the Hessian check of a final packing and the symmetry-breaking kick."""
+import numpy as np
+import pytest
+
+from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.stability import hessian, hessian_spectrum
+from omm_colloid.system import Colloids
+
+
+def test_hessian_of_a_quadratic_energy():
+    K = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    K[0, 4] = K[4, 0] = 0.5
+    H = hessian(lambda p: -(K @ p.ravel()).reshape(-1, 3), np.ones((2, 3)))
+    np.testing.assert_allclose(H, K, atol=1e-8)
+
+
+def test_spectrum_removes_rotations_and_finds_a_saddle():
+    # rotation-invariant toy: radial springs k/2 (|r_i| - 1)^2 and pair springs of negative
+    # stiffness -g/2 (|r_i - r_j| - s)^2 (rest length s = the side of the triangle), three
+    # particles on the equator: the full Hessian has 3 rotational zeros and a negative mode
+    k, g, s = 1.0, 1.0, np.sqrt(3.0)
+    ang = np.deg2rad([0.0, 120.0, 240.0])
+    pos = np.stack([np.cos(ang), np.sin(ang), np.zeros(3)], axis=1)
+
+    def forces(p):
+        r = np.linalg.norm(p, axis=1)[:, None]
+        f = -k * (r - 1.0) * p / r
+        for i in range(3):
+            for j in range(3):
+                if i != j:
+                    d = p[i] - p[j]
+                    L = np.linalg.norm(d)
+                    f[i] += g * (L - s) * d / L
+        return f
+
+    full = np.linalg.eigvalsh(hessian(forces, pos))
+    w = hessian_spectrum(forces, pos)
+    # zero modes of the full Hessian: 3 rotations + the z translation (which changes every
+    # |r_i| only at second order, so it is a zero mode of this toy, not a rotation)
+    assert len(w) == 6
+    assert np.sum(np.abs(full) < 1e-6) == 4
+    assert np.sum(np.abs(w) < 1e-6) == 1         # the rotations are gone
+    np.testing.assert_allclose(w[np.abs(w) > 1e-6], full[np.abs(full) > 1e-6], atol=1e-6)
+    assert w[0] == pytest.approx(-2.0, abs=1e-6)  # the saddle is seen
+
+
+def test_n8_without_kick_ends_on_saddles_only():
+    """Without the kick some seeds end on the square antiprism (M ~ 21.65): every such end
+    state has negative Hessian eigenvalues; every 21.16 end state is a minimum. With the
+    default kick all seeds reach the minimum."""
+    for seed in range(4):
+        r = dry(Colloids.uniform(8), DryingSettings(seed=seed, saddle_kick=0.0))
+        assert r.status == "completed"
+        assert r.stability["minimum"] == (r.second_moment < 21.4), (seed, r.second_moment,
+                                                                    r.stability)
+        if not r.stability["minimum"]:
+            assert r.stability["n_negative"] == 2 and r.stability["lowest_eigenvalue"] < -1.0
+        k = dry(Colloids.uniform(8), DryingSettings(seed=seed))
+        assert k.stability["minimum"] and k.second_moment == pytest.approx(21.1555, abs=1e-3)
+
+
+def test_final_json_records_stability(tmp_path):
+    import json
+    dry(Colloids.uniform(5), DryingSettings(), out_dir=str(tmp_path))
+    st = json.load(open(tmp_path / "final.json"))["stability"]
+    assert st["minimum"] is True and st["lowest_eigenvalue"] > 0
