@@ -4,43 +4,80 @@
 Usage::
 
     python benchmarks/bench_small.py --json bench-small.json [--n 4,9,14,30] [--repeat 1]
+                                     [--pairs]
 
-For every N: one complete drying of N identical spheres at 90 degrees, seed 0, default
-parameters (adaptive volume schedule), with each engine, one after the other in this process
-(so the ratios are measured on the same machine state), no files written (``out_dir=None``,
-as a sweep's inner loop would run). ``--fixed`` also times the fixed 1 % schedule
-(``adaptive=False``) for the OpenMM engine, the protocol of issue 2.
+For every N: one complete drying of N identical spheres at 90 degrees, seed 0, the default
+parameters (fixed 1 % volume steps, saddle kick), with the OpenMM engine and then the NumPy
+engine, in this process (so the ratio is measured on the same machine state), no files
+written (``out_dir=None``, as a sweep's inner loop runs), one thread each (BLAS/OpenMP
+threads limited to 1 before NumPy is imported; OpenMM's Reference platform is serial). ``wall_s`` is the best of
+``--repeat`` runs, set-up (System, Context) and the final Hessian check included.
 
-Records (``--json OUT``): ``{"engine", "schedule", "n", "wall_s", "volume_steps",
-"final_second_moment"}``; ``wall_s`` is the best of ``--repeat`` runs, set-up (System,
-Context) included. A table goes to stdout.
+``--pairs`` also times one force evaluation of the excluded volume alone on the Reference
+platform, neighbour-listed ``CustomNonbondedForce`` against the all-pairs ``CustomBondForce``
+(:func:`omm_colloid.forces.all_pairs_repulsion`), N = 9 .. 400: the measurement behind
+``forces.ALL_PAIRS_MAX``.
+
+Records (``--json OUT``): ``{"engine", "n", "wall_s", "volume_steps", "final_second_moment",
+"status"}`` (and ``pairs``: ``{"n", "nonbonded_us", "all_pairs_us"}``). Tables go to stdout.
 """
 from __future__ import annotations
 
+import os
+
+# one core, as the target says: no BLAS/OpenMP threads for the NumPy engine either
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import argparse
 import json
-import os
 import platform
 import sys
 import time
 
+import numpy as np
+import openmm as mm
+
+from omm_colloid.forces import all_pairs_repulsion, make_repulsion_force
+from omm_colloid.geometry import DropletState, radius_for_coverage
 from omm_colloid.protocol import DryingSettings, dry
-from omm_colloid.system import Colloids
+from omm_colloid.system import Colloids, random_start
 
 
-def one(n, engine, adaptive, repeat):
+def one(n, engine, repeat):
     best = None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        r = dry(Colloids.uniform(n, 90.0), DryingSettings(seed=0, engine=engine,
-                                                          adaptive=adaptive))
+        r = dry(Colloids.uniform(n, 90.0), DryingSettings(seed=0, engine=engine))
         wall = time.perf_counter() - t0
         if best is None or wall < best[0]:
             best = (wall, r)
     wall, r = best
-    return {"engine": engine, "schedule": "adaptive" if adaptive else "fixed 1 %", "n": n,
-            "wall_s": round(wall, 3), "volume_steps": len(r.frames),
+    return {"engine": engine, "n": n, "wall_s": round(wall, 3), "volume_steps": len(r.frames),
             "final_second_moment": r.second_moment, "status": r.status}
+
+
+def pair_cost(n):
+    """Microseconds per evaluation of the excluded volume alone, both forms (Reference)."""
+    col = Colloids.uniform(n)
+    st = DropletState(radius_for_coverage(0.4, col.a, col.theta_deg), col.a, col.theta_deg)
+    pos = random_start(col, st.d, st.psi, np.random.default_rng(0))
+    out = {"n": n}
+    nb = make_repulsion_force(col.a)
+    for key, force in (("nonbonded_us", nb), ("all_pairs_us", all_pairs_repulsion(nb))):
+        s = mm.System()
+        for _ in range(n):
+            s.addParticle(1.0)
+        s.addForce(force)
+        ctx = mm.Context(s, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName("Reference"))
+        ctx.setPositions(pos)
+        integ = ctx.getIntegrator()
+        integ.step(10)
+        k = max(20, 20000 // n)
+        t0 = time.perf_counter()
+        integ.step(k)          # one force evaluation per step, no Python in between
+        out[key] = round((time.perf_counter() - t0) / k * 1e6, 2)
+    return out
 
 
 def main(argv=None):
@@ -48,28 +85,36 @@ def main(argv=None):
     ap.add_argument("--json", required=True)
     ap.add_argument("--n", default="4,9,14,30")
     ap.add_argument("--repeat", type=int, default=1)
-    ap.add_argument("--fixed", action="store_true")
+    ap.add_argument("--pairs", action="store_true")
     args = ap.parse_args(argv)
     ns = [int(x) for x in args.n.split(",")]
     dry(Colloids.uniform(3, 90.0))  # warm-up: imports, OpenMM plugin loading
     recs = []
     for n in ns:
-        cases = [("openmm", True), ("numpy", True)] + ([("openmm", False)] if args.fixed else [])
-        for engine, adaptive in cases:
-            rec = one(n, engine, adaptive, args.repeat)
+        for engine in ("openmm", "numpy"):
+            rec = one(n, engine, args.repeat)
             recs.append(rec)
-            print(f"N={n:3d} {engine:7s} {rec['schedule']:9s} {rec['wall_s']:8.2f} s "
-                  f"{rec['volume_steps']:5d} steps  M={rec['final_second_moment']:.4f}",
-                  file=sys.stderr, flush=True)
+            print(f"N={n:3d} {engine:7s} {rec['wall_s']:8.2f} s {rec['volume_steps']:5d} steps "
+                  f"M={rec['final_second_moment']:.4f}", file=sys.stderr, flush=True)
+    pairs = [pair_cost(n) for n in (9, 14, 30, 60, 100, 200, 400)] if args.pairs else []
     with open(args.json, "w") as fh:
         json.dump({"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                               "processor": platform.processor() or platform.machine()},
-                   "records": recs}, fh, indent=2)
-    print("| N | engine | schedule | wall (s) | volume steps | final M |")
+                               "processor": platform.processor() or platform.machine(),
+                               "openmm": mm.version.full_version,
+                               "load_average": os.getloadavg()},
+                   "records": recs, "pairs": pairs}, fh, indent=2)
+    print("| N | engine | wall (s) | volume steps | final M | NumPy / OpenMM |")
     print("|---|---|---|---|---|---|")
+    by = {(r["n"], r["engine"]): r for r in recs}
     for r in recs:
-        print(f"| {r['n']} | {r['engine']} | {r['schedule']} | {r['wall_s']:.2f} | "
-              f"{r['volume_steps']} | {r['final_second_moment']:.4f} |")
+        ratio = by[(r["n"], "numpy")]["wall_s"] / by[(r["n"], "openmm")]["wall_s"]
+        print(f"| {r['n']} | {r['engine']} | {r['wall_s']:.2f} | {r['volume_steps']} | "
+              f"{r['final_second_moment']:.4f} | {ratio:.1f}x |")
+    if pairs:
+        print("\n| N | CustomNonbondedForce (us) | all-pairs CustomBondForce (us) |")
+        print("|---|---|---|")
+        for p in pairs:
+            print(f"| {p['n']} | {p['nonbonded_us']} | {p['all_pairs_us']} |")
 
 
 if __name__ == "__main__":

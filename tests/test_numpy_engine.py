@@ -115,12 +115,15 @@ def test_backend_relaxes_below_force_tol():
     assert b.topology.getNumAtoms() == 5
 
 
-@pytest.mark.parametrize("n", [4, 6, 9])
+@pytest.mark.parametrize("n", [4, 5, 6, 7, 8, 9])
 def test_engines_give_the_same_packing(n):
+    from omm_colloid.comparison import same_packing
     r_omm = dry(Colloids.uniform(n, 90.0), DryingSettings(seed=0))
     r_np = dry(Colloids.uniform(n, 90.0), DryingSettings(seed=0, engine="numpy"))
     assert r_omm.status == r_np.status == "completed"
     assert r_np.second_moment == pytest.approx(r_omm.second_moment, rel=2e-3)
+    assert same_packing(r_np.positions, r_omm.positions)   # up to rotation and relabelling
+    assert r_np.stability["minimum"] and r_omm.stability["minimum"]
     assert r_np.n_contacts == r_omm.n_contacts
     assert r_np.critical["min_angle_deg"] == pytest.approx(r_omm.critical["min_angle_deg"],
                                                            abs=0.05)
