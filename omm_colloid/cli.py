@@ -251,6 +251,12 @@ def _cmd_dry(args, parser):
         crit = (f"critical volume {c['volume']:.4g} a^3 (frame {c['frame']}, "
                 f"M = {c['second_moment']:.4f}, min angle {c['min_angle_deg']:.3f} deg)"
                 if c else "critical volume not reached")
+        st = result.stability
+        if st is not None:
+            crit += (f"\nfinal packing: a minimum (lowest Hessian eigenvalue "
+                     f"{st['lowest_eigenvalue']:.3g} gamma_D)" if st["minimum"] else
+                     f"\nfinal packing: a SADDLE ({st['n_negative']} negative Hessian "
+                     f"eigenvalues, lowest {st['lowest_eigenvalue']:.3g} gamma_D)")
         print(f"N = {colloids.n}: {result.status} ({result.end_reason}) after "
               f"{len(result.frames)} frames, {result.wall_s:.1f} s\n"
               f"final second moment M = {result.second_moment:.4f} a^2, "

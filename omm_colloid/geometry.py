@@ -113,7 +113,8 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     lo_limit = 1e-6 if r_lo is None else float(r_lo)
     # a small volume step: secant iterations from hi and the bare-sphere estimate
     # (dV/dR = 4 pi R^2) converge in ~3 evaluations; accepted only if the root lies within
-    # twice that estimate below hi (the nearest root, i.e. the largest one). Otherwise walk
+    # ten times that estimate below hi (the nearest root, i.e. the largest one; the lenses
+    # make dV/dR smaller than 4 pi R^2 on a droplet smaller than the spheres). Otherwise walk
     # down in steps of 2 % so that the first sign change found is the largest root.
     est = f_hi / (4.0 * np.pi * hi * hi)
     r0, f0, r1 = hi, f_hi, hi - est
@@ -124,7 +125,7 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
                 break
             r0, f0, r1 = r1, f1, r1 - f1 * (r1 - r0) / (f1 - f0)
             if abs(r1 - r0) <= 1e-13 * hi:
-                if hi - 2.0 * est <= r1 <= hi:
+                if hi - 10.0 * est <= r1 <= hi:
                     return r1
                 break
     step = 0.02 * hi

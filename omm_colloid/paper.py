@@ -1574,8 +1574,10 @@ def _table2_notes(t2):
                   f"{t['rmsd_to_min_moment']:.3f})")
         if abs(t["M"] - t["M_2"]) / t["M_2"] < 2e-3:
             s += ". The drying reaches the minimal second moment here, where the paper's model " \
-                 "(M_m) stops above it: with the regularised free area the last compaction " \
-                 "goes further than the paper's."
+                 "(M_m) stops above it. Every final state is checked to be a minimum (Hessian); " \
+                 "with the saddle kick off (DryingSettings.saddle_kick = 0) our runs can stop on " \
+                 "a symmetric saddle above M_2 (N = 8: the square antiprism, M = 21.654, two " \
+                 "negative eigenvalues), which may be what the paper's M_m is."
         elif t["M"] > t["M_m"] * (1 + 2e-3):
             s += ". Above the paper's model: a kinetic trap or a different compaction path " \
                  "(see the uniqueness table for other seeds and angles)."

@@ -15,7 +15,7 @@ One run (:func:`dry`):
    ``force_tol`` (checked: the minimiser reports no failure). One frame is recorded per step.
    Why the kick: a minimiser stops wherever the force vanishes, and in a symmetric packing
    it vanishes by symmetry at saddle points too. Without it N = 8 stayed on the square
-   antiprism (M = 21.654) below 0.7 V_c although that state has two negative Hessian
+   antiprism (M = 21.654) below 0.6 V_c although that state has two negative Hessian
    eigenvalues there (down to -9 gamma_D), and N = 7 followed a symmetric ridge of saddles
    into M = 17.142; which seeds did so depended on rounding (the force tolerance, the order
    of the pair sums). A kick of 3e-4 a moves a saddle's force past ``force_tol`` once the
@@ -120,9 +120,6 @@ class DryingResult:
 
     def to_json(self):
         """The content of final.json."""
-        import MDAnalysis
-        import mdtraj
-        import scipy
         return {
             "status": self.status,
             "end_reason": self.end_reason,
@@ -146,10 +143,21 @@ class DryingResult:
                        **asdict(self.settings)},
             "wall_s": self.wall_s,
             "versions": {"omm_colloid": __version__, "openmm": mm.version.full_version,
-                         "numpy": np.__version__, "scipy": scipy.__version__,
-                         "MDAnalysis": MDAnalysis.__version__, "mdtraj": mdtraj.__version__,
+                         "numpy": np.__version__, "scipy": _dist_version("scipy"),
+                         "MDAnalysis": _dist_version("MDAnalysis"),
+                         "mdtraj": _dist_version("mdtraj"),
                          "python": _platform.python_version()},
         }
+
+
+def _dist_version(name):
+    """Installed version of a distribution, read from its metadata (importing MDAnalysis and
+    mdtraj just for their versions cost ~1.5 s per process, more than a small drying)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return None
 
 
 def available_platforms():

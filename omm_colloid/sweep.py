@@ -174,8 +174,12 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
             if scheduler:
                 client = Client(scheduler)
             else:
+                # one BLAS/OpenMP thread per worker process: K workers with multi-threaded
+                # BLAS oversubscribe the cores (the NumPy engine ran 30x slower)
+                env = {v: os.environ.get(v, "1") for v in
+                       ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
                 cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
-                                       processes=True, dashboard_address=None)
+                                       processes=True, dashboard_address=None, env=env)
                 client = Client(cluster)
         bar = None
         if progress:

@@ -10,8 +10,14 @@ Usage: python runs/engines_compare.py [--out runs/out/engines_compare] [--worker
 """
 from __future__ import annotations
 
-import argparse
 import os
+
+# one thread per process: two worker processes with multi-threaded BLAS oversubscribe the
+# cores (measured: the NumPy engine's N = 3 drying took 53 s instead of 1.6 s)
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
