@@ -44,7 +44,7 @@ def build_parser():
 DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": None, "seed": 0,
                 "dv": 0.01, "potential": "exp", "law": "fd", "regularization": 0.05,
                 "platform": "auto", "engine": "openmm", "out": None, "repulsion": None,
-                "shake": 0.0}
+                "shake": 0.0, "saddle_kick": 3e-4}
 
 
 def register(sub):
@@ -70,6 +70,9 @@ def register(sub):
                    help="capillary law: fd = paper eq. (fd), volume = MODEL.md energy (default fd)")
     d.add_argument("--regularization", default=None,
                    help="floor of the free area D as a fraction of 4 pi R^2 (default 0.05)")
+    d.add_argument("--saddle-kick", dest="saddle_kick", default=None, metavar="A",
+                   help="RMS random tangential displacement (a) every 10th step that lets the "
+                        "minimiser leave symmetric saddles; 0 switches it off (default 3e-4)")
     d.add_argument("--platform", default=None,
                    help="OpenMM platform: Reference, CPU, CUDA, OpenCL (default auto)")
     d.add_argument("--engine", default=None,
@@ -150,6 +153,9 @@ def _parse_dry(args, parser):
     shake = number("shake", float, "shake")
     if not (math.isfinite(shake) and shake >= 0):
         fail(f"shake: must be a non-negative number, got {opts['shake']}")
+    kick = number("saddle_kick", float, "--saddle-kick")
+    if not (math.isfinite(kick) and 0 <= kick <= 0.1):
+        fail(f"--saddle-kick: must lie in [0, 0.1], got {opts['saddle_kick']}")
     for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume"))):
         if opts[key] not in choices:
             fail(f"--{key}: {opts[key]!r} is not one of {', '.join(choices)}")
@@ -196,7 +202,8 @@ def _parse_dry(args, parser):
     colloids = Colloids(tuple(radii), tuple(angles))
     settings = DryingSettings(dv=dv, potential=opts["potential"], law=opts["law"],
                               regularization=reg, platform=opts["platform"], seed=seed,
-                              engine=opts["engine"], repulsion=dict(rep), shake=shake)
+                              engine=opts["engine"], repulsion=dict(rep), shake=shake,
+                              saddle_kick=kick)
     return colloids, settings, out
 
 

@@ -9,8 +9,9 @@ One run (:func:`dry`):
    ``Geometric(dv)``: ``V <- V (1 - dv)``; ``adaptive=True`` takes larger steps above V_c
    where the gaps between circles allow, which is faster but changes N = 8's final packing
    for some seeds, so it is not the default); ``R0`` from inverting ``V(R)`` (geometry); the capillary
-   coefficients at ``R0`` are loaded into the context; every particle is displaced
-   tangentially at random (RMS ``saddle_kick`` = 3e-4 a, seeded) and OpenMM's L-BFGS
+   coefficients at ``R0`` are loaded into the context; at every 10th step
+   (``saddle_kick_every``) every particle is displaced tangentially at random (RMS
+   ``saddle_kick`` = 3e-4 a, seeded); OpenMM's L-BFGS
    minimiser relaxes ``U_cap + U_R`` until the largest force on any particle is below
    ``force_tol`` (checked: the minimiser reports no failure). One frame is recorded per step.
    Why the kick: a minimiser stops wherever the force vanishes, and in a symmetric packing
@@ -20,6 +21,10 @@ One run (:func:`dry`):
    into M = 17.142; which seeds did so depended on rounding (the force tolerance, the order
    of the pair sums). A kick of 3e-4 a moves a saddle's force past ``force_tol`` once the
    curvature is below about -0.3, and is relaxed away at a minimum (M changes < 1e-4).
+   Every 10th step, not every step: a kicked jammed packing needs ~5x more minimiser
+   iterations (N = 14: 450 instead of 80 per step), and the saddles met last for tens to
+   hundreds of steps (N = 7: 24, N = 8: ~400); N = 3..14 x 4 seeds end in the same packings
+   with a kick every step or every 10th step (runs 30 % faster).
    :func:`omm_colloid.stability.hessian_spectrum` checks a final state.
 3. Critical volume: the first step at which a particle is displaced off the interface,
    ``max_i |u_i| > critical_tol``.
@@ -90,9 +95,11 @@ class DryingSettings:
     engine: str = "openmm"           #: "openmm" (this module) or another engine in ENGINES
     shake: float = 0.0               #: RMS random tangential kick (a) before each relaxation
                                      #: above V_c: thermal agitation against kinetic traps
-    saddle_kick: float = 3e-4        #: RMS random tangential displacement (a) before every
-                                     #: relaxation (where shake is off): breaks the symmetry
-                                     #: of saddle points, which the minimiser cannot leave
+    saddle_kick: float = 3e-4        #: RMS random tangential displacement (a) before the
+                                     #: relaxation of every saddle_kick_every-th step (where
+                                     #: shake is off): breaks the symmetry of saddle points,
+                                     #: which the minimiser cannot leave by itself
+    saddle_kick_every: int = 10      #: volume steps between saddle kicks
     stop_at_critical: bool = False   #: end the run at the critical volume
     repulsion: dict = field(default_factory=dict)  #: overrides of eps, p, cut (forces.py)
 
@@ -407,7 +414,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                         break
                     V, R, state = V_new, R_new, state_new
                 backend.set_droplet(state)
-                kick = s.shake if (s.shake > 0 and critical is None) else s.saddle_kick
+                if s.shake > 0 and critical is None:
+                    kick = s.shake
+                else:
+                    kick = s.saddle_kick if step % s.saddle_kick_every == 0 else 0.0
                 if step > 0 and kick > 0:
                     backend.set_positions(_kick(pos, kick, rng))
                 pos, energy, fmax = backend.relax()

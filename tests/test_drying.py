@@ -74,6 +74,7 @@ def _cli(*args, cwd):
     (["--contact-angle", "inf"], "--contact-angle"), (["-n", "2.5"], "-n"),
     (["-n", "3", "--contact-angles", "90,x,90"], "--contact-angles"),
     (["--dv", "0.5"], "--dv"), (["--dv", "0"], "--dv"), (["-n", "3", "--radii", "1,1"], "--radii"),
+    (["--saddle-kick", "-1"], "--saddle-kick"), (["--saddle-kick", "x"], "--saddle-kick"),
     (["-n", "3", "--radii", "1,-1,1"], "--radii"),
     (["-n", "3", "--contact-angles", "90,90"], "--contact-angles"),
     (["--platform", "Nope"], "--platform"),
