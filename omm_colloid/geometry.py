@@ -190,13 +190,16 @@ class DropletState:
     __slots__ = ("R", "d", "cos_beta", "area", "stiffness", "free_area", "psi")
 
     def __init__(self, R, radii, contact_angles_deg):
+        # the formulas of center_distance, cos_beta, cap_area and influence_angle, evaluated
+        # once (one DropletState per volume step; tested equal to the functions)
+        a, th = _arrays(radii, contact_angles_deg)
         self.R = float(R)
-        self.d = center_distance(R, radii, contact_angles_deg)
-        self.cos_beta = cos_beta(R, radii, contact_angles_deg)
-        self.area = cap_area(R, radii, contact_angles_deg)
+        self.d = np.sqrt(R * R + a * a - 2.0 * R * a * np.cos(th))
+        self.cos_beta = (R - a * np.cos(th)) / self.d
+        self.area = 2.0 * np.pi * R * R * (1.0 - self.cos_beta)
         self.stiffness = 2.0 * np.pi * self.cos_beta
         self.free_area = 4.0 * np.pi * R * R - float(np.sum(self.area))
-        self.psi = influence_angle(R, radii, contact_angles_deg)
+        self.psi = np.arcsin(np.clip(a / self.d, -1.0, 1.0))
 
 
 def droplet_state(R, radii, contact_angles_deg):

@@ -25,11 +25,25 @@ def second_moment(pos):
     return float(np.einsum("ij,ij->", c, c))
 
 
+#: Up to this many particles pairs are found by dense distances (all N(N-1)/2; cheaper than
+#: building a cKDTree, ~25 us at N = 9), above it by a cKDTree (O(N) for a packing).
+DENSE_MAX = 64
+
+
+def _candidate_pairs(p, cutoff):
+    """Index pairs ``(i, j)``, i < j, of points closer than ``cutoff`` (dense or cKDTree)."""
+    if len(p) <= DENSE_MAX:
+        i, j = np.triu_indices(len(p), 1)
+        d = p[i] - p[j]
+        near = np.einsum("ij,ij->i", d, d) < cutoff * cutoff
+        return np.stack([i[near], j[near]], axis=1)
+    return cKDTree(p).query_pairs(cutoff, output_type="ndarray")
+
+
 def _pairs(pos, radii, tol):
     p = np.asarray(pos, dtype=float)
     r = np.asarray(radii, dtype=float) * np.ones(len(p))
-    tree = cKDTree(p)
-    cand = tree.query_pairs(2.0 * r.max() * (1.0 + tol), output_type="ndarray")
+    cand = _candidate_pairs(p, 2.0 * r.max() * (1.0 + tol))
     if len(cand) == 0:
         return cand.reshape(0, 2), np.zeros(0), np.zeros(0)
     dist = np.linalg.norm(p[cand[:, 0]] - p[cand[:, 1]], axis=1)
@@ -70,9 +84,13 @@ def min_angle_deg(pos):
     """
     p = np.asarray(pos, dtype=float)
     u = p / np.linalg.norm(p, axis=1)[:, None]
-    tree = cKDTree(u)
-    dist, _ = tree.query(u, k=2)
-    chord = float(np.min(dist[:, 1]))
+    if len(u) <= DENSE_MAX:
+        i, j = np.triu_indices(len(u), 1)
+        d = u[i] - u[j]
+        chord = float(np.sqrt(np.min(np.einsum("ij,ij->i", d, d))))
+    else:
+        dist, _ = cKDTree(u).query(u, k=2)
+        chord = float(np.min(dist[:, 1]))
     return float(np.rad2deg(2.0 * np.arcsin(min(1.0, chord / 2.0))))
 
 

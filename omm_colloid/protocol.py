@@ -458,7 +458,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 V_next = schedule.next_volume(StepInfo(
                     volume=V, droplet=state, positions=pos, radii=a, contact_angles_deg=th,
                     critical=critical is not None, packing_changed=changed,
-                    step_change=shape_distance(prev, pos) if critical is not None else np.inf))
+                    step_change=(None if not schedule.uses_step_change else
+                                 shape_distance(prev, pos) if critical is not None else np.inf)))
                 prev = pos
                 last_step = {"step": step, "volume": V, "droplet_radius": R,
                              "next_volume": V_next, "schedule": schedule.get_state()}

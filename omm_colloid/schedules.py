@@ -35,7 +35,7 @@ class StepInfo:
     ``positions`` (N, 3; a), ``radii``, ``contact_angles_deg``, ``critical`` (True once the
     critical volume is passed), ``packing_changed`` (the packing left the last anchor shape;
     always True above V_c) and ``step_change`` (scale-free shape change since the previous
-    frame, RMS radii).
+    frame, RMS radii; None for a schedule with ``uses_step_change = False``).
     """
 
     volume: float
@@ -49,7 +49,13 @@ class StepInfo:
 
 
 class VolumeSchedule:
-    """Base class: ``next_volume(info)`` returns the next volume; stateless unless overridden."""
+    """Base class: ``next_volume(info)`` returns the next volume; stateless unless overridden.
+
+    ``uses_step_change = False`` tells the protocol not to compute ``info.step_change`` (a
+    Kabsch alignment per step); it is then ``None``.
+    """
+
+    uses_step_change = True
 
     def next_volume(self, info: StepInfo) -> float:  # pragma: no cover - interface
         raise NotImplementedError
@@ -69,6 +75,8 @@ class VolumeSchedule:
 class Geometric(VolumeSchedule):
     """``V <- V (1 - dv)`` at every step (the paper: "by one percent or less")."""
 
+    uses_step_change = False
+
     def __init__(self, dv=0.01):
         if not 0.0 < dv < 1.0:
             raise ValueError(f"dv must lie in (0, 1), got {dv}")
@@ -80,6 +88,8 @@ class Geometric(VolumeSchedule):
 
 class ConstantRate(VolumeSchedule):
     """``V <- V - dV`` (a^3 per step): a constant evaporation rate; ends at V = 0."""
+
+    uses_step_change = False
 
     def __init__(self, dV):
         if not dV > 0:

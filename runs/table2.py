@@ -13,8 +13,9 @@ and ``OUT/table2.md``:
 - uniqueness: seeds x contact angles 30, 90, 150 deg; the fraction of runs whose final M is
   within 0.2 % of the modal one.
 
-Usage: python runs/table2.py [--out DIR] [--seeds 4] [--workers 2] [--quick]
-(--quick: seed 0 only and no sensitivity or uniqueness sections.)
+Usage: python runs/table2.py [--out DIR] [--seeds 4] [--workers 2] [--main-only | --quick]
+(--main-only: the main table alone, all seeds at 90 deg, no sensitivity or uniqueness sections;
+--quick: the same with seed 0 only.)
 """
 from __future__ import annotations
 
@@ -29,12 +30,14 @@ def main(argv=None):
     ap.add_argument("--out", default="runs/out/table2")
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--quick", action="store_true")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--main-only", action="store_true")
+    g.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     seeds = [0] if args.quick else list(range(args.seeds))
-    angles = [90.0] if args.quick else [30.0, 90.0, 150.0]
-    print(table2(args.out, NS_TABLE2, seeds, angles, sensitivity=not args.quick,
-                 workers=args.workers))
+    extras = not (args.quick or args.main_only)
+    angles = [30.0, 90.0, 150.0] if extras else [90.0]
+    print(table2(args.out, NS_TABLE2, seeds, angles, sensitivity=extras, workers=args.workers))
 
 
 if __name__ == "__main__":

@@ -144,3 +144,16 @@ def test_cli_analyze_errors(tmp_path, capsys, make):
     assert ex.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "error:" in err[-1] and ("not a drying run" in err[-1] or "not a folder" in err[-1])
+
+
+def test_dense_and_tree_pair_search_agree(monkeypatch):
+    """Small N uses dense distances, large N a cKDTree: the same contacts, overlap, angle."""
+    import omm_colloid.packing as pk
+    rng = np.random.default_rng(5)
+    pos = rng.normal(size=(40, 3)) * 2.5
+    dense = (pk.overlap_and_contacts(pos, 1.0, tol=0.3), pk.min_angle_deg(pos),
+             sorted(map(tuple, pk.contact_pairs(pos, 1.0, tol=0.3))))
+    monkeypatch.setattr(pk, "DENSE_MAX", 0)
+    tree = (pk.overlap_and_contacts(pos, 1.0, tol=0.3), pk.min_angle_deg(pos),
+            sorted(map(tuple, pk.contact_pairs(pos, 1.0, tol=0.3))))
+    assert dense[2] and dense == tree

@@ -88,3 +88,16 @@ def test_coverage_radius():
     R = g.radius_for_coverage(0.3, radii, angles)
     cov = np.sum(1 - np.cos(g.influence_angle(R, radii, angles))) / 2
     assert cov == pytest.approx(0.3)
+
+
+def test_droplet_state_equals_the_functions():
+    from omm_colloid.geometry import (DropletState, cap_area, center_distance, cos_beta,
+                                      influence_angle)
+    a = np.array([1.0, 0.5, 2.0, 1.3])
+    th = np.array([90.0, 30.0, 150.0, 170.0])
+    for R in (0.7, 1.9, 6.0):
+        st = DropletState(R, a, th)
+        np.testing.assert_allclose(st.d, center_distance(R, a, th), rtol=1e-14)
+        np.testing.assert_allclose(st.cos_beta, cos_beta(R, a, th), rtol=1e-14)
+        np.testing.assert_allclose(st.area, cap_area(R, a, th), rtol=1e-13)
+        np.testing.assert_allclose(st.psi, influence_angle(R, a, th), rtol=1e-14)
