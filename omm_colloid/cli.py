@@ -159,7 +159,7 @@ def _parse_dry(args, parser):
     for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume"))):
         if opts[key] not in choices:
             fail(f"--{key}: {opts[key]!r} is not one of {', '.join(choices)}")
-    engines = ["openmm", *ENGINES, "evolver"]
+    engines = ["openmm", *ENGINES]
     if opts["engine"] not in engines:
         fail(f"--engine: {opts['engine']!r} is not available (available: {', '.join(engines)})")
     try:
@@ -236,16 +236,14 @@ def _cmd_dry(args, parser):
     else:
         colloids, settings, out = _parse_dry(args, parser)
         os.makedirs(out, exist_ok=True)
-    if settings.engine == "evolver":   # Surface Evolver: its own driver (omm_colloid/evolver.py)
+    if settings.engine == "evolver":   # a missing binary: one line, exit 2, before any file
         from . import evolver
         try:
             evolver.find_evolver()
         except evolver.EvolverNotFound as e:
             parser.error(f"--engine evolver: {e}")
-        result = evolver.dry(colloids, settings, out_dir=out, progress=not args.quiet)
-    else:
-        result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
-                     resume=bool(args.resume))
+    result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
+                 resume=bool(args.resume))
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "
               f"continue with: omm-colloid dry --resume {out}", file=sys.stderr)

@@ -72,7 +72,7 @@ def _cmd_paper(args, parser):
 
     if args.workers is not None and args.workers < 1:
         parser.error(f"--workers: need at least 1, got {args.workers}")
-    engines = ["openmm", *ENGINES, "evolver"]
+    engines = ["openmm", *ENGINES]
     if args.fig5_engine not in engines:
         parser.error(f"--fig5-engine: {args.fig5_engine!r} is not available "
                      f"(available: {', '.join(engines)})")

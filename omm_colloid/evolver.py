@@ -61,6 +61,8 @@ import time
 
 import numpy as np
 
+from .protocol import EngineStop
+
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text",
            "EvolverSession", "Backend", "EVOLVER_DEFAULTS"]
 
@@ -75,6 +77,12 @@ EVOLVER_DEFAULTS = {
     "etol": 1e-6,           # relaxed when |dE| over one block < etol (gamma_D a^2)
     "block": 10,            # 'g' iterations per convergence check
     "max_blocks": 40,       # blocks per volume step before giving up on etol
+    # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
+    "critical_tol": 2e-3,   # spread of the radial offsets (a) that marks V_c, see is_critical
+    "end_volume_ratio": 2.0,  # the mesh does not survive the protocol's hundredfold decrease
+    "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
+    "max_steps": None,      # cap on volume steps (None: the settings')
+    "start_coverage": None,  # start coverage (None: the settings')
 }
 
 _MARK = "@@OMMC_DONE@@"
@@ -312,15 +320,15 @@ class EvolverSession:
     def run(self, commands):
         """Send ``commands`` (Evolver command language); return their output lines."""
         if self.proc.poll() is not None:
-            raise RuntimeError(f"Surface Evolver exited (code {self.proc.returncode})")
+            raise EngineStop(f"Surface Evolver exited (code {self.proc.returncode})")
         self.proc.stdin.write(commands + f'\nprint "{_MARK}"\n')
         self.proc.stdin.flush()
         out = []
         while True:
             line = self.proc.stdout.readline()
             if not line:
-                raise RuntimeError("Surface Evolver exited unexpectedly:\n"
-                                   + "".join(out[-20:]))
+                raise EngineStop("Surface Evolver exited unexpectedly:\n"
+                                 + "".join(out[-20:]))
             if _MARK in line and "print" not in line:
                 break
             out.append(line)
@@ -333,7 +341,7 @@ class EvolverSession:
         for l in lines:
             if l.startswith("@V"):
                 return [float(x) for x in l.split()[1:]]
-        raise RuntimeError("no value from Surface Evolver: " + " | ".join(lines[-5:]))
+        raise EngineStop("no value from Surface Evolver: " + " | ".join(lines[-5:]))
 
     def close(self):
         if self.proc.poll() is None:
@@ -363,9 +371,19 @@ class Backend:
     no constrained force is available; convergence is judged on the energy.
     """
 
+    #: no saddle kicks: moving the spheres drags their contact lines through the mesh
+    kicks = False
+    #: the full surface energy, not the linear law: its cos(beta) end test does not apply
+    linear_law = False
+
     def __init__(self, colloids, settings, options=None):
         from .system import make_topology
         self.opt = {**EVOLVER_DEFAULTS, **(options or {})}
+        self.end_volume_ratio = self.opt["end_volume_ratio"]
+        self.max_dv = self.opt["max_dv"]
+        self.max_steps = self.opt["max_steps"]
+        self.start_coverage = self.opt["start_coverage"]
+        self._u0 = None
         self.binary = find_evolver(self.opt.get("binary"))
         self.colloids = colloids
         self.settings = settings
@@ -417,7 +435,7 @@ class Backend:
             self.session.run(f"g {o['block']}")
             e = self.session.values(["total_energy"])[0]
             if not math.isfinite(e):
-                raise RuntimeError("Surface Evolver: non-finite energy")
+                raise EngineStop("Surface Evolver: non-finite energy")
             if abs(e - e_old) < o["etol"]:
                 self.converged = True
                 break
@@ -428,6 +446,26 @@ class Backend:
         self.centres = self._read_centres()
         self._fit_droplet()
         return self.centres - self.offset, float(e), float("nan")
+
+    def is_critical(self, pos, state):
+        """Critical volume: the radial offsets ``u_i = |r_i| - d_i(R)`` from the droplet's
+        best-fit centre, less their first-step values scaled by ``R / R_0`` (the mesh's
+        discretisation offset, which the protocol's ``max |u_i|`` test would take for a
+        displacement), spread by more than ``critical_tol`` between spheres."""
+        u = np.linalg.norm(pos, axis=1) - state.d
+        if self._u0 is None:
+            self._u0, self._R0 = u, state.R
+        return bool(np.ptp(u - self._u0 * (state.R / self._R0)) > self.opt["critical_tol"])
+
+    def free_area(self, state):
+        """The evolved free-surface area (a^2), for frames.csv."""
+        return self.surface_area
+
+    def final_extras(self):
+        """``{"evolver": ...}`` for final.json: options, binary, Evolver wall time, mesh size."""
+        return {"evolver": {"options": dict(self.opt), "binary": self.binary,
+                            "wall_evolver_s": self.wall_evolver,
+                            "n_vertices_start": getattr(self, "n_vertices", None)}}
 
     def close(self):
         if self.session is not None:
@@ -488,124 +526,21 @@ class Backend:
 
 
 def dry(colloids, settings=None, out_dir=None, progress=False, options=None):
-    """Dry a droplet with the Surface Evolver engine; same files as :func:`protocol.dry`.
+    """Dry a droplet with the Surface Evolver engine: :func:`protocol.dry` with this Backend.
 
-    A driver loop of its own (``protocol.dry`` is not used: its critical-volume test compares
-    ``|r_i|`` with the analytic ``d_i(R)``, which a triangulated droplet misses by its
-    discretisation error, and its end test needs a hundredfold volume decrease, far beyond
-    what a mesh of the shrinking droplet survives). Steps: the protocol's random start at
-    ``start_coverage``; ``V <- V (1 - dv)`` with ``dv <= 0.01``; :meth:`Backend.relax` at
-    every step; one DCD frame and frames.csv row per step (``free_area`` is the evolved
-    free-surface area, ``max_force`` is nan). Critical volume: the first step at which the
-    radial offsets ``u_i = |r_i| - d_i(R)`` from the droplet's best-fit centre, less their
-    first-step values scaled by ``R/R_0`` (the mesh's discretisation offset), spread by more
-    than ``options['critical_tol']`` (2e-3 a) between spheres. End: the scale-free packing did not change by more
-    than ``settings.end_tol`` while the volume fell by ``options['end_volume_ratio']`` (2), or
-    ``settings.max_steps`` / ``options['max_steps']`` steps, or Evolver could not go on
-    (reported in ``end_reason``; status "completed" when the critical volume was passed).
+    ``options``: :data:`EVOLVER_DEFAULTS` to override (mesh, tolerances, and the protocol
+    hooks: ``critical_tol``, ``end_volume_ratio``, ``max_dv``, ``max_steps``,
+    ``start_coverage``). The same files as the OpenMM engine (``max_force`` is nan,
+    ``free_area`` is the evolved free-surface area; final.json gains an ``evolver`` entry).
+    A failure inside Evolver ends the run (:class:`~omm_colloid.protocol.EngineStop`):
+    "completed" when the critical volume was passed, else "failed".
     """
-    from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
-    from .output import RunWriter
-    from .packing import contact_pairs, max_overlap, min_angle_deg, second_moment, shape_distance
-    from .protocol import OVERLAP_LIMIT, DryingResult, DryingSettings
-    from .system import random_start
+    from .protocol import DryingSettings
+    from .protocol import dry as protocol_dry
 
     s = settings or DryingSettings(engine="evolver")
-    o = {"critical_tol": 2e-3, "end_volume_ratio": 2.0, "max_steps": None,
-         "start_coverage": None, **(options or {})}
-    t0 = time.time()
-    a, th = colloids.a, colloids.theta_deg
-    backend = Backend(colloids, s, o)
-    dv = min(s.dv, 0.01)
-    R = radius_for_coverage(o["start_coverage"] or s.start_coverage, a, th)
-    V = liquid_volume(R, a, th)
-    state = DropletState(R, a, th)
-    rng = np.random.default_rng(s.seed)
-    start = random_start(colloids, state.d, state.psi, rng)
-    backend.set_positions(start)
-    writer = RunWriter(out_dir, backend.topology, start) if out_dir else None
-    frames, critical, anchor, u0 = [], None, None, None
-    status, reason, message = "completed", "", ""
-    pos = good = start
-    max_steps = o["max_steps"] if o["max_steps"] is not None else s.max_steps
-    bar = None
-    if progress:
-        import sys
-        from tqdm import tqdm
-        bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"evolver N={colloids.n}")
-    try:
-        for step in range(max_steps + 1):
-            if step > 0:
-                V *= 1.0 - dv
-                R_new = radius_from_volume(V, a, th, R)
-                if R_new is None:
-                    reason = "liquid gone"
-                    break
-                R = R_new
-                state = DropletState(R, a, th)
-            try:
-                backend.set_droplet(state)
-                pos, energy, fmax = backend.relax()
-            except RuntimeError as e:
-                status = "completed" if critical is not None else "failed"
-                reason = "Surface Evolver could not go on"
-                message = f"{str(e).splitlines()[0]} (volume {V:.6g}, step {step})"
-                break
-            good = pos
-            u = np.linalg.norm(pos, axis=1) - state.d
-            if u0 is None:
-                u0, R0 = u, R
-            shift = u - u0 * (R / R0)   # change of the radial offsets, mesh offset scaled out
-            ov = max_overlap(pos, a)
-            row = {"frame": len(frames), "volume": V, "droplet_radius": R,
-                   "second_moment": second_moment(pos), "energy": energy, "max_force": fmax,
-                   "max_overlap": ov, "n_contacts": int(len(contact_pairs(pos, a))),
-                   "free_area": backend.surface_area, "min_angle_deg": min_angle_deg(pos)}
-            frames.append(row)
-            if writer:
-                writer.write_frame(pos, row)
-            if ov > OVERLAP_LIMIT:
-                status, reason = "failed", "overlap beyond 1 % of d0"
-                message = f"overlap {ov:.4f} of d0 at volume {V:.6g} (frame {row['frame']})"
-                break
-            if critical is None and np.ptp(shift) > o["critical_tol"]:
-                critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
-                            "second_moment": row["second_moment"],
-                            "min_angle_deg": row["min_angle_deg"], "positions": pos.tolist()}
-                if s.stop_at_critical:
-                    reason = "critical volume reached"
-                    break
-            if critical is not None:
-                if anchor is None or shape_distance(anchor[0], pos) > s.end_tol:
-                    anchor = (pos, V, row["frame"])
-                elif V < anchor[1] / o["end_volume_ratio"]:
-                    reason = f"packing unchanged since frame {anchor[2]}"
-                    break
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",
-                                crit="yes" if critical else "no", refresh=False)
-        else:
-            reason = "max_steps reached"
-    finally:
-        if bar is not None:
-            bar.close()
-        backend.close()
-        last = frames[-1] if frames else None
-        result = DryingResult(
-            colloids=colloids, settings=s, status=status, end_reason=reason,
-            positions=good, second_moment=last["second_moment"] if last else float("nan"),
-            max_overlap=last["max_overlap"] if last else float("nan"),
-            n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
-            paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
-            message=message)
-        result.evolver = {"options": backend.opt | {k: v for k, v in o.items()},
-                          "binary": backend.binary, "wall_evolver_s": backend.wall_evolver,
-                          "n_vertices_start": getattr(backend, "n_vertices", None)}
-        if writer:
-            writer.close()
-            data = result.to_json()
-            data["parameters"]["engine"] = "evolver"
-            data["evolver"] = result.evolver
-            writer.write_final(data)
-    return result
+    if s.engine != "evolver":
+        from dataclasses import replace
+        s = replace(s, engine="evolver")
+    return protocol_dry(colloids, s, out_dir=out_dir, progress=progress,
+                        backend=Backend(colloids, s, options))

@@ -166,9 +166,6 @@ def _dry_from_job(job):
                        **job["settings"])
     os.makedirs(job["out"], exist_ok=True)
     colloids = Colloids((1.0,) * job["n"], job["angles"])
-    if s.engine == "evolver":  # Surface Evolver has a driver of its own (omm_colloid/evolver.py)
-        from . import evolver
-        return evolver.dry(colloids, s, out_dir=job["out"])
     return dry(colloids, s, out_dir=job["out"])
 
 

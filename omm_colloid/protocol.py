@@ -61,13 +61,30 @@ from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
 from .packing import min_angle_deg, overlap_and_contacts, second_moment, shape_distance
 from .system import Colloids, build_system, random_start
 
-__all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms"]
+__all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop"]
 
 OVERLAP_LIMIT = 0.01
 
 #: Engines other than OpenMM: name -> module defining ``Backend(colloids, settings)`` with the
 #: interface of :class:`OpenMMBackend`; the protocol, outputs and end criteria are shared.
-ENGINES = {"numpy": "omm_colloid.numpy_engine"}
+ENGINES = {"numpy": "omm_colloid.numpy_engine", "evolver": "omm_colloid.evolver"}
+
+#: Optional members of a backend and what :func:`dry` does without them:
+#: ``forces(pos)`` (no Hessian check: ``stability`` None), ``is_critical(pos, state)``
+#: (default: ``max_i |u_i| > critical_tol``), ``end_volume_ratio`` (default: the settings'),
+#: ``max_dv`` (largest relative volume step, default none), ``max_steps`` (default: the
+#: settings'), ``start_coverage`` (default: the settings'), ``kicks`` (False: no saddle kicks),
+#: ``linear_law`` (False: the ``min_cos_beta`` end test of the linear law does not apply),
+#: ``free_area(state)`` (frames.csv's free_area, default ``state.free_area``), ``close()``,
+#: ``final_extras()`` (a dict merged into final.json). ``relax()`` may raise
+#: :class:`EngineStop` when the engine cannot go further.
+BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "max_dv", "max_steps",
+                 "start_coverage", "kicks", "linear_law", "free_area", "close", "final_extras")
+
+
+class EngineStop(RuntimeError):
+    """Raised by a backend's ``relax()`` when it cannot go on (e.g. a mesh that broke): the
+    run ends there, "completed" if the critical volume was passed, else "failed"."""
 
 
 @dataclass
@@ -199,7 +216,8 @@ def _platform_for(name, n):
 class OpenMMBackend:
     """The OpenMM engine: one System and Context for the whole run.
 
-    Backend interface used by :func:`dry` (another engine provides the same five members):
+    Backend interface used by :func:`dry` (another engine provides the same members; those
+    marked optional in :data:`BACKEND_HOOKS` may be left out):
     ``topology``; ``set_positions(pos)``; ``forces(pos)``; ``set_droplet(state)`` loads the capillary
     coefficients of a :class:`~omm_colloid.geometry.DropletState`; ``relax()`` minimises
     until the largest per-particle force is below ``force_tol`` (or the round budget is spent)
@@ -341,15 +359,17 @@ CHECKPOINT_JSON = "checkpoint.json"
 CHECKPOINT_OPENMM = "checkpoint.chk"
 
 
-def default_schedule(s: DryingSettings):
-    """The schedule of the settings: Adaptive(dv, dv_max) or, unless adaptive, Geometric(dv)."""
+def default_schedule(s: DryingSettings, max_dv=None):
+    """The schedule of the settings: Adaptive(dv, dv_max) or, unless adaptive, Geometric(dv);
+    ``dv`` capped at ``max_dv`` (an engine's largest step) when given."""
+    dv = s.dv if max_dv is None else min(s.dv, max_dv)
     if s.adaptive:
-        return Adaptive(s.dv, s.dv_max, quiet_tol=0.01 * s.end_tol)
-    return Geometric(s.dv)
+        return Adaptive(dv, s.dv_max, quiet_tol=0.01 * s.end_tol)
+    return Geometric(dv)
 
 
 def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None,
-        progress=False, resume=False, schedule: VolumeSchedule | None = None):
+        progress=False, resume=False, schedule: VolumeSchedule | None = None, backend=None):
     """Dry a droplet carrying ``colloids``; write the run into ``out_dir`` if given.
 
     Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr. ``resume`` continues
@@ -357,13 +377,19 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     uninterrupted run). SIGINT/SIGTERM end the run after the current step with status
     "interrupted", every frame flushed and a checkpoint written. ``schedule`` (a
     :class:`~omm_colloid.schedules.VolumeSchedule`) replaces the settings' default ramp; a
-    resumed run must be given the same schedule.
+    resumed run must be given the same schedule. ``backend``: an engine backend already built
+    (e.g. with engine options of its own), else ``make_backend(colloids, settings)``.
     """
     s = settings or DryingSettings()
     t0 = time.time()
     a, th = colloids.a, colloids.theta_deg
-    backend = make_backend(colloids, s)
-    schedule = schedule or default_schedule(s)
+    backend = backend or make_backend(colloids, s)
+    hook = lambda name, default=None: getattr(backend, name, default)  # noqa: E731
+    schedule = schedule or default_schedule(s, hook("max_dv"))
+    end_ratio = hook("end_volume_ratio") or s.end_volume_ratio
+    max_steps = hook("max_steps") or s.max_steps
+    kicks = hook("kicks", True)
+    linear_law = hook("linear_law", True)
     rng = np.random.default_rng(s.seed)
     if resume:
         ck, frames = _load_checkpoint(out_dir, backend)
@@ -377,7 +403,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         t0 -= ck.get("wall_s", 0.0)
         writer = RunWriter(out_dir, backend.topology, pos, append=True)
     else:
-        R = radius_for_coverage(s.start_coverage, a, th)
+        R = radius_for_coverage(hook("start_coverage") or s.start_coverage, a, th)
         V = liquid_volume(R, a, th)
         state = DropletState(R, a, th)
         pos = good = prev = random_start(colloids, state.d, state.psi, rng)
@@ -394,7 +420,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                    initial=len(frames))
     with _Interrupt() as stop:
         try:
-            for step in range(step0, s.max_steps + 1):
+            for step in range(step0, max_steps + 1):
                 if stop.signum is not None:
                     status, reason = "interrupted", "interrupted"
                     message = f"interrupted by signal {stop.signum} at volume {V:.6g}"
@@ -409,18 +435,24 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                         reason = "liquid gone"
                         break
                     state_new = DropletState(R_new, a, th)
-                    if np.min(state_new.cos_beta) < s.min_cos_beta:
+                    if linear_law and np.min(state_new.cos_beta) < s.min_cos_beta:
                         reason = f"linear law invalid (cos beta < {s.min_cos_beta})"
                         break
                     V, R, state = V_new, R_new, state_new
-                backend.set_droplet(state)
                 if s.shake > 0 and critical is None:
                     kick = s.shake
                 else:
                     kick = s.saddle_kick if step % s.saddle_kick_every == 0 else 0.0
-                if step > 0 and kick > 0:
-                    backend.set_positions(_kick(pos, kick, rng))
-                pos, energy, fmax = backend.relax()
+                try:
+                    backend.set_droplet(state)
+                    if step > 0 and kick > 0 and kicks:
+                        backend.set_positions(_kick(pos, kick, rng))
+                    pos, energy, fmax = backend.relax()
+                except EngineStop as e:
+                    status = "completed" if critical is not None else "failed"
+                    reason = "the engine could not go on"
+                    message = f"{str(e).splitlines()[0]} (volume {V:.6g}, step {step})"
+                    break
                 if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
                     status, reason = "failed", "non-finite energy or positions"
                     message = f"NaN/inf at volume {V:.6g} (step {step}); last good frame kept"
@@ -431,7 +463,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 row = {"frame": len(frames), "volume": V, "droplet_radius": R,
                        "second_moment": second_moment(pos), "energy": energy, "max_force": fmax,
                        "max_overlap": ov, "n_contacts": n_contacts,
-                       "free_area": state.free_area, "min_angle_deg": min_angle_deg(pos)}
+                       "free_area": (backend.free_area(state) if hook("free_area")
+                                     else state.free_area),
+                       "min_angle_deg": min_angle_deg(pos)}
                 frames.append(row)
                 if writer:
                     writer.write_frame(pos, row)
@@ -440,7 +474,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     message = (f"overlap {ov:.4f} of d0 at volume {V:.6g} (frame {row['frame']})"
                                ": the relaxation could not remove it")
                     break
-                if critical is None and np.max(np.abs(u)) > s.critical_tol:
+                crit_now = (backend.is_critical(pos, state) if hook("is_critical")
+                            else np.max(np.abs(u)) > s.critical_tol)
+                if critical is None and crit_now:
                     critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
                                 "second_moment": row["second_moment"],
                                 "min_angle_deg": row["min_angle_deg"], "positions": pos.tolist()}
@@ -452,7 +488,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     changed = anchor is None or shape_distance(anchor[0], pos) > s.end_tol
                     if changed:
                         anchor = (pos, V, row["frame"])
-                    elif V < anchor[1] / s.end_volume_ratio:
+                    elif V < anchor[1] / end_ratio:
                         reason = f"packing unchanged since frame {anchor[2]}"
                         break
                 V_next = schedule.next_volume(StepInfo(
@@ -481,8 +517,14 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
                 message=message)
             result.schedule = schedule.describe()
-            if status == "completed" and frames and sys.exc_info()[0] is None:
+            if (status == "completed" and frames and sys.exc_info()[0] is None
+                    and hook("forces")):
                 result.stability = final_stability(backend, good, colloids.n)
+            extras = backend.final_extras() if hook("final_extras") else {}
+            for key, value in extras.items():
+                setattr(result, key, value)
+            if hook("close"):
+                backend.close()
             if writer:
                 writer.close()
                 if status == "interrupted" or sys.exc_info()[0] is not None:
@@ -494,7 +536,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     for f in (CHECKPOINT_JSON, CHECKPOINT_OPENMM):
                         if os.path.exists(os.path.join(out_dir, f)):
                             os.unlink(os.path.join(out_dir, f))
-                writer.write_final(result.to_json())
+                writer.write_final({**result.to_json(), **extras})
     result.signal = stop.signum
     return result
 
