@@ -175,9 +175,14 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
                 client = Client(scheduler)
             else:
                 # one BLAS/OpenMP thread per worker process: K workers with multi-threaded
-                # BLAS oversubscribe the cores (the NumPy engine ran 30x slower)
+                # BLAS oversubscribe the cores (the NumPy engine ran 30x slower); and no
+                # statistical profiler (it samples every worker thread every 10 ms for a
+                # dashboard that is not started; measured 2.5 % of the runs' CPU time, within
+                # this machine's noise)
                 env = {v: os.environ.get(v, "1") for v in
                        ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+                env["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] = os.environ.get(
+                    "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
                 cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
                                        processes=True, dashboard_address=None, env=env)
                 client = Client(cluster)
