@@ -39,16 +39,27 @@ def _arrays(radii, contact_angles_deg):
     return a, th
 
 
+# The formulas, on validated arrays (a, cos theta): the public functions below and the hot
+# paths (DropletState, the root search of radius_from_volume) all call these.
+def _d(R, a, cth):
+    return np.sqrt(R * R + a * a - 2.0 * R * a * cth)
+
+
+def _volume(R, a, cth):
+    return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, _d(R, a, cth))))
+
+
 def center_distance(R, radii, contact_angles_deg):
     """Equilibrium centre distance ``d_i(R)`` (units of a)."""
     a, th = _arrays(radii, contact_angles_deg)
-    return np.sqrt(R * R + a * a - 2.0 * R * a * np.cos(th))
+    return _d(R, a, np.cos(th))
 
 
 def cos_beta(R, radii, contact_angles_deg):
     """``cos(beta_i) = (R - a_i cos theta_i) / d_i`` (dimensionless)."""
     a, th = _arrays(radii, contact_angles_deg)
-    return (R - a * np.cos(th)) / center_distance(R, a, np.rad2deg(th))
+    cth = np.cos(th)
+    return (R - a * cth) / _d(R, a, cth)
 
 
 def cap_area(R, radii, contact_angles_deg):
@@ -89,8 +100,7 @@ def _lens_cross(R, a, d):
 def liquid_volume(R, radii, contact_angles_deg):
     """Liquid volume ``V(R)`` of the spherical state, particles at ``d_i(R)`` (a^3)."""
     a, th = _arrays(radii, contact_angles_deg)
-    d = np.sqrt(R * R + a * a - 2.0 * R * a * np.cos(th))  # center_distance, inlined (hot path)
-    return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, d)))
+    return _volume(R, a, np.cos(th))
 
 
 def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
@@ -103,9 +113,8 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     a, th = _arrays(radii, contact_angles_deg)
     cth = np.cos(th)
 
-    def f(r):  # liquid_volume(r) - V without re-validating the arrays (hot path)
-        d = np.sqrt(r * r + a * a - 2.0 * r * a * cth)
-        return 4.0 / 3.0 * np.pi * r ** 3 - float(np.sum(lens_volume(r, a, d))) - V
+    def f(r):
+        return _volume(r, a, cth) - V
     hi = float(r_hi)
     f_hi = f(hi)
     if f_hi < 0:
@@ -190,12 +199,13 @@ class DropletState:
     __slots__ = ("R", "d", "cos_beta", "area", "stiffness", "free_area", "psi")
 
     def __init__(self, R, radii, contact_angles_deg):
-        # the formulas of center_distance, cos_beta, cap_area and influence_angle, evaluated
-        # once (one DropletState per volume step; tested equal to the functions)
+        # center_distance, cos_beta, cap_area and influence_angle with d computed once
+        # (one DropletState per volume step; tested equal to the functions)
         a, th = _arrays(radii, contact_angles_deg)
+        cth = np.cos(th)
         self.R = float(R)
-        self.d = np.sqrt(R * R + a * a - 2.0 * R * a * np.cos(th))
-        self.cos_beta = (R - a * np.cos(th)) / self.d
+        self.d = _d(R, a, cth)
+        self.cos_beta = (R - a * cth) / self.d
         self.area = 2.0 * np.pi * R * R * (1.0 - self.cos_beta)
         self.stiffness = 2.0 * np.pi * self.cos_beta
         self.free_area = 4.0 * np.pi * R * R - float(np.sum(self.area))

@@ -30,12 +30,18 @@ def second_moment(pos):
 DENSE_MAX = 64
 
 
+def _all_pairs(p):
+    """All index pairs ``i < j`` and their squared distances (dense; small N only)."""
+    i, j = np.triu_indices(len(p), 1)
+    d = p[i] - p[j]
+    return i, j, np.einsum("ij,ij->i", d, d)
+
+
 def _candidate_pairs(p, cutoff):
     """Index pairs ``(i, j)``, i < j, of points closer than ``cutoff`` (dense or cKDTree)."""
     if len(p) <= DENSE_MAX:
-        i, j = np.triu_indices(len(p), 1)
-        d = p[i] - p[j]
-        near = np.einsum("ij,ij->i", d, d) < cutoff * cutoff
+        i, j, d2 = _all_pairs(p)
+        near = d2 < cutoff * cutoff
         return np.stack([i[near], j[near]], axis=1)
     return cKDTree(p).query_pairs(cutoff, output_type="ndarray")
 
@@ -85,9 +91,7 @@ def min_angle_deg(pos):
     p = np.asarray(pos, dtype=float)
     u = p / np.linalg.norm(p, axis=1)[:, None]
     if len(u) <= DENSE_MAX:
-        i, j = np.triu_indices(len(u), 1)
-        d = u[i] - u[j]
-        chord = float(np.sqrt(np.min(np.einsum("ij,ij->i", d, d))))
+        chord = float(np.sqrt(np.min(_all_pairs(u)[2])))
     else:
         dist, _ = cKDTree(u).query(u, k=2)
         chord = float(np.min(dist[:, 1]))
