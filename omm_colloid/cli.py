@@ -47,6 +47,18 @@ DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": 
                 "shake": 0.0, "saddle_kick": 3e-4}
 
 
+def add_sphere_options(parser):
+    """``--contact-angle DEG`` | ``--contact-angles LIST`` and ``--radii LIST``: the spheres of
+    a run (``dry``, ``critical``), read back by the same validation."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--contact-angle", dest="contact_angle", default=None,
+                   help="contact angle of every sphere, degrees in (0, 180) (default 90)")
+    g.add_argument("--contact-angles", dest="contact_angles", default=None,
+                   help="N comma-separated contact angles, degrees")
+    parser.add_argument("--radii", default=None,
+                        help="N comma-separated radii, units of a (default 1)")
+
+
 def register(sub):
     """The ``dry`` subcommand."""
     d = sub.add_parser("dry", help="dry one droplet carrying N spheres",
@@ -54,12 +66,7 @@ def register(sub):
                                    "DCD trajectory, frames.csv and final.json in --out. "
                                    "Options override those of --config.")
     d.add_argument("-n", "--n", dest="n", default=None, help="number of spheres (default 9)")
-    g = d.add_mutually_exclusive_group()
-    g.add_argument("--contact-angle", dest="contact_angle", default=None,
-                   help="contact angle of every sphere, degrees in (0, 180) (default 90)")
-    g.add_argument("--contact-angles", dest="contact_angles", default=None,
-                   help="N comma-separated contact angles, degrees")
-    d.add_argument("--radii", default=None, help="N comma-separated radii, units of a (default 1)")
+    add_sphere_options(d)
     d.add_argument("--seed", default=None, help="random seed of the start (default 0)")
     d.add_argument("--dv", default=None,
                    help="relative volume step where the packing changes, in (0, 0.1] "

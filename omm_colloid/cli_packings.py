@@ -18,6 +18,7 @@ import json
 import math
 import sys
 
+from .cli import add_sphere_options
 from .ranges import parse_range as _parse_range
 
 __all__ = ["register", "parse_range"]
@@ -41,12 +42,7 @@ def register(sub):
                                    "continuous ramp, anneal the densest jam at V_c (kicks and "
                                    "exact recompression) and report it with every restart.")
     c.add_argument("-n", "--n", dest="n", required=True, help="number of spheres")
-    g = c.add_mutually_exclusive_group()
-    g.add_argument("--contact-angle", dest="contact_angle", default=None,
-                   help="contact angle of every sphere, degrees in (0, 180) (default 90)")
-    g.add_argument("--contact-angles", dest="contact_angles", default=None,
-                   help="N comma-separated contact angles, degrees")
-    c.add_argument("--radii", default=None, help="N comma-separated radii, units of a (default 1)")
+    add_sphere_options(c)
     c.add_argument("--seed", default="0", help="first seed (seeds S, S+1, ... are tried)")
     c.add_argument("--budget", default=None,
                    help="seconds after which no new seed is started (default 120)")
