@@ -6,16 +6,16 @@ A thin wrapper around :func:`omm_colloid.paper.table2`. Runs ``omm_colloid.dry``
 frames.csv, final.json) under ``OUT/runs/``, and writes ``OUT/table2.csv``, ``OUT/table2.json``
 and ``OUT/table2.md``:
 
-- the main table: our modal final M beside M_exp, M_m, M_2 with relative errors, and the
-  mean |M - M_exp| / M_exp against the paper's own 0.80 %;
-- sensitivity: the same N with the regularisation delta = 0.01, 0.2, the MODEL.md capillary law
+- the main table (the default): our modal final M beside M_exp, M_m, M_2 with relative
+  errors, and the mean |M - M_exp| / M_exp against the paper's own 0.80 %;
+- with ``--full``, also sensitivity: the same N with the regularisation delta = 0.01, 0.2, the MODEL.md capillary law
   and the power-law repulsion (seed 0), to show what the modelling choices change;
-- uniqueness: seeds x contact angles 30, 90, 150 deg; the fraction of runs whose final M is
-  within 0.2 % of the modal one.
+- and uniqueness: seeds x contact angles 30, 90, 150 deg; the fraction of runs whose final M
+  is within 0.2 % of the modal one.
 
-Usage: python runs/table2.py [--out DIR] [--seeds 4] [--workers 2] [--main-only | --quick]
-(--main-only: the main table alone, all seeds at 90 deg, no sensitivity or uniqueness sections;
---quick: the same with seed 0 only.)
+Usage: python runs/table2.py [--out DIR] [--seeds 4] [--workers 2] [--full | --quick]
+(default: the main table, all seeds at 90 deg, 48 runs; --full: with the sensitivity and
+uniqueness sections, 192 runs; --quick: the main table with seed 0 only.)
 """
 from __future__ import annotations
 
@@ -31,11 +31,14 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     g = ap.add_mutually_exclusive_group()
-    g.add_argument("--main-only", action="store_true")
-    g.add_argument("--quick", action="store_true")
+    g.add_argument("--full", action="store_true",
+                   help="add the sensitivity and uniqueness sections (192 runs)")
+    g.add_argument("--main-only", action="store_true",
+                   help="the main table only (the default; kept for old command lines)")
+    g.add_argument("--quick", action="store_true", help="the main table with seed 0 only")
     args = ap.parse_args(argv)
     seeds = [0] if args.quick else list(range(args.seeds))
-    extras = not (args.quick or args.main_only)
+    extras = args.full
     angles = [30.0, 90.0, 150.0] if extras else [90.0]
     print(table2(args.out, NS_TABLE2, seeds, angles, sensitivity=extras, workers=args.workers))
 
