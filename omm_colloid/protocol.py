@@ -256,6 +256,11 @@ class OpenMMBackend:
             "Precision", "single") != "double"
         self.settings = s
         self.tolerance = s.force_tol
+        #: an ``openmm.MinimizationReporter`` passed to every minimiser call (None: none), e.g.
+        #: to count L-BFGS iterations (benchmarks/profile_drying.py); ``rounds``: minimiser
+        #: calls of the last ``relax()``
+        self.reporter = None
+        self.rounds = 0
 
     def force_noise(self, pos):
         """Largest rounding error of the excluded-volume force on any particle (gamma_D a).
@@ -285,8 +290,10 @@ class OpenMMBackend:
     def relax(self):
         s = self.settings
         tol = s.force_tol
+        extra = () if self.reporter is None else (self.reporter,)
         for k in range(s.max_relax_rounds):
-            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * tol, s.max_iterations)
+            self.rounds = k + 1
+            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * tol, s.max_iterations, *extra)
             st = self.context.getState(getPositions=True, getForces=True, getEnergy=True)
             f = st.getForces(asNumpy=True)._value
             fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f))))
