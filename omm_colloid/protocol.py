@@ -462,7 +462,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     break
                 if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
                     status, reason = "failed", "non-finite energy or positions"
-                    message = f"NaN/inf at volume {V:.6g} (step {step}); last good frame kept"
+                    message = (f"NaN/inf at volume {V:.6g} (droplet radius {R:.3g} a, step {step})"
+                               "; last good frame kept")
                     break
                 good = pos
                 u = np.linalg.norm(pos, axis=1) - state.d
