@@ -74,9 +74,14 @@ EVOLVER_DEFAULTS = {
     "line_points": 12,      # vertices on each contact line at the start
     "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
     "p": 1000.0,            # excluded-volume steepness
-    "etol": 1e-6,           # relaxed when |dE| over one block < etol (gamma_D a^2)
-    "block": 10,            # 'g' iterations per convergence check
-    "max_blocks": 40,       # blocks per volume step before giving up on etol
+    "scheme": "newton",     # "newton", "split" or "joint": see Backend
+    "etol": 1e-5,           # relaxed when |dE| over one block/round < etol (gamma_D a^2)
+    "block": 10,            # joint: 'g' iterations per convergence check
+    "max_blocks": 40,       # joint: blocks per volume step before giving up on etol
+    "surface_iters": 20,    # newton/split: CG iterations per round, centres fixed
+    "sphere_iters": 3,      # split: 'g' iterations per round with the centres optimised
+    "max_rounds": 40,       # split/newton: rounds per volume step before giving up on etol
+    "mesh_upkeep": "u; V",  # split/newton: equiangulate, average vertices each round
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
     "critical_tol": 2e-3,   # spread of the radial offsets (a) that marks V_c, see is_critical
     "end_volume_ratio": 2.0,  # the mesh does not survive the protocol's hundredfold decrease
@@ -237,11 +242,11 @@ def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, ep
         Target liquid volume (a^3).
     eps, p : float, optional
         Excluded-volume amplitude (gamma_D a^2) and steepness of a ``repulsion`` quantity in the
-        datafile; None (default): no repulsion in Evolver (the :class:`Backend` adds U_R).
+        datafile; None (default): no repulsion (:class:`Backend` passes its ``eps``, ``p``).
     optimize : bool
-        Declare the centres of spheres 2..N ``optimizing_parameter`` (Evolver's own,
-        finite-difference, minimisation over the centres: correct, but about ten times slower
-        per iteration and parameter than :class:`Backend`'s scheme).
+        Declare the centres of spheres 2..N ``optimizing_parameter`` (Evolver minimises over
+        them with finite-difference gradients, 2 energy evaluations per parameter and
+        iteration; :class:`Backend` does).
     """
     n = len(radii)
     L = ["// omm-colloid: droplet with rigid spheres (Young's law), written by evolver.py",
@@ -364,11 +369,27 @@ class Backend:
     ``R`` with a circular contact line at Young's angle around every sphere) and points the
     area 1-forms' poles :math:`q_i` inward; ``relax()`` minimises
     :math:`U = |D| - \sum_i \cos\theta_i |DP_i| + U_R` over the surface and the centres of
-    spheres 2..N (Evolver ``optimizing_parameter`` s, conjugate gradients) until the energy
-    changes by less than ``etol`` gamma_D a^2 over ``block`` iterations, and returns
+    spheres 2..N (Evolver ``optimizing_parameter`` s) and returns
     ``(positions (N, 3) in a about the droplet's best-fit centre, U in gamma_D a^2, nan)``:
     Evolver's parameter gradients are finite differences before the volume projection, so
     no constrained force is available; convergence is judged on the energy.
+
+    Schemes (option ``scheme``), each repeated until one round lowers U by less than
+    ``etol``. Evolver switches conjugate gradients off while any parameter optimises, and
+    every gradient iteration with optimised centres costs 2 energy evaluations per parameter
+    (finite differences: 80 % of an iteration at N = 4), so the surface, the slow part, is
+    relaxed with the centres fixed:
+
+    * ``"newton"`` (default): a round is ``surface_iters`` conjugate-gradient iterations of
+      the surface with the centres fixed, the mesh upkeep ``mesh_upkeep`` (``u``
+      equiangulation, ``V`` vertex averaging: the mesh then lets a sphere slide along the
+      droplet) with 5 more iterations, then one ``hessian_seek`` (Newton step with line
+      search in the vertices' normal motions and the centres together).
+    * ``"split"``: the same with ``sphere_iters`` gradient iterations instead of the Newton
+      step. Below contact it stalls (1 % volume step from a state at V = 0.69 a^3,
+      N = 4: U stops at 2.2268 where ``hessian_seek`` goes on to 2.181).
+    * ``"joint"``: blocks of ``block`` gradient iterations of surface and centres together
+      (the engine's first scheme; about 5 times slower per volume step at N = 4).
     """
 
     #: no saddle kicks: moving the spheres drags their contact lines through the mesh
@@ -397,6 +418,10 @@ class Backend:
         self.state = None
         self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
         self.n_iterations = 0
+        self.total_iterations = 0
+        self.unconverged_steps = 0
+        self.rounds = []
+        self.fits = []
         self.converged = False
         self.surface_area = float("nan")
         self.fit_radius = float("nan")
@@ -428,11 +453,22 @@ class Backend:
     def relax(self):
         o = self.opt
         t0 = time.time()
+        if o["scheme"] == "joint":
+            cmd, limit = f"g {o['block']}", o["max_blocks"]
+        elif o["scheme"] in ("split", "newton"):
+            last = f"g {o['sphere_iters']}" if o["scheme"] == "split" else "hessian_seek"
+            care = f"{o['mesh_upkeep']}; g 5; " if o["mesh_upkeep"] else ""
+            cmd = (f"{self._fix}; conj_grad on; g {o['surface_iters']}; {care}conj_grad off; "
+                   f"{self._unfix}; {last}")
+            limit = o["max_rounds"]
+        else:
+            raise ValueError(f"evolver scheme {o['scheme']!r}: not 'newton', 'split' or "
+                             "'joint'")
         e_old = self.session.values(["total_energy"])[0]
         e = e_old
         self.converged = False
-        for it in range(o["max_blocks"]):
-            self.session.run(f"g {o['block']}")
+        for it in range(limit):
+            self.session.run(cmd)
             e = self.session.values(["total_energy"])[0]
             if not math.isfinite(e):
                 raise EngineStop("Surface Evolver: non-finite energy")
@@ -440,11 +476,18 @@ class Backend:
                 self.converged = True
                 break
             e_old = e
-        self.n_iterations = (it + 1) * o["block"]
+        self.n_rounds = it + 1
+        self.n_iterations = self.n_rounds * (o["block"] if o["scheme"] == "joint" else
+                                             o["surface_iters"] + (o["sphere_iters"] if
+                                                                   o["scheme"] == "split" else 1))
+        self.total_iterations += self.n_iterations
+        self.rounds.append(self.n_rounds)
+        self.unconverged_steps += not self.converged
         self.last_change = abs(e - e_old)
         self.wall_evolver += time.time() - t0
         self.centres = self._read_centres()
         self._fit_droplet()
+        self.fits.append((self.fit_radius, self.fit_residual))
         return self.centres - self.offset, float(e), float("nan")
 
     def is_critical(self, pos, state):
@@ -465,6 +508,10 @@ class Backend:
         """``{"evolver": ...}`` for final.json: options, binary, Evolver wall time, mesh size."""
         return {"evolver": {"options": dict(self.opt), "binary": self.binary,
                             "wall_evolver_s": self.wall_evolver,
+                            "iterations": self.total_iterations,
+                            "unconverged_steps": self.unconverged_steps,
+                            "rounds_per_step": list(self.rounds),
+                            "fit_radius_residual_per_step": [list(f) for f in self.fits],
                             "n_vertices_start": getattr(self, "n_vertices", None)}}
 
     def close(self):
@@ -488,7 +535,10 @@ class Backend:
         with open(path, "w") as fh:
             fh.write(text)
         self.session = EvolverSession(path, self.binary, self.workdir)
-        self.session.run("conj_grad off")
+        self.session.run("conj_grad off")   # Evolver ignores CG while parameters optimise
+        names = [f"c{ax}{i}" for i in range(2, self.colloids.n + 1) for ax in "xyz"]
+        self._fix = "; ".join(f"fix {p}" for p in names) or "recalc"
+        self._unfix = "; ".join(f"unfix {p}" for p in names) or "recalc"
         self.n_vertices = len(verts)
 
     def _move(self, delta):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from omm_colloid import evolver as ev
-from omm_colloid.geometry import DropletState, center_distance, cos_beta
+from omm_colloid.geometry import DropletState, center_distance, cos_beta, radius_from_volume
 from omm_colloid.protocol import DryingSettings
 from omm_colloid.system import Colloids
 
@@ -137,3 +137,32 @@ def test_short_run_writes_the_protocol_files(tmp_path):
     fin = json.load(open(out / "final.json"))
     assert fin["parameters"]["engine"] == "evolver" and fin["evolver"]["binary"]
     assert all(f["max_overlap"] < 0.01 for f in r.frames)
+
+
+@needs_evolver
+def test_newton_scheme_follows_a_volume_step():
+    """After a 5 % volume decrease, the default (Newton) scheme moves the three spheres inward
+    by ~0.03 a to Young's distance d = sqrt(R^2 + a^2) of the evolved droplet's best-fit
+    radius, within 2 % (the 8-point mesh puts them 1.4 % out), at the target volume. (The
+    joint and split schemes end 5e-3 a from it on this mesh: another discrete equilibrium
+    or a stall.)"""
+    col = Colloids.uniform(3, 90.0)
+    dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, -0.6, -0.8]])
+    b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-6})
+    try:
+        st = DropletState(2.0, col.a, col.theta_deg)
+        b.set_positions(dirs * st.d[:, None])
+        b.set_droplet(st)
+        b.relax()
+        r0 = np.linalg.norm(b.centres - b.offset, axis=1)
+        st = DropletState(radius_from_volume(0.95 * b.volume, col.a, col.theta_deg, 2.0),
+                          col.a, col.theta_deg)
+        b.set_droplet(st)
+        pos, energy, _ = b.relax()
+        assert b.converged and b.opt["scheme"] == "newton"
+        assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
+        r = np.linalg.norm(pos, axis=1)
+        assert np.all(r0 - r > 0.02)
+        assert r == pytest.approx(center_distance(b.fit_radius, col.a, col.theta_deg), rel=0.02)
+    finally:
+        b.close()
