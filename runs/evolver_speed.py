@@ -1,0 +1,75 @@
+"""Cost and accuracy of the Surface Evolver engine's relaxation settings, side by side.
+
+Runs the same drying (N, contact angle, seed) with several engine settings for the first
+``--steps`` volume steps (or to the end: ``--steps 0``) and writes, per setting, the wall time
+per volume step, the Evolver iterations, and M(V); then the largest |M - M_ref| / M_ref over
+the common volumes against the first (reference) setting.
+
+    python runs/evolver_speed.py --n 4 --angle 90 --steps 20 --out runs/out/evolver_speed
+"""
+import argparse
+import json
+import os
+import time
+
+from omm_colloid import evolver
+from omm_colloid.protocol import DryingSettings
+from omm_colloid.system import Colloids
+
+SETTINGS = {   # explicit, so a setting means the same whatever the engine's defaults
+    "joint": {"scheme": "joint", "etol": 1e-6},      # the engine's first scheme (reference)
+    "split": {"scheme": "split", "etol": 1e-6, "mesh_upkeep": "u; V"},
+    "split-bare": {"scheme": "split", "etol": 1e-6, "mesh_upkeep": ""},
+    "split-e5-bare": {"scheme": "split", "etol": 1e-5, "mesh_upkeep": ""},
+    "newton": {"scheme": "newton", "etol": 1e-5, "mesh_upkeep": "u; V"},
+    "newton-e6": {"scheme": "newton", "etol": 1e-6, "mesh_upkeep": "u; V"},
+    "newton-bare": {"scheme": "newton", "etol": 1e-5, "mesh_upkeep": ""},
+    "newton-fine": {"scheme": "newton", "etol": 1e-6, "line_points": 16,
+                    "mesh_upkeep": "u; V"},
+    "newton-16": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
+                  "mesh_upkeep": "u; V"},
+}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, default=4)
+    p.add_argument("--angle", type=float, default=90.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=20, help="volume steps (0: to the end)")
+    p.add_argument("--settings", default="joint,split")
+    p.add_argument("--out", default="runs/out/evolver_speed")
+    a = p.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    col = Colloids.uniform(a.n, a.angle)
+    rows = {}
+    for name in a.settings.split(","):
+        opts = dict(SETTINGS[name], max_steps=a.steps or None)
+        d = os.path.join(a.out, f"N{a.n}-{a.angle:g}-s{a.seed}-{name}")
+        t = time.time()
+        r = evolver.dry(col, DryingSettings(engine="evolver", seed=a.seed), out_dir=d,
+                        options=opts)
+        wall = time.time() - t
+        ex = getattr(r, "evolver", {})
+        rows[name] = {"options": opts, "wall_s": wall, "steps": len(r.frames),
+                      "s_per_step": wall / len(r.frames), "status": r.status,
+                      "end": r.end_reason, "M_final": r.second_moment,
+                      "iterations": ex.get("iterations"),
+                      "unconverged_steps": ex.get("unconverged_steps"),
+                      "critical": None if r.critical is None else
+                      {k: r.critical[k] for k in ("frame", "volume", "second_moment")},
+                      "MV": [(f["volume"], f["second_moment"]) for f in r.frames]}
+        ref = rows[next(iter(rows))]["MV"]
+        k = min(len(ref), len(rows[name]["MV"]))
+        dev = max(abs(m - m0) / m0 for (_, m0), (_, m) in zip(ref[:k], rows[name]["MV"][:k]))
+        rows[name]["max_rel_dM_vs_ref"] = dev
+        print(f"{name:12s} steps {len(r.frames):4d} wall {wall:8.1f} s  {wall / len(r.frames):7.3f}"
+              f" s/step  iters {ex.get('iterations')}  unconv {ex.get('unconverged_steps')}"
+              f"  M_final {r.second_moment:.4f}  max|dM|/M vs ref {dev:.2e}  {r.end_reason}",
+              flush=True)
+        with open(os.path.join(a.out, f"N{a.n}-{a.angle:g}-s{a.seed}.json"), "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
