@@ -144,6 +144,23 @@ def _write_results(path, rows):
     atomic_write_text(path, buf.getvalue())
 
 
+def local_cluster(workers):
+    """A ``LocalCluster`` of ``workers`` single-threaded worker processes for a sweep.
+
+    One BLAS/OpenMP thread per worker process: K workers with multi-threaded BLAS oversubscribe
+    the cores (the NumPy engine ran 30x slower); no statistical profiler (it samples every
+    worker thread every 10 ms for a dashboard that is not started; 2.5 % of the runs' CPU
+    time).
+    """
+    from distributed import LocalCluster
+    env = {v: os.environ.get(v, "1") for v in
+           ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    env["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] = os.environ.get(
+        "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
+    return LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                        dashboard_address=None, env=env)
+
+
 def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=False, client=None):
     """Run ``jobs`` (from :func:`make_jobs`) on Dask; return all rows of results.csv.
 
@@ -170,21 +187,11 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
         own = client is None
         cluster = None
         if own:
-            from distributed import Client, LocalCluster
+            from distributed import Client
             if scheduler:
                 client = Client(scheduler)
             else:
-                # one BLAS/OpenMP thread per worker process: K workers with multi-threaded
-                # BLAS oversubscribe the cores (the NumPy engine ran 30x slower); and no
-                # statistical profiler (it samples every worker thread every 10 ms for a
-                # dashboard that is not started; measured 2.5 % of the runs' CPU time, within
-                # this machine's noise)
-                env = {v: os.environ.get(v, "1") for v in
-                       ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-                env["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] = os.environ.get(
-                    "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
-                cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
-                                       processes=True, dashboard_address=None, env=env)
+                cluster = local_cluster(workers)
                 client = Client(cluster)
         bar = None
         if progress:

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from omm_colloid.sweep import (RESULT_COLUMNS, job_colloids, make_jobs, parse_range,
-                               read_results, run_sweep)
+from omm_colloid.sweep import (RESULT_COLUMNS, job_colloids, local_cluster, make_jobs,
+                               parse_range, read_results, run_sweep)
 
 pytest.importorskip("distributed")
 
@@ -88,6 +88,16 @@ def test_sweep_records_a_failing_run(tmp_path):
         assert by_key[j["key"]]["status"] == "completed"
         assert float(by_key[j["key"]]["second_moment"]) == pytest.approx(4.0, rel=5e-3)
     assert set(read_results(str(tmp_path / "s" / "results.csv"))) == set(by_key)
+
+
+def test_sweep_local_cluster_workers_are_single_threaded():
+    from distributed import Client
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        info = client.scheduler_info()["workers"]
+        env = client.run(lambda: (os.environ.get("OMP_NUM_THREADS"),
+                                  os.environ.get("OPENBLAS_NUM_THREADS")))
+    assert [w["nthreads"] for w in info.values()] == [1]
+    assert list(env.values()) == [("1", "1")]
 
 
 def test_sweep_cli_bad_input(tmp_path):
