@@ -71,7 +71,9 @@ EVOLVER_NAMES = ("evolver", "evolver-nox-d")
 
 #: Engine parameters (all lengths in a, energies in gamma_D a^2).
 EVOLVER_DEFAULTS = {
-    "line_points": 12,      # vertices on each contact line at the start
+    "line_points": 16,      # vertices on each contact line at the start (12 was too coarse:
+                            # N = 4 at 90 deg stopped at M = 6.64 with spheres pushed off the
+                            # droplet; 16 ends at 5.993, README "Surface Evolver engine")
     "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
     "p": 1000.0,            # excluded-volume steepness
     "scheme": "newton",     # "newton", "split" or "joint": see Backend

@@ -53,7 +53,7 @@ def main():
     p.add_argument("--angles", default="30,90,150")
     p.add_argument("--figure5", action="store_true")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--line-points", type=int, default=12)
+    p.add_argument("--line-points", type=int, default=16)
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--out", default="runs/out/engines_evolver")
     a = p.parse_args()

@@ -19,6 +19,7 @@ import time
 from omm_colloid import evolver
 from omm_colloid.packing import shape_distance
 from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.ranges import parse_range
 from omm_colloid.reference import PAPER_TABLE2
 from omm_colloid.system import Colloids
 
@@ -28,13 +29,6 @@ FIELDS = ["n", "angle", "seed", "M_min_ref", "M_evolver", "M_openmm", "dev_evolv
           "M_crit_evolver", "M_crit_openmm", "max_overlap_evolver", "unconverged_steps",
           "wall_evolver_s", "wall_openmm_s", "s_per_step_evolver", "s_per_step_openmm",
           "cost_ratio_per_step", "cost_ratio_total"]
-
-
-def _range(text):
-    if "-" in text:
-        lo, hi = text.split("-")
-        return list(range(int(lo), int(hi) + 1))
-    return [int(x) for x in text.split(",")]
 
 
 def run_case(n, angle, seed, out, options):
@@ -83,7 +77,7 @@ def main():
     rows = json.load(open(jpath)) if os.path.exists(jpath) else []
     done = {(r["n"], r["angle"], r["seed"]) for r in rows}
     for angle in (float(x) for x in a.angles.split(",")):
-        for n in _range(a.n):
+        for n in parse_range(a.n):
             if (n, angle, a.seed) in done:
                 continue
             print(f"{time.strftime('%H:%M:%S')} start N={n} angle={angle:g}", flush=True)
