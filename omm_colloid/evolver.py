@@ -407,6 +407,7 @@ class Backend:
         self.max_steps = self.opt["max_steps"]
         self.start_coverage = self.opt["start_coverage"]
         self._u0 = None
+        self._round = self._round_commands(colloids.n)
         self.binary = find_evolver(self.opt.get("binary"))
         self.colloids = colloids
         self.settings = settings
@@ -455,17 +456,7 @@ class Backend:
     def relax(self):
         o = self.opt
         t0 = time.time()
-        if o["scheme"] == "joint":
-            cmd, limit = f"g {o['block']}", o["max_blocks"]
-        elif o["scheme"] in ("split", "newton"):
-            last = f"g {o['sphere_iters']}" if o["scheme"] == "split" else "hessian_seek"
-            care = f"{o['mesh_upkeep']}; g 5; " if o["mesh_upkeep"] else ""
-            cmd = (f"{self._fix}; conj_grad on; g {o['surface_iters']}; {care}conj_grad off; "
-                   f"{self._unfix}; {last}")
-            limit = o["max_rounds"]
-        else:
-            raise ValueError(f"evolver scheme {o['scheme']!r}: not 'newton', 'split' or "
-                             "'joint'")
+        cmd, limit, per_round = self._round
         e_old = self.session.values(["total_energy"])[0]
         e = e_old
         self.converged = False
@@ -479,9 +470,7 @@ class Backend:
                 break
             e_old = e
         self.n_rounds = it + 1
-        self.n_iterations = self.n_rounds * (o["block"] if o["scheme"] == "joint" else
-                                             o["surface_iters"] + (o["sphere_iters"] if
-                                                                   o["scheme"] == "split" else 1))
+        self.n_iterations = self.n_rounds * per_round
         self.total_iterations += self.n_iterations
         self.rounds.append(self.n_rounds)
         self.unconverged_steps += not self.converged
@@ -491,6 +480,26 @@ class Backend:
         self._fit_droplet()
         self.fits.append((self.fit_radius, self.fit_residual))
         return self.centres - self.offset, float(e), float("nan")
+
+    def _round_commands(self, n):
+        """``(commands, round limit, gradient iterations)`` of one relaxation round of the
+        option ``scheme`` for ``n`` spheres (see the class docstring); a bad scheme is refused
+        here, before Evolver starts."""
+        o = self.opt
+        if o["scheme"] == "joint":
+            return f"g {o['block']}", o["max_blocks"], o["block"]
+        if o["scheme"] not in ("split", "newton"):
+            raise ValueError(f"evolver scheme {o['scheme']!r}: not 'newton', 'split' or "
+                             "'joint'")
+        names = [f"c{ax}{i}" for i in range(2, n + 1) for ax in "xyz"]
+        fix = "; ".join(f"fix {p}" for p in names) or "recalc"
+        unfix = "; ".join(f"unfix {p}" for p in names) or "recalc"
+        split = o["scheme"] == "split"
+        last = f"g {o['sphere_iters']}" if split else "hessian_seek"
+        care = f"{o['mesh_upkeep']}; g 5; " if o["mesh_upkeep"] else ""
+        cmd = (f"{fix}; conj_grad on; g {o['surface_iters']}; {care}conj_grad off; {unfix}; "
+               f"{last}")
+        return cmd, o["max_rounds"], o["surface_iters"] + (o["sphere_iters"] if split else 1)
 
     def is_critical(self, pos, state):
         """Critical volume: the radial offsets ``u_i = |r_i| - d_i(R)`` from the droplet's
@@ -538,9 +547,6 @@ class Backend:
             fh.write(text)
         self.session = EvolverSession(path, self.binary, self.workdir)
         self.session.run("conj_grad off")   # Evolver ignores CG while parameters optimise
-        names = [f"c{ax}{i}" for i in range(2, self.colloids.n + 1) for ax in "xyz"]
-        self._fix = "; ".join(f"fix {p}" for p in names) or "recalc"
-        self._unfix = "; ".join(f"unfix {p}" for p in names) or "recalc"
         self.n_vertices = len(verts)
 
     def _move(self, delta):

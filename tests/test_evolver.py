@@ -166,3 +166,8 @@ def test_newton_scheme_follows_a_volume_step():
         assert r == pytest.approx(center_distance(b.fit_radius, col.a, col.theta_deg), rel=0.02)
     finally:
         b.close()
+
+
+def test_bad_scheme_is_refused_before_evolver_starts():
+    with pytest.raises(ValueError, match="scheme 'bogus'"):
+        ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})
