@@ -17,13 +17,14 @@ from omm_colloid.protocol import DryingSettings
 from omm_colloid.system import Colloids
 
 SETTINGS = {   # explicit, so a setting means the same whatever the engine's defaults
-    "joint": {"scheme": "joint", "etol": 1e-6},      # the engine's first scheme (reference)
-    "split": {"scheme": "split", "etol": 1e-6, "mesh_upkeep": "u; V"},
-    "split-bare": {"scheme": "split", "etol": 1e-6, "mesh_upkeep": ""},
-    "split-e5-bare": {"scheme": "split", "etol": 1e-5, "mesh_upkeep": ""},
-    "newton": {"scheme": "newton", "etol": 1e-5, "mesh_upkeep": "u; V"},
-    "newton-e6": {"scheme": "newton", "etol": 1e-6, "mesh_upkeep": "u; V"},
-    "newton-bare": {"scheme": "newton", "etol": 1e-5, "mesh_upkeep": ""},
+    # the engine's first scheme (the reference); 12-point lines, the mesh of the measurements
+    "joint": {"line_points": 12, "scheme": "joint", "etol": 1e-6},
+    "split": {"line_points": 12, "scheme": "split", "etol": 1e-6, "mesh_upkeep": "u; V"},
+    "split-bare": {"line_points": 12, "scheme": "split", "etol": 1e-6, "mesh_upkeep": ""},
+    "split-e5-bare": {"line_points": 12, "scheme": "split", "etol": 1e-5, "mesh_upkeep": ""},
+    "newton": {"line_points": 12, "scheme": "newton", "etol": 1e-5, "mesh_upkeep": "u; V"},
+    "newton-e6": {"line_points": 12, "scheme": "newton", "etol": 1e-6, "mesh_upkeep": "u; V"},
+    "newton-bare": {"line_points": 12, "scheme": "newton", "etol": 1e-5, "mesh_upkeep": ""},
     "newton-fine": {"scheme": "newton", "etol": 1e-6, "line_points": 16,
                     "mesh_upkeep": "u; V"},
     "newton-16": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
