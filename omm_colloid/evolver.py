@@ -85,7 +85,11 @@ EVOLVER_DEFAULTS = {
     "max_rounds": 40,       # split/newton: rounds per volume step before giving up on etol
     "mesh_upkeep": "u; V",  # split/newton: equiangulate, average vertices each round
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
-    "critical_tol": 2e-3,   # spread of the radial offsets (a) that marks V_c, see is_critical
+    "critical_tol": 2e-3,   # outward rise of a radial offset (a) that marks V_c, is_critical
+    "critical_lag": 10,     # ... over this many volume steps
+    "start_gap": 0.05,      # begin where the closest pair is 5 % of d0 from contact (the
+                            # spherical state above is exact: start_radius); None: coverage
+    "predict": True,        # scale the mesh and the centres to each new volume before relaxing
     "end_volume_ratio": 2.0,  # the mesh does not survive the protocol's hundredfold decrease
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
@@ -406,7 +410,7 @@ class Backend:
         self.max_dv = self.opt["max_dv"]
         self.max_steps = self.opt["max_steps"]
         self.start_coverage = self.opt["start_coverage"]
-        self._u0 = None
+        self._u_hist = []
         self._round = self._round_commands(colloids.n)
         self.binary = find_evolver(self.opt.get("binary"))
         self.colloids = colloids
@@ -440,11 +444,13 @@ class Backend:
 
     def set_droplet(self, state):
         from .geometry import liquid_volume
-        self.state = state
         self.volume = liquid_volume(state.R, self.a, self.th)
+        old, self.state = self.state, state
         if self.session is None:
             self._start(state)
         else:
+            if self.opt["predict"] and old is not None and old.R != state.R:
+                self._predict(old, state)
             self.session.run(f"set body[1] target {self.volume:.17g}")
         q = -(self.centres - self.offset)
         q /= np.linalg.norm(q, axis=1)[:, None]
@@ -501,15 +507,32 @@ class Backend:
                f"{last}")
         return cmd, o["max_rounds"], o["surface_iters"] + (o["sphere_iters"] if split else 1)
 
+    def start_radius(self, pos, R):
+        """Protocol hook: begin the drying where the closest pair of spheres is ``start_gap``
+        (of d0) from contact (:func:`~omm_colloid.geometry.radius_for_gap`), not at the start
+        coverage. Above that radius the spherical droplet with the spheres at Young's angle on
+        the random start's directions is an exact equilibrium of the surface energy (no lateral
+        capillary force on a sphere), so the steps skipped would only shrink it; the start is
+        the same as the OpenMM engine's at that volume (same seed, same directions)."""
+        from .geometry import radius_for_gap
+        if self.opt["start_gap"] is None:
+            return R
+        return radius_for_gap(pos, self.opt["start_gap"], self.a, self.th, R)
+
     def is_critical(self, pos, state):
-        """Critical volume: the radial offsets ``u_i = |r_i| - d_i(R)`` from the droplet's
-        best-fit centre, less their first-step values scaled by ``R / R_0`` (the mesh's
-        discretisation offset, which the protocol's ``max |u_i|`` test would take for a
-        displacement), spread by more than ``critical_tol`` between spheres."""
+        """Critical volume: a sphere pushed off the interface, i.e. a radial offset
+        ``u_i = |r_i| - d_i(R)`` (from the droplet's best-fit centre) that rose outward by more
+        than ``critical_tol`` over the last ``critical_lag`` volume steps. One-sided and
+        lagged because the mesh gives every sphere a discretisation offset (about 0.012 a
+        inward at 16 points) that drifts slowly as the mesh is kept up (by -0.003 a over
+        N = 4's drying) and jumps by up to 1e-3 a when contacts form; a spread between
+        spheres (the first test) fired at the first contact, and misses a symmetric jam."""
         u = np.linalg.norm(pos, axis=1) - state.d
-        if self._u0 is None:
-            self._u0, self._R0 = u, state.R
-        return bool(np.ptp(u - self._u0 * (state.R / self._R0)) > self.opt["critical_tol"])
+        self._u_hist.append(u)
+        past = self._u_hist[-1 - self.opt["critical_lag"]:-1]
+        if not past:
+            return False
+        return bool(np.max(u - np.min(past, axis=0)) > self.opt["critical_tol"])
 
     def free_area(self, state):
         """The evolved free-surface area (a^2), for frames.csv."""
@@ -548,6 +571,23 @@ class Backend:
         self.session = EvolverSession(path, self.binary, self.workdir)
         self.session.run("conj_grad off")   # Evolver ignores CG while parameters optimise
         self.n_vertices = len(verts)
+
+    def _predict(self, old, new):
+        """Move the surface towards the spherical state of the new volume before relaxing:
+        free vertices scaled about the droplet's best-fit centre by ``R_new / R_old``, each
+        sphere (with its contact line) moved radially by ``d_i(R_new) - d_i(R_old)``."""
+        c = self.centres - self.offset
+        e = c / np.linalg.norm(c, axis=1)[:, None]
+        f = new.R / old.R
+        o = self.offset
+        self.session.run(
+            "foreach vertex ommv where ommv.v_constraint_list[1] == 0 and id > 1 do { "
+            f"ommv.x := {o[0]:.17g} + (ommv.x - {o[0]:.17g})*{f:.17g}; "
+            f"ommv.y := {o[1]:.17g} + (ommv.y - {o[1]:.17g})*{f:.17g}; "
+            f"ommv.z := {o[2]:.17g} + (ommv.z - {o[2]:.17g})*{f:.17g} }}")
+        delta = e * (new.d - old.d)[:, None]
+        self._move(delta)
+        self.centres = self.centres + delta
 
     def _move(self, delta):
         """Translate sphere centres by ``delta`` (N, 3), their contact lines with them."""

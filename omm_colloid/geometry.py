@@ -28,7 +28,7 @@ from scipy.optimize import brentq
 __all__ = [
     "center_distance", "cos_beta", "cap_area", "free_area", "lens_volume", "liquid_volume",
     "radius_from_volume", "influence_angle", "critical_radius", "critical_volume",
-    "radius_for_coverage", "DropletState", "droplet_state",
+    "radius_for_coverage", "radius_for_gap", "DropletState", "droplet_state",
 ]
 
 
@@ -186,6 +186,41 @@ def radius_for_coverage(fraction, radii, contact_angles_deg, r_max=1e4):
         if lo < 1e-6:
             raise ValueError("coverage fraction cannot be reached")
     return brentq(g, lo, r_max, xtol=1e-12)
+
+
+def radius_for_gap(directions, gap, radii, contact_angles_deg, r_hi):
+    """Largest droplet radius ``R <= r_hi`` at which spheres on the fixed ``directions`` (unit
+    vectors, centres at ``d_i(R)``) come within ``gap`` of contact: the smallest surface gap
+    ``(|d_i e_i - d_j e_j| - a_i - a_j) / (a_i + a_j)`` over pairs equals ``gap``.
+
+    Above that radius no two spheres touch, so the spherical state with the spheres on those
+    directions is an exact equilibrium of the full surface energy as well as of the linear law
+    (no lateral capillary force on a spherical droplet): nothing moves but the radial heights.
+    Returns ``r_hi`` when the gap there is already smaller. Dense pairs (O(N^2) memory): meant
+    for the small N of the Surface Evolver engine.
+    """
+    from scipy.spatial.distance import pdist
+
+    e = np.asarray(directions, float)
+    e = e / np.linalg.norm(e, axis=1)[:, None]
+    a, th = _arrays(radii, contact_angles_deg)
+    a = np.broadcast_to(a, (len(e),))
+    cth = np.broadcast_to(np.cos(th), (len(e),))
+    if len(e) < 2:
+        return float(r_hi)
+    d0 = pdist(a[:, None], lambda u, v: u[0] + v[0])
+
+    def g(R):
+        return float(np.min(pdist(e * _d(R, a, cth)[:, None]) / d0)) - 1.0 - gap
+    hi = float(r_hi)
+    if g(hi) <= 0:
+        return hi
+    lo = hi
+    while g(lo) > 0:
+        lo *= 0.5
+        if lo < 1e-6:
+            return hi
+    return brentq(g, lo, hi, xtol=1e-12)
 
 
 class DropletState:

@@ -73,13 +73,16 @@ ENGINES = {"numpy": "omm_colloid.numpy_engine", "evolver": "omm_colloid.evolver"
 #: ``forces(pos)`` (no Hessian check: ``stability`` None), ``is_critical(pos, state)``
 #: (default: ``max_i |u_i| > critical_tol``), ``end_volume_ratio`` (default: the settings'),
 #: ``max_dv`` (largest relative volume step, default none), ``max_steps`` (default: the
-#: settings'), ``start_coverage`` (default: the settings'), ``kicks`` (False: no saddle kicks),
+#: settings'), ``start_coverage`` (default: the settings'), ``start_radius(pos, R)`` (a smaller
+#: radius to begin at, the random start's directions kept; default: begin at the start
+#: coverage), ``kicks`` (False: no saddle kicks),
 #: ``linear_law`` (False: the ``min_cos_beta`` end test of the linear law does not apply),
 #: ``free_area(state)`` (frames.csv's free_area, default ``state.free_area``), ``close()``,
 #: ``final_extras()`` (a dict merged into final.json). ``relax()`` may raise
 #: :class:`EngineStop` when the engine cannot go further.
 BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "max_dv", "max_steps",
-                 "start_coverage", "kicks", "linear_law", "free_area", "close", "final_extras")
+                 "start_coverage", "start_radius", "kicks", "linear_law", "free_area", "close",
+                 "final_extras")
 
 
 class EngineStop(RuntimeError):
@@ -413,7 +416,13 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         R = radius_for_coverage(hook("start_coverage") or s.start_coverage, a, th)
         V = liquid_volume(R, a, th)
         state = DropletState(R, a, th)
-        pos = good = prev = random_start(colloids, state.d, state.psi, rng)
+        pos = random_start(colloids, state.d, state.psi, rng)
+        if hook("start_radius"):
+            R_start = backend.start_radius(pos, R)
+            if R_start < R:   # same directions, radial heights of the smaller droplet
+                R, V, state = R_start, liquid_volume(R_start, a, th), DropletState(R_start, a, th)
+                pos = pos / np.linalg.norm(pos, axis=1)[:, None] * state.d[:, None]
+        good = prev = pos
         backend.set_positions(pos)
         frames, critical, anchor, step0, V_next = [], None, None, 0, None
         if out_dir:

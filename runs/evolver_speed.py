@@ -29,7 +29,19 @@ SETTINGS = {   # explicit, so a setting means the same whatever the engine's def
                     "mesh_upkeep": "u; V"},
     "newton-16": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
                   "mesh_upkeep": "u; V"},
+    # session 4: the mesh and centres moved to the new volume before relaxing
+    "newton-16-predict": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
+                          "mesh_upkeep": "u; V", "predict": True},
+    # ... and the start near the first contact (start_gap): the engine's defaults
+    "newton-16-gap": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
+                      "mesh_upkeep": "u; V", "start_gap": 0.05},
+    "newton-16-gap-predict": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
+                              "mesh_upkeep": "u; V", "start_gap": 0.05, "predict": True},
 }
+# settings measured before "predict" and "start_gap" existed: without them
+for _v in SETTINGS.values():
+    _v.setdefault("predict", False)
+    _v.setdefault("start_gap", None)
 
 
 def main():

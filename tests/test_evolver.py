@@ -168,6 +168,54 @@ def test_newton_scheme_follows_a_volume_step():
         b.close()
 
 
+@needs_evolver
+def test_volume_step_predictor_scales_the_droplet_and_moves_the_spheres():
+    """Before relaxing, a new volume scales the free surface about the droplet's best-fit
+    centre by R_new / R_old and moves each sphere radially by d(R_new) - d(R_old)."""
+    col = Colloids.uniform(3, 90.0)
+    dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, -0.6, -0.8]])
+    b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-5})
+    try:
+        st = DropletState(2.0, col.a, col.theta_deg)
+        b.set_positions(dirs * st.d[:, None])
+        b.set_droplet(st)
+        b.relax()
+        r0, R0 = np.linalg.norm(b.centres - b.offset, axis=1), b.fit_radius
+        new = DropletState(1.9, col.a, col.theta_deg)
+        b.set_droplet(new)
+        assert np.linalg.norm(b.centres - b.offset, axis=1) == pytest.approx(
+            r0 + new.d - st.d, abs=1e-12)
+        c = np.asarray(b.session.values([f"c{ax}{i}" for i in (1, 2, 3) for ax in "xyz"]))
+        assert c.reshape(3, 3) == pytest.approx(b.centres, abs=1e-12)
+        b._fit_droplet()
+        assert b.fit_radius == pytest.approx(R0 * 1.9 / 2.0, rel=1e-9)
+    finally:
+        b.close()
+
+
+@needs_evolver
+def test_critical_volume_test_ignores_mesh_drift_and_sees_a_symmetric_jam():
+    """The Evolver critical test: a slow inward drift of the radial offsets (mesh upkeep) and
+    1e-3 a jumps at contacts are not critical; every sphere rising 3e-3 a over 10 steps
+    (a symmetric jam, no spread between spheres) is."""
+    col = Colloids.uniform(4, 90.0)
+    st = DropletState(2.0, col.a, col.theta_deg)
+    dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
+
+    def run(offsets):
+        b = ev.Backend(col, DryingSettings())
+        return [b.is_critical(dirs * (st.d + u)[:, None], st) for u in offsets]
+    rng = np.random.default_rng(0)
+    base = -0.012 - 1e-4 * np.arange(30)[:, None] + np.zeros((30, 4))
+    base[12, 1] += 1e-3          # a contact forms
+    base[20:, 2] += 1e-3
+    base += rng.normal(0, 1e-4, base.shape)
+    assert not any(run(base))
+    jam = np.concatenate([base, base[-1] + 3e-4 * np.arange(1, 11)[:, None]])
+    flags = run(jam)
+    assert not any(flags[:30]) and flags[-1]
+
+
 def test_bad_scheme_is_refused_before_evolver_starts():
     with pytest.raises(ValueError, match="scheme 'bogus'"):
         ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})

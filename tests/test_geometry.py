@@ -101,3 +101,19 @@ def test_droplet_state_equals_the_functions():
         np.testing.assert_allclose(st.cos_beta, cos_beta(R, a, th), rtol=1e-14)
         np.testing.assert_allclose(st.area, cap_area(R, a, th), rtol=1e-13)
         np.testing.assert_allclose(st.psi, influence_angle(R, a, th), rtol=1e-14)
+
+
+def test_radius_for_gap_puts_the_closest_pair_at_the_gap():
+    """Three spheres on orthogonal directions: the pair distance is sqrt(2) d(R), so the gap
+    g is reached where d(R) = (1 + g) 2 a / sqrt(2), for equal and unequal spheres; above the
+    start radius the answer is the start radius itself."""
+    e = np.eye(3)
+    R = g.radius_for_gap(e, 0.05, 1.0, 90.0, 10.0)
+    assert g.center_distance(R, 1.0, 90.0)[0] == pytest.approx(1.05 * np.sqrt(2.0), rel=1e-10)
+    radii, angles = np.array([1.0, 0.5, 1.0]), np.array([90.0, 120.0, 60.0])
+    R = g.radius_for_gap(e, 0.1, radii, angles, 10.0)
+    d = g.center_distance(R, radii, angles)
+    gaps = [(np.hypot(d[i], d[j]) - radii[i] - radii[j]) / (radii[i] + radii[j])
+            for i, j in ((0, 1), (0, 2), (1, 2))]
+    assert min(gaps) == pytest.approx(0.1, rel=1e-9)
+    assert g.radius_for_gap(e, 0.05, 1.0, 90.0, 1.05) == 1.05   # already closer than the gap
