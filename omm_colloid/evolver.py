@@ -74,6 +74,9 @@ EVOLVER_DEFAULTS = {
     "line_points": 16,      # vertices on each contact line at the start (12 was too coarse:
                             # N = 4 at 90 deg stopped at M = 6.64 with spheres pushed off the
                             # droplet; 16 ends at 5.993, README "Surface Evolver engine")
+    "spacing": None,        # free-surface edge length at the start (a); None: the mean
+                            # contact-line spacing (a fixed 0.3 a went wrong on the 150 deg
+                            # droplet of radius 0.5-0.6 a: N = 4 flew apart, M 9 -> 26)
     "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
     "p": 1000.0,            # excluded-volume steepness
     "scheme": "newton",     # "newton", "split" or "joint": see Backend
@@ -562,7 +565,7 @@ class Backend:
         self.centres = e * state.d[:, None]
         self.offset = np.zeros(3)
         verts, tris, on_line = contact_mesh(state.R, e, state.cos_beta, o["line_points"],
-                                            o.get("spacing"))
+                                            o["spacing"])
         text = datafile_text(self.centres, self.a, self.cth, -e, verts, tris, on_line,
                              self.volume, o["eps"], o["p"], optimize=True)
         path = os.path.join(self.workdir, "droplet.fe")
@@ -580,11 +583,11 @@ class Backend:
         e = c / np.linalg.norm(c, axis=1)[:, None]
         f = new.R / old.R
         o = self.offset
+        # numbers in parentheses: Evolver reads "x - -0.1" as a syntax error
         self.session.run(
             "foreach vertex ommv where ommv.v_constraint_list[1] == 0 and id > 1 do { "
-            f"ommv.x := {o[0]:.17g} + (ommv.x - {o[0]:.17g})*{f:.17g}; "
-            f"ommv.y := {o[1]:.17g} + (ommv.y - {o[1]:.17g})*{f:.17g}; "
-            f"ommv.z := {o[2]:.17g} + (ommv.z - {o[2]:.17g})*{f:.17g} }}")
+            + "; ".join(f"ommv.{ax} := ({c:.17g}) + (ommv.{ax} - ({c:.17g}))*{f:.17g}"
+                        for ax, c in zip("xyz", o)) + " }")
         delta = e * (new.d - old.d)[:, None]
         self._move(delta)
         self.centres = self.centres + delta
@@ -595,11 +598,10 @@ class Backend:
         for i, dv in enumerate(np.asarray(delta), start=1):
             if not np.any(dv):
                 continue
-            cmd += [f"cx{i} := cx{i} + {dv[0]:.17g}", f"cy{i} := cy{i} + {dv[1]:.17g}",
-                    f"cz{i} := cz{i} + {dv[2]:.17g}",
-                    f"foreach vertex ommv where on_constraint {i} do {{ ommv.x := ommv.x + "
-                    f"{dv[0]:.17g}; ommv.y := ommv.y + {dv[1]:.17g}; ommv.z := ommv.z + "
-                    f"{dv[2]:.17g} }}"]
+            cmd += [f"c{ax}{i} := c{ax}{i} + ({x:.17g})" for ax, x in zip("xyz", dv)]
+            cmd.append(f"foreach vertex ommv where on_constraint {i} do {{ "
+                       + "; ".join(f"ommv.{ax} := ommv.{ax} + ({x:.17g})"
+                                   for ax, x in zip("xyz", dv)) + " }")
         if cmd:
             self.session.run("; ".join(cmd) + "; recalc")
 

@@ -171,7 +171,8 @@ def test_newton_scheme_follows_a_volume_step():
 @needs_evolver
 def test_volume_step_predictor_scales_the_droplet_and_moves_the_spheres():
     """Before relaxing, a new volume scales the free surface about the droplet's best-fit
-    centre by R_new / R_old and moves each sphere radially by d(R_new) - d(R_old)."""
+    centre by R_new / R_old (a sphere scaled about any centre stays a sphere, of radius
+    R_old R_new / R_old) and moves each sphere radially by d(R_new) - d(R_old)."""
     col = Colloids.uniform(3, 90.0)
     dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, -0.6, -0.8]])
     b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-5})
@@ -180,6 +181,8 @@ def test_volume_step_predictor_scales_the_droplet_and_moves_the_spheres():
         b.set_positions(dirs * st.d[:, None])
         b.set_droplet(st)
         b.relax()
+        # about a centre with negative coordinates (Evolver reads "x - -0.5" as an error)
+        b.offset = b.offset - 0.5
         r0, R0 = np.linalg.norm(b.centres - b.offset, axis=1), b.fit_radius
         new = DropletState(1.9, col.a, col.theta_deg)
         b.set_droplet(new)

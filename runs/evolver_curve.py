@@ -1,0 +1,79 @@
+"""M against droplet volume for one case of ``runs/evolver_table.py``: both engines on one plot.
+
+Reads ``CASE/openmm/frames.csv`` and ``CASE/evolver/frames.csv`` (and their final.json for
+the critical volumes) and writes ``CASE/curve.png`` and ``CASE/curve.csv`` (the Evolver
+engine's M at every volume beside the OpenMM engine's M interpolated in log V). Reference
+lines: the minimal second moment M_2 (Sloane et al., the paper's Table 2) and, for N = 9, the
+paper's critical M = 27 and final 25.946 of its Figure 3 (reference values only).
+
+    python runs/evolver_curve.py runs/out/s4_ev90/N9-90-s0
+"""
+import argparse
+import csv
+import json
+import os
+
+import numpy as np
+
+from omm_colloid.reference import PAPER_TABLE2
+
+
+def load(case, engine):
+    d = os.path.join(case, engine)
+    rows = list(csv.DictReader(open(os.path.join(d, "frames.csv"))))
+    V = np.array([float(r["volume"]) for r in rows])
+    M = np.array([float(r["second_moment"]) for r in rows])
+    fin = json.load(open(os.path.join(d, "final.json")))
+    return V, M, fin
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("case", help="a case folder of runs/evolver_table.py (holds openmm/, evolver/)")
+    a = p.parse_args()
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    Vo, Mo, fo = load(a.case, "openmm")
+    Ve, Me, fe = load(a.case, "evolver")
+    n = fe["n_particles"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(Vo, Mo, "-", color="0.4", label="OpenMM engine (linear law)")
+    ax.plot(Ve, Me, ".", ms=3, color="C0", label="Surface Evolver engine (eq. 1)")
+    for f, c, name in ((fo, "0.4", "OpenMM"), (fe, "C0", "Evolver")):
+        if f.get("critical"):
+            ax.axvline(f["critical"]["volume"], color=c, ls=":", lw=1)
+            ax.annotate(f"V_c {name}", (f["critical"]["volume"], ax.get_ylim()[1]),
+                        rotation=90, va="top", ha="right", fontsize=7, color=c)
+    if n in PAPER_TABLE2:
+        ax.axhline(PAPER_TABLE2[n][2], color="k", lw=0.8, ls="--",
+                   label=f"minimal moment {PAPER_TABLE2[n][2]} (reference)")
+    if n == 9:
+        ax.axhline(27.0, color="C3", lw=0.8, ls="--", label="paper: critical M = 27 (reference)")
+        ax.axhline(25.946, color="C2", lw=0.8, ls=":", label="paper: final 25.946 (reference)")
+    ax.set_xscale("log")
+    ax.set_xlabel("liquid volume V (a^3)")
+    ax.set_ylabel("second moment M (a^2)")
+    ax.set_title(f"N = {n}: M against volume, both engines")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(os.path.join(a.case, "curve.png"), dpi=130)
+    # the Evolver's M beside OpenMM's at the same volume (OpenMM interpolated in log V)
+    order = np.argsort(Vo)
+    inside = (Ve >= Vo.min()) & (Ve <= Vo.max())
+    Mo_at = np.full_like(Me, np.nan)
+    Mo_at[inside] = np.interp(np.log(Ve[inside]), np.log(Vo[order]), Mo[order])
+    with open(os.path.join(a.case, "curve.csv"), "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["volume", "M_evolver", "M_openmm_interpolated", "rel_diff"])
+        for v, me, mo in zip(Ve, Me, Mo_at):
+            w.writerow([v, me, mo, (me - mo) / mo if np.isfinite(mo) else ""])
+    dev = np.nanmax(np.abs(Me - Mo_at) / Mo_at) if np.any(inside) else float("nan")
+    print(f"N = {n}: Evolver {len(Ve)} frames, final M {Me[-1]:.4f}; OpenMM {len(Vo)} frames, "
+          f"final M {Mo[-1]:.4f}; largest |dM|/M at common volumes {dev:.3%}; "
+          f"{os.path.join(a.case, 'curve.png')}")
+
+
+if __name__ == "__main__":
+    main()
