@@ -137,6 +137,16 @@ def test_short_run_writes_the_protocol_files(tmp_path):
     fin = json.load(open(out / "final.json"))
     assert fin["parameters"]["engine"] == "evolver" and fin["evolver"]["binary"]
     assert all(f["max_overlap"] < 0.01 for f in r.frames)
+    # the run begins where the random start's closest pair is start_gap = 5 % of d0 from
+    # contact, not at the start coverage
+    from omm_colloid.geometry import radius_for_coverage, radius_for_gap
+    from omm_colloid.system import random_start
+    col = Colloids.uniform(4, 90.0)
+    R0 = radius_for_coverage(DryingSettings().start_coverage, col.a, col.theta_deg)
+    st = DropletState(R0, col.a, col.theta_deg)
+    dirs = random_start(col, st.d, st.psi, np.random.default_rng(1))
+    R1 = radius_for_gap(dirs, 0.05, col.a, col.theta_deg, R0)
+    assert R1 < R0 and float(rows[0]["droplet_radius"]) == pytest.approx(R1, rel=1e-12)
 
 
 @needs_evolver
