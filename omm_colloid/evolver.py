@@ -63,7 +63,7 @@ import numpy as np
 
 from .protocol import EngineStop
 
-__all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text",
+__all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
            "EvolverSession", "Backend", "EVOLVER_DEFAULTS"]
 
 #: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
@@ -93,6 +93,9 @@ EVOLVER_DEFAULTS = {
     "start_gap": 0.05,      # begin where the closest pair is 5 % of d0 from contact (the
                             # spherical state above is exact: start_radius); None: coverage
     "predict": True,        # scale the mesh and the centres to each new volume before relaxing
+    "max_area_jump": 0.1,   # a relative change of the free area larger than this in one volume
+                            # step ends the run as a mesh failure (a smooth drying changes it by
+                            # ~0.7 % per 1 % step; N = 4 at 150 deg fell from 1.24 to 0.30)
     "end_volume_ratio": 2.0,  # the mesh does not survive the protocol's hundredfold decrease
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
@@ -318,6 +321,15 @@ def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, ep
     return "\n".join(L)
 
 
+def area_jump(before, after, limit):
+    """The mesh-failure message when the free area changed by more than the fraction ``limit``
+    in one volume step (``before`` nan: the first step), else None."""
+    if math.isfinite(before) and abs(after - before) > limit * before:
+        return (f"Surface Evolver mesh failure: the free area went from {before:.4g} to "
+                f"{after:.4g} a^2 in one volume step")
+    return None
+
+
 class EvolverSession:
     """A running Surface Evolver process fed through a pipe.
 
@@ -485,9 +497,13 @@ class Backend:
         self.unconverged_steps += not self.converged
         self.last_change = abs(e - e_old)
         self.wall_evolver += time.time() - t0
+        area_before = self.surface_area
         self.centres = self._read_centres()
         self._fit_droplet()
         self.fits.append((self.fit_radius, self.fit_residual))
+        broken = area_jump(area_before, self.surface_area, o["max_area_jump"])
+        if broken:
+            raise EngineStop(broken)
         return self.centres - self.offset, float(e), float("nan")
 
     def _round_commands(self, n):

@@ -229,6 +229,14 @@ def test_critical_volume_test_ignores_mesh_drift_and_sees_a_symmetric_jam():
     assert not any(flags[:30]) and flags[-1]
 
 
+def test_a_jump_of_the_free_area_is_a_mesh_failure():
+    """N = 4 at 150 deg: the free area fell from 1.24 to 0.30 a^2 over a few steps as the mesh
+    folded; a smooth step changes it by ~1 %."""
+    assert ev.area_jump(float("nan"), 1.24, 0.1) is None
+    assert ev.area_jump(1.2604, 1.2420, 0.1) is None
+    assert "1.241 to 0.3014" in ev.area_jump(1.2414, 0.3014, 0.1)
+
+
 def test_bad_scheme_is_refused_before_evolver_starts():
     with pytest.raises(ValueError, match="scheme 'bogus'"):
         ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})
