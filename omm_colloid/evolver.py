@@ -93,6 +93,7 @@ EVOLVER_DEFAULTS = {
     "start_gap": 0.05,      # begin where the closest pair is 5 % of d0 from contact (the
                             # spherical state above is exact: start_radius); None: coverage
     "predict": True,        # scale the mesh and the centres to each new volume before relaxing
+    "kick": None,           # RMS tangential saddle kick (a) every 10 steps; None: no kicks
     "max_area_jump": 0.1,   # a relative change of the free area larger than this in one volume
                             # step ends the run as a mesh failure (a smooth drying changes it by
                             # ~0.7 % per 1 % step; N = 4 at 150 deg fell from 1.24 to 0.30)
@@ -413,8 +414,6 @@ class Backend:
       (the engine's first scheme; about 5 times slower per volume step at N = 4).
     """
 
-    #: no saddle kicks: moving the spheres drags their contact lines through the mesh
-    kicks = False
     #: the full surface energy, not the linear law: its cos(beta) end test does not apply
     linear_law = False
 
@@ -425,6 +424,8 @@ class Backend:
         self.max_dv = self.opt["max_dv"]
         self.max_steps = self.opt["max_steps"]
         self.start_coverage = self.opt["start_coverage"]
+        # saddle kicks off by default: a kick drags the contact lines through the mesh
+        self.kicks = self.opt["kick"] or False
         self._u_hist = []
         self._round = self._round_commands(colloids.n)
         self.binary = find_evolver(self.opt.get("binary"))
@@ -452,9 +453,16 @@ class Backend:
 
     # -- interface -------------------------------------------------------------------------
     def set_positions(self, pos):
-        new = np.asarray(pos, float) + self.offset
+        """Place the centres (a, about the droplet centre). Once Evolver runs (the protocol
+        then calls this only for saddle kicks) the spheres move to the directions of ``pos``
+        at their present radial distances, which the volume-step predictor has set."""
+        new = np.asarray(pos, float)
         if self.session is not None:
+            r = np.linalg.norm(self.centres - self.offset, axis=1)
+            new = new / np.linalg.norm(new, axis=1)[:, None] * r[:, None] + self.offset
             self._move(new - self.centres)
+        else:
+            new = new + self.offset
         self.centres = new
 
     def set_droplet(self, state):

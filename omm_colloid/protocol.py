@@ -75,7 +75,8 @@ ENGINES = {"numpy": "omm_colloid.numpy_engine", "evolver": "omm_colloid.evolver"
 #: ``max_dv`` (largest relative volume step, default none), ``max_steps`` (default: the
 #: settings'), ``start_coverage`` (default: the settings'), ``start_radius(pos, R)`` (a smaller
 #: radius to begin at, the random start's directions kept; default: begin at the start
-#: coverage), ``kicks`` (False: no saddle kicks),
+#: coverage), ``kicks`` (False: no saddle kicks; a number: their RMS size in a, instead of the
+#: settings' ``saddle_kick``),
 #: ``linear_law`` (False: the ``min_cos_beta`` end test of the linear law does not apply),
 #: ``free_area(state)`` (frames.csv's free_area, default ``state.free_area``), ``close()``,
 #: ``final_extras()`` (a dict merged into final.json). ``relax()`` may raise
@@ -458,7 +459,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 if s.shake > 0 and critical is None:
                     kick = s.shake
                 else:
-                    kick = s.saddle_kick if step % s.saddle_kick_every == 0 else 0.0
+                    size = s.saddle_kick if kicks is True else float(kicks or 0.0)
+                    kick = size if step % s.saddle_kick_every == 0 else 0.0
                 try:
                     backend.set_droplet(state)
                     if step > 0 and kick > 0 and kicks:
