@@ -553,13 +553,17 @@ class Backend:
         lagged because the mesh gives every sphere a discretisation offset (about 0.012 a
         inward at 16 points) that drifts slowly as the mesh is kept up (by -0.003 a over
         N = 4's drying) and jumps by up to 1e-3 a when contacts form; a spread between
-        spheres (the first test) fired at the first contact, and misses a symmetric jam."""
+        spheres (the first test) fired at the first contact, and misses a symmetric jam.
+        A rise slower than the lag sees is caught by the total outward rise since the first
+        step exceeding ``5 critical_tol``."""
         u = np.linalg.norm(pos, axis=1) - state.d
         self._u_hist.append(u)
         past = self._u_hist[-1 - self.opt["critical_lag"]:-1]
         if not past:
             return False
-        return bool(np.max(u - np.min(past, axis=0)) > self.opt["critical_tol"])
+        tol = self.opt["critical_tol"]
+        return bool(np.max(u - np.min(past, axis=0)) > tol
+                    or np.max(u - self._u_hist[0]) > 5.0 * tol)
 
     def free_area(self, state):
         """The evolved free-surface area (a^2), for frames.csv."""

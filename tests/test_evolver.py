@@ -227,6 +227,10 @@ def test_critical_volume_test_ignores_mesh_drift_and_sees_a_symmetric_jam():
     jam = np.concatenate([base, base[-1] + 3e-4 * np.arange(1, 11)[:, None]])
     flags = run(jam)
     assert not any(flags[:30]) and flags[-1]
+    # a slow outward creep (1e-4 a per step: 1e-3 per lag) is caught by the total rise
+    creep = np.concatenate([base, base[-1] + 1e-4 * np.arange(1, 200)[:, None]])
+    flags = run(creep)
+    assert not any(flags[:30]) and any(flags)
 
 
 def test_a_jump_of_the_free_area_is_a_mesh_failure():
