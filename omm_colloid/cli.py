@@ -283,7 +283,13 @@ def _cmd_dry(args, parser):
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
-    return args.handler(args, args.parser)
+    try:
+        return args.handler(args, args.parser)
+    except BrokenPipeError:
+        # stdout closed by the reader (``omm-colloid dry | head``): the run's files are
+        # written; end quietly as Unix tools do, without a traceback at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -106,3 +106,17 @@ def test_forced_fault_keeps_frames(tmp_path):
     rows = _rows(tmp_path / "o" / "frames.csv")
     assert len(rows) == fin["n_frames"] == _dcd_frames(tmp_path / "o") > 0
     assert float(rows[-1]["max_overlap"]) > 0.01 > float(rows[-2]["max_overlap"])
+
+
+def test_closed_stdout_pipe_ends_quietly(tmp_path):
+    """``omm-colloid dry ... | true``: the reader is gone before the summary is printed; the
+    command ends with 141 (as Unix tools do), no traceback, and the run's files are all there."""
+    out = tmp_path / "r"
+    p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "4", "--out",
+                          str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         cwd=tmp_path)
+    p.stdout.close()                      # no reader: the first print raises BrokenPipeError
+    err = p.stderr.read().decode()
+    assert p.wait() == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err
+    assert json.loads((out / "final.json").read_text())["status"] == "completed"
