@@ -87,6 +87,8 @@ EVOLVER_DEFAULTS = {
     "sphere_iters": 3,      # split: 'g' iterations per round with the centres optimised
     "max_rounds": 40,       # split/newton: rounds per volume step before giving up on etol
     "mesh_upkeep": "u; V",  # split/newton: equiangulate, average vertices each round
+    "settle": 400,          # first step only: up to this many CG iterations of the fresh
+                            # surface with the centres fixed, before any centre moves (0: none)
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
     "critical_tol": 2e-3,   # outward rise of a radial offset (a) that marks V_c, is_critical
     "critical_lag": 10,     # ... over this many volume steps
@@ -138,6 +140,14 @@ def _frame(e):
     return u, np.cross(e, u)
 
 
+def _fibonacci(n):
+    """``n`` near-uniform unit vectors (a Fibonacci spiral)."""
+    k = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * k / n
+    ph = np.pi * (1.0 + 5.0 ** 0.5) * k
+    return np.column_stack([np.sqrt(1 - z * z) * np.cos(ph), np.sqrt(1 - z * z) * np.sin(ph), z])
+
+
 def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
     """Triangulation of a droplet sphere of radius ``R`` with one circular hole per sphere.
 
@@ -174,11 +184,7 @@ def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
         pts.append(ring)
         lab += [i] * line_points
     h = spacing or float(np.mean(2.0 * np.pi * R * sb / line_points))
-    n_f = max(12, int(4.0 * np.pi * R * R / (0.5 * math.sqrt(3.0) * h * h)))
-    k = np.arange(n_f) + 0.5
-    z = 1.0 - 2.0 * k / n_f
-    ph = np.pi * (1.0 + 5.0 ** 0.5) * k
-    fib = np.column_stack([np.sqrt(1 - z * z) * np.cos(ph), np.sqrt(1 - z * z) * np.sin(ph), z])
+    fib = _fibonacci(max(12, int(4.0 * np.pi * R * R / (0.5 * math.sqrt(3.0) * h * h))))
     beta = np.arccos(np.clip(cb, -1, 1))
     ang = np.arccos(np.clip(fib @ dirs.T, -1.0, 1.0))
     keep = np.all(ang > beta[None, :] + 0.6 * h / R, axis=1)
@@ -320,6 +326,14 @@ def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, ep
     L += ["", "bodies", f"1 " + " ".join(str(k + 1) for k in range(len(fe)))
           + f" volume {volume:.17g}", ""]
     return "\n".join(L)
+
+
+def _fix_commands(n):
+    """Evolver commands that fix / release the optimised centres of spheres 2..n (sphere 1
+    is the fixed gauge)."""
+    names = [f"c{ax}{i}" for i in range(2, n + 1) for ax in "xyz"]
+    return ("; ".join(f"fix {p}" for p in names) or "recalc",
+            "; ".join(f"unfix {p}" for p in names) or "recalc")
 
 
 def area_jump(before, after, limit):
@@ -487,6 +501,8 @@ class Backend:
         t0 = time.time()
         cmd, limit, per_round = self._round
         e_old = self.session.values(["total_energy"])[0]
+        if not self.rounds and o["settle"]:
+            e_old = self._settle(e_old)
         e = e_old
         self.converged = False
         for it in range(limit):
@@ -514,6 +530,28 @@ class Backend:
             raise EngineStop(broken)
         return self.centres - self.offset, float(e), float("nan")
 
+    def _settle(self, e_old):
+        """Relax the fresh mesh with the centres fixed (blocks of ``surface_iters`` CG
+        iterations, at most ``settle`` in all, until a block lowers U by < ``etol``); returns
+        U. The start mesh is far from its relaxed shape, and rounds with a Newton step over
+        the centres cost much more than CG iterations of the surface alone: with this,
+        the first 6 steps of N = 4 at 30 deg took 32 s instead of 90 s, N = 5 at 90 deg
+        15 s instead of 20 s, M within 0.2 % (``runs/evolver_speed.py``, setting
+        ``newton-16-settle``)."""
+        o = self.opt
+        fix, unfix = _fix_commands(self.colloids.n)
+        block = max(1, o["surface_iters"])
+        self.session.run(f"{fix}; conj_grad on")
+        for _ in range(max(1, o["settle"] // block)):
+            self.session.run(f"g {block}")
+            e = self.session.values(["total_energy"])[0]
+            if abs(e - e_old) < o["etol"]:
+                e_old = e
+                break
+            e_old = e
+        self.session.run(f"conj_grad off; {unfix}")
+        return e_old
+
     def _round_commands(self, n):
         """``(commands, round limit, gradient iterations)`` of one relaxation round of the
         option ``scheme`` for ``n`` spheres (see the class docstring); a bad scheme is refused
@@ -524,9 +562,7 @@ class Backend:
         if o["scheme"] not in ("split", "newton"):
             raise ValueError(f"evolver scheme {o['scheme']!r}: not 'newton', 'split' or "
                              "'joint'")
-        names = [f"c{ax}{i}" for i in range(2, n + 1) for ax in "xyz"]
-        fix = "; ".join(f"fix {p}" for p in names) or "recalc"
-        unfix = "; ".join(f"unfix {p}" for p in names) or "recalc"
+        fix, unfix = _fix_commands(n)
         split = o["scheme"] == "split"
         last = f"g {o['sphere_iters']}" if split else "hessian_seek"
         care = f"{o['mesh_upkeep']}; g 5; " if o["mesh_upkeep"] else ""

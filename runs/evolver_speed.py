@@ -37,11 +37,16 @@ SETTINGS = {   # explicit, so a setting means the same whatever the engine's def
                       "mesh_upkeep": "u; V", "start_gap": 0.05},
     "newton-16-gap-predict": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
                               "mesh_upkeep": "u; V", "start_gap": 0.05, "predict": True},
+    # session 5: the fresh mesh relaxed with the centres fixed before the first Newton step
+    "newton-16-settle": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
+                         "mesh_upkeep": "u; V", "start_gap": 0.05, "predict": True,
+                         "settle": 400},
 }
 # settings measured before "predict" and "start_gap" existed: without them
 for _v in SETTINGS.values():
     _v.setdefault("predict", False)
     _v.setdefault("start_gap", None)
+    _v.setdefault("settle", 0)
 
 
 def main():

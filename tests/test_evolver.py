@@ -120,6 +120,30 @@ def test_two_spheres_sit_at_young_angle(theta):
 
 
 @needs_evolver
+def test_settle_relaxes_the_fresh_surface_with_the_centres_fixed():
+    """The first step's settling relaxes the fresh mesh (20 more CG iterations change U by
+    < 1e-4, where on the fresh mesh they change it by ~2: the volume is brought to its
+    target) and leaves every centre where it was; the target volume holds."""
+    col = Colloids.uniform(3, 90.0)
+    b = ev.Backend(col, DryingSettings(), {"line_points": 8, "settle": 100})
+    try:
+        st = DropletState(2.5, col.a, col.theta_deg)
+        dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, -0.6, -0.8]])
+        b.set_positions(dirs * st.d[:, None])
+        b.set_droplet(st)
+        before = b._read_centres()
+        e0 = b.session.values(["total_energy"])[0]
+        e1 = b._settle(e0)
+        assert np.array_equal(b._read_centres(), before)
+        fix, unfix = ev._fix_commands(3)
+        b.session.run(f"{fix}; conj_grad on; g 20")
+        assert abs(b.session.values(["total_energy"])[0] - e1) < 1e-4 < abs(e1 - e0)
+        assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
+    finally:
+        b.close()
+
+
+@needs_evolver
 def test_short_run_writes_the_protocol_files(tmp_path):
     import mdtraj
     out = tmp_path / "run"
