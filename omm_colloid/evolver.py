@@ -87,6 +87,10 @@ EVOLVER_DEFAULTS = {
     "sphere_iters": 3,      # split: 'g' iterations per round with the centres optimised
     "max_rounds": 40,       # split/newton: rounds per volume step before giving up on etol
     "mesh_upkeep": "u; V",  # split/newton: equiangulate, average vertices each round
+    "saddle_iters": 0,      # newton, after the critical volume: gradient iterations of the
+                            # surface and the centres together ending each round (0: none;
+                            # 10 broke N = 5's square pyramid by hand at V = 0.435, but made
+                            # its steps 5x slower and N = 4 came apart at V = 0.12: README)
     "settle": 400,          # first step only: up to this many CG iterations of the fresh
                             # surface with the centres fixed, before any centre moves (0: none)
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
@@ -99,7 +103,13 @@ EVOLVER_DEFAULTS = {
     "max_area_jump": 0.1,   # a relative change of the free area larger than this in one volume
                             # step ends the run as a mesh failure (a smooth drying changes it by
                             # ~0.7 % per 1 % step; N = 4 at 150 deg fell from 1.24 to 0.30)
-    "end_volume_ratio": 2.0,  # the mesh does not survive the protocol's hundredfold decrease
+    "max_penetration": 0.005,  # a free-surface vertex deeper than this inside a sphere (a)
+                            # ends the run as a mesh failure (relaxed states: <= 0.003 a; a
+                            # collapsing mesh below V_c: 0.011 a, its energy falling spuriously)
+    "end_volume_ratio": 2.0,  # packing unchanged while V halves after V_c (the protocol's
+                            # hundredfold is beyond the mesh: with 10, N = 4's tetrahedron came
+                            # apart at V = 0.12 = 0.34 V_c; but 2 ends N = 5 at 0.5 V_c, before
+                            # the OpenMM engine's square pyramid turns at 0.27 V_c)
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
     "start_coverage": None,  # start coverage (None: the settings')
@@ -336,6 +346,19 @@ def _fix_commands(n):
             "; ".join(f"unfix {p}" for p in names) or "recalc")
 
 
+def penetration(points, centres, radii):
+    """Deepest point of ``points`` (M, 3) inside any sphere (``centres`` (N, 3), ``radii``
+    (N,), a): ``max_ij (a_j - |p_i - c_j|)``, negative when all are outside. A cell list
+    (cKDTree) keeps it O(M + N) for the droplet's free-surface vertices."""
+    from scipy.spatial import cKDTree
+    radii = np.broadcast_to(np.asarray(radii, float), (len(centres),))
+    tree = cKDTree(centres)
+    k = min(len(centres), 8)
+    d, j = tree.query(points, k=k)
+    d, j = d.reshape(len(points), k), j.reshape(len(points), k)
+    return float(np.max(radii[j] - d))
+
+
 def area_jump(before, after, limit):
     """The mesh-failure message when the free area changed by more than the fraction ``limit``
     in one volume step (``before`` nan: the first step), else None."""
@@ -420,7 +443,14 @@ class Backend:
       the surface with the centres fixed, the mesh upkeep ``mesh_upkeep`` (``u``
       equiangulation, ``V`` vertex averaging: the mesh then lets a sphere slide along the
       droplet) with 5 more iterations, then one ``hessian_seek`` (Newton step with line
-      search in the vertices' normal motions and the centres together).
+      search in the vertices' normal motions and the centres together). Optionally
+      (``saddle_iters``, off by default) each round after the critical volume ends with
+      gradient iterations of the surface and the centres together: the Hessian is
+      indefinite (Evolver reports index 4-5 at every step of N = 5, the gauge rotations
+      among them) and ``hessian_seek`` hardly moves the centres off a saddle; N = 5's
+      square pyramid (a critical packing with a rattler, M = 9.57) stayed from V = 1.1 to
+      0.43 a^3, where the mesh failed, and with 10 gradient iterations per round it broke
+      into the triangular bipyramid (M = 9.32, 9 contacts) within 55 rounds at V = 0.435.
     * ``"split"``: the same with ``sphere_iters`` gradient iterations instead of the Newton
       step. Below contact it stalls (1 % volume step from a state at V = 0.69 a^3,
       N = 4: U stops at 2.2268 where ``hessian_seek`` goes on to 2.181).
@@ -441,6 +471,7 @@ class Backend:
         # saddle kicks off by default: a kick drags the contact lines through the mesh
         self.kicks = self.opt["kick"] or False
         self._u_hist = []
+        self.past_critical = False   # latched by is_critical: the rounds gain saddle_iters
         self._round = self._round_commands(colloids.n)
         self.binary = find_evolver(self.opt.get("binary"))
         self.colloids = colloids
@@ -463,6 +494,7 @@ class Backend:
         self.surface_area = float("nan")
         self.fit_radius = float("nan")
         self.fit_residual = float("nan")
+        self.penetration = float("nan")   # deepest free-surface vertex inside a sphere (a)
         self.wall_evolver = 0.0
 
     # -- interface -------------------------------------------------------------------------
@@ -505,6 +537,9 @@ class Backend:
             e_old = self._settle(e_old)
         e = e_old
         self.converged = False
+        if self.past_critical and o["scheme"] == "newton" and o["saddle_iters"]:
+            cmd = f"{cmd}; g {o['saddle_iters']}"
+            per_round += o["saddle_iters"]
         for it in range(limit):
             self.session.run(cmd)
             e = self.session.values(["total_energy"])[0]
@@ -524,8 +559,11 @@ class Backend:
         area_before = self.surface_area
         self.centres = self._read_centres()
         self._fit_droplet()
-        self.fits.append((self.fit_radius, self.fit_residual))
+        self.fits.append((self.fit_radius, self.fit_residual, self.penetration))
         broken = area_jump(area_before, self.surface_area, o["max_area_jump"])
+        if self.penetration > o["max_penetration"]:
+            broken = (f"Surface Evolver mesh failure: a free-surface vertex {self.penetration:.4f}"
+                      " a inside a sphere")
         if broken:
             raise EngineStop(broken)
         return self.centres - self.offset, float(e), float("nan")
@@ -598,8 +636,10 @@ class Backend:
         if not past:
             return False
         tol = self.opt["critical_tol"]
-        return bool(np.max(u - np.min(past, axis=0)) > tol
+        crit = bool(np.max(u - np.min(past, axis=0)) > tol
                     or np.max(u - self._u_hist[0]) > 5.0 * tol)
+        self.past_critical = self.past_critical or crit
+        return crit
 
     def free_area(self, state):
         """The evolved free-surface area (a^2), for frames.csv."""
@@ -612,7 +652,7 @@ class Backend:
                             "iterations": self.total_iterations,
                             "unconverged_steps": self.unconverged_steps,
                             "rounds_per_step": list(self.rounds),
-                            "fit_radius_residual_per_step": [list(f) for f in self.fits],
+                            "fit_radius_residual_penetration_per_step": [list(f) for f in self.fits],
                             "n_vertices_start": getattr(self, "n_vertices", None)}}
 
     def close(self):
@@ -686,6 +726,7 @@ class Backend:
         self.fit_radius = float(np.sqrt(sol[3] + sol[:3] @ sol[:3]))
         self.fit_residual = float(np.max(np.abs(np.linalg.norm(P - self.offset, axis=1)
                                                 - self.fit_radius)))
+        self.penetration = penetration(P, self.centres, self.a)
         self.surface_area = self.session.values(["total_area"])[0]
 
 

@@ -268,3 +268,42 @@ def test_a_jump_of_the_free_area_is_a_mesh_failure():
 def test_bad_scheme_is_refused_before_evolver_starts():
     with pytest.raises(ValueError, match="scheme 'bogus'"):
         ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})
+
+
+def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
+    """Newton rounds end with ``saddle_iters`` gradient iterations of the surface and the
+    centres once the critical test has fired (and stay so: the flag is latched), not before."""
+    col = Colloids.uniform(4, 90.0)
+    st = DropletState(2.0, col.a, col.theta_deg)
+    dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
+    b = ev.Backend(col, DryingSettings(), {"saddle_iters": 7})
+    sent = []
+
+    class Session:                 # records the commands; the energy converges at once
+        def run(self, cmd):
+            sent.append(cmd)
+
+        def values(self, expr):
+            return [1.0]
+    b.session, b.rounds = Session(), [1]
+    b._read_centres = lambda: dirs * st.d[:, None]
+    b._fit_droplet = lambda: None
+    b.relax()
+    assert sent[-1].endswith("hessian_seek")
+    for u in [0.0] * 11 + [0.01] + [0.0] * 3:          # an outward jump: critical, then not
+        b.is_critical(dirs * (st.d + u)[:, None], st)
+    b.relax()
+    assert sent[-1].endswith("hessian_seek; g 7") and b.n_iterations == 20 + 1 + 7
+
+
+def test_penetration_of_the_free_surface_into_a_sphere():
+    """Depth of the deepest point inside any sphere: positive inside, negative outside,
+    against the distance computed by hand; the engine's mesh-failure threshold stops a run
+    whose free surface dips 0.011 a into a sphere (as a collapsing N = 5 mesh did)."""
+    centres = np.array([[0.0, 0, 0], [2.0, 0, 0], [0, 5.0, 0]])
+    radii = np.array([1.0, 1.0, 0.5])
+    out = np.array([[0.0, 0, 1.2], [1.0, 1.0, 0], [0, 5.0, 0.9]])
+    assert ev.penetration(out, centres, radii) == pytest.approx(-0.2)   # the first point
+    inside = np.vstack([out, [[2.0, 0, 0.989]]])
+    assert ev.penetration(inside, centres, radii) == pytest.approx(0.011)
+    assert ev.penetration(inside, centres, radii) > ev.EVOLVER_DEFAULTS["max_penetration"]
