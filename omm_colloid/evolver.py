@@ -347,16 +347,21 @@ def _fix_commands(n):
 
 
 def penetration(points, centres, radii):
-    """Deepest point of ``points`` (M, 3) inside any sphere (``centres`` (N, 3), ``radii``
-    (N,), a): ``max_ij (a_j - |p_i - c_j|)``, negative when all are outside. A cell list
-    (cKDTree) keeps it O(M + N) for the droplet's free-surface vertices."""
+    """How deep ``points`` (M, 3) reach inside the spheres (``centres`` (N, 3), ``radii`` (N,),
+    a): ``max_ij (a_j - |p_i - c_j|)`` where positive (some point inside a sphere); a
+    negative value means every point is outside. cKDTree pairs within the largest radius,
+    so the cost stays O(M + N) for the droplet's free-surface vertices."""
     from scipy.spatial import cKDTree
     radii = np.broadcast_to(np.asarray(radii, float), (len(centres),))
     tree = cKDTree(centres)
-    k = min(len(centres), 8)
-    d, j = tree.query(points, k=k)
-    d, j = d.reshape(len(points), k), j.reshape(len(points), k)
-    return float(np.max(radii[j] - d))
+    d, j = tree.query(np.asarray(points, float), k=1)
+    depth = float(np.max(radii[j] - d))
+    # a point can be inside a larger sphere whose centre is not its nearest one
+    pairs = cKDTree(points).sparse_distance_matrix(tree, float(radii.max()),
+                                                   output_type="ndarray")
+    if len(pairs):
+        depth = max(depth, float(np.max(radii[pairs["j"]] - pairs["v"])))
+    return depth
 
 
 def area_jump(before, after, limit):
@@ -652,7 +657,8 @@ class Backend:
                             "iterations": self.total_iterations,
                             "unconverged_steps": self.unconverged_steps,
                             "rounds_per_step": list(self.rounds),
-                            "fit_radius_residual_penetration_per_step": [list(f) for f in self.fits],
+                            "fit_radius_residual_penetration_per_step":
+                                [list(f) for f in self.fits],
                             "n_vertices_start": getattr(self, "n_vertices", None)}}
 
     def close(self):
@@ -716,7 +722,8 @@ class Backend:
 
     def _fit_droplet(self):
         """Best-fit sphere of the free-surface vertices off the contact lines (centre, radius,
-        largest radial residual, all in a) and the free-surface area (a^2)."""
+        largest radial residual, all in a), how deep they reach into the spheres (a) and the
+        free-surface area (a^2)."""
         lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 0 and id > 1 do '
                                  'printf "@P %.15g %.15g %.15g\\n", ommv.x, ommv.y, ommv.z')
         P = np.array([[float(x) for x in l.split()[1:4]] for l in lines if l.startswith("@P")])

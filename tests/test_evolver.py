@@ -307,3 +307,7 @@ def test_penetration_of_the_free_surface_into_a_sphere():
     inside = np.vstack([out, [[2.0, 0, 0.989]]])
     assert ev.penetration(inside, centres, radii) == pytest.approx(0.011)
     assert ev.penetration(inside, centres, radii) > ev.EVOLVER_DEFAULTS["max_penetration"]
+    # inside a large sphere, though nearer the centre of a small one
+    big = ev.penetration(np.array([[2.9, 0, 0]]), np.array([[0.0, 0, 0], [3.6, 0, 0]]),
+                         np.array([3.0, 0.5]))
+    assert big == pytest.approx(0.1)
