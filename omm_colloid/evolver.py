@@ -540,21 +540,10 @@ class Backend:
         e_old = self.session.values(["total_energy"])[0]
         if not self.rounds and o["settle"]:
             e_old = self._settle(e_old)
-        e = e_old
-        self.converged = False
         if self.past_critical and o["scheme"] == "newton" and o["saddle_iters"]:
             cmd = f"{cmd}; g {o['saddle_iters']}"
             per_round += o["saddle_iters"]
-        for it in range(limit):
-            self.session.run(cmd)
-            e = self.session.values(["total_energy"])[0]
-            if not math.isfinite(e):
-                raise EngineStop("Surface Evolver: non-finite energy")
-            if abs(e - e_old) < o["etol"]:
-                self.converged = True
-                break
-            e_old = e
-        self.n_rounds = it + 1
+        e, e_old, self.n_rounds, self.converged = self._repeat(cmd, limit, e_old)
         self.n_iterations = self.n_rounds * per_round
         self.total_iterations += self.n_iterations
         self.rounds.append(self.n_rounds)
@@ -585,15 +574,23 @@ class Backend:
         fix, unfix = _fix_commands(self.colloids.n)
         block = max(1, o["surface_iters"])
         self.session.run(f"{fix}; conj_grad on")
-        for _ in range(max(1, o["settle"] // block)):
-            self.session.run(f"g {block}")
-            e = self.session.values(["total_energy"])[0]
-            if abs(e - e_old) < o["etol"]:
-                e_old = e
-                break
-            e_old = e
+        e = self._repeat(f"g {block}", max(1, o["settle"] // block), e_old)[0]
         self.session.run(f"conj_grad off; {unfix}")
-        return e_old
+        return e
+
+    def _repeat(self, cmd, limit, e_old):
+        """Run ``cmd`` up to ``limit`` times, until one run lowers U by < ``etol``; returns
+        ``(U, U before the last run, runs, converged)``. A non-finite U ends the run."""
+        e = e_old
+        for it in range(limit):
+            self.session.run(cmd)
+            e = self.session.values(["total_energy"])[0]
+            if not math.isfinite(e):
+                raise EngineStop("Surface Evolver: non-finite energy")
+            if abs(e - e_old) < self.opt["etol"]:
+                return e, e_old, it + 1, True
+            e_old = e
+        return e, e_old, limit, False
 
     def _round_commands(self, n):
         """``(commands, round limit, gradient iterations)`` of one relaxation round of the

@@ -270,6 +270,7 @@ def test_bad_scheme_is_refused_before_evolver_starts():
         ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})
 
 
+@needs_evolver
 def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
     """Newton rounds end with ``saddle_iters`` gradient iterations of the surface and the
     centres once the critical test has fired (and stay so: the flag is latched), not before."""
