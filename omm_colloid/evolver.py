@@ -741,8 +741,8 @@ def dry(colloids, settings=None, out_dir=None, progress=False, options=None):
     hooks: ``critical_tol``, ``end_volume_ratio``, ``max_dv``, ``max_steps``,
     ``start_coverage``). The same files as the OpenMM engine (``max_force`` is nan,
     ``free_area`` is the evolved free-surface area; final.json gains an ``evolver`` entry).
-    A failure inside Evolver ends the run (:class:`~omm_colloid.protocol.EngineStop`):
-    "completed" when the critical volume was passed, else "failed".
+    A failure inside Evolver ends the run (:class:`~omm_colloid.protocol.EngineStop`) with
+    status "failed", its frames kept (the end reason says whether V_c was passed).
     """
     from .protocol import DryingSettings
     from .protocol import dry as protocol_dry

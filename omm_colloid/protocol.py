@@ -88,7 +88,10 @@ BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "max_dv", "max_ste
 
 class EngineStop(RuntimeError):
     """Raised by a backend's ``relax()`` when it cannot go on (e.g. a mesh that broke): the
-    run ends there, "completed" if the critical volume was passed, else "failed"."""
+    run ends there with status "failed", its frames kept. Also after the critical volume: the
+    end test (packing unchanged over the volume ratio) has not passed, so the last packing is
+    not a final cluster (an Evolver mesh folding at N = 4, 150 deg, made the critical test fire
+    three steps before the stop; counting that run "completed" reported a wrong cluster)."""
 
 
 @dataclass
@@ -467,8 +470,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                         backend.set_positions(_kick(pos, kick, rng))
                     pos, energy, fmax = backend.relax()
                 except EngineStop as e:
-                    status = "completed" if critical is not None else "failed"
-                    reason = "the engine could not go on"
+                    status = "failed"
+                    reason = ("the engine could not go on " +
+                              ("after" if critical is not None else "before") +
+                              " the critical volume")
                     message = f"{str(e).splitlines()[0]} (volume {V:.6g}, step {step})"
                     break
                 if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):

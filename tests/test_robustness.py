@@ -120,3 +120,48 @@ def test_closed_stdout_pipe_ends_quietly(tmp_path):
     assert p.wait() == 141, err
     assert "Traceback" not in err and "BrokenPipe" not in err
     assert json.loads((out / "final.json").read_text())["status"] == "completed"
+
+
+@pytest.mark.parametrize("after_critical", [False, True])
+def test_engine_stop_is_a_failure_with_frames_kept(tmp_path, after_critical):
+    """An engine that cannot go on (an Evolver mesh that broke) ends the run "failed", before
+    or after the critical volume: the end test has not passed, so the last packing is not a
+    final cluster. The frames up to the stop are all written."""
+    import numpy as np
+
+    from omm_colloid import numpy_engine
+    from omm_colloid.protocol import DryingSettings, EngineStop, dry
+    from omm_colloid.system import Colloids
+
+    class Breaking(numpy_engine.Backend):
+        calls, crossed = 0, None
+
+        def is_critical(self, pos, state):
+            crit = bool(np.max(np.abs(np.linalg.norm(pos, axis=1) - state.d))
+                        > self.settings.critical_tol)
+            if crit and self.crossed is None:
+                self.crossed = self.calls
+            return crit
+
+        def relax(self):
+            self.calls += 1
+            if after_critical:
+                stop = self.crossed is not None and self.calls >= self.crossed + 3
+            else:
+                stop = self.calls >= 5
+            if stop:
+                raise EngineStop("mesh failure (test)\nsecond line")
+            return super().relax()
+
+    colloids = Colloids.uniform(5, 90.0)
+    s = DryingSettings(engine="numpy")
+    out = tmp_path / "r"
+    res = dry(colloids, s, out_dir=str(out), backend=Breaking(colloids, s))
+    assert res.status == "failed"
+    assert (res.critical is not None) == after_critical
+    side = "after" if after_critical else "before"
+    assert res.end_reason == f"the engine could not go on {side} the critical volume"
+    assert res.message.startswith("mesh failure (test) (volume ")
+    fin = json.loads((out / "final.json").read_text())
+    assert fin["status"] == "failed" and fin["n_frames"] == len(res.frames) > 0
+    assert len(_rows(out / "frames.csv")) == _dcd_frames(out) == len(res.frames)
