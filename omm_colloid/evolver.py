@@ -658,6 +658,17 @@ class Backend:
                                 [list(f) for f in self.fits],
                             "n_vertices_start": getattr(self, "n_vertices", None)}}
 
+    def save_failure(self, out_dir):
+        """After a stop: the surface as Evolver holds it, as a datafile
+        ``evolver_failure.fe`` in ``out_dir`` (open it with ``evolver evolver_failure.fe``);
+        returns ``{"evolver_failure": path}``, or ``{}`` when Evolver is gone."""
+        path = os.path.abspath(os.path.join(out_dir, "evolver_failure.fe"))
+        try:
+            self.session.run(f'dump "{path}"')
+        except (EngineStop, AttributeError, OSError):
+            return {}
+        return {"evolver_failure": path} if os.path.exists(path) else {}
+
     def close(self):
         if self.session is not None:
             self.session.close()
@@ -742,7 +753,8 @@ def dry(colloids, settings=None, out_dir=None, progress=False, options=None):
     ``start_coverage``). The same files as the OpenMM engine (``max_force`` is nan,
     ``free_area`` is the evolved free-surface area; final.json gains an ``evolver`` entry).
     A failure inside Evolver ends the run (:class:`~omm_colloid.protocol.EngineStop`) with
-    status "failed", its frames kept (the end reason says whether V_c was passed).
+    status "failed", its frames kept (the end reason says whether V_c was passed) and the
+    surface as it failed in ``evolver_failure.fe``.
     """
     from .protocol import DryingSettings
     from .protocol import dry as protocol_dry

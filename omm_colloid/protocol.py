@@ -80,10 +80,11 @@ ENGINES = {"numpy": "omm_colloid.numpy_engine", "evolver": "omm_colloid.evolver"
 #: ``linear_law`` (False: the ``min_cos_beta`` end test of the linear law does not apply),
 #: ``free_area(state)`` (frames.csv's free_area, default ``state.free_area``), ``close()``,
 #: ``final_extras()`` (a dict merged into final.json). ``relax()`` may raise
-#: :class:`EngineStop` when the engine cannot go further.
+#: :class:`EngineStop` when the engine cannot go further; ``save_failure(out_dir)`` then
+#: writes what the engine holds for inspection and returns ``{name: path}`` for the paths.
 BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "max_dv", "max_steps",
                  "start_coverage", "start_radius", "kicks", "linear_law", "free_area", "close",
-                 "final_extras")
+                 "final_extras", "save_failure")
 
 
 class EngineStop(RuntimeError):
@@ -475,6 +476,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                               ("after" if critical is not None else "before") +
                               " the critical volume")
                     message = f"{str(e).splitlines()[0]} (volume {V:.6g}, step {step})"
+                    if writer and hook("save_failure"):
+                        writer.paths.update(backend.save_failure(out_dir))
                     break
                 if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
                     status, reason = "failed", "non-finite energy or positions"

@@ -257,6 +257,30 @@ def test_critical_volume_test_ignores_mesh_drift_and_sees_a_symmetric_jam():
     assert not any(flags[:30]) and any(flags)
 
 
+@needs_evolver
+def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path):
+    """A guard that fires (here a penetration limit no surface meets) ends the run "failed",
+    with the frames so far and the surface as it failed, a datafile Evolver loads again."""
+    out = tmp_path / "run"
+    out.mkdir()
+    r = ev.dry(Colloids.uniform(3, 90.0), DryingSettings(engine="evolver", seed=1),
+               out_dir=str(out), options={"line_points": 6, "etol": 1e-4, "settle": 0,
+                                          "max_penetration": -10.0})
+    assert r.status == "failed" and "mesh failure" in r.message and r.frames == []
+    assert r.end_reason == "the engine could not go on before the critical volume"
+    dump = out / "evolver_failure.fe"
+    assert r.paths["evolver_failure"] == str(dump)
+    s = ev.EvolverSession(str(dump), workdir=str(tmp_path))
+    try:
+        fin = json.load(open(out / "final.json"))
+        assert fin["status"] == "failed"
+        n_v, target, volume = s.values(["vertex_count", "body[1].target", "body[1].volume"])
+        assert n_v == fin["evolver"]["n_vertices_start"] + 1   # + the isolated U_R vertex
+        assert volume == pytest.approx(target, rel=1e-4)
+    finally:
+        s.close()
+
+
 def test_a_jump_of_the_free_area_is_a_mesh_failure():
     """N = 4 at 150 deg: the free area fell from 1.24 to 0.30 a^2 over a few steps as the mesh
     folded; a smooth step changes it by ~1 %."""
