@@ -87,6 +87,12 @@ EVOLVER_DEFAULTS = {
     "sphere_iters": 3,      # split: 'g' iterations per round with the centres optimised
     "max_rounds": 40,       # split/newton: rounds per volume step before giving up on etol
     "mesh_upkeep": "u; V",  # split/newton: equiangulate, average vertices each round
+    "newton_tol": 0.0,      # newton: a round whose Newton step lowers U by less than this
+                            # also ends the step, without a second round to confirm it (0:
+                            # off). N = 4 at 90 deg: 1e-5 saved 35 % of the rounds, same final
+                            # M, but V_c 0.858 instead of 0.358 (a gain g leaves a sphere
+                            # ~sqrt(2 g / k) off, k ~ 2 pi gamma_D: 2e-3 a, critical_tol's
+                            # size); 1e-7 saved no round (README)
     "saddle_iters": 0,      # newton, after the critical volume: gradient iterations of the
                             # surface and the centres together ending each round (0: none;
                             # 10 broke N = 5's square pyramid by hand at V = 0.435, but made
@@ -448,7 +454,9 @@ class Backend:
       the surface with the centres fixed, the mesh upkeep ``mesh_upkeep`` (``u``
       equiangulation, ``V`` vertex averaging: the mesh then lets a sphere slide along the
       droplet) with 5 more iterations, then one ``hessian_seek`` (Newton step with line
-      search in the vertices' normal motions and the centres together). Optionally
+      search in the vertices' normal motions and the centres together); with
+      ``newton_tol`` > 0 a round whose Newton step alone gains less than that also ends the
+      step (off by default: it moved N = 4's critical volume, README). Optionally
       (``saddle_iters``, off by default) each round after the critical volume ends with
       gradient iterations of the surface and the centres together: the Hessian is
       indefinite (Evolver reports index 4-5 at every step of N = 5, the gauge rotations
@@ -536,14 +544,18 @@ class Backend:
     def relax(self):
         o = self.opt
         t0 = time.time()
-        cmd, limit, per_round = self._round
+        cmd, last, limit, per_round = self._round
         e_old = self.session.values(["total_energy"])[0]
         if not self.rounds and o["settle"]:
             e_old = self._settle(e_old)
         if self.past_critical and o["scheme"] == "newton" and o["saddle_iters"]:
-            cmd = f"{cmd}; g {o['saddle_iters']}"
+            last = f"{last}; g {o['saddle_iters']}"
             per_round += o["saddle_iters"]
-        e, e_old, self.n_rounds, self.converged = self._repeat(cmd, limit, e_old)
+        last_tol = o["newton_tol"] if o["scheme"] == "newton" else 0
+        if not last_tol:
+            cmd, last = "; ".join(c for c in (cmd, last) if c), None
+        e, e_old, self.n_rounds, self.converged = self._repeat(cmd, limit, e_old, last,
+                                                               last_tol)
         self.n_iterations = self.n_rounds * per_round
         self.total_iterations += self.n_iterations
         self.rounds.append(self.n_rounds)
@@ -578,27 +590,33 @@ class Backend:
         self.session.run(f"conj_grad off; {unfix}")
         return e
 
-    def _repeat(self, cmd, limit, e_old):
-        """Run ``cmd`` up to ``limit`` times, until one run lowers U by < ``etol``; returns
-        ``(U, U before the last run, runs, converged)``. A non-finite U ends the run."""
-        e = e_old
+    def _repeat(self, cmd, limit, e_old, last=None, last_tol=0.0):
+        """Run ``cmd`` (then ``last``, if given) up to ``limit`` times, until one run lowers U
+        by < ``etol``, or ``last`` alone by < ``last_tol``; returns ``(U, U before the last
+        run, runs, converged)``. A non-finite U ends the run."""
+        e, tol = e_old, self.opt["etol"]
         for it in range(limit):
             self.session.run(cmd)
             e = self.session.values(["total_energy"])[0]
+            e_mid = e
+            if last is not None and math.isfinite(e):
+                self.session.run(last)
+                e = self.session.values(["total_energy"])[0]
             if not math.isfinite(e):
                 raise EngineStop("Surface Evolver: non-finite energy")
-            if abs(e - e_old) < self.opt["etol"]:
+            if abs(e - e_old) < tol or (last is not None and abs(e - e_mid) < last_tol):
                 return e, e_old, it + 1, True
             e_old = e
         return e, e_old, limit, False
 
     def _round_commands(self, n):
-        """``(commands, round limit, gradient iterations)`` of one relaxation round of the
-        option ``scheme`` for ``n`` spheres (see the class docstring); a bad scheme is refused
-        here, before Evolver starts."""
+        """``(commands, last commands, round limit, gradient iterations)`` of one relaxation
+        round of the option ``scheme`` for ``n`` spheres (see the class docstring): the surface
+        part, then the step that moves the centres; a bad scheme is refused here, before
+        Evolver starts."""
         o = self.opt
         if o["scheme"] == "joint":
-            return f"g {o['block']}", o["max_blocks"], o["block"]
+            return f"g {o['block']}", "", o["max_blocks"], o["block"]
         if o["scheme"] not in ("split", "newton"):
             raise ValueError(f"evolver scheme {o['scheme']!r}: not 'newton', 'split' or "
                              "'joint'")
@@ -606,9 +624,9 @@ class Backend:
         split = o["scheme"] == "split"
         last = f"g {o['sphere_iters']}" if split else "hessian_seek"
         care = f"{o['mesh_upkeep']}; g 5; " if o["mesh_upkeep"] else ""
-        cmd = (f"{fix}; conj_grad on; g {o['surface_iters']}; {care}conj_grad off; {unfix}; "
-               f"{last}")
-        return cmd, o["max_rounds"], o["surface_iters"] + (o["sphere_iters"] if split else 1)
+        cmd = f"{fix}; conj_grad on; g {o['surface_iters']}; {care}conj_grad off; {unfix}"
+        return (cmd, last, o["max_rounds"],
+                o["surface_iters"] + (o["sphere_iters"] if split else 1))
 
     def start_radius(self, pos, R):
         """Protocol hook: begin the drying where the closest pair of spheres is ``start_gap``

@@ -41,12 +41,20 @@ SETTINGS = {   # explicit, so a setting means the same whatever the engine's def
     "newton-16-settle": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
                          "mesh_upkeep": "u; V", "start_gap": 0.05, "predict": True,
                          "settle": 400},
+    # session 6: a round whose Newton step gains < newton_tol ends the volume step
+    "newton-16-ntest": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
+                        "mesh_upkeep": "u; V", "start_gap": 0.05, "predict": True,
+                        "settle": 400, "newton_tol": 1e-5},
+    "newton-16-ntest7": {"scheme": "newton", "etol": 1e-5, "line_points": 16,
+                         "mesh_upkeep": "u; V", "start_gap": 0.05, "predict": True,
+                         "settle": 400, "newton_tol": 1e-7},
 }
 # settings measured before "predict" and "start_gap" existed: without them
 for _v in SETTINGS.values():
     _v.setdefault("predict", False)
     _v.setdefault("start_gap", None)
     _v.setdefault("settle", 0)
+    _v.setdefault("newton_tol", 0.0)
 
 
 def main():

@@ -321,6 +321,31 @@ def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
     assert sent[-1].endswith("hessian_seek; g 7") and b.n_iterations == 20 + 1 + 7
 
 
+@pytest.mark.parametrize("newton_tol, rounds", [(1e-5, 1), (1e-7, 2), (0.0, 2)])
+def test_a_newton_step_that_gains_nothing_ends_the_volume_step(newton_tol, rounds):
+    """Round 1 after a volume step: the surface part lowers U by 0.1, the Newton step by
+    1e-6. Below ``newton_tol`` that ends the step; otherwise a second round (gaining < etol)
+    has to confirm it. The commands sent are the same round either way."""
+    col = Colloids.uniform(4, 90.0)
+    st = DropletState(2.0, col.a, col.theta_deg)
+    dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
+    b = ev.Backend(col, DryingSettings(), {"newton_tol": newton_tol, "etol": 1e-5})
+    sent, energies = [], iter([2.0, 1.9, 1.9 - 1e-6, 1.9 - 1.5e-6, 1.9 - 1.6e-6])
+
+    class Session:
+        def run(self, cmd):
+            sent.append(cmd)
+
+        def values(self, expr):
+            return [next(energies)]
+    b.session, b.rounds = Session(), [1]
+    b._read_centres = lambda: dirs * st.d[:, None]
+    b._fit_droplet = lambda: None
+    b.relax()
+    assert b.n_rounds == rounds and b.converged
+    assert "".join(sent).count("hessian_seek") == rounds
+
+
 def test_penetration_of_the_free_surface_into_a_sphere():
     """Depth of the deepest point inside any sphere: positive inside, negative outside,
     against the distance computed by hand; the engine's mesh-failure threshold stops a run
