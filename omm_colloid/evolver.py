@@ -46,6 +46,13 @@ cap (outward normal :math:`-r/a_i`) adds
 
     V_i = -\tfrac16 \oint (c_i\times r)\cdot dr - \tfrac{a_i}{3} |DP_i| .
 
+Known limit: at 90 deg two touching spheres' contact lines meet (the touching point lies on
+the spherical droplet, :func:`~omm_colloid.geometry.contact_line_clearance` is zero), so the
+free surface between them must pinch to nothing as contacts form, which a mesh of fixed
+topology cannot follow: N = 6 at 90 deg ended in a mesh failure with 9 contacts at V = 1.79,
+before OpenMM's V_c = 1.26 (README). Touching spheres leave strips of ~0.3-0.45 a at 150 deg
+and ~2 a at 30 deg over the drying.
+
 The droplet and sphere 1 would translate freely together: sphere 1's centre is held fixed
 (a gauge choice; everything reported is translation invariant or measured from the droplet's
 best-fit centre).
@@ -525,8 +532,11 @@ class Backend:
         self.centres = new
 
     def set_droplet(self, state):
-        from .geometry import liquid_volume
+        from .geometry import contact_line_clearance, liquid_volume
         self.volume = liquid_volume(state.R, self.a, self.th)
+        self.clearance = float(np.min(contact_line_clearance(state.R, self.a, self.th)))
+        if self.state is None:
+            self.clearance_start = self.clearance
         old, self.state = self.state, state
         if self.session is None:
             self._start(state)
@@ -674,7 +684,11 @@ class Backend:
                             "rounds_per_step": list(self.rounds),
                             "fit_radius_residual_penetration_per_step":
                                 [list(f) for f in self.fits],
-                            "n_vertices_start": getattr(self, "n_vertices", None)}}
+                            "n_vertices_start": getattr(self, "n_vertices", None),
+                            # geometry.contact_line_clearance (a), least over the spheres: 0 at
+                            # 90 deg, where touching spheres' contact lines meet
+                            "line_clearance_start": getattr(self, "clearance_start", None),
+                            "line_clearance_last": getattr(self, "clearance", None)}}
 
     def save_failure(self, out_dir):
         """After a stop: the surface as Evolver holds it, as a datafile

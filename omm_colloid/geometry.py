@@ -28,7 +28,8 @@ from scipy.optimize import brentq
 __all__ = [
     "center_distance", "cos_beta", "cap_area", "free_area", "lens_volume", "liquid_volume",
     "radius_from_volume", "influence_angle", "critical_radius", "critical_volume",
-    "radius_for_coverage", "radius_for_gap", "DropletState", "droplet_state",
+    "radius_for_coverage", "radius_for_gap", "contact_line_clearance", "DropletState",
+    "droplet_state",
 ]
 
 
@@ -151,6 +152,23 @@ def influence_angle(R, radii, contact_angles_deg):
     """Half-angle ``psi_i = asin(a_i / d_i)`` of the circle of influence (radians)."""
     a, th = _arrays(radii, contact_angles_deg)
     return np.arcsin(np.clip(a / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
+
+
+def contact_line_clearance(R, radii, contact_angles_deg):
+    """``R (psi_i - beta_i)`` (a): how far sphere i's contact line stays from the point where it
+    touches a neighbour, measured along the spherical droplet of radius ``R`` (two touching
+    identical spheres leave a free-surface strip of twice this between their contact lines).
+
+    Zero at 90 deg for every R (``d^2 = R^2 + a^2``, so the touching point lies on the droplet):
+    there touching spheres' contact lines meet, and a meshed free surface (the Surface Evolver
+    engine) must pinch to nothing between them. Negative: the contact lines would cross before
+    the spheres touch. For ``a >= d`` (a sphere engulfing the droplet's centre) the touching
+    angle is clipped to 90 deg and the value means little."""
+    a, th = _arrays(radii, contact_angles_deg)
+    cth = np.cos(th)
+    d = _d(R, a, cth)
+    beta = np.arccos(np.clip((R - a * cth) / d, -1.0, 1.0))
+    return R * (np.arcsin(np.clip(a / d, -1.0, 1.0)) - beta)
 
 
 def critical_radius(packing_angle_deg, radius=1.0, contact_angle_deg=90.0):

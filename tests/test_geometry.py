@@ -117,3 +117,31 @@ def test_radius_for_gap_puts_the_closest_pair_at_the_gap():
             for i, j in ((0, 1), (0, 2), (1, 2))]
     assert min(gaps) == pytest.approx(0.1, rel=1e-9)
     assert g.radius_for_gap(e, 0.05, 1.0, 90.0, 1.05) == 1.05   # already closer than the gap
+
+
+@pytest.mark.parametrize("theta, R", [(60.0, 1.5), (60.0, 3.0), (90.0, 0.4), (90.0, 1.5),
+                                      (90.0, 3.0), (120.0, 0.4), (120.0, 1.5), (150.0, 0.3),
+                                      (150.0, 3.0)])
+def test_contact_line_clearance_between_touching_spheres(theta, R):
+    """Two identical spheres touching at Young's distance on a droplet of radius R, in the
+    plane of their centres: each contact line crosses that plane where the sphere's circle
+    meets the droplet's. The arc of the droplet between the two inner crossings is twice the
+    clearance; at 90 deg it is zero (the touching point lies on the droplet)."""
+    a = 1.0
+    d = float(g.center_distance(R, a, theta)[0])
+    half = np.arcsin(a / d)                        # touching: |c1 - c2| = 2a
+    c1 = d * np.array([np.cos(half), np.sin(half)])
+    c2 = d * np.array([np.cos(half), -np.sin(half)])
+    # intersections of |x| = R with |x - c1| = a: x . c1 = (R^2 + d^2 - a^2) / 2
+    cos_b = (R * R + d * d - a * a) / (2 * R * d)
+    ang1 = half - np.arccos(cos_b)                 # the crossing of line 1 nearer sphere 2
+    x1 = R * np.array([np.cos(ang1), np.sin(ang1)])
+    assert np.linalg.norm(x1 - c1) == pytest.approx(a, abs=1e-12)
+    assert np.linalg.norm(c1 - c2) == pytest.approx(2 * a, abs=1e-12)
+    arc = 2 * R * ang1                             # to the mirror crossing of line 2
+    clear = float(g.contact_line_clearance(R, a, theta)[0])
+    assert arc == pytest.approx(2 * clear, abs=1e-12)
+    if theta == 90.0:
+        assert abs(clear) < 1e-12
+    else:
+        assert abs(clear) > 1e-3
