@@ -71,7 +71,7 @@ import numpy as np
 from .protocol import EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
-           "EvolverSession", "Backend", "EVOLVER_DEFAULTS"]
+           "contact_forces", "EvolverSession", "Backend", "EVOLVER_DEFAULTS"]
 
 #: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
 EVOLVER_NAMES = ("evolver", "evolver-nox-d")
@@ -98,8 +98,8 @@ EVOLVER_DEFAULTS = {
                             # also ends the step, without a second round to confirm it (0:
                             # off). N = 4 at 90 deg: 1e-5 saved 35 % of the rounds, same final
                             # M, but V_c 0.858 instead of 0.358 (a gain g leaves a sphere
-                            # ~sqrt(2 g / k) off, k ~ 2 pi gamma_D: 2e-3 a, critical_tol's
-                            # size); 1e-7 saved no round (README)
+                            # ~sqrt(2 g / k) off, k ~ 2 pi gamma_D: 2e-3 a, the size of the
+                            # offset test of V_c then); 1e-7 saved no round (README)
     "saddle_iters": 0,      # newton, after the critical volume: gradient iterations of the
                             # surface and the centres together ending each round (0: none;
                             # 10 broke N = 5's square pyramid by hand at V = 0.435, but made
@@ -107,8 +107,10 @@ EVOLVER_DEFAULTS = {
     "settle": 400,          # first step only: up to this many CG iterations of the fresh
                             # surface with the centres fixed, before any centre moves (0: none)
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
-    "critical_tol": 2e-3,   # outward rise of a radial offset (a) that marks V_c, is_critical
-    "critical_lag": 10,     # ... over this many volume steps
+    "critical_force": 0.1,  # largest contact force of U_R (gamma_D a) that marks V_c: jammed
+                            # contacts carry the capillary pull (N = 4 at 30 / 90 deg: 0.1 at
+                            # 0.91 / 0.86 of OpenMM's V_c), free ones only a mesh artefact (at
+                            # most 0.049 on those runs above 1.3 V_c); is_critical
     "start_gap": 0.05,      # begin where the closest pair is 5 % of d0 from contact (the
                             # spherical state above is exact: start_radius); None: coverage
     "predict": True,        # scale the mesh and the centres to each new volume before relaxing
@@ -377,6 +379,17 @@ def penetration(points, centres, radii):
     return depth
 
 
+def contact_forces(pos, radii, eps, p):
+    """Magnitudes of the pair forces of ``U_R`` (gamma_D a), ``eps p / d0 exp(p (1 - r/d0))``
+    with ``d0 = a_i + a_j``, over all pairs i < j of the centres ``pos`` (N, 3; a)."""
+    pos = np.asarray(pos, float)
+    a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
+    i, j = np.triu_indices(len(pos), 1)
+    d0 = a[i] + a[j]
+    r = np.linalg.norm(pos[i] - pos[j], axis=1)
+    return eps * p / d0 * np.exp(p * (1.0 - r / d0))
+
+
 def area_jump(before, after, limit):
     """The mesh-failure message when the free area changed by more than the fraction ``limit``
     in one volume step (``before`` nan: the first step), else None."""
@@ -490,7 +503,6 @@ class Backend:
         self.start_coverage = self.opt["start_coverage"]
         # saddle kicks off by default: a kick drags the contact lines through the mesh
         self.kicks = self.opt["kick"] or False
-        self._u_hist = []
         self.past_critical = False   # latched by is_critical: the rounds gain saddle_iters
         self._round = self._round_commands(colloids.n)
         self.binary = find_evolver(self.opt.get("binary"))
@@ -651,23 +663,18 @@ class Backend:
         return radius_for_gap(pos, self.opt["start_gap"], self.a, self.th, R)
 
     def is_critical(self, pos, state):
-        """Critical volume: a sphere pushed off the interface, i.e. a radial offset
-        ``u_i = |r_i| - d_i(R)`` (from the droplet's best-fit centre) that rose outward by more
-        than ``critical_tol`` over the last ``critical_lag`` volume steps. One-sided and
-        lagged because the mesh gives every sphere a discretisation offset (about 0.012 a
-        inward at 16 points) that drifts slowly as the mesh is kept up (by -0.003 a over
-        N = 4's drying) and jumps by up to 1e-3 a when contacts form; a spread between
-        spheres (the first test) fired at the first contact, and misses a symmetric jam.
-        A rise slower than the lag sees is caught by the total outward rise since the first
-        step exceeding ``5 critical_tol``."""
-        u = np.linalg.norm(pos, axis=1) - state.d
-        self._u_hist.append(u)
-        past = self._u_hist[-1 - self.opt["critical_lag"]:-1]
-        if not past:
-            return False
-        tol = self.opt["critical_tol"]
-        crit = bool(np.max(u - np.min(past, axis=0)) > tol
-                    or np.max(u - self._u_hist[0]) > 5.0 * tol)
+        """Critical volume: the packing jammed, i.e. a contact carries load. The largest pair
+        force of the excluded volume, :func:`contact_forces`, exceeds ``critical_force``
+        (gamma_D a). Before V_c spheres in contact are free to slide apart, so their contact
+        forces vanish but for a mesh artefact (at most 0.049 gamma_D a on N = 4 at 30 and
+        90 deg above 1.3 V_c); once jammed they carry the capillary pull. Replayed on the
+        frames of this engine's runs: 0.91 and 0.86 of OpenMM's V_c at N = 4, 30 and 90 deg.
+        (The first test, an outward rise of the radial offsets ``|r_i| - d_i(R)``, fired at
+        twice OpenMM's V_c at N = 4 at 30 deg and N = 5, 6 at 90 deg: the mesh's offsets
+        drift.) Where the mesh itself squeezes contacts (90 deg at N >= 6, README) this test
+        fires early too."""
+        f = contact_forces(pos, self.a, self.opt["eps"], self.opt["p"])
+        crit = bool(f.size and f.max() > self.opt["critical_force"])
         self.past_critical = self.past_critical or crit
         return crit
 
@@ -781,7 +788,7 @@ def dry(colloids, settings=None, out_dir=None, progress=False, options=None):
     """Dry a droplet with the Surface Evolver engine: :func:`protocol.dry` with this Backend.
 
     ``options``: :data:`EVOLVER_DEFAULTS` to override (mesh, tolerances, and the protocol
-    hooks: ``critical_tol``, ``end_volume_ratio``, ``max_dv``, ``max_steps``,
+    hooks: ``critical_force``, ``end_volume_ratio``, ``max_dv``, ``max_steps``,
     ``start_coverage``). The same files as the OpenMM engine (``max_force`` is nan,
     ``free_area`` is the evolved free-surface area; final.json gains an ``evolver`` entry).
     A failure inside Evolver ends the run (:class:`~omm_colloid.protocol.EngineStop`) with

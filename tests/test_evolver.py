@@ -231,30 +231,38 @@ def test_volume_step_predictor_scales_the_droplet_and_moves_the_spheres():
 
 
 @needs_evolver
-def test_critical_volume_test_ignores_mesh_drift_and_sees_a_symmetric_jam():
-    """The Evolver critical test: a slow inward drift of the radial offsets (mesh upkeep) and
-    1e-3 a jumps at contacts are not critical; every sphere rising 3e-3 a over 10 steps
-    (a symmetric jam, no spread between spheres) is."""
+def test_contact_forces_are_the_derivative_of_the_excluded_volume():
+    """|dU_R/dr| of ``eps exp(p (1 - r/d0))`` by central differences, unequal radii."""
+    eps, p = 1e-3, 1000.0
+    radii = np.array([1.0, 0.7, 1.2])
+    pos = np.array([[0, 0, 0], [1.699, 0, 0], [0, 2.203, 0.0]])
+    f = ev.contact_forces(pos, radii, eps, p)        # pairs (0,1), (0,2), (1,2)
+    for k, (i, j, r) in enumerate([(0, 1, 1.699), (0, 2, 2.203),
+                                   (1, 2, float(np.hypot(1.699, 2.203)))]):
+        d0, h = radii[i] + radii[j], 1e-7
+        u = lambda x: eps * np.exp(p * (1 - x / d0))  # noqa: E731
+        assert f[k] == pytest.approx((u(r - h) - u(r + h)) / (2 * h), rel=1e-6)
+
+
+def test_critical_volume_is_a_loaded_contact():
+    """The Evolver critical test: spheres apart, or touching with the mesh artefact's force
+    (0.05 gamma_D a), are not critical; a contact pressed to 0.2 gamma_D a is, and the flag
+    ``past_critical`` stays latched."""
     col = Colloids.uniform(4, 90.0)
     st = DropletState(2.0, col.a, col.theta_deg)
+    b = ev.Backend(col, DryingSettings())
+    eps, p = b.opt["eps"], b.opt["p"]
+    gap = lambda f: 2.0 * (1 - np.log(f * 2.0 / (eps * p)) / p)  # noqa: E731  r at force f
     dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
-
-    def run(offsets):
-        b = ev.Backend(col, DryingSettings())
-        return [b.is_critical(dirs * (st.d + u)[:, None], st) for u in offsets]
-    rng = np.random.default_rng(0)
-    base = -0.012 - 1e-4 * np.arange(30)[:, None] + np.zeros((30, 4))
-    base[12, 1] += 1e-3          # a contact forms
-    base[20:, 2] += 1e-3
-    base += rng.normal(0, 1e-4, base.shape)
-    assert not any(run(base))
-    jam = np.concatenate([base, base[-1] + 3e-4 * np.arange(1, 11)[:, None]])
-    flags = run(jam)
-    assert not any(flags[:30]) and flags[-1]
-    # a slow outward creep (1e-4 a per step: 1e-3 per lag) is caught by the total rise
-    creep = np.concatenate([base, base[-1] + 1e-4 * np.arange(1, 200)[:, None]])
-    flags = run(creep)
-    assert not any(flags[:30]) and any(flags)
+    pos = dirs * st.d[:, None]
+    assert not b.is_critical(pos, st)
+    touch = pos.copy()
+    e01 = (pos[1] - pos[0]) / np.linalg.norm(pos[1] - pos[0])
+    for f, expected in [(0.05, False), (0.2, True)]:
+        touch[1] = touch[0] + e01 * gap(f)
+        assert ev.contact_forces(touch, col.a, eps, p).max() == pytest.approx(f, rel=1e-9)
+        assert b.is_critical(touch, st) is expected
+    assert not b.is_critical(pos, st) and b.past_critical      # latched
 
 
 @needs_evolver
@@ -315,8 +323,10 @@ def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
     b._fit_droplet = lambda: None
     b.relax()
     assert sent[-1].endswith("hessian_seek")
-    for u in [0.0] * 11 + [0.01] + [0.0] * 3:          # an outward jump: critical, then not
-        b.is_critical(dirs * (st.d + u)[:, None], st)
+    pressed = dirs * st.d[:, None]
+    pressed[1] = pressed[0] + (pressed[1] - pressed[0]) / np.linalg.norm(pressed[1] - pressed[0]) \
+        * 1.99                                          # a loaded contact: critical
+    assert b.is_critical(pressed, st) and not b.is_critical(dirs * st.d[:, None], st)
     b.relax()
     assert sent[-1].endswith("hessian_seek; g 7") and b.n_iterations == 20 + 1 + 7
 
