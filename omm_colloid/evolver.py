@@ -107,10 +107,12 @@ EVOLVER_DEFAULTS = {
     "settle": 400,          # first step only: up to this many CG iterations of the fresh
                             # surface with the centres fixed, before any centre moves (0: none)
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
-    "critical_force": 0.1,  # largest contact force of U_R (gamma_D a) that marks V_c: jammed
-                            # contacts carry the capillary pull (N = 4 at 30 / 90 deg: 0.1 at
-                            # 0.91 / 0.86 of OpenMM's V_c), free ones only a mesh artefact (at
-                            # most 0.049 on those runs above 1.3 V_c); is_critical
+    "critical_force": 0.1,  # largest contact force of U_R (gamma_D a) that marks V_c, on
+    "critical_steps": 3,    # ... this many volume steps in a row: jammed contacts carry the
+                            # capillary pull (N = 4 at 30 / 90 deg: at 0.89 / 0.84 of OpenMM's
+                            # V_c), free ones only a mesh artefact (at most 0.049 on those runs
+                            # above 1.3 V_c; N = 6 at 30 deg: a 2-step transient to 0.104 at
+                            # 2.9 V_c, three contacts loaded, released by a rearrangement)
     "start_gap": 0.05,      # begin where the closest pair is 5 % of d0 from contact (the
                             # spherical state above is exact: start_radius); None: coverage
     "predict": True,        # scale the mesh and the centres to each new volume before relaxing
@@ -504,6 +506,7 @@ class Backend:
         # saddle kicks off by default: a kick drags the contact lines through the mesh
         self.kicks = self.opt["kick"] or False
         self.past_critical = False   # latched by is_critical: the rounds gain saddle_iters
+        self._loaded = 0             # volume steps in a row with a loaded contact (is_critical)
         self._round = self._round_commands(colloids.n)
         self.binary = find_evolver(self.opt.get("binary"))
         self.colloids = colloids
@@ -668,13 +671,17 @@ class Backend:
         (gamma_D a). Before V_c spheres in contact are free to slide apart, so their contact
         forces vanish but for a mesh artefact (at most 0.049 gamma_D a on N = 4 at 30 and
         90 deg above 1.3 V_c); once jammed they carry the capillary pull. Replayed on the
-        frames of this engine's runs: 0.91 and 0.86 of OpenMM's V_c at N = 4, 30 and 90 deg.
+        frames of this engine's runs: 0.89 and 0.84 of OpenMM's V_c at N = 4, 30 and 90 deg.
+        The force must stay above the limit for ``critical_steps`` volume steps in a row: N = 6
+        at 30 deg had a 2-step transient jam (three contacts at 0.03-0.10 gamma_D a, released
+        by a rearrangement) at 2.9 times OpenMM's V_c.
         (The first test, an outward rise of the radial offsets ``|r_i| - d_i(R)``, fired at
         twice OpenMM's V_c at N = 4 at 30 deg and N = 5, 6 at 90 deg: the mesh's offsets
         drift.) Where the mesh itself squeezes contacts (90 deg at N >= 6, README) this test
         fires early too."""
         f = contact_forces(pos, self.a, self.opt["eps"], self.opt["p"])
-        crit = bool(f.size and f.max() > self.opt["critical_force"])
+        self._loaded = self._loaded + 1 if f.size and f.max() > self.opt["critical_force"] else 0
+        crit = self._loaded >= self.opt["critical_steps"]
         self.past_critical = self.past_critical or crit
         return crit
 

@@ -246,8 +246,9 @@ def test_contact_forces_are_the_derivative_of_the_excluded_volume():
 
 def test_critical_volume_is_a_loaded_contact():
     """The Evolver critical test: spheres apart, or touching with the mesh artefact's force
-    (0.05 gamma_D a), are not critical; a contact pressed to 0.2 gamma_D a is, and the flag
-    ``past_critical`` stays latched."""
+    (0.05 gamma_D a), are not critical; a contact pressed to 0.2 gamma_D a is, once it has
+    stayed so for ``critical_steps`` = 3 volume steps (a 2-step transient is not), and the
+    flag ``past_critical`` stays latched."""
     col = Colloids.uniform(4, 90.0)
     st = DropletState(2.0, col.a, col.theta_deg)
     b = ev.Backend(col, DryingSettings())
@@ -258,10 +259,14 @@ def test_critical_volume_is_a_loaded_contact():
     assert not b.is_critical(pos, st)
     touch = pos.copy()
     e01 = (pos[1] - pos[0]) / np.linalg.norm(pos[1] - pos[0])
-    for f, expected in [(0.05, False), (0.2, True)]:
+    forces = [0.05, 0.2, 0.2, 0.05, 0.2, 0.2, 0.2, 0.2]
+    expected = [False, False, False, False, False, False, True, True]
+    flags = []
+    for f in forces:
         touch[1] = touch[0] + e01 * gap(f)
         assert ev.contact_forces(touch, col.a, eps, p).max() == pytest.approx(f, rel=1e-9)
-        assert b.is_critical(touch, st) is expected
+        flags.append(b.is_critical(touch, st))
+    assert flags == expected
     assert not b.is_critical(pos, st) and b.past_critical      # latched
 
 
@@ -326,7 +331,8 @@ def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
     pressed = dirs * st.d[:, None]
     pressed[1] = pressed[0] + (pressed[1] - pressed[0]) / np.linalg.norm(pressed[1] - pressed[0]) \
         * 1.99                                          # a loaded contact: critical
-    assert b.is_critical(pressed, st) and not b.is_critical(dirs * st.d[:, None], st)
+    assert [b.is_critical(pressed, st) for _ in range(3)] == [False, False, True]
+    assert not b.is_critical(dirs * st.d[:, None], st) and b.past_critical
     b.relax()
     assert sent[-1].endswith("hessian_seek; g 7") and b.n_iterations == 20 + 1 + 7
 
