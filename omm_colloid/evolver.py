@@ -409,6 +409,7 @@ class EvolverSession:
 
     def __init__(self, datafile, binary=None, workdir=None):
         self.binary = find_evolver(binary)
+        datafile = os.path.abspath(datafile)   # Evolver runs in workdir
         self.proc = subprocess.Popen([self.binary, "-x", datafile], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True, bufsize=1, cwd=workdir)

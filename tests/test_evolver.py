@@ -271,7 +271,7 @@ def test_critical_volume_is_a_loaded_contact():
 
 
 @needs_evolver
-def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path):
+def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path, monkeypatch):
     """A guard that fires (here a penetration limit no surface meets) ends the run "failed",
     with the frames so far and the surface as it failed, a datafile Evolver loads again."""
     out = tmp_path / "run"
@@ -283,7 +283,10 @@ def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path):
     assert r.end_reason == "the engine could not go on before the critical volume"
     dump = out / "evolver_failure.fe"
     assert r.paths["evolver_failure"] == str(dump)
-    s = ev.EvolverSession(str(dump), workdir=str(tmp_path))
+    monkeypatch.chdir(out)                  # a path relative to the caller, not to workdir
+    work = tmp_path / "work"
+    work.mkdir()
+    s = ev.EvolverSession("evolver_failure.fe", workdir=str(work))
     try:
         fin = json.load(open(out / "final.json"))
         assert fin["status"] == "failed"
