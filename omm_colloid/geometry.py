@@ -164,11 +164,8 @@ def contact_line_clearance(R, radii, contact_angles_deg):
     engine) must pinch to nothing between them. Negative: the contact lines would cross before
     the spheres touch. For ``a >= d`` (a sphere engulfing the droplet's centre) the touching
     angle is clipped to 90 deg and the value means little."""
-    a, th = _arrays(radii, contact_angles_deg)
-    cth = np.cos(th)
-    d = _d(R, a, cth)
-    beta = np.arccos(np.clip((R - a * cth) / d, -1.0, 1.0))
-    return R * (np.arcsin(np.clip(a / d, -1.0, 1.0)) - beta)
+    beta = np.arccos(np.clip(cos_beta(R, radii, contact_angles_deg), -1.0, 1.0))
+    return R * (influence_angle(R, radii, contact_angles_deg) - beta)
 
 
 def critical_radius(packing_angle_deg, radius=1.0, contact_angle_deg=90.0):
