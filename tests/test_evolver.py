@@ -230,7 +230,6 @@ def test_volume_step_predictor_scales_the_droplet_and_moves_the_spheres():
         b.close()
 
 
-@needs_evolver
 def test_contact_forces_are_the_derivative_of_the_excluded_volume():
     """|dU_R/dr| of ``eps exp(p (1 - r/d0))`` by central differences, unequal radii."""
     eps, p = 1e-3, 1000.0
@@ -244,6 +243,7 @@ def test_contact_forces_are_the_derivative_of_the_excluded_volume():
         assert f[k] == pytest.approx((u(r - h) - u(r + h)) / (2 * h), rel=1e-6)
 
 
+@needs_evolver
 def test_critical_volume_is_a_loaded_contact():
     """The Evolver critical test: spheres apart, or touching with the mesh artefact's force
     (0.05 gamma_D a), are not critical; a contact pressed to 0.2 gamma_D a is, once it has
@@ -310,25 +310,33 @@ def test_bad_scheme_is_refused_before_evolver_starts():
         ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})
 
 
-@needs_evolver
-def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
-    """Newton rounds end with ``saddle_iters`` gradient iterations of the surface and the
-    centres once the critical test has fired (and stay so: the flag is latched), not before."""
+def _scripted_backend(options, energies):
+    """A Backend for N = 4 at 90 deg (R = 2) whose Evolver is a stub: it records the commands
+    sent and answers every value query with the next of ``energies``; the centres stay on the
+    droplet at four fixed directions. Returns ``(backend, sent, state, directions)``."""
     col = Colloids.uniform(4, 90.0)
     st = DropletState(2.0, col.a, col.theta_deg)
     dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
-    b = ev.Backend(col, DryingSettings(), {"saddle_iters": 7})
+    b = ev.Backend(col, DryingSettings(), options)
     sent = []
 
-    class Session:                 # records the commands; the energy converges at once
+    class Session:
         def run(self, cmd):
             sent.append(cmd)
 
         def values(self, expr):
-            return [1.0]
+            return [next(energies)]
     b.session, b.rounds = Session(), [1]
     b._read_centres = lambda: dirs * st.d[:, None]
     b._fit_droplet = lambda: None
+    return b, sent, st, dirs
+
+
+@needs_evolver
+def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
+    """Newton rounds end with ``saddle_iters`` gradient iterations of the surface and the
+    centres once the critical test has fired (and stay so: the flag is latched), not before."""
+    b, sent, st, dirs = _scripted_backend({"saddle_iters": 7}, iter(lambda: 1.0, None))
     b.relax()
     assert sent[-1].endswith("hessian_seek")
     pressed = dirs * st.d[:, None]
@@ -340,26 +348,14 @@ def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
     assert sent[-1].endswith("hessian_seek; g 7") and b.n_iterations == 20 + 1 + 7
 
 
+@needs_evolver
 @pytest.mark.parametrize("newton_tol, rounds", [(1e-5, 1), (1e-7, 2), (0.0, 2)])
 def test_a_newton_step_that_gains_nothing_ends_the_volume_step(newton_tol, rounds):
     """Round 1 after a volume step: the surface part lowers U by 0.1, the Newton step by
     1e-6. Below ``newton_tol`` that ends the step; otherwise a second round (gaining < etol)
     has to confirm it. The commands sent are the same round either way."""
-    col = Colloids.uniform(4, 90.0)
-    st = DropletState(2.0, col.a, col.theta_deg)
-    dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
-    b = ev.Backend(col, DryingSettings(), {"newton_tol": newton_tol, "etol": 1e-5})
-    sent, energies = [], iter([2.0, 1.9, 1.9 - 1e-6, 1.9 - 1.5e-6, 1.9 - 1.6e-6])
-
-    class Session:
-        def run(self, cmd):
-            sent.append(cmd)
-
-        def values(self, expr):
-            return [next(energies)]
-    b.session, b.rounds = Session(), [1]
-    b._read_centres = lambda: dirs * st.d[:, None]
-    b._fit_droplet = lambda: None
+    b, sent, _, _ = _scripted_backend({"newton_tol": newton_tol, "etol": 1e-5},
+                                      iter([2.0, 1.9, 1.9 - 1e-6, 1.9 - 1.5e-6, 1.9 - 1.6e-6]))
     b.relax()
     assert b.n_rounds == rounds and b.converged
     assert "".join(sent).count("hessian_seek") == rounds
