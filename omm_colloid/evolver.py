@@ -520,7 +520,7 @@ class Backend:
         self.offset = np.zeros(3)
         self.session = None
         self.state = None
-        self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
+        self.workdir = None          # the datafile's folder, made when Evolver first starts
         self.n_iterations = 0
         self.total_iterations = 0
         self.unconverged_steps = 0
@@ -720,7 +720,9 @@ class Backend:
         if self.session is not None:
             self.session.close()
             self.session = None
-        shutil.rmtree(self.workdir, ignore_errors=True)
+        if self.workdir is not None:
+            shutil.rmtree(self.workdir, ignore_errors=True)
+            self.workdir = None
 
     # -- internals -------------------------------------------------------------------------
     def _start(self, state):
@@ -733,6 +735,8 @@ class Backend:
                                             o["spacing"])
         text = datafile_text(self.centres, self.a, self.cth, -e, verts, tris, on_line,
                              self.volume, o["eps"], o["p"], optimize=True)
+        if self.workdir is None:
+            self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
         path = os.path.join(self.workdir, "droplet.fe")
         with open(path, "w") as fh:
             fh.write(text)

@@ -115,8 +115,18 @@ def test_two_spheres_sit_at_young_angle(theta):
         # and far from where the supplementary angle would put them (1.7 a away)
         other = center_distance(b.fit_radius, col.a, 180.0 - col.theta_deg)
         assert np.all(np.abs(np.linalg.norm(pos, axis=1) - d) < 0.2 * np.abs(other - d))
+        workdir = b.workdir
+        assert os.path.isfile(os.path.join(workdir, "droplet.fe"))
     finally:
         b.close()
+    assert not os.path.exists(workdir)   # close removes Evolver's folder
+
+
+@needs_evolver
+def test_backend_makes_no_folder_before_evolver_starts():
+    b = ev.Backend(Colloids.uniform(3, 90.0), DryingSettings())
+    assert b.workdir is None
+    b.close()
 
 
 @needs_evolver
