@@ -200,8 +200,12 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
                        file=sys.stderr, desc="sweep")
         try:
             from distributed import as_completed
+            # Largest N first (submission order and priority): the runs that cost most start
+            # first, so the last runs to finish are short ones and no worker idles long at the
+            # end of a sweep over N.
+            todo.sort(key=lambda j: -j["n"])
             futures = [client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
-                                     pure=False) for j in todo]
+                                     pure=False, priority=j["n"]) for j in todo]
             by_future = dict(zip(futures, todo))
             with open(res_path, "a", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")

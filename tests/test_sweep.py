@@ -90,6 +90,17 @@ def test_sweep_records_a_failing_run(tmp_path):
     assert set(read_results(str(tmp_path / "s" / "results.csv"))) == set(by_key)
 
 
+def test_sweep_runs_largest_n_first(tmp_path):
+    """On one worker the runs finish in order of decreasing N (the costly ones start first)."""
+    from distributed import Client
+    jobs = make_jobs([3, 5, 4], [90.0], [0])
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        run_sweep(jobs, str(tmp_path / "s"), client=client)
+    done = sorted(jobs, key=lambda j: os.path.getmtime(tmp_path / "s" / "runs" / j["key"]
+                                                       / "final.json"))
+    assert [j["n"] for j in done] == [5, 4, 3]
+
+
 def test_sweep_local_cluster_workers_are_single_threaded():
     from distributed import Client
     with local_cluster(1) as cluster, Client(cluster) as client:
