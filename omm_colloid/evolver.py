@@ -84,6 +84,11 @@ EVOLVER_DEFAULTS = {
     "spacing": None,        # free-surface edge length at the start (a); None: the mean
                             # contact-line spacing (a fixed 0.3 a went wrong on the 150 deg
                             # droplet of radius 0.5-0.6 a: N = 4 flew apart, M 9 -> 26)
+    "steric_shell": 0.0,    # the liquid wets a core of radius (1 - steric_shell) a of each
+                            # sphere; U_R still acts at contact of the radii a (a steric
+                            # layer). Keeps touching spheres' contact lines ~steric_shell a
+                            # apart at 90 deg, where they meet otherwise and the mesh pinches
+                            # (module docstring); M and contacts stay in units of a
     "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
     "p": 1000.0,            # excluded-volume steepness
     "scheme": "newton",     # "newton", "split" or "joint": see Backend
@@ -271,7 +276,7 @@ def _sphere_integrands(i):
 
 
 def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, eps=None, p=None,
-                  optimize=False):
+                  optimize=False, steric_radii=None):
     """The Surface Evolver datafile of a droplet carrying rigid spheres.
 
     Parameters
@@ -293,8 +298,12 @@ def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, ep
         Declare the centres of spheres 2..N ``optimizing_parameter`` (Evolver minimises over
         them with finite-difference gradients, 2 energy evaluations per parameter and
         iteration; :class:`Backend` does).
+    steric_radii : (N,) array, optional
+        Radii whose sums are the repulsion's contact distances ``d0`` (default ``radii``;
+        larger with the ``steric_shell`` option, the liquid wetting ``radii``).
     """
     n = len(radii)
+    touch = radii if steric_radii is None else steric_radii
     L = ["// omm-colloid: droplet with rigid spheres (Young's law), written by evolver.py",
          "symmetric_content", ""]
     for i in range(1, n + 1):
@@ -312,7 +321,7 @@ def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, ep
         L += [f"parameter eps_rep = {eps:.17g}", f"parameter p_rep = {p:.17g}", ""]
     for i in range(1, n + 1 if eps is not None else 0):
         for j in range(i + 1, n + 1):
-            d0 = radii[i - 1] + radii[j - 1]
+            d0 = touch[i - 1] + touch[j - 1]
             terms.append(f"exp(p_rep*(1-sqrt((cx{i}-cx{j})^2+(cy{i}-cy{j})^2+(cz{i}-cz{j})^2)"
                          f"/{d0:.17g}))")
     if eps is not None:
@@ -514,6 +523,10 @@ class Backend:
         self.settings = settings
         self.topology = make_topology(colloids.n)
         self.a = colloids.a
+        shell = float(self.opt["steric_shell"])
+        if not 0.0 <= shell < 0.5:
+            raise ValueError(f"steric_shell {shell}: must be in [0, 0.5)")
+        self.a_wet = self.a * (1.0 - shell)   # the wetted core (Young's angle acts here)
         self.th = colloids.theta_deg
         self.cth = np.cos(np.deg2rad(self.th))
         self.centres = None
@@ -548,9 +561,12 @@ class Backend:
         self.centres = new
 
     def set_droplet(self, state):
-        from .geometry import contact_line_clearance, liquid_volume
-        self.volume = liquid_volume(state.R, self.a, self.th)
-        self.clearance = float(np.min(contact_line_clearance(state.R, self.a, self.th)))
+        from .geometry import DropletState, contact_line_clearance, liquid_volume
+        if np.any(self.a_wet != self.a):   # the droplet of radius R about the wetted cores
+            state = DropletState(state.R, self.a_wet, self.th)
+        self.volume = liquid_volume(state.R, self.a_wet, self.th)
+        self.clearance = float(np.min(contact_line_clearance(state.R, self.a_wet, self.th,
+                                                             self.a)))
         if self.state is None:
             self.clearance_start = self.clearance
         old, self.state = self.state, state
@@ -733,8 +749,9 @@ class Backend:
         self.offset = np.zeros(3)
         verts, tris, on_line = contact_mesh(state.R, e, state.cos_beta, o["line_points"],
                                             o["spacing"])
-        text = datafile_text(self.centres, self.a, self.cth, -e, verts, tris, on_line,
-                             self.volume, o["eps"], o["p"], optimize=True)
+        text = datafile_text(self.centres, self.a_wet, self.cth, -e, verts, tris, on_line,
+                             self.volume, o["eps"], o["p"], optimize=True,
+                             steric_radii=self.a)
         if self.workdir is None:
             self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
         path = os.path.join(self.workdir, "droplet.fe")
@@ -792,7 +809,7 @@ class Backend:
         self.fit_radius = float(np.sqrt(sol[3] + sol[:3] @ sol[:3]))
         self.fit_residual = float(np.max(np.abs(np.linalg.norm(P - self.offset, axis=1)
                                                 - self.fit_radius)))
-        self.penetration = penetration(P, self.centres, self.a)
+        self.penetration = penetration(P, self.centres, self.a_wet)
         self.surface_area = self.session.values(["total_area"])[0]
 
 

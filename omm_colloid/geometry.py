@@ -154,10 +154,13 @@ def influence_angle(R, radii, contact_angles_deg):
     return np.arcsin(np.clip(a / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
 
 
-def contact_line_clearance(R, radii, contact_angles_deg):
+def contact_line_clearance(R, radii, contact_angles_deg, touch_radii=None):
     """``R (psi_i - beta_i)`` (a): how far sphere i's contact line stays from the point where it
     touches a neighbour, measured along the spherical droplet of radius ``R`` (two touching
     identical spheres leave a free-surface strip of twice this between their contact lines).
+    ``touch_radii``: the radii at which spheres touch when the liquid wets only a core of
+    ``radii`` (a steric shell; default ``radii``): then ``psi_i = asin(touch_i / d_i)`` and the
+    clearance is about ``R (touch_i - a_i) / sqrt(d_i^2 - touch_i^2)`` even at 90 deg.
 
     Zero at 90 deg for every R (``d^2 = R^2 + a^2``, so the touching point lies on the droplet):
     there touching spheres' contact lines meet, and a meshed free surface (the Surface Evolver
@@ -165,7 +168,12 @@ def contact_line_clearance(R, radii, contact_angles_deg):
     the spheres touch. For ``a >= d`` (a sphere engulfing the droplet's centre) the touching
     angle is clipped to 90 deg and the value means little."""
     beta = np.arccos(np.clip(cos_beta(R, radii, contact_angles_deg), -1.0, 1.0))
-    return R * (influence_angle(R, radii, contact_angles_deg) - beta)
+    psi = influence_angle(R, radii, contact_angles_deg)
+    if touch_radii is not None:
+        a, th = _arrays(radii, contact_angles_deg)
+        psi = np.arcsin(np.clip(np.asarray(touch_radii, float)
+                                / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
+    return R * (psi - beta)
 
 
 def critical_radius(packing_angle_deg, radius=1.0, contact_angle_deg=90.0):

@@ -123,6 +123,30 @@ def test_two_spheres_sit_at_young_angle(theta):
 
 
 @needs_evolver
+def test_steric_shell_moves_young_angle_to_the_core():
+    """With ``steric_shell`` 0.1 the liquid wets a core of 0.9 a: a sphere at 90 deg sits at
+    d = sqrt(R^2 + 0.81 a^2), 2.5 % closer to the droplet centre than sqrt(R^2 + a^2) at
+    R = 1.5 (16-point lines: within 0.5 %, with or without the shell), and the repulsion
+    still acts at 2 a."""
+    col = Colloids.uniform(2, 90.0)
+    b = ev.Backend(col, DryingSettings(), {"etol": 1e-5, "steric_shell": 0.1})
+    try:
+        st = DropletState(1.5, col.a, col.theta_deg)
+        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
+        b.set_droplet(st)
+        pos, _, _ = b.relax()
+        r = np.linalg.norm(pos, axis=1)
+        core = np.ravel(center_distance(b.fit_radius, 0.9, 90.0))[0]
+        assert r == pytest.approx(core, rel=0.01)
+        assert np.all(np.ravel(center_distance(b.fit_radius, 1.0, 90.0))[0] - r > 0.03)
+        assert "/2)" in open(os.path.join(b.workdir, "droplet.fe")).read()   # d0 = 1 + 1
+    finally:
+        b.close()
+    with pytest.raises(ValueError, match="steric_shell 0.6"):
+        ev.Backend(col, DryingSettings(), {"steric_shell": 0.6})
+
+
+@needs_evolver
 def test_backend_makes_no_folder_before_evolver_starts():
     b = ev.Backend(Colloids.uniform(3, 90.0), DryingSettings())
     assert b.workdir is None
