@@ -132,6 +132,10 @@ EVOLVER_DEFAULTS = {
                             # hundredfold is beyond the mesh: with 10, N = 4's tetrahedron came
                             # apart at V = 0.12 = 0.34 V_c; but 2 ends N = 5 at 0.5 V_c, before
                             # the OpenMM engine's square pyramid turns at 0.27 V_c)
+    "retry_splits": 0,      # a volume step whose relaxation fails (the mesh checks above, an
+                            # Evolver error) is undone (the surface reloaded from a dump taken
+                            # before the step) and redone as two half steps in R, nested up to
+                            # this many times; 0: the first failure ends the run
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
     "start_coverage": None,  # start coverage (None: the settings')
@@ -545,6 +549,9 @@ class Backend:
         self.fit_residual = float("nan")
         self.penetration = float("nan")   # deepest free-surface vertex inside a sphere (a)
         self.wall_evolver = 0.0
+        self.split_steps = 0         # failed steps redone in halves (retry_splits)
+        self._undo = None            # what set_droplet saved to undo the step (retry_splits)
+        self._proto_state = None     # the last DropletState the protocol (or a split) set
 
     # -- interface -------------------------------------------------------------------------
     def set_positions(self, pos):
@@ -562,6 +569,13 @@ class Backend:
 
     def set_droplet(self, state):
         from .geometry import DropletState, contact_line_clearance, liquid_volume
+        if self.session is not None and self.opt["retry_splits"]:
+            path = os.path.join(self.workdir, "before_step.fe")
+            self.session.run(f'dump "{path}"')
+            self._undo = {"path": path, "proto": self._proto_state, "state": self.state,
+                          "centres": self.centres.copy(), "offset": self.offset.copy(),
+                          "area": self.surface_area}
+        self._proto_state = state
         if np.any(self.a_wet != self.a):   # the droplet of radius R about the wetted cores
             state = DropletState(state.R, self.a_wet, self.th)
         self.volume = liquid_volume(state.R, self.a_wet, self.th)
@@ -584,6 +598,33 @@ class Backend:
         self.session.run("; ".join(cmd) + "; recalc")
 
     def relax(self):
+        return self._relax_or_split(self.opt["retry_splits"])
+
+    def _relax_or_split(self, depth):
+        """:meth:`_relax`; if it fails and ``depth`` > 0, undo the step (reload the dump of
+        :meth:`set_droplet`) and go to the same droplet in two half steps in R, each allowed
+        ``depth - 1`` further splits."""
+        try:
+            return self._relax()
+        except EngineStop:
+            u = self._undo
+            if (depth <= 0 or u is None or u["proto"] is None
+                    or self.session.proc.poll() is not None):
+                raise
+        from .geometry import DropletState
+        target = self._proto_state
+        self.session.run(f'replace_load "{u["path"]}"')
+        self.session.run("conj_grad off")
+        self.state, self.centres, self.offset = u["state"], u["centres"], u["offset"]
+        self.surface_area, self._proto_state, self._undo = u["area"], u["proto"], None
+        self.split_steps += 1
+        mid = DropletState(0.5 * (u["proto"].R + target.R), self.a, self.th)
+        self.set_droplet(mid)
+        self._relax_or_split(depth - 1)
+        self.set_droplet(target)
+        return self._relax_or_split(depth - 1)
+
+    def _relax(self):
         o = self.opt
         t0 = time.time()
         cmd, last, limit, per_round = self._round
@@ -712,6 +753,7 @@ class Backend:
                             "wall_evolver_s": self.wall_evolver,
                             "iterations": self.total_iterations,
                             "unconverged_steps": self.unconverged_steps,
+                            "split_steps": self.split_steps,
                             "rounds_per_step": list(self.rounds),
                             "fit_radius_residual_penetration_per_step":
                                 [list(f) for f in self.fits],

@@ -147,6 +147,47 @@ def test_steric_shell_moves_young_angle_to_the_core():
 
 
 @needs_evolver
+def test_failed_step_is_undone_and_redone_in_halves():
+    """retry_splits: a volume step whose relaxation fails is undone (the surface reloaded from
+    the dump taken before it) and redone as two half steps; it ends at the target volume with
+    the spheres where an unbroken step puts them. The failure is injected once."""
+    col = Colloids.uniform(2, 90.0)
+    ends = []
+    for inject in (False, True):
+        b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-5,
+                                               "retry_splits": 1})
+        try:
+            st = DropletState(3.0, col.a, col.theta_deg)
+            b.set_positions(np.array([[0, 0, 1.0], [0.6, 0, 0.8]]) * st.d[:, None])
+            b.set_droplet(st)
+            b.relax()
+            b.set_droplet(DropletState(2.8, col.a, col.theta_deg))
+            if inject:
+                real, calls = b._relax, []
+
+                def failing_once():
+                    calls.append(b.session.values(["body[1].target"])[0])
+                    if len(calls) == 1:
+                        real()
+                        b.session.run("set vertex x x*1.5")   # wreck the surface
+                        raise ev.EngineStop("injected mesh failure")
+                    return real()
+                b._relax = failing_once
+            pos, energy, _ = b.relax()
+            assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
+            ends.append((pos, energy))
+            if inject:
+                assert b.split_steps == 1 and len(calls) == 3
+                assert calls[0] == pytest.approx(calls[2]) and calls[1] > calls[2]
+                assert b.final_extras()["evolver"]["split_steps"] == 1
+        finally:
+            b.close()
+    (p0, e0), (p1, e1) = ends
+    assert e1 == pytest.approx(e0, rel=1e-4)
+    assert np.linalg.norm(p1, axis=1) == pytest.approx(np.linalg.norm(p0, axis=1), rel=2e-3)
+
+
+@needs_evolver
 def test_backend_makes_no_folder_before_evolver_starts():
     b = ev.Backend(Colloids.uniform(3, 90.0), DryingSettings())
     assert b.workdir is None
