@@ -88,7 +88,9 @@ EVOLVER_DEFAULTS = {
                             # sphere; U_R still acts at contact of the radii a (a steric
                             # layer). Keeps touching spheres' contact lines ~steric_shell a
                             # apart at 90 deg, where they meet otherwise and the mesh pinches
-                            # (module docstring); M and contacts stay in units of a
+                            # (module docstring); M and contacts stay in units of a, and
+                            # V is the liquid volume (the droplet about the cores is then
+                            # a little smaller than the protocol's R)
     "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
     "p": 1000.0,            # excluded-volume steepness
     "scheme": "newton",     # "newton", "split" or "joint": see Backend
@@ -568,7 +570,8 @@ class Backend:
         self.centres = new
 
     def set_droplet(self, state):
-        from .geometry import DropletState, contact_line_clearance, liquid_volume
+        from .geometry import (DropletState, contact_line_clearance, liquid_volume,
+                               radius_from_volume)
         if self.session is not None and self.opt["retry_splits"]:
             path = os.path.join(self.workdir, "before_step.fe")
             self.session.run(f'dump "{path}"')
@@ -576,9 +579,11 @@ class Backend:
                           "centres": self.centres.copy(), "offset": self.offset.copy(),
                           "area": self.surface_area}
         self._proto_state = state
-        if np.any(self.a_wet != self.a):   # the droplet of radius R about the wetted cores
-            state = DropletState(state.R, self.a_wet, self.th)
-        self.volume = liquid_volume(state.R, self.a_wet, self.th)
+        self.volume = liquid_volume(state.R, self.a, self.th)   # the protocol's volume
+        if np.any(self.a_wet != self.a):
+            # the same liquid volume about the wetted cores: a slightly smaller droplet
+            R = radius_from_volume(self.volume, self.a_wet, self.th, state.R)
+            state = DropletState(R, self.a_wet, self.th)
         self.clearance = float(np.min(contact_line_clearance(state.R, self.a_wet, self.th,
                                                              self.a)))
         if self.state is None:

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from omm_colloid import evolver as ev
-from omm_colloid.geometry import DropletState, center_distance, cos_beta, radius_from_volume
+from omm_colloid.geometry import (DropletState, center_distance, cos_beta, liquid_volume,
+                                  radius_from_volume)
 from omm_colloid.protocol import DryingSettings
 from omm_colloid.system import Colloids
 
@@ -136,6 +137,10 @@ def test_steric_shell_moves_young_angle_to_the_core():
         b.set_droplet(st)
         pos, _, _ = b.relax()
         r = np.linalg.norm(pos, axis=1)
+        # the liquid volume is the protocol's (about spheres of radius a) ...
+        assert b.session.values(["body[1].volume"])[0] == pytest.approx(
+            liquid_volume(1.5, col.a, col.theta_deg), rel=1e-8)
+        assert b.fit_radius < 1.5   # ... so the droplet about the smaller cores is smaller
         core = np.ravel(center_distance(b.fit_radius, 0.9, 90.0))[0]
         assert r == pytest.approx(core, rel=0.01)
         assert np.all(np.ravel(center_distance(b.fit_radius, 1.0, 90.0))[0] - r > 0.03)
