@@ -51,7 +51,10 @@ the spherical droplet, :func:`~omm_colloid.geometry.contact_line_clearance` is z
 free surface between them must pinch to nothing as contacts form, which a mesh of fixed
 topology cannot follow: N = 6 at 90 deg ended in a mesh failure with 9 contacts at V = 1.79,
 before OpenMM's V_c = 1.26 (README). Touching spheres leave strips of ~0.3-0.45 a at 150 deg
-and ~2 a at 30 deg over the drying.
+and ~2 a at 30 deg over the drying. The option ``steric_shell`` s lets the liquid wet only a
+core of radius (1 - s) a while the excluded volume still acts at contact of the radii a (a
+steric layer, as on real stabilised colloids): the contact lines of touching spheres then stay
+about s a apart at 90 deg.
 
 The droplet and sphere 1 would translate freely together: sphere 1's centre is held fixed
 (a gauge choice; everything reported is translation invariant or measured from the droplet's
