@@ -162,11 +162,11 @@ def test_failed_step_is_undone_and_redone_in_halves():
         b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-5,
                                                "retry_splits": 1})
         try:
-            st = DropletState(3.0, col.a, col.theta_deg)
-            b.set_positions(np.array([[0, 0, 1.0], [0.6, 0, 0.8]]) * st.d[:, None])
+            st = DropletState(1.5, col.a, col.theta_deg)
+            b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
             b.set_droplet(st)
             b.relax()
-            b.set_droplet(DropletState(2.8, col.a, col.theta_deg))
+            b.set_droplet(DropletState(1.47, col.a, col.theta_deg))
             if inject:
                 real, calls = b._relax, []
 
@@ -174,7 +174,9 @@ def test_failed_step_is_undone_and_redone_in_halves():
                     calls.append(b.session.values(["body[1].target"])[0])
                     if len(calls) == 1:
                         real()
-                        b.session.run("set vertex x x*1.5")   # wreck the surface
+                        # spoil the state in a way no relaxation undoes (sphere 2's
+                        # contact angle): only the reload of the dump restores it
+                        b.session.run("cth2 := 0.5; recalc")
                         raise ev.EngineStop("injected mesh failure")
                     return real()
                 b._relax = failing_once
