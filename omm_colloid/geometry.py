@@ -168,8 +168,9 @@ def contact_line_clearance(R, radii, contact_angles_deg, touch_radii=None):
     the spheres touch. For ``a >= d`` (a sphere engulfing the droplet's centre) the touching
     angle is clipped to 90 deg and the value means little."""
     beta = np.arccos(np.clip(cos_beta(R, radii, contact_angles_deg), -1.0, 1.0))
-    psi = influence_angle(R, radii, contact_angles_deg)
-    if touch_radii is not None:
+    if touch_radii is None:
+        psi = influence_angle(R, radii, contact_angles_deg)
+    else:
         a, th = _arrays(radii, contact_angles_deg)
         psi = np.arcsin(np.clip(np.asarray(touch_radii, float)
                                 / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
