@@ -402,12 +402,12 @@ def penetration(points, centres, radii):
 def contact_forces(pos, radii, eps, p):
     """Magnitudes of the pair forces of ``U_R`` (gamma_D a), ``eps p / d0 exp(p (1 - r/d0))``
     with ``d0 = a_i + a_j``, over all pairs i < j of the centres ``pos`` (N, 3; a)."""
+    from .packing import _all_pairs
     pos = np.asarray(pos, float)
     a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
-    i, j = np.triu_indices(len(pos), 1)
+    i, j, r2 = _all_pairs(pos)
     d0 = a[i] + a[j]
-    r = np.linalg.norm(pos[i] - pos[j], axis=1)
-    return eps * p / d0 * np.exp(p * (1.0 - r / d0))
+    return eps * p / d0 * np.exp(p * (1.0 - np.sqrt(r2) / d0))
 
 
 def area_jump(before, after, limit):
