@@ -149,14 +149,13 @@ def test_contact_line_clearance_between_touching_spheres(theta, R):
 
 def test_contact_line_clearance_with_a_steric_shell():
     """Touching at the steric radius a while the liquid wets a core a_w < a: the contact lines
-    stay apart at 90 deg (clearance ~ R (a - a_w) / sqrt(d^2 - a^2)), and touch_radii = radii is the plain
-    clearance (zero at 90 deg)."""
-    from omm_colloid.geometry import center_distance, contact_line_clearance
+    stay apart at 90 deg (clearance ~ R (a - a_w) / sqrt(d^2 - a^2)), and touch_radii = radii
+    is the plain clearance (zero at 90 deg)."""
     for R in (1.5, 3.0, 10.0):
         aw = 0.95
-        c = np.ravel(contact_line_clearance(R, aw, 90.0, 1.0))[0]
-        d = np.ravel(center_distance(R, aw, 90.0))[0]
+        c = np.ravel(g.contact_line_clearance(R, aw, 90.0, 1.0))[0]
+        d = np.ravel(g.center_distance(R, aw, 90.0))[0]
         assert c == pytest.approx(R * (np.arcsin(1.0 / d) - np.arctan(aw / R)), rel=1e-12)
         assert c == pytest.approx(R * 0.05 / np.sqrt(d * d - 1.0), rel=0.03)
-        assert np.ravel(contact_line_clearance(R, aw, 90.0, aw))[0] == pytest.approx(0.0,
-                                                                                  abs=1e-12)
+        plain = np.ravel(g.contact_line_clearance(R, aw, 90.0, aw))[0]
+        assert plain == pytest.approx(0.0, abs=1e-12)
