@@ -71,10 +71,10 @@ import time
 
 import numpy as np
 
-from .protocol import EngineStop
+from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
-           "contact_forces", "EvolverSession", "Backend", "EVOLVER_DEFAULTS"]
+           "line_radii", "detached", "contact_forces", "EvolverSession", "Backend", "EVOLVER_DEFAULTS"]
 
 #: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
 EVOLVER_NAMES = ("evolver", "evolver-nox-d")
@@ -133,6 +133,12 @@ EVOLVER_DEFAULTS = {
     "max_penetration": 0.005,  # a free-surface vertex deeper than this inside a sphere (a)
                             # ends the run as a mesh failure (relaxed states: <= 0.003 a; a
                             # collapsing mesh below V_c: 0.011 a, its energy falling spuriously)
+    "detach_radius": 0.02,  # a contact line whose radius (a) falls below this: the liquid
+                            # let go of that sphere, and the drying ends there (EngineEnd; the
+                            # step not recorded). At 90 deg with the shell, N = 5 and 6 lost
+                            # an outer sphere this way (contact-line radius 0.2-0.5 -> 0.0006
+                            # and 0.009 a in one step, the rest of the mesh sound), read as
+                            # mesh failures before session 8 (README)
     "end_volume_ratio": 2.0,  # packing unchanged while V halves after V_c (the protocol's
                             # hundredfold is beyond the mesh: with 10, N = 4's tetrahedron came
                             # apart at V = 0.12 = 0.34 V_c; but 2 ends N = 5 at 0.5 V_c, before
@@ -410,6 +416,32 @@ def contact_forces(pos, radii, eps, p):
     return eps * p / d0 * np.exp(p * (1.0 - np.sqrt(r2) / d0))
 
 
+def line_radii(sphere, points, n):
+    """Radius (a) of each sphere's contact line: the mean distance of its vertices ``points``
+    (M, 3; ``sphere`` (M,) their 0-based sphere index) from their centroid; 0 for a sphere
+    with no line vertex. A circle of radius rho gives rho exactly."""
+    sphere = np.asarray(sphere, int)
+    points = np.asarray(points, float)
+    count = np.bincount(sphere, minlength=n).astype(float)
+    centroid = np.stack([np.bincount(sphere, points[:, k], n) for k in range(3)], axis=1)
+    centroid /= np.maximum(count, 1.0)[:, None]
+    dist = np.linalg.norm(points - centroid[sphere], axis=1)
+    return np.bincount(sphere, dist, n) / np.maximum(count, 1.0)
+
+
+def detached(radii, limit, before=None):
+    """The end message when some sphere's contact line (``radii``, a, from :func:`line_radii`)
+    is below ``limit``: the liquid let go of it; else None. ``before``: the radii of the step
+    before, quoted in the message."""
+    radii = np.asarray(radii, float)
+    k = int(np.argmin(radii))
+    if radii[k] >= limit:
+        return None
+    was = "" if before is None else f" from {before[k]:.4f}"
+    return (f"the liquid let go of sphere {k + 1}: its contact line shrank{was} to "
+            f"{radii[k]:.4f} a (below detach_radius {limit:g} a)")
+
+
 def area_jump(before, after, limit):
     """The mesh-failure message when the free area changed by more than the fraction ``limit``
     in one volume step (``before`` nan: the first step), else None."""
@@ -553,6 +585,8 @@ class Backend:
         self.fit_radius = float("nan")
         self.fit_residual = float("nan")
         self.penetration = float("nan")   # deepest free-surface vertex inside a sphere (a)
+        self.line_radii = None       # contact-line radius of each sphere (a), last step
+        self.line_radius_min = []    # the smallest of them, per step (final.json)
         self.wall_evolver = 0.0
         self.split_steps = 0         # failed steps redone in halves (retry_splits)
         self._undo = None            # what set_droplet saved to undo the step (retry_splits)
@@ -580,7 +614,7 @@ class Backend:
             self.session.run(f'dump "{path}"')
             self._undo = {"path": path, "proto": self._proto_state, "state": self.state,
                           "centres": self.centres.copy(), "offset": self.offset.copy(),
-                          "area": self.surface_area}
+                          "area": self.surface_area, "lines": self.line_radii}
         self._proto_state = state
         self.volume = liquid_volume(state.R, self.a, self.th)   # the protocol's volume
         if np.any(self.a_wet != self.a):
@@ -625,6 +659,7 @@ class Backend:
         self.session.run("conj_grad off")
         self.state, self.centres, self.offset = u["state"], u["centres"], u["offset"]
         self.surface_area, self._proto_state, self._undo = u["area"], u["proto"], None
+        self.line_radii = u["lines"]
         self.split_steps += 1
         mid = DropletState(0.5 * (u["proto"].R + target.R), self.a, self.th)
         self.set_droplet(mid)
@@ -653,14 +688,18 @@ class Backend:
         self.unconverged_steps += not self.converged
         self.last_change = abs(e - e_old)
         self.wall_evolver += time.time() - t0
-        area_before = self.surface_area
+        area_before, lines_before = self.surface_area, self.line_radii
         self.centres = self._read_centres()
         self._fit_droplet()
         self.fits.append((self.fit_radius, self.fit_residual, self.penetration))
-        broken = area_jump(area_before, self.surface_area, o["max_area_jump"])
+        self.line_radius_min.append(float(self.line_radii.min()))
         if self.penetration > o["max_penetration"]:
-            broken = (f"Surface Evolver mesh failure: a free-surface vertex {self.penetration:.4f}"
-                      " a inside a sphere")
+            raise EngineStop(f"Surface Evolver mesh failure: a free-surface vertex "
+                             f"{self.penetration:.4f} a inside a sphere")
+        gone = detached(self.line_radii, o["detach_radius"], lines_before)
+        if gone:
+            raise EngineEnd(gone)
+        broken = area_jump(area_before, self.surface_area, o["max_area_jump"])
         if broken:
             raise EngineStop(broken)
         return self.centres - self.offset, float(e), float("nan")
@@ -765,6 +804,8 @@ class Backend:
                             "rounds_per_step": list(self.rounds),
                             "fit_radius_residual_penetration_per_step":
                                 [list(f) for f in self.fits],
+                            # geometry: the smallest contact-line radius (a) per step
+                            "line_radius_min_per_step": list(self.line_radius_min),
                             "n_vertices_start": getattr(self, "n_vertices", None),
                             # geometry.contact_line_clearance (a), least over the spheres: 0 at
                             # 90 deg, where touching spheres' contact lines meet
@@ -861,6 +902,13 @@ class Backend:
                                                 - self.fit_radius)))
         self.penetration = penetration(P, self.centres, self.a_wet)
         self.surface_area = self.session.values(["total_area"])[0]
+        lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 1 do '
+                                 'printf "@L %d %.15g %.15g %.15g\\n", '
+                                 'ommv.v_constraint_list[2], ommv.x, ommv.y, ommv.z')
+        L = [l.split()[1:5] for l in lines if l.startswith("@L")]
+        # the constraint number, without the flag Evolver keeps in its top bit
+        which = np.array([(int(x[0]) & 0x7FFFFFFF) - 1 for x in L])
+        self.line_radii = line_radii(which, np.array(L, dtype=float)[:, 1:], self.colloids.n)
 
 
 def dry(colloids, settings=None, out_dir=None, progress=False, options=None):

@@ -61,7 +61,8 @@ from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
 from .packing import min_angle_deg, overlap_and_contacts, second_moment, shape_distance
 from .system import Colloids, build_system, random_start
 
-__all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop"]
+__all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
+           "EngineEnd"]
 
 OVERLAP_LIMIT = 0.01
 
@@ -80,8 +81,9 @@ ENGINES = {"numpy": "omm_colloid.numpy_engine", "evolver": "omm_colloid.evolver"
 #: ``linear_law`` (False: the ``min_cos_beta`` end test of the linear law does not apply),
 #: ``free_area(state)`` (frames.csv's free_area, default ``state.free_area``), ``close()``,
 #: ``final_extras()`` (a dict merged into final.json). ``relax()`` may raise
-#: :class:`EngineStop` when the engine cannot go further; ``save_failure(out_dir)`` then
-#: writes what the engine holds for inspection and returns ``{name: path}`` for the paths.
+#: :class:`EngineStop` when the engine cannot go further, or :class:`EngineEnd` when its model
+#: of the droplet ends; ``save_failure(out_dir)`` then writes what the engine holds for
+#: inspection and returns ``{name: path}`` for the paths.
 BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "max_dv", "max_steps",
                  "start_coverage", "start_radius", "kicks", "linear_law", "free_area", "close",
                  "final_extras", "save_failure")
@@ -93,6 +95,17 @@ class EngineStop(RuntimeError):
     end test (packing unchanged over the volume ratio) has not passed, so the last packing is
     not a final cluster (an Evolver mesh folding at N = 4, 150 deg, made the critical test fire
     three steps before the stop; counting that run "completed" reported a wrong cluster)."""
+
+
+class EngineEnd(RuntimeError):
+    """Raised by a backend's ``relax()`` when the drying it models has physically ended in that
+    step, not because the numerics failed: in the Surface Evolver engine, the liquid let go of
+    a sphere (its contact line shrank to a point), so the droplet no longer carries every
+    particle. The state of that step is not recorded; the run ends with the last recorded
+    frame as its cluster, status "completed" after the critical volume (the analogue of the
+    OpenMM engine's "liquid gone" and linear-law ends, which do not wait for the end test
+    either) and "failed" before it (the packing had not jammed: not a final cluster). The
+    exception's first line is the end reason."""
 
 
 @dataclass
@@ -470,6 +483,14 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     if step > 0 and kick > 0 and kicks:
                         backend.set_positions(_kick(pos, kick, rng))
                     pos, energy, fmax = backend.relax()
+                except EngineEnd as e:
+                    reason = f"{str(e).splitlines()[0]} (volume {V:.6g}, step {step})"
+                    if critical is None:
+                        status, message = "failed", reason
+                        reason += ", before the critical volume"
+                    if writer and hook("save_failure"):
+                        writer.paths.update(backend.save_failure(out_dir))
+                    break
                 except EngineStop as e:
                     status = "failed"
                     reason = ("the engine could not go on " +

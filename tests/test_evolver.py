@@ -113,6 +113,10 @@ def test_two_spheres_sit_at_young_angle(theta):
         d = center_distance(b.fit_radius, col.a, col.theta_deg)
         assert np.linalg.norm(pos, axis=1) == pytest.approx(d, rel=0.02)
         assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
+        # each contact line is the circle where the sphere meets the droplet at angle theta:
+        # radius R a sin(theta) / d (the triangle droplet centre, sphere centre, line point)
+        rho = b.fit_radius * col.a * np.sin(np.deg2rad(theta)) / np.linalg.norm(pos, axis=1)
+        assert b.line_radii == pytest.approx(rho, rel=0.03)
         # and far from where the supplementary angle would put them (1.7 a away)
         other = center_distance(b.fit_radius, col.a, 180.0 - col.theta_deg)
         assert np.all(np.abs(np.linalg.norm(pos, axis=1) - d) < 0.2 * np.abs(other - d))
@@ -377,6 +381,39 @@ def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path, monkeypatc
         assert volume == pytest.approx(target, rel=1e-4)
     finally:
         s.close()
+
+
+@needs_evolver
+def test_a_sphere_the_liquid_lets_go_of_ends_the_drying(tmp_path):
+    """A contact line below ``detach_radius`` (here a limit every line is below) ends the
+    drying with the liquid's letting go as the reason; before the critical volume that is
+    "failed" (no jammed cluster yet), and the surface is kept."""
+    out = tmp_path / "run"
+    r = ev.dry(Colloids.uniform(3, 90.0), DryingSettings(engine="evolver", seed=1),
+               out_dir=str(out), options={"line_points": 6, "etol": 1e-4, "settle": 0,
+                                          "detach_radius": 10.0})
+    assert r.status == "failed" and r.frames == []
+    assert r.end_reason.startswith("the liquid let go of sphere ")
+    assert r.end_reason.endswith(", before the critical volume")
+    assert "(below detach_radius 10 a) (volume " in r.end_reason
+    assert os.path.isfile(r.paths["evolver_failure"])
+    fin = json.load(open(out / "final.json"))
+    assert len(fin["evolver"]["line_radius_min_per_step"]) == 1
+
+
+def test_contact_line_radius_and_detachment():
+    """line_radii: a regular 8-gon of circumradius rho on a sphere gives rho; ``detached``
+    names the sphere whose line is below the limit."""
+    t = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    circle = lambda rho, c: c + np.column_stack([rho * np.cos(t), rho * np.sin(t),  # noqa: E731
+                                                 np.full(8, np.sqrt(1 - rho ** 2))])
+    pts = np.vstack([circle(0.4, np.zeros(3)), circle(0.01, np.array([3.0, 0, 0]))])
+    radii = ev.line_radii(np.repeat([0, 2], 8), pts, 3)
+    assert radii == pytest.approx([0.4, 0.0, 0.01])    # sphere 2 has no line vertex: 0
+    assert ev.detached([0.4, 0.3], 0.02) is None
+    msg = ev.detached([0.4, 0.3, 0.01], 0.02, before=[0.41, 0.3, 0.2])
+    assert msg == ("the liquid let go of sphere 3: its contact line shrank from 0.2000 to "
+                   "0.0100 a (below detach_radius 0.02 a)")
 
 
 def test_a_jump_of_the_free_area_is_a_mesh_failure():

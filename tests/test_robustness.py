@@ -165,3 +165,49 @@ def test_engine_stop_is_a_failure_with_frames_kept(tmp_path, after_critical):
     fin = json.loads((out / "final.json").read_text())
     assert fin["status"] == "failed" and fin["n_frames"] == len(res.frames) > 0
     assert len(_rows(out / "frames.csv")) == _dcd_frames(out) == len(res.frames)
+
+
+@pytest.mark.parametrize("after_critical", [False, True])
+def test_engine_end_ends_the_drying_on_the_last_recorded_frame(tmp_path, after_critical):
+    """An engine whose model ends in a step (:class:`EngineEnd`: the Evolver's liquid let go
+    of a sphere) ends the run there, that step not recorded: "completed" after the critical
+    volume, its cluster the last frame; "failed" before it (not jammed, not a final cluster)."""
+    import numpy as np
+
+    from omm_colloid import numpy_engine
+    from omm_colloid.protocol import DryingSettings, EngineEnd, dry
+    from omm_colloid.system import Colloids
+
+    class Ending(numpy_engine.Backend):
+        calls, crossed, last = 0, None, None
+
+        def is_critical(self, pos, state):
+            crit = bool(np.max(np.abs(np.linalg.norm(pos, axis=1) - state.d))
+                        > self.settings.critical_tol)
+            if crit and self.crossed is None:
+                self.crossed = self.calls
+            return crit
+
+        def relax(self):
+            self.calls += 1
+            if (self.crossed is not None and self.calls >= self.crossed + 3
+                    if after_critical else self.calls >= 5):
+                raise EngineEnd("the liquid let go of sphere 2 (test)\nsecond line")
+            self.last = super().relax()
+            return self.last
+
+    colloids = Colloids.uniform(5, 90.0)
+    s = DryingSettings(engine="numpy")
+    out = tmp_path / "r"
+    b = Ending(colloids, s)
+    res = dry(colloids, s, out_dir=str(out), backend=b)
+    assert res.status == ("completed" if after_critical else "failed")
+    assert (res.critical is not None) == after_critical
+    assert res.end_reason.startswith("the liquid let go of sphere 2 (test) (volume ")
+    assert res.end_reason.endswith(")" if after_critical else ", before the critical volume")
+    assert len(res.frames) == b.calls - 1                  # the ending step not recorded
+    np.testing.assert_array_equal(res.positions, b.last[0])
+    assert res.second_moment == res.frames[-1]["second_moment"]
+    fin = json.loads((out / "final.json").read_text())
+    assert fin["status"] == res.status and fin["n_frames"] == len(res.frames)
+    assert len(_rows(out / "frames.csv")) == _dcd_frames(out) == len(res.frames)
