@@ -56,6 +56,14 @@ core of radius (1 - s) a while the excluded volume still acts at contact of the 
 steric layer, as on real stabilised colloids): the contact lines of touching spheres then stay
 about s a apart at 90 deg.
 
+Where the model ends: a sphere held away from the shrinking droplet by its jammed neighbours
+keeps a smaller and smaller wetted cap, and the liquid can let go of it (its contact line
+shrinks to a point within one volume step, a topology change the fixed mesh cannot make).
+The drying then ends (option ``detach_radius``, :class:`~omm_colloid.protocol.EngineEnd`) on
+the last state in which the liquid carried every sphere. With the shell at 90 deg this ended
+N = 5 at V = 0.53 (an outer sphere's line went from 0.29 to 0.002 a in one step) and N = 6
+at V = 1.00.
+
 The droplet and sphere 1 would translate freely together: sphere 1's centre is held fixed
 (a gauge choice; everything reported is translation invariant or measured from the droplet's
 best-fit centre).
@@ -74,7 +82,8 @@ import numpy as np
 from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
-           "line_radii", "detached", "contact_forces", "EvolverSession", "Backend", "EVOLVER_DEFAULTS"]
+           "line_radii", "detached", "contact_forces", "EvolverSession", "Backend",
+           "EVOLVER_DEFAULTS"]
 
 #: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
 EVOLVER_NAMES = ("evolver", "evolver-nox-d")
@@ -804,7 +813,7 @@ class Backend:
                             "rounds_per_step": list(self.rounds),
                             "fit_radius_residual_penetration_per_step":
                                 [list(f) for f in self.fits],
-                            # geometry: the smallest contact-line radius (a) per step
+                            # the smallest contact-line radius (a) per step (detach_radius)
                             "line_radius_min_per_step": list(self.line_radius_min),
                             "n_vertices_start": getattr(self, "n_vertices", None),
                             # geometry.contact_line_clearance (a), least over the spheres: 0 at
@@ -889,8 +898,8 @@ class Backend:
 
     def _fit_droplet(self):
         """Best-fit sphere of the free-surface vertices off the contact lines (centre, radius,
-        largest radial residual, all in a), how deep they reach into the spheres (a) and the
-        free-surface area (a^2)."""
+        largest radial residual, all in a), how deep they reach into the spheres (a), the
+        free-surface area (a^2) and each sphere's contact-line radius (:func:`line_radii`, a)."""
         lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 0 and id > 1 do '
                                  'printf "@P %.15g %.15g %.15g\\n", ommv.x, ommv.y, ommv.z')
         P = np.array([[float(x) for x in l.split()[1:4]] for l in lines if l.startswith("@P")])
