@@ -398,7 +398,15 @@ def test_a_sphere_the_liquid_lets_go_of_ends_the_drying(tmp_path):
     assert "(below detach_radius 10 a) (volume " in r.end_reason
     assert os.path.isfile(r.paths["evolver_failure"])
     fin = json.load(open(out / "final.json"))
-    assert len(fin["evolver"]["line_radius_min_per_step"]) == 1
+    (least,) = fin["evolver"]["line_radius_min_per_step"]
+    # runs/evolver_surface.py reads the same line radii back from the kept surface
+    script = os.path.join(os.path.dirname(__file__), "..", "runs", "evolver_surface.py")
+    shown = subprocess.run([sys.executable, script, r.paths["evolver_failure"]],
+                           capture_output=True, text=True, check=True).stdout
+    rows = [line.split() for line in shown.splitlines()[2:5]]
+    assert [int(row[0]) for row in rows] == [1, 2, 3]
+    assert min(float(row[1]) for row in rows) == pytest.approx(least, abs=1e-4)
+    assert "degenerate facets" in shown and "inside a wetted core" in shown
 
 
 def test_contact_line_radius_and_detachment():
