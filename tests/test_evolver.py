@@ -455,7 +455,7 @@ def _scripted_backend(options, energies):
             return [next(energies)]
     b.session, b.rounds = Session(), [1]
     b._read_centres = lambda: dirs * st.d[:, None]
-    b._fit_droplet = lambda: None
+    b._fit_droplet = lambda: setattr(b, "line_radii", np.full(4, 0.5))   # sound lines
     return b, sent, st, dirs
 
 
