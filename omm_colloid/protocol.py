@@ -105,7 +105,8 @@ class EngineEnd(RuntimeError):
     frame as its cluster, status "completed" after the critical volume (the analogue of the
     OpenMM engine's "liquid gone" and linear-law ends, which do not wait for the end test
     either) and "failed" before it (the packing had not jammed: not a final cluster). The
-    exception's first line is the end reason."""
+    exception's first line is the end reason. No Hessian check follows (the backend holds
+    the droplet of the step that ended, not that of the last frame)."""
 
 
 @dataclass
@@ -447,6 +448,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             os.makedirs(out_dir, exist_ok=True)
         writer = RunWriter(out_dir, backend.topology, pos) if out_dir else None
     status, reason, message = "completed", "", ""
+    engine_end = False   # an EngineEnd: the backend no longer holds the last frame's droplet
     bar = None
     if progress:
         from tqdm import tqdm
@@ -484,6 +486,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                         backend.set_positions(_kick(pos, kick, rng))
                     pos, energy, fmax = backend.relax()
                 except EngineEnd as e:
+                    engine_end = True
                     reason = f"{str(e).splitlines()[0]} (volume {V:.6g}, step {step})"
                     if critical is None:
                         status, message = "failed", reason
@@ -566,7 +569,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 message=message)
             result.schedule = schedule.describe()
             if (status == "completed" and frames and sys.exc_info()[0] is None
-                    and hook("forces")):
+                    and hook("forces") and not engine_end):
                 result.stability = final_stability(backend, good, colloids.n)
             extras = backend.final_extras() if hook("final_extras") else {}
             for key, value in extras.items():

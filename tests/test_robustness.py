@@ -208,6 +208,7 @@ def test_engine_end_ends_the_drying_on_the_last_recorded_frame(tmp_path, after_c
     assert len(res.frames) == b.calls - 1                  # the ending step not recorded
     np.testing.assert_array_equal(res.positions, b.last[0])
     assert res.second_moment == res.frames[-1]["second_moment"]
+    assert res.stability is None          # no Hessian at another step's droplet
     fin = json.loads((out / "final.json").read_text())
     assert fin["status"] == res.status and fin["n_frames"] == len(res.frames)
     assert len(_rows(out / "frames.csv")) == _dcd_frames(out) == len(res.frames)
