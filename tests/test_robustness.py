@@ -122,19 +122,15 @@ def test_closed_stdout_pipe_ends_quietly(tmp_path):
     assert json.loads((out / "final.json").read_text())["status"] == "completed"
 
 
-@pytest.mark.parametrize("after_critical", [False, True])
-def test_engine_stop_is_a_failure_with_frames_kept(tmp_path, after_critical):
-    """An engine that cannot go on (an Evolver mesh that broke) ends the run "failed", before
-    or after the critical volume: the end test has not passed, so the last packing is not a
-    final cluster. The frames up to the stop are all written."""
+def _raising_backend(exc, after_critical):
+    """A NumPy-engine backend whose ``relax()`` raises ``exc`` at its 5th call, or 3 calls
+    after the critical test first fired; ``last`` is the last relaxation it returned."""
     import numpy as np
 
     from omm_colloid import numpy_engine
-    from omm_colloid.protocol import DryingSettings, EngineStop, dry
-    from omm_colloid.system import Colloids
 
-    class Breaking(numpy_engine.Backend):
-        calls, crossed = 0, None
+    class Raising(numpy_engine.Backend):
+        calls, crossed, last = 0, None, None
 
         def is_critical(self, pos, state):
             crit = bool(np.max(np.abs(np.linalg.norm(pos, axis=1) - state.d))
@@ -150,9 +146,22 @@ def test_engine_stop_is_a_failure_with_frames_kept(tmp_path, after_critical):
             else:
                 stop = self.calls >= 5
             if stop:
-                raise EngineStop("mesh failure (test)\nsecond line")
-            return super().relax()
+                raise exc
+            self.last = super().relax()
+            return self.last
 
+    return Raising
+
+
+@pytest.mark.parametrize("after_critical", [False, True])
+def test_engine_stop_is_a_failure_with_frames_kept(tmp_path, after_critical):
+    """An engine that cannot go on (an Evolver mesh that broke) ends the run "failed", before
+    or after the critical volume: the end test has not passed, so the last packing is not a
+    final cluster. The frames up to the stop are all written."""
+    from omm_colloid.protocol import DryingSettings, EngineStop, dry
+    from omm_colloid.system import Colloids
+
+    Breaking = _raising_backend(EngineStop("mesh failure (test)\nsecond line"), after_critical)
     colloids = Colloids.uniform(5, 90.0)
     s = DryingSettings(engine="numpy")
     out = tmp_path / "r"
@@ -174,28 +183,11 @@ def test_engine_end_ends_the_drying_on_the_last_recorded_frame(tmp_path, after_c
     volume, its cluster the last frame; "failed" before it (not jammed, not a final cluster)."""
     import numpy as np
 
-    from omm_colloid import numpy_engine
     from omm_colloid.protocol import DryingSettings, EngineEnd, dry
     from omm_colloid.system import Colloids
 
-    class Ending(numpy_engine.Backend):
-        calls, crossed, last = 0, None, None
-
-        def is_critical(self, pos, state):
-            crit = bool(np.max(np.abs(np.linalg.norm(pos, axis=1) - state.d))
-                        > self.settings.critical_tol)
-            if crit and self.crossed is None:
-                self.crossed = self.calls
-            return crit
-
-        def relax(self):
-            self.calls += 1
-            if (self.crossed is not None and self.calls >= self.crossed + 3
-                    if after_critical else self.calls >= 5):
-                raise EngineEnd("the liquid let go of sphere 2 (test)\nsecond line")
-            self.last = super().relax()
-            return self.last
-
+    Ending = _raising_backend(EngineEnd("the liquid let go of sphere 2 (test)\nsecond line"),
+                              after_critical)
     colloids = Colloids.uniform(5, 90.0)
     s = DryingSettings(engine="numpy")
     out = tmp_path / "r"
