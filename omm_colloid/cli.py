@@ -44,7 +44,7 @@ def build_parser():
 DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": None, "seed": 0,
                 "dv": 0.01, "potential": "exp", "law": "fd", "regularization": 0.05,
                 "platform": "auto", "engine": "openmm", "out": None, "repulsion": None,
-                "shake": 0.0, "saddle_kick": 3e-4}
+                "shake": 0.0, "saddle_kick": 3e-4, "engine_options": None}
 
 
 def add_sphere_options(parser):
@@ -84,6 +84,12 @@ def register(sub):
                    help="OpenMM platform: Reference, CPU, CUDA, OpenCL (default auto)")
     d.add_argument("--engine", default=None,
                    help="engine: openmm (default) or another installed engine")
+    d.add_argument("--engine-option", dest="engine_option", action="append", default=None,
+                   metavar="KEY=VALUE",
+                   help="an option of the engine, repeatable; VALUE is read as JSON (a number, "
+                        "true, null) or else as a string (evolver: e.g. steric_shell=0.05, "
+                        "end_volume_ratio=10; the keys: omm_colloid.evolver.EVOLVER_DEFAULTS; "
+                        "a config's [engine_options] table sets them too)")
     d.add_argument("--config", default=None, help="TOML file with any of these options")
     d.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the interrupted run in DIR (other options are ignored)")
@@ -117,12 +123,14 @@ def _load_config(path, fail):
         out[key] = v
     if out.get("repulsion") is not None and not isinstance(out["repulsion"], dict):
         fail(f"--config: repulsion must be a table like {{eps = 0.001, p = 10000}}")
+    if out.get("engine_options") is not None and not isinstance(out["engine_options"], dict):
+        fail(f"--config: engine_options must be a table like {{steric_shell = 0.05}}")
     return out
 
 
 def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
-    from .protocol import ENGINES, DryingSettings, available_platforms
+    from .protocol import ENGINES, ENGINES_WITH_OPTIONS, DryingSettings, available_platforms
     from .system import Colloids
 
     def fail(msg):
@@ -200,6 +208,25 @@ def _parse_dry(args, parser):
         if k not in ("eps", "p", "cut") or not isinstance(v, (int, float)) or not math.isfinite(v) \
                 or v <= 0:
             fail(f"--config: repulsion.{k} = {v!r} is not a positive number for eps, p or cut")
+    eopts = dict(opts["engine_options"] or {})
+    for item in args.engine_option or []:
+        key, eq, text = item.partition("=")
+        if not eq or not key.strip():
+            fail(f"--engine-option: {item!r} is not KEY=VALUE")
+        try:
+            eopts[key.strip()] = json.loads(text)
+        except ValueError:
+            eopts[key.strip()] = text
+    if eopts:
+        if opts["engine"] not in ENGINES_WITH_OPTIONS:
+            fail(f"--engine-option: the {opts['engine']} engine takes no engine options "
+                 f"(got {', '.join(sorted(eopts))}; engines with options: "
+                 f"{', '.join(ENGINES_WITH_OPTIONS)})")
+        from . import evolver
+        try:
+            evolver.check_options(eopts)
+        except ValueError as e:
+            fail(f"--engine-option: {e}")
     plats = available_platforms()
     if opts["platform"] != "auto" and opts["platform"] not in plats:
         fail(f"--platform: {opts['platform']!r} is not available (available: {', '.join(plats)})")
@@ -210,7 +237,7 @@ def _parse_dry(args, parser):
     settings = DryingSettings(dv=dv, potential=opts["potential"], law=opts["law"],
                               regularization=reg, platform=opts["platform"], seed=seed,
                               engine=opts["engine"], repulsion=dict(rep), shake=shake,
-                              saddle_kick=kick)
+                              saddle_kick=kick, engine_options=eopts)
     return colloids, settings, out
 
 
@@ -230,7 +257,14 @@ def _parse_resume(args, parser):
         parser.error(f"--resume: the run in {out} has status {fin.get('status')!r}, "
                      "not an interrupted run with a checkpoint")
     names = {f.name for f in fields(DryingSettings)}
-    settings = DryingSettings(**{k: v for k, v in fin["parameters"].items() if k in names})
+    params = {k: v for k, v in fin["parameters"].items() if k in names}
+    if params.get("engine") == "evolver" and "engine_options" not in params:
+        # a run from before engine_options were settings: its options are in the evolver block
+        from .evolver import EVOLVER_DEFAULTS
+        used = (fin.get("evolver") or {}).get("options") or {}
+        params["engine_options"] = {k: v for k, v in used.items()
+                                    if k in EVOLVER_DEFAULTS and v != EVOLVER_DEFAULTS[k]}
+    settings = DryingSettings(**params)
     return Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"])), settings, out
 
 
@@ -246,7 +280,7 @@ def _cmd_dry(args, parser):
     if settings.engine == "evolver":   # a missing binary: one line, exit 2, before any file
         from . import evolver
         try:
-            evolver.find_evolver()
+            evolver.find_evolver(settings.engine_options.get("binary"))
         except evolver.EvolverNotFound as e:
             parser.error(f"--engine evolver: {e}")
     result = dry(colloids, settings, out_dir=out, progress=not args.quiet,

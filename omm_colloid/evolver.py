@@ -83,7 +83,7 @@ from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
            "line_radii", "detached", "contact_forces", "EvolverSession", "Backend",
-           "EVOLVER_DEFAULTS"]
+           "EVOLVER_DEFAULTS", "check_options"]
 
 #: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
 EVOLVER_NAMES = ("evolver", "evolver-nox-d")
@@ -160,6 +160,47 @@ EVOLVER_DEFAULTS = {
     "max_steps": None,      # cap on volume steps (None: the settings')
     "start_coverage": None,  # start coverage (None: the settings')
 }
+
+#: Options accepted besides EVOLVER_DEFAULTS: the binary's path (else find_evolver's search).
+EVOLVER_EXTRA_OPTIONS = ("binary",)
+#: Options that may be None (what None means: the comments above).
+_NONE_OK = ("spacing", "start_gap", "kick", "max_steps", "start_coverage")
+SCHEMES = ("newton", "split", "joint")
+
+
+def check_options(options):
+    """Raise ValueError (one line, naming the key and the value) for an unknown Evolver option
+    or a value of the wrong kind; the kind is that of the default in :data:`EVOLVER_DEFAULTS`
+    (numbers finite, integers whole and non-negative, ``predict`` true or false, ``scheme``
+    one of :data:`SCHEMES`). Returns the options unchanged."""
+    for key, v in (options or {}).items():
+        if key in EVOLVER_EXTRA_OPTIONS:
+            if not isinstance(v, str):
+                raise ValueError(f"Evolver option {key}: {v!r} is not a path")
+            continue
+        if key not in EVOLVER_DEFAULTS:
+            raise ValueError(f"unknown Evolver option {key!r} "
+                             f"(known: {', '.join(sorted(EVOLVER_DEFAULTS))}, binary)")
+        default = EVOLVER_DEFAULTS[key]
+        if v is None and key in _NONE_OK:
+            continue
+        if isinstance(default, bool):
+            ok = isinstance(v, bool)
+        elif isinstance(default, str):
+            ok = isinstance(v, str) and (key != "scheme" or v in SCHEMES)
+        else:
+            whole = isinstance(default, int) or key == "max_steps"
+            ok = (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                  and (not whole or (v >= 0 and float(v).is_integer())))
+        if not ok:
+            kind = ("true or false" if isinstance(default, bool) else
+                    f"one of {', '.join(SCHEMES)}" if key == "scheme" else
+                    "a string" if isinstance(default, str) else
+                    "a non-negative integer" if isinstance(default, int) or key == "max_steps"
+                    else "a finite number")
+            raise ValueError(f"Evolver option {key}: {v!r} is not {kind}")
+    return options
+
 
 _MARK = "@@OMMC_DONE@@"
 
@@ -558,7 +599,8 @@ class Backend:
 
     def __init__(self, colloids, settings, options=None):
         from .system import make_topology
-        self.opt = {**EVOLVER_DEFAULTS, **(options or {})}
+        given = {**getattr(settings, "engine_options", {}), **(options or {})}
+        self.opt = {**EVOLVER_DEFAULTS, **check_options(given)}
         self.end_volume_ratio = self.opt["end_volume_ratio"]
         self.max_dv = self.opt["max_dv"]
         self.max_steps = self.opt["max_steps"]
@@ -839,6 +881,68 @@ class Backend:
             return {}
         return {"evolver_failure": path} if os.path.exists(path) else {}
 
+    #: what save_state writes beside the protocol's checkpoint.json
+    checkpoint_files = ("checkpoint_evolver.fe", "checkpoint_evolver.json")
+
+    def save_state(self, out_dir):
+        """Protocol hook, after a clean interruption: the relaxed surface of the last frame as
+        a datafile (Evolver's ``dump``; the centres and q vectors are its parameters) and this
+        backend's bookkeeping as JSON, so that a resumed run goes on from the same surface
+        instead of a fresh mesh (a fresh mesh around a jammed packing cuts into the spheres:
+        N = 8 at 90 deg, resumed at V = 3.07, stopped at once with a vertex 0.19 a inside
+        one). Nothing is written when Evolver is not running."""
+        from .output import write_json
+        if self.session is None or self.session.proc.poll() is not None:
+            return
+        fe, js = (os.path.abspath(os.path.join(out_dir, f)) for f in self.checkpoint_files)
+        self.session.run(f'dump "{fe}"')
+        proto = self._proto_state
+        write_json(js, {
+            "centres": self.centres.tolist(), "offset": self.offset.tolist(),
+            "R": self.state.R, "R_protocol": None if proto is None else proto.R,
+            "volume": self.volume, "clearance_start": self.clearance_start,
+            "past_critical": self.past_critical, "loaded": self._loaded,
+            "surface_area": self.surface_area,
+            "line_radii": None if self.line_radii is None else list(self.line_radii),
+            "rounds": self.rounds, "fits": [list(f) for f in self.fits],
+            "line_radius_min": self.line_radius_min,
+            "total_iterations": self.total_iterations,
+            "unconverged_steps": self.unconverged_steps, "split_steps": self.split_steps,
+            "wall_evolver": self.wall_evolver, "n_vertices": getattr(self, "n_vertices", None)})
+
+    def load_state(self, out_dir):
+        """Protocol hook, on resume: start Evolver on the surface :meth:`save_state` dumped and
+        restore the bookkeeping; returns False (a fresh mesh will be built) when there is none,
+        e.g. for a run interrupted inside a step or before this hook existed."""
+        import json
+        from .geometry import DropletState
+        fe, js = (os.path.join(out_dir, f) for f in self.checkpoint_files)
+        if not (os.path.exists(fe) and os.path.exists(js)):
+            return False
+        with open(js) as fh:
+            d = json.load(fh)
+        self.centres, self.offset = np.asarray(d["centres"]), np.asarray(d["offset"])
+        self.state = DropletState(d["R"], self.a_wet, self.th)
+        if d["R_protocol"] is not None:
+            self._proto_state = DropletState(d["R_protocol"], self.a, self.th)
+        self.volume, self.clearance_start = d["volume"], d["clearance_start"]
+        self.past_critical, self._loaded = d["past_critical"], d["loaded"]
+        self.surface_area = d["surface_area"]
+        self.line_radii = None if d["line_radii"] is None else np.asarray(d["line_radii"])
+        self.rounds, self.fits = list(d["rounds"]), [tuple(f) for f in d["fits"]]
+        self.line_radius_min = list(d["line_radius_min"])
+        self.total_iterations = d["total_iterations"]
+        self.unconverged_steps = d["unconverged_steps"]
+        self.split_steps, self.wall_evolver = d["split_steps"], d["wall_evolver"]
+        self.n_vertices = d["n_vertices"]
+        if self.workdir is None:
+            self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
+        path = os.path.join(self.workdir, "droplet.fe")
+        shutil.copyfile(fe, path)
+        self.session = EvolverSession(path, self.binary, self.workdir)
+        self.session.run("conj_grad off")   # as in _start
+        return True
+
     def close(self):
         if self.session is not None:
             self.session.close()
@@ -941,9 +1045,10 @@ def dry(colloids, settings=None, out_dir=None, progress=False, options=None):
     from .protocol import DryingSettings
     from .protocol import dry as protocol_dry
 
+    from dataclasses import replace
     s = settings or DryingSettings(engine="evolver")
-    if s.engine != "evolver":
-        from dataclasses import replace
-        s = replace(s, engine="evolver")
+    # the options go into the settings, so that final.json records them and --resume reuses them
+    s = replace(s, engine="evolver",
+                engine_options={**s.engine_options, **check_options(dict(options or {}))})
     return protocol_dry(colloids, s, out_dir=out_dir, progress=progress,
-                        backend=Backend(colloids, s, options))
+                        backend=Backend(colloids, s))

@@ -69,6 +69,8 @@ OVERLAP_LIMIT = 0.01
 #: Engines other than OpenMM: name -> module defining ``Backend(colloids, settings)`` with the
 #: interface of :class:`OpenMMBackend`; the protocol, outputs and end criteria are shared.
 ENGINES = {"numpy": "omm_colloid.numpy_engine", "evolver": "omm_colloid.evolver"}
+#: Engines whose backend reads ``DryingSettings.engine_options``.
+ENGINES_WITH_OPTIONS = ("evolver",)
 
 #: Optional members of a backend and what :func:`dry` does without them:
 #: ``forces(pos)`` (no Hessian check: ``stability`` None), ``is_critical(pos, state)``
@@ -83,10 +85,15 @@ ENGINES = {"numpy": "omm_colloid.numpy_engine", "evolver": "omm_colloid.evolver"
 #: ``final_extras()`` (a dict merged into final.json). ``relax()`` may raise
 #: :class:`EngineStop` when the engine cannot go further, or :class:`EngineEnd` when its model
 #: of the droplet ends; ``save_failure(out_dir)`` then writes what the engine holds for
-#: inspection and returns ``{name: path}`` for the paths.
+#: inspection and returns ``{name: path}`` for the paths. ``save_state(out_dir)`` (after a
+#: clean interruption, beside checkpoint.json) and ``load_state(out_dir)`` (on resume, after
+#: ``set_positions``) keep what the engine holds beyond the positions, in the files named by
+#: ``checkpoint_files`` (removed when the run ends); without them a resumed run starts the
+#: engine afresh from the checkpointed positions.
 BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "max_dv", "max_steps",
                  "start_coverage", "start_radius", "kicks", "linear_law", "free_area", "close",
-                 "final_extras", "save_failure")
+                 "final_extras", "save_failure", "save_state", "load_state",
+                 "checkpoint_files")
 
 
 class EngineStop(RuntimeError):
@@ -141,6 +148,8 @@ class DryingSettings:
     saddle_kick_every: int = 10      #: volume steps between saddle kicks
     stop_at_critical: bool = False   #: end the run at the critical volume
     repulsion: dict = field(default_factory=dict)  #: overrides of eps, p, cut (forces.py)
+    engine_options: dict = field(default_factory=dict)  #: options of a non-OpenMM engine
+                                     #: (evolver: keys of evolver.EVOLVER_DEFAULTS)
 
 
 @dataclass
@@ -344,10 +353,13 @@ def _kick(pos, sigma, rng):
 
 def make_backend(colloids: Colloids, s: "DryingSettings"):
     """The relaxation backend of engine ``s.engine`` (see :class:`OpenMMBackend`)."""
+    if s.engine not in ("openmm", *ENGINES):
+        raise ValueError(f"unknown engine {s.engine!r} (available: openmm, {', '.join(ENGINES)})")
+    if s.engine_options and s.engine not in ENGINES_WITH_OPTIONS:
+        raise ValueError(f"engine_options {sorted(s.engine_options)}: the {s.engine} engine "
+                         f"takes none (only {', '.join(ENGINES_WITH_OPTIONS)})")
     if s.engine == "openmm":
         return OpenMMBackend(colloids, s)
-    if s.engine not in ENGINES:
-        raise ValueError(f"unknown engine {s.engine!r} (available: openmm, {', '.join(ENGINES)})")
     import importlib
     return importlib.import_module(ENGINES[s.engine]).Backend(colloids, s)
 
@@ -574,20 +586,25 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             extras = backend.final_extras() if hook("final_extras") else {}
             for key, value in extras.items():
                 setattr(result, key, value)
-            if hook("close"):
-                backend.close()
-            if writer:
-                writer.close()
-                if status == "interrupted" or sys.exc_info()[0] is not None:
-                    result.status = "interrupted"
-                    if frames:
-                        _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,
-                                         rng, result.wall_s)
-                else:
-                    for f in (CHECKPOINT_JSON, CHECKPOINT_OPENMM):
-                        if os.path.exists(os.path.join(out_dir, f)):
-                            os.unlink(os.path.join(out_dir, f))
-                writer.write_final({**result.to_json(), **extras})
+            try:
+                if writer:
+                    writer.close()
+                    if status == "interrupted" or sys.exc_info()[0] is not None:
+                        result.status = "interrupted"
+                        if frames:
+                            # the backend's own state only after a clean stop between two steps
+                            clean = sys.exc_info()[0] is None
+                            _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,
+                                             rng, result.wall_s, clean)
+                    else:
+                        ends = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, *hook("checkpoint_files", ()))
+                        for f in ends:
+                            if os.path.exists(os.path.join(out_dir, f)):
+                                os.unlink(os.path.join(out_dir, f))
+                    writer.write_final({**result.to_json(), **extras})
+            finally:
+                if hook("close"):   # after the checkpoint: save_state may need the engine
+                    backend.close()
     result.signal = stop.signum
     return result
 
@@ -612,8 +629,11 @@ def final_stability(backend, pos, n):
     return {"lowest_eigenvalue": float(w[0]), "n_negative": neg, "minimum": neg == 0}
 
 
-def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wall_s):
-    """Protocol state after the last written frame (JSON, exact floats) + OpenMM checkpoint."""
+def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wall_s,
+                     clean=True):
+    """Protocol state after the last written frame (JSON, exact floats) + OpenMM checkpoint,
+    or the backend's own state (hook ``save_state(out_dir)``) when the run stopped cleanly
+    between two steps (``clean``); else any older backend state there is removed."""
     from .output import write_json
     data = dict(last_step, positions=np.asarray(pos).tolist(), critical=critical,
                 anchor=None if anchor is None else [np.asarray(anchor[0]).tolist(), anchor[1],
@@ -624,6 +644,12 @@ def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wa
         backend.set_positions(pos)
         with open(os.path.join(out_dir, CHECKPOINT_OPENMM), "wb") as fh:
             fh.write(ctx.createCheckpoint())
+    if getattr(backend, "save_state", None):
+        for f in getattr(backend, "checkpoint_files", ()):
+            if os.path.exists(os.path.join(out_dir, f)):
+                os.unlink(os.path.join(out_dir, f))
+        if clean:
+            backend.save_state(out_dir)
     write_json(os.path.join(out_dir, CHECKPOINT_JSON), data)
 
 
@@ -647,4 +673,6 @@ def _load_checkpoint(out_dir, backend):
             ctx.loadCheckpoint(fh.read())
     else:
         backend.set_positions(np.asarray(ck["positions"]))
+        if getattr(backend, "load_state", None):
+            backend.load_state(out_dir)
     return ck, frames

@@ -433,7 +433,7 @@ def test_a_jump_of_the_free_area_is_a_mesh_failure():
 
 
 def test_bad_scheme_is_refused_before_evolver_starts():
-    with pytest.raises(ValueError, match="scheme 'bogus'"):
+    with pytest.raises(ValueError, match="scheme: 'bogus' is not one of newton"):
         ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})
 
 
@@ -503,3 +503,95 @@ def test_penetration_of_the_free_surface_into_a_sphere():
     big = ev.penetration(np.array([[2.9, 0, 0]]), np.array([[0.0, 0, 0], [3.6, 0, 0]]),
                          np.array([3.0, 0.5]))
     assert big == pytest.approx(0.1)
+
+
+@needs_evolver
+def test_interrupted_run_resumes_on_its_own_surface(tmp_path):
+    """An interrupted Evolver run keeps its relaxed surface (checkpoint_evolver.fe) and the
+    resumed run goes on from it: the same frames as a straight run, not a fresh mesh."""
+    import signal
+    from omm_colloid.protocol import dry as protocol_dry
+
+    class StopAfter(ev.Backend):     # a SIGINT during the second volume step's relaxation
+        calls = 0
+
+        def relax(self):
+            StopAfter.calls += 1
+            if StopAfter.calls == 3:
+                os.kill(os.getpid(), signal.SIGINT)
+            return super().relax()
+
+    col = Colloids.uniform(4, 90.0)
+    opts = {"line_points": 6, "max_steps": 4, "etol": 1e-4, "steric_shell": 0.05}
+    s = DryingSettings(engine="evolver", seed=1, engine_options=opts)
+    straight = protocol_dry(col, s, out_dir=str(tmp_path / "a"), backend=ev.Backend(col, s))
+    cut = protocol_dry(col, s, out_dir=str(tmp_path / "b"), backend=StopAfter(col, s))
+    assert cut.status == "interrupted" and len(cut.frames) == 3
+    for f in ev.Backend.checkpoint_files:
+        assert (tmp_path / "b" / f).exists()
+    fin = json.load(open(tmp_path / "b" / "final.json"))
+    assert fin["parameters"]["engine_options"] == opts   # what --resume reads back
+    resumed = protocol_dry(col, s, out_dir=str(tmp_path / "b"), resume=True,
+                           backend=ev.Backend(col, s))
+    assert resumed.status == "completed" and len(resumed.frames) == len(straight.frames) == 5
+    np.testing.assert_allclose(resumed.positions, straight.positions, atol=1e-6)
+    for a, b in zip(resumed.frames, straight.frames):
+        assert a["second_moment"] == pytest.approx(b["second_moment"], abs=1e-6)
+    fin = json.load(open(tmp_path / "b" / "final.json"))
+    assert len(fin["evolver"]["rounds_per_step"]) == len(straight.evolver["rounds_per_step"])
+    assert not any((tmp_path / "b" / f).exists() for f in ev.Backend.checkpoint_files)
+
+
+def test_engine_options_are_checked_one_line_each(tmp_path):
+    assert ev.check_options({"steric_shell": 0.05, "end_volume_ratio": 10, "kick": None,
+                             "predict": False, "scheme": "split", "max_steps": 5}) is not None
+    for bad, word in (({"steric_shel": 0.05}, "unknown Evolver option 'steric_shel'"),
+                      ({"line_points": 2.5}, "non-negative integer"),
+                      ({"etol": "small"}, "finite number"),
+                      ({"etol": float("nan")}, "finite number"),
+                      ({"predict": 1}, "true or false"),
+                      ({"scheme": "fast"}, "one of newton")):
+        with pytest.raises(ValueError, match=word):
+            ev.check_options(bad)
+    for args, word in ((["--engine", "evolver", "--engine-option", "steric_shel=0.05"],
+                        "steric_shel"),
+                       (["--engine-option", "steric_shell=0.05"], "openmm engine takes no"),
+                       (["--engine", "evolver", "--engine-option", "shell"], "KEY=VALUE")):
+        p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "4", *args,
+                            "--out", str(tmp_path / "x"), "--quiet"],
+                           capture_output=True, text=True)
+        last = p.stderr.strip().splitlines()[-1]
+        assert p.returncode == 2 and "--engine-option" in last and word in last, p.stderr
+        assert "Traceback" not in p.stderr and not (tmp_path / "x").exists()
+
+
+def test_engine_options_reach_the_settings_and_resume(tmp_path):
+    """--engine-option and a config's [engine_options] table become
+    DryingSettings.engine_options (recorded in final.json); --resume reads them back, also
+    from the evolver block of a run made before they were settings."""
+    from dataclasses import asdict
+    from omm_colloid import cli
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('engine = "evolver"\n[engine_options]\nsteric_shell = 0.05\nkick = 0.001\n')
+    parser = cli.build_parser()
+    args = parser.parse_args(["dry", "--config", str(cfg), "--engine-option",
+                              "end_volume_ratio=10", "--engine-option", "kick=null",
+                              "--out", str(tmp_path / "o")])
+    _, settings, _ = cli._parse_dry(args, args.parser)
+    assert settings.engine_options == {"steric_shell": 0.05, "kick": None,
+                                       "end_volume_ratio": 10}
+    old = tmp_path / "old"
+    old.mkdir()
+    params = asdict(DryingSettings(engine="evolver"))
+    del params["engine_options"]
+    (old / "final.json").write_text(json.dumps({
+        "status": "interrupted", "radii": [1.0] * 4, "contact_angles_deg": [90.0] * 4,
+        "parameters": params,
+        "evolver": {"options": {**ev.EVOLVER_DEFAULTS, "steric_shell": 0.05}}}))
+    (old / "checkpoint.json").write_text("{}")
+    args = parser.parse_args(["dry", "--resume", str(old)])
+    col, settings, _ = cli._parse_resume(args, args.parser)
+    assert col.n == 4 and settings.engine_options == {"steric_shell": 0.05}
+    from omm_colloid.protocol import make_backend
+    with pytest.raises(ValueError, match="the numpy engine takes none"):
+        make_backend(col, DryingSettings(engine="numpy", engine_options={"steric_shell": 0.05}))
