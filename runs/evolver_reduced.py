@@ -16,11 +16,17 @@ in Evolver and moves them from Python. Each round:
    capillary part (started at ``2 pi gamma_D``), its eigenvalues floored at a tenth of that,
    each sphere's move capped at ``max_move``.
 
-The step ends when ``max |G| < gtol`` and the round changed U by < ``etol``. The same
-protocol, guards and outputs as the engine (``Backend._check_step``). The script runs the
-case with this scheme and with the engine's own, one after the other, and prints both.
+The step ends when ``max |G| < gtol`` and the round changed U by < ``etol``. With
+``--polish`` the centres are then freed and Evolver's own Newton step over the surface and the
+centres together (``hessian_seek``) is repeated until it lowers U by < ``etol`` (at most
+``max_polish`` times): the reduced rounds do the large moves cheaply, the exact Hessian the
+soft tangential modes that BFGS converges slowly. The same protocol, guards and outputs as the
+engine (``Backend._check_step``). The script runs the case with this scheme and with the
+engine's own, one after the other, and prints both.
 
     python runs/evolver_reduced.py --n 9 --angle 90 --steps 6 --options '{"steric_shell": 0.05}'
+    python runs/evolver_reduced.py --n 9 --angle 90 --steps 6 --polish --gtol 1e-2 \
+        --options '{"steric_shell": 0.05}'
 """
 import argparse
 import json
@@ -62,6 +68,12 @@ class ReducedBackend(evolver.Backend):
     gtol = 1e-3       # largest reduced force left at the end of a step (gamma_D a)
     k0 = 2 * math.pi  # the capillary stiffness the BFGS estimate starts from (gamma_D)
     max_move = 0.05   # largest centre move per round (a)
+    polish = False    # end each step with Evolver's joint Newton steps (--polish)
+    max_polish = 5    # at most this many of them
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.polish_steps = []   # joint Newton steps per volume step (--polish)
 
     def reduced_gradient(self):
         n, h = self.colloids.n, self.h
@@ -120,6 +132,11 @@ class ReducedBackend(evolver.Backend):
             G_prev, s_prev = G, step.ravel()
         self.session.run(unfix)
         self.n_rounds = k + 1
+        self.n_polish = 0
+        if self.polish:
+            e, _, self.n_polish, ok = self._repeat("hessian_seek", self.max_polish, e)
+            self.converged = self.converged and ok
+        self.polish_steps.append(self.n_polish)
         self.n_iterations = 0
         self.rounds.append(self.n_rounds)
         self.unconverged_steps += not self.converged
@@ -133,6 +150,10 @@ def main(argv=None):
     ap.add_argument("--angle", type=float, default=90.0)
     ap.add_argument("--steps", type=int, default=6, help="volume steps (0: to the end)")
     ap.add_argument("--gtol", type=float, default=ReducedBackend.gtol)
+    ap.add_argument("--polish", action="store_true",
+                    help="end each step with Evolver's joint Newton steps (see above)")
+    ap.add_argument("--only", choices=["reduced", "engine"], default=None,
+                    help="run one of the two schemes only")
     ap.add_argument("--options", default="{}", help="engine options, JSON")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out",
                                                   "evolver_reduced"))
@@ -140,14 +161,17 @@ def main(argv=None):
     col = Colloids.uniform(a.n, a.angle)
     s = DryingSettings(engine="evolver", seed=0)
     opts = {**json.loads(a.options), "max_steps": a.steps or None}
-    ReducedBackend.gtol = a.gtol
+    ReducedBackend.gtol, ReducedBackend.polish = a.gtol, a.polish
     for name, cls in (("reduced", ReducedBackend), ("engine", evolver.Backend)):
+        if a.only and name != a.only:
+            continue
         b = cls(col, s, opts)
         t = time.time()
         r = protocol_dry(col, s, out_dir=os.path.join(a.out, name), backend=b)
         last = r.frames[-1]
         print(f"{name:8s} {time.time() - t:7.1f} s  {len(r.frames) - 1} steps  "
               f"{sum(b.rounds)} rounds  {b.unconverged_steps} unconverged  "
+              f"{sum(getattr(b, 'polish_steps', []))} polishing Newton steps  "
               f"U = {last['energy']:.7f}  M = {last['second_moment']:.5f}  "
               f"{r.status}: {r.end_reason}", flush=True)
     return 0
