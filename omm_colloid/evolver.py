@@ -82,7 +82,8 @@ import numpy as np
 from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
-           "line_radii", "detached", "contact_forces", "EvolverSession", "Backend",
+           "line_radii", "detached", "contact_forces", "repulsion_hessian", "EvolverSession",
+           "Backend",
            "EVOLVER_DEFAULTS", "check_options"]
 
 #: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
@@ -105,7 +106,7 @@ EVOLVER_DEFAULTS = {
                             # a little smaller than the protocol's R)
     "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
     "p": 1000.0,            # excluded-volume steepness
-    "scheme": "newton",     # "newton", "split" or "joint": see Backend
+    "scheme": "newton",     # "newton", "reduced", "split" or "joint": see Backend
     "etol": 1e-5,           # relaxed when |dE| over one block/round < etol (gamma_D a^2)
     "block": 10,            # joint: 'g' iterations per convergence check
     "max_blocks": 40,       # joint: blocks per volume step before giving up on etol
@@ -123,6 +124,12 @@ EVOLVER_DEFAULTS = {
                             # surface and the centres together ending each round (0: none;
                             # 10 broke N = 5's square pyramid by hand at V = 0.435, but made
                             # its steps 5x slower and N = 4 came apart at V = 0.12: README)
+    "reduced_gtol": 1e-2,   # reduced: largest reduced force on a centre (gamma_D a) that
+                            # ends the reduced rounds of a step
+    "reduced_h": 1e-5,      # reduced: finite-difference step of the reduced gradient (a)
+    "max_move": 0.05,       # reduced: largest centre move per round (a)
+    "polish": 5,            # reduced: at most this many joint Newton steps (centres
+                            # optimising) after the reduced rounds, until one gains < etol
     "settle": 400,          # first step only: up to this many CG iterations of the fresh
                             # surface with the centres fixed, before any centre moves (0: none)
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
@@ -165,7 +172,7 @@ EVOLVER_DEFAULTS = {
 EVOLVER_EXTRA_OPTIONS = ("binary",)
 #: Options that may be None (what None means: the comments above).
 _NONE_OK = ("spacing", "start_gap", "kick", "max_steps", "start_coverage")
-SCHEMES = ("newton", "split", "joint")
+SCHEMES = ("newton", "reduced", "split", "joint")
 
 
 def check_options(options):
@@ -466,6 +473,27 @@ def contact_forces(pos, radii, eps, p):
     return eps * p / d0 * np.exp(p * (1.0 - np.sqrt(r2) / d0))
 
 
+def repulsion_hessian(pos, radii, eps, p):
+    """Hessian (3N, 3N; gamma_D) of ``U_R = eps sum_{i<j} exp(p (1 - r_ij/d0))`` over the
+    centres ``pos`` (N, 3; a), ``d0 = a_i + a_j``: for each pair the block
+    ``u (p/d0)^2 e e^T - u p/(d0 r) (1 - e e^T)``, ``e`` the unit pair vector."""
+    pos = np.asarray(pos, float)
+    n = len(pos)
+    a = np.broadcast_to(np.asarray(radii, float), (n,))
+    H = np.zeros((3 * n, 3 * n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = pos[i] - pos[j]
+            r = np.linalg.norm(d)
+            d0 = a[i] + a[j]
+            u = eps * math.exp(p * (1.0 - r / d0))
+            e = np.outer(d, d) / r ** 2
+            B = (p / d0) ** 2 * u * e - p / d0 * u / r * (np.eye(3) - e)
+            for k, m, sign in ((i, i, 1), (j, j, 1), (i, j, -1), (j, i, -1)):
+                H[3 * k:3 * k + 3, 3 * m:3 * m + 3] += sign * B
+    return H
+
+
 def line_radii(sphere, points, n):
     """Radius (a) of each sphere's contact line: the mean distance of its vertices ``points``
     (M, 3; ``sphere`` (M,) their 0-based sphere index) from their centroid; 0 for a sphere
@@ -587,6 +615,24 @@ class Backend:
       square pyramid (a critical packing with a rattler, M = 9.57) stayed from V = 1.1 to
       0.43 a^3, where the mesh failed, and with 10 gradient iterations per round it broke
       into the triangular bipyramid (M = 9.32, 9 contacts) within 55 rounds at V = 0.435.
+    * ``"reduced"`` (session 10): Evolver never optimises the centres during the rounds,
+      so no finite-difference parameter Hessian is built in them. Each round: the surface
+      relaxed with the centres fixed (CG, mesh upkeep, Evolver's Newton step of the surface
+      alone); the reduced gradient ``G = dU/dc - p dV/dc`` over the centres of spheres 2..N
+      by central differences (``reduced_h``; each sphere moved with its contact line; ``p``
+      the droplet pressure, the volume constraint's multiplier, so that ``G`` is the
+      derivative of the energy minimised over the surface); then the step ``-K^-1 G``,
+      ``K`` = :func:`repulsion_hessian` plus a BFGS estimate of the capillary part (kept
+      across steps, started at ``2 pi gamma_D``, eigenvalues floored at a tenth of that),
+      each sphere's move capped at ``max_move``. The rounds end when ``max |G|`` <
+      ``reduced_gtol`` and a round changed U by < ``etol``; then the centres are freed and
+      Evolver's joint Newton step (``hessian_seek``) is repeated until it gains < ``etol``
+      (at most ``polish`` times): the reduced rounds make the large moves, the exact
+      Hessian converges the soft tangential modes that BFGS converges slowly (without the
+      polish, N = 9 stopped 4e-5 higher in energy than the newton scheme). N = 4 at 90 deg,
+      the whole drying: the same tetrahedron (M = 5.99342 against 5.99330), 400 s against
+      545 s side by side; N = 9 at 90 deg (shell 0.05), the first 6 steps: 81 s against
+      178 s (README).
     * ``"split"``: the same with ``sphere_iters`` gradient iterations instead of the Newton
       step. Below contact it stalls (1 % volume step from a state at V = 0.69 a^3,
       N = 4: U stops at 2.2268 where ``hessian_seek`` goes on to 2.181).
@@ -640,6 +686,8 @@ class Backend:
         self.line_radius_min = []    # the smallest of them, per step (final.json)
         self.wall_evolver = 0.0
         self.split_steps = 0         # failed steps redone in halves (retry_splits)
+        self.polish_steps = []       # reduced scheme: joint Newton steps per volume step
+        self._bfgs = None            # reduced scheme: BFGS estimate of the capillary Hessian
         self._undo = None            # what set_droplet saved to undo the step (retry_splits)
         self._proto_state = None     # the last DropletState the protocol (or a split) set
 
@@ -719,6 +767,8 @@ class Backend:
         return self._relax_or_split(depth - 1)
 
     def _relax(self):
+        if self.opt["scheme"] == "reduced":
+            return self._relax_reduced()
         o = self.opt
         t0 = time.time()
         cmd, last, limit, per_round = self._round
@@ -740,6 +790,83 @@ class Backend:
         self.last_change = abs(e - e_old)
         self.wall_evolver += time.time() - t0
         return self._check_step(e)
+
+    def _relax_reduced(self):
+        """One volume step of the ``"reduced"`` scheme (class docstring)."""
+        o, n = self.opt, self.colloids.n
+        t0 = time.time()
+        fix, unfix = _fix_commands(n)
+        e_old = self.session.values(["total_energy"])[0]
+        if not self.rounds and o["settle"]:
+            e_old = self._settle(e_old)
+        self.session.run(fix)
+        k0 = 2.0 * math.pi
+        if getattr(self, "_bfgs", None) is None:
+            self._bfgs = k0 * np.eye(3 * (n - 1))
+        B = self._bfgs
+        G_prev = s_prev = None
+        converged = False
+        e = e_old
+        for k in range(o["max_rounds"]):
+            self.session.run(f"conj_grad on; g {o['surface_iters']}; {o['mesh_upkeep']}; g 5; "
+                             "hessian_seek; conj_grad off")
+            e = self.session.values(["total_energy"])[0]
+            if not math.isfinite(e):
+                raise EngineStop("Surface Evolver: non-finite energy")
+            G = self.reduced_gradient()
+            H_R = repulsion_hessian(self._read_centres(), self.a, o["eps"], o["p"])[3:, 3:]
+            if G_prev is not None:   # BFGS on the capillary part: y less the U_R part
+                y = G - G_prev - H_R @ s_prev
+                sy = s_prev @ y
+                if sy > 1e-12 * (s_prev @ s_prev):
+                    Bs = B @ s_prev
+                    B += np.outer(y, y) / sy - np.outer(Bs, Bs) / (s_prev @ Bs)
+            if np.max(np.abs(G)) < o["reduced_gtol"] and abs(e - e_old) < o["etol"]:
+                converged = True
+                break
+            e_old = e
+            K = H_R + B
+            w, V = np.linalg.eigh(0.5 * (K + K.T))
+            step = -(V @ ((V.T @ G) / np.maximum(w, 0.1 * k0))).reshape(-1, 3)
+            longest = np.max(np.linalg.norm(step, axis=1))
+            if longest > o["max_move"]:
+                step *= o["max_move"] / longest
+            self._move(np.vstack([np.zeros(3), step]))
+            G_prev, s_prev = G, step.ravel()
+        self.session.run(unfix)
+        self.n_rounds = k + 1
+        if o["polish"]:
+            e, _, polish, ok = self._repeat("hessian_seek", o["polish"], e)
+            converged = converged and ok
+            self.polish_steps.append(polish)
+        self.converged = converged
+        self.n_iterations = self.n_rounds * (o["surface_iters"] + 5)
+        self.total_iterations += self.n_iterations
+        self.rounds.append(self.n_rounds)
+        self.unconverged_steps += not converged
+        self.wall_evolver += time.time() - t0
+        return self._check_step(e)
+
+    def reduced_gradient(self):
+        """``dU/dc - p dV/dc`` (gamma_D a) over the centres of spheres 2..N, flattened, by
+        central differences of step ``reduced_h``, each sphere moved with its contact line
+        and moved back; ``p`` = the droplet pressure (Evolver's ``body[1].pressure``). At a
+        surface relaxed with the centres fixed this is the gradient of the relaxed energy
+        (envelope theorem; ``test_reduced_gradient_is_the_relaxed_energy_s_derivative``)."""
+        n, h = self.colloids.n, self.opt["reduced_h"]
+        cmd = []
+        for i in range(2, n + 1):
+            for ax in "xyz":
+                for step in (h, -2 * h, h):     # +h, -h, back
+                    cmd.append(f"c{ax}{i} := c{ax}{i} + ({step:.17g}); foreach vertex ommv "
+                               f"where on_constraint {i} do ommv.{ax} := ommv.{ax} + "
+                               f"({step:.17g}); recalc; "
+                               'printf "@G %.17g %.17g\\n", total_energy, body[1].volume')
+        out = self.session.run("; ".join(cmd))
+        v = np.array([[float(x) for x in l.split()[1:3]] for l in out if l.startswith("@G")])
+        v = v.reshape(-1, 3, 2)
+        pressure = self.session.values(["body[1].pressure"])[0]
+        return ((v[:, 0, 0] - v[:, 1, 0]) - pressure * (v[:, 0, 1] - v[:, 1, 1])) / (2 * h)
 
     def _check_step(self, e):
         """After a step's relaxation to energy ``e``: read the centres and the droplet, apply
@@ -805,9 +932,9 @@ class Backend:
         o = self.opt
         if o["scheme"] == "joint":
             return f"g {o['block']}", "", o["max_blocks"], o["block"]
-        if o["scheme"] not in ("split", "newton"):
-            raise ValueError(f"evolver scheme {o['scheme']!r}: not 'newton', 'split' or "
-                             "'joint'")
+        if o["scheme"] not in ("split", "newton", "reduced"):
+            raise ValueError(f"evolver scheme {o['scheme']!r}: not one of "
+                             f"{', '.join(SCHEMES)}")
         fix, unfix = _fix_commands(n)
         split = o["scheme"] == "split"
         last = f"g {o['sphere_iters']}" if split else "hessian_seek"
@@ -859,6 +986,7 @@ class Backend:
                             "iterations": self.total_iterations,
                             "unconverged_steps": self.unconverged_steps,
                             "split_steps": self.split_steps,
+                            "polish_steps_per_step": list(self.polish_steps),
                             "rounds_per_step": list(self.rounds),
                             "fit_radius_residual_penetration_per_step":
                                 [list(f) for f in self.fits],
@@ -908,7 +1036,9 @@ class Backend:
             "line_radius_min": self.line_radius_min,
             "total_iterations": self.total_iterations,
             "unconverged_steps": self.unconverged_steps, "split_steps": self.split_steps,
-            "wall_evolver": self.wall_evolver, "n_vertices": getattr(self, "n_vertices", None)})
+            "wall_evolver": self.wall_evolver, "n_vertices": getattr(self, "n_vertices", None),
+            "polish_steps": self.polish_steps,
+            "bfgs": None if self._bfgs is None else self._bfgs.tolist()})
 
     def load_state(self, out_dir):
         """Protocol hook, on resume: start Evolver on the surface :meth:`save_state` dumped and
@@ -935,6 +1065,8 @@ class Backend:
         self.unconverged_steps = d["unconverged_steps"]
         self.split_steps, self.wall_evolver = d["split_steps"], d["wall_evolver"]
         self.n_vertices = d["n_vertices"]
+        self.polish_steps = list(d.get("polish_steps", []))
+        self._bfgs = None if d.get("bfgs") is None else np.asarray(d["bfgs"])
         if self.workdir is None:
             self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
         path = os.path.join(self.workdir, "droplet.fe")

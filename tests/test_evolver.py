@@ -595,3 +595,97 @@ def test_engine_options_reach_the_settings_and_resume(tmp_path):
     from omm_colloid.protocol import make_backend
     with pytest.raises(ValueError, match="the numpy engine takes none"):
         make_backend(col, DryingSettings(engine="numpy", engine_options={"steric_shell": 0.05}))
+
+
+def test_repulsion_hessian_is_the_second_derivative_of_the_excluded_volume():
+    """:func:`repulsion_hessian` against central differences of the analytic gradient of
+    ``U_R``, unequal radii, pairs near contact and one far apart."""
+    eps, p = 1e-3, 1000.0
+    radii = np.array([1.0, 0.7, 1.2])
+    pos = np.array([[0, 0, 0], [1.699, 0.01, 0], [0.02, 2.203, 0.0]])
+
+    def grad(x):
+        x = x.reshape(3, 3)
+        g = np.zeros_like(x)
+        for i in range(3):
+            for j in range(i + 1, 3):
+                d = x[i] - x[j]
+                r, d0 = np.linalg.norm(d), radii[i] + radii[j]
+                f = -eps * p / d0 * np.exp(p * (1 - r / d0)) * d / r   # dU/dx_i
+                g[i] += f
+                g[j] -= f
+        return g.ravel()
+
+    H = ev.repulsion_hessian(pos, radii, eps, p)
+    h = 1e-7
+    fd = np.array([(grad(pos.ravel() + h * e) - grad(pos.ravel() - h * e)) / (2 * h)
+                   for e in np.eye(9)])
+    np.testing.assert_allclose(H, fd, rtol=1e-5, atol=1e-6 * np.abs(H).max())
+    assert np.allclose(H, H.T) and np.abs(H[0:3, 3:6]).max() > 1.0
+
+
+@needs_evolver
+def test_reduced_gradient_is_the_relaxed_energy_s_derivative():
+    """The reduced scheme's ``G = dU/dc - p dV/dc`` (centres moved with their contact lines,
+    surface held) equals the derivative of the energy minimised over the surface at fixed
+    volume, by central differences of relaxed energies (envelope theorem), on 3 spheres of a
+    droplet off its spherical equilibrium (one sphere pulled 0.05 a outward: a radial
+    restoring force of about 2 pi gamma_D x 0.05 a)."""
+    col = Colloids.uniform(3, 90.0)
+    dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, -0.6, -0.8]])
+    b = ev.Backend(col, DryingSettings(), {"line_points": 8})
+    fix, _ = ev._fix_commands(3)
+
+    def relaxed():
+        # to |dU| < 1e-10: a surface 6e-7 above its minimum still moved G by 0.35 %
+        e_old = np.inf
+        for _ in range(10):
+            b.session.run(f"{fix}; conj_grad on; g 100; conj_grad off; " + "hessian_seek; " * 4)
+            e = b.session.values(["total_energy"])[0]
+            if abs(e - e_old) < 1e-10:
+                return e
+            e_old = e
+        raise AssertionError("the surface did not relax")
+
+    try:
+        st = DropletState(1.6, col.a, col.theta_deg)
+        b.set_positions(dirs * st.d[:, None])
+        b.set_droplet(st)
+        b._move(np.array([[0, 0, 0], [0.2, 0, 0], [0, 0, 0]]))   # sphere 2 off Young's place
+        relaxed()
+        G = b.reduced_gradient()
+        assert G[0] > 0.01                        # sphere 2 (on the x axis) pulled back
+        for k in (0, 3, 1):                       # sphere 2 x, sphere 3 x, sphere 2 y
+            delta = np.zeros((3, 3))
+            delta[1 + k // 3, k % 3] = 1e-3
+            b._move(delta)
+            e_plus = relaxed()
+            b._move(-2 * delta)
+            e_minus = relaxed()
+            b._move(delta)
+            relaxed()
+            assert G[k] == pytest.approx((e_plus - e_minus) / 2e-3, rel=1e-3, abs=1e-5)
+    finally:
+        b.close()
+
+
+@needs_evolver
+def test_reduced_scheme_follows_the_newton_scheme():
+    """Three volume steps of N = 4 with the reduced scheme end within 1e-4 gamma_D a^2 of the
+    newton scheme's energy, converged, each sphere at the same distance from the droplet's
+    centre (Young's law) within 1e-3 a, with the polishing Newton steps recorded. (Not the
+    same tangential places: on the spherical droplet above V_c no force holds them, and they
+    drift on a mesh artefact, 0.004 a apart after 3 steps on this 6-point mesh.)"""
+    col = Colloids.uniform(4, 90.0)
+    runs = {}
+    for scheme in ("newton", "reduced"):
+        runs[scheme] = ev.dry(col, DryingSettings(engine="evolver", seed=1),
+                              options={"line_points": 6, "max_steps": 3, "etol": 1e-6,
+                                       "scheme": scheme})
+    a, b = runs["newton"], runs["reduced"]
+    assert b.evolver["unconverged_steps"] == 0 and len(b.frames) == 4
+    assert len(b.evolver["polish_steps_per_step"]) == 4
+    assert not a.evolver["polish_steps_per_step"]
+    assert b.frames[-1]["energy"] == pytest.approx(a.frames[-1]["energy"], abs=1e-4)
+    ra, rb = (np.linalg.norm(r.positions, axis=1) for r in (a, b))
+    np.testing.assert_allclose(rb, ra, atol=1e-3)
