@@ -88,7 +88,7 @@ class DCDWriter:
         Continue an existing file instead of writing a header.
     """
 
-    def __init__(self, fh, n_atoms, append=False):
+    def __init__(self, fh, n_atoms, append=False, keep_frames=None):
         self._fh = fh
         self.n_atoms = int(n_atoms)
         self._record = struct.pack("<i", 4 * self.n_atoms)
@@ -104,6 +104,12 @@ class DCDWriter:
             n = struct.unpack("<i", fh.read(4))[0]
             if n != self.n_atoms:
                 raise ValueError(f"cannot append {self.n_atoms} atoms to a DCD file of {n} atoms")
+            if keep_frames is not None and keep_frames < self.n_frames:
+                # drop the frames after the first keep_frames (a resume from an older checkpoint)
+                frame_bytes = 3 * (4 * self.n_atoms + 8)
+                fh.truncate(104 + comments + 8 + keep_frames * frame_bytes)
+                self.n_frames = keep_frames
+                self._write_counts()
             fh.seek(0, os.SEEK_END)
         else:
             self.n_frames = 0
@@ -132,6 +138,11 @@ class DCDWriter:
             fh.write(row.tobytes())
             fh.write(self._record)
         self.n_frames += 1
+        self._write_counts()
+
+    def _write_counts(self):
+        """The header's frame count and last step; flushed."""
+        fh = self._fh
         fh.seek(8, os.SEEK_SET)
         fh.write(struct.pack("<i", self.n_frames))
         fh.seek(20, os.SEEK_SET)
@@ -143,7 +154,9 @@ class DCDWriter:
 class RunWriter:
     """Writes one run's topology, trajectory and frame table into a folder."""
 
-    def __init__(self, out_dir, topology, first_positions, append=False):
+    def __init__(self, out_dir, topology, first_positions, append=False, keep_frames=None):
+        """``append``: continue the run's files; ``keep_frames``: first drop every frame after
+        that many (DCD and frames.csv), e.g. those written after the checkpoint resumed."""
         self.out_dir = out_dir
         self.topology = topology
         self.paths = {k: os.path.join(out_dir, f) for k, f in
@@ -153,7 +166,13 @@ class RunWriter:
             with open(self.paths["topology"], "w") as fh:
                 app.PDBFile.writeFile(topology, np.asarray(first_positions) * unit.nanometer, fh)
         self._dcd_fh = open(self.paths["trajectory"], "r+b" if append else "wb")
-        self._dcd = DCDWriter(self._dcd_fh, topology.getNumAtoms(), append=append)
+        self._dcd = DCDWriter(self._dcd_fh, topology.getNumAtoms(), append=append,
+                              keep_frames=keep_frames)
+        if append and keep_frames is not None:
+            with open(self.paths["frames"], newline="") as fh:
+                lines = fh.readlines()
+            if len(lines) > keep_frames + 1:        # the header line and keep_frames rows
+                atomic_write_text(self.paths["frames"], "".join(lines[:keep_frames + 1]))
         self._csv_fh = open(self.paths["frames"], "a" if append else "w", newline="")
         self._csv = csv.DictWriter(self._csv_fh, fieldnames=FRAME_COLUMNS)
         if not append:

@@ -442,7 +442,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         pos = good = prev = np.asarray(ck["positions"])
         state = DropletState(R, a, th)
         t0 -= ck.get("wall_s", 0.0)
-        writer = RunWriter(out_dir, backend.topology, pos, append=True)
+        writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
     else:
         R = radius_for_coverage(hook("start_coverage") or s.start_coverage, a, th)
         V = liquid_volume(R, a, th)
@@ -666,6 +666,9 @@ def _load_checkpoint(out_dir, backend):
         rows = list(csv.DictReader(fh))
     frames = [{k: (int(v) if k in ("frame", "n_contacts") else float(v)) for k, v in r.items()}
               for r in rows]
+    # frames written after the checkpoint (a resumed run killed without a checkpoint of its
+    # own) are dropped here and by RunWriter(keep_frames=), so the run is redone from it
+    frames = [f for f in frames if f["frame"] <= ck["step"]]
     ctx = getattr(backend, "context", None)
     chk = os.path.join(out_dir, CHECKPOINT_OPENMM)
     if ctx is not None and os.path.exists(chk):

@@ -65,6 +65,38 @@ def test_interrupt_then_resume_equals_straight_run(tmp_path, sig, code):
     assert not (tmp_path / "cut" / "checkpoint.json").exists()
 
 
+def test_a_resumed_run_killed_hard_resumes_again_from_its_checkpoint(tmp_path):
+    """A resumed run killed without a checkpoint of its own (SIGKILL) has appended frames after
+    the checkpoint it started from; resuming again drops them (DCD and frames.csv) and ends
+    as the straight run does."""
+    args = ["dry", "-n", "9", "--seed", "4", "--quiet"]
+    straight = _cli(*args, "--out", "straight", "--json", cwd=tmp_path)
+    m_straight = json.loads(straight.stdout)["second_moment"]
+    n_straight = len(_rows(tmp_path / "straight" / "frames.csv"))
+    frames = tmp_path / "cut" / "frames.csv"
+
+    def start_and_stop(cmd, sig, beyond):
+        p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", *cmd], cwd=tmp_path,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        t0 = time.time()
+        while time.time() - t0 < 120:
+            if frames.exists() and len(frames.read_text().splitlines()) > beyond:
+                break
+            time.sleep(0.01)
+        p.send_signal(sig)
+        p.communicate(timeout=120)
+
+    start_and_stop([*args, "--out", "cut"], signal.SIGINT, 60)
+    n_ck = len(_rows(frames))
+    start_and_stop(["dry", "--resume", "cut", "--quiet"], signal.SIGKILL, n_ck + 20)
+    assert len(_rows(frames)) > n_ck and _dcd_frames(tmp_path / "cut") > n_ck
+    resumed = _cli("dry", "--resume", "cut", "--quiet", "--json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads(resumed.stdout)["second_moment"] == pytest.approx(m_straight, rel=1e-6)
+    assert len(_rows(frames)) == n_straight == _dcd_frames(tmp_path / "cut")
+    assert [r["frame"] for r in _rows(frames)] == [str(i) for i in range(n_straight)]
+
+
 def test_resume_refuses_a_completed_or_missing_run(tmp_path):
     p = _cli("dry", "--resume", "nowhere", cwd=tmp_path)
     assert p.returncode == 2 and "--resume" in p.stderr.splitlines()[-1]
