@@ -436,6 +436,17 @@ def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, ep
     return "\n".join(L)
 
 
+def _shift_commands(i, dv):
+    """Evolver commands translating sphere ``i`` (1-based) by ``dv`` (3,; a), its contact-line
+    vertices with it; the nonzero components only (numbers in parentheses: Evolver reads
+    "x - -0.1" as a syntax error)."""
+    moves = [(ax, x) for ax, x in zip("xyz", dv) if x]
+    return "; ".join([f"c{ax}{i} := c{ax}{i} + ({x:.17g})" for ax, x in moves]
+                     + [f"foreach vertex ommv where on_constraint {i} do {{ "
+                        + "; ".join(f"ommv.{ax} := ommv.{ax} + ({x:.17g})" for ax, x in moves)
+                        + " }"])
+
+
 def _fix_commands(n):
     """Evolver commands that fix / release the optimised centres of spheres 2..n (sphere 1
     is the fixed gauge)."""
@@ -783,11 +794,16 @@ class Backend:
             cmd, last = "; ".join(c for c in (cmd, last) if c), None
         e, e_old, self.n_rounds, self.converged = self._repeat(cmd, limit, e_old, last,
                                                                last_tol)
+        self.last_change = abs(e - e_old)
+        return self._end_step(e, per_round, t0)
+
+    def _end_step(self, e, per_round, t0):
+        """Count the step's rounds, iterations (``per_round`` each) and Evolver time (since
+        ``t0``), then :meth:`_check_step`."""
         self.n_iterations = self.n_rounds * per_round
         self.total_iterations += self.n_iterations
         self.rounds.append(self.n_rounds)
         self.unconverged_steps += not self.converged
-        self.last_change = abs(e - e_old)
         self.wall_evolver += time.time() - t0
         return self._check_step(e)
 
@@ -840,12 +856,7 @@ class Backend:
             converged = converged and ok
             self.polish_steps.append(polish)
         self.converged = converged
-        self.n_iterations = self.n_rounds * (o["surface_iters"] + 5)
-        self.total_iterations += self.n_iterations
-        self.rounds.append(self.n_rounds)
-        self.unconverged_steps += not converged
-        self.wall_evolver += time.time() - t0
-        return self._check_step(e)
+        return self._end_step(e, o["surface_iters"] + 5, t0)
 
     def reduced_gradient(self):
         """``dU/dc - p dV/dc`` (gamma_D a) over the centres of spheres 2..N, flattened, by
@@ -856,11 +867,9 @@ class Backend:
         n, h = self.colloids.n, self.opt["reduced_h"]
         cmd = []
         for i in range(2, n + 1):
-            for ax in "xyz":
+            for e in np.eye(3):
                 for step in (h, -2 * h, h):     # +h, -h, back
-                    cmd.append(f"c{ax}{i} := c{ax}{i} + ({step:.17g}); foreach vertex ommv "
-                               f"where on_constraint {i} do ommv.{ax} := ommv.{ax} + "
-                               f"({step:.17g}); recalc; "
+                    cmd.append(f"{_shift_commands(i, step * e)}; recalc; "
                                'printf "@G %.17g %.17g\\n", total_energy, body[1].volume')
         out = self.session.run("; ".join(cmd))
         v = np.array([[float(x) for x in l.split()[1:3]] for l in out if l.startswith("@G")])
@@ -1067,12 +1076,7 @@ class Backend:
         self.n_vertices = d["n_vertices"]
         self.polish_steps = list(d.get("polish_steps", []))
         self._bfgs = None if d.get("bfgs") is None else np.asarray(d["bfgs"])
-        if self.workdir is None:
-            self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
-        path = os.path.join(self.workdir, "droplet.fe")
-        shutil.copyfile(fe, path)
-        self.session = EvolverSession(path, self.binary, self.workdir)
-        self.session.run("conj_grad off")   # as in _start
+        self._open_session(lambda path: shutil.copyfile(fe, path))
         return True
 
     def close(self):
@@ -1095,14 +1099,20 @@ class Backend:
         text = datafile_text(self.centres, self.a_wet, self.cth, -e, verts, tris, on_line,
                              self.volume, o["eps"], o["p"], optimize=True,
                              steric_radii=self.a)
+        def write(path):
+            with open(path, "w") as fh:
+                fh.write(text)
+        self._open_session(write)
+        self.n_vertices = len(verts)
+
+    def _open_session(self, write):
+        """Start Evolver on the datafile ``write(path)`` puts at ``workdir/droplet.fe``."""
         if self.workdir is None:
             self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
         path = os.path.join(self.workdir, "droplet.fe")
-        with open(path, "w") as fh:
-            fh.write(text)
+        write(path)
         self.session = EvolverSession(path, self.binary, self.workdir)
         self.session.run("conj_grad off")   # Evolver ignores CG while parameters optimise
-        self.n_vertices = len(verts)
 
     def _predict(self, old, new):
         """Move the surface towards the spherical state of the new volume before relaxing:
@@ -1123,14 +1133,8 @@ class Backend:
 
     def _move(self, delta):
         """Translate sphere centres by ``delta`` (N, 3), their contact lines with them."""
-        cmd = []
-        for i, dv in enumerate(np.asarray(delta), start=1):
-            if not np.any(dv):
-                continue
-            cmd += [f"c{ax}{i} := c{ax}{i} + ({x:.17g})" for ax, x in zip("xyz", dv)]
-            cmd.append(f"foreach vertex ommv where on_constraint {i} do {{ "
-                       + "; ".join(f"ommv.{ax} := ommv.{ax} + ({x:.17g})"
-                                   for ax, x in zip("xyz", dv)) + " }")
+        cmd = [_shift_commands(i, dv) for i, dv in enumerate(np.asarray(delta), start=1)
+               if np.any(dv)]
         if cmd:
             self.session.run("; ".join(cmd) + "; recalc")
 
