@@ -130,7 +130,7 @@ def _load_config(path, fail):
 
 def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
-    from .protocol import ENGINES, ENGINES_WITH_OPTIONS, DryingSettings, available_platforms
+    from .protocol import ENGINES, DryingSettings, available_platforms, check_engine_options
     from .system import Colloids
 
     def fail(msg):
@@ -217,16 +217,10 @@ def _parse_dry(args, parser):
             eopts[key.strip()] = json.loads(text)
         except ValueError:
             eopts[key.strip()] = text
-    if eopts:
-        if opts["engine"] not in ENGINES_WITH_OPTIONS:
-            fail(f"--engine-option: the {opts['engine']} engine takes no engine options "
-                 f"(got {', '.join(sorted(eopts))}; engines with options: "
-                 f"{', '.join(ENGINES_WITH_OPTIONS)})")
-        from . import evolver
-        try:
-            evolver.check_options(eopts)
-        except ValueError as e:
-            fail(f"--engine-option: {e}")
+    try:
+        check_engine_options(opts["engine"], eopts)
+    except ValueError as e:
+        fail(f"--engine-option: {e}")
     plats = available_platforms()
     if opts["platform"] != "auto" and opts["platform"] not in plats:
         fail(f"--platform: {opts['platform']!r} is not available (available: {', '.join(plats)})")

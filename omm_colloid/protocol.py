@@ -355,13 +355,23 @@ def make_backend(colloids: Colloids, s: "DryingSettings"):
     """The relaxation backend of engine ``s.engine`` (see :class:`OpenMMBackend`)."""
     if s.engine not in ("openmm", *ENGINES):
         raise ValueError(f"unknown engine {s.engine!r} (available: openmm, {', '.join(ENGINES)})")
-    if s.engine_options and s.engine not in ENGINES_WITH_OPTIONS:
-        raise ValueError(f"engine_options {sorted(s.engine_options)}: the {s.engine} engine "
-                         f"takes none (only {', '.join(ENGINES_WITH_OPTIONS)})")
+    check_engine_options(s.engine, s.engine_options)
     if s.engine == "openmm":
         return OpenMMBackend(colloids, s)
     import importlib
     return importlib.import_module(ENGINES[s.engine]).Backend(colloids, s)
+
+
+def check_engine_options(engine, options):
+    """Raise ValueError (one line) unless ``engine`` takes ``options``: only the engines of
+    :data:`ENGINES_WITH_OPTIONS` take any, checked by their module's ``check_options``."""
+    if not options:
+        return
+    if engine not in ENGINES_WITH_OPTIONS:
+        raise ValueError(f"the {engine} engine takes none (got {', '.join(sorted(options))}; "
+                         f"engines with options: {', '.join(ENGINES_WITH_OPTIONS)})")
+    import importlib
+    importlib.import_module(ENGINES[engine]).check_options(options)
 
 
 class _Interrupt:
