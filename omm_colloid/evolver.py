@@ -133,12 +133,16 @@ EVOLVER_DEFAULTS = {
     "settle": 400,          # first step only: up to this many CG iterations of the fresh
                             # surface with the centres fixed, before any centre moves (0: none)
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
-    "critical_force": 0.1,  # largest contact force of U_R (gamma_D a) that marks V_c, on
-    "critical_steps": 3,    # ... this many volume steps in a row: jammed contacts carry the
-                            # capillary pull (N = 4 at 30 / 90 deg: at 0.89 / 0.84 of OpenMM's
-                            # V_c), free ones only a mesh artefact (at most 0.049 on those runs
-                            # above 1.3 V_c; N = 6 at 30 deg: a 2-step transient to 0.104 at
-                            # 2.9 V_c, three contacts loaded, released by a rearrangement)
+    "critical_force": None,  # V_c test. None: the contacts jam, rigidity.jam_residual below
+                            # JAM_TOLERANCE (0.85-1.14 of the theoretical V_c on every run
+                            # that jammed, 30, 90 and 150 deg, README); a number (gamma_D a):
+                            # the test of sessions 5-10, the largest contact force of U_R
+                            # above it (0.1 then; never fires at 150 deg, where loaded
+                            # contacts carry < 0.003, and fired at 2.7-6.9 V_c where the mesh
+                            # squeezes contacts at 90 deg, N = 6 and 8)
+    "critical_steps": 3,    # ... on this many volume steps in a row (N = 6 at 30 deg: a 2-step
+                            # transient of the force test at 2.9 V_c, three contacts loaded,
+                            # released by a rearrangement)
     "start_gap": 0.05,      # begin where the closest pair is 5 % of d0 from contact (the
                             # spherical state above is exact: start_radius); None: coverage
     "predict": True,        # scale the mesh and the centres to each new volume before relaxing
@@ -171,7 +175,7 @@ EVOLVER_DEFAULTS = {
 #: Options accepted besides EVOLVER_DEFAULTS: the binary's path (else find_evolver's search).
 EVOLVER_EXTRA_OPTIONS = ("binary",)
 #: Options that may be None (what None means: the comments above).
-_NONE_OK = ("spacing", "start_gap", "kick", "max_steps", "start_coverage")
+_NONE_OK = ("spacing", "start_gap", "kick", "max_steps", "start_coverage", "critical_force")
 SCHEMES = ("newton", "reduced", "split", "joint")
 
 
@@ -965,21 +969,26 @@ class Backend:
         return radius_for_gap(pos, self.opt["start_gap"], self.a, self.th, R)
 
     def is_critical(self, pos, state):
-        """Critical volume: the packing jammed, i.e. a contact carries load. The largest pair
-        force of the excluded volume, :func:`contact_forces`, exceeds ``critical_force``
-        (gamma_D a). Before V_c spheres in contact are free to slide apart, so their contact
-        forces vanish but for a mesh artefact (at most 0.049 gamma_D a on N = 4 at 30 and
-        90 deg above 1.3 V_c); once jammed they carry the capillary pull. Replayed on the
-        frames of this engine's runs: 0.89 and 0.84 of OpenMM's V_c at N = 4, 30 and 90 deg.
-        The force must stay above the limit for ``critical_steps`` volume steps in a row: N = 6
-        at 30 deg had a 2-step transient jam (three contacts at 0.03-0.10 gamma_D a, released
-        by a rearrangement) at 2.9 times OpenMM's V_c.
-        (The first test, an outward rise of the radial offsets ``|r_i| - d_i(R)``, fired at
-        twice OpenMM's V_c at N = 4 at 30 deg and N = 5, 6 at 90 deg: the mesh's offsets
-        drift.) Where the mesh itself squeezes contacts (90 deg at N >= 6, README) this test
-        fires early too."""
-        f = contact_forces(pos, self.a, self.opt["eps"], self.opt["p"])
-        self._loaded = self._loaded + 1 if f.size and f.max() > self.opt["critical_force"] else 0
+        """Critical volume: the packing jammed around the droplet, on ``critical_steps``
+        volume steps in a row. Default (``critical_force`` None): its contacts can hold every
+        sphere against a pull toward the centre, :func:`~omm_colloid.rigidity.jam_residual`
+        below :data:`~omm_colloid.rigidity.JAM_TOLERANCE`. This is the OpenMM engine's V_c
+        in statics (there: the first volume where the spheres cannot all reach their
+        equilibrium distance, i.e. the contacts start to carry the pull), and it does not
+        depend on how large the capillary forces are, so it works at 150 deg, where loaded
+        contacts carry < 0.003 gamma_D a. Replayed on the frames of every Evolver run of
+        sessions 5-10 (``runs/evolver_critical.py``): 0.85-1.14 of the theoretical V_c where
+        the packing jammed (N = 4..8, 30, 90, 150 deg); the OpenMM runs' frames give 0.98-1.03.
+        With ``critical_force`` a number, the earlier test: the largest pair force of the
+        excluded volume, :func:`contact_forces`, above it (gamma_D a); it fired at 2-7 V_c
+        where the mesh squeezes free contacts (90 deg, N = 6, 8) and never at 150 deg."""
+        if self.opt["critical_force"] is None:
+            from .rigidity import JAM_TOLERANCE, jam_residual
+            loaded = jam_residual(pos, self.a) < JAM_TOLERANCE
+        else:
+            f = contact_forces(pos, self.a, self.opt["eps"], self.opt["p"])
+            loaded = bool(f.size and f.max() > self.opt["critical_force"])
+        self._loaded = self._loaded + 1 if loaded else 0
         crit = self._loaded >= self.opt["critical_steps"]
         self.past_critical = self.past_critical or crit
         return crit

@@ -48,7 +48,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-__all__ = ["PACKING_ANGLE_TOLERANCE", "RANK_TOLERANCE",
+__all__ = ["PACKING_ANGLE_TOLERANCE", "RANK_TOLERANCE", "JAM_TOLERANCE", "jam_residual",
            "unit_directions", "packing_contacts", "equilibrium_matrix", "rigidity_matrix",
            "Rigidity", "rigidity"]
 
@@ -248,3 +248,58 @@ def rigidity(directions, pairs=None, tol=PACKING_ANGLE_TOLERANCE, rank_tol=RANK_
                     rattlers=[int(i) for i in np.flatnonzero(~bearing)], mobile=mobile,
                     freedoms=[int(f) for f in freedoms],
                     min_angle_deg=float(np.rad2deg(th.min())), pairs=pairs.tolist())
+
+
+#: :func:`jam_residual` below this: the contacts hold the cluster. The balance is either exact
+#: (a solution exists: residuals of 1e-16 on every jammed frame of the Evolver and OpenMM runs)
+#: or off by at least ~1e-5 (N = 9 at 90 deg, Evolver, whose packing never closed), mostly 1e-2.
+JAM_TOLERANCE = 1e-6
+
+
+def jam_residual(positions, radii=1.0, tol=None, centre=None):
+    """How far the contacts of a cluster are from holding it against a pull toward its centre.
+
+    The statics behind the critical volume (the paper's eq. (equilibrium), with sign
+    constraints and the contacts of the 3D cluster): each sphere ``i`` is pulled toward the
+    centre ``c`` (default: the centroid of ``positions``) with ``F_i >= 0`` along
+    ``e_i = (r_i - c) / |r_i - c|``; each contact (centre distance below ``(1 + tol)
+    (a_i + a_j)``, ``tol`` default :data:`~omm_colloid.packing.CONTACT_TOLERANCE`) pushes its
+    spheres apart with ``f_ij >= 0`` along ``n_ij = (r_i - r_j) / |r_i - r_j|``:
+
+    .. math::
+
+        -F_i \\mathbf e_i + \\sum_{j \\in C(i)} f_{ij} \\mathbf n_{ij} = 0,
+        \\qquad F_i, f_{ij} \\ge 0, \\qquad \\sum_i F_i = 1.
+
+    Returns the least force imbalance ``min |A x|`` (non-negative least squares; in units of
+    the total pull, dimensionless): 0 when the contacts can carry an inward pull, i.e. the
+    cluster jammed around the droplet, as at and below the critical volume; of order 1e-2..1
+    for a loose cluster, whose spheres the pull can still move. It does not depend on the
+    size of the capillary force, so it is the same test at every contact angle. Counting
+    (torques vanish identically: every force is central or along a centre line): ``N + n_c``
+    unknowns against ``3N - 3`` equations, so balance needs ``n_c >= 2N - 3`` contacts
+    among the loaded spheres (the tetrahedron's 6 at N = 4), and the signs decide.
+    """
+    from scipy.optimize import nnls
+
+    from .packing import CONTACT_TOLERANCE, contact_pairs
+
+    p = np.asarray(positions, dtype=float)
+    n = len(p)
+    pairs = contact_pairs(p, radii, CONTACT_TOLERANCE if tol is None else tol)
+    if n < 2 or len(pairs) == 0:
+        return 1.0
+    c = p.mean(axis=0) if centre is None else np.asarray(centre, dtype=float)
+    e = unit_directions(p - c)
+    A = np.zeros((3 * n, n + len(pairs)))
+    for i in range(n):
+        A[3 * i:3 * i + 3, i] = -e[i]
+    for k, (i, j) in enumerate(pairs):
+        nij = (p[i] - p[j]) / np.linalg.norm(p[i] - p[j])
+        A[3 * i:3 * i + 3, n + k] = nij
+        A[3 * j:3 * j + 3, n + k] = -nij
+    w = 1e3   # weight of the normalisation row sum_i F_i = 1 (exact where a balance exists)
+    row = np.r_[np.ones(n), np.zeros(len(pairs))]
+    x, _ = nnls(np.vstack([A, w * row]), np.r_[np.zeros(3 * n), w])
+    total = x[:n].sum()
+    return float(np.linalg.norm(A @ x) / total) if total > 0 else 1.0

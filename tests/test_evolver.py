@@ -330,14 +330,37 @@ def test_contact_forces_are_the_derivative_of_the_excluded_volume():
 
 
 @needs_evolver
-def test_critical_volume_is_a_loaded_contact():
-    """The Evolver critical test: spheres apart, or touching with the mesh artefact's force
-    (0.05 gamma_D a), are not critical; a contact pressed to 0.2 gamma_D a is, once it has
-    stayed so for ``critical_steps`` = 3 volume steps (a 2-step transient is not), and the
-    flag ``past_critical`` stays latched."""
+def test_critical_volume_is_a_jammed_packing():
+    """The Evolver critical test (default): a loose cluster is not critical; a tetrahedron of
+    touching spheres around the droplet centre is, once it has stayed so for
+    ``critical_steps`` = 3 volume steps (a 2-step transient is not); a tetrahedron with one
+    edge opened by 3 % (5 contacts) is not, and ``past_critical`` stays latched. The force on
+    the contacts does not matter: at 150 deg the loaded contacts carry < 0.003 gamma_D a."""
+    col = Colloids.uniform(4, 150.0)
+    st = DropletState(0.5, col.a, col.theta_deg)
+    b = ev.Backend(col, DryingSettings())
+    assert b.opt["critical_force"] is None
+    tet = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(2)
+    tet *= 1.005                         # a 0.5 % gap: contacts (1 %) with forces ~ 3e-3
+    assert ev.contact_forces(tet, col.a, b.opt["eps"], b.opt["p"]).max() < 0.004
+    s = 1.03 / np.sqrt(3)                # hinged open: 0 and 1 2.06 a apart
+    opened = np.array([[np.sqrt(3 - 3 * s * s), 0, np.sqrt(3) * s],
+                       [np.sqrt(3 - 3 * s * s), 0, -np.sqrt(3) * s], [0, 1, 0], [0, -1, 0]])
+    assert not b.is_critical(tet * 1.1, st)
+    frames = [tet, tet, opened, tet, tet, tet, opened]
+    assert [b.is_critical(p, st) for p in frames] == [False] * 5 + [True, False]
+    assert b.past_critical                                     # latched
+
+
+@needs_evolver
+def test_critical_volume_by_force_when_asked():
+    """``critical_force`` set (the test of sessions 5-10): spheres apart, or touching with the
+    mesh artefact's force (0.05 gamma_D a), are not critical; a contact pressed to
+    0.2 gamma_D a is, once it has stayed so for ``critical_steps`` = 3 volume steps (a 2-step
+    transient is not), and the flag ``past_critical`` stays latched."""
     col = Colloids.uniform(4, 90.0)
     st = DropletState(2.0, col.a, col.theta_deg)
-    b = ev.Backend(col, DryingSettings())
+    b = ev.Backend(col, DryingSettings(), {"critical_force": 0.1})
     eps, p = b.opt["eps"], b.opt["p"]
     gap = lambda f: 2.0 * (1 - np.log(f * 2.0 / (eps * p)) / p)  # noqa: E731  r at force f
     dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
@@ -466,10 +489,8 @@ def test_rounds_gain_gradient_centre_iterations_after_the_critical_volume():
     b, sent, st, dirs = _scripted_backend({"saddle_iters": 7}, iter(lambda: 1.0, None))
     b.relax()
     assert sent[-1].endswith("hessian_seek")
-    pressed = dirs * st.d[:, None]
-    pressed[1] = pressed[0] + (pressed[1] - pressed[0]) / np.linalg.norm(pressed[1] - pressed[0]) \
-        * 1.99                                          # a loaded contact: critical
-    assert [b.is_critical(pressed, st) for _ in range(3)] == [False, False, True]
+    jammed = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(2)
+    assert [b.is_critical(jammed, st) for _ in range(3)] == [False, False, True]
     assert not b.is_critical(dirs * st.d[:, None], st) and b.past_critical
     b.relax()
     assert sent[-1].endswith("hessian_seek; g 7") and b.n_iterations == 20 + 1 + 7

@@ -8,7 +8,9 @@ from scipy.spatial.transform import Rotation
 from omm_colloid.cli import main
 from omm_colloid.cli_analysis import parse_range
 from omm_colloid.packing import load_reference_packing
-from omm_colloid.rigidity import equilibrium_matrix, packing_contacts, rigidity
+from omm_colloid.packing import contact_pairs
+from omm_colloid.rigidity import (JAM_TOLERANCE, equilibrium_matrix, jam_residual, packing_contacts,
+                                  rigidity)
 
 from omm_colloid.reference import PAPER_TABLE1  # reference of the comparison
 
@@ -111,3 +113,50 @@ def test_cli_rigidity_errors(capsys, argv, msg):
     assert ex.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert msg in err[-1] and "Traceback" not in "\n".join(err)
+
+
+def _touching(directions, contact=2.0):
+    """Unit spheres at ``directions`` (unit vectors), scaled so that the closest pair touches."""
+    e = np.asarray(directions, float)
+    e = e / np.linalg.norm(e, axis=1)[:, None]
+    iu = np.triu_indices(len(e), 1)
+    chord = np.linalg.norm(e[iu[0]] - e[iu[1]], axis=1).min()
+    return e * contact / chord
+
+
+@pytest.mark.parametrize("n", range(4, 13))
+def test_every_reference_critical_packing_is_jammed(n):
+    """The best-known (Tammes) packings, spheres touching at the critical radius, hold a pull
+    toward their centre (the paper's critical packings are jammed), however they are turned."""
+    pos = _touching(load_reference_packing(n)) @ Rotation.random(random_state=n).as_matrix().T
+    assert jam_residual(pos) < JAM_TOLERANCE
+    assert jam_residual(pos, centre=np.zeros(3)) < JAM_TOLERANCE
+
+
+def test_loose_or_lopsided_clusters_are_not_jammed():
+    tet = _touching([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]])
+    assert jam_residual(tet) < JAM_TOLERANCE
+    assert jam_residual(tet * 1.02) == 1.0                 # no contact at all
+    # hinged open: 2 and 3 touching; 0 and 1 each touch both, 2.06 a apart (5 contacts)
+    s = 1.03 / np.sqrt(3)
+    opened = np.array([[np.sqrt(3 - 3 * s * s), 0, np.sqrt(3) * s],
+                       [np.sqrt(3 - 3 * s * s), 0, -np.sqrt(3) * s], [0, 1, 0], [0, -1, 0]])
+    assert len(contact_pairs(opened, 1.0)) == 5
+    assert jam_residual(opened) > 1e-3
+    # three touching spheres on one side of the droplet centre: the pull is not balanced
+    cap = _touching([[1, 0, 3], [-0.5, 0.87, 3], [-0.5, -0.87, 3]])
+    assert jam_residual(cap, centre=np.zeros(3)) > 1e-3
+    # a rhombus of four touching spheres (5 contacts) around its own centre: 2N - 3 = 5
+    # contacts, but a planar rhombus pulled to its centre is a hoop, balanced; lifted out of
+    # its plane by a fifth of a radius (a cap), it is not
+    rh = np.array([[0, 0, 0], [2, 0, 0], [1, np.sqrt(3), 0], [1, -np.sqrt(3), 0]])
+    c = rh.mean(axis=0)
+    assert jam_residual(rh, centre=c) < JAM_TOLERANCE
+    assert jam_residual(rh, centre=c - [0, 0, 0.2]) > 1e-3
+
+
+def test_jam_residual_scale_free():
+    """Only geometry matters: the same cluster at twice the size (radii 2) and shifted."""
+    pos = _touching(load_reference_packing(9))
+    assert jam_residual(2 * pos + 5.0, 2.0) == pytest.approx(jam_residual(pos), abs=1e-12)
+    assert jam_residual(2 * pos + 5.0, 2.0) < JAM_TOLERANCE
