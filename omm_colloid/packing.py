@@ -25,6 +25,21 @@ def second_moment(pos):
     return float(np.einsum("ij,ij->", c, c))
 
 
+def second_moment_at_contact(pos, radii, tol=CONTACT_TOLERANCE):
+    """M of the same shape with its contacts closed: ``M (mean_c d0_ij / r_ij)^2`` over the
+    contact pairs (:func:`contact_pairs`), a^2; nan without contacts. The soft excluded volume
+    leaves loaded contacts slightly open or overlapped (Evolver engine: 2.008 a at 150 deg,
+    where the contacts carry < 0.003 gamma_D a, so the tetrahedron's M is 6.048; 1.9989 a
+    at 90 deg, M 5.9934); this separates that from a difference in the packing itself. The
+    cluster is scaled about its centroid, so the scaled contacts touch on average."""
+    p = np.asarray(pos, dtype=float)
+    cand, dist, d0 = _pairs(p, radii, tol)
+    touching = dist < (1.0 + tol) * d0
+    if not np.any(touching):
+        return float("nan")
+    return second_moment(p) * float(np.mean(d0[touching] / dist[touching])) ** 2
+
+
 #: Up to this many particles pairs are found by dense distances (all N(N-1)/2; cheaper than
 #: building a cKDTree, ~25 us at N = 9), above it by a cKDTree (O(N) for a packing).
 DENSE_MAX = 64

@@ -58,7 +58,8 @@ from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_NAME, find_force,
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
-from .packing import min_angle_deg, overlap_and_contacts, second_moment, shape_distance
+from .packing import (min_angle_deg, overlap_and_contacts, second_moment,
+                      second_moment_at_contact, shape_distance)
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
@@ -186,6 +187,7 @@ class DryingResult:
             "units": {"length": "a (particle radius; DCD/PDB Angstrom = 10 a)",
                       "second_moment": "a^2", "energy": "gamma_D a^2", "volume": "a^3"},
             "second_moment": self.second_moment,
+            "second_moment_at_contact": _at_contact(self.positions, self.colloids.radii),
             "max_overlap": self.max_overlap,
             "n_contacts": self.n_contacts,
             "n_frames": len(self.frames),
@@ -203,6 +205,16 @@ class DryingResult:
                          "mdtraj": _dist_version("mdtraj"),
                          "python": _platform.python_version()},
         }
+
+
+def _at_contact(positions, radii):
+    """:func:`~omm_colloid.packing.second_moment_at_contact`, or None without finite positions
+    (JSON has no nan)."""
+    p = np.asarray(positions, dtype=float) if positions is not None else np.zeros((0, 3))
+    if p.size == 0 or not np.all(np.isfinite(p)):
+        return None
+    m = second_moment_at_contact(p, radii)
+    return m if math.isfinite(m) else None
 
 
 def _dist_version(name):

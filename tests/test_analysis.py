@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from omm_colloid.analysis import AngularPacking, Contacts, SecondMoment, analyze_run
 from omm_colloid.cli import main
 from omm_colloid.comparison import compare_packings, pair_distance_fingerprint
-from omm_colloid.packing import load_reference_packing
+from omm_colloid.packing import load_reference_packing, second_moment, second_moment_at_contact
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.system import Colloids
 
@@ -30,6 +30,17 @@ def universe(frames_a):
 TRIANGLE = np.array([[0, 0, 0], [2, 0, 0], [1, 3 ** 0.5, 0]], float)
 TETRA = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) / 2 ** 0.5  # edge 2
 OCTA = np.vstack([np.eye(3), -np.eye(3)]) * 2 ** 0.5                                 # edge 2
+
+
+@pytest.mark.parametrize("cluster, m", [(TRIANGLE, 4.0), (TETRA, 6.0), (OCTA, 12.0)])
+def test_second_moment_at_contact_closes_open_or_overlapped_contacts(cluster, m):
+    """The regular clusters 0.4 % open (the Evolver engine's tetrahedron at 150 deg: M 6.048)
+    or 0.05 % overlapped give their touching M back; without contacts, nan; radii 2 scale."""
+    for f in (1.004, 0.9995):
+        assert second_moment(f * cluster) == pytest.approx(m * f * f, rel=1e-12)
+        assert second_moment_at_contact(f * cluster, 1.0) == pytest.approx(m, rel=1e-12)
+    assert np.isnan(second_moment_at_contact(1.05 * cluster, 1.0))
+    assert second_moment_at_contact(2.01 * cluster, 2.0) == pytest.approx(4 * m, rel=1e-12)
 
 
 @pytest.mark.parametrize("cluster, m, nc", [(TRIANGLE, 4.0, 3), (TETRA, 6.0, 6), (OCTA, 12.0, 12)])
@@ -101,6 +112,15 @@ def n4_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("n4run")
     r = dry(Colloids.uniform(4, 90.0), DryingSettings(seed=1), out_dir=str(out))
     return r, out
+
+
+def test_final_json_holds_the_moment_at_contact(n4_run):
+    """final.json: M of the final cluster and M with its contacts closed (the tetrahedron)."""
+    r, out = n4_run
+    fj = json.load(open(out / "final.json"))
+    assert fj["second_moment"] == pytest.approx(r.second_moment)
+    assert fj["second_moment_at_contact"] == pytest.approx(6.0, rel=1e-4)
+    assert fj["second_moment_at_contact"] != fj["second_moment"]
 
 
 def test_analysis_of_written_dcd_equals_simulation_record(n4_run):
