@@ -160,3 +160,29 @@ def test_jam_residual_scale_free():
     pos = _touching(load_reference_packing(9))
     assert jam_residual(2 * pos + 5.0, 2.0) == pytest.approx(jam_residual(pos), abs=1e-12)
     assert jam_residual(2 * pos + 5.0, 2.0) < JAM_TOLERANCE
+
+
+@pytest.mark.parametrize("n, angle", [(4, 90.0), (6, 150.0), (9, 30.0)])
+def test_jam_test_finds_the_openmm_engines_critical_volume(tmp_path, n, angle):
+    """The statics test of the Evolver engine's V_c, on the frames of an OpenMM drying: it
+    first holds (3 frames in a row) within 5 % of the volume where the OpenMM engine's own
+    test (a sphere held off its equilibrium distance) fired; spheres within 1 % of contact
+    count as touching, ~3-4 % in volume near V_c (N = 4 at 90 deg: 1.041). Frames read back
+    from the DCD."""
+    import csv
+
+    from omm_colloid.analysis import load_run
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+
+    r = dry(Colloids.uniform(n, angle), DryingSettings(seed=0), out_dir=str(tmp_path))
+    rows = list(csv.DictReader(open(tmp_path / "frames.csv")))
+    u = load_run(str(tmp_path))
+    run, first = 0, None
+    for _, row in zip(u.trajectory, rows):
+        run = run + 1 if jam_residual(u.atoms.positions / 10.0) < JAM_TOLERANCE else 0
+        if run == 3:
+            first = float(row["volume"])
+            break
+    assert first is not None
+    assert first / r.critical["volume"] == pytest.approx(1.0, abs=0.05)
