@@ -7,6 +7,11 @@ lines: the minimal second moment M_2 (Sloane et al., the paper's Table 2) and, f
 paper's critical M = 27 and final 25.946 of its Figure 3 (reference values only).
 
     python runs/evolver_curve.py runs/out/s4_ev90/N9-90-s0
+
+Runs of the command line (``omm-colloid dry --engine evolver --out E``, and an OpenMM run
+of the same case in O) are given by folder instead; the files go to E:
+
+    python runs/evolver_curve.py --evolver E --openmm O
 """
 import argparse
 import csv
@@ -20,8 +25,7 @@ from omm_colloid.reference import PAPER_TABLE2
 from omm_colloid.cli import quiet_pipe
 
 
-def load(case, engine):
-    d = os.path.join(case, engine)
+def load(d):
     rows = list(csv.DictReader(open(os.path.join(d, "frames.csv"))))
     V = np.array([float(r["volume"]) for r in rows])
     M = np.array([float(r["second_moment"]) for r in rows])
@@ -31,14 +35,24 @@ def load(case, engine):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("case", help="a case folder of runs/evolver_table.py (holds openmm/, evolver/)")
+    p.add_argument("case", nargs="?",
+                   help="a case folder of runs/evolver_table.py (holds openmm/, evolver/)")
+    p.add_argument("--evolver", help="an Evolver run folder (instead of CASE/evolver)")
+    p.add_argument("--openmm", help="an OpenMM run folder of the same case (CASE/openmm)")
     a = p.parse_args()
+    if a.case:
+        ev_dir, om_dir, out = (os.path.join(a.case, "evolver"), os.path.join(a.case, "openmm"),
+                               a.case)
+    elif a.evolver and a.openmm:
+        ev_dir, om_dir, out = a.evolver, a.openmm, a.evolver
+    else:
+        p.error("give CASE, or both --evolver and --openmm")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    Vo, Mo, fo = load(a.case, "openmm")
-    Ve, Me, fe = load(a.case, "evolver")
+    Vo, Mo, fo = load(om_dir)
+    Ve, Me, fe = load(ev_dir)
     n = fe["n_particles"]
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(Vo, Mo, "-", color="0.4", label="OpenMM engine (linear law)")
@@ -60,13 +74,13 @@ def main():
     ax.set_title(f"N = {n}: M against volume, both engines")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(os.path.join(a.case, "curve.png"), dpi=130)
+    fig.savefig(os.path.join(out, "curve.png"), dpi=130)
     # the Evolver's M beside OpenMM's at the same volume (OpenMM interpolated in log V)
     order = np.argsort(Vo)
     inside = (Ve >= Vo.min()) & (Ve <= Vo.max())
     Mo_at = np.full_like(Me, np.nan)
     Mo_at[inside] = np.interp(np.log(Ve[inside]), np.log(Vo[order]), Mo[order])
-    with open(os.path.join(a.case, "curve.csv"), "w", newline="") as fh:
+    with open(os.path.join(out, "curve.csv"), "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["volume", "M_evolver", "M_openmm_interpolated", "rel_diff"])
         for v, me, mo in zip(Ve, Me, Mo_at):
@@ -74,7 +88,7 @@ def main():
     dev = np.nanmax(np.abs(Me - Mo_at) / Mo_at) if np.any(inside) else float("nan")
     print(f"N = {n}: Evolver {len(Ve)} frames, final M {Me[-1]:.4f}; OpenMM {len(Vo)} frames, "
           f"final M {Mo[-1]:.4f}; largest |dM|/M at common volumes {dev:.3%}; "
-          f"{os.path.join(a.case, 'curve.png')}")
+          f"{os.path.join(out, 'curve.png')}")
 
 
 if __name__ == "__main__":
