@@ -252,12 +252,15 @@ def _parse_resume(args, parser):
                      "not an interrupted run with a checkpoint")
     names = {f.name for f in fields(DryingSettings)}
     params = {k: v for k, v in fin["parameters"].items() if k in names}
-    if params.get("engine") == "evolver" and "engine_options" not in params:
-        # a run from before engine_options were settings: its options are in the evolver block
+    if params.get("engine") == "evolver":
+        # the options the run used (its evolver block holds every one) where they differ from
+        # today's defaults, so a default changed since (critical_force in session 11) does not
+        # change a resumed run; runs from before engine_options were settings have only these
         from .evolver import EVOLVER_DEFAULTS
         used = (fin.get("evolver") or {}).get("options") or {}
-        params["engine_options"] = {k: v for k, v in used.items()
-                                    if k in EVOLVER_DEFAULTS and v != EVOLVER_DEFAULTS[k]}
+        params["engine_options"] = {**{k: v for k, v in used.items()
+                                       if k in EVOLVER_DEFAULTS and v != EVOLVER_DEFAULTS[k]},
+                                    **(params.get("engine_options") or {})}
     settings = DryingSettings(**params)
     return Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"])), settings, out
 

@@ -589,7 +589,8 @@ def test_engine_options_are_checked_one_line_each(tmp_path):
 def test_engine_options_reach_the_settings_and_resume(tmp_path):
     """--engine-option and a config's [engine_options] table become
     DryingSettings.engine_options (recorded in final.json); --resume reads them back, also
-    from the evolver block of a run made before they were settings."""
+    from the evolver block of a run made before they were settings, and keeps what a run
+    used where a default has changed since."""
     from dataclasses import asdict
     from omm_colloid import cli
     cfg = tmp_path / "c.toml"
@@ -613,6 +614,15 @@ def test_engine_options_reach_the_settings_and_resume(tmp_path):
     args = parser.parse_args(["dry", "--resume", str(old)])
     col, settings, _ = cli._parse_resume(args, args.parser)
     assert col.n == 4 and settings.engine_options == {"steric_shell": 0.05}
+    # a run of session 10 (engine_options recorded) made with the force test of V_c, the
+    # default then: resumed with it, not with today's jam test
+    params = asdict(DryingSettings(engine="evolver", engine_options={"scheme": "reduced"}))
+    (old / "final.json").write_text(json.dumps({
+        "status": "interrupted", "radii": [1.0] * 4, "contact_angles_deg": [90.0] * 4,
+        "parameters": params, "evolver": {"options": {
+            **ev.EVOLVER_DEFAULTS, "scheme": "reduced", "critical_force": 0.1}}}))
+    col, settings, _ = cli._parse_resume(args, args.parser)
+    assert settings.engine_options == {"scheme": "reduced", "critical_force": 0.1}
     from omm_colloid.protocol import make_backend
     with pytest.raises(ValueError, match="the numpy engine takes none"):
         make_backend(col, DryingSettings(engine="numpy", engine_options={"steric_shell": 0.05}))
