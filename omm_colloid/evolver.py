@@ -701,6 +701,7 @@ class Backend:
         self.line_radius_min = []    # the smallest of them, per step (final.json)
         self.wall_evolver = 0.0
         self.split_steps = 0         # failed steps redone in halves (retry_splits)
+        self.restarts = 0            # ... of them after Evolver itself died (a new process)
         self.polish_steps = []       # reduced scheme: joint Newton steps per volume step
         self._bfgs = None            # reduced scheme: BFGS estimate of the capillary Hessian
         self._undo = None            # what set_droplet saved to undo the step (retry_splits)
@@ -764,13 +765,19 @@ class Backend:
             return self._relax()
         except EngineStop:
             u = self._undo
-            if (depth <= 0 or u is None or u["proto"] is None
-                    or self.session.proc.poll() is not None):
+            if depth <= 0 or u is None or u["proto"] is None:
                 raise
         from .geometry import DropletState
         target = self._proto_state
-        self.session.run(f'replace_load "{u["path"]}"')
-        self.session.run("conj_grad off")
+        if self.session.proc.poll() is not None:
+            # Evolver itself died (N = 9 at 90 deg, session 11: no message, at 1.1 V_c): a
+            # new process on the dump taken before the step, as a resume starts on its dump
+            self.session.close()
+            self._open_session(lambda path: shutil.copyfile(u["path"], path))
+            self.restarts += 1
+        else:
+            self.session.run(f'replace_load "{u["path"]}"')
+            self.session.run("conj_grad off")
         self.state, self.centres, self.offset = u["state"], u["centres"], u["offset"]
         self.surface_area, self._proto_state, self._undo = u["area"], u["proto"], None
         self.line_radii = u["lines"]
@@ -1004,6 +1011,7 @@ class Backend:
                             "iterations": self.total_iterations,
                             "unconverged_steps": self.unconverged_steps,
                             "split_steps": self.split_steps,
+                            "evolver_restarts": self.restarts,
                             "polish_steps_per_step": list(self.polish_steps),
                             "rounds_per_step": list(self.rounds),
                             "fit_radius_residual_penetration_per_step":
@@ -1054,7 +1062,7 @@ class Backend:
             "line_radius_min": self.line_radius_min,
             "total_iterations": self.total_iterations,
             "unconverged_steps": self.unconverged_steps, "split_steps": self.split_steps,
-            "wall_evolver": self.wall_evolver, "n_vertices": getattr(self, "n_vertices", None),
+            "restarts": self.restarts, "wall_evolver": self.wall_evolver, "n_vertices": getattr(self, "n_vertices", None),
             "polish_steps": self.polish_steps,
             "bfgs": None if self._bfgs is None else self._bfgs.tolist()})
 
@@ -1082,6 +1090,7 @@ class Backend:
         self.total_iterations = d["total_iterations"]
         self.unconverged_steps = d["unconverged_steps"]
         self.split_steps, self.wall_evolver = d["split_steps"], d["wall_evolver"]
+        self.restarts = d.get("restarts", 0)
         self.n_vertices = d["n_vertices"]
         self.polish_steps = list(d.get("polish_steps", []))
         self._bfgs = None if d.get("bfgs") is None else np.asarray(d["bfgs"])

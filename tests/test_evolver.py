@@ -156,10 +156,12 @@ def test_steric_shell_moves_young_angle_to_the_core():
 
 
 @needs_evolver
-def test_failed_step_is_undone_and_redone_in_halves():
+@pytest.mark.parametrize("failure", ["mesh", "crash"])
+def test_failed_step_is_undone_and_redone_in_halves(failure):
     """retry_splits: a volume step whose relaxation fails is undone (the surface reloaded from
     the dump taken before it) and redone as two half steps; it ends at the target volume with
-    the spheres where an unbroken step puts them. The failure is injected once."""
+    the spheres where an unbroken step puts them. The failure is injected once: a mesh
+    failure, or Evolver itself dying (then a new Evolver process starts on the dump)."""
     col = Colloids.uniform(2, 90.0)
     ends = []
     for inject in (False, True):
@@ -178,6 +180,10 @@ def test_failed_step_is_undone_and_redone_in_halves():
                     calls.append(b.session.values(["body[1].target"])[0])
                     if len(calls) == 1:
                         real()
+                        if failure == "crash":
+                            b.session.proc.kill()
+                            b.session.proc.wait()
+                            b.session.run("recalc")    # raises: Evolver exited unexpectedly
                         # spoil the state in a way no relaxation undoes (sphere 2's
                         # contact angle): only the reload of the dump restores it
                         b.session.run("cth2 := 0.5; recalc")
@@ -191,6 +197,7 @@ def test_failed_step_is_undone_and_redone_in_halves():
                 assert b.split_steps == 1 and len(calls) == 3
                 assert calls[0] == pytest.approx(calls[2]) and calls[1] > calls[2]
                 assert b.final_extras()["evolver"]["split_steps"] == 1
+                assert b.restarts == (1 if failure == "crash" else 0)
         finally:
             b.close()
     (p0, e0), (p1, e1) = ends
