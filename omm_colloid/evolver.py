@@ -106,7 +106,8 @@ EVOLVER_DEFAULTS = {
                             # a little smaller than the protocol's R)
     "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
     "p": 1000.0,            # excluded-volume steepness
-    "scheme": "newton",     # "newton", "reduced", "split" or "joint": see Backend
+    "scheme": "reduced",    # "reduced" (default since session 11), "newton" (before), "split"
+                            # or "joint": see Backend
     "etol": 1e-5,           # relaxed when |dE| over one block/round < etol (gamma_D a^2)
     "block": 10,            # joint: 'g' iterations per convergence check
     "max_blocks": 40,       # joint: blocks per volume step before giving up on etol
@@ -616,7 +617,7 @@ class Backend:
     (finite differences: 80 % of an iteration at N = 4), so the surface, the slow part, is
     relaxed with the centres fixed:
 
-    * ``"newton"`` (default): a round is ``surface_iters`` conjugate-gradient iterations of
+    * ``"newton"`` (the default until session 11): a round is ``surface_iters`` conjugate-gradient iterations of
       the surface with the centres fixed, the mesh upkeep ``mesh_upkeep`` (``u``
       equiangulation, ``V`` vertex averaging: the mesh then lets a sphere slide along the
       droplet) with 5 more iterations, then one ``hessian_seek`` (Newton step with line
@@ -630,7 +631,10 @@ class Backend:
       square pyramid (a critical packing with a rattler, M = 9.57) stayed from V = 1.1 to
       0.43 a^3, where the mesh failed, and with 10 gradient iterations per round it broke
       into the triangular bipyramid (M = 9.32, 9 contacts) within 55 rounds at V = 0.435.
-    * ``"reduced"`` (session 10): Evolver never optimises the centres during the rounds,
+    * ``"reduced"`` (session 10; the default since session 11, where it did as well or
+      better on every case both schemes ran: N = 5, 6 at 90 deg the bipyramid and the
+      octahedron instead of packings 0.2 % and 14.5 % off, N = 4 at 150 deg no crumpled
+      mesh; README): Evolver never optimises the centres during the rounds,
       so no finite-difference parameter Hessian is built in them. Each round: the surface
       relaxed with the centres fixed (CG, mesh upkeep, Evolver's Newton step of the surface
       alone); the reduced gradient ``G = dU/dc - p dV/dc`` over the centres of spheres 2..N

@@ -268,14 +268,14 @@ def test_short_run_writes_the_protocol_files(tmp_path):
 
 @needs_evolver
 def test_newton_scheme_follows_a_volume_step():
-    """After a 5 % volume decrease, the default (Newton) scheme moves the three spheres inward
+    """After a 5 % volume decrease, the newton scheme (the default until session 11) moves the three spheres inward
     by ~0.03 a to Young's distance d = sqrt(R^2 + a^2) of the evolved droplet's best-fit
     radius, within 2 % (the 8-point mesh puts them 1.4 % out), at the target volume. (The
     joint and split schemes end 5e-3 a from it on this mesh: another discrete equilibrium
     or a stall.)"""
     col = Colloids.uniform(3, 90.0)
     dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, -0.6, -0.8]])
-    b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-6})
+    b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-6, "scheme": "newton"})
     try:
         st = DropletState(2.0, col.a, col.theta_deg)
         b.set_positions(dirs * st.d[:, None])
@@ -417,11 +417,13 @@ def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path, monkeypatc
 def test_a_sphere_the_liquid_lets_go_of_ends_the_drying(tmp_path):
     """A contact line below ``detach_radius`` (here a limit every line is below) ends the
     drying with the liquid's letting go as the reason; before the critical volume that is
-    "failed" (no jammed cluster yet), and the surface is kept."""
+    "failed" (no jammed cluster yet), and the surface is kept. (The newton scheme: on this
+    6-point mesh the reduced scheme's first step pushes a vertex into a sphere, a mesh
+    failure that ends the run before the letting-go test.)"""
     out = tmp_path / "run"
     r = ev.dry(Colloids.uniform(3, 90.0), DryingSettings(engine="evolver", seed=1),
                out_dir=str(out), options={"line_points": 6, "etol": 1e-4, "settle": 0,
-                                          "detach_radius": 10.0})
+                                          "detach_radius": 10.0, "scheme": "newton"})
     assert r.status == "failed" and r.frames == []
     assert r.end_reason.startswith("the liquid let go of sphere ")
     assert r.end_reason.endswith(", before the critical volume")
@@ -468,13 +470,13 @@ def test_bad_scheme_is_refused_before_evolver_starts():
 
 
 def _scripted_backend(options, energies):
-    """A Backend for N = 4 at 90 deg (R = 2) whose Evolver is a stub: it records the commands
+    """A newton-scheme Backend for N = 4 at 90 deg (R = 2) whose Evolver is a stub: it records the commands
     sent and answers every value query with the next of ``energies``; the centres stay on the
     droplet at four fixed directions. Returns ``(backend, sent, state, directions)``."""
     col = Colloids.uniform(4, 90.0)
     st = DropletState(2.0, col.a, col.theta_deg)
     dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
-    b = ev.Backend(col, DryingSettings(), options)
+    b = ev.Backend(col, DryingSettings(), {"scheme": "newton", **options})
     sent = []
 
     class Session:
