@@ -95,9 +95,11 @@ def test_missing_binary_error(monkeypatch, tmp_path):
 
 
 @needs_evolver
-@pytest.mark.xfail(strict=False, reason="known: on 8-point contact lines Evolver's "
-                   "finite-difference parameter steps can push sphere 2 off the droplet "
-                   "(observed at theta = 30: |r_2| = 5.6 instead of 2.18)")
+@pytest.mark.xfail(strict=False, reason="known: 8-point contact lines are too coarse: the "
+                   "newton scheme's finite-difference parameter steps can push sphere 2 off "
+                   "the droplet (theta = 30: |r_2| = 5.6 instead of 2.18), the reduced "
+                   "scheme pushes a free vertex into a sphere (0.17 a at 30 deg); on 12-point "
+                   "lines both pass (session 11: 30 deg 23-26 s, 150 deg reduced 227 s)")
 @pytest.mark.parametrize("theta", [30.0, 150.0])
 def test_two_spheres_sit_at_young_angle(theta):
     """Relaxed on a droplet of radius 3, each sphere's centre is where Young's angle puts it,
