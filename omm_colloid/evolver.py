@@ -709,6 +709,7 @@ class Backend:
         self.polish_steps = []       # reduced scheme: joint Newton steps per volume step
         self._bfgs = None            # reduced scheme: BFGS estimate of the capillary Hessian
         self._undo = None            # what set_droplet saved to undo the step (retry_splits)
+        self._pending = None         # an EngineStop of set_droplet after that dump, for relax
         self._proto_state = None     # the last DropletState the protocol (or a split) set
 
     # -- interface -------------------------------------------------------------------------
@@ -726,8 +727,6 @@ class Backend:
         self.centres = new
 
     def set_droplet(self, state):
-        from .geometry import (DropletState, contact_line_clearance, liquid_volume,
-                               radius_from_volume)
         if self.session is not None and self.opt["retry_splits"]:
             path = os.path.join(self.workdir, "before_step.fe")
             self.session.run(f'dump "{path}"')
@@ -735,6 +734,17 @@ class Backend:
                           "centres": self.centres.copy(), "offset": self.offset.copy(),
                           "area": self.surface_area, "lines": self.line_radii}
         self._proto_state = state
+        self._pending = None
+        try:
+            self._set_droplet(state)
+        except EngineStop as e:
+            if self._undo is None:
+                raise
+            self._pending = e    # Evolver died after the dump: relax() redoes the step
+
+    def _set_droplet(self, state):
+        from .geometry import (DropletState, contact_line_clearance, liquid_volume,
+                               radius_from_volume)
         self.volume = liquid_volume(state.R, self.a, self.th)   # the protocol's volume
         if np.any(self.a_wet != self.a):
             # the same liquid volume about the wetted cores: a slightly smaller droplet
@@ -766,6 +776,9 @@ class Backend:
         :meth:`set_droplet`) and go to the same droplet in two half steps in R, each allowed
         ``depth - 1`` further splits."""
         try:
+            if self._pending is not None:
+                e, self._pending = self._pending, None
+                raise e
             return self._relax()
         except EngineStop:
             u = self._undo

@@ -158,12 +158,13 @@ def test_steric_shell_moves_young_angle_to_the_core():
 
 
 @needs_evolver
-@pytest.mark.parametrize("failure", ["mesh", "crash"])
+@pytest.mark.parametrize("failure", ["mesh", "crash", "crash in set_droplet"])
 def test_failed_step_is_undone_and_redone_in_halves(failure):
     """retry_splits: a volume step whose relaxation fails is undone (the surface reloaded from
     the dump taken before it) and redone as two half steps; it ends at the target volume with
     the spheres where an unbroken step puts them. The failure is injected once: a mesh
-    failure, or Evolver itself dying (then a new Evolver process starts on the dump)."""
+    failure, or Evolver itself dying (then a new Evolver process starts on the dump), in the
+    relaxation or while the new droplet is set (after the dump: relax() redoes the step)."""
     col = Colloids.uniform(2, 90.0)
     ends = []
     for inject in (False, True):
@@ -174,8 +175,19 @@ def test_failed_step_is_undone_and_redone_in_halves(failure):
             b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
             b.set_droplet(st)
             b.relax()
+            if inject and failure == "crash in set_droplet":
+                real_predict = b._predict
+
+                def dying(old, new):
+                    b._predict = real_predict
+                    b.session.proc.kill()
+                    b.session.proc.wait()
+                    real_predict(old, new)                # raises: Evolver exited
+                b._predict = dying
             b.set_droplet(DropletState(1.47, col.a, col.theta_deg))
-            if inject:
+            if inject and failure == "crash in set_droplet":
+                assert b._pending is not None and b.session.proc.poll() is not None
+            elif inject:
                 real, calls = b._relax, []
 
                 def failing_once():
@@ -196,10 +208,12 @@ def test_failed_step_is_undone_and_redone_in_halves(failure):
             assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
             ends.append((pos, energy))
             if inject:
-                assert b.split_steps == 1 and len(calls) == 3
-                assert calls[0] == pytest.approx(calls[2]) and calls[1] > calls[2]
+                assert b.split_steps == 1
+                if failure != "crash in set_droplet":      # the step, then its two halves
+                    assert len(calls) == 3
+                    assert calls[0] == pytest.approx(calls[2]) and calls[1] > calls[2]
                 assert b.final_extras()["evolver"]["split_steps"] == 1
-                assert b.restarts == (1 if failure == "crash" else 0)
+                assert b.restarts == (0 if failure == "mesh" else 1)
         finally:
             b.close()
     (p0, e0), (p1, e1) = ends
