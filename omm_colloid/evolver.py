@@ -617,11 +617,12 @@ class Backend:
     (finite differences: 80 % of an iteration at N = 4), so the surface, the slow part, is
     relaxed with the centres fixed:
 
-    * ``"newton"`` (the default until session 11): a round is ``surface_iters`` conjugate-gradient iterations of
-      the surface with the centres fixed, the mesh upkeep ``mesh_upkeep`` (``u``
-      equiangulation, ``V`` vertex averaging: the mesh then lets a sphere slide along the
-      droplet) with 5 more iterations, then one ``hessian_seek`` (Newton step with line
-      search in the vertices' normal motions and the centres together); with
+    * ``"newton"`` (the default until session 11): a round is ``surface_iters``
+      conjugate-gradient iterations of the surface with the centres fixed, the mesh upkeep
+      ``mesh_upkeep`` (``u`` equiangulation, ``V`` vertex averaging: the mesh then lets a
+      sphere slide along the droplet) with 5 more iterations, then one ``hessian_seek``
+      (Newton step with line search in the vertices' normal motions and the centres
+      together); with
       ``newton_tol`` > 0 a round whose Newton step alone gains less than that also ends the
       step (off by default: it moved N = 4's critical volume, README). Optionally
       (``saddle_iters``, off by default) each round after the critical volume ends with
@@ -1079,7 +1080,8 @@ class Backend:
             "line_radius_min": self.line_radius_min,
             "total_iterations": self.total_iterations,
             "unconverged_steps": self.unconverged_steps, "split_steps": self.split_steps,
-            "restarts": self.restarts, "wall_evolver": self.wall_evolver, "n_vertices": getattr(self, "n_vertices", None),
+            "restarts": self.restarts, "wall_evolver": self.wall_evolver,
+            "n_vertices": getattr(self, "n_vertices", None),
             "polish_steps": self.polish_steps,
             "bfgs": None if self._bfgs is None else self._bfgs.tolist()})
 

@@ -90,11 +90,13 @@ def packing_contacts(directions, tol=PACKING_ANGLE_TOLERANCE):
     return np.stack([iu[0][keep], iu[1][keep]], axis=1).astype(int)
 
 
-def equilibrium_matrix(directions, pairs):
+def equilibrium_matrix(directions, pairs, centres=None):
     """Compatibility matrix ``A`` (``3N x (N + n_c)``) of ``F_i e_i + sum_j f_ij (e_i - e_j) = 0``.
 
     Column ``i < N`` holds ``e_i`` in the rows of particle i; column ``N + k`` for contact
-    ``(i, j)`` holds ``e_i - e_j`` in the rows of i and ``e_j - e_i`` in those of j.
+    ``(i, j)`` holds ``e_i - e_j`` in the rows of i and ``e_j - e_i`` in those of j. With
+    ``centres`` (N, 3; a cluster in 3D) the contact columns hold the unit centre line
+    ``(r_i - r_j) / |r_i - r_j|`` instead.
     """
     e = unit_directions(directions)
     n, pairs = len(e), np.asarray(pairs, dtype=int).reshape(-1, 2)
@@ -102,8 +104,13 @@ def equilibrium_matrix(directions, pairs):
     for i in range(n):
         A[3 * i:3 * i + 3, i] = e[i]
     for k, (i, j) in enumerate(pairs):
-        A[3 * i:3 * i + 3, n + k] = e[i] - e[j]
-        A[3 * j:3 * j + 3, n + k] = e[j] - e[i]
+        if centres is None:
+            line = e[i] - e[j]
+        else:
+            line = np.asarray(centres[i], float) - np.asarray(centres[j], float)
+            line = line / np.linalg.norm(line)
+        A[3 * i:3 * i + 3, n + k] = line
+        A[3 * j:3 * j + 3, n + k] = -line
     return A
 
 
@@ -290,14 +297,8 @@ def jam_residual(positions, radii=1.0, tol=None, centre=None):
     if n < 2 or len(pairs) == 0:
         return 1.0
     c = p.mean(axis=0) if centre is None else np.asarray(centre, dtype=float)
-    e = unit_directions(p - c)
-    A = np.zeros((3 * n, n + len(pairs)))
-    for i in range(n):
-        A[3 * i:3 * i + 3, i] = -e[i]
-    for k, (i, j) in enumerate(pairs):
-        nij = (p[i] - p[j]) / np.linalg.norm(p[i] - p[j])
-        A[3 * i:3 * i + 3, n + k] = nij
-        A[3 * j:3 * j + 3, n + k] = -nij
+    A = equilibrium_matrix(p - c, pairs, centres=p)
+    A[:, :n] *= -1.0        # the pulls point inward: -F_i e_i with F_i >= 0
     w = 1e3   # weight of the normalisation row sum_i F_i = 1 (exact where a balance exists)
     row = np.r_[np.ones(n), np.zeros(len(pairs))]
     x, _ = nnls(np.vstack([A, w * row]), np.r_[np.zeros(3 * n), w])

@@ -284,9 +284,10 @@ def test_short_run_writes_the_protocol_files(tmp_path):
 
 @needs_evolver
 def test_newton_scheme_follows_a_volume_step():
-    """After a 5 % volume decrease, the newton scheme (the default until session 11) moves the three spheres inward
-    by ~0.03 a to Young's distance d = sqrt(R^2 + a^2) of the evolved droplet's best-fit
-    radius, within 2 % (the 8-point mesh puts them 1.4 % out), at the target volume. (The
+    """After a 5 % volume decrease, the newton scheme (the default until session 11) moves
+    the three spheres inward by ~0.03 a to Young's distance d = sqrt(R^2 + a^2) of the
+    evolved droplet's best-fit radius, within 2 % (the 8-point mesh puts them 1.4 % out), at
+    the target volume. (The
     joint and split schemes end 5e-3 a from it on this mesh: another discrete equilibrium
     or a stall.)"""
     col = Colloids.uniform(3, 90.0)
@@ -486,9 +487,10 @@ def test_bad_scheme_is_refused_before_evolver_starts():
 
 
 def _scripted_backend(options, energies):
-    """A newton-scheme Backend for N = 4 at 90 deg (R = 2) whose Evolver is a stub: it records the commands
-    sent and answers every value query with the next of ``energies``; the centres stay on the
-    droplet at four fixed directions. Returns ``(backend, sent, state, directions)``."""
+    """A newton-scheme Backend for N = 4 at 90 deg (R = 2) whose Evolver is a stub: it
+    records the commands sent and answers every value query with the next of ``energies``;
+    the centres stay on the droplet at four fixed directions. Returns ``(backend, sent,
+    state, directions)``."""
     col = Colloids.uniform(4, 90.0)
     st = DropletState(2.0, col.a, col.theta_deg)
     dirs = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
