@@ -135,8 +135,9 @@ EVOLVER_DEFAULTS = {
                             # surface with the centres fixed, before any centre moves (0: none)
     # protocol hooks (protocol.BACKEND_HOOKS): what a triangulated droplet needs
     "critical_force": None,  # V_c test. None: the contacts jam, rigidity.jam_residual below
-                            # JAM_TOLERANCE (0.85-1.14 of the theoretical V_c on every run
-                            # that jammed, 30, 90 and 150 deg, README); a number (gamma_D a):
+                            # JAM_TOLERANCE (0.80-1.14 of the theoretical V_c on every run
+                            # that jammed, 30, 90 and 150 deg; 1.69 for N = 4 with a steric
+                            # shell; README); a number (gamma_D a):
                             # the test of sessions 5-10, the largest contact force of U_R
                             # above it (0.1 then; never fires at 150 deg, where loaded
                             # contacts carry < 0.003, and fired at 2.7-6.9 V_c where the mesh
@@ -1002,8 +1003,9 @@ class Backend:
         equilibrium distance, i.e. the contacts start to carry the pull), and it does not
         depend on how large the capillary forces are, so it works at 150 deg, where loaded
         contacts carry < 0.003 gamma_D a. Replayed on the frames of every Evolver run of
-        sessions 5-10 (``runs/evolver_critical.py``): 0.85-1.14 of the theoretical V_c where
-        the packing jammed (N = 4..8, 30, 90, 150 deg); the OpenMM runs' frames give 0.98-1.03.
+        sessions 5-10 (``runs/evolver_critical.py``): 0.80-1.14 of the theoretical V_c where
+        the packing jammed (N = 4..8, 30, 90, 150 deg; 1.69 for N = 4 with a steric shell);
+        the OpenMM runs' frames give 0.98-1.03.
         With ``critical_force`` a number, the earlier test: the largest pair force of the
         excluded volume, :func:`contact_forces`, above it (gamma_D a); it fired at 2-7 V_c
         where the mesh squeezes free contacts (90 deg, N = 6, 8) and never at 150 deg."""
