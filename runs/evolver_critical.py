@@ -66,7 +66,8 @@ def replay(d):
         res.append(r)
         jam.append(r < JAM_TOLERANCE)
         jam0.append(jam_residual(p, radii, centre=np.zeros(3)) < JAM_TOLERANCE)
-        force.append(float(contact_forces(p, radii, 1e-3, 1000.0).max()) > FORCE_LIMIT)
+        f = contact_forces(p, radii, EVOLVER_DEFAULTS["eps"], EVOLVER_DEFAULTS["p"])
+        force.append(float(f.max()) > FORCE_LIMIT)
     vc = float(critical_volume(reference_angle_deg(n), n, 1.0, th[0])) if np.ptp(radii) == 0 \
         else float("nan")
     frac = lambda v: None if v is None else v / vc   # noqa: E731
