@@ -711,6 +711,7 @@ class Backend:
         self.polish_steps = []       # reduced scheme: joint Newton steps per volume step
         self._bfgs = None            # reduced scheme: BFGS estimate of the capillary Hessian
         self._undo = None            # what set_droplet saved to undo the step (retry_splits)
+        self._dumps = 0              # ... how many such dumps (they alternate between 2 files)
         self._pending = None         # an EngineStop of set_droplet after that dump, for relax
         self._proto_state = None     # the last DropletState the protocol (or a split) set
 
@@ -729,14 +730,27 @@ class Backend:
         self.centres = new
 
     def set_droplet(self, state):
+        self._pending = None
         if self.session is not None and self.opt["retry_splits"]:
-            path = os.path.join(self.workdir, "before_step.fe")
-            self.session.run(f'dump "{path}"')
+            # two dump files in turn: the one before the previous step survives this dump
+            self._dumps += 1
+            path = os.path.join(self.workdir, f"before_step_{self._dumps % 2}.fe")
+            before = self._undo
             self._undo = {"path": path, "proto": self._proto_state, "state": self.state,
                           "centres": self.centres.copy(), "offset": self.offset.copy(),
                           "area": self.surface_area, "lines": self.line_radii}
+            try:
+                self.session.run(f'dump "{path}"')
+            except EngineStop as e:
+                # Evolver died in the dump (N = 9 at 90 deg, session 11: after step 213 of
+                # its relaxation Evolver died on whatever command came next, this dump
+                # included): the last step's surface is lost, so relax() goes back to the
+                # dump before that step and redoes both steps
+                if before is None or before["proto"] is None:
+                    raise
+                self._undo, self._proto_state, self._pending = before, state, e
+                return
         self._proto_state = state
-        self._pending = None
         try:
             self._set_droplet(state)
         except EngineStop as e:

@@ -158,13 +158,16 @@ def test_steric_shell_moves_young_angle_to_the_core():
 
 
 @needs_evolver
-@pytest.mark.parametrize("failure", ["mesh", "crash", "crash in set_droplet"])
+@pytest.mark.parametrize("failure", ["mesh", "crash", "crash in set_droplet",
+                                     "crash in the dump"])
 def test_failed_step_is_undone_and_redone_in_halves(failure):
     """retry_splits: a volume step whose relaxation fails is undone (the surface reloaded from
     the dump taken before it) and redone as two half steps; it ends at the target volume with
     the spheres where an unbroken step puts them. The failure is injected once: a mesh
     failure, or Evolver itself dying (then a new Evolver process starts on the dump), in the
-    relaxation or while the new droplet is set (after the dump: relax() redoes the step)."""
+    relaxation or while the new droplet is set (after the dump: relax() redoes the step), or
+    in that dump itself (then the step before is undone too, from its own dump, and the two
+    steps are redone as two halves)."""
     col = Colloids.uniform(2, 90.0)
     ends = []
     for inject in (False, True):
@@ -175,6 +178,19 @@ def test_failed_step_is_undone_and_redone_in_halves(failure):
             b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
             b.set_droplet(st)
             b.relax()
+            if failure == "crash in the dump":
+                b.set_droplet(DropletState(1.49, col.a, col.theta_deg))   # a step between
+                b.relax()
+            if inject and failure == "crash in the dump":
+                real_run = b.session.run
+
+                def dying_in_dump(commands):
+                    if commands.startswith("dump"):
+                        b.session.run = real_run
+                        b.session.proc.kill()
+                        b.session.proc.wait()
+                    return real_run(commands)             # raises: Evolver exited
+                b.session.run = dying_in_dump
             if inject and failure == "crash in set_droplet":
                 real_predict = b._predict
 
@@ -185,7 +201,7 @@ def test_failed_step_is_undone_and_redone_in_halves(failure):
                     real_predict(old, new)                # raises: Evolver exited
                 b._predict = dying
             b.set_droplet(DropletState(1.47, col.a, col.theta_deg))
-            if inject and failure == "crash in set_droplet":
+            if inject and failure.startswith("crash in"):
                 assert b._pending is not None and b.session.proc.poll() is not None
             elif inject:
                 real, calls = b._relax, []
@@ -204,12 +220,16 @@ def test_failed_step_is_undone_and_redone_in_halves(failure):
                         raise ev.EngineStop("injected mesh failure")
                     return real()
                 b._relax = failing_once
+            real_set, radii = b.set_droplet, []
+            b.set_droplet = lambda state: radii.append(state.R) or real_set(state)
             pos, energy, _ = b.relax()
             assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
+            if inject and failure == "crash in the dump":   # halves from R = 1.5, not 1.49
+                assert radii == pytest.approx([1.485, 1.47])
             ends.append((pos, energy))
             if inject:
                 assert b.split_steps == 1
-                if failure != "crash in set_droplet":      # the step, then its two halves
+                if not failure.startswith("crash in"):     # the step, then its two halves
                     assert len(calls) == 3
                     assert calls[0] == pytest.approx(calls[2]) and calls[1] > calls[2]
                 assert b.final_extras()["evolver"]["split_steps"] == 1
