@@ -70,6 +70,7 @@ best-fit centre).
 """
 from __future__ import annotations
 
+import collections
 import math
 import os
 import shutil
@@ -549,11 +550,13 @@ def area_jump(before, after, limit):
 class EvolverSession:
     """A running Surface Evolver process fed through a pipe.
 
-    :meth:`run` sends commands and returns their printed output (up to a sentinel line).
+    :meth:`run` sends commands and returns their printed output (up to a sentinel line);
+    ``history`` keeps the last commands (``> ...``) and output lines, for a failure's log.
     """
 
     def __init__(self, datafile, binary=None, workdir=None):
         self.binary = find_evolver(binary)
+        self.history = collections.deque(maxlen=400)
         datafile = os.path.abspath(datafile)   # Evolver runs in workdir
         self.proc = subprocess.Popen([self.binary, "-x", datafile], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -564,14 +567,18 @@ class EvolverSession:
         """Send ``commands`` (Evolver command language); return their output lines."""
         if self.proc.poll() is not None:
             raise EngineStop(f"Surface Evolver exited (code {self.proc.returncode})")
+        self.history.append("> " + commands)
         self.proc.stdin.write(commands + f'\nprint "{_MARK}"\n')
         self.proc.stdin.flush()
         out = []
         while True:
             line = self.proc.stdout.readline()
             if not line:
-                raise EngineStop("Surface Evolver exited unexpectedly:\n"
-                                 + "".join(out[-20:]))
+                self.proc.wait()
+                head = commands.split("\n")[0][:60] or "loading the datafile"
+                raise EngineStop(f"Surface Evolver exited unexpectedly (code "
+                                 f"{self.proc.returncode}, on: {head}):\n" + "".join(out[-20:]))
+            self.history.append(line.rstrip("\n"))
             if _MARK in line and "print" not in line:
                 break
             out.append(line)
@@ -806,7 +813,11 @@ class Backend:
             # Evolver itself died (N = 9 at 90 deg, session 11: no message, at 1.1 V_c): a
             # new process on the dump taken before the step, as a resume starts on its dump
             self.session.close()
-            self._open_session(lambda path: shutil.copyfile(u["path"], path))
+            try:
+                self._open_session(lambda path: shutil.copyfile(u["path"], path))
+            except EngineStop as e:
+                raise EngineStop(f"retry_splits: a new Surface Evolver process died on the "
+                                 f"dump before the step: {e}") from None
             self.restarts += 1
         else:
             self.session.run(f'replace_load "{u["path"]}"')
@@ -1059,15 +1070,30 @@ class Backend:
                             "line_clearance_last": getattr(self, "clearance", None)}}
 
     def save_failure(self, out_dir):
-        """After a stop: the surface as Evolver holds it, as a datafile
-        ``evolver_failure.fe`` in ``out_dir`` (open it with ``evolver evolver_failure.fe``);
-        returns ``{"evolver_failure": path}``, or ``{}`` when Evolver is gone."""
+        """After a stop, in ``out_dir``: the surface as Evolver holds it, as a datafile
+        ``evolver_failure.fe`` (open it with ``evolver evolver_failure.fe``); when Evolver is
+        gone, the last dump taken before a step (``retry_splits``) as
+        ``evolver_before_failure.fe`` instead; and ``evolver_failure.log``, the last commands
+        sent and lines printed. Returns ``{name: path}`` of the files written."""
+        paths = {}
+        if self.session is None:
+            return paths
         path = os.path.abspath(os.path.join(out_dir, "evolver_failure.fe"))
         try:
             self.session.run(f'dump "{path}"')
-        except (EngineStop, AttributeError, OSError):
-            return {}
-        return {"evolver_failure": path} if os.path.exists(path) else {}
+        except (EngineStop, OSError):
+            pass
+        if os.path.exists(path):
+            paths["evolver_failure"] = path
+        elif self._undo is not None and os.path.exists(self._undo["path"]):
+            path = os.path.abspath(os.path.join(out_dir, "evolver_before_failure.fe"))
+            shutil.copyfile(self._undo["path"], path)
+            paths["evolver_before_failure"] = path
+        log = os.path.abspath(os.path.join(out_dir, "evolver_failure.log"))
+        with open(log, "w") as fh:
+            fh.write("\n".join(self.session.history) + "\n")
+        paths["evolver_failure_log"] = log
+        return paths
 
     #: what save_state writes beside the protocol's checkpoint.json
     checkpoint_files = ("checkpoint_evolver.fe", "checkpoint_evolver.json")

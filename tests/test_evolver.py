@@ -451,6 +451,37 @@ def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path, monkeypatc
 
 
 @needs_evolver
+def test_evolver_dying_keeps_the_last_dump_and_a_log(tmp_path):
+    """When Evolver itself dies, the error names the command it died on, and save_failure
+    keeps what is left: the dump taken before the step (retry_splits), which Evolver loads
+    again, and the last commands and lines of the session."""
+    col = Colloids.uniform(2, 90.0)
+    b = ev.Backend(col, DryingSettings(), {"line_points": 6, "etol": 1e-4, "settle": 0,
+                                           "retry_splits": 1})
+    try:
+        st = DropletState(1.5, col.a, col.theta_deg)
+        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
+        b.set_droplet(st)
+        b.relax()
+        b.set_droplet(DropletState(1.47, col.a, col.theta_deg))    # dumps the 1.5 surface
+        b.session.proc.kill()
+        with pytest.raises(ev.EngineStop, match=r"exited unexpectedly \(code -9, on: recalc\)"):
+            b.session.run("recalc")
+        paths = b.save_failure(str(tmp_path))
+        assert "evolver_failure" not in paths
+        kept = paths["evolver_before_failure"]
+        assert "> recalc" in open(paths["evolver_failure_log"]).read()
+    finally:
+        b.close()
+    s = ev.EvolverSession(kept, workdir=str(tmp_path))
+    try:
+        assert s.values(["body[1].target"])[0] == pytest.approx(
+            liquid_volume(1.5, col.a, col.theta_deg), rel=1e-8)
+    finally:
+        s.close()
+
+
+@needs_evolver
 def test_a_sphere_the_liquid_lets_go_of_ends_the_drying(tmp_path):
     """A contact line below ``detach_radius`` (here a limit every line is below) ends the
     drying with the liquid's letting go as the reason; before the critical volume that is
