@@ -256,8 +256,9 @@ def _parse_resume(args, parser):
         # the options the run used (its evolver block holds every one) where they differ from
         # today's defaults, so a default changed since (critical_force in session 11) does not
         # change a resumed run; runs from before engine_options were settings have only these
-        from .evolver import EVOLVER_DEFAULTS
+        from .evolver import EVOLVER_DEFAULTS, EVOLVER_OFF_BEFORE
         used = (fin.get("evolver") or {}).get("options") or {}
+        used = {**{k: v for k, v in EVOLVER_OFF_BEFORE.items() if used}, **used}
         params["engine_options"] = {**{k: v for k, v in used.items()
                                        if k in EVOLVER_DEFAULTS and v != EVOLVER_DEFAULTS[k]},
                                     **(params.get("engine_options") or {})}

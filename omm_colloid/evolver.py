@@ -162,6 +162,14 @@ EVOLVER_DEFAULTS = {
                             # an outer sphere this way (contact-line radius 0.2-0.5 -> 0.0006
                             # and 0.009 a in one step, the rest of the mesh sound), read as
                             # mesh failures before session 8 (README)
+    "snap_fraction": 0.2,   # a contact line that shrinks below this fraction of its radius
+                            # in one step while every other line keeps at least 1 - this of
+                            # its own: the liquid snapped off that sphere (EngineEnd), also
+                            # where the mesh did not survive the snap (the penetration guard
+                            # fired: N = 8 at 90 deg, session 12, 0.371 -> 0.059 a, a vertex
+                            # 0.012-0.50 a inside a sphere in each of three tries). A
+                            # crumpling mesh (150 deg) shrinks several lines, so it stays a
+                            # mesh failure; 0: off (the test is from session 12)
     "end_volume_ratio": 2.0,  # packing unchanged while V halves after V_c (the protocol's
                             # hundredfold is beyond the mesh: with 10, N = 4's tetrahedron came
                             # apart at V = 0.12 = 0.34 V_c; but 2 ends N = 5 at 0.5 V_c, before
@@ -536,6 +544,27 @@ def detached(radii, limit, before=None):
     was = "" if before is None else f" from {before[k]:.4f}"
     return (f"the liquid let go of sphere {k + 1}: its contact line shrank{was} to "
             f"{radii[k]:.4f} a (below detach_radius {limit:g} a)")
+
+
+def snapped(radii, before, fraction):
+    """The end message when one sphere's contact line (``radii``, a) fell below ``fraction``
+    of its radius in ``before`` (the step before) while every other line kept at least
+    ``1 - fraction`` of its own: the liquid snapped off that sphere; else None (also when
+    ``before`` is None or ``fraction`` is 0)."""
+    if before is None or not fraction:
+        return None
+    ratio = np.asarray(radii, float) / np.asarray(before, float)
+    k = int(np.argmin(ratio))
+    if ratio[k] >= fraction or np.any(np.delete(ratio, k) < 1.0 - fraction):
+        return None
+    return (f"the liquid let go of sphere {k + 1}: its contact line shrank from "
+            f"{before[k]:.4f} to {radii[k]:.4f} a in one step (below snap_fraction "
+            f"{fraction:g} of it; every other line kept {1.0 - fraction:g} of its own)")
+
+
+EVOLVER_OFF_BEFORE = {"snap_fraction": 0.0}
+"""Options added after runs were stored, with the value that reproduces such a run: a
+resumed run whose final.json lacks the key gets this value, not today's default."""
 
 
 def area_jump(before, after, limit):
@@ -942,10 +971,13 @@ class Backend:
         self._fit_droplet()
         self.fits.append((self.fit_radius, self.fit_residual, self.penetration))
         self.line_radius_min.append(float(self.line_radii.min()))
+        snap = snapped(self.line_radii, lines_before, o["snap_fraction"])
         if self.penetration > o["max_penetration"]:
-            raise EngineStop(f"Surface Evolver mesh failure: a free-surface vertex "
-                             f"{self.penetration:.4f} a inside a sphere")
-        gone = detached(self.line_radii, o["detach_radius"], lines_before)
+            broken = (f"a free-surface vertex {self.penetration:.4f} a inside a sphere")
+            if snap:   # the snap is the step's event; the mesh only failed to follow it
+                raise EngineEnd(f"{snap}; the mesh did not survive it: {broken}")
+            raise EngineStop(f"Surface Evolver mesh failure: {broken}")
+        gone = detached(self.line_radii, o["detach_radius"], lines_before) or snap
         if gone:
             raise EngineEnd(gone)
         broken = area_jump(area_before, self.surface_area, o["max_area_jump"])

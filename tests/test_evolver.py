@@ -450,6 +450,59 @@ def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path, monkeypatc
         s.close()
 
 
+def test_a_contact_line_that_snaps_shut_is_told_from_a_crumpling_mesh():
+    """snapped: one line below snap_fraction of its last radius, the others kept: the liquid
+    let go of that sphere; two lines shrinking (a crumpling mesh), a first step, or the test
+    off: None."""
+    before = [0.37, 0.70, 0.62, 0.35]
+    msg = ev.snapped([0.059, 0.69, 0.63, 0.34], before, 0.2)
+    assert msg.startswith("the liquid let go of sphere 1: its contact line shrank from "
+                          "0.3700 to 0.0590 a in one step")
+    assert ev.snapped([0.059, 0.69, 0.63, 0.25], before, 0.2) is None   # 2: 0.71 of before
+    assert ev.snapped([0.08, 0.69, 0.63, 0.34], before, 0.2) is None    # 0.216 of before
+    assert ev.snapped([0.059, 0.69, 0.63, 0.34], None, 0.2) is None
+    assert ev.snapped([0.059, 0.69, 0.63, 0.34], before, 0.0) is None
+
+
+@needs_evolver
+@pytest.mark.parametrize("lines, penetration, ends", [
+    ([0.05, 1.0], 0.01, "snap, mesh broken"), ([0.05, 1.0], 0.0, "snap"),
+    ([0.5, 0.5], 0.01, "mesh failure"), ([0.01, 1.0], 0.0, "detach_radius")])
+def test_a_snap_ends_the_drying_even_where_the_mesh_did_not_follow_it(lines, penetration,
+                                                                       ends):
+    """The step's checks in order: a snap (one line collapsed, the other kept) ends the
+    drying as the liquid letting go (EngineEnd) also when a vertex went inside a sphere; a
+    vertex inside a sphere without a snap is a mesh failure (EngineStop); a line below
+    detach_radius is reported as before."""
+    col = Colloids.uniform(2, 90.0)
+    b = ev.Backend(col, DryingSettings(), {"line_points": 6, "etol": 1e-4, "settle": 0})
+    try:
+        st = DropletState(1.5, col.a, col.theta_deg)
+        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
+        b.set_droplet(st)
+        b.relax()
+        real_fit = b._fit_droplet
+
+        def fit():
+            real_fit()
+            b.line_radii, b.penetration = np.array(lines, float), penetration
+        b._fit_droplet = fit
+        b.line_radii = np.array([0.5, 1.0])          # the step before
+        err = ev.EngineStop if ends == "mesh failure" else ev.EngineEnd
+        with pytest.raises(err) as info:
+            b._check_step(0.0)
+        msg = str(info.value)
+        assert type(info.value) is err
+        assert ("the liquid let go of sphere 1: its contact line shrank from 0.5000 to 0.0500"
+                in msg) == ends.startswith("snap")
+        assert ("the mesh did not survive it: a free-surface vertex 0.0100 a inside a sphere"
+                in msg) == (ends == "snap, mesh broken")
+        assert msg.startswith("Surface Evolver mesh failure") == (ends == "mesh failure")
+        assert ("below detach_radius 0.02 a" in msg) == (ends == "detach_radius")
+    finally:
+        b.close()
+
+
 @needs_evolver
 def test_evolver_dying_keeps_the_last_dump_and_a_log(tmp_path):
     """When Evolver itself dies, the error names the command it died on, and save_failure
@@ -701,6 +754,13 @@ def test_engine_options_reach_the_settings_and_resume(tmp_path):
             **ev.EVOLVER_DEFAULTS, "scheme": "reduced", "critical_force": 0.1}}}))
     col, settings, _ = cli._parse_resume(args, args.parser)
     assert settings.engine_options == {"scheme": "reduced", "critical_force": 0.1}
+    # a run stored before the snap test existed: resumed without it
+    made_before = {k: v for k, v in ev.EVOLVER_DEFAULTS.items() if k != "snap_fraction"}
+    (old / "final.json").write_text(json.dumps({
+        "status": "interrupted", "radii": [1.0] * 4, "contact_angles_deg": [90.0] * 4,
+        "parameters": params, "evolver": {"options": made_before}}))
+    col, settings, _ = cli._parse_resume(args, args.parser)
+    assert settings.engine_options == {"scheme": "reduced", "snap_fraction": 0.0}
     from omm_colloid.protocol import make_backend
     with pytest.raises(ValueError, match="the numpy engine takes none"):
         make_backend(col, DryingSettings(engine="numpy", engine_options={"steric_shell": 0.05}))
