@@ -503,6 +503,50 @@ def test_a_snap_ends_the_drying_even_where_the_mesh_did_not_follow_it(lines, pen
         b.close()
 
 
+#: the move of spheres 2..9 (a) that Evolver answered with "syntax error" in step 279 of
+#: N = 9's drying at 90 deg (session 12), as the engine wrote it
+_LONG_MOVE = [
+    [0.028293443789273801, -0.0075362014293215889, 0.0053976565929242399],
+    [0.019686902065330025, -0.0039708637907518466, -0.0052029028492875783],
+    [0.015739505905443853, 0.0045038727149459157, 0.013788877784973794],
+    [0.0060769345555390245, 0.0039126666948613963, 0.010250690267723135],
+    [0.0048176876342685086, -0.0088964096516622529, -0.017964035725643368],
+    [0.00059548410405485053, -0.0030418590893958757, -0.0052976892446639952],
+    [0.027475741986568301, -0.0014438790753149924, 0.0049340442843220922],
+    [0.022542811772587587, -0.0066083964332117476, -0.011863967368537629]]
+
+
+def test_long_command_lines_are_split_at_top_level_statements():
+    long = "a := 1; foreach vertex v do { v.x := 2; v.y := 3 }; print \"p; q\"; recalc"
+    assert ev._statement_lines(long, limit=10) == (
+        'a := 1\nforeach vertex v do { v.x := 2; v.y := 3 }\nprint "p; q"\nrecalc')
+    assert ev._statement_lines(long) == long
+    assert ev._statement_lines("g 5\n" + long, limit=10).startswith("g 5\na := 1\n")
+
+
+@needs_evolver
+def test_a_long_move_reaches_evolver_one_statement_per_line():
+    """The 2370-character move of 8 spheres (8 ``foreach`` blocks on one line) that Evolver
+    answered with "syntax error", and with ``-x`` exited on, also on a fresh datafile: now
+    it runs, and moves the centres by exactly that much."""
+    col = Colloids.uniform(9, 90.0)
+    b = ev.Backend(col, DryingSettings(), {"line_points": 6, "settle": 0})
+    try:
+        st = DropletState(2.4, col.a, col.theta_deg)
+        d = np.random.default_rng(0).normal(size=(9, 3))
+        b.set_positions(d / np.linalg.norm(d, axis=1)[:, None] * st.d[:, None])
+        b.set_droplet(st)
+        delta = np.zeros((9, 3))
+        delta[1:] = _LONG_MOVE
+        before = b._read_centres()
+        b._move(delta)
+        sent = [h for h in b.session.history if h.startswith("> ")]
+        assert len(sent[-1]) - 2 == 2370              # "> " + the line as composed
+        assert b._read_centres() == pytest.approx(before + delta, abs=1e-12)
+    finally:
+        b.close()
+
+
 @needs_evolver
 def test_evolver_dying_keeps_the_last_dump_and_a_log(tmp_path):
     """When Evolver itself dies, the error names the command it died on, and save_failure
