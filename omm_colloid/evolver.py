@@ -226,35 +226,39 @@ def check_options(options):
 
 _MARK = "@@OMMC_DONE@@"
 
-#: Command lines longer than this (characters) go to Evolver one top-level statement per line.
+#: Command lines longer than this (characters) go to Evolver as one block over several lines.
 #: Evolver 2.70 (Debian's evolver-nox) answers some long lines of several ``foreach`` blocks
 #: with "syntax error" when they arrive through a pipe it is waiting on (with ``-x`` it then
 #: exits): a 2370-character move of 8 spheres did, on the run's datafile as on a fresh one,
-#: while the same line without any one of its blocks, or with its statements one per line,
-#: did not. N = 9 at 90 deg (session 12) lost its Evolver process 11 times in 279 steps; the
-#: last time, the one logged, was this.
+#: while the same line without any one of its blocks, or split over lines, did not. N = 9 at
+#: 90 deg (session 12) lost its Evolver process 11 times in 279 steps; the last time, the one
+#: logged, was this.
 LINE_LIMIT = 1000
 
 
-def _statement_lines(commands, limit=LINE_LIMIT):
-    """``commands`` with each line longer than ``limit`` split at its top-level ``;`` (not
-    inside braces or quotes) into one statement per line: the same commands for Evolver."""
+def _block_lines(commands, limit=LINE_LIMIT):
+    """``commands`` with each line longer than ``limit`` made one brace block, ``{ a;\n b;\n
+    ... }``, broken after its top-level ``;`` (not inside braces or quotes). Evolver parses
+    the block whole, as it parses the line: the same result to the last digit, where one
+    statement per line is not (a parameter assigned on a line of its own is acted on before
+    the next line: the vertices of a moved sphere's contact line are projected on it)."""
     out = []
     for line in commands.split("\n"):
         if len(line) <= limit:
             out.append(line)
             continue
-        depth, quoted, start = 0, False, 0
+        depth, quoted, start, parts = 0, False, 0, []
         for i, ch in enumerate(line):
             if ch == '"':
                 quoted = not quoted
             elif not quoted and ch in "{}":
                 depth += 1 if ch == "{" else -1
             elif not quoted and ch == ";" and depth == 0:
-                out.append(line[start:i].strip())
+                parts.append(line[start:i].strip())
                 start = i + 1
-        out.append(line[start:].strip())
-    return "\n".join(part for part in out if part)
+        parts.append(line[start:].strip())
+        out.append("{ " + ";\n".join(p for p in parts if p) + " }")
+    return "\n".join(out)
 
 
 class EvolverNotFound(RuntimeError):
@@ -627,7 +631,7 @@ class EvolverSession:
         if self.proc.poll() is not None:
             raise EngineStop(f"Surface Evolver exited (code {self.proc.returncode})")
         self.history.append("> " + commands)
-        self.proc.stdin.write(_statement_lines(commands) + f'\nprint "{_MARK}"\n')
+        self.proc.stdin.write(_block_lines(commands) + f'\nprint "{_MARK}"\n')
         self.proc.stdin.flush()
         out = []
         while True:
@@ -641,7 +645,7 @@ class EvolverSession:
             if _MARK in line and "print" not in line:
                 break
             out.append(line)
-        return [l.replace("Enter command:", "").strip() for l in out]
+        return [l.replace("Enter command:", "").replace("more>", "").strip() for l in out]
 
     def values(self, expr_list):
         """Evaluate a list of Evolver expressions; returns floats."""

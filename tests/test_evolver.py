@@ -516,19 +516,20 @@ _LONG_MOVE = [
     [0.022542811772587587, -0.0066083964332117476, -0.011863967368537629]]
 
 
-def test_long_command_lines_are_split_at_top_level_statements():
+def test_long_command_lines_become_one_block_over_several_lines():
     long = "a := 1; foreach vertex v do { v.x := 2; v.y := 3 }; print \"p; q\"; recalc"
-    assert ev._statement_lines(long, limit=10) == (
-        'a := 1\nforeach vertex v do { v.x := 2; v.y := 3 }\nprint "p; q"\nrecalc')
-    assert ev._statement_lines(long) == long
-    assert ev._statement_lines("g 5\n" + long, limit=10).startswith("g 5\na := 1\n")
+    assert ev._block_lines(long, limit=10) == (
+        '{ a := 1;\nforeach vertex v do { v.x := 2; v.y := 3 };\nprint "p; q";\nrecalc }')
+    assert ev._block_lines(long) == long
+    assert ev._block_lines("g 5\n" + long, limit=10).startswith("g 5\n{ a := 1;\n")
 
 
 @needs_evolver
-def test_a_long_move_reaches_evolver_one_statement_per_line():
+def test_a_long_move_reaches_evolver_as_a_block_with_the_same_result():
     """The 2370-character move of 8 spheres (8 ``foreach`` blocks on one line) that Evolver
     answered with "syntax error", and with ``-x`` exited on, also on a fresh datafile: now
-    it runs, and moves the centres by exactly that much."""
+    it runs, and moves the centres by exactly that much. A shorter move of 7 spheres, which
+    Evolver takes on one line, gives every vertex to the last digit as that line did."""
     col = Colloids.uniform(9, 90.0)
     b = ev.Backend(col, DryingSettings(), {"line_points": 6, "settle": 0})
     try:
@@ -543,6 +544,21 @@ def test_a_long_move_reaches_evolver_one_statement_per_line():
         sent = [h for h in b.session.history if h.startswith("> ")]
         assert len(sent[-1]) - 2 == 2370              # "> " + the line as composed
         assert b._read_centres() == pytest.approx(before + delta, abs=1e-12)
+        probe = ('foreach vertex vv do printf "@P %.17g %.17g %.17g\\n", vv.x, vv.y, vv.z')
+        seven = delta.copy()
+        seven[-1] = 0.0                          # 7 spheres: 2075 characters, one line
+        line = "; ".join(ev._shift_commands(i, dv) for i, dv in enumerate(seven, start=1)
+                         if np.any(dv)) + "; recalc"
+        assert len(line) > ev.LINE_LIMIT
+        ends = []
+        for form in (line, ev._block_lines(line), line.replace("; ", "\n")):
+            dump = os.path.join(b.workdir, "same.fe")
+            b.session.run(f'dump "{dump}"')
+            s = subprocess.run([b.binary, dump], input=form + "\n" + probe + "\nq\nq\n",
+                               capture_output=True, text=True, timeout=60).stdout
+            ends.append([l for l in s.splitlines() if "@P" in l and "printf" not in l])
+        assert len(ends[0]) == b.session.values(["vertex_count"])[0] and ends[0] == ends[1]
+        assert ends[2] != ends[0]                 # one statement per line: not the same
     finally:
         b.close()
 
