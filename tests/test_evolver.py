@@ -157,6 +157,22 @@ def test_steric_shell_moves_young_angle_to_the_core():
         ev.Backend(col, DryingSettings(), {"steric_shell": 0.6})
 
 
+def _two_spheres(options):
+    """A Backend with ``options``: two 90 deg spheres a quarter turn apart, relaxed at R = 1.5
+    (the caller closes it)."""
+    col = Colloids.uniform(2, 90.0)
+    b = ev.Backend(col, DryingSettings(), options)
+    try:
+        st = DropletState(1.5, col.a, col.theta_deg)
+        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
+        b.set_droplet(st)
+        b.relax()
+    except BaseException:
+        b.close()
+        raise
+    return col, b
+
+
 @needs_evolver
 @pytest.mark.parametrize("failure", ["mesh", "crash", "crash in set_droplet",
                                      "crash in the dump"])
@@ -168,16 +184,10 @@ def test_failed_step_is_undone_and_redone_in_halves(failure):
     relaxation or while the new droplet is set (after the dump: relax() redoes the step), or
     in that dump itself (then the step before is undone too, from its own dump, and the two
     steps are redone as two halves)."""
-    col = Colloids.uniform(2, 90.0)
     ends = []
     for inject in (False, True):
-        b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-5,
-                                               "retry_splits": 1})
+        col, b = _two_spheres({"line_points": 8, "etol": 1e-5, "retry_splits": 1})
         try:
-            st = DropletState(1.5, col.a, col.theta_deg)
-            b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
-            b.set_droplet(st)
-            b.relax()
             if failure == "crash in the dump":
                 b.set_droplet(DropletState(1.49, col.a, col.theta_deg))   # a step between
                 b.relax()
@@ -474,13 +484,8 @@ def test_a_snap_ends_the_drying_even_where_the_mesh_did_not_follow_it(lines, pen
     drying as the liquid letting go (EngineEnd) also when a vertex went inside a sphere; a
     vertex inside a sphere without a snap is a mesh failure (EngineStop); a line below
     detach_radius is reported as before."""
-    col = Colloids.uniform(2, 90.0)
-    b = ev.Backend(col, DryingSettings(), {"line_points": 6, "etol": 1e-4, "settle": 0})
+    _, b = _two_spheres({"line_points": 6, "etol": 1e-4, "settle": 0})
     try:
-        st = DropletState(1.5, col.a, col.theta_deg)
-        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
-        b.set_droplet(st)
-        b.relax()
         real_fit = b._fit_droplet
 
         def fit():
@@ -568,14 +573,8 @@ def test_evolver_dying_keeps_the_last_dump_and_a_log(tmp_path):
     """When Evolver itself dies, the error names the command it died on, and save_failure
     keeps what is left: the dump taken before the step (retry_splits), which Evolver loads
     again, and the last commands and lines of the session."""
-    col = Colloids.uniform(2, 90.0)
-    b = ev.Backend(col, DryingSettings(), {"line_points": 6, "etol": 1e-4, "settle": 0,
-                                           "retry_splits": 1})
+    col, b = _two_spheres({"line_points": 6, "etol": 1e-4, "settle": 0, "retry_splits": 1})
     try:
-        st = DropletState(1.5, col.a, col.theta_deg)
-        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
-        b.set_droplet(st)
-        b.relax()
         b.set_droplet(DropletState(1.47, col.a, col.theta_deg))    # dumps the 1.5 surface
         b.session.proc.kill()
         with pytest.raises(ev.EngineStop, match=r"exited unexpectedly \(code -9, on: recalc\)"):
