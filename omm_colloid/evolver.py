@@ -812,10 +812,10 @@ class Backend:
             try:
                 self.session.run(f'dump "{path}"')
             except EngineStop as e:
-                # Evolver died in the dump (N = 9 at 90 deg, session 11: after step 213 of
-                # its relaxation Evolver died on whatever command came next, this dump
-                # included): the last step's surface is lost, so relax() goes back to the
-                # dump before that step and redoes both steps
+                # Evolver died in the dump (as session 11 read N = 9's death at step 214; the
+                # one death logged since was a long line, see LINE_LIMIT): the last step's
+                # surface is lost, so relax() goes back to the dump before that step and
+                # redoes both steps
                 if before is None or before["proto"] is None:
                     raise
                 self._undo, self._proto_state, self._pending = before, state, e
@@ -1147,9 +1147,12 @@ class Backend:
         path = os.path.abspath(os.path.join(out_dir, "evolver_failure.fe"))
         try:
             self.session.run(f'dump "{path}"')
+            dumped = os.path.exists(path)
         except (EngineStop, OSError):
-            pass
-        if os.path.exists(path):
+            dumped = False
+            if os.path.exists(path):
+                os.unlink(path)               # a dump Evolver died in: not a datafile
+        if dumped:
             paths["evolver_failure"] = path
         elif self._undo is not None and os.path.exists(self._undo["path"]):
             path = os.path.abspath(os.path.join(out_dir, "evolver_before_failure.fe"))
