@@ -240,8 +240,8 @@ def _block_lines(commands, limit=LINE_LIMIT):
     """``commands`` with each line longer than ``limit`` made one brace block, ``{ a;\n b;\n
     ... }``, broken after its top-level ``;`` (not inside braces or quotes). Evolver parses
     the block whole, as it parses the line: the same vertices to the last digit, where one
-    statement per line changes them (measured; M by ~1e-6 in a drying; likely because a parameter assigned
-    on a line of its own is acted on before the next line is read)."""
+    statement per line changes them (measured: M by ~1e-6 in a drying; likely because a
+    parameter assigned on a line of its own is acted on before the next line is read)."""
     out = []
     for line in commands.split("\n"):
         if len(line) <= limit:
