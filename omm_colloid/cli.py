@@ -258,7 +258,7 @@ def _parse_resume(args, parser):
         # change a resumed run; runs from before engine_options were settings have only these
         from .evolver import EVOLVER_DEFAULTS, EVOLVER_OFF_BEFORE
         used = (fin.get("evolver") or {}).get("options") or {}
-        used = {**{k: v for k, v in EVOLVER_OFF_BEFORE.items() if used}, **used}
+        used = {**EVOLVER_OFF_BEFORE, **used} if used else used
         params["engine_options"] = {**{k: v for k, v in used.items()
                                        if k in EVOLVER_DEFAULTS and v != EVOLVER_DEFAULTS[k]},
                                     **(params.get("engine_options") or {})}
