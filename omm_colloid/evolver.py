@@ -174,10 +174,12 @@ EVOLVER_DEFAULTS = {
                             # hundredfold is beyond the mesh: with 10, N = 4's tetrahedron came
                             # apart at V = 0.12 = 0.34 V_c; but 2 ends N = 5 at 0.5 V_c, before
                             # the OpenMM engine's square pyramid turns at 0.27 V_c)
-    "retry_splits": 0,      # a volume step whose relaxation fails (the mesh checks above, an
+    "retry_splits": 2,      # a volume step whose relaxation fails (the mesh checks above, an
                             # Evolver error) is undone (the surface reloaded from a dump taken
                             # before the step) and redone as two half steps in R, nested up to
-                            # this many times; 0: the first failure ends the run
+                            # this many times; 0: the first failure ends the run (the default
+                            # before session 13; 2 got N = 8, 9 at 90 deg and N = 5 at 150 deg
+                            # past failing steps to their end, and costs a dump per step)
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
     "start_coverage": None,  # start coverage (None: the settings')
