@@ -178,8 +178,9 @@ EVOLVER_DEFAULTS = {
                             # Evolver error) is undone (the surface reloaded from a dump taken
                             # before the step) and redone as two half steps in R, nested up to
                             # this many times; 0: the first failure ends the run (the default
-                            # before session 13; 2 got N = 8, 9 at 90 deg and N = 5 at 150 deg
-                            # past failing steps to their end, and costs a dump per step)
+                            # before session 13; 2 got N = 8 at 90 deg and N = 5 at 150 deg past
+                            # failing steps to their end, and N = 9 at 90 deg past Evolver's
+                            # deaths at step 214; it costs a dump per step)
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
     "start_coverage": None,  # start coverage (None: the settings')
