@@ -1138,16 +1138,18 @@ class Backend:
                             "line_clearance_start": getattr(self, "clearance_start", None),
                             "line_clearance_last": getattr(self, "clearance", None)}}
 
-    def save_failure(self, out_dir):
+    def save_failure(self, out_dir, kind="failure"):
         """After a stop, in ``out_dir``: the surface as Evolver holds it, as a datafile
-        ``evolver_failure.fe`` (open it with ``evolver evolver_failure.fe``); when Evolver is
+        ``evolver_<kind>.fe`` (open it with ``evolver evolver_end.fe``, say); when Evolver is
         gone, the last dump taken before a step (``retry_splits``) as
-        ``evolver_before_failure.fe`` instead; and ``evolver_failure.log``, the last commands
-        sent and lines printed. Returns ``{name: path}`` of the files written."""
+        ``evolver_before_<kind>.fe`` instead; and ``evolver_<kind>.log``, the last commands
+        sent and lines printed. ``kind`` is "failure" for a failed run and "end" for one
+        completed by the liquid letting go (:class:`~omm_colloid.protocol.EngineEnd`).
+        Returns ``{name: path}`` of the files written (names without ``.fe``)."""
         paths = {}
         if self.session is None:
             return paths
-        path = os.path.abspath(os.path.join(out_dir, "evolver_failure.fe"))
+        path = os.path.abspath(os.path.join(out_dir, f"evolver_{kind}.fe"))
         try:
             self.session.run(f'dump "{path}"')
             dumped = os.path.exists(path)
@@ -1156,15 +1158,15 @@ class Backend:
             if os.path.exists(path):
                 os.unlink(path)               # a dump Evolver died in: not a datafile
         if dumped:
-            paths["evolver_failure"] = path
+            paths[f"evolver_{kind}"] = path
         elif self._undo is not None and os.path.exists(self._undo["path"]):
-            path = os.path.abspath(os.path.join(out_dir, "evolver_before_failure.fe"))
+            path = os.path.abspath(os.path.join(out_dir, f"evolver_before_{kind}.fe"))
             shutil.copyfile(self._undo["path"], path)
-            paths["evolver_before_failure"] = path
-        log = os.path.abspath(os.path.join(out_dir, "evolver_failure.log"))
+            paths[f"evolver_before_{kind}"] = path
+        log = os.path.abspath(os.path.join(out_dir, f"evolver_{kind}.log"))
         with open(log, "w") as fh:
             fh.write("\n".join(self.session.history) + "\n")
-        paths["evolver_failure_log"] = log
+        paths[f"evolver_{kind}_log"] = log
         return paths
 
     #: what save_state writes beside the protocol's checkpoint.json

@@ -85,8 +85,9 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: ``free_area(state)`` (frames.csv's free_area, default ``state.free_area``), ``close()``,
 #: ``final_extras()`` (a dict merged into final.json). ``relax()`` may raise
 #: :class:`EngineStop` when the engine cannot go further, or :class:`EngineEnd` when its model
-#: of the droplet ends; ``save_failure(out_dir)`` then writes what the engine holds for
-#: inspection and returns ``{name: path}`` for the paths. ``save_state(out_dir)`` (after a
+#: of the droplet ends; ``save_failure(out_dir, kind)`` then writes what the engine holds for
+#: inspection (``kind``: "failure", or "end" when EngineEnd completed the run) and returns
+#: ``{name: path}`` for the paths. ``save_state(out_dir)`` (after a
 #: clean interruption, beside checkpoint.json) and ``load_state(out_dir)`` (on resume, after
 #: ``set_positions``) keep what the engine holds beyond the positions, in the files named by
 #: ``checkpoint_files`` (removed when the run ends); without them a resumed run starts the
@@ -526,7 +527,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                         status, message = "failed", reason
                         reason += ", before the critical volume"
                     if writer and hook("save_failure"):
-                        writer.paths.update(backend.save_failure(out_dir))
+                        writer.paths.update(backend.save_failure(
+                            out_dir, "failure" if status == "failed" else "end"))
                     break
                 except EngineStop as e:
                     status = "failed"
@@ -535,7 +537,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                               " the critical volume")
                     message = f"{str(e).splitlines()[0]} (volume {V:.6g}, step {step})"
                     if writer and hook("save_failure"):
-                        writer.paths.update(backend.save_failure(out_dir))
+                        writer.paths.update(backend.save_failure(out_dir, "failure"))
                     break
                 if not (np.all(np.isfinite(pos)) and math.isfinite(energy)):
                     status, reason = "failed", "non-finite energy or positions"

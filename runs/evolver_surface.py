@@ -1,6 +1,6 @@
 """What a kept Surface Evolver surface shows: a letting-go or a crumpled mesh (issue 8).
 
-Reads a datafile dumped by the Evolver engine (``evolver_failure.fe`` in a run folder) and
+Reads a datafile dumped by the Evolver engine (``evolver_end.fe`` or ``evolver_failure.fe`` in a run folder) and
 prints, per sphere, its contact-line radius (:func:`omm_colloid.evolver.line_radii`) and
 the distance of its centre from the free surface's vertex centroid; then the degenerate
 facets (area below 1e-6 a^2), the free area, and how deep free vertices reach into the

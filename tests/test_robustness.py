@@ -205,6 +205,10 @@ def _raising_backend(exc, after_critical):
             self.last = super().relax()
             return self.last
 
+        def save_failure(self, out_dir, kind="failure"):
+            self.saved = kind                 # which surface files the Evolver would write
+            return {}
+
     return Raising
 
 
@@ -220,8 +224,9 @@ def test_engine_stop_is_a_failure_with_frames_kept(tmp_path, after_critical):
     colloids = Colloids.uniform(5, 90.0)
     s = DryingSettings(engine="numpy")
     out = tmp_path / "r"
-    res = dry(colloids, s, out_dir=str(out), backend=Breaking(colloids, s))
-    assert res.status == "failed"
+    b = Breaking(colloids, s)
+    res = dry(colloids, s, out_dir=str(out), backend=b)
+    assert res.status == "failed" and b.saved == "failure"
     assert (res.critical is not None) == after_critical
     side = "after" if after_critical else "before"
     assert res.end_reason == f"the engine could not go on {side} the critical volume"
@@ -249,6 +254,7 @@ def test_engine_end_ends_the_drying_on_the_last_recorded_frame(tmp_path, after_c
     b = Ending(colloids, s)
     res = dry(colloids, s, out_dir=str(out), backend=b)
     assert res.status == ("completed" if after_critical else "failed")
+    assert b.saved == ("end" if after_critical else "failure")     # evolver_end.fe or _failure
     assert (res.critical is not None) == after_critical
     assert res.end_reason.startswith("the liquid let go of sphere 2 (test) (volume ")
     assert res.end_reason.endswith(")" if after_critical else ", before the critical volume")
