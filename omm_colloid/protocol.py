@@ -433,7 +433,8 @@ def default_schedule(s: DryingSettings, max_dv=None):
 
 
 def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None,
-        progress=False, resume=False, schedule: VolumeSchedule | None = None, backend=None):
+        progress=False, resume=False, schedule: VolumeSchedule | None = None, backend=None,
+        start=None):
     """Dry a droplet carrying ``colloids``; write the run into ``out_dir`` if given.
 
     Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr. ``resume`` continues
@@ -443,6 +444,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     :class:`~omm_colloid.schedules.VolumeSchedule`) replaces the settings' default ramp; a
     resumed run must be given the same schedule. ``backend``: an engine backend already built
     (e.g. with engine options of its own), else ``make_backend(colloids, settings)``.
+    ``start``: ``(positions (N, 3) in a, droplet radius R in a)`` to begin the ramp at, instead
+    of the random start at the settings' coverage (e.g. a frame of another engine's run:
+    ``runs/evolver_handoff.py``).
     """
     s = settings or DryingSettings()
     t0 = time.time()
@@ -467,15 +471,24 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         t0 -= ck.get("wall_s", 0.0)
         writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
     else:
-        R = radius_for_coverage(hook("start_coverage") or s.start_coverage, a, th)
-        V = liquid_volume(R, a, th)
-        state = DropletState(R, a, th)
-        pos = random_start(colloids, state.d, state.psi, rng)
-        if hook("start_radius"):
-            R_start = backend.start_radius(pos, R)
-            if R_start < R:   # same directions, radial heights of the smaller droplet
-                R, V, state = R_start, liquid_volume(R_start, a, th), DropletState(R_start, a, th)
-                pos = pos / np.linalg.norm(pos, axis=1)[:, None] * state.d[:, None]
+        if start is not None:
+            pos, R = np.array(start[0], dtype=float), float(start[1])
+            if pos.shape != (colloids.n, 3) or not np.all(np.isfinite(pos)):
+                raise ValueError(f"start positions: shape {pos.shape}, need finite "
+                                 f"({colloids.n}, 3)")
+            if not (math.isfinite(R) and R > 0):
+                raise ValueError(f"start droplet radius {R}: need a positive number (a)")
+            V, state = liquid_volume(R, a, th), DropletState(R, a, th)
+        else:
+            R = radius_for_coverage(hook("start_coverage") or s.start_coverage, a, th)
+            V = liquid_volume(R, a, th)
+            state = DropletState(R, a, th)
+            pos = random_start(colloids, state.d, state.psi, rng)
+            if hook("start_radius"):
+                R_start = backend.start_radius(pos, R)
+                if R_start < R:   # same directions, radial heights of the smaller droplet
+                    R, V, state = R_start, liquid_volume(R_start, a, th), DropletState(R_start, a, th)
+                    pos = pos / np.linalg.norm(pos, axis=1)[:, None] * state.d[:, None]
         good = prev = pos
         backend.set_positions(pos)
         frames, critical, anchor, step0, V_next = [], None, None, 0, None
@@ -608,6 +621,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     and hook("forces") and not engine_end):
                 result.stability = final_stability(backend, good, colloids.n)
             extras = backend.final_extras() if hook("final_extras") else {}
+            if start is not None and not resume:  # where the ramp began (not the random start)
+                extras["start"] = {"droplet_radius": float(start[1]),
+                                   "positions": np.asarray(start[0], dtype=float).tolist()}
             for key, value in extras.items():
                 setattr(result, key, value)
             try:

@@ -102,3 +102,50 @@ def test_cli_runs_and_reports(tmp_path):
     assert fin["second_moment"] == pytest.approx(4.0, rel=5e-3)
     assert sorted(os.listdir(tmp_path / "o")) == ["final.json", "frames.csv", "topology.pdb",
                                                   "trajectory.dcd"]
+
+
+def test_a_drying_from_a_given_start(tmp_path):
+    """``dry(start=(positions, R))`` begins the ramp there instead of at the random start: an
+    octahedron placed on the interface of a droplet of radius 2 a dries into the octahedron;
+    its first frame is at R = 2, and final.json records the start. Bad starts: one line."""
+    from omm_colloid.geometry import DropletState
+
+    col = Colloids.uniform(6, 90.0)
+    e = np.vstack([np.eye(3), -np.eye(3)])
+    d = DropletState(2.0, col.a, col.theta_deg).d[0]
+    out = tmp_path / "r"
+    r = dry(col, DryingSettings(seed=0), out_dir=str(out), start=(e * d, 2.0))
+    assert r.status == "completed"
+    assert r.frames[0]["droplet_radius"] == 2.0
+    assert r.second_moment == pytest.approx(12.0, rel=5e-3)
+    assert len(contact_pairs(r.positions, col.a)) == 12
+    fin = json.loads((out / "final.json").read_text())
+    assert fin["start"]["droplet_radius"] == 2.0
+    np.testing.assert_array_equal(fin["start"]["positions"], e * d)
+    with pytest.raises(ValueError, match=r"start positions: shape \(5, 3\), need finite \(6, 3\)"):
+        dry(col, DryingSettings(), start=(e[:5], 2.0))
+    with pytest.raises(ValueError, match="start droplet radius -1.0: need a positive number"):
+        dry(col, DryingSettings(), start=(e, -1.0))
+
+
+def test_handing_a_run_to_the_openmm_engine_again_changes_nothing(tmp_path):
+    """runs/evolver_handoff.py on an OpenMM run (the same files as an Evolver run's): every
+    frame dried on from ends in that run's cluster, and the first relaxation of a relaxed
+    frame moves it by no more than the DCD's rounding."""
+    run = tmp_path / "run"
+    dry(Colloids.uniform(5, 90.0), DryingSettings(seed=3), out_dir=str(run))
+    script = os.path.join(os.path.dirname(__file__), "..", "runs", "evolver_handoff.py")
+    out = tmp_path / "handoff"
+    shown = subprocess.run([sys.executable, script, str(run), "--frames", "20,-1",
+                            "--out", str(out)], capture_output=True, text=True, check=True).stdout
+    assert "rmsd to OpenMM's own 0.0000" in shown
+    rows = list(csv.DictReader(open(out / "handoff.csv")))
+    assert [int(r["frame"]) for r in rows][0] == 20 and len(rows) == 2
+    for row in rows:
+        assert row["status"] == "completed"
+        assert float(row["rmsd_to_openmm"]) < 1e-3 and float(row["rmsd_to_evolver"]) < 1e-3
+        assert float(row["first_relax_rmsd"]) < 1e-4
+    bad = subprocess.run([sys.executable, script, str(run), "--frames", "99999", "--out",
+                          str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode != 0 and "--frames 99999: the run has frames 0.." in bad.stderr
+    assert "Traceback" not in bad.stderr
