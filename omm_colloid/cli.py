@@ -93,6 +93,13 @@ def register(sub):
     d.add_argument("--config", default=None, help="TOML file with any of these options")
     d.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the interrupted run in DIR (other options are ignored)")
+    d.add_argument("--start-from", dest="start_from", default=None, metavar="DIR[:FRAME]",
+                   help="begin at frame FRAME (default: the last; negative: from the end) of "
+                        "the run in DIR, its sphere centres and droplet radius, instead of the "
+                        "random start (e.g. an OpenMM run, then --engine evolver)")
+    d.add_argument("--start-above-critical", dest="start_above_critical", default=None,
+                   metavar="X", help="with --start-from DIR: begin at the last frame of DIR "
+                                     "whose volume is at least X times DIR's critical volume")
     d.add_argument("--out", default=None, help="output folder (default dry-N<n>-seed<seed>)")
     d.add_argument("--overwrite", action="store_true", help="allow a non-empty --out")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -266,14 +273,75 @@ def _parse_resume(args, parser):
     return Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"])), settings, out
 
 
+def _parse_start(args, colloids, parser):
+    """``dry(start=)`` from --start-from DIR[:FRAME] / --start-above-critical X, or None."""
+    import csv
+
+    fail = parser.error
+    above = args.start_above_critical
+    if not args.start_from:
+        if above is not None:
+            fail("--start-above-critical: needs --start-from DIR")
+        return None
+    run_dir, frame = args.start_from, None
+    head, sep, tail = run_dir.rpartition(":")
+    if sep and head and tail.lstrip("-").isdigit():
+        run_dir, frame = head, int(tail)
+    if frame is not None and above is not None:
+        fail("--start-above-critical: give it or a FRAME in --start-from, not both")
+    try:
+        with open(os.path.join(run_dir, "frames.csv")) as fh:
+            rows = list(csv.DictReader(fh))
+        from .analysis import _positions_a, load_run
+        u = load_run(run_dir)
+    except (OSError, ValueError) as e:
+        fail(f"--start-from: {run_dir} is not a run folder with frames ({e})")
+    n_frames = min(len(rows), len(u.trajectory))
+    if u.atoms.n_atoms != colloids.n:
+        fail(f"--start-from: {run_dir} has {u.atoms.n_atoms} spheres, this run {colloids.n}")
+    if n_frames == 0:
+        fail(f"--start-from: {run_dir} has no frames")
+    if above is not None:
+        try:
+            x = float(above)
+        except ValueError:
+            x = float("nan")
+        if not (math.isfinite(x) and x > 0):
+            fail(f"--start-above-critical: {above} is not a positive number")
+        try:
+            with open(os.path.join(run_dir, "final.json")) as fh:
+                crit = json.load(fh).get("critical")
+        except (OSError, ValueError):
+            crit = None
+        if not crit:
+            fail(f"--start-above-critical: the run in {run_dir} has no critical volume")
+        ks = [k for k in range(n_frames) if float(rows[k]["volume"]) >= x * crit["volume"]]
+        if not ks:
+            fail(f"--start-above-critical: no frame of {run_dir} has a volume of at least "
+                 f"{x:g} x {crit['volume']:.6g}")
+        frame = ks[-1]
+    frame = -1 if frame is None else frame
+    if not -n_frames <= frame < n_frames:
+        fail(f"--start-from: frame {frame}: {run_dir} has frames 0..{n_frames - 1}")
+    frame %= n_frames
+    u.trajectory[frame]
+    info = {"from": os.path.abspath(run_dir), "frame": frame,
+            "volume": float(rows[frame]["volume"])}
+    return _positions_a(u.atoms).copy(), float(rows[frame]["droplet_radius"]), info
+
+
 def _cmd_dry(args, parser):
     import signal
     from .protocol import dry
 
+    start = None
     if args.resume:
+        if args.start_from or args.start_above_critical is not None:
+            parser.error("--start-from: a resumed run goes on from its checkpoint, not a start")
         colloids, settings, out = _parse_resume(args, parser)
     else:
         colloids, settings, out = _parse_dry(args, parser)
+        start = _parse_start(args, colloids, parser)
         os.makedirs(out, exist_ok=True)
     if settings.engine == "evolver":   # a missing binary: one line, exit 2, before any file
         from . import evolver
@@ -282,7 +350,7 @@ def _cmd_dry(args, parser):
         except evolver.EvolverNotFound as e:
             parser.error(f"--engine evolver: {e}")
     result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
-                 resume=bool(args.resume))
+                 resume=bool(args.resume), start=start)
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "
               f"continue with: omm-colloid dry --resume {out}", file=sys.stderr)

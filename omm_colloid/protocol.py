@@ -444,9 +444,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     :class:`~omm_colloid.schedules.VolumeSchedule`) replaces the settings' default ramp; a
     resumed run must be given the same schedule. ``backend``: an engine backend already built
     (e.g. with engine options of its own), else ``make_backend(colloids, settings)``.
-    ``start``: ``(positions (N, 3) in a, droplet radius R in a)`` to begin the ramp at, instead
-    of the random start at the settings' coverage (e.g. a frame of another engine's run:
-    ``runs/evolver_handoff.py``).
+    ``start``: ``(positions (N, 3) in a, droplet radius R in a[, info])`` to begin the ramp at,
+    instead of the random start at the settings' coverage (e.g. a frame of another engine's
+    run: ``runs/evolver_handoff.py``, ``omm-colloid dry --start-from``); final.json records it
+    as ``start``, with the dict ``info`` (where it came from) merged in.
     """
     s = settings or DryingSettings()
     t0 = time.time()
@@ -623,7 +624,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             extras = backend.final_extras() if hook("final_extras") else {}
             if start is not None and not resume:  # where the ramp began (not the random start)
                 extras["start"] = {"droplet_radius": float(start[1]),
-                                   "positions": np.asarray(start[0], dtype=float).tolist()}
+                                   "positions": np.asarray(start[0], dtype=float).tolist(),
+                                   **(start[2] if len(start) > 2 else {})}
             for key, value in extras.items():
                 setattr(result, key, value)
             try:

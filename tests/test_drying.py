@@ -87,6 +87,40 @@ def test_cli_bad_input(tmp_path, args, needle):
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_start_from_another_run(tmp_path):
+    """``--start-from DIR[:FRAME]`` / ``--start-above-critical X`` begin at a frame of an earlier
+    run (its centres and droplet radius, recorded in final.json); every bad use: exit 2, one
+    line naming the option, no files."""
+    assert _cli("dry", "-n", "5", "--out", "base", "--quiet", cwd=tmp_path).returncode == 0
+    base = json.loads((tmp_path / "base" / "final.json").read_text())
+    rows = list(csv.DictReader(open(tmp_path / "base" / "frames.csv")))
+    k = max(i for i, r in enumerate(rows) if float(r["volume"]) >= 2 * base["critical"]["volume"])
+    p = _cli("dry", "-n", "5", "--start-from", "base", "--start-above-critical", "2", "--out", "o",
+             "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    fin = json.loads((tmp_path / "o" / "final.json").read_text())
+    assert fin["start"]["frame"] == k and fin["start"]["from"] == str(tmp_path / "base")
+    assert fin["start"]["droplet_radius"] == float(rows[k]["droplet_radius"])
+    first = list(csv.DictReader(open(tmp_path / "o" / "frames.csv")))[0]
+    assert float(first["volume"]) == pytest.approx(float(rows[k]["volume"]), rel=1e-12)
+    p = _cli("dry", "-n", "5", "--start-from", "base:3", "--out", "o3", "--quiet", cwd=tmp_path)
+    assert p.returncode == 0 and json.loads((tmp_path / "o3" / "final.json").read_text())[
+        "start"]["frame"] == 3
+    for args, needle in [
+            (["--start-from", "nowhere"], "--start-from: nowhere is not a run folder"),
+            (["-n", "6", "--start-from", "base"], "base has 5 spheres, this run 6"),
+            (["--start-from", "base:9999"], "frame 9999: base has frames 0.."),
+            (["--start-from", "base", "--start-above-critical", "-1"], "-1 is not a positive"),
+            (["--start-from", "base", "--start-above-critical", "1e9"], "no frame of base"),
+            (["--start-above-critical", "2"], "needs --start-from DIR"),
+            (["--start-from", "base:3", "--start-above-critical", "2"], "not both"),
+            (["--resume", "o", "--start-from", "base"], "a resumed run goes on")]:
+        p = _cli("dry", "-n", "5", *args, "--out", "bad", "--quiet", cwd=tmp_path)
+        last = p.stderr.strip().splitlines()[-1]
+        assert p.returncode == 2 and needle in last and "Traceback" not in p.stderr, p.stderr
+        assert not (tmp_path / "bad").exists()
+
+
 def test_cli_refuses_overwrite(tmp_path):
     (tmp_path / "o").mkdir()
     (tmp_path / "o" / "keep.txt").write_text("x")
