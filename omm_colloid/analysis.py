@@ -171,6 +171,16 @@ def load_run(run_dir):
         return mda.Universe(top, traj)
 
 
+def load_run_frames(run_dir):
+    """``(rows, universe)`` of a run folder: frames.csv as a list of dicts of strings and
+    :func:`load_run`'s Universe (positions in a: ``u.atoms.positions / 10``)."""
+    import csv
+
+    with open(os.path.join(run_dir, "frames.csv")) as fh:
+        rows = list(csv.DictReader(fh))
+    return rows, load_run(run_dir)
+
+
 def _run_radii(run_dir, n):
     import json
 

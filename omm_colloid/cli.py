@@ -275,8 +275,6 @@ def _parse_resume(args, parser):
 
 def _parse_start(args, colloids, parser):
     """``dry(start=)`` from --start-from DIR[:FRAME] / --start-above-critical X, or None."""
-    import csv
-
     fail = parser.error
     above = args.start_above_critical
     if not args.start_from:
@@ -289,11 +287,9 @@ def _parse_start(args, colloids, parser):
         run_dir, frame = head, int(tail)
     if frame is not None and above is not None:
         fail("--start-above-critical: give it or a FRAME in --start-from, not both")
+    from .analysis import _positions_a, load_run_frames
     try:
-        with open(os.path.join(run_dir, "frames.csv")) as fh:
-            rows = list(csv.DictReader(fh))
-        from .analysis import _positions_a, load_run
-        u = load_run(run_dir)
+        rows, u = load_run_frames(run_dir)
     except (OSError, ValueError) as e:
         fail(f"--start-from: {run_dir} is not a run folder with frames ({e})")
     n_frames = min(len(rows), len(u.trajectory))

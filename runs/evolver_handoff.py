@@ -29,7 +29,7 @@ import sys
 
 import numpy as np
 
-from omm_colloid.analysis import _positions_a, load_run
+from omm_colloid.analysis import _positions_a, load_run_frames
 from omm_colloid.cli import quiet_pipe
 from omm_colloid.comparison import compare_packings
 from omm_colloid.output import write_json
@@ -44,9 +44,7 @@ COLUMNS = ["frame", "volume", "droplet_radius", "evolver_second_moment", "evolve
 
 def frames_of(run_dir):
     """(frames.csv rows, DCD positions in a per frame) of a run folder."""
-    with open(os.path.join(run_dir, "frames.csv")) as fh:
-        rows = list(csv.DictReader(fh))
-    u = load_run(run_dir)
+    rows, u = load_run_frames(run_dir)
     return rows, [_positions_a(u.atoms).copy() for _ in u.trajectory]
 
 
