@@ -470,6 +470,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         pos = good = prev = np.asarray(ck["positions"])
         state = DropletState(R, a, th)
         t0 -= ck.get("wall_s", 0.0)
+        start_record = ck.get("start")   # a run begun with start= keeps the record
         writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
     else:
         if start is not None:
@@ -480,7 +481,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             if not (math.isfinite(R) and R > 0):
                 raise ValueError(f"start droplet radius {R}: need a positive number (a)")
             V, state = liquid_volume(R, a, th), DropletState(R, a, th)
+            start_record = {"droplet_radius": R, "positions": pos.tolist(),
+                            **(start[2] if len(start) > 2 else {})}
         else:
+            start_record = None
             R = radius_for_coverage(hook("start_coverage") or s.start_coverage, a, th)
             V = liquid_volume(R, a, th)
             state = DropletState(R, a, th)
@@ -622,10 +626,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     and hook("forces") and not engine_end):
                 result.stability = final_stability(backend, good, colloids.n)
             extras = backend.final_extras() if hook("final_extras") else {}
-            if start is not None and not resume:  # where the ramp began (not the random start)
-                extras["start"] = {"droplet_radius": float(start[1]),
-                                   "positions": np.asarray(start[0], dtype=float).tolist(),
-                                   **(start[2] if len(start) > 2 else {})}
+            if start_record is not None:  # where the ramp began (not the random start)
+                extras["start"] = start_record
             for key, value in extras.items():
                 setattr(result, key, value)
             try:
@@ -637,7 +639,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             # the backend's own state only after a clean stop between two steps
                             clean = sys.exc_info()[0] is None
                             _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,
-                                             rng, result.wall_s, clean)
+                                             rng, result.wall_s, clean, start_record)
                     else:
                         ends = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, *hook("checkpoint_files", ()))
                         for f in ends:
@@ -672,15 +674,16 @@ def final_stability(backend, pos, n):
 
 
 def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wall_s,
-                     clean=True):
+                     clean=True, start=None):
     """Protocol state after the last written frame (JSON, exact floats) + OpenMM checkpoint,
     or the backend's own state (hook ``save_state(out_dir)``) when the run stopped cleanly
-    between two steps (``clean``); else any older backend state there is removed."""
+    between two steps (``clean``); else any older backend state there is removed. ``start``:
+    the record of a given start (``dry(start=)``), so that the resumed run's final.json keeps it."""
     from .output import write_json
     data = dict(last_step, positions=np.asarray(pos).tolist(), critical=critical,
                 anchor=None if anchor is None else [np.asarray(anchor[0]).tolist(), anchor[1],
                                                     anchor[2]],
-                rng=rng.bit_generator.state, wall_s=wall_s)
+                rng=rng.bit_generator.state, wall_s=wall_s, start=start)
     ctx = getattr(backend, "context", None)
     if ctx is not None:
         backend.set_positions(pos)

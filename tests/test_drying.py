@@ -162,6 +162,40 @@ def test_a_drying_from_a_given_start(tmp_path):
         dry(col, DryingSettings(), start=(e, -1.0))
 
 
+def test_a_started_run_interrupted_and_resumed_keeps_its_start(tmp_path):
+    """A run begun with ``start=`` and stopped by SIGINT writes the start into checkpoint.json;
+    the resumed run's final.json records the same start, and it ends as the straight run."""
+    import signal
+    from omm_colloid.geometry import DropletState
+    from omm_colloid.protocol import OpenMMBackend
+
+    class StopAt(OpenMMBackend):      # a SIGINT during the 20th relaxation
+        calls = 0
+
+        def relax(self):
+            StopAt.calls += 1
+            if StopAt.calls == 20:
+                os.kill(os.getpid(), signal.SIGINT)
+            return super().relax()
+
+    col = Colloids.uniform(6, 90.0)
+    s = DryingSettings(seed=0)
+    e = np.vstack([np.eye(3), -np.eye(3)]) + 0.01 * np.arange(18).reshape(6, 3) / 18
+    start = (e * DropletState(2.0, col.a, col.theta_deg).d[0], 2.0, {"from": "test"})
+    straight = dry(col, s, out_dir=str(tmp_path / "a"), start=start)
+    cut = dry(col, s, out_dir=str(tmp_path / "b"), start=start, backend=StopAt(col, s))
+    assert cut.status == "interrupted" and 0 < len(cut.frames) < len(straight.frames)
+    ck = json.loads((tmp_path / "b" / "checkpoint.json").read_text())
+    assert ck["start"]["from"] == "test" and ck["start"]["droplet_radius"] == 2.0
+    resumed = dry(col, s, out_dir=str(tmp_path / "b"), resume=True)
+    assert resumed.status == "completed" and len(resumed.frames) == len(straight.frames)
+    assert resumed.second_moment == pytest.approx(straight.second_moment, rel=1e-6)
+    fa = json.loads((tmp_path / "a" / "final.json").read_text())
+    fb = json.loads((tmp_path / "b" / "final.json").read_text())
+    assert fb["start"] == fa["start"] and fb["start"]["from"] == "test"
+    np.testing.assert_array_equal(fb["start"]["positions"], start[0])
+
+
 def test_handing_a_run_to_the_openmm_engine_again_changes_nothing(tmp_path):
     """runs/evolver_handoff.py on an OpenMM run (the same files as an Evolver run's): every
     frame dried on from ends in that run's cluster, and the first relaxation of a relaxed
