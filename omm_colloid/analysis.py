@@ -38,7 +38,7 @@ from MDAnalysis.analysis.base import AnalysisBase
 from .packing import CONTACT_TOLERANCE, contact_pairs
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
-           "analyze_run", "ANALYSIS_COLUMNS"]
+           "analyze_run", "ANALYSIS_COLUMNS", "load_run_frames", "start_from_run", "StartError"]
 
 #: DCD/PDB length unit per unit of a (OpenMM nm = a, written as Angstrom).
 ANGSTROM_PER_A = 10.0
@@ -179,6 +179,68 @@ def load_run_frames(run_dir):
     with open(os.path.join(run_dir, "frames.csv")) as fh:
         rows = list(csv.DictReader(fh))
     return rows, load_run(run_dir)
+
+
+class StartError(ValueError):
+    """A start that :func:`start_from_run` cannot take; ``option`` names what is wrong:
+    ``"start-from"`` (the folder or frame) or ``"start-above-critical"`` (the volume factor)."""
+
+    def __init__(self, option, message):
+        super().__init__(f"{option}: {message}")
+        self.option, self.message = option, message
+
+
+def start_from_run(run_dir, n, frame=None, above_critical=None):
+    """``(positions (n, 3) in a, droplet radius in a, info)``: a frame of the run in ``run_dir``
+    to begin a drying at (``protocol.dry(start=)``; ``omm-colloid dry --start-from``).
+
+    ``frame``: its index (negative: from the end; default the last); or ``above_critical`` X:
+    the last frame whose volume is at least X times the run's critical volume (final.json).
+    ``info`` = {"from" (absolute folder), "frame", "volume"}. Raises :class:`StartError`
+    (one line) for a folder without frames, a wrong sphere count, a frame out of range, X not
+    positive, no critical volume or no frame above X V_c, or both ``frame`` and X.
+    """
+    import json
+    import math
+
+    if frame is not None and above_critical is not None:
+        raise StartError("start-above-critical", "give it or a FRAME in --start-from, not both")
+    try:
+        rows, u = load_run_frames(run_dir)
+    except (OSError, ValueError) as e:
+        raise StartError("start-from", f"{run_dir} is not a run folder with frames ({e})") from None
+    n_frames = min(len(rows), len(u.trajectory))
+    if u.atoms.n_atoms != n:
+        raise StartError("start-from", f"{run_dir} has {u.atoms.n_atoms} spheres, this run {n}")
+    if n_frames == 0:
+        raise StartError("start-from", f"{run_dir} has no frames")
+    if above_critical is not None:
+        try:
+            x = float(above_critical)
+        except ValueError:
+            x = float("nan")
+        if not (math.isfinite(x) and x > 0):
+            raise StartError("start-above-critical", f"{above_critical} is not a positive number")
+        try:
+            with open(os.path.join(run_dir, "final.json")) as fh:
+                crit = json.load(fh).get("critical")
+        except (OSError, ValueError):
+            crit = None
+        if not crit:
+            raise StartError("start-above-critical", f"the run in {run_dir} has no critical volume")
+        ks = [k for k in range(n_frames) if float(rows[k]["volume"]) >= x * crit["volume"]]
+        if not ks:
+            raise StartError("start-above-critical", f"no frame of {run_dir} has a volume of at "
+                             f"least {x:g} x {crit['volume']:.6g}")
+        frame = ks[-1]
+    frame = -1 if frame is None else int(frame)
+    if not -n_frames <= frame < n_frames:
+        raise StartError("start-from", f"frame {frame}: {run_dir} has frames 0..{n_frames - 1}")
+    frame %= n_frames
+    u.trajectory[frame]
+    info = {"from": os.path.abspath(run_dir), "frame": frame,
+            "volume": float(rows[frame]["volume"])}
+    return _positions_a(u.atoms).copy(), float(rows[frame]["droplet_radius"]), info
 
 
 def _run_radii(run_dir, n):

@@ -275,55 +275,20 @@ def _parse_resume(args, parser):
 
 def _parse_start(args, colloids, parser):
     """``dry(start=)`` from --start-from DIR[:FRAME] / --start-above-critical X, or None."""
-    fail = parser.error
+    from .analysis import StartError, start_from_run
     above = args.start_above_critical
     if not args.start_from:
         if above is not None:
-            fail("--start-above-critical: needs --start-from DIR")
+            parser.error("--start-above-critical: needs --start-from DIR")
         return None
     run_dir, frame = args.start_from, None
     head, sep, tail = run_dir.rpartition(":")
     if sep and head and tail.lstrip("-").isdigit():
         run_dir, frame = head, int(tail)
-    if frame is not None and above is not None:
-        fail("--start-above-critical: give it or a FRAME in --start-from, not both")
-    from .analysis import _positions_a, load_run_frames
     try:
-        rows, u = load_run_frames(run_dir)
-    except (OSError, ValueError) as e:
-        fail(f"--start-from: {run_dir} is not a run folder with frames ({e})")
-    n_frames = min(len(rows), len(u.trajectory))
-    if u.atoms.n_atoms != colloids.n:
-        fail(f"--start-from: {run_dir} has {u.atoms.n_atoms} spheres, this run {colloids.n}")
-    if n_frames == 0:
-        fail(f"--start-from: {run_dir} has no frames")
-    if above is not None:
-        try:
-            x = float(above)
-        except ValueError:
-            x = float("nan")
-        if not (math.isfinite(x) and x > 0):
-            fail(f"--start-above-critical: {above} is not a positive number")
-        try:
-            with open(os.path.join(run_dir, "final.json")) as fh:
-                crit = json.load(fh).get("critical")
-        except (OSError, ValueError):
-            crit = None
-        if not crit:
-            fail(f"--start-above-critical: the run in {run_dir} has no critical volume")
-        ks = [k for k in range(n_frames) if float(rows[k]["volume"]) >= x * crit["volume"]]
-        if not ks:
-            fail(f"--start-above-critical: no frame of {run_dir} has a volume of at least "
-                 f"{x:g} x {crit['volume']:.6g}")
-        frame = ks[-1]
-    frame = -1 if frame is None else frame
-    if not -n_frames <= frame < n_frames:
-        fail(f"--start-from: frame {frame}: {run_dir} has frames 0..{n_frames - 1}")
-    frame %= n_frames
-    u.trajectory[frame]
-    info = {"from": os.path.abspath(run_dir), "frame": frame,
-            "volume": float(rows[frame]["volume"])}
-    return _positions_a(u.atoms).copy(), float(rows[frame]["droplet_radius"]), info
+        return start_from_run(run_dir, colloids.n, frame, above)
+    except StartError as e:
+        parser.error(f"--{e.option}: {e.message}")
 
 
 def _cmd_dry(args, parser):

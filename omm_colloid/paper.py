@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
 import sys
@@ -111,8 +112,13 @@ def _run_name(n, angles, seed, variant, critical=False):
     return name + "_critical" if critical else name
 
 
-def dry_job(root, n, angles, seed=0, variant="default", settings=None, stop_at_critical=False):
+def dry_job(root, n, angles, seed=0, variant="default", settings=None, stop_at_critical=False,
+            start=None):
     """A drying-run job: ``n`` unit spheres with contact angles ``angles`` (one per sphere).
+
+    A folder that already holds a finished run of the same job (final.json: status completed
+    or failed, the same settings, angles and start) is read back instead of run again; an
+    interrupted one is resumed from its checkpoint. Delete the folder to run it afresh.
 
     Parameters
     ----------
@@ -127,6 +133,10 @@ def dry_job(root, n, angles, seed=0, variant="default", settings=None, stop_at_c
     settings : dict, optional
         :class:`~omm_colloid.protocol.DryingSettings` overrides.
     stop_at_critical : bool
+    start : dict, optional
+        ``{"from": run folder, "above_critical": X}``: begin at that run's last frame at a
+        volume of at least X times its critical volume (:func:`analysis.start_from_run`),
+        instead of the random start.
 
     Returns
     -------
@@ -141,7 +151,7 @@ def dry_job(root, n, angles, seed=0, variant="default", settings=None, stop_at_c
         cost *= 4.0
     return {"kind": "dry", "key": name, "n": int(n), "angles": angles, "seed": int(seed),
             "variant": variant, "settings": dict(settings or {}),
-            "stop_at_critical": bool(stop_at_critical),
+            "stop_at_critical": bool(stop_at_critical), "start": start,
             "out": os.path.join(root, "runs", name), "cost": cost,
             "label": f"dry {name}"}
 
@@ -164,9 +174,53 @@ def _dry_from_job(job):
     from .system import Colloids
     s = DryingSettings(seed=job["seed"], stop_at_critical=job["stop_at_critical"],
                        **job["settings"])
+    start = None
+    if job.get("start"):
+        from .analysis import start_from_run
+        start = start_from_run(job["start"]["from"], job["n"],
+                               above_critical=job["start"]["above_critical"])
+    fin = _read_final(job["out"])
+    if fin is not None and (fin.get("parameters") != json.loads(json.dumps(asdict(s)))
+                            or fin.get("contact_angles_deg") != list(job["angles"])
+                            or _start_key(fin.get("start")) != _start_key(start)):
+        fin = None    # another job's run: run this one afresh over it
+    if fin is not None and fin.get("status") in ("completed", "failed"):
+        return _FinishedRun(job["out"], fin)
     os.makedirs(job["out"], exist_ok=True)
     colloids = Colloids((1.0,) * job["n"], job["angles"])
-    return dry(colloids, s, out_dir=job["out"])
+    resume = (fin is not None and fin.get("status") == "interrupted"
+              and os.path.exists(os.path.join(job["out"], "checkpoint.json")))
+    return dry(colloids, s, out_dir=job["out"], start=None if resume else start, resume=resume)
+
+
+def _read_final(out):
+    try:
+        with open(os.path.join(out, "final.json")) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return None
+
+
+def _start_key(start):
+    """What identifies a start: its droplet radius and centres (not the folder's path)."""
+    if start is None:
+        return None
+    if isinstance(start, dict):
+        return (float(start["droplet_radius"]), np.round(start["positions"], 9).tolist())
+    return (float(start[1]), np.round(np.asarray(start[0], float), 9).tolist())
+
+
+class _FinishedRun:
+    """A finished run read back from its folder: the attributes of ``dry``'s result that
+    :func:`_dry_result` and :func:`_table1_row` use."""
+
+    def __init__(self, out, fin):
+        with open(os.path.join(out, "frames.csv")) as fh:
+            self.frames = [{k: int(v) if k in ("frame", "n_contacts") else float(v)
+                            for k, v in r.items()} for r in csv.DictReader(fh)]
+        self.critical, self.second_moment = fin.get("critical"), fin["second_moment"]
+        self.status, self.end_reason = fin["status"], fin.get("end_reason")
+        self.positions, self.wall_s = np.asarray(fin["positions"]), fin.get("wall_s")
 
 
 def _dry_result(job, r):
@@ -183,7 +237,7 @@ def _dry_result(job, r):
             "critical": crit,
             "trace": {k: [f[k] for f in r.frames]
                       for k in ("volume", "second_moment", "droplet_radius", "n_contacts")},
-            "run_dir": job["out"]}
+            "run_dir": job["out"], "read_back": isinstance(r, _FinishedRun)}
 
 
 def _table1_row(job):
@@ -243,7 +297,8 @@ def _describe(job, res):
     if job["kind"] == "table1":
         s = res.get("simulated")
         return (f"n_c n_f n_m = {s['n_c']} {s['n_f']} {s['n_m']}" if s else res.get("status"))
-    return f"M = {res['second_moment']:.4f} ({res['status']}: {res['end_reason']})"
+    back = ", read back from its folder" if res.get("read_back") else ""
+    return f"M = {res['second_moment']:.4f} ({res['status']}: {res['end_reason']}{back})"
 
 
 def run_jobs(jobs, workers=None, progress=True):
@@ -954,8 +1009,14 @@ def _fig5_angles(n1, n2):
     return [FIG5_ANGLES[0]] * n1 + [FIG5_ANGLES[1]] * n2
 
 
-def fig5_jobs(root, seeds=(0,), settings=None, engine="openmm"):
-    """Jobs of Figure 5: the four mixtures x ``seeds``."""
+def fig5_jobs(root, seeds=(0,), settings=None, engine="openmm", start_above_critical=None,
+              mixtures=FIG5_MIXTURES):
+    """Jobs of Figure 5: ``mixtures`` (default all four) x ``seeds``.
+
+    ``start_above_critical`` X (an engine other than openmm): each run begins at the frame of
+    the OpenMM engine's run of the same job (:func:`fig5_jobs` with engine openmm, same root)
+    at X times its critical volume; those OpenMM jobs must have run first (:func:`fig5`).
+    """
     kw = dict(settings or {})
     variant = "default"
     if engine != "openmm":
@@ -963,8 +1024,13 @@ def fig5_jobs(root, seeds=(0,), settings=None, engine="openmm"):
         variant = engine
     if settings:
         variant += "-" + "-".join(f"{k}{v}" for k, v in sorted(settings.items()))
-    return [dry_job(root, 9, _fig5_angles(n1, n2), s, variant, kw)
-            for n1, n2 in FIG5_MIXTURES for s in seeds]
+    if start_above_critical is None or engine == "openmm":
+        return [dry_job(root, 9, _fig5_angles(n1, n2), s, variant, kw)
+                for n1, n2 in mixtures for s in seeds]
+    base = fig5_jobs(root, seeds, settings, "openmm", None, mixtures)
+    return [dry_job(root, 9, b["angles"], b["seed"], f"{variant}-from{start_above_critical:g}vc",
+                    kw, start={"from": b["out"], "above_critical": float(start_above_critical)})
+            for b in base]
 
 
 def _cos_beta(R, angle):
@@ -992,7 +1058,8 @@ def _species_state(positions, angles, R):
     return out
 
 
-def fig5_assemble(results, root, seeds=(0,), settings=None, engine="openmm", png=None):
+def fig5_assemble(results, root, seeds=(0,), settings=None, engine="openmm", png=None,
+                  start_above_critical=None, mixtures=FIG5_MIXTURES):
     """Figure 5 from the results of :func:`fig5_jobs`.
 
     For each mixture the runs are grouped into packings (:func:`packing_classes`); the
@@ -1006,12 +1073,12 @@ def fig5_assemble(results, root, seeds=(0,), settings=None, engine="openmm", png
     -------
     (dict, str)
     """
-    jobs = fig5_jobs(root, seeds, settings, engine)
+    jobs = fig5_jobs(root, seeds, settings, engine, start_above_critical, mixtures)
     by_mix = {}
     for j in jobs:
         by_mix.setdefault(j["angles"].count(FIG5_ANGLES[0]), []).append(results[j["key"]])
-    mixtures, table = {}, []
-    for n1, n2 in FIG5_MIXTURES:
+    mixes, mixtures, table = mixtures, {}, []
+    for n1, n2 in mixes:
         rs = by_mix[n1]
         classes = packing_classes([r["positions"] for r in rs])
         head = rs[classes[0][0]]
@@ -1034,11 +1101,13 @@ def fig5_assemble(results, root, seeds=(0,), settings=None, engine="openmm", png
             "run_dir": head["run_dir"], "err_vs_paper": _rel(head["second_moment"], ref),
             "within_5pct": bool(abs(_rel(head["second_moment"], ref)) < 0.05),
             "paper_reference": ref}
-    c = compare_packings(mixtures["2,7"]["positions"], mixtures["4,5"]["positions"], center=True,
-                         scale_free=True)
-    summary = {"mixtures": mixtures, "same_2_7_and_4_5": bool(c.same),
-               "rmsd_2_7_vs_4_5": c.rmsd, "seeds": list(seeds), "engine": engine,
-               "settings": dict(settings or {}),
+    c = None
+    if "2,7" in mixtures and "4,5" in mixtures:
+        c = compare_packings(mixtures["2,7"]["positions"], mixtures["4,5"]["positions"],
+                             center=True, scale_free=True)
+    summary = {"mixtures": mixtures, "same_2_7_and_4_5": bool(c.same) if c else None,
+               "rmsd_2_7_vs_4_5": c.rmsd if c else None, "seeds": list(seeds), "engine": engine,
+               "settings": dict(settings or {}), "start_above_critical": start_above_critical,
                "all_within_5pct": all(m["within_5pct"] for m in mixtures.values())}
     md = ["| {n1,n2} | M (ours, modal packing) | M of every seed | paper (reference, its "
           "full surface-energy simulation) | difference | within 5 % | M at V_c | end of run |",
@@ -1064,9 +1133,13 @@ def fig5_assemble(results, root, seeds=(0,), settings=None, engine="openmm", png
                       f"{sp['d']:.3f} | {sp['u_mean']:+.3f} / {sp['u_max']:+.3f} | "
                       f"{sp['contacts_mean']:.1f} | {cbc:.3f} | {sp['cos_beta']:.3f} |")
     md.append("")
-    md.append(f"{{2,7}} and {{4,5}} the same packing (compare_packings, rmsd <= "
-              f"{SAME_PACKING_TOL}): {'yes' if c.same else 'no'} (rmsd {c.rmsd:.3f}); the "
-              "paper finds the same packing (M = 27.706, reference).")
+    if c is not None:
+        md.append(f"{{2,7}} and {{4,5}} the same packing (compare_packings, rmsd <= "
+                  f"{SAME_PACKING_TOL}): {'yes' if c.same else 'no'} (rmsd {c.rmsd:.3f}); the "
+                  "paper finds the same packing (M = 27.706, reference).")
+    if start_above_critical is not None and engine != "openmm":
+        md.append(f"Engine {engine}: each run began at {start_above_critical:g} V_c, at the frame "
+                  "of the OpenMM engine's run of the same mixture and seed (`runs/` holds both).")
     if png:
         _fig5_png(png, mixtures, summary)
     return summary, "\n".join(md) + "\n"
@@ -1097,27 +1170,37 @@ def _fig5_png(path, mixtures, summary):
     handles = [Line2D([], [], marker="o", ls="", color=ANGLE_COLORS[a], ms=9,
                       label=f"contact angle {a:g} deg") for a in FIG5_ANGLES]
     fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=9, frameon=False)
-    fig.suptitle("Figure 5: N = 9, n1 spheres at 160 deg and n2 at 20 deg (linear law, engine "
+    model = "full surface energy" if summary["engine"] == "evolver" else "linear law"
+    fig.suptitle(f"Figure 5: N = 9, n1 spheres at 160 deg and n2 at 20 deg ({model}, engine "
                  f"{summary['engine']})", fontsize=10)
     fig.subplots_adjust(bottom=0.12, top=0.8)
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
 
-def fig5(out, seeds=(0,), settings=None, engine="openmm", workers=None, progress=True):
-    """Figure 5 alone: run the four mixtures, write ``out/fig5.{md,json,png}``, ``out/runs/``.
+def fig5(out, seeds=(0,), settings=None, engine="openmm", workers=None, progress=True,
+         start_above_critical=None, mixtures=FIG5_MIXTURES):
+    """Figure 5 alone: run ``mixtures`` (default the four), write ``out/fig5.{md,json,png}``,
+    ``out/runs/``. With ``start_above_critical`` X and an engine other than openmm, the OpenMM
+    engine's runs first, then the engine's from their frames at X V_c (:func:`fig5_jobs`).
+    Finished runs already in ``out/runs/`` are read back (:func:`dry_job`).
 
     Returns
     -------
     dict
         The summary of :func:`fig5_assemble`.
     """
-    res = run_jobs(fig5_jobs(out, seeds, settings, engine), workers, progress)
+    if start_above_critical is not None and engine != "openmm":
+        run_jobs(fig5_jobs(out, seeds, settings, "openmm", None, mixtures), workers, progress)
+    res = run_jobs(fig5_jobs(out, seeds, settings, engine, start_above_critical, mixtures),
+                   workers, progress)
     os.makedirs(out, exist_ok=True)
     summary, md = fig5_assemble(res, out, seeds, settings, engine,
-                                png=os.path.join(out, "fig5_wetting.png"))
+                                png=os.path.join(out, "fig5_wetting.png"),
+                                start_above_critical=start_above_critical, mixtures=mixtures)
+    why = FIG5_EXPLANATION if engine in ("openmm", "numpy") else ""
     atomic_write_text(os.path.join(out, "fig5.md"), "# Figure 5: mixed wettability\n\n" + md
-                      + "\n" + FIG5_EXPLANATION)
+                      + "\n" + why)
     write_json(os.path.join(out, "fig5.json"), summary)
     return summary
 

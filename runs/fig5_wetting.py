@@ -6,8 +6,14 @@ seeds 0..S-1, every run written to ``OUT/runs/`` (DCD, frames.csv, final.json);
 ``OUT/fig5.md`` (ours beside the paper's 27.706, 27.706, 29.780, 30.754, reference, and why they
 differ), ``OUT/fig5.json``, ``OUT/fig5_wetting.png`` (the clusters coloured by contact angle).
 
+With ``--engine evolver --start-above-critical X`` the OpenMM engine's runs come first and the
+Surface Evolver runs begin at their frames at X times the critical volume (``--start-from``,
+README "Surface Evolver engine"); ``--mixtures 8,1 2,7`` runs only those. A rerun reads back
+the runs already finished under ``OUT/runs/`` and resumes interrupted ones.
+
 Usage: python runs/fig5_wetting.py [--out runs/out/fig5] [--seeds 3] [--workers 2]
-       [--engine openmm|evolver] [--dv 0.01]
+       [--engine openmm|evolver] [--dv 0.01] [--start-above-critical X]
+       [--mixtures N1,N2 [N1,N2 ...]]
 """
 from __future__ import annotations
 
@@ -15,7 +21,7 @@ import argparse
 import os
 import sys
 
-from omm_colloid.paper import fig5
+from omm_colloid.paper import FIG5_MIXTURES, fig5
 from omm_colloid.cli import quiet_pipe
 
 
@@ -26,9 +32,26 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--engine", default="openmm")
     ap.add_argument("--dv", type=float, default=None, help="relative volume step (default 0.01)")
+    ap.add_argument("--start-above-critical", type=float, default=None, metavar="X",
+                    help="engine other than openmm: begin at the OpenMM run's frame at X V_c")
+    ap.add_argument("--mixtures", nargs="+", default=None, metavar="N1,N2",
+                    help="only these of " + " ".join(f"{a},{b}" for a, b in FIG5_MIXTURES))
     a = ap.parse_args(argv)
+    mixtures = FIG5_MIXTURES
+    if a.mixtures:
+        known = {f"{m1},{m2}": (m1, m2) for m1, m2 in FIG5_MIXTURES}
+        bad = [m for m in a.mixtures if m.replace(" ", "") not in known]
+        if bad:
+            ap.error(f"--mixtures {bad[0]}: not one of {', '.join(known)}")
+        mixtures = tuple(known[m.replace(" ", "")] for m in a.mixtures)
+    x = a.start_above_critical
+    if x is not None and not (x > 0 and x != float("inf")):
+        ap.error(f"--start-above-critical {x}: need a positive number")
+    if x is not None and a.engine == "openmm":
+        ap.error("--start-above-critical: only with an engine other than openmm")
     settings = {"dv": a.dv} if a.dv else None
-    s = fig5(a.out, tuple(range(a.seeds)), settings, a.engine, a.workers)
+    s = fig5(a.out, tuple(range(a.seeds)), settings, a.engine, a.workers,
+             start_above_critical=x, mixtures=mixtures)
     with open(os.path.join(a.out, "fig5.md")) as fh:
         sys.stdout.write(fh.read())
     return 0 if s else 1

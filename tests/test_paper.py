@@ -108,3 +108,34 @@ def test_packing_classes_and_modal():
     assert classes == [[0, 4], [1, 3], [2]]
     m, frac = modal([25.90, 25.91, 27.5, 25.899])
     assert m == pytest.approx(25.90) and frac == 0.75
+
+
+def test_a_job_started_from_another_engines_run_and_read_back(tmp_path):
+    """A paper job with ``start`` begins at the OpenMM run's frame at 2 V_c (as ``dry
+    --start-from DIR --start-above-critical 2``); run again, the finished run is read back
+    from its folder, unchanged; with other settings under the same folder it runs afresh."""
+    import csv
+
+    from omm_colloid.paper import dry_job, run_job
+
+    base = dry_job(str(tmp_path), 5, [90.0] * 5, 0)
+    rb = run_job(base)
+    crit_v = json.loads(open(os.path.join(base["out"], "final.json")).read())["critical"]["volume"]
+    rows = list(csv.DictReader(open(os.path.join(base["out"], "frames.csv"))))
+    k = max(i for i, r in enumerate(rows) if float(r["volume"]) >= 2 * crit_v)
+    job = dry_job(str(tmp_path), 5, [90.0] * 5, 0, "numpy-from2vc", {"engine": "numpy"},
+                  start={"from": base["out"], "above_critical": 2.0})
+    r1 = run_job(job)
+    fin = os.path.join(job["out"], "final.json")
+    f1 = json.loads(open(fin).read())
+    assert f1["start"]["frame"] == k and f1["parameters"]["engine"] == "numpy"
+    assert r1["status"] == "completed" and not r1["read_back"]
+    assert r1["second_moment"] == pytest.approx(rb["second_moment"], rel=1e-3)  # bipyramid
+    stamp = os.stat(fin).st_mtime_ns
+    r2 = run_job(job)
+    assert r2["read_back"] and os.stat(fin).st_mtime_ns == stamp
+    for key in ("second_moment", "status", "end_reason", "positions", "critical", "trace"):
+        assert r2[key] == r1[key], key
+    changed = dict(job, settings={"engine": "numpy", "dv": 0.02})
+    r3 = run_job(changed)
+    assert not r3["read_back"] and json.loads(open(fin).read())["parameters"]["dv"] == 0.02
