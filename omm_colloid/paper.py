@@ -1118,7 +1118,9 @@ def fig5_assemble(results, root, seeds=(0,), settings=None, engine="openmm", png
             + ", ".join(f"{v:.3f}" for v in m["M_all_seeds"].values())
             + f" | {m['paper_reference']:.3f} | {_pct(m['err_vs_paper'], 1)} | "
             f"{'yes' if m['within_5pct'] else 'no'} | "
-            + (f"{m['M_critical']:.3f}" if m["M_critical"] else "-") + f" | {m['end_reason']} |")
+            + (f"{m['M_critical']:.3f}" if m["M_critical"] else "-") + " | "
+            + ("" if m["status"] == "completed" else f"**{m['status']}** (not a final cluster): ")
+            + f"{m['end_reason']} |")
     md += ["", "State of the spheres at the end of the run shown (per species: mean distance |r| "
            "from the droplet centre, the undeformed-interface distance d(R), the displacement "
            "u = |r| - d of the linear law, contacts per sphere, cos beta at V_c and at the end; "
