@@ -1166,7 +1166,9 @@ def _fig5_png(path, mixtures, summary):
     for ax, (key, m) in zip(np.atleast_1d(axes), mixtures.items()):
         cols = [_angle_color(a) for a in m["contact_angles"]]
         draw_cluster(ax, m["positions"], colors=cols, extent=ext,
-                     title=f"{{{key}}}: M = {m['M']:.3f}\npaper (reference) "
+                     title=f"{{{key}}}: M = {m['M']:.3f}"
+                           + ("" if m["status"] == "completed" else f" ({m['status']})")
+                           + "\npaper (reference) "
                            f"{m['paper_reference']:.3f}"
                            f" ({_pct(m['err_vs_paper'], 1)})")
     handles = [Line2D([], [], marker="o", ls="", color=ANGLE_COLORS[a], ms=9,
