@@ -117,7 +117,7 @@ def dry_job(root, n, angles, seed=0, variant="default", settings=None, stop_at_c
     """A drying-run job: ``n`` unit spheres with contact angles ``angles`` (one per sphere).
 
     A folder that already holds a finished run of the same job (final.json: status completed
-    or failed, the same settings, angles and start) is read back instead of run again; an
+    or failed, the same settings, angles, start and omm_colloid version) is read back instead of run again; an
     interrupted one is resumed from its checkpoint. Delete the folder to run it afresh.
 
     Parameters
@@ -180,7 +180,9 @@ def _dry_from_job(job):
         start = start_from_run(job["start"]["from"], job["n"],
                                above_critical=job["start"]["above_critical"])
     fin = _read_final(job["out"])
+    from . import __version__
     if fin is not None and (fin.get("parameters") != json.loads(json.dumps(asdict(s)))
+                            or fin.get("versions", {}).get("omm_colloid") != __version__
                             or fin.get("contact_angles_deg") != list(job["angles"])
                             or _start_key(fin.get("start")) != _start_key(start)):
         fin = None    # another job's run: run this one afresh over it
