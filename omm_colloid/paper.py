@@ -217,9 +217,8 @@ class _FinishedRun:
     :func:`_dry_result` and :func:`_table1_row` use."""
 
     def __init__(self, out, fin):
-        with open(os.path.join(out, "frames.csv")) as fh:
-            self.frames = [{k: int(v) if k in ("frame", "n_contacts") else float(v)
-                            for k, v in r.items()} for r in csv.DictReader(fh)]
+        from .protocol import read_frames
+        self.frames = read_frames(out)
         self.critical, self.second_moment = fin.get("critical"), fin["second_moment"]
         self.status, self.end_reason = fin["status"], fin.get("end_reason")
         self.positions, self.wall_s = np.asarray(fin["positions"]), fin.get("wall_s")

@@ -698,19 +698,23 @@ def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wa
     write_json(os.path.join(out_dir, CHECKPOINT_JSON), data)
 
 
+def read_frames(out_dir):
+    """The rows of a run's frames.csv as dicts of numbers (``frame``, ``n_contacts`` int)."""
+    import csv
+    with open(os.path.join(out_dir, "frames.csv")) as fh:
+        return [{k: (int(v) if k in ("frame", "n_contacts") else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+
+
 def _load_checkpoint(out_dir, backend):
     """Read a checkpoint: protocol state, frames.csv rows (truncated to it), backend state."""
-    import csv
     import json
     path = os.path.join(out_dir, CHECKPOINT_JSON)
     if not os.path.exists(path):
         raise FileNotFoundError(f"--resume {out_dir}: no checkpoint ({CHECKPOINT_JSON}) there")
     with open(path) as fh:
         ck = json.load(fh)
-    with open(os.path.join(out_dir, "frames.csv")) as fh:
-        rows = list(csv.DictReader(fh))
-    frames = [{k: (int(v) if k in ("frame", "n_contacts") else float(v)) for k, v in r.items()}
-              for r in rows]
+    frames = read_frames(out_dir)
     # frames written after the checkpoint (a resumed run killed without a checkpoint of its
     # own) are dropped here and by RunWriter(keep_frames=), so the run is redone from it
     frames = [f for f in frames if f["frame"] <= ck["step"]]
