@@ -362,6 +362,33 @@ def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
     return verts, np.asarray(tris, int), on_line
 
 
+def start_contact_circles(R, dirs, r, a):
+    r"""Contact circles of spheres at the given distances from the droplet centre, for a start
+    mesh built around a frame whose spheres have left the interface (below V_c).
+
+    Sphere ``i`` (radius ``a_i``, centre at ``r_i`` along the unit vector ``dirs[i]``) meets
+    the droplet sphere of radius ``R`` in the circle of angular radius ``beta_i``,
+    :math:`\cos\beta_i = (R^2 + r_i^2 - a_i^2) / (2 R r_i)`; the contact angle there is
+    not Young's, the first relaxation brings it to that. Returns ``cos(beta)`` (N,).
+    Raises :class:`~omm_colloid.protocol.EngineStop` naming the sphere when one does not meet
+    the droplet sphere (``|r_i - R| >= a_i``) or the pair whose circles overlap (the angle
+    between their directions below ``beta_i + beta_j``), where no such mesh exists."""
+    dirs, r = np.asarray(dirs, float), np.asarray(r, float)
+    a = np.broadcast_to(np.asarray(a, float), r.shape)
+    for i in np.flatnonzero(np.abs(r - R) >= a):
+        raise EngineStop(f"start mesh: sphere {i + 1} at {r[i]:.4g} a from the droplet centre "
+                         f"does not meet the droplet sphere of radius {R:.4g} a")
+    cb = (R * R + r * r - a * a) / (2.0 * R * r)
+    beta = np.arccos(np.clip(cb, -1.0, 1.0))
+    ang = np.arccos(np.clip(dirs @ dirs.T, -1.0, 1.0))
+    np.fill_diagonal(ang, np.inf)
+    i, j = np.unravel_index(np.argmin(ang - beta[:, None] - beta[None, :]), ang.shape)
+    if ang[i, j] <= beta[i] + beta[j]:
+        raise EngineStop(f"start mesh: the contact circles of spheres {min(i, j) + 1} and "
+                         f"{max(i, j) + 1} overlap on the droplet sphere of radius {R:.4g} a")
+    return cb
+
+
 def _edges(tris):
     """Unique edges and signed facet-edge lists (Evolver numbering from 1)."""
     index = {}
@@ -1242,12 +1269,25 @@ class Backend:
 
     # -- internals -------------------------------------------------------------------------
     def _start(self, state):
+        """Write the datafile and start Evolver. The spheres sit on the spherical droplet at
+        Young's angle (``state.d``) unless one of them is off that interface by more than
+        ``critical_tol`` (a start from a frame below V_c, ``dry(start=)``): then every sphere
+        keeps its distance, and the mesh's holes are where each meets the droplet sphere
+        (:func:`start_contact_circles`); projecting a jammed frame onto the interface would
+        push its spheres into one another."""
         o = self.opt
         c = self.centres - self.offset
-        e = c / np.linalg.norm(c, axis=1)[:, None]
-        self.centres = e * state.d[:, None]
+        r = np.linalg.norm(c, axis=1)
+        e = c / r[:, None]
+        tol = getattr(self.settings, "critical_tol", 1e-3)
+        if np.max(np.abs(r - state.d)) > tol:
+            cos_beta = start_contact_circles(state.R, e, r, self.a_wet)
+            self.centres = c
+        else:
+            cos_beta = state.cos_beta
+            self.centres = e * state.d[:, None]
         self.offset = np.zeros(3)
-        verts, tris, on_line = contact_mesh(state.R, e, state.cos_beta, o["line_points"],
+        verts, tris, on_line = contact_mesh(state.R, e, cos_beta, o["line_points"],
                                             o["spacing"])
         text = datafile_text(self.centres, self.a_wet, self.cth, -e, verts, tris, on_line,
                              self.volume, o["eps"], o["p"], optimize=True,
@@ -1303,6 +1343,9 @@ class Backend:
         lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 0 and id > 1 do '
                                  'printf "@P %.15g %.15g %.15g\\n", ommv.x, ommv.y, ommv.z')
         P = np.array([[float(x) for x in l.split()[1:4]] for l in lines if l.startswith("@P")])
+        if len(P) == 0:   # (1-3 give lstsq's minimum-norm fit, as coarse test meshes do)
+            raise EngineStop("Surface Evolver mesh failure: no free-surface vertex off the "
+                             "contact lines to fit the droplet to")
         A = np.column_stack([2.0 * P, np.ones(len(P))])
         sol = np.linalg.lstsq(A, (P * P).sum(1), rcond=None)[0]
         self.offset = sol[:3]

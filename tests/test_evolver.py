@@ -81,6 +81,48 @@ def test_mesh_has_one_hole_per_sphere():
     assert len(verts) - len(edges) + len(tris) == -2
 
 
+def test_start_circles_of_spheres_on_the_interface_are_young_s():
+    """Geometry limit: spheres at their interface distances d_i(R) meet the droplet sphere in
+    the contact circles of Young's angle (the spherical state's cos beta), mixed angles too;
+    a sphere out of reach and two overlapping circles are refused, naming the spheres."""
+    from omm_colloid.protocol import EngineStop
+    R, th = 1.7, np.array([20.0, 90.0, 150.0, 160.0])
+    st = DropletState(R, np.ones(4), th)
+    dirs = np.array([[0, 0, 1.0], [1, 0, 0], [0, 1, 0], [0, -0.6, -0.8]])
+    assert np.allclose(ev.start_contact_circles(R, dirs, st.d, np.ones(4)), st.cos_beta,
+                       rtol=0, atol=1e-12)
+    with pytest.raises(EngineStop, match="sphere 3 at 3.2 a from the droplet centre does not "
+                                         "meet the droplet sphere of radius 1.7 a"):
+        ev.start_contact_circles(R, dirs, np.array([1.7, 1.7, 3.2, 1.7]), np.ones(4))
+    close = np.array([[0, 0, 1.0], [0, 0.2, 0.98], [1, 0, 0], [0, -0.6, -0.8]])
+    close /= np.linalg.norm(close, axis=1)[:, None]
+    with pytest.raises(EngineStop, match="contact circles of spheres 1 and 2 overlap"):
+        ev.start_contact_circles(R, close, np.full(4, 1.9), np.ones(4))
+
+
+@needs_evolver
+def test_a_start_below_the_critical_volume_keeps_the_spheres_where_they_are():
+    """A start whose spheres are off the interface (a jammed tetrahedron of touching spheres,
+    1.2247 a from the centre, where d(R) = 1.1995 a at 120 deg) is meshed around the spheres
+    where they are: projected onto d(R) they would overlap by 2 % of d0. The first relaxation
+    keeps the tetrahedron (pair distances within 0.5 % of 2 a) with no vertex in a sphere."""
+    col = Colloids.uniform(4, 120.0)
+    tet = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) / np.sqrt(2)
+    st = DropletState(0.33, col.a, col.theta_deg)
+    assert np.all(np.linalg.norm(tet, axis=1) - st.d > 0.02)
+    b = ev.Backend(col, DryingSettings())
+    try:
+        b.set_positions(tet)
+        b.set_droplet(st)
+        assert np.allclose(b._read_centres(), tet, rtol=0, atol=1e-12)
+        pos, energy, _ = b.relax()
+        pair = np.linalg.norm(pos[:, None] - pos[None], axis=2)[np.triu_indices(4, 1)]
+        assert np.all(np.abs(pair / 2.0 - 1.0) < 5e-3) and np.isfinite(energy)
+        assert b.penetration <= 0.0
+    finally:
+        b.close()
+
+
 def test_missing_binary_error(monkeypatch, tmp_path):
     monkeypatch.setenv("OMM_COLLOID_EVOLVER", "no-such-evolver-binary")
     with pytest.raises(ev.EvolverNotFound, match="not found"):
