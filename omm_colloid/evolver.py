@@ -389,6 +389,18 @@ def start_contact_circles(R, dirs, r, a):
     return cb
 
 
+def start_mesh_radius(R, r, a, margin=0.02):
+    """Radius of the start mesh's droplet sphere for spheres at distances ``r`` (a): ``R``
+    (the frame's droplet radius) moved, where needed, into the range where every sphere
+    meets it at least ``margin`` (a) deep, ``max(r - a) + margin .. min(r + a) - margin``.
+    Below V_c a sphere pushed off a deformed droplet can lie beyond its best-fit sphere (N = 9
+    at 150 deg: 1.76 a from the centre, R = 0.75 a); the volume constraint then restores
+    the liquid volume in the first relaxation. ``R`` itself when no such range exists
+    (:func:`start_contact_circles` then names the sphere out of reach)."""
+    lo, hi = float(np.max(r - a)) + margin, float(np.min(r + a)) - margin
+    return R if lo > hi else min(max(R, lo), hi)
+
+
 def _edges(tris):
     """Unique edges and signed facet-edge lists (Evolver numbering from 1)."""
     index = {}
@@ -1273,22 +1285,23 @@ class Backend:
         Young's angle (``state.d``) unless one of them is off that interface by more than
         ``critical_tol`` (a start from a frame below V_c, ``dry(start=)``): then every sphere
         keeps its distance, and the mesh's holes are where each meets the droplet sphere
-        (:func:`start_contact_circles`); projecting a jammed frame onto the interface would
-        push its spheres into one another."""
+        (:func:`start_mesh_radius`, :func:`start_contact_circles`); projecting a jammed
+        frame onto the interface would push its spheres into one another."""
         o = self.opt
         c = self.centres - self.offset
         r = np.linalg.norm(c, axis=1)
         e = c / r[:, None]
         tol = getattr(self.settings, "critical_tol", 1e-3)
+        R = state.R
         if np.max(np.abs(r - state.d)) > tol:
-            cos_beta = start_contact_circles(state.R, e, r, self.a_wet)
+            R = start_mesh_radius(R, r, self.a_wet)
+            cos_beta = start_contact_circles(R, e, r, self.a_wet)
             self.centres = c
         else:
             cos_beta = state.cos_beta
             self.centres = e * state.d[:, None]
         self.offset = np.zeros(3)
-        verts, tris, on_line = contact_mesh(state.R, e, cos_beta, o["line_points"],
-                                            o["spacing"])
+        verts, tris, on_line = contact_mesh(R, e, cos_beta, o["line_points"], o["spacing"])
         text = datafile_text(self.centres, self.a_wet, self.cth, -e, verts, tris, on_line,
                              self.volume, o["eps"], o["p"], optimize=True,
                              steric_radii=self.a)

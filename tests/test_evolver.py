@@ -83,8 +83,9 @@ def test_mesh_has_one_hole_per_sphere():
 
 def test_start_circles_of_spheres_on_the_interface_are_young_s():
     """Geometry limit: spheres at their interface distances d_i(R) meet the droplet sphere in
-    the contact circles of Young's angle (the spherical state's cos beta), mixed angles too;
-    a sphere out of reach and two overlapping circles are refused, naming the spheres."""
+    the contact circles of Young's angle (the spherical state's cos beta), mixed angles too,
+    and the mesh sphere stays R; a sphere out of reach and two overlapping circles are
+    refused, naming the spheres."""
     from omm_colloid.protocol import EngineStop
     R, th = 1.7, np.array([20.0, 90.0, 150.0, 160.0])
     st = DropletState(R, np.ones(4), th)
@@ -94,6 +95,11 @@ def test_start_circles_of_spheres_on_the_interface_are_young_s():
     with pytest.raises(EngineStop, match="sphere 3 at 3.2 a from the droplet centre does not "
                                          "meet the droplet sphere of radius 1.7 a"):
         ev.start_contact_circles(R, dirs, np.array([1.7, 1.7, 3.2, 1.7]), np.ones(4))
+    # the mesh sphere: R where every sphere reaches it, else moved to where each is 0.02 a in
+    assert ev.start_mesh_radius(R, st.d, np.ones(4)) == R
+    far = np.array([1.2, 1.7, 1.76, 1.5])
+    assert ev.start_mesh_radius(0.75, far, np.ones(4)) == pytest.approx(0.78, abs=1e-12)
+    assert ev.start_mesh_radius(0.75, np.array([0.1, 3.0]), np.ones(2)) == 0.75   # no range
     close = np.array([[0, 0, 1.0], [0, 0.2, 0.98], [1, 0, 0], [0, -0.6, -0.8]])
     close /= np.linalg.norm(close, axis=1)[:, None]
     with pytest.raises(EngineStop, match="contact circles of spheres 1 and 2 overlap"):
