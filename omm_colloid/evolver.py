@@ -77,6 +77,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+import weakref
 
 import numpy as np
 
@@ -652,6 +653,12 @@ def area_jump(before, after, limit):
     return None
 
 
+def _kill(proc):
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
 class EvolverSession:
     """A running Surface Evolver process fed through a pipe.
 
@@ -666,6 +673,9 @@ class EvolverSession:
         self.proc = subprocess.Popen([self.binary, "-x", datafile], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True, bufsize=1, cwd=workdir)
+        # an Evolver left behind spins on its closed stdin (one core each, found orphans of
+        # crashed scripts at 100 %): kill it when this session is collected or Python exits
+        self._reaper = weakref.finalize(self, _kill, self.proc)
         self.run("")  # wait until the datafile is loaded
 
     def run(self, commands):

@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -127,6 +128,34 @@ def test_a_start_below_the_critical_volume_keeps_the_spheres_where_they_are():
         assert b.penetration <= 0.0
     finally:
         b.close()
+
+
+@needs_evolver
+def test_evolver_does_not_outlive_a_script_that_crashes(tmp_path):
+    """A script that dies with an exception after a relaxation, without closing its backend,
+    takes its Evolver with it (before, that Evolver kept spinning on its closed stdin at
+    ~40-100 % of a core)."""
+    script = tmp_path / "crash.py"
+    script.write_text(
+        "import numpy as np\n"
+        "from omm_colloid import evolver as ev\n"
+        "from omm_colloid.geometry import DropletState\n"
+        "from omm_colloid.protocol import DryingSettings\n"
+        "from omm_colloid.system import Colloids\n"
+        "col = Colloids.uniform(4, 120.0)\n"
+        "tet = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(2)\n"
+        "b = ev.Backend(col, DryingSettings())\n"
+        "b.set_positions(tet)\n"
+        "b.set_droplet(DropletState(0.33, col.a, col.theta_deg))\n"
+        "b.relax()\n"
+        "print(b.session.proc.pid, flush=True)\n"
+        "raise RuntimeError('crash')\n")
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
+    assert p.returncode == 1 and "RuntimeError: crash" in p.stderr
+    pid = int(p.stdout.split()[-1])
+    time.sleep(1.0)
+    alive = subprocess.run(["ps", "-p", str(pid), "-o", "pid="], capture_output=True, text=True)
+    assert alive.stdout.strip() == "", f"Evolver {pid} outlived its script"
 
 
 def test_missing_binary_error(monkeypatch, tmp_path):
