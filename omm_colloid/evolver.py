@@ -376,7 +376,9 @@ def start_contact_circles(R, dirs, r, a):
     between their directions below ``beta_i + beta_j``), where no such mesh exists."""
     dirs, r = np.asarray(dirs, float), np.asarray(r, float)
     a = np.broadcast_to(np.asarray(a, float), r.shape)
-    for i in np.flatnonzero(np.abs(r - R) >= a):
+    out = np.flatnonzero(np.abs(r - R) >= a)
+    if out.size:
+        i = out[0]
         raise EngineStop(f"start mesh: sphere {i + 1} at {r[i]:.4g} a from the droplet centre "
                          f"does not meet the droplet sphere of radius {R:.4g} a")
     cb = (R * R + r * r - a * a) / (2.0 * R * r)
@@ -673,8 +675,8 @@ class EvolverSession:
         self.proc = subprocess.Popen([self.binary, "-x", datafile], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True, bufsize=1, cwd=workdir)
-        # an Evolver left behind spins on its closed stdin (one core each, found orphans of
-        # crashed scripts at 100 %): kill it when this session is collected or Python exits
+        # an Evolver left behind spins on its closed stdin (orphans of crashed scripts were
+        # found at 40-100 % of a core): kill it when this session is collected or Python exits
         self._reaper = weakref.finalize(self, _kill, self.proc)
         self.run("")  # wait until the datafile is loaded
 
@@ -726,7 +728,8 @@ class Backend:
     ``set_droplet(state)`` sets the target liquid volume :math:`V = V(R)` of the
     :class:`~omm_colloid.geometry.DropletState` (the exact inverse of the protocol's
     ``radius_from_volume``; the first call writes the datafile: a spherical droplet of radius
-    ``R`` with a circular contact line at Young's angle around every sphere) and points the
+    ``R`` with a circular contact line at Young's angle around every sphere, or, for a start
+    below V_c, around the spheres where they are: ``_start``) and points the
     area 1-forms' poles :math:`q_i` inward; ``relax()`` minimises
     :math:`U = |D| - \sum_i \cos\theta_i |DP_i| + U_R` over the surface and the centres of
     spheres 2..N (Evolver ``optimizing_parameter`` s) and returns
