@@ -1304,9 +1304,8 @@ class Backend:
         c = self.centres - self.offset
         r = np.linalg.norm(c, axis=1)
         e = c / r[:, None]
-        tol = getattr(self.settings, "critical_tol", 1e-3)
         R = state.R
-        if np.max(np.abs(r - state.d)) > tol:
+        if np.max(np.abs(r - state.d)) > self.settings.critical_tol:
             R = start_mesh_radius(R, r, self.a_wet)
             cos_beta = start_contact_circles(R, e, r, self.a_wet)
             self.centres = c

@@ -117,8 +117,9 @@ def dry_job(root, n, angles, seed=0, variant="default", settings=None, stop_at_c
     """A drying-run job: ``n`` unit spheres with contact angles ``angles`` (one per sphere).
 
     A folder that already holds a finished run of the same job (final.json: status completed
-    or failed, the same settings, angles, start and omm_colloid version) is read back instead of run again; an
-    interrupted one is resumed from its checkpoint. Delete the folder to run it afresh.
+    or failed, the same settings, angles, start and omm_colloid version) is read back instead
+    of run again; an interrupted one is resumed from its checkpoint. Delete the folder to run
+    it afresh.
 
     Parameters
     ----------
