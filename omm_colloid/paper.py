@@ -117,9 +117,10 @@ def dry_job(root, n, angles, seed=0, variant="default", settings=None, stop_at_c
     """A drying-run job: ``n`` unit spheres with contact angles ``angles`` (one per sphere).
 
     A folder that already holds a finished run of the same job (final.json: status completed
-    or failed, the same settings, angles, start and omm_colloid version) is read back instead
-    of run again; an interrupted one is resumed from its checkpoint. Delete the folder to run
-    it afresh.
+    or failed, the same settings, angles, start and omm_colloid version, made by this code:
+    the same :func:`~omm_colloid.protocol.source_digest`) is read back instead of run again;
+    an interrupted one (same settings, angles, start and version) is resumed from its
+    checkpoint by this code. Delete the folder to run it afresh.
 
     Parameters
     ----------
@@ -182,13 +183,17 @@ def _dry_from_job(job):
                                above_critical=job["start"]["above_critical"])
     fin = _read_final(job["out"])
     from . import __version__
+    from .protocol import source_digest
+    versions = (fin or {}).get("versions", {})
     if fin is not None and (fin.get("parameters") != json.loads(json.dumps(asdict(s)))
-                            or fin.get("versions", {}).get("omm_colloid") != __version__
+                            or versions.get("omm_colloid") != __version__
                             or fin.get("contact_angles_deg") != list(job["angles"])
                             or _start_key(fin.get("start")) != _start_key(start)):
         fin = None    # another job's run: run this one afresh over it
     if fin is not None and fin.get("status") in ("completed", "failed"):
-        return _FinishedRun(job["out"], fin)
+        if versions.get("omm_colloid_source") == source_digest():
+            return _FinishedRun(job["out"], fin)
+        fin = None    # finished by other code: run afresh (an interrupted run still resumes)
     os.makedirs(job["out"], exist_ok=True)
     colloids = Colloids((1.0,) * job["n"], job["angles"])
     resume = (fin is not None and fin.get("status") == "interrupted"

@@ -42,6 +42,7 @@ The parameters in :class:`DryingSettings` are one set for every N, contact angle
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import platform as _platform
@@ -204,7 +205,8 @@ class DryingResult:
                          "numpy": np.__version__, "scipy": _dist_version("scipy"),
                          "MDAnalysis": _dist_version("MDAnalysis"),
                          "mdtraj": _dist_version("mdtraj"),
-                         "python": _platform.python_version()},
+                         "python": _platform.python_version(),
+                         "omm_colloid_source": source_digest()},
         }
 
 
@@ -216,6 +218,21 @@ def _at_contact(positions, radii):
         return None
     m = second_moment_at_contact(p, radii)
     return m if math.isfinite(m) else None
+
+
+@functools.lru_cache(maxsize=None)
+def source_digest():
+    """The first 16 hex digits of a SHA-256 over this package's Python sources (relative paths
+    and contents, in sorted order): final.json's ``versions.omm_colloid_source``. Two builds
+    with the same version number but other code give other digests, so a run folder read back
+    instead of run again (:func:`omm_colloid.paper.dry_job`) is one made by this code."""
+    import hashlib
+    from pathlib import Path
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
 
 
 def _dist_version(name):

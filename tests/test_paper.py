@@ -113,7 +113,8 @@ def test_packing_classes_and_modal():
 def test_a_job_started_from_another_engines_run_and_read_back(tmp_path):
     """A paper job with ``start`` begins at the OpenMM run's frame at 2 V_c (as ``dry
     --start-from DIR --start-above-critical 2``); run again, the finished run is read back
-    from its folder, unchanged; with other settings under the same folder it runs afresh."""
+    from its folder, unchanged; made by other code (another source digest) or with other
+    settings under the same folder, it runs afresh."""
     import csv
 
     from omm_colloid.paper import dry_job, run_job
@@ -136,6 +137,14 @@ def test_a_job_started_from_another_engines_run_and_read_back(tmp_path):
     assert r2["read_back"] and os.stat(fin).st_mtime_ns == stamp
     for key in ("second_moment", "status", "end_reason", "positions", "critical", "trace"):
         assert r2[key] == r1[key], key
+    # the same version number but other code (another source digest): run afresh
+    f2 = json.loads(open(fin).read())
+    f2["versions"]["omm_colloid_source"] = "0" * 16
+    with open(fin, "w") as fh:
+        json.dump(f2, fh)
+    r4 = run_job(job)
+    assert not r4["read_back"] and r4["second_moment"] == pytest.approx(r1["second_moment"])
+    assert json.loads(open(fin).read())["versions"]["omm_colloid_source"] != "0" * 16
     changed = dict(job, settings={"engine": "numpy", "dv": 0.02})
     r3 = run_job(changed)
     assert not r3["read_back"] and json.loads(open(fin).read())["parameters"]["dv"] == 0.02
