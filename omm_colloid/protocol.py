@@ -64,7 +64,7 @@ from .packing import (min_angle_deg, overlap_and_contacts, second_moment,
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
-           "EngineEnd"]
+           "EngineEnd", "end_test", "replay_end_test", "source_digest"]
 
 OVERLAP_LIMIT = 0.01
 
@@ -440,6 +440,45 @@ CHECKPOINT_JSON = "checkpoint.json"
 CHECKPOINT_OPENMM = "checkpoint.chk"
 
 
+def end_test(anchor, pos, volume, frame, end_tol, end_ratio):
+    """One frame of the end test after the critical volume (module docstring, point 4).
+
+    ``anchor``: ``(positions, volume, frame)`` of the last frame at which the packing changed,
+    or None before the first frame after V_c. The packing changed when the scale-free shape of
+    ``pos`` (:func:`~omm_colloid.packing.shape_distance`) is more than ``end_tol`` from the
+    anchor's; that frame becomes the anchor. Returns ``(anchor, changed, ended)``: ``ended``
+    when the packing did not change and ``volume`` is below the anchor's volume / ``end_ratio``.
+    """
+    changed = anchor is None or shape_distance(anchor[0], pos) > end_tol
+    if changed:
+        return (pos, volume, frame), True, False
+    return anchor, False, volume < anchor[1] / end_ratio
+
+
+def replay_end_test(positions, volumes, critical_frame, end_tol, end_ratio):
+    """:func:`end_test` replayed on a run's stored frames (``positions`` (F, N, 3), a;
+    ``volumes`` (F,), a^3) from ``critical_frame`` on, as :func:`dry` applies it.
+
+    Returns a dict: ``anchors`` [(frame, volume, shape distance to the anchor before; None for
+    the first)], ``ended_at`` (the frame at which the test fires, or None), ``volume`` (that
+    frame's, else the last frame's) and ``factor``: the volume factor reached since the last
+    anchor, ``V_anchor / volume`` (the test fires once this exceeds ``end_ratio``)."""
+    anchor, anchors, k = None, [], int(critical_frame)
+    for k in range(int(critical_frame), len(volumes)):
+        before = anchor
+        anchor, changed, ended = end_test(anchor, positions[k], volumes[k], k, end_tol, end_ratio)
+        if changed:
+            anchors.append((k, float(volumes[k]),
+                            None if before is None else shape_distance(before[0], positions[k])))
+        if ended:
+            break
+    else:
+        ended = False
+    v = float(volumes[k]) if len(volumes) else float("nan")
+    return {"anchors": anchors, "ended_at": k if ended else None, "volume": v,
+            "factor": anchor[1] / v if anchor else float("nan")}
+
+
 def default_schedule(s: DryingSettings, max_dv=None):
     """The schedule of the settings: Adaptive(dv, dv_max) or, unless adaptive, Geometric(dv);
     ``dv`` capped at ``max_dv`` (an engine's largest step) when given."""
@@ -607,10 +646,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                         break
                 changed = True
                 if critical is not None:
-                    changed = anchor is None or shape_distance(anchor[0], pos) > s.end_tol
-                    if changed:
-                        anchor = (pos, V, row["frame"])
-                    elif V < anchor[1] / end_ratio:
+                    anchor, changed, ended = end_test(anchor, pos, V, row["frame"], s.end_tol,
+                                                      end_ratio)
+                    if ended:
                         reason = f"packing unchanged since frame {anchor[2]}"
                         break
                 V_next = schedule.next_volume(StepInfo(

@@ -217,3 +217,24 @@ def test_handing_a_run_to_the_openmm_engine_again_changes_nothing(tmp_path):
                           str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode != 0 and "--frames 99999: the run has frames 0.." in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_the_end_test_replayed_on_the_stored_frames_fires_where_the_run_ended(tetrahedron_run):
+    """``protocol.replay_end_test`` on the DCD frames (``runs/end_test_replay.py``) finds the
+    anchor the run named and fires at its last frame; with twice the volume ratio it does not
+    fire, and the factor it reports is the one the run reached."""
+    from omm_colloid.analysis import load_run_frames
+    from omm_colloid.protocol import replay_end_test
+
+    r, out = tetrahedron_run
+    assert r.end_reason.startswith("packing unchanged since frame")
+    rows, u = load_run_frames(str(out))
+    pos = np.array([ts.positions / 10.0 for ts in u.trajectory])
+    vol = np.array([float(row["volume"]) for row in rows])
+    s = r.settings
+    rep = replay_end_test(pos, vol, r.critical["frame"], s.end_tol, s.end_volume_ratio)
+    assert rep["ended_at"] == len(rows) - 1
+    assert r.end_reason == f"packing unchanged since frame {rep['anchors'][-1][0]}"
+    assert s.end_volume_ratio < rep["factor"] < s.end_volume_ratio / (1 - s.dv)
+    twice = replay_end_test(pos, vol, r.critical["frame"], s.end_tol, 2 * s.end_volume_ratio)
+    assert twice["ended_at"] is None and twice["factor"] == pytest.approx(rep["factor"])

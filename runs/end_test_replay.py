@@ -1,0 +1,81 @@
+"""Replay the end test of the drying (packing unchanged while the volume falls) on stored runs.
+
+For each run folder (``final.json``, ``frames.csv``, ``topology.pdb``, ``trajectory.dcd``),
+:func:`omm_colloid.protocol.replay_end_test` applies the protocol's end test frame by frame from
+the run's critical frame, with the run's own ``end_tol`` and volume ratio (the Evolver engine's
+``end_volume_ratio`` option, else the settings') unless ``--tol`` / ``--ratio`` are given.
+Prints the anchors (frames at which the packing counted as changed, with the scale-free shape
+distance that made it so), the frame at which the test fires or "never", and the volume factor
+reached since the last anchor. ``--json OUT`` writes the same. Exit status 2 when a folder
+given is not a run.
+
+    python runs/end_test_replay.py runs/out/s16_n5_30_from2vc [--tol 1e-3] [--ratio 2]
+"""
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+from omm_colloid.analysis import load_run_frames
+from omm_colloid.cli import quiet_pipe
+from omm_colloid.protocol import replay_end_test
+
+
+def replay(run_dir, tol=None, ratio=None):
+    with open(os.path.join(run_dir, "final.json")) as fh:
+        fin = json.load(fh)
+    if not fin.get("critical"):
+        return {"run": run_dir, "error": "no critical volume: the end test never applied"}
+    par = fin["parameters"]
+    ev_ratio = (fin.get("evolver") or {}).get("options", {}).get("end_volume_ratio")
+    tol = par["end_tol"] if tol is None else tol
+    ratio = (ev_ratio or par["end_volume_ratio"]) if ratio is None else ratio
+    rows, u = load_run_frames(run_dir)
+    n = min(len(rows), len(u.trajectory))
+    pos = np.array([ts.positions / 10.0 for ts in u.trajectory[:n]])   # Angstrom -> a
+    vol = np.array([float(r["volume"]) for r in rows[:n]])
+    res = replay_end_test(pos, vol, fin["critical"]["frame"], tol, ratio)
+    return {"run": run_dir, "status": fin["status"], "end_reason": fin["end_reason"],
+            "end_tol": tol, "end_volume_ratio": ratio, "critical_frame": fin["critical"]["frame"],
+            "frames": n, **res}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("runs", nargs="+", help="run folders")
+    ap.add_argument("--tol", type=float, help="end_tol (default: the run's)")
+    ap.add_argument("--ratio", type=float, help="volume ratio (default: the run's)")
+    ap.add_argument("--last", type=int, default=5, help="anchors printed per run (default 5)")
+    ap.add_argument("--json", help="write the results here")
+    a = ap.parse_args(argv)
+    out = []
+    for d in a.runs:
+        try:
+            r = replay(d, a.tol, a.ratio)
+        except OSError as e:
+            r = {"run": d, "error": f"not a run folder ({e.strerror}: {e.filename})"}
+        except (ValueError, KeyError) as e:
+            r = {"run": d, "error": f"not a readable run ({type(e).__name__}: {e})"}
+        out.append(r)
+        if "error" in r:
+            print(f"{d}: {r['error']}")
+            continue
+        fired = ("never" if r["ended_at"] is None else
+                 f"at frame {r['ended_at']} (V = {r['volume']:.5g})")
+        print(f"{d}: {r['status']} ({r['end_reason']}); critical frame {r['critical_frame']}, "
+              f"{r['frames']} frames, end_tol {r['end_tol']:g}, ratio {r['end_volume_ratio']:g}")
+        print(f"  {len(r['anchors'])} anchors; the test fires {fired}; volume factor since the "
+              f"last anchor {r['factor']:.4f}")
+        for k, v, dist in r["anchors"][-a.last:]:
+            why = "first frame after V_c" if dist is None else f"shape moved {dist:.6g}"
+            print(f"    anchor frame {k}, V = {v:.5g}: {why}")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 2 if any("error" in r for r in out) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(quiet_pipe(main))
