@@ -175,6 +175,13 @@ EVOLVER_DEFAULTS = {
                             # hundredfold is beyond the mesh: with 10, N = 4's tetrahedron came
                             # apart at V = 0.12 = 0.34 V_c; but 2 ends N = 5 at 0.5 V_c, before
                             # the OpenMM engine's square pyramid turns at 0.27 V_c)
+    "end_closed_contacts": True,  # the end test compares the shapes with their contacts
+                            # closed (packing.close_contacts): the loaded soft contacts close
+                            # unevenly as V falls (overlap 1.1e-3 -> 1.6e-3 of d0 at 30 deg),
+                            # a shape drift just over end_tol = 1e-3 that kept N = 5, 7, 8 at
+                            # 30 deg (sessions 16, 18) from ever seeing a halving, the packing
+                            # unchanged, until the mesh failed at 0.12-0.20 V_c; False: the
+                            # raw scale-free shape, the engine's test before session 19
     "retry_splits": 2,      # a volume step whose relaxation fails (the mesh checks above, an
                             # Evolver error) is undone (the surface reloaded from a dump taken
                             # before the step) and redone as two half steps in R, nested up to
@@ -794,6 +801,7 @@ class Backend:
         given = {**getattr(settings, "engine_options", {}), **(options or {})}
         self.opt = {**EVOLVER_DEFAULTS, **check_options(given)}
         self.end_volume_ratio = self.opt["end_volume_ratio"]
+        self.end_closed_contacts = self.opt["end_closed_contacts"]
         self.max_dv = self.opt["max_dv"]
         self.max_steps = self.opt["max_steps"]
         self.start_coverage = self.opt["start_coverage"]

@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 __all__ = ["CONTACT_TOLERANCE", "second_moment", "contact_pairs", "max_overlap",
            "min_angle_deg", "shape_distance", "overlap_and_contacts", "load_reference_packing",
-           "reference_angle_deg"]
+           "reference_angle_deg", "close_contacts"]
 
 #: Two spheres are in contact when their centre distance is below ``(1 + tol) (a_i + a_j)``.
 #: 1 % of d0: the excluded-volume force at that gap is ~1e-4 gamma_D a (forces.py), far below
@@ -133,6 +133,44 @@ def shape_distance(pos_a, pos_b, scale_free=True):
         x = x / np.sqrt(np.mean(np.einsum("ij,ij->i", x, x)))
         y = y / np.sqrt(np.mean(np.einsum("ij,ij->i", y, y)))
     return _kabsch_rmsd(x, y)
+
+
+def close_contacts(pos, radii, tol=CONTACT_TOLERANCE, iterations=20, rtol=1e-12):
+    """The configuration nearest ``pos`` in which every contact pair (:func:`contact_pairs`)
+    is at exactly ``d0 = a_i + a_j``; a.
+
+    Gauss-Newton on the residuals ``|r_i - r_j| - d0_ij``, each step the least-squares step of
+    least norm (sparse LSQR, O(N) for a packing), so no sphere moves much more than the
+    contacts are off (a floppy packing's free modes are not driven) and a rigid one becomes
+    the hard-sphere packing of its contact graph. Unlike :func:`second_moment_at_contact`'s uniform scaling, this also removes
+    *non-uniform* compression of soft contacts: the Evolver engine's loaded contacts close
+    unevenly as the droplet shrinks (overlaps 1.1e-3 -> 1.6e-3 of d0 at 30 deg), a scale-free
+    shape change of ~1e-3 with the packing itself unchanged. A gap within ``tol`` is closed
+    too: a contact that opens by less than that is not a change here. Stops when the largest
+    residual is below ``rtol * max d0`` or after ``iterations`` steps."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import lsqr
+    p = np.array(pos, dtype=float)
+    cand, dist, d0 = _pairs(p, radii, tol)
+    touching = dist < (1.0 + tol) * d0
+    if not np.any(touching):
+        return p
+    (i, j), d0 = cand[touching].T, d0[touching]
+    m, n = len(i), len(p)
+    rows = np.repeat(np.arange(m), 6)
+    for _ in range(iterations):
+        d = p[i] - p[j]
+        r = np.linalg.norm(d, axis=1)
+        res = r - d0
+        if np.max(np.abs(res)) < rtol * np.max(d0):
+            break
+        e = d / r[:, None]
+        cols = np.concatenate([3 * i[:, None] + np.arange(3), 3 * j[:, None] + np.arange(3)],
+                              axis=1).ravel()
+        jac = coo_matrix((np.concatenate([e, -e], axis=1).ravel(), (rows, cols)),
+                         shape=(m, 3 * n)).tocsr()
+        p -= lsqr(jac, res, atol=1e-14, btol=1e-14, iter_lim=50 * n)[0].reshape(n, 3)
+    return p
 
 
 def _tammes_dir():

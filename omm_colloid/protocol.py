@@ -31,7 +31,8 @@ One run (:func:`dry`):
 4. End: the packing no longer changes: after the critical volume, its scale-free shape
    (:func:`omm_colloid.packing.shape_distance`, so the compression of soft contacts does not
    count) stayed within ``end_tol`` of an anchor frame while the volume fell a hundredfold
-   (``end_volume_ratio``). Rearrangements do happen far below V_c (N = 11 and 8 change at
+   (``end_volume_ratio``; the Evolver engine: twofold, with the shapes compared with their
+   contacts closed, because its soft contacts close unevenly under the growing load). Rearrangements do happen far below V_c (N = 11 and 8 change at
    V ~ 0.5 V_c and 0.06 V_c, after plateaus spanning up to a factor 16 in volume), so a
    short window would stop on a plateau. The ramp also ends
    when the liquid is gone (``V < liquid_gone_fraction * V_c``, or no spherical state of that
@@ -59,7 +60,7 @@ from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_NAME, find_force,
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
-from .packing import (min_angle_deg, overlap_and_contacts, second_moment,
+from .packing import (close_contacts, min_angle_deg, overlap_and_contacts, second_moment,
                       second_moment_at_contact, shape_distance)
 from .system import Colloids, build_system, random_start
 
@@ -77,7 +78,8 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: Optional members of a backend and what :func:`dry` does without them:
 #: ``forces(pos)`` (no Hessian check: ``stability`` None), ``is_critical(pos, state)``
 #: (default: ``max_i |u_i| > critical_tol``), ``end_volume_ratio`` (default: the settings'),
-#: ``max_dv`` (largest relative volume step, default none), ``max_steps`` (default: the
+#: ``end_closed_contacts`` (True: the end test compares shapes with their contacts closed;
+#: default False), ``max_dv`` (largest relative volume step, default none), ``max_steps`` (default: the
 #: settings'), ``start_coverage`` (default: the settings'), ``start_radius(pos, R)`` (a smaller
 #: radius to begin at, the random start's directions kept; default: begin at the start
 #: coverage), ``kicks`` (False: no saddle kicks; a number: their RMS size in a, instead of the
@@ -93,10 +95,10 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: ``set_positions``) keep what the engine holds beyond the positions, in the files named by
 #: ``checkpoint_files`` (removed when the run ends); without them a resumed run starts the
 #: engine afresh from the checkpointed positions.
-BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "max_dv", "max_steps",
-                 "start_coverage", "start_radius", "kicks", "linear_law", "free_area", "close",
-                 "final_extras", "save_failure", "save_state", "load_state",
-                 "checkpoint_files")
+BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "end_closed_contacts", "max_dv",
+                 "max_steps", "start_coverage", "start_radius", "kicks", "linear_law",
+                 "free_area", "close", "final_extras", "save_failure", "save_state",
+                 "load_state", "checkpoint_files")
 
 
 class EngineStop(RuntimeError):
@@ -440,36 +442,49 @@ CHECKPOINT_JSON = "checkpoint.json"
 CHECKPOINT_OPENMM = "checkpoint.chk"
 
 
-def end_test(anchor, pos, volume, frame, end_tol, end_ratio):
+def end_test(anchor, pos, volume, frame, end_tol, end_ratio, radii=None):
     """One frame of the end test after the critical volume (module docstring, point 4).
 
     ``anchor``: ``(positions, volume, frame)`` of the last frame at which the packing changed,
     or None before the first frame after V_c. The packing changed when the scale-free shape of
     ``pos`` (:func:`~omm_colloid.packing.shape_distance`) is more than ``end_tol`` from the
-    anchor's; that frame becomes the anchor. Returns ``(anchor, changed, ended)``: ``ended``
-    when the packing did not change and ``volume`` is below the anchor's volume / ``end_ratio``.
+    anchor's; that frame becomes the anchor. With ``radii`` (a) both shapes are first taken
+    with their contacts closed (:func:`~omm_colloid.packing.close_contacts`), so contacts
+    compressing unevenly under a growing load do not count as change (the Evolver engine's
+    ``end_closed_contacts``). Returns ``(anchor, changed, ended)``: ``ended`` when the packing
+    did not change and ``volume`` is below the anchor's volume / ``end_ratio``.
     """
-    changed = anchor is None or shape_distance(anchor[0], pos) > end_tol
+    if anchor is None:
+        changed = True
+    elif radii is None:
+        changed = shape_distance(anchor[0], pos) > end_tol
+    else:
+        changed = shape_distance(close_contacts(anchor[0], radii),
+                                 close_contacts(pos, radii)) > end_tol
     if changed:
         return (pos, volume, frame), True, False
     return anchor, False, volume < anchor[1] / end_ratio
 
 
-def replay_end_test(positions, volumes, critical_frame, end_tol, end_ratio):
+def replay_end_test(positions, volumes, critical_frame, end_tol, end_ratio, radii=None):
     """:func:`end_test` replayed on a run's stored frames (``positions`` (F, N, 3), a;
-    ``volumes`` (F,), a^3) from ``critical_frame`` on, as :func:`dry` applies it.
+    ``volumes`` (F,), a^3) from ``critical_frame`` on, as :func:`dry` applies it (``radii``:
+    with the contacts closed, as :func:`end_test`).
 
     Returns a dict: ``anchors`` [(frame, volume, shape distance to the anchor before; None for
     the first)], ``ended_at`` (the frame at which the test fires, or None), ``volume`` (that
     frame's, else the last frame's) and ``factor``: the volume factor reached since the last
     anchor, ``V_anchor / volume`` (the test fires once this exceeds ``end_ratio``)."""
+    shape = (shape_distance if radii is None else
+             lambda x, y: shape_distance(close_contacts(x, radii), close_contacts(y, radii)))
     anchor, anchors, k = None, [], int(critical_frame)
     for k in range(int(critical_frame), len(volumes)):
         before = anchor
-        anchor, changed, ended = end_test(anchor, positions[k], volumes[k], k, end_tol, end_ratio)
+        anchor, changed, ended = end_test(anchor, positions[k], volumes[k], k, end_tol, end_ratio,
+                                          radii)
         if changed:
             anchors.append((k, float(volumes[k]),
-                            None if before is None else shape_distance(before[0], positions[k])))
+                            None if before is None else shape(before[0], positions[k])))
         if ended:
             break
     else:
@@ -512,6 +527,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     hook = lambda name, default=None: getattr(backend, name, default)  # noqa: E731
     schedule = schedule or default_schedule(s, hook("max_dv"))
     end_ratio = hook("end_volume_ratio") or s.end_volume_ratio
+    end_radii = a if hook("end_closed_contacts", False) else None
     max_steps = hook("max_steps") or s.max_steps
     kicks = hook("kicks", True)
     linear_law = hook("linear_law", True)
@@ -647,7 +663,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 changed = True
                 if critical is not None:
                     anchor, changed, ended = end_test(anchor, pos, V, row["frame"], s.end_tol,
-                                                      end_ratio)
+                                                      end_ratio, end_radii)
                     if ended:
                         reason = f"packing unchanged since frame {anchor[2]}"
                         break

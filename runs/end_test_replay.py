@@ -2,14 +2,16 @@
 
 For each run folder (``final.json``, ``frames.csv``, ``topology.pdb``, ``trajectory.dcd``),
 :func:`omm_colloid.protocol.replay_end_test` applies the protocol's end test frame by frame from
-the run's critical frame, with the run's own ``end_tol`` and volume ratio (the Evolver engine's
-``end_volume_ratio`` option, else the settings') unless ``--tol`` / ``--ratio`` are given.
+the run's critical frame, with the run's own ``end_tol``, volume ratio (the Evolver engine's
+``end_volume_ratio`` option, else the settings') and shape comparison (with the contacts
+closed where the run's Evolver options say ``end_closed_contacts``; runs before session 19 do
+not) unless ``--tol`` / ``--ratio`` / ``--closed`` / ``--raw`` are given.
 Prints the anchors (frames at which the packing counted as changed, with the scale-free shape
 distance that made it so), the frame at which the test fires or "never", and the volume factor
 reached since the last anchor. ``--json OUT`` writes the same. Exit status 2 when a folder
 given is not a run.
 
-    python runs/end_test_replay.py runs/out/s16_n5_30_from2vc [--tol 1e-3] [--ratio 2]
+    python runs/end_test_replay.py runs/out/s16_n5_30_from2vc [--tol 1e-3] [--ratio 2] [--closed]
 """
 import argparse
 import json
@@ -23,22 +25,24 @@ from omm_colloid.cli import quiet_pipe
 from omm_colloid.protocol import replay_end_test
 
 
-def replay(run_dir, tol=None, ratio=None):
+def replay(run_dir, tol=None, ratio=None, closed=None):
     with open(os.path.join(run_dir, "final.json")) as fh:
         fin = json.load(fh)
     if not fin.get("critical"):
         return {"run": run_dir, "error": "no critical volume: the end test never applied"}
     par = fin["parameters"]
-    ev_ratio = (fin.get("evolver") or {}).get("options", {}).get("end_volume_ratio")
+    ev_opt = (fin.get("evolver") or {}).get("options", {})
     tol = par["end_tol"] if tol is None else tol
-    ratio = (ev_ratio or par["end_volume_ratio"]) if ratio is None else ratio
+    ratio = (ev_opt.get("end_volume_ratio") or par["end_volume_ratio"]) if ratio is None else ratio
+    closed = bool(ev_opt.get("end_closed_contacts", False)) if closed is None else closed
     rows, u = load_run_frames(run_dir)
     n = min(len(rows), len(u.trajectory))
     pos = np.array([ts.positions / 10.0 for ts in u.trajectory[:n]])   # Angstrom -> a
     vol = np.array([float(r["volume"]) for r in rows[:n]])
-    res = replay_end_test(pos, vol, fin["critical"]["frame"], tol, ratio)
+    radii = np.asarray(fin["radii"], float) if closed else None
+    res = replay_end_test(pos, vol, fin["critical"]["frame"], tol, ratio, radii)
     return {"run": run_dir, "status": fin["status"], "end_reason": fin["end_reason"],
-            "end_tol": tol, "end_volume_ratio": ratio, "critical_frame": fin["critical"]["frame"],
+            "end_tol": tol, "end_volume_ratio": ratio, "closed_contacts": closed, "critical_frame": fin["critical"]["frame"],
             "frames": n, **res}
 
 
@@ -47,13 +51,18 @@ def main(argv=None):
     ap.add_argument("runs", nargs="+", help="run folders")
     ap.add_argument("--tol", type=float, help="end_tol (default: the run's)")
     ap.add_argument("--ratio", type=float, help="volume ratio (default: the run's)")
+    shape = ap.add_mutually_exclusive_group()
+    shape.add_argument("--closed", action="store_true", default=None,
+                       help="compare the shapes with their contacts closed")
+    shape.add_argument("--raw", dest="closed", action="store_false",
+                       help="compare the raw scale-free shapes")
     ap.add_argument("--last", type=int, default=5, help="anchors printed per run (default 5)")
     ap.add_argument("--json", help="write the results here")
     a = ap.parse_args(argv)
     out = []
     for d in a.runs:
         try:
-            r = replay(d, a.tol, a.ratio)
+            r = replay(d, a.tol, a.ratio, a.closed)
         except OSError as e:
             r = {"run": d, "error": f"not a run folder ({e.strerror}: {e.filename})"}
         except (ValueError, KeyError) as e:
@@ -65,7 +74,8 @@ def main(argv=None):
         fired = ("never" if r["ended_at"] is None else
                  f"at frame {r['ended_at']} (V = {r['volume']:.5g})")
         print(f"{d}: {r['status']} ({r['end_reason']}); critical frame {r['critical_frame']}, "
-              f"{r['frames']} frames, end_tol {r['end_tol']:g}, ratio {r['end_volume_ratio']:g}")
+              f"{r['frames']} frames, end_tol {r['end_tol']:g}, ratio {r['end_volume_ratio']:g}, "
+              f"{'contacts closed' if r['closed_contacts'] else 'raw shapes'}")
         print(f"  {len(r['anchors'])} anchors; the test fires {fired}; volume factor since the "
               f"last anchor {r['factor']:.4f}")
         for k, v, dist in r["anchors"][-a.last:]:

@@ -12,7 +12,8 @@ from scipy.spatial.transform import Rotation
 from omm_colloid.analysis import AngularPacking, Contacts, SecondMoment, analyze_run
 from omm_colloid.cli import main
 from omm_colloid.comparison import compare_packings, pair_distance_fingerprint
-from omm_colloid.packing import load_reference_packing, second_moment, second_moment_at_contact
+from omm_colloid.packing import (close_contacts, contact_pairs, load_reference_packing,
+                                 second_moment, second_moment_at_contact, shape_distance)
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.system import Colloids
 
@@ -41,6 +42,46 @@ def test_second_moment_at_contact_closes_open_or_overlapped_contacts(cluster, m)
         assert second_moment_at_contact(f * cluster, 1.0) == pytest.approx(m, rel=1e-12)
     assert np.isnan(second_moment_at_contact(1.05 * cluster, 1.0))
     assert second_moment_at_contact(2.01 * cluster, 2.0) == pytest.approx(4 * m, rel=1e-12)
+
+
+def _bipyramid():
+    """The pentagonal bipyramid of unit spheres: a ring of 5 touching, two apexes; 15 contacts."""
+    r = 1.0 / np.sin(np.pi / 5)
+    ring = [[r * np.cos(0.4 * np.pi * k), r * np.sin(0.4 * np.pi * k), 0.0] for k in range(5)]
+    h = np.sqrt(4.0 - r * r)
+    return np.array(ring + [[0, 0, h], [0, 0, -h]])
+
+
+@pytest.mark.parametrize("cluster", [TETRA, OCTA, _bipyramid()], ids=["tetra", "octa", "bipyr"])
+def test_close_contacts_removes_uneven_compression_of_a_rigid_packing(cluster):
+    """Each sphere pulled in by its own 1-3e-3 (overlaps like the Evolver engine's loaded
+    contacts): a scale-free shape change of ~4e-4 that closing the contacts takes back to the
+    hard packing (1e-7), every contact at d0 = 2 to 1e-9, rotated or not."""
+    rng = np.random.default_rng(1)
+    squeezed = cluster * (1.0 - 1e-3 * (1.0 + 2.0 * rng.random((len(cluster), 1))))
+    squeezed = Rotation.random(random_state=2).apply(squeezed) + [3.0, -1.0, 0.5]
+    assert shape_distance(cluster, squeezed) > 2e-4
+    closed = close_contacts(squeezed, 1.0)
+    assert shape_distance(cluster, closed) < 1e-7
+    i, j = contact_pairs(closed, 1.0).T
+    assert len(i) == len(contact_pairs(cluster, 1.0))
+    np.testing.assert_allclose(np.linalg.norm(closed[i] - closed[j], axis=1), 2.0, atol=1e-9)
+
+
+def test_close_contacts_moves_a_floppy_packing_no_more_than_its_contacts_are_off():
+    """A bent chain of three (two contacts 4e-3 and 6e-3 short, the bend free): the contacts
+    closed, no sphere moved by more than the larger shortfall, the bend kept to 0.2 deg (a
+    least-norm step does not drive the free mode); no contacts: unchanged."""
+    bend = np.radians(100.0)
+    chain = np.array([[2.0, 0, 0], [0, 0, 0], [2 * np.cos(bend), 2 * np.sin(bend), 0]])
+    squeezed = chain * [[0.998], [1.0], [0.997]]
+    closed = close_contacts(squeezed, 1.0)
+    u, v = closed[0] - closed[1], closed[2] - closed[1]
+    np.testing.assert_allclose(np.linalg.norm([u, v], axis=1), 2.0, atol=1e-9)
+    assert np.max(np.linalg.norm(closed - squeezed, axis=1)) <= 6e-3
+    assert np.degrees(np.arccos(u @ v / 4.0)) == pytest.approx(100.0, abs=0.2)
+    apart = 1.5 * chain
+    np.testing.assert_array_equal(close_contacts(apart, 1.0), apart)
 
 
 @pytest.mark.parametrize("cluster, m, nc", [(TRIANGLE, 4.0, 3), (TETRA, 6.0, 6), (OCTA, 12.0, 12)])

@@ -238,3 +238,26 @@ def test_the_end_test_replayed_on_the_stored_frames_fires_where_the_run_ended(te
     assert s.end_volume_ratio < rep["factor"] < s.end_volume_ratio / (1 - s.dv)
     twice = replay_end_test(pos, vol, r.critical["frame"], s.end_tol, 2 * s.end_volume_ratio)
     assert twice["ended_at"] is None and twice["factor"] == pytest.approx(rep["factor"])
+
+
+def test_the_end_test_with_closed_contacts_ignores_uneven_squeezing_but_not_a_rearrangement():
+    """Synthetic frames of the Evolver engine's case (sessions 16-18): a rigid octahedron whose
+    six spheres are pulled in unevenly, more each 1 % volume step (overlaps growing to ~6e-3
+    of d0). The raw scale-free test re-anchors on that drift and never sees V halve; with the
+    contacts closed it fires at the halving (V < V_anchor / 2, frame 69). A real change (one
+    sphere lifted off its four neighbours at frame 20) still moves the anchor there; a gap
+    within the contact tolerance (1 % of d0) would be closed, i.e. not seen as change."""
+    from omm_colloid.protocol import replay_end_test
+
+    octa = np.vstack([np.eye(3), -np.eye(3)]) * 2 ** 0.5
+    weights = np.linspace(0.5, 1.5, 6)[:, None]
+    vol = 100.0 * 0.99 ** np.arange(150)
+    frames = np.array([octa * (1.0 - 6e-5 * k * weights) for k in range(150)])
+    raw = replay_end_test(frames, vol, 0, 1e-3, 2.0)
+    assert raw["ended_at"] is None and len(raw["anchors"]) > 2
+    closed = replay_end_test(frames, vol, 0, 1e-3, 2.0, radii=1.0)
+    assert [a[0] for a in closed["anchors"]] == [0] and closed["ended_at"] == 69
+    opened = frames.copy()
+    opened[20:, 0] = 1.03 * octa[0]   # sphere 0 out by 0.042 a: its four contacts open 1.5 %
+    moved = replay_end_test(opened, vol, 0, 1e-3, 2.0, radii=1.0)
+    assert [a[0] for a in moved["anchors"]] == [0, 20] and moved["ended_at"] == 20 + 69
