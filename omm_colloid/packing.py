@@ -142,10 +142,11 @@ def close_contacts(pos, radii, tol=CONTACT_TOLERANCE, iterations=20, rtol=1e-12)
     Gauss-Newton on the residuals ``|r_i - r_j| - d0_ij``, each step the least-squares step of
     least norm (sparse LSQR, O(N) for a packing), so no sphere moves much more than the
     contacts are off (a floppy packing's free modes are not driven) and a rigid one becomes
-    the hard-sphere packing of its contact graph. Unlike :func:`second_moment_at_contact`'s uniform scaling, this also removes
-    *non-uniform* compression of soft contacts: the Evolver engine's loaded contacts close
-    unevenly as the droplet shrinks (overlaps 1.1e-3 -> 1.6e-3 of d0 at 30 deg), a scale-free
-    shape change of ~1e-3 with the packing itself unchanged. A gap within ``tol`` is closed
+    the hard-sphere packing of its contact graph. Unlike :func:`second_moment_at_contact`'s
+    uniform scaling, this also removes *non-uniform* compression of soft contacts: the
+    Evolver engine's loaded contacts close unevenly as the droplet shrinks (overlaps
+    1.1e-3 -> 1.6e-3 of d0 at 30 deg), a scale-free shape change of ~1e-3 with the packing
+    itself unchanged. A gap within ``tol`` is closed
     too: a contact that opens by less than that is not a change here. Stops when the largest
     residual is below ``rtol * max d0`` or after ``iterations`` steps."""
     from scipy.sparse import coo_matrix

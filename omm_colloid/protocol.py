@@ -32,8 +32,9 @@ One run (:func:`dry`):
    (:func:`omm_colloid.packing.shape_distance`, so the compression of soft contacts does not
    count) stayed within ``end_tol`` of an anchor frame while the volume fell a hundredfold
    (``end_volume_ratio``; the Evolver engine: twofold, with the shapes compared with their
-   contacts closed, because its soft contacts close unevenly under the growing load). Rearrangements do happen far below V_c (N = 11 and 8 change at
-   V ~ 0.5 V_c and 0.06 V_c, after plateaus spanning up to a factor 16 in volume), so a
+   contacts closed, because its soft contacts close unevenly under the growing load).
+   Rearrangements do happen far below V_c (N = 11 and 8 change at V ~ 0.5 V_c and 0.06 V_c,
+   after plateaus spanning up to a factor 16 in volume), so a
    short window would stop on a plateau. The ramp also ends
    when the liquid is gone (``V < liquid_gone_fraction * V_c``, or no spherical state of that
    volume) or when the linear law loses its meaning (``cos(beta_i) < min_cos_beta``).
@@ -79,11 +80,11 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: ``forces(pos)`` (no Hessian check: ``stability`` None), ``is_critical(pos, state)``
 #: (default: ``max_i |u_i| > critical_tol``), ``end_volume_ratio`` (default: the settings'),
 #: ``end_closed_contacts`` (True: the end test compares shapes with their contacts closed;
-#: default False), ``max_dv`` (largest relative volume step, default none), ``max_steps`` (default: the
-#: settings'), ``start_coverage`` (default: the settings'), ``start_radius(pos, R)`` (a smaller
-#: radius to begin at, the random start's directions kept; default: begin at the start
-#: coverage), ``kicks`` (False: no saddle kicks; a number: their RMS size in a, instead of the
-#: settings' ``saddle_kick``),
+#: default False), ``max_dv`` (largest relative volume step, default none), ``max_steps``
+#: (default: the settings'), ``start_coverage`` (default: the settings'),
+#: ``start_radius(pos, R)`` (a smaller radius to begin at, the random start's directions
+#: kept; default: begin at the start coverage), ``kicks`` (False: no saddle kicks; a
+#: number: their RMS size in a, instead of the settings' ``saddle_kick``),
 #: ``linear_law`` (False: the ``min_cos_beta`` end test of the linear law does not apply),
 #: ``free_area(state)`` (frames.csv's free_area, default ``state.free_area``), ``close()``,
 #: ``final_extras()`` (a dict merged into final.json). ``relax()`` may raise
@@ -442,6 +443,14 @@ CHECKPOINT_JSON = "checkpoint.json"
 CHECKPOINT_OPENMM = "checkpoint.chk"
 
 
+def packing_change(pos_a, pos_b, radii=None):
+    """The end test's measure of change: the scale-free shape distance, with ``radii`` (a)
+    between the shapes with their contacts closed (:func:`~omm_colloid.packing.close_contacts`)."""
+    if radii is None:
+        return shape_distance(pos_a, pos_b)
+    return shape_distance(close_contacts(pos_a, radii), close_contacts(pos_b, radii))
+
+
 def end_test(anchor, pos, volume, frame, end_tol, end_ratio, radii=None):
     """One frame of the end test after the critical volume (module docstring, point 4).
 
@@ -454,13 +463,7 @@ def end_test(anchor, pos, volume, frame, end_tol, end_ratio, radii=None):
     ``end_closed_contacts``). Returns ``(anchor, changed, ended)``: ``ended`` when the packing
     did not change and ``volume`` is below the anchor's volume / ``end_ratio``.
     """
-    if anchor is None:
-        changed = True
-    elif radii is None:
-        changed = shape_distance(anchor[0], pos) > end_tol
-    else:
-        changed = shape_distance(close_contacts(anchor[0], radii),
-                                 close_contacts(pos, radii)) > end_tol
+    changed = anchor is None or packing_change(anchor[0], pos, radii) > end_tol
     if changed:
         return (pos, volume, frame), True, False
     return anchor, False, volume < anchor[1] / end_ratio
@@ -475,8 +478,6 @@ def replay_end_test(positions, volumes, critical_frame, end_tol, end_ratio, radi
     the first)], ``ended_at`` (the frame at which the test fires, or None), ``volume`` (that
     frame's, else the last frame's) and ``factor``: the volume factor reached since the last
     anchor, ``V_anchor / volume`` (the test fires once this exceeds ``end_ratio``)."""
-    shape = (shape_distance if radii is None else
-             lambda x, y: shape_distance(close_contacts(x, radii), close_contacts(y, radii)))
     anchor, anchors, k = None, [], int(critical_frame)
     for k in range(int(critical_frame), len(volumes)):
         before = anchor
@@ -484,7 +485,8 @@ def replay_end_test(positions, volumes, critical_frame, end_tol, end_ratio, radi
                                           radii)
         if changed:
             anchors.append((k, float(volumes[k]),
-                            None if before is None else shape(before[0], positions[k])))
+                            None if before is None else
+                            packing_change(before[0], positions[k], radii)))
         if ended:
             break
     else:

@@ -42,7 +42,8 @@ def replay(run_dir, tol=None, ratio=None, closed=None):
     radii = np.asarray(fin["radii"], float) if closed else None
     res = replay_end_test(pos, vol, fin["critical"]["frame"], tol, ratio, radii)
     return {"run": run_dir, "status": fin["status"], "end_reason": fin["end_reason"],
-            "end_tol": tol, "end_volume_ratio": ratio, "closed_contacts": closed, "critical_frame": fin["critical"]["frame"],
+            "end_tol": tol, "end_volume_ratio": ratio, "closed_contacts": closed,
+            "critical_frame": fin["critical"]["frame"],
             "frames": n, **res}
 
 
