@@ -173,8 +173,8 @@ EVOLVER_DEFAULTS = {
                             # mesh failure; 0: off (the test is from session 12)
     "end_volume_ratio": 2.0,  # packing unchanged while V halves after V_c (the protocol's
                             # hundredfold is beyond the mesh: with 10, N = 4's tetrahedron came
-                            # apart at V = 0.12 = 0.34 V_c; but 2 ends N = 5 at 0.5 V_c, before
-                            # the OpenMM engine's square pyramid turns at 0.27 V_c)
+                            # apart at V = 0.12 = 0.34 V_c; 2 alone ends N = 5 at 0.5 V_c on
+                            # the square pyramid, before it turns: end_rigid below)
     "end_closed_contacts": True,  # the end test compares the shapes with their contacts
                             # closed (packing.close_contacts): the loaded soft contacts close
                             # unevenly as V falls (overlap 1.1e-3 -> 1.6e-3 of d0 at 30 deg),
@@ -182,6 +182,11 @@ EVOLVER_DEFAULTS = {
                             # 30 deg (sessions 16, 18) from ever seeing a halving, the packing
                             # unchanged, until the mesh failed at 0.12-0.20 V_c; False: the
                             # raw scale-free shape, the engine's test before session 19
+    "end_rigid": True,      # the end test fires only on a rigid packing (packing.is_rigid,
+                            # its contacts closed): N = 5 at 30 deg sits on the floppy square
+                            # pyramid from V_c (22.1) to 0.47 V_c, then folds into the
+                            # bipyramid; with the end test on closed contacts alone it would
+                            # have ended on the pyramid (session 20); False: any packing
     "retry_splits": 2,      # a volume step whose relaxation fails (the mesh checks above, an
                             # Evolver error) is undone (the surface reloaded from a dump taken
                             # before the step) and redone as two half steps in R, nested up to
@@ -802,6 +807,7 @@ class Backend:
         self.opt = {**EVOLVER_DEFAULTS, **check_options(given)}
         self.end_volume_ratio = self.opt["end_volume_ratio"]
         self.end_closed_contacts = self.opt["end_closed_contacts"]
+        self.end_rigid = self.opt["end_rigid"]
         self.max_dv = self.opt["max_dv"]
         self.max_steps = self.opt["max_steps"]
         self.start_coverage = self.opt["start_coverage"]

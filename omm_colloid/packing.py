@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 __all__ = ["CONTACT_TOLERANCE", "second_moment", "contact_pairs", "max_overlap",
            "min_angle_deg", "shape_distance", "overlap_and_contacts", "load_reference_packing",
-           "reference_angle_deg", "close_contacts"]
+           "reference_angle_deg", "close_contacts", "is_rigid"]
 
 #: Two spheres are in contact when their centre distance is below ``(1 + tol) (a_i + a_j)``.
 #: 1 % of d0: the excluded-volume force at that gap is ~1e-4 gamma_D a (forces.py), far below
@@ -172,6 +172,34 @@ def close_contacts(pos, radii, tol=CONTACT_TOLERANCE, iterations=20, rtol=1e-12)
                          shape=(m, 3 * n)).tocsr()
         p -= lsqr(jac, res, atol=1e-14, btol=1e-14, iter_lim=50 * n)[0].reshape(n, 3)
     return p
+
+
+def is_rigid(pos, radii, tol=CONTACT_TOLERANCE, rtol=1e-8):
+    """True when the cluster's contact network (pairs within ``tol`` of d0) is infinitesimally
+    rigid in 3D: no motion but the rigid-body ones keeps every contact distance to first order.
+
+    Rigidity matrix: one row per contact ``ij``, ``(r_i - r_j)`` in particle ``i``'s three
+    columns and ``-(r_i - r_j)`` in ``j``'s (``3N`` columns); rigid when its rank is ``3N - 6``
+    (``3N - 5`` for N = 2, collinear), singular values counted above ``rtol`` times the largest.
+    The tetrahedron, octahedron, triangular and pentagonal bipyramids are rigid; the square
+    pyramid (8 contacts for 3N - 6 = 9; its square folds, the path to the bipyramid) and any
+    cluster with a rattler are not. Dense SVD, O(N^3): for the small clusters of an end test."""
+    p = np.asarray(pos, dtype=float)
+    n = len(p)
+    if n < 2:
+        return True
+    i, j = contact_pairs(p, radii, tol).T
+    need = 3 * n - (5 if n == 2 else 6)
+    if len(i) < need:
+        return False
+    m = np.zeros((len(i), 3 * n))
+    d = p[i] - p[j]
+    rows = np.arange(len(i))
+    for k in range(3):
+        m[rows, 3 * i + k] = d[:, k]
+        m[rows, 3 * j + k] = -d[:, k]
+    sv = np.linalg.svd(m, compute_uv=False)
+    return int(np.sum(sv > rtol * sv[0])) >= need
 
 
 def _tammes_dir():

@@ -61,8 +61,8 @@ from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_NAME, find_force,
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
-from .packing import (close_contacts, min_angle_deg, overlap_and_contacts, second_moment,
-                      second_moment_at_contact, shape_distance)
+from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
+                      second_moment, second_moment_at_contact, shape_distance)
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
@@ -80,7 +80,8 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: ``forces(pos)`` (no Hessian check: ``stability`` None), ``is_critical(pos, state)``
 #: (default: ``max_i |u_i| > critical_tol``), ``end_volume_ratio`` (default: the settings'),
 #: ``end_closed_contacts`` (True: the end test compares shapes with their contacts closed;
-#: default False), ``max_dv`` (largest relative volume step, default none), ``max_steps``
+#: default False), ``end_rigid`` (True: the end test fires only on a rigid packing; default
+#: False), ``max_dv`` (largest relative volume step, default none), ``max_steps``
 #: (default: the settings'), ``start_coverage`` (default: the settings'),
 #: ``start_radius(pos, R)`` (a smaller radius to begin at, the random start's directions
 #: kept; default: begin at the start coverage), ``kicks`` (False: no saddle kicks; a
@@ -96,8 +97,8 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: ``set_positions``) keep what the engine holds beyond the positions, in the files named by
 #: ``checkpoint_files`` (removed when the run ends); without them a resumed run starts the
 #: engine afresh from the checkpointed positions.
-BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "end_closed_contacts", "max_dv",
-                 "max_steps", "start_coverage", "start_radius", "kicks", "linear_law",
+BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "end_closed_contacts", "end_rigid",
+                 "max_dv", "max_steps", "start_coverage", "start_radius", "kicks", "linear_law",
                  "free_area", "close", "final_extras", "save_failure", "save_state",
                  "load_state", "checkpoint_files")
 
@@ -451,7 +452,7 @@ def packing_change(pos_a, pos_b, radii=None):
     return shape_distance(close_contacts(pos_a, radii), close_contacts(pos_b, radii))
 
 
-def end_test(anchor, pos, volume, frame, end_tol, end_ratio, radii=None):
+def end_test(anchor, pos, volume, frame, end_tol, end_ratio, radii=None, rigid_radii=None):
     """One frame of the end test after the critical volume (module docstring, point 4).
 
     ``anchor``: ``(positions, volume, frame)`` of the last frame at which the packing changed,
@@ -460,29 +461,40 @@ def end_test(anchor, pos, volume, frame, end_tol, end_ratio, radii=None):
     anchor's; that frame becomes the anchor. With ``radii`` (a) both shapes are first taken
     with their contacts closed (:func:`~omm_colloid.packing.close_contacts`), so contacts
     compressing unevenly under a growing load do not count as change (the Evolver engine's
-    ``end_closed_contacts``). Returns ``(anchor, changed, ended)``: ``ended`` when the packing
-    did not change and ``volume`` is below the anchor's volume / ``end_ratio``.
+    ``end_closed_contacts``). With ``rigid_radii`` (a) the test fires only on a rigid anchor
+    packing (:func:`~omm_colloid.packing.is_rigid`, its contacts closed when ``radii`` is
+    given; the Evolver engine's ``end_rigid``): a floppy packing, such as the square pyramid
+    of N = 5, can change with every contact kept, by a motion that only the shrinking surface
+    decides, so an unchanged stretch of it is no sign of the end. Returns
+    ``(anchor, changed, ended)``: ``ended`` when the packing did not change, ``volume`` is
+    below the anchor's volume / ``end_ratio`` (and the anchor is rigid where asked).
     """
     changed = anchor is None or packing_change(anchor[0], pos, radii) > end_tol
     if changed:
         return (pos, volume, frame), True, False
-    return anchor, False, volume < anchor[1] / end_ratio
+    ended = volume < anchor[1] / end_ratio
+    if ended and rigid_radii is not None:
+        shape = anchor[0] if radii is None else close_contacts(anchor[0], radii)
+        ended = is_rigid(shape, rigid_radii)
+    return anchor, False, ended
 
 
-def replay_end_test(positions, volumes, critical_frame, end_tol, end_ratio, radii=None):
+def replay_end_test(positions, volumes, critical_frame, end_tol, end_ratio, radii=None,
+                    rigid_radii=None):
     """:func:`end_test` replayed on a run's stored frames (``positions`` (F, N, 3), a;
     ``volumes`` (F,), a^3) from ``critical_frame`` on, as :func:`dry` applies it (``radii``:
-    with the contacts closed, as :func:`end_test`).
+    with the contacts closed, ``rigid_radii``: on rigid anchors only, as :func:`end_test`).
 
     Returns a dict: ``anchors`` [(frame, volume, shape distance to the anchor before; None for
     the first)], ``ended_at`` (the frame at which the test fires, or None), ``volume`` (that
     frame's, else the last frame's) and ``factor``: the volume factor reached since the last
-    anchor, ``V_anchor / volume`` (the test fires once this exceeds ``end_ratio``)."""
+    anchor, ``V_anchor / volume`` (the test fires once this exceeds ``end_ratio``, on a rigid
+    anchor where asked)."""
     anchor, anchors, k = None, [], int(critical_frame)
     for k in range(int(critical_frame), len(volumes)):
         before = anchor
         anchor, changed, ended = end_test(anchor, positions[k], volumes[k], k, end_tol, end_ratio,
-                                          radii)
+                                          radii, rigid_radii)
         if changed:
             anchors.append((k, float(volumes[k]),
                             None if before is None else
@@ -530,6 +542,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     schedule = schedule or default_schedule(s, hook("max_dv"))
     end_ratio = hook("end_volume_ratio") or s.end_volume_ratio
     end_radii = a if hook("end_closed_contacts", False) else None
+    rigid_radii = a if hook("end_rigid", False) else None
     max_steps = hook("max_steps") or s.max_steps
     kicks = hook("kicks", True)
     linear_law = hook("linear_law", True)
@@ -665,7 +678,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 changed = True
                 if critical is not None:
                     anchor, changed, ended = end_test(anchor, pos, V, row["frame"], s.end_tol,
-                                                      end_ratio, end_radii)
+                                                      end_ratio, end_radii, rigid_radii)
                     if ended:
                         reason = f"packing unchanged since frame {anchor[2]}"
                         break

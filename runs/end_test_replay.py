@@ -5,13 +5,16 @@ For each run folder (``final.json``, ``frames.csv``, ``topology.pdb``, ``traject
 the run's critical frame, with the run's own ``end_tol``, volume ratio (the Evolver engine's
 ``end_volume_ratio`` option, else the settings') and shape comparison (with the contacts
 closed where the run's Evolver options say ``end_closed_contacts``; runs before session 19 do
-not) unless ``--tol`` / ``--ratio`` / ``--closed`` / ``--raw`` are given.
+not) and rigidity rule (the test fires only on a rigid packing where the options say
+``end_rigid``; runs before session 20 do not) unless ``--tol`` / ``--ratio`` / ``--closed`` /
+``--raw`` / ``--rigid`` / ``--any-packing`` are given.
 Prints the anchors (frames at which the packing counted as changed, with the scale-free shape
 distance that made it so), the frame at which the test fires or "never", and the volume factor
 reached since the last anchor. ``--json OUT`` writes the same. Exit status 2 when a folder
 given is not a run.
 
     python runs/end_test_replay.py runs/out/s16_n5_30_from2vc [--tol 1e-3] [--ratio 2] [--closed]
+        [--rigid]
 """
 import argparse
 import json
@@ -25,7 +28,7 @@ from omm_colloid.cli import quiet_pipe
 from omm_colloid.protocol import replay_end_test
 
 
-def replay(run_dir, tol=None, ratio=None, closed=None):
+def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):
     with open(os.path.join(run_dir, "final.json")) as fh:
         fin = json.load(fh)
     if not fin.get("critical"):
@@ -35,14 +38,17 @@ def replay(run_dir, tol=None, ratio=None, closed=None):
     tol = par["end_tol"] if tol is None else tol
     ratio = (ev_opt.get("end_volume_ratio") or par["end_volume_ratio"]) if ratio is None else ratio
     closed = bool(ev_opt.get("end_closed_contacts", False)) if closed is None else closed
+    rigid = bool(ev_opt.get("end_rigid", False)) if rigid is None else rigid
     rows, u = load_run_frames(run_dir)
     n = min(len(rows), len(u.trajectory))
     pos = np.array([ts.positions / 10.0 for ts in u.trajectory[:n]])   # Angstrom -> a
     vol = np.array([float(r["volume"]) for r in rows[:n]])
-    radii = np.asarray(fin["radii"], float) if closed else None
-    res = replay_end_test(pos, vol, fin["critical"]["frame"], tol, ratio, radii)
+    radii = np.asarray(fin["radii"], float)
+    res = replay_end_test(pos, vol, fin["critical"]["frame"], tol, ratio,
+                          radii if closed else None, radii if rigid else None)
     return {"run": run_dir, "status": fin["status"], "end_reason": fin["end_reason"],
             "end_tol": tol, "end_volume_ratio": ratio, "closed_contacts": closed,
+            "rigid_only": rigid,
             "critical_frame": fin["critical"]["frame"],
             "frames": n, **res}
 
@@ -57,13 +63,18 @@ def main(argv=None):
                        help="compare the shapes with their contacts closed")
     shape.add_argument("--raw", dest="closed", action="store_false",
                        help="compare the raw scale-free shapes")
+    rule = ap.add_mutually_exclusive_group()
+    rule.add_argument("--rigid", action="store_true", default=None,
+                      help="fire only on a rigid packing (packing.is_rigid)")
+    rule.add_argument("--any-packing", dest="rigid", action="store_false",
+                      help="fire on any unchanged packing, floppy or rigid")
     ap.add_argument("--last", type=int, default=5, help="anchors printed per run (default 5)")
     ap.add_argument("--json", help="write the results here")
     a = ap.parse_args(argv)
     out = []
     for d in a.runs:
         try:
-            r = replay(d, a.tol, a.ratio, a.closed)
+            r = replay(d, a.tol, a.ratio, a.closed, a.rigid)
         except OSError as e:
             r = {"run": d, "error": f"not a run folder ({e.strerror}: {e.filename})"}
         except (ValueError, KeyError) as e:
@@ -76,7 +87,8 @@ def main(argv=None):
                  f"at frame {r['ended_at']} (V = {r['volume']:.5g})")
         print(f"{d}: {r['status']} ({r['end_reason']}); critical frame {r['critical_frame']}, "
               f"{r['frames']} frames, end_tol {r['end_tol']:g}, ratio {r['end_volume_ratio']:g}, "
-              f"{'contacts closed' if r['closed_contacts'] else 'raw shapes'}")
+              f"{'contacts closed' if r['closed_contacts'] else 'raw shapes'}"
+              f"{', rigid packings only' if r['rigid_only'] else ''}")
         print(f"  {len(r['anchors'])} anchors; the test fires {fired}; volume factor since the "
               f"last anchor {r['factor']:.4f}")
         for k, v, dist in r["anchors"][-a.last:]:

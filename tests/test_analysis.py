@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from omm_colloid.analysis import AngularPacking, Contacts, SecondMoment, analyze_run
 from omm_colloid.cli import main
 from omm_colloid.comparison import compare_packings, pair_distance_fingerprint
-from omm_colloid.packing import (close_contacts, contact_pairs, load_reference_packing,
+from omm_colloid.packing import (close_contacts, contact_pairs, is_rigid, load_reference_packing,
                                  second_moment, second_moment_at_contact, shape_distance)
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.system import Colloids
@@ -82,6 +82,38 @@ def test_close_contacts_moves_a_floppy_packing_no_more_than_its_contacts_are_off
     assert np.degrees(np.arccos(u @ v / 4.0)) == pytest.approx(100.0, abs=0.2)
     apart = 1.5 * chain
     np.testing.assert_array_equal(close_contacts(apart, 1.0), apart)
+
+
+def _square_pyramid(phi=np.pi / 4):
+    """Five unit spheres: an apex at the origin touching a ring of four touching spheres,
+    8 contacts. The ring lies on the apex's contact sphere (radius 2) at polar angles ``phi``
+    (spheres 0, 1) and ``psi`` (2, 3) with ``cos phi cos psi = 1/2`` (neighbours at 2):
+    ``phi = 45 deg`` is the square; any other ``phi`` the same packing along its free mode."""
+    psi = np.arccos(0.5 / np.cos(phi))
+    return 2.0 * np.array([[np.sin(phi), 0, -np.cos(phi)], [-np.sin(phi), 0, -np.cos(phi)],
+                           [0, np.sin(psi), -np.cos(psi)], [0, -np.sin(psi), -np.cos(psi)],
+                           [0, 0, 0]])
+
+
+def test_is_rigid_tells_the_bipyramids_from_the_square_pyramid_and_a_rattler():
+    """Rigid (rank 3N - 6 of the contact rigidity matrix): the tetrahedron, octahedron,
+    triangular and pentagonal bipyramids, a touching pair, also squeezed by 1e-3; not rigid:
+    the square pyramid, square or folded (8 contacts, one free mode, N = 5's path to the
+    bipyramid), the tetrahedron with a fifth sphere apart, a chain of three, a pair apart."""
+    t = 2 / np.sqrt(3)
+    tri = [[t * np.cos(a), t * np.sin(a), 0] for a in (0, 2 * np.pi / 3, 4 * np.pi / 3)]
+    tbp = np.array(tri + [[0, 0, np.sqrt(4 - t * t)], [0, 0, -np.sqrt(4 - t * t)]])
+    for cluster in (TETRA, OCTA, tbp, _bipyramid(), np.array([[0, 0, 0], [2, 0, 0.]])):
+        assert is_rigid(cluster, 1.0) and is_rigid(0.999 * cluster, 1.0)
+    for phi in (np.pi / 4, 0.7):
+        sq = _square_pyramid(phi)
+        assert len(contact_pairs(sq, 1.0)) == 8
+        np.testing.assert_allclose(np.linalg.norm(sq[[0, 2, 1, 3]] - sq[[2, 1, 3, 0]], axis=1), 2)
+        assert not is_rigid(sq, 1.0)
+    assert not is_rigid(np.vstack([TETRA, [[5, 5, 5]]]), 1.0)
+    assert not is_rigid(np.array([[0, 0, 0], [2, 0, 0], [3, 1.7, 0]]), 1.0)
+    assert not is_rigid(np.array([[0, 0, 0], [3, 0, 0.]]), 1.0)
+    assert is_rigid(2.0 * TETRA, 2.0) and not is_rigid(2.0 * TETRA, 1.0)
 
 
 @pytest.mark.parametrize("cluster, m, nc", [(TRIANGLE, 4.0, 3), (TETRA, 6.0, 6), (OCTA, 12.0, 12)])

@@ -261,3 +261,28 @@ def test_the_end_test_with_closed_contacts_ignores_uneven_squeezing_but_not_a_re
     opened[20:, 0] = 1.03 * octa[0]   # sphere 0 out by 0.042 a: its four contacts open 1.5 %
     moved = replay_end_test(opened, vol, 0, 1e-3, 2.0, radii=1.0)
     assert [a[0] for a in moved["anchors"]] == [0, 20] and moved["ended_at"] == 20 + 69
+
+
+def test_the_end_test_on_rigid_packings_waits_out_a_floppy_plateau():
+    """N = 5 at 30 deg with the Evolver engine (session 20): the floppy square pyramid stays
+    unchanged from V_c for more than a halving, then folds into the rigid triangular
+    bipyramid. Synthetic frames of that: with any packing allowed the test fires on the
+    pyramid (frame 69); on rigid packings only it waits, re-anchors on the bipyramid (frame
+    80) and fires a halving later (frame 149); a rigid packing alone ends as before."""
+    from omm_colloid.protocol import replay_end_test
+
+    r = 1.0 / np.sin(np.pi / 4)
+    sq = np.array([[r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0], [0, 0, np.sqrt(4 - r * r)]])
+    t = 2 / np.sqrt(3)
+    tbp = np.array([[t, 0, 0], [-t / 2, t * np.sqrt(3) / 2, 0], [-t / 2, -t * np.sqrt(3) / 2, 0],
+                    [0, 0, np.sqrt(4 - t * t)], [0, 0, -np.sqrt(4 - t * t)]])
+    vol = 100.0 * 0.99 ** np.arange(160)
+    frames = np.array([sq] * 80 + [tbp] * 80)
+    anyp = replay_end_test(frames, vol, 0, 1e-3, 2.0, radii=1.0)
+    assert anyp["ended_at"] == 69
+    rigid = replay_end_test(frames, vol, 0, 1e-3, 2.0, radii=1.0, rigid_radii=1.0)
+    assert [a[0] for a in rigid["anchors"]] == [0, 80] and rigid["ended_at"] == 80 + 69
+    raw = replay_end_test(frames, vol, 0, 1e-3, 2.0, rigid_radii=1.0)
+    assert raw["ended_at"] == 149
+    only_tbp = replay_end_test(frames[80:], vol[80:], 0, 1e-3, 2.0, radii=1.0, rigid_radii=1.0)
+    assert only_tbp["ended_at"] == 69
