@@ -183,10 +183,10 @@ EVOLVER_DEFAULTS = {
                             # unchanged, until the mesh failed at 0.12-0.20 V_c; False: the
                             # raw scale-free shape, the engine's test before session 19
     "end_rigid": True,      # the end test fires only on a rigid packing (packing.is_rigid,
-                            # its contacts closed): N = 5 at 30 deg sits on the floppy square
-                            # pyramid from V_c (22.1) to 0.47 V_c, then folds into the
-                            # bipyramid; with the end test on closed contacts alone it would
-                            # have ended on the pyramid (session 20); False: any packing
+                            # its contacts closed): a floppy one (N = 5's square pyramid, on
+                            # which N = 5 at 30 deg sits from V_c = 22 to ~0.5 V_c before it
+                            # folds into the bipyramid) can change with every contact kept,
+                            # so an unchanged stretch of it is no sign of the end; False: any
     "retry_splits": 2,      # a volume step whose relaxation fails (the mesh checks above, an
                             # Evolver error) is undone (the surface reloaded from a dump taken
                             # before the step) and redone as two half steps in R, nested up to
