@@ -173,8 +173,8 @@ EVOLVER_DEFAULTS = {
                             # mesh failure; 0: off (the test is from session 12)
     "end_volume_ratio": 2.0,  # packing unchanged while V halves after V_c (the protocol's
                             # hundredfold is beyond the mesh: with 10, N = 4's tetrahedron came
-                            # apart at V = 0.12 = 0.34 V_c; 2 alone ends N = 5 at 0.5 V_c on
-                            # the square pyramid, before it turns: end_rigid below)
+                            # apart at V = 0.12 = 0.34 V_c; a floppy plateau may outlast a
+                            # halving: end_rigid below)
     "end_closed_contacts": True,  # the end test compares the shapes with their contacts
                             # closed (packing.close_contacts): the loaded soft contacts close
                             # unevenly as V falls (overlap 1.1e-3 -> 1.6e-3 of d0 at 30 deg),
@@ -187,6 +187,7 @@ EVOLVER_DEFAULTS = {
                             # which N = 5 at 30 deg sits from V_c = 22 to ~0.5 V_c before it
                             # folds into the bipyramid) can change with every contact kept,
                             # so an unchanged stretch of it is no sign of the end; False: any
+                            # packing (session 19's test)
     "retry_splits": 2,      # a volume step whose relaxation fails (the mesh checks above, an
                             # Evolver error) is undone (the surface reloaded from a dump taken
                             # before the step) and redone as two half steps in R, nested up to
