@@ -20,7 +20,7 @@ import sys
 import tempfile
 import time
 
-from omm_colloid.sweep import local_cluster, make_jobs, run_one
+from omm_colloid.sweep import local_cluster, make_jobs, run_one, start_method
 from omm_colloid.cli import quiet_pipe
 
 
@@ -52,7 +52,7 @@ def main(argv=None):
         cluster.close()
         total = time.perf_counter() - t
     col = lambda rows, i: sum(r[i] for r in rows)  # noqa: E731
-    rec = {"workers": a.workers, "runs": len(jobs),
+    rec = {"workers": a.workers, "runs": len(jobs), "start_method": start_method(),
            "series": {"wall_s": col(series, 0), "thread_cpu_s": col(series, 1),
                       "process_cpu_s": col(series, 2)},
            "dask": {"wall_s": col(dask, 0), "thread_cpu_s": col(dask, 1),

@@ -5,8 +5,9 @@ Grid: N = 3..6 x contact angles 60, 90, 120, 150 deg x seeds 0..3 (64 runs, Open
 default parameters). In series: :func:`omm_colloid.sweep.run_one` in a loop in this process.
 On Dask: :func:`omm_colloid.sweep.run_sweep` on a ``LocalCluster`` of ``--workers``
 single-threaded workers (cluster start-up included), into a fresh folder. Both write every
-run's files. Prints and writes (``--json OUT``) the two wall times and their ratio, and
-checks that both give the same second moments.
+run's files. The workers start as :func:`omm_colloid.sweep.start_method` says (``fork`` on
+Linux; ``OMM_COLLOID_START_METHOD=spawn`` for Dask's default). Prints and writes (``--json
+OUT``) the two wall times and their ratio, and checks that both give the same second moments.
 
 Usage: python benchmarks/bench_sweep.py --json bench-sweep.json [--workers 2]
 """
@@ -19,7 +20,7 @@ import sys
 import tempfile
 import time
 
-from omm_colloid.sweep import make_jobs, run_one, run_sweep
+from omm_colloid.sweep import make_jobs, run_one, run_sweep, start_method
 from omm_colloid.cli import quiet_pipe
 
 
@@ -38,7 +39,7 @@ def main(argv=None):
         t_dask = time.perf_counter() - t
     same = all(abs(float(r["second_moment"]) - series[r["key"]]["second_moment"])
                <= 1e-9 * series[r["key"]]["second_moment"] for r in rows)
-    rec = {"runs": len(jobs), "workers": a.workers, "series_s": t_series, "dask_s": t_dask,
+    rec = {"runs": len(jobs), "workers": a.workers, "start_method": start_method(), "series_s": t_series, "dask_s": t_dask,
            "ratio": t_dask / t_series, "same_results": same,
            "completed": sum(r["status"] == "completed" for r in rows),
            "cpu_count": os.cpu_count(), "load_average_end": os.getloadavg()[0]}

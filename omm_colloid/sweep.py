@@ -38,7 +38,8 @@ from .output import atomic_write_text, write_json
 from .ranges import parse_range as _parse_range
 
 __all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", "run_sweep",
-           "read_results", "parse_range", "register"]
+           "read_results", "parse_range", "register", "local_cluster", "start_method",
+           "dask_setup"]
 
 #: Columns of results.csv. Units: contact_angle deg, radii_ratio 1, second_moment a^2,
 #: max_overlap fraction of d0, critical_volume a^3, critical_min_angle_deg deg, wall_s s.
@@ -144,21 +145,62 @@ def _write_results(path, rows):
     atomic_write_text(path, buf.getvalue())
 
 
-def local_cluster(workers):
+def start_method(platform="auto"):
+    """How a LocalCluster of a sweep starts its workers: ``fork`` on Linux, else ``spawn``.
+
+    A forked worker is a copy of this process, with OpenMM, NumPy and this package already
+    imported (:func:`local_cluster` imports the drying first): no fresh interpreter and no
+    imports per worker (benchmarks/README.md, session 21). Elsewhere (macOS: system
+    frameworks are not fork-safe), and for runs on a GPU ``platform`` (``CUDA``, ``OpenCL``:
+    a GPU context does not survive a fork), Dask's default, ``spawn``.
+    ``OMM_COLLOID_START_METHOD`` overrides it.
+    """
+    import multiprocessing
+    method = os.environ.get("OMM_COLLOID_START_METHOD")
+    if method is None:
+        gpu = str(platform) in ("CUDA", "OpenCL")
+        method = "fork" if sys.platform.startswith("linux") and not gpu else "spawn"
+    if method not in multiprocessing.get_all_start_methods():
+        raise ValueError(f"OMM_COLLOID_START_METHOD={method}: not a start method here "
+                         f"({', '.join(multiprocessing.get_all_start_methods())})")
+    return method
+
+
+def dask_setup(worker=None):
+    """Dask preload hook (``--preload omm_colloid.sweep``): one BLAS/OpenMP thread per worker.
+
+    ``OMP_NUM_THREADS`` threads if set, else 1. The environment variables that
+    :func:`local_cluster` sets act only where NumPy is imported after them; a forked worker
+    inherits this process's BLAS thread pools, so they are limited here at run time.
+    """
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(limits=int(os.environ.get("OMP_NUM_THREADS") or 1))
+
+
+def local_cluster(workers, platform="auto"):
     """A ``LocalCluster`` of ``workers`` single-threaded worker processes for a sweep.
 
-    One BLAS/OpenMP thread per worker process: K workers with multi-threaded BLAS oversubscribe
-    the cores (the NumPy engine ran 30x slower); no statistical profiler (it samples every
-    worker thread every 10 ms for a dashboard that is not started; 2.5 % of the runs' CPU
-    time).
+    One BLAS/OpenMP thread per worker process (environment and :func:`dask_setup`): K workers
+    with multi-threaded BLAS oversubscribe the cores (the NumPy engine ran 30x slower); no
+    statistical profiler (it samples the worker's threads every 10 ms for a dashboard that is
+    not started; ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=True`` keeps it); workers
+    started as :func:`start_method` says for the runs' OpenMM ``platform``.
     """
+    import dask
     from distributed import LocalCluster
     env = {v: os.environ.get(v, "1") for v in
            ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-    env["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] = os.environ.get(
-        "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
-    return LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                        dashboard_address=None, env=env)
+    # The workers take Dask's configuration from this process (copied or forked), not from
+    # an environment variable set for them, which they read too late.
+    profile = os.environ.get("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
+    method = start_method(platform)
+    if method == "fork":
+        from . import protocol  # noqa: F401  (what every run imports: the copies start ready)
+    with dask.config.set({"distributed.worker.multiprocessing-method": method,
+                          "distributed.worker.profile.enabled":
+                              profile.strip().lower() in ("1", "true", "yes")}):
+        return LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                            dashboard_address=None, env=env, preload=[__name__])
 
 
 def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=False, client=None):
@@ -191,7 +233,7 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
             if scheduler:
                 client = Client(scheduler)
             else:
-                cluster = local_cluster(workers)
+                cluster = local_cluster(workers, settings.get("platform", "auto"))
                 client = Client(cluster)
         bar = None
         if progress:

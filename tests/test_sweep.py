@@ -101,14 +101,48 @@ def test_sweep_runs_largest_n_first(tmp_path):
     assert [j["n"] for j in done] == [5, 4, 3]
 
 
-def test_sweep_local_cluster_workers_are_single_threaded():
+def _blas_pools():
+    import numpy  # noqa: F401  (as a run would: its BLAS pool loaded)
+    from threadpoolctl import threadpool_info
+    return [(p["internal_api"], p["num_threads"]) for p in threadpool_info()]
+
+
+@pytest.mark.parametrize("method", ["spawn", "fork"])
+def test_sweep_local_cluster_workers_are_single_threaded(monkeypatch, method):
+    """One task thread, one thread in every BLAS/OpenMP pool, no profiler, however they start.
+
+    A forked worker inherits this process's pools (NumPy is imported here), so the
+    environment alone would not do; the check reads the live pools (threadpoolctl). Dask's
+    statistical profiler is a periodic callback of the worker, and is not there.
+    """
     from distributed import Client
+    from omm_colloid.sweep import start_method
+    monkeypatch.setenv("OMM_COLLOID_START_METHOD", method)
+    assert start_method() == method
     with local_cluster(1) as cluster, Client(cluster) as client:
         info = client.scheduler_info()["workers"]
         env = client.run(lambda: (os.environ.get("OMP_NUM_THREADS"),
                                   os.environ.get("OPENBLAS_NUM_THREADS")))
+        pools = list(client.run(_blas_pools).values())
+        pid = list(client.run(os.getpid).values())
+        callbacks = list(client.run(lambda dask_worker: sorted(dask_worker.periodic_callbacks))
+                         .values())
     assert [w["nthreads"] for w in info.values()] == [1]
     assert list(env.values()) == [("1", "1")]
+    assert pools and pools[0], "no BLAS pool found in the worker"
+    assert all(n == 1 for _, n in pools[0]), pools
+    assert pid != [os.getpid()]
+    assert "heartbeat" in callbacks[0] and "profile" not in callbacks[0], callbacks
+
+
+def test_sweep_start_method_default_and_bad_value(monkeypatch):
+    from omm_colloid.sweep import start_method
+    monkeypatch.delenv("OMM_COLLOID_START_METHOD", raising=False)
+    assert start_method() == ("fork" if sys.platform.startswith("linux") else "spawn")
+    assert start_method("CUDA") == start_method("OpenCL") == "spawn"
+    monkeypatch.setenv("OMM_COLLOID_START_METHOD", "teleport")
+    with pytest.raises(ValueError, match="OMM_COLLOID_START_METHOD=teleport"):
+        start_method()
 
 
 def test_sweep_cli_bad_input(tmp_path):
