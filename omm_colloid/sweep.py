@@ -351,6 +351,11 @@ def _parse_sweep(args, parser):
                      f"{', '.join(available_platforms())})")
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         parser.error(f"--out: {args.out} exists and is not a folder")
+    if args.scheduler is None:
+        try:
+            start_method(args.platform)  # a bad OMM_COLLOID_START_METHOD, before any file
+        except ValueError as e:
+            parser.error(str(e))
     settings = {"dv": dv, "engine": args.engine, "platform": args.platform}
     return make_jobs(ns, angles, seeds, ratios), settings, workers
 

@@ -13,9 +13,10 @@ from omm_colloid.sweep import (RESULT_COLUMNS, job_colloids, local_cluster, make
 pytest.importorskip("distributed")
 
 
-def _cli(*args, cwd):
+def _cli(*args, cwd, env=None):
     return subprocess.run([sys.executable, "-m", "omm_colloid.cli", "sweep", *args], cwd=cwd,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True,
+                          env=None if env is None else {**os.environ, **env})
 
 
 def _rows(path):
@@ -153,3 +154,6 @@ def test_sweep_cli_bad_input(tmp_path):
         p = _cli(*args, "--out", "o", cwd=tmp_path)
         assert p.returncode == 2 and needle in p.stderr.strip().splitlines()[-1]
         assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
+    p = _cli("-n", "3", "--out", "o", cwd=tmp_path, env={"OMM_COLLOID_START_METHOD": "bogus"})
+    assert p.returncode == 2 and "OMM_COLLOID_START_METHOD=bogus" in p.stderr.splitlines()[-1]
+    assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
