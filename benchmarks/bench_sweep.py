@@ -39,7 +39,8 @@ def main(argv=None):
         t_dask = time.perf_counter() - t
     same = all(abs(float(r["second_moment"]) - series[r["key"]]["second_moment"])
                <= 1e-9 * series[r["key"]]["second_moment"] for r in rows)
-    rec = {"runs": len(jobs), "workers": a.workers, "start_method": start_method(), "series_s": t_series, "dask_s": t_dask,
+    rec = {"runs": len(jobs), "workers": a.workers, "start_method": start_method(),
+           "series_s": t_series, "dask_s": t_dask,
            "ratio": t_dask / t_series, "same_results": same,
            "completed": sum(r["status"] == "completed" for r in rows),
            "cpu_count": os.cpu_count(), "load_average_end": os.getloadavg()[0]}
