@@ -2,6 +2,8 @@ r"""The Surface Evolver engine: the paper's full surface-energy minimisation (it
 
 Brakke's Surface Evolver (Debian package ``evolver-nox``) runs as a subprocess; this module
 writes its datafile, drives it through a pipe and reads the sphere centres back.
+"README" in the comments below means its "Surface Evolver engine" section and the record of runs
+behind it, ``runs/EVOLVER_RECORD.md``, where the measurements quoted are.
 
 Representation
 --------------

@@ -1,5 +1,5 @@
 """The Surface Evolver engine's ``"reduced"`` scheme (the default since session 11) beside its
-``"newton"`` scheme (issue 8; README "Where an Evolver step's time goes").
+``"newton"`` scheme (issue 8; runs/EVOLVER_RECORD.md, "Where an Evolver step's time goes").
 
 Evolver's Newton step over optimising parameters fills their Hessian rows by finite
 differences, ~2 P (P - 1) energy evaluations for P = 3 (N - 1) centre coordinates, which is
