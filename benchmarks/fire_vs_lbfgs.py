@@ -48,7 +48,12 @@ class _Done(Exception):
     """Raised once the last step to compare has been compared."""
 
 
-def fire_integrator(dt0, dtmax, maxmove, ndelay=5, finc=1.1, fdec=0.5, alpha0=0.1, falpha=0.99):
+#: FIRE 2.0's mixing parameter at the start and after every uphill step
+ALPHA0 = 0.1
+
+
+def fire_integrator(dt0, dtmax, maxmove, ndelay=5, finc=1.1, fdec=0.5, alpha0=ALPHA0,
+                    falpha=0.99):
     """FIRE 2.0 as a CustomIntegrator; global ``nabove`` counts force components > ``tolc``."""
     it = mm.CustomIntegrator(dt0)
     for name, val in [("alpha", alpha0), ("npos", 0), ("P", 0), ("vn", 0), ("fn", 0),
@@ -100,7 +105,7 @@ class CompareBackend(OpenMMBackend):
         c.setPositions(start)
         c.setVelocities(np.zeros_like(start))
         it.setStepSize(self.args.dt0)
-        it.setGlobalVariableByName("alpha", 0.1)
+        it.setGlobalVariableByName("alpha", ALPHA0)
         it.setGlobalVariableByName("npos", 0)
         it.setGlobalVariableByName("tolc", tol / math.sqrt(3.0))
         steps = 0
