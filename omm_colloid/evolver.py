@@ -86,7 +86,8 @@ import numpy as np
 from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
-           "line_radii", "detached", "contact_forces", "repulsion_hessian", "EvolverSession",
+           "line_radii", "detached", "contact_forces", "repulsion_hessian",
+           "repulsion_step_fraction", "EvolverSession",
            "Backend",
            "EVOLVER_DEFAULTS", "check_options"]
 
@@ -614,6 +615,35 @@ def repulsion_hessian(pos, radii, eps, p):
     return H
 
 
+def repulsion_step_fraction(pos, step, radii, p, z_max=5.0):
+    """Largest fraction ``alpha`` in (0, 1] of the centre move ``step`` (N, 3; a) from ``pos``
+    (N, 3; a) after which no pair of ``U_R = eps exp(p (1 - r/d0))`` has its exponent
+    ``z = p (1 - r/d0)`` above ``max(z_max, z now)``: no pair is pushed deeper than an overlap
+    of ``z_max / p`` of d0 (force ``e^z_max eps p / d0``, ~150 times a contact's at 150 deg
+    for ``z_max`` = 5), and a pair already deeper is not pushed further in. Exact: the
+    smallest positive root of ``|r_ij + alpha s_ij|^2 = r_min^2`` over the pairs.
+
+    The reduced scheme's Newton step models ``U_R`` by its Hessian at ``pos``, which is
+    valid over a move of ~d0 / p only; an exponential wall crossed in one step gives
+    energies of ``exp(p x)`` (an overflow at p = 1e4 and an overlap of 7 % of d0)."""
+    from .packing import _all_pairs
+    pos, step = np.asarray(pos, float), np.asarray(step, float)
+    a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
+    i, j, r2 = _all_pairs(pos)
+    d0 = a[i] + a[j]
+    r_min = np.minimum(d0 * (1.0 - z_max / p), np.sqrt(r2))
+    d, s = pos[i] - pos[j], step[i] - step[j]
+    # |d + alpha s|^2 - r_min^2 = A alpha^2 + 2 B alpha + C, C >= 0; a root in (0, 1] only
+    # when the pair approaches (B < 0)
+    A, B, C = np.einsum("ij,ij->i", s, s), np.einsum("ij,ij->i", d, s), r2 - r_min ** 2
+    disc = B * B - A * C
+    hit = (B < 0) & (disc >= 0) & (A > 0)
+    if not np.any(hit):
+        return 1.0
+    roots = (-B[hit] - np.sqrt(disc[hit])) / A[hit]
+    return float(min(1.0, max(0.0, roots.min())))
+
+
 def line_radii(sphere, points, n):
     """Radius (a) of each sphere's contact line: the mean distance of its vertices ``points``
     (M, 3; ``sphere`` (M,) their 0-based sphere index) from their centroid; 0 for a sphere
@@ -1020,7 +1050,8 @@ class Backend:
             if not math.isfinite(e):
                 raise EngineStop("Surface Evolver: non-finite energy")
             G = self.reduced_gradient()
-            H_R = repulsion_hessian(self._read_centres(), self.a, o["eps"], o["p"])[3:, 3:]
+            centres = self._read_centres()
+            H_R = repulsion_hessian(centres, self.a, o["eps"], o["p"])[3:, 3:]
             if G_prev is not None:   # BFGS on the capillary part: y less the U_R part
                 y = G - G_prev - H_R @ s_prev
                 sy = s_prev @ y
@@ -1037,6 +1068,9 @@ class Backend:
             longest = np.max(np.linalg.norm(step, axis=1))
             if longest > o["max_move"]:
                 step *= o["max_move"] / longest
+            # not through the excluded-volume wall, whose Hessian models it only over ~d0/p
+            step *= repulsion_step_fraction(centres, np.vstack([np.zeros(3), step]), self.a,
+                                            o["p"])
             self._move(np.vstack([np.zeros(3), step]))
             G_prev, s_prev = G, step.ravel()
         self.session.run(unfix)

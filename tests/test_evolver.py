@@ -929,6 +929,39 @@ def test_repulsion_hessian_is_the_second_derivative_of_the_excluded_volume():
     assert np.allclose(H, H.T) and np.abs(H[0:3, 3:6]).max() > 1.0
 
 
+def test_repulsion_step_fraction_stops_a_move_at_the_excluded_volume_wall():
+    """:func:`repulsion_step_fraction`: a pair driven into contact stops at an overlap of
+    ``z_max / p`` of d0 (unequal radii, the move split between both spheres), a pair driven
+    apart or sideways is not limited, and a pair already deeper than that is not pushed
+    further in; random moves against brute force over a grid of fractions."""
+    radii = np.array([1.0, 0.5, 1.5])
+    pos = np.array([[0.0, 0, 0], [1.52, 0, 0], [0.0, 2.6, 0]])
+    p = 1000.0
+    step = np.array([[0.02, 0, 0], [-0.02, 0, 0], [0, 0, 0]])       # pair 1-2 closes 0.04
+    alpha = ev.repulsion_step_fraction(pos, step, radii, p)
+    r = np.linalg.norm((pos[1] + alpha * step[1]) - (pos[0] + alpha * step[0]))
+    assert 0 < alpha < 1 and r == pytest.approx(1.5 * (1 - 5 / p), rel=1e-12)
+    assert ev.repulsion_step_fraction(pos, -step, radii, p) == 1.0             # apart
+    side = np.array([[0, 0, 0], [0, 0.03, 0], [0, 0, 0.0]])
+    assert ev.repulsion_step_fraction(pos, side, radii, p) == 1.0              # sideways
+    deep = pos.copy()
+    deep[1, 0] = 1.5 * (1 - 8 / p)                                           # z = 8 > 5
+    assert ev.repulsion_step_fraction(deep, step, radii, p) == 0.0
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        move = rng.normal(scale=0.03, size=(3, 3))
+        alpha = ev.repulsion_step_fraction(pos, move, radii, p)
+        i, j = np.triu_indices(3, 1)
+        d0 = radii[i] + radii[j]
+        ok = [np.all(np.linalg.norm((pos + t * move)[i] - (pos + t * move)[j], axis=1)
+                     >= d0 * (1 - 5 / p) - 1e-12) for t in np.linspace(0, alpha, 50)]
+        assert all(ok)
+        if alpha < 1:   # the limit is tight: a little further, some pair is past it
+            t = min(1.0, alpha + 1e-6)
+            assert np.any(np.linalg.norm((pos + t * move)[i] - (pos + t * move)[j], axis=1)
+                          < d0 * (1 - 5 / p))
+
+
 @needs_evolver
 def test_reduced_gradient_is_the_relaxed_energy_s_derivative():
     """The reduced scheme's ``G = dU/dc - p dV/dc`` (centres moved with their contact lines,
