@@ -110,7 +110,7 @@ EVOLVER_DEFAULTS = {
                             # V is the liquid volume (the droplet about the cores is then
                             # a little smaller than the protocol's R)
     "eps": 1e-3,            # excluded-volume amplitude (gamma_D a^2)
-    "p": 1000.0,            # excluded-volume steepness
+    "p": 1000.0,            # excluded-volume steepness (README: "Contact stiffness")
     "scheme": "reduced",    # "reduced" (default since session 11), "newton" (before), "split"
                             # or "joint": see Backend
     "etol": 1e-5,           # relaxed when |dE| over one block/round < etol (gamma_D a^2)
@@ -615,6 +615,13 @@ def repulsion_hessian(pos, radii, eps, p):
     return H
 
 
+def _number(text):
+    """A number printed by Evolver's ``printf "%g"``. It writes a NaN as ``(NaN)`` (seen: the
+    newton scheme with ``p`` = 3000 on a 6-point test mesh), which ``float`` does not read;
+    it becomes nan, for the callers' finiteness checks to end the run as a mesh failure."""
+    return float(text.replace("(", "").replace(")", ""))
+
+
 def repulsion_step_fraction(pos, step, radii, p, z_max=5.0):
     """Largest fraction ``alpha`` in (0, 1] of the centre move ``step`` (N, 3; a) from ``pos``
     (N, 3; a) after which no pair of ``U_R = eps exp(p (1 - r/d0))`` has its exponent
@@ -752,7 +759,7 @@ class EvolverSession:
         lines = self.run(f'printf "@V {fmt}\\n", ' + ", ".join(expr_list))
         for l in lines:
             if l.startswith("@V"):
-                return [float(x) for x in l.split()[1:]]
+                return [_number(x) for x in l.split()[1:]]
         raise EngineStop("no value from Surface Evolver: " + " | ".join(lines[-5:]))
 
     def close(self):
@@ -1096,7 +1103,7 @@ class Backend:
                     cmd.append(f"{_shift_commands(i, step * e)}; recalc; "
                                'printf "@G %.17g %.17g\\n", total_energy, body[1].volume')
         out = self.session.run("; ".join(cmd))
-        v = np.array([[float(x) for x in l.split()[1:3]] for l in out if l.startswith("@G")])
+        v = np.array([[_number(x) for x in l.split()[1:3]] for l in out if l.startswith("@G")])
         v = v.reshape(-1, 3, 2)
         pressure = self.session.values(["body[1].pressure"])[0]
         return ((v[:, 0, 0] - v[:, 1, 0]) - pressure * (v[:, 0, 1] - v[:, 1, 1])) / (2 * h)
@@ -1418,7 +1425,7 @@ class Backend:
         free-surface area (a^2) and each sphere's contact-line radius (:func:`line_radii`, a)."""
         lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 0 and id > 1 do '
                                  'printf "@P %.15g %.15g %.15g\\n", ommv.x, ommv.y, ommv.z')
-        P = np.array([[float(x) for x in l.split()[1:4]] for l in lines if l.startswith("@P")])
+        P = np.array([[_number(x) for x in l.split()[1:4]] for l in lines if l.startswith("@P")])
         if len(P) == 0:   # (1-3 give lstsq's minimum-norm fit, as coarse test meshes do)
             raise EngineStop("Surface Evolver mesh failure: no free-surface vertex off the "
                              "contact lines to fit the droplet to")

@@ -698,6 +698,13 @@ def test_a_sphere_the_liquid_lets_go_of_ends_the_drying(tmp_path):
     assert "degenerate facets" in shown and "inside a wetted core" in shown
 
 
+def test_numbers_evolver_prints_as_nan_or_inf_are_read():
+    """Evolver's printf writes a NaN as ``(NaN)``: read as nan (the finiteness checks then
+    end the run as a mesh failure; before, ``float`` raised out of the engine)."""
+    assert np.isnan(ev._number("(NaN)"))
+    assert ev._number("-1.25e-3") == -1.25e-3
+
+
 def test_contact_line_radius_and_detachment():
     """line_radii: a regular 8-gon of circumradius rho on a sphere gives rho; ``detached``
     names the sphere whose line is below the limit."""
