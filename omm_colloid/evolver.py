@@ -198,6 +198,11 @@ EVOLVER_DEFAULTS = {
                             # before session 13; 2 got N = 8 at 90 deg and N = 5 at 150 deg past
                             # failing steps to their end, and N = 9 at 90 deg past Evolver's
                             # deaths at step 214; it costs a dump per step)
+    "fallback_newton": True,  # reduced: a step that fails after its retry_splits halves is
+                            # undone once more and redone with the newton scheme (its own
+                            # halves included), then the reduced scheme goes on (session 23:
+                            # N = 4 at 150 deg, seeds 1 and 3, failed at the first step,
+                            # which the newton scheme passes; README)
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
     "start_coverage": None,  # start coverage (None: the settings')
@@ -886,6 +891,7 @@ class Backend:
         self.line_radius_min = []    # the smallest of them, per step (final.json)
         self.wall_evolver = 0.0
         self.split_steps = 0         # failed steps redone in halves (retry_splits)
+        self.fallback_steps = 0      # reduced steps redone with the newton scheme
         self.restarts = 0            # ... of them after Evolver itself died (a new process)
         self.polish_steps = []       # reduced scheme: joint Newton steps per volume step
         self._bfgs = None            # reduced scheme: BFGS estimate of the capillary Hessian
@@ -964,7 +970,31 @@ class Backend:
         self.session.run("; ".join(cmd) + "; recalc")
 
     def relax(self):
-        return self._relax_or_split(self.opt["retry_splits"])
+        """Relax the step (:meth:`_relax_or_split`); with ``fallback_newton``, a reduced step
+        that fails even so is undone (to a copy of the dump taken before it) and redone with
+        the newton scheme, once."""
+        depth, o = self.opt["retry_splits"], self.opt
+        u = self._undo
+        if not (o["fallback_newton"] and o["scheme"] == "reduced" and depth
+                and u is not None and u["proto"] is not None and self._pending is None):
+            return self._relax_or_split(depth)
+        saved = dict(u, path=os.path.join(self.workdir, "before_step_fallback.fe"))
+        shutil.copyfile(u["path"], saved["path"])
+        target = self._proto_state
+        try:
+            return self._relax_or_split(depth)
+        except EngineStop as e:
+            first = e
+        self._restore(saved)
+        self.fallback_steps += 1
+        o["scheme"] = "newton"
+        try:
+            self.set_droplet(target)
+            return self._relax_or_split(depth)
+        except EngineStop as e:
+            raise EngineStop(f"{first}; redone with the newton scheme: {e}") from None
+        finally:
+            o["scheme"] = "reduced"
 
     def _relax_or_split(self, depth):
         """:meth:`_relax`; if it fails and ``depth`` > 0, undo the step (reload the dump of
@@ -981,6 +1011,17 @@ class Backend:
                 raise
         from .geometry import DropletState
         target = self._proto_state
+        self._restore(u)
+        self.split_steps += 1
+        mid = DropletState(0.5 * (u["proto"].R + target.R), self.a, self.th)
+        self.set_droplet(mid)
+        self._relax_or_split(depth - 1)
+        self.set_droplet(target)
+        return self._relax_or_split(depth - 1)
+
+    def _restore(self, u):
+        """Back to the surface and bookkeeping of the undo record ``u`` (:meth:`set_droplet`):
+        its dump reloaded, or loaded by a new Evolver process if this one died."""
         if self.session.proc.poll() is not None:
             # Evolver itself died (N = 9 at 90 deg, session 11: no message, at 1.1 V_c): a
             # new process on the dump taken before the step, as a resume starts on its dump
@@ -997,12 +1038,6 @@ class Backend:
         self.state, self.centres, self.offset = u["state"], u["centres"], u["offset"]
         self.surface_area, self._proto_state, self._undo = u["area"], u["proto"], None
         self.line_radii = u["lines"]
-        self.split_steps += 1
-        mid = DropletState(0.5 * (u["proto"].R + target.R), self.a, self.th)
-        self.set_droplet(mid)
-        self._relax_or_split(depth - 1)
-        self.set_droplet(target)
-        return self._relax_or_split(depth - 1)
 
     def _relax(self):
         if self.opt["scheme"] == "reduced":
@@ -1235,6 +1270,7 @@ class Backend:
                             "iterations": self.total_iterations,
                             "unconverged_steps": self.unconverged_steps,
                             "split_steps": self.split_steps,
+                            "fallback_steps": self.fallback_steps,
                             "evolver_restarts": self.restarts,
                             "polish_steps_per_step": list(self.polish_steps),
                             "rounds_per_step": list(self.rounds),
@@ -1306,7 +1342,7 @@ class Backend:
             "line_radius_min": self.line_radius_min,
             "total_iterations": self.total_iterations,
             "unconverged_steps": self.unconverged_steps, "split_steps": self.split_steps,
-            "restarts": self.restarts, "wall_evolver": self.wall_evolver,
+            "fallback_steps": self.fallback_steps, "restarts": self.restarts, "wall_evolver": self.wall_evolver,
             "n_vertices": getattr(self, "n_vertices", None),
             "polish_steps": self.polish_steps,
             "bfgs": None if self._bfgs is None else self._bfgs.tolist()})
@@ -1336,6 +1372,7 @@ class Backend:
         self.unconverged_steps = d["unconverged_steps"]
         self.split_steps, self.wall_evolver = d["split_steps"], d["wall_evolver"]
         self.restarts = d.get("restarts", 0)
+        self.fallback_steps = d.get("fallback_steps", 0)
         self.n_vertices = d["n_vertices"]
         self.polish_steps = list(d.get("polish_steps", []))
         self._bfgs = None if d.get("bfgs") is None else np.asarray(d["bfgs"])

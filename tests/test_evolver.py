@@ -936,6 +936,57 @@ def test_repulsion_hessian_is_the_second_derivative_of_the_excluded_volume():
     assert np.allclose(H, H.T) and np.abs(H[0:3, 3:6]).max() > 1.0
 
 
+@needs_evolver
+@pytest.mark.parametrize("newton_fails_too", [False, True])
+def test_a_step_the_reduced_scheme_fails_is_redone_with_the_newton_scheme(newton_fails_too):
+    """fallback_newton: a reduced step that fails, and fails again in its retry_splits
+    halves, is undone once more (the surface reloaded; spoiled here in a way no relaxation
+    undoes) and redone with the newton scheme, which ends where a plain newton step ends;
+    the scheme is reduced again afterwards. If the newton step fails too, the error names
+    both failures."""
+    ends = []
+    for inject in (False, True):
+        col, b = _two_spheres({"line_points": 8, "etol": 1e-5, "retry_splits": 1})
+        try:
+            b.set_droplet(DropletState(1.47, col.a, col.theta_deg))
+            if not inject:        # the reference: the same step with the newton scheme
+                b.opt["scheme"] = "newton"
+            if inject:
+                schemes = []
+                real_reduced, real_relax = b._relax_reduced, b._relax
+
+                def failing_reduced():
+                    b.session.run("cth2 := 0.5; recalc")
+                    raise ev.EngineStop("injected mesh failure")
+
+                def spy():
+                    schemes.append(b.opt["scheme"])
+                    if newton_fails_too and b.opt["scheme"] == "newton":
+                        raise ev.EngineStop("injected newton failure")
+                    return real_relax()
+                b._relax_reduced, b._relax = failing_reduced, spy
+                if newton_fails_too:
+                    with pytest.raises(ev.EngineStop, match="injected mesh failure; redone "
+                                       "with the newton scheme: injected newton failure"):
+                        b.relax()
+                    assert b.fallback_steps == 1 and b.opt["scheme"] == "reduced"
+                    return
+            pos, energy, _ = b.relax()
+            assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
+            assert b.session.values(["cth2"])[0] == pytest.approx(0.0, abs=1e-12)  # 90 deg
+            ends.append((pos, energy))
+            if inject:
+                assert schemes == ["reduced", "reduced", "newton"]   # the step, its first half
+                assert b.fallback_steps == 1 and b.split_steps == 1
+                assert b.final_extras()["evolver"]["fallback_steps"] == 1
+                assert b.opt["scheme"] == "reduced"
+        finally:
+            b.close()
+    (p0, e0), (p1, e1) = ends
+    assert e1 == pytest.approx(e0, rel=1e-6)
+    np.testing.assert_allclose(p1, p0, atol=1e-4)
+
+
 def test_repulsion_step_fraction_stops_a_move_at_the_excluded_volume_wall():
     """:func:`repulsion_step_fraction`: a pair driven into contact stops at an overlap of
     ``z_max / p`` of d0 (unequal radii, the move split between both spheres), a pair driven
