@@ -892,6 +892,7 @@ class Backend:
         self.wall_evolver = 0.0
         self.split_steps = 0         # failed steps redone in halves (retry_splits)
         self.fallback_steps = 0      # reduced steps redone with the newton scheme
+        self._fresh = False          # the surface is the start mesh again: settle it first
         self.restarts = 0            # ... of them after Evolver itself died (a new process)
         self.polish_steps = []       # reduced scheme: joint Newton steps per volume step
         self._bfgs = None            # reduced scheme: BFGS estimate of the capillary Hessian
@@ -936,12 +937,21 @@ class Backend:
                 self._undo, self._proto_state, self._pending = before, state, e
                 return
         self._proto_state = state
+        fresh = self.session is None
         try:
             self._set_droplet(state)
         except EngineStop as e:
             if self._undo is None:
                 raise
             self._pending = e    # Evolver died after the dump: relax() redoes the step
+        if fresh and self.opt["retry_splits"] and self.opt["fallback_newton"]:
+            # the start mesh, for fallback_newton's redo of the first step (no halves: there
+            # is no step before it)
+            path = os.path.join(self.workdir, "before_step_start.fe")
+            self.session.run(f'dump "{path}"')
+            self._undo = {"path": path, "proto": None, "state": self.state,
+                          "centres": self.centres.copy(), "offset": self.offset.copy(),
+                          "area": self.surface_area, "lines": self.line_radii}
 
     def _set_droplet(self, state):
         from .geometry import (DropletState, contact_line_clearance, liquid_volume,
@@ -976,7 +986,7 @@ class Backend:
         depth, o = self.opt["retry_splits"], self.opt
         u = self._undo
         if not (o["fallback_newton"] and o["scheme"] == "reduced" and depth
-                and u is not None and u["proto"] is not None and self._pending is None):
+                and u is not None and self._pending is None):
             return self._relax_or_split(depth)
         saved = dict(u, path=os.path.join(self.workdir, "before_step_fallback.fe"))
         shutil.copyfile(u["path"], saved["path"])
@@ -986,6 +996,7 @@ class Backend:
         except EngineStop as e:
             first = e
         self._restore(saved)
+        self._fresh = saved["proto"] is None       # the first step: the start mesh again
         self.fallback_steps += 1
         o["scheme"] = "newton"
         try:
@@ -1046,8 +1057,9 @@ class Backend:
         t0 = time.time()
         cmd, last, limit, per_round = self._round
         e_old = self.session.values(["total_energy"])[0]
-        if not self.rounds and o["settle"]:
+        if (not self.rounds or self._fresh) and o["settle"]:
             e_old = self._settle(e_old)
+        self._fresh = False
         if self.past_critical and o["scheme"] == "newton" and o["saddle_iters"]:
             last = f"{last}; g {o['saddle_iters']}"
             per_round += o["saddle_iters"]
@@ -1075,8 +1087,9 @@ class Backend:
         t0 = time.time()
         fix, unfix = _fix_commands(n)
         e_old = self.session.values(["total_energy"])[0]
-        if not self.rounds and o["settle"]:
+        if (not self.rounds or self._fresh) and o["settle"]:
             e_old = self._settle(e_old)
+        self._fresh = False
         self.session.run(fix)
         k0 = 2.0 * math.pi
         if getattr(self, "_bfgs", None) is None:

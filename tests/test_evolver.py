@@ -987,6 +987,45 @@ def test_a_step_the_reduced_scheme_fails_is_redone_with_the_newton_scheme(newton
     np.testing.assert_allclose(p1, p0, atol=1e-4)
 
 
+@needs_evolver
+def test_a_first_step_the_reduced_scheme_fails_is_redone_on_the_start_mesh():
+    """fallback_newton at the first step (no step before it to halve from): the start mesh,
+    dumped when Evolver starts, is reloaded and relaxed with the newton scheme, settled
+    first as a fresh mesh is; it ends where a newton first step ends."""
+    ends = []
+    for inject in (False, True):
+        col = Colloids.uniform(2, 90.0)
+        opts = {"line_points": 8, "etol": 1e-5, "retry_splits": 1}
+        b = ev.Backend(col, DryingSettings(), {**opts, "scheme": "reduced" if inject
+                                                else "newton"})
+        try:
+            st = DropletState(1.5, col.a, col.theta_deg)
+            b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
+            b.set_droplet(st)
+            settled = []
+            real_settle = b._settle
+            b._settle = lambda e: settled.append(1) or real_settle(e)
+            if inject:
+                def failing_reduced():
+                    b._settle(0.0)
+                    b.session.run("cth2 := 0.5; recalc")
+                    raise ev.EngineStop("injected mesh failure")
+                b._relax_reduced = failing_reduced
+            pos, energy, _ = b.relax()
+            assert b.session.values(["cth2"])[0] == pytest.approx(0.0, abs=1e-12)
+            assert len(settled) == (2 if inject else 1) and b.fallback_steps == inject
+            assert b.opt["scheme"] == ("reduced" if inject else "newton")
+            ends.append((pos, energy))
+        finally:
+            b.close()
+    (p0, e0), (p1, e1) = ends
+    assert e1 == pytest.approx(e0, rel=1e-6)
+    # sphere 2 may turn about sphere 1's axis at no cost: compare what that leaves alone
+    assert np.linalg.norm(p1, axis=1) == pytest.approx(np.linalg.norm(p0, axis=1), abs=1e-4)
+    assert np.linalg.norm(p1[1] - p1[0]) == pytest.approx(np.linalg.norm(p0[1] - p0[0]),
+                                                          abs=1e-4)
+
+
 def test_repulsion_step_fraction_stops_a_move_at_the_excluded_volume_wall():
     """:func:`repulsion_step_fraction`: a pair driven into contact stops at an overlap of
     ``z_max / p`` of d0 (unequal radii, the move split between both spheres), a pair driven
