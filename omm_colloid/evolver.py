@@ -198,11 +198,11 @@ EVOLVER_DEFAULTS = {
                             # before session 13; 2 got N = 8 at 90 deg and N = 5 at 150 deg past
                             # failing steps to their end, and N = 9 at 90 deg past Evolver's
                             # deaths at step 214; it costs a dump per step)
-    "fallback_newton": True,  # reduced: a step that fails after its retry_splits halves is
-                            # undone once more and redone with the newton scheme (its own
-                            # halves included), then the reduced scheme goes on (session 23:
-                            # N = 4 at 150 deg, seeds 1 and 3, failed at the first step,
-                            # which the newton scheme passes; README)
+    "fallback_newton": True,  # reduced: a step that fails after its retry_splits halves, or
+                            # lets go of a sphere before the jam, is undone once more and
+                            # redone with the newton scheme (its own halves included), then
+                            # the reduced scheme goes on (session 23: N = 4 at 150 deg, seeds
+                            # 1 and 3, failed in the first steps, which newton passes; README)
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
     "start_coverage": None,  # start coverage (None: the settings')
@@ -981,8 +981,9 @@ class Backend:
 
     def relax(self):
         """Relax the step (:meth:`_relax_or_split`); with ``fallback_newton``, a reduced step
-        that fails even so is undone (to a copy of the dump taken before it) and redone with
-        the newton scheme, once."""
+        that fails even so, or in which the liquid lets go of a sphere before the packing has
+        jammed (which ends the run "failed"), is undone (to a copy of the dump taken before
+        it) and redone with the newton scheme, once."""
         depth, o = self.opt["retry_splits"], self.opt
         u = self._undo
         if not (o["fallback_newton"] and o["scheme"] == "reduced" and depth
@@ -994,6 +995,10 @@ class Backend:
         try:
             return self._relax_or_split(depth)
         except EngineStop as e:
+            first = e
+        except EngineEnd as e:   # a letting-go before the jam ends the run "failed" anyway
+            if self.past_critical:
+                raise
             first = e
         self._restore(saved)
         self._fresh = saved["proto"] is None       # the first step: the start mesh again

@@ -937,10 +937,13 @@ def test_repulsion_hessian_is_the_second_derivative_of_the_excluded_volume():
 
 
 @needs_evolver
-@pytest.mark.parametrize("newton_fails_too", [False, True])
-def test_a_step_the_reduced_scheme_fails_is_redone_with_the_newton_scheme(newton_fails_too):
+@pytest.mark.parametrize("failure, newton_fails_too",
+                         [("mesh", False), ("mesh", True), ("let go", False)])
+def test_a_step_the_reduced_scheme_fails_is_redone_with_the_newton_scheme(failure,
+                                                                          newton_fails_too):
     """fallback_newton: a reduced step that fails, and fails again in its retry_splits
-    halves, is undone once more (the surface reloaded; spoiled here in a way no relaxation
+    halves, or that lets go of a sphere before the jam (no halves: not a failure of the
+    step), is undone once more (the surface reloaded; spoiled here in a way no relaxation
     undoes) and redone with the newton scheme, which ends where a plain newton step ends;
     the scheme is reduced again afterwards. If the newton step fails too, the error names
     both failures."""
@@ -957,6 +960,8 @@ def test_a_step_the_reduced_scheme_fails_is_redone_with_the_newton_scheme(newton
 
                 def failing_reduced():
                     b.session.run("cth2 := 0.5; recalc")
+                    if failure == "let go":
+                        raise ev.EngineEnd("injected: the liquid let go of sphere 2")
                     raise ev.EngineStop("injected mesh failure")
 
                 def spy():
@@ -976,8 +981,9 @@ def test_a_step_the_reduced_scheme_fails_is_redone_with_the_newton_scheme(newton
             assert b.session.values(["cth2"])[0] == pytest.approx(0.0, abs=1e-12)  # 90 deg
             ends.append((pos, energy))
             if inject:
-                assert schemes == ["reduced", "reduced", "newton"]   # the step, its first half
-                assert b.fallback_steps == 1 and b.split_steps == 1
+                halves = failure == "mesh"     # the step, its first half; then newton
+                assert schemes == ["reduced"] * (1 + halves) + ["newton"]
+                assert b.fallback_steps == 1 and b.split_steps == halves
                 assert b.final_extras()["evolver"]["fallback_steps"] == 1
                 assert b.opt["scheme"] == "reduced"
         finally:
