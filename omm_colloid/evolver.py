@@ -631,8 +631,9 @@ def repulsion_step_fraction(pos, step, radii, p, z_max=5.0):
     """Largest fraction ``alpha`` in (0, 1] of the centre move ``step`` (N, 3; a) from ``pos``
     (N, 3; a) after which no pair of ``U_R = eps exp(p (1 - r/d0))`` has its exponent
     ``z = p (1 - r/d0)`` above ``max(z_max, z now)``: no pair is pushed deeper than an overlap
-    of ``z_max / p`` of d0 (force ``e^z_max eps p / d0``, ~150 times a contact's at 150 deg
-    for ``z_max`` = 5), and a pair already deeper is not pushed further in. Exact: the
+    of ``z_max / p`` of d0 (force ``e^z_max eps p / d0``: for ``z_max`` = 5, 148 times the
+    wall's force at contact, 74 gamma_D a at p = 1000, beyond any capillary load), and a
+    pair already deeper is not pushed further in. Exact: the
     smallest positive root of ``|r_ij + alpha s_ij|^2 = r_min^2`` over the pairs.
 
     The reduced scheme's Newton step models ``U_R`` by its Hessian at ``pos``, which is
