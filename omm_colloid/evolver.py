@@ -923,9 +923,7 @@ class Backend:
             self._dumps += 1
             path = os.path.join(self.workdir, f"before_step_{self._dumps % 2}.fe")
             before = self._undo
-            self._undo = {"path": path, "proto": self._proto_state, "state": self.state,
-                          "centres": self.centres.copy(), "offset": self.offset.copy(),
-                          "area": self.surface_area, "lines": self.line_radii}
+            self._undo = self._undo_record(path, self._proto_state)
             try:
                 self.session.run(f'dump "{path}"')
             except EngineStop as e:
@@ -950,9 +948,14 @@ class Backend:
             # is no step before it)
             path = os.path.join(self.workdir, "before_step_start.fe")
             self.session.run(f'dump "{path}"')
-            self._undo = {"path": path, "proto": None, "state": self.state,
-                          "centres": self.centres.copy(), "offset": self.offset.copy(),
-                          "area": self.surface_area, "lines": self.line_radii}
+            self._undo = self._undo_record(path, None)
+
+    def _undo_record(self, path, proto):
+        """What :meth:`_restore` needs to go back to now: the dump at ``path`` (written by the
+        caller), the protocol state of the step before (``proto``) and the bookkeeping."""
+        return {"path": path, "proto": proto, "state": self.state,
+                "centres": self.centres.copy(), "offset": self.offset.copy(),
+                "area": self.surface_area, "lines": self.line_radii}
 
     def _set_droplet(self, state):
         from .geometry import (DropletState, contact_line_clearance, liquid_volume,
