@@ -1066,9 +1066,7 @@ class Backend:
         t0 = time.time()
         cmd, last, limit, per_round = self._round
         e_old = self.session.values(["total_energy"])[0]
-        if (not self.rounds or self._fresh) and o["settle"]:
-            e_old = self._settle(e_old)
-        self._fresh = False
+        e_old = self._settle_if_fresh(e_old)
         if self.past_critical and o["scheme"] == "newton" and o["saddle_iters"]:
             last = f"{last}; g {o['saddle_iters']}"
             per_round += o["saddle_iters"]
@@ -1096,9 +1094,7 @@ class Backend:
         t0 = time.time()
         fix, unfix = _fix_commands(n)
         e_old = self.session.values(["total_energy"])[0]
-        if (not self.rounds or self._fresh) and o["settle"]:
-            e_old = self._settle(e_old)
-        self._fresh = False
+        e_old = self._settle_if_fresh(e_old)
         self.session.run(fix)
         k0 = 2.0 * math.pi
         if getattr(self, "_bfgs", None) is None:
@@ -1188,6 +1184,14 @@ class Backend:
         if broken:
             raise EngineStop(broken)
         return self.centres - self.offset, float(e), float("nan")
+
+    def _settle_if_fresh(self, e_old):
+        """:meth:`_settle` (option ``settle``) when the surface is a fresh mesh: the first
+        step, or the start mesh reloaded by ``fallback_newton``; returns U."""
+        if (not self.rounds or self._fresh) and self.opt["settle"]:
+            e_old = self._settle(e_old)
+        self._fresh = False
+        return e_old
 
     def _settle(self, e_old):
         """Relax the fresh mesh with the centres fixed (blocks of ``surface_iters`` CG
