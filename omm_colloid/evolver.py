@@ -86,9 +86,8 @@ import numpy as np
 from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
-           "line_radii", "detached", "contact_forces", "repulsion_hessian",
-           "repulsion_step_fraction", "EvolverSession",
-           "Backend",
+           "line_radii", "detached", "folded", "contact_forces", "repulsion_energy",
+           "repulsion_hessian", "repulsion_step_fraction", "EvolverSession", "Backend",
            "EVOLVER_DEFAULTS", "check_options"]
 
 #: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
@@ -699,6 +698,41 @@ def snapped(radii, before, fraction):
             f"{fraction:g} of it; every other line kept {1.0 - fraction:g} of its own)")
 
 
+def repulsion_energy(pos, radii, eps, p):
+    """``U_R = eps sum_{i<j} exp(p (1 - r_ij/d0))`` (gamma_D a^2), ``d0 = a_i + a_j``, over
+    the centres ``pos`` (N, 3; a): the datafile's ``repulsion`` quantity."""
+    from .packing import _all_pairs
+    pos = np.asarray(pos, float)
+    a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
+    i, j, r2 = _all_pairs(pos)
+    return float(eps * np.sum(np.exp(p * (1.0 - np.sqrt(r2) / (a[i] + a[j])))))
+
+
+def folded(energy, free_area, repulsion, wet_radii, cos_theta, rel_tol=1e-3):
+    """The mesh-failure message when the surface's wetting energy is one no real wetting
+    gives, else None.
+
+    ``energy - free_area - repulsion`` is ``W = -sum_i cos(theta_i) |DP_i|`` (module
+    docstring), and each wetted area lies in ``[0, 4 pi a_i^2]`` (``wet_radii`` a_i, a), so
+    ``-sum_{cos > 0} cos 4 pi a^2 <= W <= sum_{cos < 0} |cos| 4 pi a^2``, up to
+    ``rel_tol`` of ``sum |cos| 4 pi a^2``. A contact line that turns inside out (a folded
+    surface) gives its cap's area with the wrong sign and breaks the bound: N = 4 at 150 deg,
+    seed 1, whose first step ended with U = -6.94 on a free area of 0.027 a^2, where W is at
+    least 0 at 150 deg (session 23; ~0.04-0.44 in every sound run). At 90 deg W is 0
+    whatever the surface, and the test says nothing."""
+    caps = -np.asarray(cos_theta, float) * 4.0 * math.pi * np.asarray(wet_radii, float) ** 2
+    caps = np.broadcast_to(caps, np.shape(wet_radii) or (1,))
+    lo, hi = float(np.sum(np.minimum(caps, 0.0))), float(np.sum(np.maximum(caps, 0.0)))
+    tol = rel_tol * float(np.sum(np.abs(caps))) + 1e-6 * (1.0 + abs(energy) + repulsion)
+    w = energy - free_area - repulsion
+    if lo - tol <= w <= hi + tol:
+        return None
+    return (f"Surface Evolver mesh failure: the wetting energy -sum cos(theta) |DP| is "
+            f"{w:.4g} gamma_D a^2, outside [{lo:.4g}, {hi:.4g}] that wetted areas between 0 "
+            f"and the whole sphere allow (U = {energy:.4g}, free area {free_area:.4g} a^2): "
+            f"a contact line turned inside out, the surface folded")
+
+
 EVOLVER_OFF_BEFORE = {"snap_fraction": 0.0}
 """Options added after runs were stored, with the value that reproduces such a run: a
 resumed run whose final.json lacks the key gets this value, not today's default."""
@@ -1177,6 +1211,12 @@ class Backend:
             if snap:   # the snap is the step's event; the mesh only failed to follow it
                 raise EngineEnd(f"{snap}; the mesh did not survive it: {broken}")
             raise EngineStop(f"Surface Evolver mesh failure: {broken}")
+        # before the letting-go tests: a folded surface's contact lines mean nothing
+        broken = folded(e, self.surface_area,
+                        repulsion_energy(self.centres, self.a, o["eps"], o["p"]),
+                        self.a_wet, self.cth)
+        if broken:
+            raise EngineStop(broken)
         gone = detached(self.line_radii, o["detach_radius"], lines_before) or snap
         if gone:
             raise EngineEnd(gone)

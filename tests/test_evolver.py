@@ -728,6 +728,81 @@ def test_a_jump_of_the_free_area_is_a_mesh_failure():
     assert "1.241 to 0.3014" in ev.area_jump(1.2414, 0.3014, 0.1)
 
 
+def test_a_wetting_energy_no_wetted_areas_give_is_a_folded_surface():
+    """``folded``: W = U - |D| - U_R = -sum cos(theta_i) |DP_i| with each wetted area in
+    [0, 4 pi a_i^2]. Session 23's folded first step of N = 4 at 150 deg (U = -6.939, free
+    area 0.0273, U_R ~ 0) breaks it; a sound 150 deg state, a 30 deg state with large caps and
+    any 90 deg state do not; a mixture's bound is the sum of its spheres' own."""
+    c150, c30 = np.cos(np.deg2rad(150.0)), np.cos(np.deg2rad(30.0))
+    assert ev.folded(0.30, 0.0273 + 0.0, 0.0, np.ones(4), [c150] * 4) is None
+    msg = ev.folded(-6.939, 0.0273, 0.0, np.ones(4), [c150] * 4)
+    assert msg.startswith("Surface Evolver mesh failure: the wetting energy") and "-6.966" in msg
+    # 30 deg: W from -c30 * (all four whole spheres) to 0
+    full = c30 * 4 * np.pi * 4
+    assert ev.folded(3.0 - 0.99 * full, 3.0, 0.0, np.ones(4), [c30] * 4) is None
+    assert ev.folded(3.0 - 1.01 * full, 3.0, 0.0, np.ones(4), [c30] * 4) is not None
+    assert ev.folded(3.0 + 0.01 * full, 3.0, 0.0, np.ones(4), [c30] * 4) is not None
+    # the repulsion is not wetting energy: U_R = 0.5 on top of a sound 150 deg state
+    assert ev.folded(0.80, 0.0273, 0.5, np.ones(4), [c150] * 4) is None
+    assert ev.folded(0.80, 0.0273, 0.0, np.ones(4), [c150] * 4) is None
+    assert ev.folded(0.30, 0.0273, 0.5, np.ones(4), [c150] * 4) is not None
+    # 90 deg: W is 0 whatever the surface
+    assert ev.folded(5.0, 5.0, 0.0, np.ones(4), [np.cos(np.pi / 2)] * 4) is None
+    # a mixture {1 at 160, 1 at 20} with radii 1 and 0.5: W in [-cos20 pi, -cos160 4 pi]
+    cm = np.cos(np.deg2rad([160.0, 20.0]))
+    lo, hi = -cm[1] * np.pi, -cm[0] * 4 * np.pi
+    for w, ok in ((0.99 * lo, True), (0.99 * hi, True), (1.01 * lo, False), (1.01 * hi, False)):
+        assert (ev.folded(1.0 + w, 1.0, 0.0, [1.0, 0.5], cm) is None) == ok
+
+
+def test_repulsion_energy_is_the_datafile_s_quantity():
+    """``repulsion_energy``: eps sum exp(p (1 - r/d0)), d0 = a_i + a_j; its derivative along
+    a pair is the pair's ``contact_forces``."""
+    pos = np.array([[0.0, 0, 0], [1.99, 0, 0], [0, 2.5, 0]])
+    a = [1.0, 1.0, 1.0]
+    u = ev.repulsion_energy(pos, a, 1e-3, 1000.0)
+    assert u == pytest.approx(1e-3 * (np.exp(5.0) + np.exp(1000 * (1 - np.hypot(1.99, 2.5) / 2))
+                                      + np.exp(-250.0)), rel=1e-12)
+    h = 1e-6
+    out, back = pos.copy(), pos.copy()
+    out[1, 0] += h
+    back[1, 0] -= h
+    f = ev.contact_forces(pos, a, 1e-3, 1000.0)[0]
+    du = ev.repulsion_energy(back, a, 1e-3, 1000.0) - ev.repulsion_energy(out, a, 1e-3, 1000.0)
+    assert du / (2 * h) == pytest.approx(f, rel=1e-6)
+
+
+@needs_evolver
+def test_a_contact_line_turned_inside_out_is_a_mesh_failure():
+    """On a relaxed 150 deg surface W / (-cos theta) is the wetted area, the two caps bounded
+    by the contact lines (2 pi a^2 (1 - sqrt(1 - rho^2/a^2)) each, rho from ``line_radii``),
+    so the bound ``folded`` tests is met; with sphere 2's reference pole turned outside its
+    cap, its line integral gives minus the rest of the sphere, as a line turned inside out
+    does, and the step's checks end it as a mesh failure."""
+    col = Colloids.uniform(2, 150.0)
+    b = ev.Backend(col, DryingSettings(), {"line_points": 10, "etol": 1e-5})
+    try:
+        st = DropletState(1.2, col.a, col.theta_deg)
+        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
+        b.set_droplet(st)
+        b.relax()
+        e, area = b.session.values(["total_energy", "total_area"])
+        ur = ev.repulsion_energy(b.centres, b.a, b.opt["eps"], b.opt["p"])
+        wetted = (e - area - ur) / -np.cos(np.deg2rad(150.0))
+        rho = b.line_radii
+        caps = 2 * np.pi * (1 - np.sqrt(1 - rho ** 2))
+        assert wetted == pytest.approx(caps.sum(), rel=2e-3)    # 2.6e-4 measured
+        assert ev.folded(e, area, ur, b.a_wet, b.cth) is None
+        q = b.session.values(["qx2", "qy2", "qz2"])
+        b.session.run("; ".join(f"q{ax}2 := {-v:.17g}" for ax, v in zip("xyz", q))
+                      + "; recalc")
+        e = b.session.values(["total_energy"])[0]
+        with pytest.raises(ev.EngineStop, match="a contact line turned inside out"):
+            b._check_step(e)
+    finally:
+        b.close()
+
+
 def test_bad_scheme_is_refused_before_evolver_starts():
     with pytest.raises(ValueError, match="scheme: 'bogus' is not one of newton"):
         ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})
