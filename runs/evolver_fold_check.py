@@ -1,0 +1,78 @@
+#!/usr/bin/env python
+"""Apply the Surface Evolver engine's folded-surface test to the frames of stored runs.
+
+For every frame of every Evolver run folder given, the wetting energy
+``W = U - |D| - U_R`` (frames.csv's ``energy`` and ``free_area``; ``U_R`` from the DCD centres
+and the run's ``eps``, ``p``) is tested with :func:`omm_colloid.evolver.folded`, the test the
+engine applies to every step since session 24. Prints one line per run: its contact angle, its
+frames, the range of W and the frames the test would have ended. The DCD holds float32
+centres, so at 90 deg (W = 0 exactly) W shows ~1e-7 of their rounding.
+
+Usage: python runs/evolver_fold_check.py RUN_DIR [RUN_DIR ...]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import warnings
+
+import numpy as np
+
+from omm_colloid import evolver as ev
+from omm_colloid.analysis import load_run_frames
+
+
+def check_run(run_dir):
+    """``(angle_deg, n_frames, W_min, W_max, frames_failing)`` of one Evolver run, or None
+    when the folder is not an Evolver run with frames."""
+    try:
+        with open(os.path.join(run_dir, "final.json")) as fh:
+            fin = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    par = fin.get("parameters", {})
+    if par.get("engine") != "evolver":
+        return None
+    opt = {**ev.EVOLVER_DEFAULTS, **par.get("engine_options", {})}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rows, u = load_run_frames(run_dir)
+    except OSError:        # a run that failed before its first frame
+        return None
+    a = np.asarray(fin["radii"], float)
+    cth = np.cos(np.deg2rad(np.asarray(fin["contact_angles_deg"], float)))
+    a_wet = a * (1.0 - opt["steric_shell"])
+    w, bad = [], []
+    for row, _ in zip(rows, u.trajectory):
+        x = u.atoms.positions.astype(float) / 10.0      # Angstrom -> a
+        ur = ev.repulsion_energy(x, a, opt["eps"], opt["p"])
+        e, area = float(row["energy"]), float(row["free_area"])
+        w.append(e - area - ur)
+        if ev.folded(e, area, ur, a_wet, cth):
+            bad.append(int(row["frame"]))
+    angles = sorted(set(fin["contact_angles_deg"]))
+    return angles, len(w), min(w), max(w), bad
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", metavar="RUN_DIR")
+    args = ap.parse_args(argv)
+    print("| run | contact angles (deg) | frames | W min | W max | frames the test ends |")
+    print("|---|---|---|---|---|---|")
+    for d in args.runs:
+        r = check_run(d)
+        if r is None:
+            continue
+        angles, n, lo, hi, bad = r
+        shown = ", ".join(map(str, bad[:5])) + (" ..." if len(bad) > 5 else "") or "none"
+        print(f"| {os.path.basename(os.path.normpath(d))} | {', '.join(f'{t:g}' for t in angles)}"
+              f" | {n} | {lo:.4g} | {hi:.4g} | {shown} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
