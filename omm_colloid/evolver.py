@@ -1450,7 +1450,7 @@ class Backend:
             self.session.close()
             self.session = None
         if self.workdir is not None:
-            shutil.rmtree(self.workdir, ignore_errors=True)
+            self._remove_workdir()
             self.workdir = None
 
     # -- internals -------------------------------------------------------------------------
@@ -1488,6 +1488,9 @@ class Backend:
         """Start Evolver on the datafile ``write(path)`` puts at ``workdir/droplet.fe``."""
         if self.workdir is None:
             self.workdir = tempfile.mkdtemp(prefix="omm-colloid-evolver-")
+            # also at exit, for a script that dies without close() (a test's crash left
+            # one folder in /tmp per run)
+            self._remove_workdir = weakref.finalize(self, shutil.rmtree, self.workdir, True)
         path = os.path.join(self.workdir, "droplet.fe")
         write(path)
         self.session = EvolverSession(path, self.binary, self.workdir)

@@ -134,7 +134,8 @@ def test_a_start_below_the_critical_volume_keeps_the_spheres_where_they_are():
 def test_evolver_does_not_outlive_a_script_that_crashes(tmp_path):
     """A script that dies with an exception after a relaxation, without closing its backend,
     takes its Evolver with it (before, that Evolver kept spinning on its closed stdin at
-    ~40-100 % of a core)."""
+    ~40-100 % of a core) and removes the backend's folder (before session 24 it stayed in
+    the temporary directory)."""
     script = tmp_path / "crash.py"
     script.write_text(
         "import numpy as np\n"
@@ -148,14 +149,15 @@ def test_evolver_does_not_outlive_a_script_that_crashes(tmp_path):
         "b.set_positions(tet)\n"
         "b.set_droplet(DropletState(0.33, col.a, col.theta_deg))\n"
         "b.relax()\n"
-        "print(b.session.proc.pid, flush=True)\n"
+        "print(b.workdir, b.session.proc.pid, flush=True)\n"
         "raise RuntimeError('crash')\n")
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
     assert p.returncode == 1 and "RuntimeError: crash" in p.stderr
-    pid = int(p.stdout.split()[-1])
+    workdir, pid = p.stdout.split()[-2], int(p.stdout.split()[-1])
     time.sleep(1.0)
     alive = subprocess.run(["ps", "-p", str(pid), "-o", "pid="], capture_output=True, text=True)
     assert alive.stdout.strip() == "", f"Evolver {pid} outlived its script"
+    assert not os.path.exists(workdir), f"{workdir} outlived its script"
 
 
 def test_missing_binary_error(monkeypatch, tmp_path):
