@@ -725,7 +725,7 @@ def folded(energy, free_area, repulsion, wet_radii, cos_theta, rel_tol=1e-3):
     lo, hi = float(np.sum(np.minimum(caps, 0.0))), float(np.sum(np.maximum(caps, 0.0)))
     tol = rel_tol * float(np.sum(np.abs(caps))) + 1e-6 * (1.0 + abs(energy) + repulsion)
     w = energy - free_area - repulsion
-    if lo - tol <= w <= hi + tol:
+    if not math.isfinite(w) or lo - tol <= w <= hi + tol:   # (nan: the finiteness checks')
         return None
     return (f"Surface Evolver mesh failure: the wetting energy -sum cos(theta) |DP| is "
             f"{w:.4g} gamma_D a^2, outside [{lo:.4g}, {hi:.4g}] that wetted areas between 0 "

@@ -22,6 +22,7 @@ import numpy as np
 
 from omm_colloid import evolver as ev
 from omm_colloid.analysis import load_run_frames
+from omm_colloid.cli import quiet_pipe
 
 
 def check_run(run_dir):
@@ -75,4 +76,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(quiet_pipe(main))

@@ -574,7 +574,7 @@ def test_a_snap_ends_the_drying_even_where_the_mesh_did_not_follow_it(lines, pen
         b.line_radii = np.array([0.5, 1.0])          # the step before
         err = ev.EngineStop if ends == "mesh failure" else ev.EngineEnd
         with pytest.raises(err) as info:
-            b._check_step(0.0)
+            b._check_step(b.session.values(["total_energy"])[0])
         msg = str(info.value)
         assert type(info.value) is err
         assert ("the liquid let go of sphere 1: its contact line shrank from 0.5000 to 0.0500"
@@ -748,6 +748,8 @@ def test_a_wetting_energy_no_wetted_areas_give_is_a_folded_surface():
     assert ev.folded(0.80, 0.0273, 0.5, np.ones(4), [c150] * 4) is None
     assert ev.folded(0.80, 0.0273, 0.0, np.ones(4), [c150] * 4) is None
     assert ev.folded(0.30, 0.0273, 0.5, np.ones(4), [c150] * 4) is not None
+    # a non-finite energy or area is left to the finiteness checks
+    assert ev.folded(0.30, float("nan"), 0.0, np.ones(4), [c150] * 4) is None
     # 90 deg: W is 0 whatever the surface
     assert ev.folded(5.0, 5.0, 0.0, np.ones(4), [np.cos(np.pi / 2)] * 4) is None
     # a mixture {1 at 160, 1 at 20} with radii 1 and 0.5: W in [-cos20 pi, -cos160 4 pi]
