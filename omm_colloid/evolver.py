@@ -590,12 +590,19 @@ def penetration(points, centres, radii):
 def contact_forces(pos, radii, eps, p):
     """Magnitudes of the pair forces of ``U_R`` (gamma_D a), ``eps p / d0 exp(p (1 - r/d0))``
     with ``d0 = a_i + a_j``, over all pairs i < j of the centres ``pos`` (N, 3; a)."""
+    wall, d0 = _wall_terms(pos, radii, p)
+    return eps * p / d0 * wall
+
+
+def _wall_terms(pos, radii, p):
+    """``(exp(p (1 - r/d0)), d0)`` over all pairs i < j of the centres ``pos`` (N, 3; a),
+    ``d0 = a_i + a_j``: the pair terms of ``U_R``."""
     from .packing import _all_pairs
     pos = np.asarray(pos, float)
     a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
     i, j, r2 = _all_pairs(pos)
     d0 = a[i] + a[j]
-    return eps * p / d0 * np.exp(p * (1.0 - np.sqrt(r2) / d0))
+    return np.exp(p * (1.0 - np.sqrt(r2) / d0)), d0
 
 
 def repulsion_hessian(pos, radii, eps, p):
@@ -701,11 +708,7 @@ def snapped(radii, before, fraction):
 def repulsion_energy(pos, radii, eps, p):
     """``U_R = eps sum_{i<j} exp(p (1 - r_ij/d0))`` (gamma_D a^2), ``d0 = a_i + a_j``, over
     the centres ``pos`` (N, 3; a): the datafile's ``repulsion`` quantity."""
-    from .packing import _all_pairs
-    pos = np.asarray(pos, float)
-    a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
-    i, j, r2 = _all_pairs(pos)
-    return float(eps * np.sum(np.exp(p * (1.0 - np.sqrt(r2) / (a[i] + a[j])))))
+    return float(eps * np.sum(_wall_terms(pos, radii, p)[0]))
 
 
 def folded(energy, free_area, repulsion, wet_radii, cos_theta, rel_tol=1e-3):
@@ -721,7 +724,6 @@ def folded(energy, free_area, repulsion, wet_radii, cos_theta, rel_tol=1e-3):
     least 0 at 150 deg (session 23; ~0.04-0.44 in every sound run). At 90 deg W is 0
     whatever the surface, and the test says nothing."""
     caps = -np.asarray(cos_theta, float) * 4.0 * math.pi * np.asarray(wet_radii, float) ** 2
-    caps = np.broadcast_to(caps, np.shape(wet_radii) or (1,))
     lo, hi = float(np.sum(np.minimum(caps, 0.0))), float(np.sum(np.maximum(caps, 0.0)))
     tol = rel_tol * float(np.sum(np.abs(caps))) + 1e-6 * (1.0 + abs(energy) + repulsion)
     w = energy - free_area - repulsion
