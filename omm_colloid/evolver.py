@@ -721,7 +721,8 @@ def folded(energy, free_area, repulsion, wet_radii, cos_theta, rel_tol=1e-3):
     ``rel_tol`` of ``sum |cos| 4 pi a^2``. A contact line that turns inside out (a folded
     surface) gives its cap's area with the wrong sign and breaks the bound: N = 4 at 150 deg,
     seed 1, whose first step ended with U = -6.94 on a free area of 0.027 a^2, where W is at
-    least 0 at 150 deg (session 23; ~0.04-0.44 in every sound run). At 90 deg W is 0
+    least 0 at 150 deg (session 23; 0.01-1.18 in every sound stored frame, sessions 22-24:
+    runs/evolver_fold_check.py). At 90 deg W is 0
     whatever the surface, and the test says nothing."""
     caps = -np.asarray(cos_theta, float) * 4.0 * math.pi * np.asarray(wet_radii, float) ** 2
     lo, hi = float(np.sum(np.minimum(caps, 0.0))), float(np.sum(np.maximum(caps, 0.0)))
