@@ -865,7 +865,10 @@ class Backend:
       derivative of the energy minimised over the surface); then the step ``-K^-1 G``,
       ``K`` = :func:`repulsion_hessian` plus a BFGS estimate of the capillary part (kept
       across steps, started at ``2 pi gamma_D``, eigenvalues floored at a tenth of that),
-      each sphere's move capped at ``max_move``. The rounds end when ``max |G|`` <
+      each sphere's move capped at ``max_move``. Every round's surface gets the fold test
+      (:func:`folded`): a fold ends the step there as a mesh failure, for ``retry_splits``
+      and ``fallback_newton`` to redo, whose undo restores the BFGS estimate of the step
+      before. The rounds end when ``max |G|`` <
       ``reduced_gtol`` and a round changed U by < ``etol``; then the centres are freed and
       Evolver's joint Newton step (``hessian_seek``) is repeated until it gains < ``etol``
       (at most ``polish`` times): the reduced rounds make the large moves, the exact
@@ -992,7 +995,8 @@ class Backend:
         caller), the protocol state of the step before (``proto``) and the bookkeeping."""
         return {"path": path, "proto": proto, "state": self.state,
                 "centres": self.centres.copy(), "offset": self.offset.copy(),
-                "area": self.surface_area, "lines": self.line_radii}
+                "area": self.surface_area, "lines": self.line_radii,
+                "bfgs": None if self._bfgs is None else self._bfgs.copy()}
 
     def _set_droplet(self, state):
         from .geometry import (DropletState, contact_line_clearance, liquid_volume,
@@ -1095,6 +1099,9 @@ class Backend:
         self.state, self.centres, self.offset = u["state"], u["centres"], u["offset"]
         self.surface_area, self._proto_state, self._undo = u["area"], u["proto"], None
         self.line_radii = u["lines"]
+        # the curvature estimate too: rounds on a surface that then failed (folded) fill it
+        # with nonsense (eigenvalues of 1e4-1e8 against k0 = 2 pi, session 25)
+        self._bfgs = None if u.get("bfgs") is None else u["bfgs"].copy()
 
     def _relax(self):
         if self.opt["scheme"] == "reduced":
@@ -1146,8 +1153,17 @@ class Backend:
             e = self.session.values(["total_energy"])[0]
             if not math.isfinite(e):
                 raise EngineStop("Surface Evolver: non-finite energy")
-            G = self.reduced_gradient()
             centres = self._read_centres()
+            # each round, not only the step's end: a surface that folded in a round gives
+            # the rounds after it gradients of nothing (session 25: N = 4 at 150 deg, a
+            # near-planar ring, U fell from 2.36 to -0.69 and the step used all its rounds)
+            broken = folded(e, self.session.values(["total_area"])[0],
+                            repulsion_energy(centres, self.a, o["eps"], o["p"]),
+                            self.a_wet, self.cth)
+            if broken:
+                self.session.run(unfix)
+                raise EngineStop(f"{broken} (in round {k + 1} of the reduced step)")
+            G = self.reduced_gradient()
             H_R = repulsion_hessian(centres, self.a, o["eps"], o["p"])[3:, 3:]
             if G_prev is not None:   # BFGS on the capillary part: y less the U_R part
                 y = G - G_prev - H_R @ s_prev

@@ -807,6 +807,49 @@ def test_a_contact_line_turned_inside_out_is_a_mesh_failure():
         b.close()
 
 
+@needs_evolver
+def test_a_round_that_folds_the_surface_ends_the_reduced_step_there():
+    """The reduced scheme runs the fold test after every round's surface relaxation: with
+    sphere 2's reference pole turned outside its cap before the step (as in the test above),
+    the step ends as a mesh failure in its first round, not after ``max_rounds`` rounds of
+    gradients of a folded surface (session 25: N = 4 at 150 deg used all 40 rounds of a
+    step so), and the step is not counted."""
+    col = Colloids.uniform(2, 150.0)
+    b = ev.Backend(col, DryingSettings(), {"line_points": 10, "etol": 1e-5,
+                                           "retry_splits": 0, "fallback_newton": False})
+    try:
+        st = DropletState(1.2, col.a, col.theta_deg)
+        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
+        b.set_droplet(st)
+        b.relax()
+        rounds = list(b.rounds)
+        b.set_droplet(DropletState(1.19, col.a, col.theta_deg))
+        q = b.session.values(["qx2", "qy2", "qz2"])
+        b.session.run("; ".join(f"q{ax}2 := {-v:.17g}" for ax, v in zip("xyz", q))
+                      + "; recalc")
+        with pytest.raises(ev.EngineStop, match=r"turned inside out, the surface folded \(in round 1 "
+                                                r"of the reduced step\)"):
+            b.relax()
+        assert b.rounds == rounds
+    finally:
+        b.close()
+
+
+@needs_evolver
+def test_undoing_a_step_restores_the_curvature_estimate():
+    """retry_splits' undo goes back to the BFGS estimate of the step before, not to what
+    the failed step's rounds made of it."""
+    col, b = _two_spheres({"line_points": 8, "etol": 1e-5, "retry_splits": 1})
+    try:
+        before = b._bfgs.copy()
+        b.set_droplet(DropletState(1.47, col.a, col.theta_deg))
+        b._bfgs[:] = 1e8
+        b._restore(b._undo)
+        assert np.array_equal(b._bfgs, before)
+    finally:
+        b.close()
+
+
 def test_bad_scheme_is_refused_before_evolver_starts():
     with pytest.raises(ValueError, match="scheme: 'bogus' is not one of newton"):
         ev.Backend(Colloids.uniform(3, 90.0), DryingSettings(), {"scheme": "bogus"})
