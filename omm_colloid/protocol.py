@@ -559,6 +559,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         t0 -= ck.get("wall_s", 0.0)
         start_record = ck.get("start")   # a run begun with start= keeps the record
         writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
+        last_step = None   # until this run's first step: the checkpoint on disk stays valid
     else:
         if start is not None:
             pos, R = np.array(start[0], dtype=float), float(start[1])
@@ -583,7 +584,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     pos = pos / np.linalg.norm(pos, axis=1)[:, None] * state.d[:, None]
         good = prev = pos
         backend.set_positions(pos)
-        frames, critical, anchor, step0, V_next = [], None, None, 0, None
+        frames, critical, anchor, step0, V_next, last_step = [], None, None, 0, None, None
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
         writer = RunWriter(out_dir, backend.topology, pos) if out_dir else None
@@ -721,7 +722,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     writer.close()
                     if status == "interrupted" or sys.exc_info()[0] is not None:
                         result.status = "interrupted"
-                        if frames:
+                        if frames and last_step is not None:
+                            # (a resumed run stopped before its first step keeps its
+                            # checkpoint as it is: nothing was done since)
                             # the backend's own state only after a clean stop between two steps
                             clean = sys.exc_info()[0] is None
                             _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,

@@ -196,6 +196,41 @@ def test_a_started_run_interrupted_and_resumed_keeps_its_start(tmp_path):
     np.testing.assert_array_equal(fb["start"]["positions"], start[0])
 
 
+def test_a_resumed_run_stopped_hard_in_its_first_step_keeps_its_checkpoint(tmp_path):
+    """A second signal (Python's KeyboardInterrupt) during the first relaxation of a resumed
+    run: before, the run died in its own cleanup (``last_step`` unset, an UnboundLocalError
+    traceback); now it ends "interrupted" with the checkpoint it was resumed from untouched,
+    and resuming again still ends as the straight run."""
+    from omm_colloid.protocol import OpenMMBackend
+
+    class Raise(OpenMMBackend):
+        def relax(self):
+            raise KeyboardInterrupt
+
+    class StopAt(OpenMMBackend):      # one SIGINT during the 10th relaxation: a clean stop
+        calls = 0
+
+        def relax(self):
+            StopAt.calls += 1
+            if StopAt.calls == 10:
+                import signal
+                os.kill(os.getpid(), signal.SIGINT)
+            return super().relax()
+
+    col, s = Colloids.uniform(5, 90.0), DryingSettings(seed=0)
+    straight = dry(col, s, out_dir=str(tmp_path / "a"))
+    out = tmp_path / "b"
+    assert dry(col, s, out_dir=str(out), backend=StopAt(col, s)).status == "interrupted"
+    ck = (out / "checkpoint.json").read_bytes()
+    with pytest.raises(KeyboardInterrupt):
+        dry(col, s, out_dir=str(out), resume=True, backend=Raise(col, s))
+    assert (out / "checkpoint.json").read_bytes() == ck
+    assert json.loads((out / "final.json").read_text())["status"] == "interrupted"
+    resumed = dry(col, s, out_dir=str(out), resume=True)
+    assert resumed.status == "completed" and len(resumed.frames) == len(straight.frames)
+    assert resumed.second_moment == pytest.approx(straight.second_moment, rel=1e-6)
+
+
 def test_handing_a_run_to_the_openmm_engine_again_changes_nothing(tmp_path):
     """runs/evolver_handoff.py on an OpenMM run (the same files as an Evolver run's): every
     frame dried on from ends in that run's cluster, and the first relaxation of a relaxed
