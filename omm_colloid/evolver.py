@@ -569,6 +569,45 @@ def _fix_commands(n):
             "; ".join(f"unfix {p}" for p in names) or "recalc")
 
 
+def centred_poles(centres, poles, sphere, points, margin=0.0):
+    """Each sphere's reference pole (the ``q`` of its line integrals) moved to the centre of
+    its contact line where it is off that centre by more than ``margin`` times the line's
+    angular radius; returns ``(poles, moved)`` ((N, 3) unit vectors, (N,) bool).
+
+    ``centres`` (N, 3; a), ``poles`` (N, 3) unit vectors, ``points`` (M, 3; a) the line
+    vertices with ``sphere`` (M,) their 0-based sphere index; the line's centre is the
+    normalised mean of its vertices' directions from the sphere centre and its angular radius
+    the smallest angle between those and the centre. A sphere with fewer than 3 line vertices
+    keeps its pole.
+
+    Why: the line integrals are taken along the line's chords, which lie inside the sphere by
+    ``eps`` ~ a (2 pi rho / n)^2 / 8; there the integrand's factor ``(a - r.q) / (|r|^2 -
+    (r.q)^2)`` is off by ``eps / (a phi^2)``, ``phi`` the angle from the pole, which is small
+    (2 % at 16 points) for a pole at the centre and unbounded for a chord that passes the pole.
+    A small cap whose pole it left (150 deg, lines of ~6 deg) gives an energy error the
+    relaxation runs into (session 25: N = 4 at 150 deg, poles 3-4.6 deg off the centres of
+    6 deg lines, U 5e-4 to 1.1e-3 below its value with centred poles; one round later the
+    lines of two spheres shrank to 1.7 and 3.6 deg around points beside their poles and the
+    surface folded, U falling from 2.36 to 1.20). A pole inside the cap gives the same cap
+    area in the continuum limit, so moving it changes U only by that discretisation error."""
+    centres = np.asarray(centres, float)
+    poles = np.array(poles, float)
+    sphere, points = np.asarray(sphere, int), np.asarray(points, float)
+    moved = np.zeros(len(centres), bool)
+    for i in range(len(centres)):
+        d = points[sphere == i] - centres[i]
+        if len(d) < 3:
+            continue
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        m = d.sum(0)
+        m /= np.linalg.norm(m)
+        radius = np.arccos(np.clip(d @ m, -1.0, 1.0)).min()
+        off = np.arccos(np.clip(poles[i] @ m, -1.0, 1.0))
+        if off > margin * radius:
+            poles[i], moved[i] = m, True
+    return poles, moved
+
+
 def penetration(points, centres, radii):
     """How deep ``points`` (M, 3) reach inside the spheres (``centres`` (N, 3), ``radii`` (N,),
     a): ``max_ij (a_j - |p_i - c_j|)`` where positive (some point inside a sphere); a
@@ -736,6 +775,10 @@ def folded(energy, free_area, repulsion, wet_radii, cos_theta, rel_tol=1e-3):
             f"a contact line turned inside out, the surface folded")
 
 
+#: the reduced scheme moves a pole back to its line's centre in a round once it is off that
+#: centre by this fraction of the line's angular radius (:func:`centred_poles`)
+POLE_MARGIN = 0.25
+
 EVOLVER_OFF_BEFORE = {"snap_fraction": 0.0}
 """Options added after runs were stored, with the value that reproduces such a run: a
 resumed run whose final.json lacks the key gets this value, not today's default."""
@@ -864,8 +907,11 @@ class Backend:
       the droplet pressure, the volume constraint's multiplier, so that ``G`` is the
       derivative of the energy minimised over the surface); then the step ``-K^-1 G``,
       ``K`` = :func:`repulsion_hessian` plus a BFGS estimate of the capillary part (kept
-      across steps, started at ``2 pi gamma_D``, eigenvalues floored at a tenth of that),
-      each sphere's move capped at ``max_move``. Every round's surface gets the fold test
+      across steps, started at ``2 pi gamma_D`` and again after a step that ended at its
+      round limit, eigenvalues floored at a tenth of that),
+      each sphere's move capped at ``max_move``. Each round first moves any sphere's
+      reference pole that drifted off its contact line's centre back to it
+      (:func:`centred_poles`, ``POLE_MARGIN``). Every round's surface gets the fold test
       (:func:`folded`): a fold ends the step there as a mesh failure, for ``retry_splits``
       and ``fallback_newton`` to redo, whose undo restores the BFGS estimate of the step
       before. The rounds end when ``max |G|`` <
@@ -937,6 +983,7 @@ class Backend:
         self.restarts = 0            # ... of them after Evolver itself died (a new process)
         self.polish_steps = []       # reduced scheme: joint Newton steps per volume step
         self._bfgs = None            # reduced scheme: BFGS estimate of the capillary Hessian
+        self._poles = None           # the spheres' reference poles q (unit vectors)
         self._undo = None            # what set_droplet saved to undo the step (retry_splits)
         self._dumps = 0              # ... how many such dumps (they alternate between 2 files)
         self._pending = None         # an EngineStop of set_droplet after that dump, for relax
@@ -1017,12 +1064,38 @@ class Backend:
             if self.opt["predict"] and old is not None and old.R != state.R:
                 self._predict(old, state)
             self.session.run(f"set body[1] target {self.volume:.17g}")
+        # each pole towards the droplet's fitted centre, or at its contact line's centre
+        # where that direction is off the line's centre by more than POLE_MARGIN of the
+        # line's radius (since session 25: 3-4 deg off 6 deg lines in a squeezed droplet)
         q = -(self.centres - self.offset)
-        q /= np.linalg.norm(q, axis=1)[:, None]
+        self._poles = q / np.linalg.norm(q, axis=1)[:, None]
+        self._recentre_poles(POLE_MARGIN, always=True)
+
+    def _recentre_poles(self, margin, always=False):
+        """Move the poles that are off their lines' centres by more than ``margin`` times
+        the lines' radii there (:func:`centred_poles`; all of them with ``always``);
+        True if any moved."""
+        which, points = self._line_points()
+        q, moved = centred_poles(self._read_centres(), self._poles, which, points, margin)
+        if not (always or moved.any()):
+            return False
+        self._poles = q
         cmd = []
         for i, v in enumerate(q, start=1):
             cmd += [f"qx{i} := {v[0]:.17g}", f"qy{i} := {v[1]:.17g}", f"qz{i} := {v[2]:.17g}"]
         self.session.run("; ".join(cmd) + "; recalc")
+        return bool(moved.any())
+
+    def _line_points(self):
+        """The contact lines' vertices: their 0-based sphere index (M,) and positions
+        (M, 3; a, Evolver's frame)."""
+        lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 1 do '
+                                 'printf "@L %d %.15g %.15g %.15g\\n", '
+                                 'ommv.v_constraint_list[2], ommv.x, ommv.y, ommv.z')
+        L = [l.split()[1:5] for l in lines if l.startswith("@L")]
+        # the constraint number, without the flag Evolver keeps in its top bit
+        which = np.array([(int(x[0]) & 0x7FFFFFFF) - 1 for x in L], int)
+        return which, np.array(L, dtype=float).reshape(-1, 4)[:, 1:]
 
     def relax(self):
         """Relax the step (:meth:`_relax_or_split`); with ``fallback_newton``, a reduced step
@@ -1148,6 +1221,8 @@ class Backend:
         converged = False
         e = e_old
         for k in range(o["max_rounds"]):
+            if k and self._recentre_poles(POLE_MARGIN):   # the lines slide in the rounds
+                e_old = self.session.values(["total_energy"])[0]
             self.session.run(f"conj_grad on; g {o['surface_iters']}; {o['mesh_upkeep']}; g 5; "
                              "hessian_seek; conj_grad off")
             e = self.session.values(["total_energy"])[0]
@@ -1193,6 +1268,11 @@ class Backend:
             converged = converged and ok
             self.polish_steps.append(polish)
         self.converged = converged
+        if not converged:
+            # the next step starts from 2 pi again: an estimate that left this step at its
+            # round limit may be what held it there (a resumed run of session 24, eigenvalues
+            # up to 1.2e8 from rounds on folded surfaces: max |G| stayed at 0.25 for 40 rounds)
+            self._bfgs = None
         return self._end_step(e, o["surface_iters"] + 5, t0)
 
     def reduced_gradient(self):
@@ -1562,13 +1642,7 @@ class Backend:
                                                 - self.fit_radius)))
         self.penetration = penetration(P, self.centres, self.a_wet)
         self.surface_area = self.session.values(["total_area"])[0]
-        lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 1 do '
-                                 'printf "@L %d %.15g %.15g %.15g\\n", '
-                                 'ommv.v_constraint_list[2], ommv.x, ommv.y, ommv.z')
-        L = [l.split()[1:5] for l in lines if l.startswith("@L")]
-        # the constraint number, without the flag Evolver keeps in its top bit
-        which = np.array([(int(x[0]) & 0x7FFFFFFF) - 1 for x in L])
-        self.line_radii = line_radii(which, np.array(L, dtype=float)[:, 1:], self.colloids.n)
+        self.line_radii = line_radii(*self._line_points(), self.colloids.n)
 
 
 def dry(colloids, settings=None, out_dir=None, progress=False, options=None):

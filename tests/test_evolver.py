@@ -807,6 +807,78 @@ def test_a_contact_line_turned_inside_out_is_a_mesh_failure():
         b.close()
 
 
+def test_centred_poles_puts_a_drifted_pole_at_its_line_s_centre():
+    """``centred_poles``: a line of 16 points at an angular radius of 6 deg about n, on a
+    sphere of radius 1.3 at c; a pole 3 deg off n (half the radius) moves to n with margin
+    0.25, stays with margin 0.6; a pole 1 deg off stays at 0.25; a sphere without a line keeps
+    its pole."""
+    c = np.array([0.3, -1.0, 2.0])
+    n = np.array([1.0, 2.0, 2.0]) / 3.0
+    u = np.cross(n, [0.0, 0.0, 1.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)[:, None]
+    rho = np.deg2rad(6.0)
+    line = c + 1.3 * (np.cos(rho) * n + np.sin(rho) * (np.cos(t) * u + np.sin(t) * v))
+
+    def tilted(deg):
+        return np.cos(np.deg2rad(deg)) * n + np.sin(np.deg2rad(deg)) * u
+
+    centres = np.array([c, [9.0, 9.0, 9.0]])
+    far = np.array([0.0, 0.0, 1.0])
+    which = np.zeros(16, int)
+    q, moved = ev.centred_poles(centres, [tilted(3.0), far], which, line, 0.25)
+    assert moved.tolist() == [True, False]
+    np.testing.assert_allclose(q[0], n, atol=1e-12)
+    np.testing.assert_array_equal(q[1], far)
+    q, moved = ev.centred_poles(centres, [tilted(3.0), far], which, line, 0.6)
+    assert not moved.any()
+    np.testing.assert_allclose(q[0], tilted(3.0), atol=1e-15)
+    q, moved = ev.centred_poles(centres, [tilted(1.0), far], which, line, 0.25)
+    assert not moved.any()
+
+
+@needs_evolver
+def test_a_reduced_round_moves_a_drifted_pole_back_to_its_line():
+    """On a relaxed two-sphere surface at 150 deg, sphere 2's pole turned by half its line's
+    angular radius: U moves by the line integrals' discretisation error only (not by a cap's
+    area), and the next reduced step's rounds put the pole back at the line's centre."""
+    col = Colloids.uniform(2, 150.0)
+    b = ev.Backend(col, DryingSettings(), {"line_points": 10, "etol": 1e-5})
+    try:
+        st = DropletState(1.2, col.a, col.theta_deg)
+        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
+        b.set_droplet(st)
+        b.relax()
+        e0 = b.session.values(["total_energy"])[0]
+        which, pts = b._line_points()
+        q, _ = ev.centred_poles(b.centres, b._poles, which, pts)
+        d = pts[which == 1] - b.centres[1]
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        radius = np.arccos(d @ q[1]).min()
+        side = np.cross(q[1], [0.0, 0.0, 1.0])
+        side /= np.linalg.norm(side)
+        tilted = np.cos(radius / 2) * q[1] + np.sin(radius / 2) * side
+        b._poles[1] = tilted
+        b.session.run("; ".join(f"q{ax}2 := {x:.17g}" for ax, x in zip("xyz", tilted))
+                      + "; recalc")
+        e1 = b.session.values(["total_energy"])[0]
+        cap = 2 * np.pi * (1 - np.cos(radius)) * -np.cos(np.deg2rad(150.0))
+        assert 0 < abs(e1 - e0) < 0.05 * cap
+        b.set_droplet(DropletState(1.19, col.a, col.theta_deg))   # moves it back already
+        assert np.arccos(np.clip(b._poles[1] @ tilted, -1, 1)) > 0.4 * radius
+        b._poles[1] = tilted
+        b.session.run("; ".join(f"q{ax}2 := {x:.17g}" for ax, x in zip("xyz", tilted))
+                      + "; recalc")
+        b.relax()
+        which, pts = b._line_points()
+        q, moved = ev.centred_poles(b._read_centres(), b._poles, which, pts, 0.25)
+        assert not moved.any()
+        assert np.arccos(np.clip(b._poles[1] @ tilted, -1, 1)) > 0.2 * radius
+    finally:
+        b.close()
+
+
 @needs_evolver
 def test_a_round_that_folds_the_surface_ends_the_reduced_step_there():
     """The reduced scheme runs the fold test after every round's surface relaxation: with
