@@ -236,13 +236,13 @@ def test_steric_shell_moves_young_angle_to_the_core():
         ev.Backend(col, DryingSettings(), {"steric_shell": 0.6})
 
 
-def _two_spheres(options):
-    """A Backend with ``options``: two 90 deg spheres a quarter turn apart, relaxed at R = 1.5
-    (the caller closes it)."""
-    col = Colloids.uniform(2, 90.0)
+def _two_spheres(options, angle=90.0, R=1.5):
+    """A Backend with ``options``: two spheres of contact angle ``angle`` (deg) a quarter turn
+    apart, relaxed at droplet radius ``R`` (the caller closes it)."""
+    col = Colloids.uniform(2, angle)
     b = ev.Backend(col, DryingSettings(), options)
     try:
-        st = DropletState(1.5, col.a, col.theta_deg)
+        st = DropletState(R, col.a, col.theta_deg)
         b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
         b.set_droplet(st)
         b.relax()
@@ -776,6 +776,15 @@ def test_repulsion_energy_is_the_datafile_s_quantity():
     assert du / (2 * h) == pytest.approx(f, rel=1e-6)
 
 
+#: the 150 deg two-sphere surfaces of the fold and pole tests
+LINES_150 = {"line_points": 10, "etol": 1e-5}
+
+
+def _set_pole(b, i, q):
+    """Set sphere ``i``'s (1-based) reference pole in Evolver to ``q``."""
+    b.session.run("; ".join(f"q{ax}{i} := {x:.17g}" for ax, x in zip("xyz", q)) + "; recalc")
+
+
 @needs_evolver
 def test_a_contact_line_turned_inside_out_is_a_mesh_failure():
     """On a relaxed 150 deg surface W / (-cos theta) is the wetted area, the two caps bounded
@@ -783,13 +792,8 @@ def test_a_contact_line_turned_inside_out_is_a_mesh_failure():
     so the bound ``folded`` tests is met; with sphere 2's reference pole turned outside its
     cap, its line integral gives minus the rest of the sphere, as a line turned inside out
     does, and the step's checks end it as a mesh failure."""
-    col = Colloids.uniform(2, 150.0)
-    b = ev.Backend(col, DryingSettings(), {"line_points": 10, "etol": 1e-5})
+    col, b = _two_spheres(dict(LINES_150), 150.0, 1.2)
     try:
-        st = DropletState(1.2, col.a, col.theta_deg)
-        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
-        b.set_droplet(st)
-        b.relax()
         e, area = b.session.values(["total_energy", "total_area"])
         ur = ev.repulsion_energy(b.centres, b.a, b.opt["eps"], b.opt["p"])
         wetted = (e - area - ur) / -np.cos(np.deg2rad(150.0))
@@ -797,9 +801,7 @@ def test_a_contact_line_turned_inside_out_is_a_mesh_failure():
         caps = 2 * np.pi * (1 - np.sqrt(1 - rho ** 2))
         assert wetted == pytest.approx(caps.sum(), rel=2e-3)    # 2.6e-4 measured
         assert ev.folded(e, area, ur, b.a_wet, b.cth) is None
-        q = b.session.values(["qx2", "qy2", "qz2"])
-        b.session.run("; ".join(f"q{ax}2 := {-v:.17g}" for ax, v in zip("xyz", q))
-                      + "; recalc")
+        _set_pole(b, 2, -np.array(b.session.values(["qx2", "qy2", "qz2"])))
         e = b.session.values(["total_energy"])[0]
         with pytest.raises(ev.EngineStop, match="a contact line turned inside out"):
             b._check_step(e)
@@ -843,13 +845,8 @@ def test_a_reduced_round_moves_a_drifted_pole_back_to_its_line():
     """On a relaxed two-sphere surface at 150 deg, sphere 2's pole turned by half its line's
     angular radius: U moves by the line integrals' discretisation error only (not by a cap's
     area), and the next reduced step's rounds put the pole back at the line's centre."""
-    col = Colloids.uniform(2, 150.0)
-    b = ev.Backend(col, DryingSettings(), {"line_points": 10, "etol": 1e-5})
+    col, b = _two_spheres(dict(LINES_150), 150.0, 1.2)
     try:
-        st = DropletState(1.2, col.a, col.theta_deg)
-        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
-        b.set_droplet(st)
-        b.relax()
         e0 = b.session.values(["total_energy"])[0]
         which, pts = b._line_points()
         q, _ = ev.centred_poles(b.centres, b._poles, which, pts)
@@ -860,16 +857,14 @@ def test_a_reduced_round_moves_a_drifted_pole_back_to_its_line():
         side /= np.linalg.norm(side)
         tilted = np.cos(radius / 2) * q[1] + np.sin(radius / 2) * side
         b._poles[1] = tilted
-        b.session.run("; ".join(f"q{ax}2 := {x:.17g}" for ax, x in zip("xyz", tilted))
-                      + "; recalc")
+        _set_pole(b, 2, tilted)
         e1 = b.session.values(["total_energy"])[0]
         cap = 2 * np.pi * (1 - np.cos(radius)) * -np.cos(np.deg2rad(150.0))
         assert 0 < abs(e1 - e0) < 0.05 * cap
         b.set_droplet(DropletState(1.19, col.a, col.theta_deg))   # moves it back already
         assert np.arccos(np.clip(b._poles[1] @ tilted, -1, 1)) > 0.4 * radius
         b._poles[1] = tilted
-        b.session.run("; ".join(f"q{ax}2 := {x:.17g}" for ax, x in zip("xyz", tilted))
-                      + "; recalc")
+        _set_pole(b, 2, tilted)
         b.relax()
         which, pts = b._line_points()
         q, moved = ev.centred_poles(b._read_centres(), b._poles, which, pts, 0.25)
@@ -886,19 +881,12 @@ def test_a_round_that_folds_the_surface_ends_the_reduced_step_there():
     the step ends as a mesh failure in its first round, not after ``max_rounds`` rounds of
     gradients of a folded surface (session 25: N = 4 at 150 deg used all 40 rounds of a
     step so), and the step is not counted."""
-    col = Colloids.uniform(2, 150.0)
-    b = ev.Backend(col, DryingSettings(), {"line_points": 10, "etol": 1e-5,
-                                           "retry_splits": 0, "fallback_newton": False})
+    col, b = _two_spheres({**LINES_150, "retry_splits": 0, "fallback_newton": False},
+                          150.0, 1.2)
     try:
-        st = DropletState(1.2, col.a, col.theta_deg)
-        b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
-        b.set_droplet(st)
-        b.relax()
         rounds = list(b.rounds)
         b.set_droplet(DropletState(1.19, col.a, col.theta_deg))
-        q = b.session.values(["qx2", "qy2", "qz2"])
-        b.session.run("; ".join(f"q{ax}2 := {-v:.17g}" for ax, v in zip("xyz", q))
-                      + "; recalc")
+        _set_pole(b, 2, -np.array(b.session.values(["qx2", "qy2", "qz2"])))
         with pytest.raises(ev.EngineStop, match=r"turned inside out, the surface folded \(in round 1 "
                                                 r"of the reduced step\)"):
             b.relax()
