@@ -775,8 +775,9 @@ def folded(energy, free_area, repulsion, wet_radii, cos_theta, rel_tol=1e-3):
             f"a contact line turned inside out, the surface folded")
 
 
-#: the reduced scheme moves a pole back to its line's centre in a round once it is off that
-#: centre by this fraction of the line's angular radius (:func:`centred_poles`)
+#: a pole is moved to its line's centre (at each volume step, and in each round of the
+#: reduced scheme) once it is off that centre by this fraction of the line's angular radius
+#: (:func:`centred_poles`)
 POLE_MARGIN = 0.25
 
 EVOLVER_OFF_BEFORE = {"snap_fraction": 0.0}
