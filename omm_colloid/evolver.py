@@ -590,22 +590,31 @@ def centred_poles(centres, poles, sphere, points, margin=0.0):
     lines of two spheres shrank to 1.7 and 3.6 deg around points beside their poles and the
     surface folded, U falling from 2.36 to 1.20). A pole inside the cap gives the same cap
     area in the continuum limit, so moving it changes U only by that discretisation error."""
-    centres = np.asarray(centres, float)
     poles = np.array(poles, float)
+    m, radius, off = pole_offsets(centres, poles, sphere, points)
+    moved = np.isfinite(radius) & (off > margin * radius)
+    poles[moved] = m[moved]
+    return poles, moved
+
+
+def pole_offsets(centres, poles, sphere, points):
+    """Each sphere's contact-line centre (unit vector from the sphere centre), the line's
+    angular radius and the pole's angle from that centre (radians): ``(m (N, 3), radius (N,),
+    off (N,))``, nan for a sphere with fewer than 3 line vertices (arguments as
+    :func:`centred_poles`)."""
+    centres, poles = np.asarray(centres, float), np.asarray(poles, float)
     sphere, points = np.asarray(sphere, int), np.asarray(points, float)
-    moved = np.zeros(len(centres), bool)
-    for i in range(len(centres)):
+    n = len(centres)
+    m, radius, off = np.full((n, 3), np.nan), np.full(n, np.nan), np.full(n, np.nan)
+    for i in range(n):
         d = points[sphere == i] - centres[i]
         if len(d) < 3:
             continue
         d /= np.linalg.norm(d, axis=1)[:, None]
-        m = d.sum(0)
-        m /= np.linalg.norm(m)
-        radius = np.arccos(np.clip(d @ m, -1.0, 1.0)).min()
-        off = np.arccos(np.clip(poles[i] @ m, -1.0, 1.0))
-        if off > margin * radius:
-            poles[i], moved[i] = m, True
-    return poles, moved
+        m[i] = d.sum(0) / np.linalg.norm(d.sum(0))
+        radius[i] = np.arccos(np.clip(d @ m[i], -1.0, 1.0)).min()
+        off[i] = np.arccos(np.clip(poles[i] @ m[i], -1.0, 1.0))
+    return m, radius, off
 
 
 def penetration(points, centres, radii):
@@ -700,6 +709,18 @@ def repulsion_step_fraction(pos, step, radii, p, z_max=5.0):
         return 1.0
     roots = (-B[hit] - np.sqrt(disc[hit])) / A[hit]
     return float(min(1.0, max(0.0, roots.min())))
+
+
+def line_points(session):
+    """The contact lines' vertices of the surface in an :class:`EvolverSession`: their
+    0-based sphere index (M,) and positions (M, 3; a, Evolver's frame)."""
+    lines = session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 1 do '
+                        'printf "@L %d %.15g %.15g %.15g\\n", '
+                        'ommv.v_constraint_list[2], ommv.x, ommv.y, ommv.z')
+    L = [l.split()[1:5] for l in lines if l.startswith("@L")]
+    # the constraint number, without the flag Evolver keeps in its top bit
+    which = np.array([(int(x[0]) & 0x7FFFFFFF) - 1 for x in L], int)
+    return which, np.array(L, dtype=float).reshape(-1, 4)[:, 1:]
 
 
 def line_radii(sphere, points, n):
@@ -1088,15 +1109,8 @@ class Backend:
         return bool(moved.any())
 
     def _line_points(self):
-        """The contact lines' vertices: their 0-based sphere index (M,) and positions
-        (M, 3; a, Evolver's frame)."""
-        lines = self.session.run('foreach vertex ommv where ommv.v_constraint_list[1] == 1 do '
-                                 'printf "@L %d %.15g %.15g %.15g\\n", '
-                                 'ommv.v_constraint_list[2], ommv.x, ommv.y, ommv.z')
-        L = [l.split()[1:5] for l in lines if l.startswith("@L")]
-        # the constraint number, without the flag Evolver keeps in its top bit
-        which = np.array([(int(x[0]) & 0x7FFFFFFF) - 1 for x in L], int)
-        return which, np.array(L, dtype=float).reshape(-1, 4)[:, 1:]
+        """:func:`line_points` of this surface."""
+        return line_points(self.session)
 
     def relax(self):
         """Relax the step (:meth:`_relax_or_split`); with ``fallback_newton``, a reduced step

@@ -813,7 +813,7 @@ def test_centred_poles_puts_a_drifted_pole_at_its_line_s_centre():
     """``centred_poles``: a line of 16 points at an angular radius of 6 deg about n, on a
     sphere of radius 1.3 at c; a pole 3 deg off n (half the radius) moves to n with margin
     0.25, stays with margin 0.6; a pole 1 deg off stays at 0.25; a sphere without a line keeps
-    its pole."""
+    its pole. ``pole_offsets`` gives the 6 and 3 deg, nan without a line."""
     c = np.array([0.3, -1.0, 2.0])
     n = np.array([1.0, 2.0, 2.0]) / 3.0
     u = np.cross(n, [0.0, 0.0, 1.0])
@@ -838,6 +838,9 @@ def test_centred_poles_puts_a_drifted_pole_at_its_line_s_centre():
     np.testing.assert_allclose(q[0], tilted(3.0), atol=1e-15)
     q, moved = ev.centred_poles(centres, [tilted(1.0), far], which, line, 0.25)
     assert not moved.any()
+    m, radius, off = ev.pole_offsets(centres, [tilted(3.0), far], which, line)
+    np.testing.assert_allclose(np.degrees([radius[0], off[0]]), [6.0, 3.0], rtol=1e-9)
+    assert np.isnan(radius[1]) and np.isnan(off[1]) and np.isnan(m[1]).all()
 
 
 @needs_evolver

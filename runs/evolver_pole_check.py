@@ -1,0 +1,58 @@
+#!/usr/bin/env python
+"""How far each sphere's reference pole sits from the centre of its contact line, in stored
+Surface Evolver surfaces.
+
+The engine's line integrals are accurate only with each pole well inside its line
+(:func:`omm_colloid.evolver.centred_poles`; since session 25 a pole off its line's centre by
+more than ``POLE_MARGIN`` of the line's angular radius is moved back). For every surface file
+given (``checkpoint_evolver.fe``, ``evolver_end.fe``, ``evolver_failure.fe`` of a run folder,
+or a dump), Evolver loads it and this prints, per sphere, the pole's angle from its line's
+centre, the line's angular radius (both in degrees) and their ratio, then the largest ratio.
+
+Usage: python runs/evolver_pole_check.py FILE.fe [FILE.fe ...]
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+
+import numpy as np
+
+from omm_colloid import evolver as ev
+from omm_colloid.cli import quiet_pipe
+
+
+def check(path):
+    """``(off_deg (N,), radius_deg (N,))`` of the surface in ``path``."""
+    with open(path) as fh:
+        n = len(re.findall(r"^(?:OPTIMIZING_)?PARAMETER cx\d+ ", fh.read(), flags=re.M))
+    s = ev.EvolverSession(path)
+    try:
+        names = [f"{v}{ax}{i}" for i in range(1, n + 1) for v in "cq" for ax in "xyz"]
+        v = np.array(s.values(names)).reshape(n, 2, 3)
+        which, points = ev.line_points(s)
+    finally:
+        s.close()
+    _, radius, off = ev.pole_offsets(v[:, 0], v[:, 1], which, points)
+    return np.degrees(off), np.degrees(radius)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("files", nargs="+", metavar="FILE.fe")
+    args = ap.parse_args(argv)
+    for path in args.files:
+        try:
+            off, radius = check(path)
+        except (OSError, ev.EngineStop) as e:
+            print(f"{path}: not read ({str(e).splitlines()[0]})")
+            continue
+        cells = "  ".join(f"{i + 1}: {o:.2f}/{r:.2f}" for i, (o, r) in enumerate(zip(off, radius)))
+        print(f"{path}\n  pole off / line radius (deg) per sphere: {cells}\n"
+              f"  largest ratio {np.nanmax(off / radius):.3f} (POLE_MARGIN {ev.POLE_MARGIN})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(quiet_pipe(main))
