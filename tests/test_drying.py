@@ -162,22 +162,29 @@ def test_a_drying_from_a_given_start(tmp_path):
         dry(col, DryingSettings(), start=(e, -1.0))
 
 
-def test_a_started_run_interrupted_and_resumed_keeps_its_start(tmp_path):
-    """A run begun with ``start=`` and stopped by SIGINT writes the start into checkpoint.json;
-    the resumed run's final.json records the same start, and it ends as the straight run."""
+def _interrupting(base, at):
+    """A subclass of the backend class ``base`` that sends its process one SIGINT during its
+    ``at``-th relaxation (a clean stop after that step)."""
     import signal
-    from omm_colloid.geometry import DropletState
-    from omm_colloid.protocol import OpenMMBackend
 
-    class StopAt(OpenMMBackend):      # a SIGINT during the 20th relaxation
+    class StopAt(base):
         calls = 0
 
         def relax(self):
             StopAt.calls += 1
-            if StopAt.calls == 20:
+            if StopAt.calls == at:
                 os.kill(os.getpid(), signal.SIGINT)
             return super().relax()
+    return StopAt
 
+
+def test_a_started_run_interrupted_and_resumed_keeps_its_start(tmp_path):
+    """A run begun with ``start=`` and stopped by SIGINT writes the start into checkpoint.json;
+    the resumed run's final.json records the same start, and it ends as the straight run."""
+    from omm_colloid.geometry import DropletState
+    from omm_colloid.protocol import OpenMMBackend
+
+    StopAt = _interrupting(OpenMMBackend, 20)
     col = Colloids.uniform(6, 90.0)
     s = DryingSettings(seed=0)
     e = np.vstack([np.eye(3), -np.eye(3)]) + 0.01 * np.arange(18).reshape(6, 3) / 18
@@ -207,15 +214,7 @@ def test_a_resumed_run_stopped_hard_in_its_first_step_keeps_its_checkpoint(tmp_p
         def relax(self):
             raise KeyboardInterrupt
 
-    class StopAt(OpenMMBackend):      # one SIGINT during the 10th relaxation: a clean stop
-        calls = 0
-
-        def relax(self):
-            StopAt.calls += 1
-            if StopAt.calls == 10:
-                import signal
-                os.kill(os.getpid(), signal.SIGINT)
-            return super().relax()
+    StopAt = _interrupting(OpenMMBackend, 10)   # one SIGINT: a clean stop
 
     col, s = Colloids.uniform(5, 90.0), DryingSettings(seed=0)
     straight = dry(col, s, out_dir=str(tmp_path / "a"))
