@@ -657,21 +657,24 @@ def repulsion_hessian(pos, radii, eps, p):
     """Hessian (3N, 3N; gamma_D) of ``U_R = eps sum_{i<j} exp(p (1 - r_ij/d0))`` over the
     centres ``pos`` (N, 3; a), ``d0 = a_i + a_j``: for each pair the block
     ``u (p/d0)^2 e e^T - u p/(d0 r) (1 - e e^T)``, ``e`` the unit pair vector."""
+    from .packing import _all_pairs
     pos = np.asarray(pos, float)
     n = len(pos)
     a = np.broadcast_to(np.asarray(radii, float), (n,))
-    H = np.zeros((3 * n, 3 * n))
-    for i in range(n):
-        for j in range(i + 1, n):
-            d = pos[i] - pos[j]
-            r = np.linalg.norm(d)
-            d0 = a[i] + a[j]
-            u = eps * math.exp(p * (1.0 - r / d0))
-            e = np.outer(d, d) / r ** 2
-            B = (p / d0) ** 2 * u * e - p / d0 * u / r * (np.eye(3) - e)
-            for k, m, sign in ((i, i, 1), (j, j, 1), (i, j, -1), (j, i, -1)):
-                H[3 * k:3 * k + 3, 3 * m:3 * m + 3] += sign * B
-    return H
+    i, j, r2 = _all_pairs(pos)
+    r = np.sqrt(r2)
+    d0 = a[i] + a[j]
+    u = eps * np.exp(p * (1.0 - r / d0))
+    e = (pos[i] - pos[j])[:, :, None] * (pos[i] - pos[j])[:, None, :] / r2[:, None, None]
+    B = (((p / d0) ** 2 * u)[:, None, None] * e
+         - (p / d0 * u / r)[:, None, None] * (np.eye(3) - e))
+    H = np.zeros((n, n, 3, 3))
+    # each pair adds +B to its two diagonal blocks and -B to its two off-diagonal ones
+    np.add.at(H, (i, i), B)
+    np.add.at(H, (j, j), B)
+    np.add.at(H, (i, j), -B)
+    np.add.at(H, (j, i), -B)
+    return H.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
 
 
 def _number(text):
