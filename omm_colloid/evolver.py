@@ -575,10 +575,8 @@ def centred_poles(centres, poles, sphere, points, margin=0.0):
     angular radius; returns ``(poles, moved)`` ((N, 3) unit vectors, (N,) bool).
 
     ``centres`` (N, 3; a), ``poles`` (N, 3) unit vectors, ``points`` (M, 3; a) the line
-    vertices with ``sphere`` (M,) their 0-based sphere index; the line's centre is the
-    normalised mean of its vertices' directions from the sphere centre and its angular radius
-    the smallest angle between those and the centre. A sphere with fewer than 3 line vertices
-    keeps its pole.
+    vertices with ``sphere`` (M,) their 0-based sphere index; the line's centre and angular
+    radius are :func:`pole_offsets`'. A sphere with fewer than 3 line vertices keeps its pole.
 
     Why: the line integrals are taken along the line's chords, which lie inside the sphere by
     ``eps`` ~ a (2 pi rho / n)^2 / 8; there the integrand's factor ``(a - r.q) / (|r|^2 -
@@ -601,7 +599,14 @@ def pole_offsets(centres, poles, sphere, points):
     """Each sphere's contact-line centre (unit vector from the sphere centre), the line's
     angular radius and the pole's angle from that centre (radians): ``(m (N, 3), radius (N,),
     off (N,))``, nan for a sphere with fewer than 3 line vertices (arguments as
-    :func:`centred_poles`)."""
+    :func:`centred_poles`).
+
+    The centre is the normal of the plane that best fits the line's vertex directions
+    (least squares), turned to the side of the current pole, i.e. of the wetted cap (the
+    poles start inside it and only ever move to this centre); the radius is the smallest
+    angle between the vertices and it, above 90 deg for a cap larger than a hemisphere. The
+    mean of the directions would do for a small cap but points to the dry side of a large one
+    (30 deg: session 26, where that moved every pole out of its cap at the first step)."""
     centres, poles = np.asarray(centres, float), np.asarray(poles, float)
     sphere, points = np.asarray(sphere, int), np.asarray(points, float)
     n = len(centres)
@@ -611,7 +616,8 @@ def pole_offsets(centres, poles, sphere, points):
         if len(d) < 3:
             continue
         d /= np.linalg.norm(d, axis=1)[:, None]
-        m[i] = d.sum(0) / np.linalg.norm(d.sum(0))
+        axis = np.linalg.svd(d - d.mean(0))[2][-1]
+        m[i] = axis if axis @ poles[i] >= 0.0 else -axis
         radius[i] = np.arccos(np.clip(d @ m[i], -1.0, 1.0)).min()
         off[i] = np.arccos(np.clip(poles[i] @ m[i], -1.0, 1.0))
     return m, radius, off

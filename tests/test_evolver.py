@@ -843,6 +843,51 @@ def test_centred_poles_puts_a_drifted_pole_at_its_line_s_centre():
     assert np.isnan(radius[1]) and np.isnan(off[1]) and np.isnan(m[1]).all()
 
 
+@pytest.mark.parametrize("rho_deg", [90.0, 126.0, 170.0])
+def test_the_line_centre_of_a_cap_larger_than_a_hemisphere_is_on_the_wetted_side(rho_deg):
+    """``pole_offsets`` on a line of angular radius ``rho`` >= 90 deg about n (a cap that
+    covers more than half the sphere, as at 30 deg): the centre is n, the side of the pole,
+    not the dry side the vertices' mean direction points to, the radius is rho, and
+    ``centred_poles`` leaves a pole near n where it is (session 26: the mean put every pole
+    of a 30 deg drying on the dry side, and its first step folded)."""
+    c = np.array([0.3, -1.0, 2.0])
+    n = np.array([1.0, 2.0, 2.0]) / 3.0
+    u = np.cross(n, [0.0, 0.0, 1.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)[:, None]
+    rho = np.deg2rad(rho_deg)
+    line = c + 1.3 * (np.cos(rho) * n + np.sin(rho) * (np.cos(t) * u + np.sin(t) * v))
+    pole = np.cos(np.deg2rad(2.0)) * n + np.sin(np.deg2rad(2.0)) * u
+    m, radius, off = ev.pole_offsets([c], [pole], np.zeros(16, int), line)
+    np.testing.assert_allclose(m[0], n, atol=1e-12)
+    np.testing.assert_allclose(np.degrees([radius[0], off[0]]), [rho_deg, 2.0], rtol=1e-9)
+    q, moved = ev.centred_poles([c], [pole], np.zeros(16, int), line, 0.25)
+    assert not moved.any()
+
+
+@needs_evolver
+def test_a_30_degree_surface_keeps_its_poles_in_the_wetted_caps():
+    """Two spheres at 30 deg (wetted caps of ~137 deg radius): the poles set at the first
+    step point into the droplet, the relaxed surface keeps the volume, and its wetting
+    energy lies within what wetted areas allow (session 25's pole rule turned them to the
+    dry side: the volume counted two spheres' volumes wrong and the first step folded)."""
+    col, b = _two_spheres({"line_points": 12}, 30.0, 3.0)
+    try:
+        centres = b._read_centres()
+        inward = -centres / np.linalg.norm(centres, axis=1)[:, None]
+        assert np.all(np.sum(b._poles * inward, axis=1) > 0.99)
+        which, points = b._line_points()
+        radius = ev.pole_offsets(centres, b._poles, which, points)[1]
+        assert np.all(np.degrees(radius) > 120.0)
+        e, area, vol = b.session.values(["total_energy", "total_area", "body[1].volume"])
+        assert vol == pytest.approx(b.session.values(["body[1].target"])[0], rel=1e-9)
+        assert ev.folded(e, area, ev.repulsion_energy(centres, b.a, b.opt["eps"], b.opt["p"]),
+                         b.a_wet, b.cth) is None
+    finally:
+        b.close()
+
+
 @needs_evolver
 def test_a_reduced_round_moves_a_drifted_pole_back_to_its_line():
     """On a relaxed two-sphere surface at 150 deg, sphere 2's pole turned by half its line's
