@@ -601,12 +601,14 @@ def pole_offsets(centres, poles, sphere, points):
     off (N,))``, nan for a sphere with fewer than 3 line vertices (arguments as
     :func:`centred_poles`).
 
-    The centre is the normal of the plane that best fits the line's vertex directions
-    (least squares), turned to the side of the current pole, i.e. of the wetted cap (the
-    poles start inside it and only ever move to this centre); the radius is the smallest
-    angle between the vertices and it, above 90 deg for a cap larger than a hemisphere. The
-    mean of the directions would do for a small cap but points to the dry side of a large one
-    (30 deg: session 26, where that moved every pole out of its cap at the first step)."""
+    The centre is the axis of the line's vertex directions turned to the side of the current
+    pole, i.e. of the wetted cap (the poles start inside it and only ever move to this
+    centre): the directions' mean where its length, the cosine of the angular radius, is at
+    least 0.5 (caps below 60 or above 120 deg), else the normal of their least-squares plane
+    (a cap near a hemisphere, where the mean is short and noisy). The radius is the smallest
+    angle between the vertices and the centre, above 90 deg for a cap larger than a
+    hemisphere. Session 25 took the mean as it stands, which points to the dry side of a
+    large cap: at 30 deg that moved every pole out of its cap at the first step."""
     centres, poles = np.asarray(centres, float), np.asarray(poles, float)
     sphere, points = np.asarray(sphere, int), np.asarray(points, float)
     n = len(centres)
@@ -616,7 +618,11 @@ def pole_offsets(centres, poles, sphere, points):
         if len(d) < 3:
             continue
         d /= np.linalg.norm(d, axis=1)[:, None]
-        axis = np.linalg.svd(d - d.mean(0))[2][-1]
+        mean = d.mean(0)
+        if np.linalg.norm(mean) >= 0.5:
+            axis = mean / np.linalg.norm(mean)
+        else:
+            axis = np.linalg.svd(d - mean)[2][-1]
         m[i] = axis if axis @ poles[i] >= 0.0 else -axis
         radius[i] = np.arccos(np.clip(d @ m[i], -1.0, 1.0)).min()
         off[i] = np.arccos(np.clip(poles[i] @ m[i], -1.0, 1.0))
