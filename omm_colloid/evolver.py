@@ -86,7 +86,8 @@ import numpy as np
 from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
-           "line_radii", "detached", "folded", "contact_forces", "repulsion_energy",
+           "line_radii", "line_points", "pole_offsets", "centred_poles", "detached",
+           "folded", "contact_forces", "repulsion_energy",
            "repulsion_hessian", "repulsion_step_fraction", "EvolverSession", "Backend",
            "EVOLVER_DEFAULTS", "check_options"]
 
