@@ -809,19 +809,30 @@ def test_a_contact_line_turned_inside_out_is_a_mesh_failure():
         b.close()
 
 
+#: the sphere (centre, radius) and the line axis n of the pole tests
+_POLE_C, _POLE_N = np.array([0.3, -1.0, 2.0]), np.array([1.0, 2.0, 2.0]) / 3.0
+
+
+def _circle_line(rho_deg, points=16):
+    """A contact line of ``points`` vertices at an angular radius ``rho_deg`` about
+    ``_POLE_N`` on the sphere of radius 1.3 at ``_POLE_C``, and ``u``, a unit vector
+    normal to ``_POLE_N``."""
+    n = _POLE_N
+    u = np.cross(n, [0.0, 0.0, 1.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    t = np.linspace(0, 2 * np.pi, points, endpoint=False)[:, None]
+    rho = np.deg2rad(rho_deg)
+    return _POLE_C + 1.3 * (np.cos(rho) * n + np.sin(rho) * (np.cos(t) * u + np.sin(t) * v)), u
+
+
 def test_centred_poles_puts_a_drifted_pole_at_its_line_s_centre():
     """``centred_poles``: a line of 16 points at an angular radius of 6 deg about n, on a
     sphere of radius 1.3 at c; a pole 3 deg off n (half the radius) moves to n with margin
     0.25, stays with margin 0.6; a pole 1 deg off stays at 0.25; a sphere without a line keeps
     its pole. ``pole_offsets`` gives the 6 and 3 deg, nan without a line."""
-    c = np.array([0.3, -1.0, 2.0])
-    n = np.array([1.0, 2.0, 2.0]) / 3.0
-    u = np.cross(n, [0.0, 0.0, 1.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)[:, None]
-    rho = np.deg2rad(6.0)
-    line = c + 1.3 * (np.cos(rho) * n + np.sin(rho) * (np.cos(t) * u + np.sin(t) * v))
+    c, n = _POLE_C, _POLE_N
+    line, u = _circle_line(6.0)
 
     def tilted(deg):
         return np.cos(np.deg2rad(deg)) * n + np.sin(np.deg2rad(deg)) * u
@@ -850,14 +861,8 @@ def test_the_line_centre_of_a_cap_larger_than_a_hemisphere_is_on_the_wetted_side
     not the dry side the vertices' mean direction points to, the radius is rho, and
     ``centred_poles`` leaves a pole near n where it is (session 26: the mean put every pole
     of a 30 deg drying on the dry side, and its first step folded)."""
-    c = np.array([0.3, -1.0, 2.0])
-    n = np.array([1.0, 2.0, 2.0]) / 3.0
-    u = np.cross(n, [0.0, 0.0, 1.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)[:, None]
-    rho = np.deg2rad(rho_deg)
-    line = c + 1.3 * (np.cos(rho) * n + np.sin(rho) * (np.cos(t) * u + np.sin(t) * v))
+    c, n = _POLE_C, _POLE_N
+    line, u = _circle_line(rho_deg)
     pole = np.cos(np.deg2rad(2.0)) * n + np.sin(np.deg2rad(2.0)) * u
     m, radius, off = ev.pole_offsets([c], [pole], np.zeros(16, int), line)
     np.testing.assert_allclose(m[0], n, atol=1e-12)
