@@ -651,33 +651,29 @@ def penetration(points, centres, radii):
 def contact_forces(pos, radii, eps, p):
     """Magnitudes of the pair forces of ``U_R`` (gamma_D a), ``eps p / d0 exp(p (1 - r/d0))``
     with ``d0 = a_i + a_j``, over all pairs i < j of the centres ``pos`` (N, 3; a)."""
-    wall, d0 = _wall_terms(pos, radii, p)
+    wall, d0 = _wall_terms(pos, radii, p)[:2]
     return eps * p / d0 * wall
 
 
 def _wall_terms(pos, radii, p):
-    """``(exp(p (1 - r/d0)), d0)`` over all pairs i < j of the centres ``pos`` (N, 3; a),
-    ``d0 = a_i + a_j``: the pair terms of ``U_R``."""
+    """``(exp(p (1 - r/d0)), d0, i, j, r^2)`` over all pairs i < j of the centres ``pos``
+    (N, 3; a), ``d0 = a_i + a_j``: the pair terms of ``U_R`` and the pairs they belong to."""
     from .packing import _all_pairs
     pos = np.asarray(pos, float)
     a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
     i, j, r2 = _all_pairs(pos)
     d0 = a[i] + a[j]
-    return np.exp(p * (1.0 - np.sqrt(r2) / d0)), d0
+    return np.exp(p * (1.0 - np.sqrt(r2) / d0)), d0, i, j, r2
 
 
 def repulsion_hessian(pos, radii, eps, p):
     """Hessian (3N, 3N; gamma_D) of ``U_R = eps sum_{i<j} exp(p (1 - r_ij/d0))`` over the
     centres ``pos`` (N, 3; a), ``d0 = a_i + a_j``: for each pair the block
     ``u (p/d0)^2 e e^T - u p/(d0 r) (1 - e e^T)``, ``e`` the unit pair vector."""
-    from .packing import _all_pairs
     pos = np.asarray(pos, float)
     n = len(pos)
-    a = np.broadcast_to(np.asarray(radii, float), (n,))
-    i, j, r2 = _all_pairs(pos)
-    r = np.sqrt(r2)
-    d0 = a[i] + a[j]
-    u = eps * np.exp(p * (1.0 - r / d0))
+    wall, d0, i, j, r2 = _wall_terms(pos, radii, p)
+    r, u = np.sqrt(r2), eps * wall
     e = (pos[i] - pos[j])[:, :, None] * (pos[i] - pos[j])[:, None, :] / r2[:, None, None]
     B = (((p / d0) ** 2 * u)[:, None, None] * e
          - (p / d0 * u / r)[:, None, None] * (np.eye(3) - e))
@@ -1109,12 +1105,15 @@ class Backend:
         self._poles = q / np.linalg.norm(q, axis=1)[:, None]
         self._recentre_poles(POLE_MARGIN, always=True)
 
-    def _recentre_poles(self, margin, always=False):
+    def _recentre_poles(self, margin, always=False, centres=None):
         """Move the poles that are off their lines' centres by more than ``margin`` times
         the lines' radii there (:func:`centred_poles`; all of them with ``always``);
-        True if any moved."""
-        which, points = self._line_points()
-        q, moved = centred_poles(self._read_centres(), self._poles, which, points, margin)
+        True if any moved. ``centres``: the sphere centres if the caller has them (else
+        read from Evolver)."""
+        which, points = line_points(self.session)
+        if centres is None:
+            centres = self._read_centres()
+        q, moved = centred_poles(centres, self._poles, which, points, margin)
         if not (always or moved.any()):
             return False
         self._poles = q
@@ -1123,10 +1122,6 @@ class Backend:
             cmd += [f"qx{i} := {v[0]:.17g}", f"qy{i} := {v[1]:.17g}", f"qz{i} := {v[2]:.17g}"]
         self.session.run("; ".join(cmd) + "; recalc")
         return bool(moved.any())
-
-    def _line_points(self):
-        """:func:`line_points` of this surface."""
-        return line_points(self.session)
 
     def relax(self):
         """Relax the step (:meth:`_relax_or_split`); with ``fallback_newton``, a reduced step
@@ -1252,14 +1247,15 @@ class Backend:
         converged = False
         e = e_old
         for k in range(o["max_rounds"]):
-            if k and self._recentre_poles(POLE_MARGIN):   # the lines slide in the rounds
+            # fixed through the round's surface relaxation, so read once
+            centres = self._read_centres()
+            if k and self._recentre_poles(POLE_MARGIN, centres=centres):   # lines slide
                 e_old = self.session.values(["total_energy"])[0]
             self.session.run(f"conj_grad on; g {o['surface_iters']}; {o['mesh_upkeep']}; g 5; "
                              "hessian_seek; conj_grad off")
             e = self.session.values(["total_energy"])[0]
             if not math.isfinite(e):
                 raise EngineStop("Surface Evolver: non-finite energy")
-            centres = self._read_centres()
             # each round, not only the step's end: a surface that folded in a round gives
             # the rounds after it gradients of nothing (session 25: N = 4 at 150 deg, a
             # near-planar ring, U fell from 2.36 to -0.69 and the step used all its rounds)
@@ -1673,7 +1669,7 @@ class Backend:
                                                 - self.fit_radius)))
         self.penetration = penetration(P, self.centres, self.a_wet)
         self.surface_area = self.session.values(["total_area"])[0]
-        self.line_radii = line_radii(*self._line_points(), self.colloids.n)
+        self.line_radii = line_radii(*line_points(self.session), self.colloids.n)
 
 
 def dry(colloids, settings=None, out_dir=None, progress=False, options=None):

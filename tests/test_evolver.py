@@ -882,7 +882,7 @@ def test_a_30_degree_surface_keeps_its_poles_in_the_wetted_caps():
         centres = b._read_centres()
         inward = -centres / np.linalg.norm(centres, axis=1)[:, None]
         assert np.all(np.sum(b._poles * inward, axis=1) > 0.99)
-        which, points = b._line_points()
+        which, points = ev.line_points(b.session)
         radius = ev.pole_offsets(centres, b._poles, which, points)[1]
         assert np.all(np.degrees(radius) > 120.0)
         e, area, vol = b.session.values(["total_energy", "total_area", "body[1].volume"])
@@ -901,7 +901,7 @@ def test_a_reduced_round_moves_a_drifted_pole_back_to_its_line():
     col, b = _two_spheres(dict(LINES_150), 150.0, 1.2)
     try:
         e0 = b.session.values(["total_energy"])[0]
-        which, pts = b._line_points()
+        which, pts = ev.line_points(b.session)
         q, _ = ev.centred_poles(b.centres, b._poles, which, pts)
         d = pts[which == 1] - b.centres[1]
         d /= np.linalg.norm(d, axis=1)[:, None]
@@ -919,7 +919,7 @@ def test_a_reduced_round_moves_a_drifted_pole_back_to_its_line():
         b._poles[1] = tilted
         _set_pole(b, 2, tilted)
         b.relax()
-        which, pts = b._line_points()
+        which, pts = ev.line_points(b.session)
         q, moved = ev.centred_poles(b._read_centres(), b._poles, which, pts, 0.25)
         assert not moved.any()
         assert np.arccos(np.clip(b._poles[1] @ tilted, -1, 1)) > 0.2 * radius
