@@ -16,8 +16,8 @@ from .geometry import DropletState
 __all__ = [
     "REPULSION_NAME", "CAPILLARY_NAME", "REPULSION_DEFAULTS", "CAPILLARY_LAWS",
     "repulsion_expression", "make_repulsion_force", "make_capillary_force",
-    "set_capillary_state", "effective_free_area", "find_force", "ALL_PAIRS_MAX",
-    "all_pairs_repulsion", "use_all_pairs_repulsion",
+    "set_capillary_state", "effective_free_area", "capillary_hessian", "find_force",
+    "ALL_PAIRS_MAX", "all_pairs_repulsion", "use_all_pairs_repulsion",
 ]
 
 REPULSION_NAME = "ExcludedVolume"
@@ -261,6 +261,23 @@ def capillary_weights(state: DropletState):
     cb = np.clip(state.cos_beta, 0.0, None)
     k = 2.0 * np.pi * cb
     return k, np.sqrt(k * state.area * cb), k * cb, state.area
+
+
+def capillary_hessian(state: DropletState, law="fd", regularization=0.0):
+    """Second derivatives (gamma_D, (N, N)) of the law's energy (:func:`make_capillary_force`)
+    in the radial displacements ``u_i``: ``diag(k) + w w^T / D`` (``"fd"``) or
+    ``diag(k) + (q A^T + A q^T) / D + K A A^T / D^2`` (``"volume"``), D the regularised free
+    area. Beside :func:`omm_colloid.geometry.spherical_hessian`, the exact expansion of the
+    surface energy that both approximate (README, the laws' "Against the exact expansion")."""
+    if law not in CAPILLARY_LAWS:
+        raise ValueError(f"unknown capillary law {law!r} (expected one of {CAPILLARY_LAWS})")
+    k, w, q, A = capillary_weights(state)
+    D = effective_free_area(state, regularization)
+    H = np.diag(k)
+    if law == "fd":
+        return H + np.outer(w, w) / D
+    K = float(np.sum(q * np.clip(state.cos_beta, 0.0, None)))
+    return H + (np.outer(q, A) + np.outer(A, q)) / D + K * np.outer(A, A) / D ** 2
 
 
 def set_capillary_state(context, force, state: DropletState, regularization: float):

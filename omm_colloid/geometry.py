@@ -27,6 +27,7 @@ from scipy.optimize import brentq
 
 __all__ = [
     "center_distance", "cos_beta", "cap_area", "free_area", "lens_volume", "liquid_volume",
+    "interface_energy", "spherical_hessian",
     "radius_from_volume", "influence_angle", "critical_radius", "critical_volume",
     "radius_for_coverage", "radius_for_gap", "contact_line_clearance", "DropletState",
     "droplet_state",
@@ -98,10 +99,74 @@ def _lens_cross(R, a, d):
             / (12.0 * d))
 
 
-def liquid_volume(R, radii, contact_angles_deg):
-    """Liquid volume ``V(R)`` of the spherical state, particles at ``d_i(R)`` (a^3)."""
+def liquid_volume(R, radii, contact_angles_deg, d=None):
+    """Liquid volume ``V(R)`` of the spherical state, particles at ``d_i(R)`` (a^3); with
+    ``d``, the particles' centres at those distances instead (the droplet still a sphere)."""
     a, th = _arrays(radii, contact_angles_deg)
-    return _volume(R, a, np.cos(th))
+    if d is None:
+        return _volume(R, a, np.cos(th))
+    return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, d)))
+
+
+def _cut(R, a, d):
+    """Where sphere (radius ``a``, centre ``d`` from the droplet centre) cuts the droplet
+    sphere: the plane's distance ``x`` from the droplet centre, the droplet cap inside the
+    ball ``2 pi R (R - x)`` and the sphere's area inside the droplet ``2 pi a (a - d + x)``."""
+    d = np.asarray(d, dtype=float)
+    if np.any(d <= np.abs(R - a)) or np.any(d >= R + a):
+        raise ValueError("interface_energy: every sphere must cut the droplet's surface "
+                         f"(|R - a| < d < R + a; R = {R:g})")
+    x = (d * d + R * R - a * a) / (2.0 * d)
+    return x, 2.0 * np.pi * R * (R - x), 2.0 * np.pi * a * (a - d + x)
+
+
+def interface_energy(R, radii, contact_angles_deg, d=None):
+    """Surface energy (gamma_D a^2) of the undeformed interface: a spherical droplet of radius
+    ``R`` with the particles' centres at distances ``d`` from its centre (default ``d_i(R)``),
+
+    ``E = D - sum_i cos(theta_i) W_i``, ``D = 4 pi R^2 - sum_i 2 pi R (R - x_i)`` the free area,
+    ``W_i = 2 pi a_i (a_i - d_i + x_i)`` the wetted area, ``x_i = (d_i^2 + R^2 - a_i^2)/(2 d_i)``,
+
+    the paper's eq. (1) up to a constant (Young's law; the particles' dry area enters as
+    ``-W_i``). At ``d_i(R)`` it is stationary under the Laplace pressure ``2/R`` (Young's law);
+    :func:`spherical_hessian` is its expansion at fixed volume."""
+    a, th = _arrays(radii, contact_angles_deg)
+    if d is None:
+        d = _d(R, a, np.cos(th))
+    _, cap, wet = _cut(R, a, d)
+    return 4.0 * np.pi * R * R - float(np.sum(cap + np.cos(th) * wet))
+
+
+def spherical_hessian(R, radii, contact_angles_deg):
+    """Second derivatives (gamma_D, an (N, N) matrix) of :func:`interface_energy` at fixed
+    liquid volume (:func:`liquid_volume` with ``d``) in the centres' radial displacements
+    ``u_i`` from ``d_i(R)``, the droplet staying a sphere whose radius the volume sets: the
+    exact quadratic form that the linear laws approximate.
+
+    ``H = diag(k_i) + 2 pi (t 1^T + 1 t^T) + L_RR t t^T``, with ``k_i = 2 pi cos(beta_i)``
+    (the spring constant of the linear law: the curvature at a droplet of fixed radius and
+    pressure), ``t_i = pi rho_i^2 / D`` (``dR/du_i = -t_i`` keeps the volume: the cut circle of
+    radius ``rho_i = R sin(beta_i)`` and the free area ``D``), ``-2 pi`` the mixed
+    derivative in R and d_i under the pressure ``p = 2/R``, and
+    ``L_RR = -8 pi - sum_i [4 pi - 6 pi R/d_i + 2 pi a_i cos(theta_i)/d_i - p A'_i]``,
+    ``A'_i = 4 pi R - 2 pi x_i - 2 pi R^2/d_i``, the curvature in R at fixed centres.
+
+    For small particles (``a << R``) the pair coefficient is ``4 pi A/D``, twice eq. (fd)'s
+    ``k c = 2 pi cos(beta) A cos(beta) / D``; MODEL.md's law (``--law volume``) has ``2 k c``."""
+    a, th = _arrays(radii, contact_angles_deg)
+    cth = np.cos(th)
+    d = _d(R, a, cth)
+    cb = (R - a * cth) / d
+    x, cap, _ = _cut(R, a, d)
+    D = 4.0 * np.pi * R * R - float(np.sum(cap))
+    t = np.pi * R * R * (1.0 - cb * cb) / D
+    p = 2.0 / R
+    dcap = 4.0 * np.pi * R - 2.0 * np.pi * x - 2.0 * np.pi * R * R / d
+    L_RR = -8.0 * np.pi - float(np.sum(4.0 * np.pi - 6.0 * np.pi * R / d
+                                       + 2.0 * np.pi * a * cth / d - p * dcap))
+    one = np.ones_like(t)
+    return (np.diag(2.0 * np.pi * cb) + 2.0 * np.pi * (np.outer(t, one) + np.outer(one, t))
+            + L_RR * np.outer(t, t))
 
 
 def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):

@@ -8,9 +8,10 @@ import pytest
 
 from omm_colloid.forcefield import forcefield_path
 from omm_colloid.forces import (CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
-                                effective_free_area, find_force, make_capillary_force,
+                                capillary_hessian, effective_free_area, find_force,
+                                make_capillary_force,
                                 make_repulsion_force, repulsion_expression, set_capillary_state)
-from omm_colloid.geometry import DropletState
+from omm_colloid.geometry import DropletState, spherical_hessian
 from omm_colloid.system import Colloids, build_system
 
 REF = mm.Platform.getPlatformByName("Reference")
@@ -92,6 +93,51 @@ def test_volume_law_collective_coefficient():
     c = A * cb / (4 * np.pi * R * R - n * A)
     expected = -k * (u + (2 * c + n * c * c) * u.sum())[:, None] * pos / r[:, None]
     np.testing.assert_allclose(F, expected, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("law", ["fd", "volume"])
+def test_capillary_hessian_is_the_law_s_second_derivative(law):
+    """capillary_hessian against finite differences of the OpenMM force's energy in the radial
+    displacements (the energy is quadratic in u, so central differences are exact), on
+    unequal spheres with the free area above its floor and below it."""
+    col = Colloids(np.array([0.6, 1.0, 1.4, 1.0, 0.8]), np.array([30.0, 90.0, 150.0, 60.0, 120.0]))
+    rng = np.random.default_rng(3)
+    dirs = rng.normal(size=(col.n, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    for R, reg in ((2.5, 0.05), (2.5, 0.9)):      # D = 0.83 and 0.9 of 4 pi R^2
+        ctx, st = _capillary_context(col, R, law, reg)
+        assert (effective_free_area(st, reg) > st.free_area) == (reg == 0.9)
+
+        def energy(u):
+            return _energy_forces(ctx, dirs * (st.d + u)[:, None])[0]
+
+        h, H = 1e-3, np.zeros((col.n, col.n))
+        for i in range(col.n):
+            for j in range(col.n):
+                def e(si, sj):
+                    u = np.zeros(col.n)
+                    u[i] += si * h
+                    u[j] += sj * h
+                    return energy(u)
+                H[i, j] = (e(1, 1) - e(1, -1) - e(-1, 1) + e(-1, -1)) / (4 * h * h)
+        np.testing.assert_allclose(capillary_hessian(st, law, reg), H, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("theta", [30.0, 90.0, 150.0])
+def test_eq_fd_has_half_the_exact_collective_coefficient_for_small_particles(theta):
+    """For a << R both laws have the exact diagonal 2 pi gamma_D of the undeformed interface
+    (geometry.spherical_hessian: its expansion at fixed volume), but eq. (fd)'s pair
+    coefficient k c is half the exact 4 pi A/D: it moves each sphere with the interface's
+    shift and misses the pressure's change; MODEL.md's law (volume) has the exact one."""
+    n, R = 6, 60.0
+    st = DropletState(R, np.ones(n), np.full(n, theta))
+    exact = spherical_hessian(R, np.ones(n), np.full(n, theta))
+    pair = exact[0, 1]
+    assert pair == pytest.approx(4 * np.pi * st.area[0] / st.free_area, rel=0.02)
+    for law, ratio in (("fd", 0.5), ("volume", 1.0)):
+        H = capillary_hessian(st, law)
+        assert H[0, 0] == pytest.approx(exact[0, 0], rel=2e-3)
+        assert H[0, 1] / pair == pytest.approx(ratio, rel=0.01)
 
 
 def test_regularisation_floor():

@@ -159,3 +159,85 @@ def test_contact_line_clearance_with_a_steric_shell():
         assert c == pytest.approx(R * 0.05 / np.sqrt(d * d - 1.0), rel=0.03)
         plain = np.ravel(g.contact_line_clearance(R, aw, 90.0, aw))[0]
         assert plain == pytest.approx(0.0, abs=1e-12)
+
+
+# The undeformed interface: the exact surface energy that the linear laws expand
+_MIXED = (2.5, np.array([0.6, 1.0, 1.4, 1.0]), np.array([30.0, 90.0, 150.0, 160.0]))
+
+
+def _fixed_radius_energy(R, a, th, d, p):
+    """E - p V at droplet radius R, the Lagrangian of the volume constraint."""
+    return g.interface_energy(R, a, th, d) - p * g.liquid_volume(R, a, th, d)
+
+
+def test_interface_energy_is_stationary_at_young_s_law():
+    """At d_i(R) the undeformed interface's E - p V is stationary in every centre distance
+    and in R under the Laplace pressure p = 2/R: Young's law and Laplace's, from the areas."""
+    R, a, th = _MIXED
+    d0 = g.center_distance(R, a, th)
+    h, p = 1e-5, 2.0 / R
+    for i in range(len(a)):
+        e = np.zeros(len(a))
+        e[i] = h
+        grad = (_fixed_radius_energy(R, a, th, d0 + e, p)
+                - _fixed_radius_energy(R, a, th, d0 - e, p)) / (2 * h)
+        assert abs(grad) < 1e-7
+    grad_R = (_fixed_radius_energy(R + h, a, th, d0, p)
+              - _fixed_radius_energy(R - h, a, th, d0, p)) / (2 * h)
+    assert abs(grad_R) < 1e-7
+    # off Young's distance it is not (the test can fail)
+    e = np.zeros(len(a))
+    e[0] = 0.05
+    assert abs(_fixed_radius_energy(R, a, th, d0 + e + 1e-5, p)
+               - _fixed_radius_energy(R, a, th, d0 + e - 1e-5, p)) / 2e-5 > 0.1
+
+
+@pytest.mark.parametrize("R", [1.5, 4.0, 20.0])
+def test_linear_law_spring_constant_is_the_curvature_at_fixed_droplet_radius(R):
+    """The linear law's k_i = 2 pi gamma_D cos(beta_i) is exactly d^2 (E - p V) / d d_i^2 of
+    the undeformed interface at fixed R and p = 2/R (the droplet held spherical, of fixed
+    radius and pressure), for any size and contact angle."""
+    _, a, th = _MIXED
+    st = g.DropletState(R, a, th)
+    h, p = 1e-3, 2.0 / R     # E ~ 4 pi R^2: a smaller h loses the curvature to rounding
+    for i in range(len(a)):
+        e = np.zeros(len(a))
+        e[i] = h
+        curv = (_fixed_radius_energy(R, a, th, st.d + e, p)
+                - 2 * _fixed_radius_energy(R, a, th, st.d, p)
+                + _fixed_radius_energy(R, a, th, st.d - e, p)) / h ** 2
+        assert curv == pytest.approx(st.stiffness[i], rel=1e-5)
+
+
+@pytest.mark.parametrize("case", [(2.0, [1.0, 1.0], [90.0, 90.0]),
+                                  (2.0, [1.0] * 6, [30.0] * 6),
+                                  _MIXED])
+def test_spherical_hessian_is_the_fixed_volume_expansion(case):
+    """spherical_hessian's closed form equals the finite-difference Hessian of the
+    undeformed interface's energy at fixed liquid volume, R solved from the volume."""
+    from scipy.optimize import brentq
+    R, a, th = case
+    a, th = np.asarray(a, float), np.asarray(th, float)
+    d0 = g.center_distance(R, a, th)
+    V = g.liquid_volume(R, a, th)
+
+    def energy(d):
+        Rd = brentq(lambda r: g.liquid_volume(r, a, th, d) - V, 0.8 * R, 1.2 * R, xtol=1e-15)
+        return g.interface_energy(Rd, a, th, d)
+
+    n, h = len(a), 1e-4
+    H = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            def e(si, sj):
+                d = d0.copy()
+                d[i] += si * h
+                d[j] += sj * h
+                return energy(d)
+            H[i, j] = (e(1, 1) - e(1, -1) - e(-1, 1) + e(-1, -1)) / (4 * h * h)
+    np.testing.assert_allclose(g.spherical_hessian(R, a, th), H, atol=1e-5)
+
+
+def test_interface_energy_refuses_a_sphere_off_the_interface():
+    with pytest.raises(ValueError, match="must cut the droplet"):
+        g.interface_energy(2.0, 1.0, 90.0, d=3.5)
