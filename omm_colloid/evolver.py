@@ -77,6 +77,7 @@ import math
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 import weakref
@@ -620,8 +621,9 @@ def pole_offsets(centres, poles, sphere, points):
             continue
         d /= np.linalg.norm(d, axis=1)[:, None]
         mean = d.mean(0)
-        if np.linalg.norm(mean) >= 0.5:
-            axis = mean / np.linalg.norm(mean)
+        length = np.linalg.norm(mean)
+        if length >= 0.5:
+            axis = mean / length
         else:
             axis = np.linalg.svd(d - mean)[2][-1]
         m[i] = axis if axis @ poles[i] >= 0.0 else -axis
@@ -827,6 +829,26 @@ def area_jump(before, after, limit):
     return None
 
 
+def _parent_death_signal():
+    """A function for ``Popen(preexec_fn=)`` that makes the child (Evolver, before exec) get
+    SIGKILL when the process that started it dies, also by a signal that skips Python's exit
+    handlers (SIGTERM, SIGKILL: a killed script or Dask worker); None off Linux, where the
+    finalizer of :class:`EvolverSession` still covers a normal exit. ``prctl`` is looked up
+    here, in the parent: the child only calls it (no loading after a fork of a threaded
+    process). Linux sends the signal when the starting thread exits: a session lives inside
+    one drying, in one thread."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    import signal
+    kill = int(signal.SIGKILL)
+    return lambda: prctl(1, kill)   # PR_SET_PDEATHSIG
+
+
 def _kill(proc):
     if proc.poll() is None:
         proc.kill()
@@ -846,9 +868,12 @@ class EvolverSession:
         datafile = os.path.abspath(datafile)   # Evolver runs in workdir
         self.proc = subprocess.Popen([self.binary, "-x", datafile], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, bufsize=1, cwd=workdir)
+                                     text=True, bufsize=1, cwd=workdir,
+                                     preexec_fn=_parent_death_signal())
         # an Evolver left behind spins on its closed stdin (orphans of crashed scripts were
-        # found at 40-100 % of a core): kill it when this session is collected or Python exits
+        # found at 40-100 % of a core): kill it when this session is collected or Python
+        # exits, and, on Linux, when Python is killed (_parent_death_signal; session 27 found
+        # three orphans of SIGTERM'd scripts at 50-74 % of a core each)
         self._reaper = weakref.finalize(self, _kill, self.proc)
         self.run("")  # wait until the datafile is loaded
 

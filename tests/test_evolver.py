@@ -160,6 +160,50 @@ def test_evolver_does_not_outlive_a_script_that_crashes(tmp_path):
     assert not os.path.exists(workdir), f"{workdir} outlived its script"
 
 
+@needs_evolver
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_evolver_does_not_outlive_a_script_that_is_killed(tmp_path, sig):
+    """A script killed by a signal that skips Python's exit handlers (SIGTERM without a
+    handler, SIGKILL) while its Evolver works on a long command takes that Evolver with it:
+    session 27 found three Evolvers of SIGTERM'd scripts still busy at 50-74 % of a core
+    each, minutes later. (An idle Evolver exits on its closed stdin by itself.)"""
+    import signal
+    script = tmp_path / "hold.py"
+    script.write_text(
+        "import numpy as np\n"
+        "from omm_colloid import evolver as ev\n"
+        "from omm_colloid.geometry import DropletState\n"
+        "from omm_colloid.protocol import DryingSettings\n"
+        "from omm_colloid.system import Colloids\n"
+        "col = Colloids.uniform(2, 90.0)\n"
+        "b = ev.Backend(col, DryingSettings(), {'line_points': 6})\n"
+        "b.set_positions(np.array([[0, 0, -1.0], [0, 0, 1.0]]))\n"
+        "b.set_droplet(DropletState(2.0, col.a, col.theta_deg))\n"
+        "print(b.session.proc.pid, flush=True)\n"
+        "b.session.run('g 1000000')\n")             # minutes of work
+    p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        pid = int(p.stdout.readline())
+        os.kill(pid, 0)                                  # Evolver runs
+        p.send_signal(getattr(signal, sig))
+        p.wait(timeout=10)
+        for _ in range(50):
+            state = subprocess.run(["ps", "-p", str(pid), "-o", "stat="], capture_output=True,
+                                   text=True).stdout.strip()
+            if state in ("", "Z"):                       # gone, or dead and not yet reaped
+                break
+            time.sleep(0.1)
+        assert state in ("", "Z"), f"Evolver {pid} outlived its {sig}ed script ({state})"
+    finally:
+        if p.poll() is None:
+            p.kill()
+        try:
+            os.kill(pid, signal.SIGKILL)                 # one left behind by a failure
+        except (OSError, NameError):
+            pass
+
+
 def test_missing_binary_error(monkeypatch, tmp_path):
     monkeypatch.setenv("OMM_COLLOID_EVOLVER", "no-such-evolver-binary")
     with pytest.raises(ev.EvolverNotFound, match="not found"):
