@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from omm_colloid import evolver as ev
-from omm_colloid.geometry import (DropletState, center_distance, cos_beta, liquid_volume,
-                                  radius_from_volume)
+from omm_colloid.geometry import (DropletState, center_distance, cos_beta, interface_energy,
+                                  liquid_volume, radius_from_volume)
 from omm_colloid.protocol import DryingSettings
 from omm_colloid.system import Colloids
 
@@ -1387,6 +1387,51 @@ def test_reduced_gradient_is_the_relaxed_energy_s_derivative():
             assert G[k] == pytest.approx((e_plus - e_minus) / 2e-3, rel=1e-3, abs=1e-5)
     finally:
         b.close()
+
+
+@needs_evolver
+def test_a_pulled_sphere_is_held_by_a_softer_spring_than_the_spherical_droplet_s():
+    """Two spheres on opposite sides of a droplet (R = 2 a, 90 deg, fixed volume) pulled
+    apart by 0.2 a (u = 0.1 a each): the free surface pulls them back (G > 0), and its
+    energy rises by less than that of the droplet held spherical (geometry.interface_energy
+    at the same volume), which is one of the surfaces it minimises over (a variational
+    bound). runs/evolver_spring.py measures the whole curve: about half the linear law's
+    stiffness at R = 2 a."""
+    from scipy.optimize import brentq
+    col = Colloids.uniform(2, 90.0)
+    R, u = 2.0, 0.1
+    b = ev.Backend(col, DryingSettings(), {"line_points": 8, "spacing": 0.3})
+    fix, _ = ev._fix_commands(2)
+
+    def relaxed():
+        b.session.run(f"{fix}; conj_grad on; g 50; u; V; g 20; conj_grad off")
+        e_old = np.inf
+        for _ in range(40):
+            b.session.run(f"{fix}; conj_grad on; g 20; conj_grad off; hessian_seek")
+            e = b.session.values(["total_energy"])[0]
+            if abs(e - e_old) < 1e-9:
+                return e
+            e_old = e
+        raise AssertionError("the surface did not relax")
+
+    st = DropletState(R, col.a, col.theta_deg)
+    try:
+        b.set_positions(np.array([[0, 0, -1.0], [0, 0, 1.0]]) * st.d[:, None])
+        b.set_droplet(st)
+        e0 = relaxed()
+        b._move(np.array([[0, 0, 0], [0, 0, 2 * u]]))
+        b._recentre_poles(0.0, always=True)
+        e1 = relaxed()
+        G = b.reduced_gradient()
+    finally:
+        b.close()
+    V = liquid_volume(R, col.a, col.theta_deg)
+    d = st.d + u
+    R1 = brentq(lambda r: liquid_volume(r, col.a, col.theta_deg, d) - V, 1.5, 2.5)
+    rise_spherical = (interface_energy(R1, col.a, col.theta_deg, d)
+                      - interface_energy(R, col.a, col.theta_deg))
+    assert G[2] > 0.02                                   # pulled back (0.17 gamma_D a)
+    assert e1 - e0 < rise_spherical                      # 0.008 < 0.068 gamma_D a^2
 
 
 @needs_evolver
