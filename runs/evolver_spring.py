@@ -1,0 +1,291 @@
+#!/usr/bin/env python
+"""The capillary spring of the full surface (Surface Evolver) against the linear laws.
+
+Identical spheres sit on a droplet of radius R at Young's angle, two of them on opposite
+poles (``--cluster pair``) or six on the vertices of an octahedron (``--cluster
+octahedron``, the default: the four on the equator hold the droplet sideways); the liquid
+volume is fixed. Sphere 2 is pulled outward along the axis in steps of ``h`` (sphere 1, on
+the opposite pole, is the engine's fixed gauge, and the droplet, free to move, centres itself
+between them), so each of the two is ``u = delta / 2`` further from the droplet's centre than
+Young's distance. At
+each step the free surface is relaxed with the centres fixed, and the restoring force on each
+sphere is the derivative of the relaxed energy, the engine's reduced gradient ``G``
+(:meth:`omm_colloid.evolver.Backend.reduced_gradient`, the envelope theorem). The pull goes on
+until the liquid lets go of the spheres (contact-line radius below ``detach_radius``) or
+``--max-delta``.
+
+Beside it, the force ``(H_11 + H_12) u`` of the same displacement under
+
+- ``fd``, ``volume``: the OpenMM engine's laws (:func:`omm_colloid.forces.capillary_hessian`),
+- ``rigid``: the exact expansion of the surface energy with the droplet held a sphere
+  (:func:`omm_colloid.geometry.spherical_hessian`).
+
+The full surface may deform near the spheres; the laws hold it spherical. A triangulated
+surface has its equilibrium slightly off Young's distance, so the summary measures from the
+mesh's own equilibrium ``u0`` (where ``G`` changes sign): the stiffness ``dG/du`` over the
+first ``0.05 a`` beyond it, the largest restoring force and the displacement at which the
+liquid let go.
+
+Writes ``OUT/spring_<cluster>_<theta>_<R>_<points>.csv`` per case (resumable: a finished
+case is read back), and ``OUT/spring_<cluster>.md``, ``.json`` and ``.png``.
+
+Usage: python runs/evolver_spring.py [--cluster octahedron|pair] [--angles 30,90,150] [--R 2]
+       [--line-points 12,16] [--max-delta D] [--out runs/out/evolver_spring]
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+from omm_colloid.cli import quiet_pipe
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+#: pull step in delta (a) and the largest pull, per contact angle: the liquid lets go of a
+#: sphere after a retreat of about a (1 + cos theta) (0.13 a at 150 deg)
+STEP = {30.0: 0.1, 90.0: 0.05, 150.0: 0.02}
+FIELDS = ["delta", "u", "energy", "force", "line_radius", "vertices", "wall_s"]
+
+
+#: sphere directions: 1 (the engine's fixed gauge) and 2 (pulled) on the z axis, and for the
+#: octahedron four more on the equator, which hold the droplet sideways (with two spheres
+#: its sideways drift costs energy only at fourth order, and at 150 deg the surface wandered
+#: off: contact lines of 0.2-0.8 a where Young's gives 0.28 a, forces of -2.4 to +3.1)
+CLUSTERS = {"pair": [[0, 0, -1.0], [0, 0, 1.0]],
+            "octahedron": [[0, 0, -1.0], [0, 0, 1.0], [1.0, 0, 0], [-1.0, 0, 0],
+                           [0, 1.0, 0], [0, -1.0, 0]]}
+
+
+def law_stiffness(R, theta, n):
+    """Per-sphere stiffness ``H_11 + H_12`` (gamma_D) of the symmetric pull of spheres 1 and
+    2 (the others where they are), per law."""
+    from omm_colloid.forces import capillary_hessian
+    from omm_colloid.geometry import DropletState, spherical_hessian
+    a, t = np.ones(n), np.full(n, theta)
+    st = DropletState(R, a, t)
+    out = {law: capillary_hessian(st, law) for law in ("fd", "volume")}
+    out["rigid"] = spherical_hessian(R, a, t)
+    return {k: float(H[0, 0] + H[0, 1]) for k, H in out.items()}
+
+
+def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="octahedron"):
+    """Run one case, appending rows to ``path`` as they come; returns the rows."""
+    from omm_colloid import evolver as ev
+    from omm_colloid.geometry import DropletState
+    from omm_colloid.protocol import DryingSettings
+    from omm_colloid.system import Colloids
+    dirs = np.array(CLUSTERS[cluster])
+    n = len(dirs)
+    col = Colloids.uniform(n, theta)
+    opts = {"line_points": points}
+    if spacing:
+        opts["spacing"] = spacing
+    b = ev.Backend(col, DryingSettings(), opts)
+    fix, _ = ev._fix_commands(n)
+    detach = ev.EVOLVER_DEFAULTS["detach_radius"]
+
+    def relaxed():
+        # the mesh upkeep once, then CG and Newton steps of the surface to |dU| < 1e-9
+        b.session.run(f"{fix}; conj_grad on; g 50; u; V; g 20; conj_grad off")
+        e_old = math.inf
+        for _ in range(40):
+            b.session.run(f"{fix}; conj_grad on; g 20; conj_grad off; hessian_seek; "
+                          "hessian_seek")
+            e = b.session.values(["total_energy"])[0]
+            if abs(e - e_old) < 1e-9:
+                break
+            e_old = e
+        return e
+
+    rows, t0 = [], time.time()
+    try:
+        st = DropletState(R, col.a, col.theta_deg)
+        b.set_positions(dirs * st.d[:, None])
+        b.set_droplet(st)
+        # the engine's first-step settling of the fresh mesh (CG, centres fixed)
+        b._settle(b.session.values(["total_energy"])[0])
+        with open(path + ".part", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=FIELDS)
+            w.writeheader()
+            delta = 0.0
+            while delta <= max_delta + 1e-12:
+                relaxed()
+                b._recentre_poles(0.0, always=True)   # the lines moved with the pull
+                e = relaxed()
+                G = b.reduced_gradient()
+                radius = float(ev.line_radii(*ev.line_points(b.session), n).min())
+                nv = int(b.session.values(["vertex_count"])[0])
+                row = {"delta": delta, "u": delta / 2, "energy": e, "force": float(G[2]),
+                       "line_radius": radius, "vertices": nv,
+                       "wall_s": round(time.time() - t0, 1)}
+                w.writerow(row)
+                fh.flush()
+                rows.append(row)
+                if progress:
+                    print(f"  theta {theta:g} R {R:g} points {points}: delta {delta:.3f} "
+                          f"G {G[2]:+.5f} line {radius:.4f} ({row['wall_s']:.0f} s)",
+                          flush=True)
+                if radius < detach:
+                    break
+                step = np.zeros((n, 3))
+                step[1, 2] = h
+                b._move(step)
+                delta += h
+    finally:
+        b.close()
+    os.replace(path + ".part", path)
+    return rows
+
+
+def read_rows(path):
+    with open(path, newline="") as fh:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def summary(rows, laws, detach):
+    """Mesh equilibrium u0, stiffness dG/du over 0.05 a beyond it, largest force, let-go u.
+    Where G > 0 already at u = 0 (the mesh's equilibrium is inside Young's distance), u0 is
+    extrapolated from the first two points and the stiffness taken from u = 0 on."""
+    u = np.array([r["u"] for r in rows])
+    G = np.array([r["force"] for r in rows])
+    s = {"u0": float("nan"), "stiffness": float("nan")}
+    k = np.nonzero((G[:-1] <= 0) & (G[1:] > 0))[0]
+    if len(k) or (len(G) > 1 and G[0] > 0):
+        i = k[0] if len(k) else 0
+        u0 = u[i] - G[i] * (u[i + 1] - u[i]) / (G[i + 1] - G[i])
+        lo = max(u0, u[0])
+        near = (u >= lo - 1e-12) & (u <= lo + 0.05 + 1e-9)
+        if near.sum() < 2:
+            near = np.zeros(len(u), bool)
+            near[i:i + 2] = True
+        s = {"u0": float(u0), "stiffness": float(np.polyfit(u[near], G[near], 1)[0])}
+    last = rows[-1]
+    s.update({"max_force": float(G.max()), "u_at_max_force": float(u[np.argmax(G)]),
+              "let_go_u": float(last["u"]) if last["line_radius"] < detach else None,
+              "last_u": float(last["u"]), "last_line_radius": float(last["line_radius"]),
+              "vertices": int(rows[0]["vertices"]), "wall_s": float(last["wall_s"]),
+              **{f"k_{law}": v for law, v in laws.items()}})
+    s["full_over_fd"] = s["stiffness"] / laws["fd"]
+    s["full_over_rigid"] = s["stiffness"] / laws["rigid"]
+    return s
+
+
+def plot(cases, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    angles = sorted({c["theta"] for c in cases})
+    fig, axes = plt.subplots(1, len(angles), figsize=(4.2 * len(angles), 3.6), squeeze=False)
+    for ax, th in zip(axes[0], angles):
+        for c in (c for c in cases if c["theta"] == th):
+            u = np.array([r["u"] for r in c["rows"]])
+            G = np.array([r["force"] for r in c["rows"]])
+            ax.plot(u, G, "o-", ms=3, label=f"full surface, {c['points']}-point lines")
+        c = next(c for c in cases if c["theta"] == th)
+        uu = np.linspace(0, max(r["u"] for r in c["rows"]), 50)
+        for law, style in (("fd", "--"), ("volume", ":"), ("rigid", "-.")):
+            ax.plot(uu, c["summary"][f"k_{law}"] * uu, style, label=f"linear: {law}")
+        ax.set_ylim(min(-0.05, ax.get_ylim()[0]), 1.3 * max(G.max(), 0.05))
+        ax.set_xlabel("pull u (a)")
+        ax.set_ylabel("restoring force (gamma_D a)")
+        ax.set_title(f"theta = {th:g} deg, R = {c['R']:g} a")
+        ax.axhline(0, color="0.6", lw=0.5)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cluster", default="octahedron", choices=sorted(CLUSTERS))
+    ap.add_argument("--angles", default="30,90,150")
+    ap.add_argument("--R", type=float, default=2.0, help="droplet radius (a)")
+    ap.add_argument("--line-points", default="12,16")
+    ap.add_argument("--spacing", type=float, default=0.3,
+                    help="free-surface edge length at the start (a; the 150 deg lines are "
+                         "short, and their spacing would need ~4000 vertices)")
+    ap.add_argument("--max-delta", type=float, default=None,
+                    help="largest pull delta (a); default 40 steps")
+    ap.add_argument("--out", default=os.path.join(HERE, "out", "evolver_spring"))
+    a = ap.parse_args(argv)
+    try:
+        angles = [float(x) for x in a.angles.split(",")]
+        points = [int(x) for x in a.line_points.split(",")]
+    except ValueError as e:
+        ap.error(f"--angles/--line-points: {e}")
+    for t in angles:
+        if t not in STEP:
+            ap.error(f"--angles {t:g}: one of {', '.join(f'{k:g}' for k in STEP)}")
+    if not a.R > 1.2:
+        ap.error(f"--R {a.R:g}: need a droplet radius above 1.2 a")
+    for p in points:
+        if p < 6:
+            ap.error(f"--line-points {p}: need at least 6")
+    from omm_colloid.geometry import center_distance
+    dirs = np.array(CLUSTERS[a.cluster])
+    for t in angles:
+        # at Young's distance the spheres must not overlap (octahedron: d > sqrt(2) a)
+        c = dirs * float(center_distance(a.R, [1.0], [t])[0])
+        gap = min(np.linalg.norm(c[i] - c[j]) for i in range(len(c)) for j in range(i))
+        if gap < 2.0:
+            ap.error(f"--angles {t:g}: the {a.cluster}'s spheres overlap on a droplet of "
+                     f"R = {a.R:g} a (centres {gap:.3f} a apart); take a larger --R or "
+                     "--cluster pair")
+    from omm_colloid.evolver import EVOLVER_DEFAULTS, EvolverNotFound, find_evolver
+    try:
+        find_evolver()
+    except EvolverNotFound as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if a.max_delta is not None and not a.max_delta >= 0:
+        ap.error(f"--max-delta {a.max_delta:g}: need a pull of 0 a or more")
+    os.makedirs(a.out, exist_ok=True)
+    cases = []
+    for th in angles:
+        laws = law_stiffness(a.R, th, len(CLUSTERS[a.cluster]))
+        for p in points:
+            path = os.path.join(a.out, f"spring_{a.cluster}_{th:g}_{a.R:g}_{p}.csv")
+            if os.path.exists(path):
+                rows = read_rows(path)
+            else:
+                h = STEP[th]
+                rows = pull(th, a.R, p, a.spacing, h, a.max_delta or 40 * h, path,
+                            cluster=a.cluster)
+            s = summary(rows, laws, EVOLVER_DEFAULTS["detach_radius"])
+            cases.append({"cluster": a.cluster, "theta": th, "R": a.R, "points": p,
+                          "summary": s, "rows": rows})
+    head = ("| theta | line points | vertices | mesh u0 (a) | full dG/du | fd | volume | rigid "
+            "| full / fd | largest force (u) | let go at u | wall s |")
+    lines = [head, "|" + "---|" * 12]
+    for c in cases:
+        s = c["summary"]
+        go = f"{s['let_go_u']:.3f}" if s["let_go_u"] is not None else f"> {s['last_u']:.3f}"
+        lines.append(f"| {c['theta']:g} | {c['points']} | {s['vertices']} | {s['u0']:.4f} "
+                     f"| {s['stiffness']:.3f} | {s['k_fd']:.3f} | {s['k_volume']:.3f} "
+                     f"| {s['k_rigid']:.3f} | {s['full_over_fd']:.2f} "
+                     f"| {s['max_force']:.3f} ({s['u_at_max_force']:.3f}) | {go} "
+                     f"| {s['wall_s']:.0f} |")
+    text = (f"Droplet radius R = {a.R:g} a, {a.cluster} ({len(CLUSTERS[a.cluster])} spheres), "
+            "two opposite spheres pulled apart (u per sphere); "
+            "stiffnesses in gamma_D, forces in gamma_D a.\n\n" + "\n".join(lines) + "\n")
+    with open(os.path.join(a.out, f"spring_{a.cluster}.md"), "w") as fh:
+        fh.write(text)
+    with open(os.path.join(a.out, f"spring_{a.cluster}.json"), "w") as fh:
+        json.dump([{k: c[k] for k in ("cluster", "theta", "R", "points", "summary")}
+                   for c in cases], fh, indent=1)
+    try:
+        plot(cases, os.path.join(a.out, f"spring_{a.cluster}.png"))
+    except ImportError:
+        print(f"matplotlib not installed: no spring_{a.cluster}.png", file=sys.stderr)
+    sys.stdout.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(quiet_pipe(main))
