@@ -78,7 +78,7 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
     """Run one case, appending rows to ``path`` as they come; returns the rows."""
     from omm_colloid import evolver as ev
     from omm_colloid.geometry import DropletState
-    from omm_colloid.protocol import DryingSettings
+    from omm_colloid.protocol import DryingSettings, EngineStop
     from omm_colloid.system import Colloids
     dirs = np.array(CLUSTERS[cluster])
     n = len(dirs)
@@ -115,18 +115,28 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
             w.writeheader()
             delta = 0.0
             while delta <= max_delta + 1e-12:
-                relaxed()
-                b._recentre_poles(0.0, always=True)   # the lines moved with the pull
-                e = relaxed()
-                G = b.reduced_gradient()
-                radius = float(ev.line_radii(*ev.line_points(b.session), n).min())
-                nv = int(b.session.values(["vertex_count"])[0])
+                try:
+                    relaxed()
+                    b._recentre_poles(0.0, always=True)   # the lines moved with the pull
+                    e = relaxed()
+                    G = b.reduced_gradient()
+                    radius = float(ev.line_radii(*ev.line_points(b.session), n).min())
+                    nv = int(b.session.values(["vertex_count"])[0])
+                except EngineStop as exc:
+                    # the mesh failed (a shrinking contact line): a last row without a
+                    # surface (nan) records where, and the pull ends
+                    e = radius = math.nan
+                    G, nv = np.full(3 * n, math.nan), rows[-1]["vertices"] if rows else 0
+                    print(f"  theta {theta:g} R {R:g} points {points}: delta {delta:.3f}: "
+                          f"the surface failed ({str(exc).splitlines()[0]})", flush=True)
                 row = {"delta": delta, "u": delta / 2, "energy": e, "force": float(G[2]),
                        "line_radius": radius, "vertices": nv,
                        "wall_s": round(time.time() - t0, 1)}
                 w.writerow(row)
                 fh.flush()
                 rows.append(row)
+                if math.isnan(radius):
+                    break
                 if progress:
                     print(f"  theta {theta:g} R {R:g} points {points}: delta {delta:.3f} "
                           f"G {G[2]:+.5f} line {radius:.4f} ({row['wall_s']:.0f} s)",
@@ -152,6 +162,11 @@ def summary(rows, laws, detach):
     """Mesh equilibrium u0, stiffness dG/du over 0.05 a beyond it, largest force, let-go u.
     Where G > 0 already at u = 0 (the mesh's equilibrium is inside Young's distance), u0 is
     extrapolated from the first two points and the stiffness taken from u = 0 on."""
+    failed = math.isnan(rows[-1]["line_radius"])     # the surface failed at the last pull
+    end = rows[-1]
+    rows = rows[:-1] if failed else rows
+    if not rows:
+        raise ValueError("the surface failed at the first pull: nothing to summarise")
     u = np.array([r["u"] for r in rows])
     G = np.array([r["force"] for r in rows])
     s = {"u0": float("nan"), "stiffness": float("nan")}
@@ -168,6 +183,7 @@ def summary(rows, laws, detach):
     last = rows[-1]
     s.update({"max_force": float(G.max()), "u_at_max_force": float(u[np.argmax(G)]),
               "let_go_u": float(last["u"]) if last["line_radius"] < detach else None,
+              "surface_failed_u": float(end["u"]) if failed else None,
               "last_u": float(last["u"]), "last_line_radius": float(last["line_radius"]),
               "vertices": int(rows[0]["vertices"]), "wall_s": float(last["wall_s"]),
               **{f"k_{law}": v for law, v in laws.items()}})
@@ -191,7 +207,9 @@ def plot(cases, path):
         uu = np.linspace(0, max(r["u"] for r in c["rows"]), 50)
         for law, style in (("fd", "--"), ("volume", ":"), ("rigid", "-.")):
             ax.plot(uu, c["summary"][f"k_{law}"] * uu, style, label=f"linear: {law}")
-        ax.set_ylim(min(-0.05, ax.get_ylim()[0]), 1.3 * max(G.max(), 0.05))
+        top = max(np.nanmax([r["force"] for r in c["rows"]]) for c in cases
+                  if c["theta"] == th)
+        ax.set_ylim(min(-0.05, ax.get_ylim()[0]), 1.3 * max(top, 0.05))
         ax.set_xlabel("pull u (a)")
         ax.set_ylabel("restoring force (gamma_D a)")
         ax.set_title(f"theta = {th:g} deg, R = {c['R']:g} a")
@@ -261,14 +279,17 @@ def main(argv=None):
             cases.append({"cluster": a.cluster, "theta": th, "R": a.R, "points": p,
                           "summary": s, "rows": rows})
     head = ("| theta | line points | vertices | mesh u0 (a) | full dG/du | fd | volume | rigid "
-            "| full / fd | largest force (u) | let go at u | wall s |")
-    lines = [head, "|" + "---|" * 12]
+            "| full / fd | full / rigid | largest force (u) | let go at u | wall s |")
+    lines = [head, "|" + "---|" * 13]
     for c in cases:
         s = c["summary"]
-        go = f"{s['let_go_u']:.3f}" if s["let_go_u"] is not None else f"> {s['last_u']:.3f}"
+        go = (f"{s['let_go_u']:.3f}" if s["let_go_u"] is not None else
+              f"> {s['last_u']:.3f} (the surface failed at {s['surface_failed_u']:.3f})"
+              if s["surface_failed_u"] is not None else f"> {s['last_u']:.3f}")
         lines.append(f"| {c['theta']:g} | {c['points']} | {s['vertices']} | {s['u0']:.4f} "
                      f"| {s['stiffness']:.3f} | {s['k_fd']:.3f} | {s['k_volume']:.3f} "
                      f"| {s['k_rigid']:.3f} | {s['full_over_fd']:.2f} "
+                     f"| {s['full_over_rigid']:.2f} "
                      f"| {s['max_force']:.3f} ({s['u_at_max_force']:.3f}) | {go} "
                      f"| {s['wall_s']:.0f} |")
     text = (f"Droplet radius R = {a.R:g} a, {a.cluster} ({len(CLUSTERS[a.cluster])} spheres), "
