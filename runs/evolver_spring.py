@@ -27,7 +27,7 @@ first ``0.05 a`` beyond it, the largest restoring force and the displacement at 
 liquid let go.
 
 Writes ``OUT/spring_<cluster>_<theta>_<R>_<points>.csv`` per case (resumable: a finished
-case is read back), and ``OUT/spring_<cluster>.md``, ``.json`` and ``.png``.
+case is read back), and ``OUT/spring_<cluster>_<R>.md``, ``.json`` and ``.png``.
 
 Usage: python runs/evolver_spring.py [--cluster octahedron|pair] [--angles 30,90,150] [--R 2]
        [--line-points 12,16] [--max-delta D] [--out runs/out/evolver_spring]
@@ -295,15 +295,15 @@ def main(argv=None):
     text = (f"Droplet radius R = {a.R:g} a, {a.cluster} ({len(CLUSTERS[a.cluster])} spheres), "
             "two opposite spheres pulled apart (u per sphere); "
             "stiffnesses in gamma_D, forces in gamma_D a.\n\n" + "\n".join(lines) + "\n")
-    with open(os.path.join(a.out, f"spring_{a.cluster}.md"), "w") as fh:
+    with open(os.path.join(a.out, f"spring_{a.cluster}_{a.R:g}.md"), "w") as fh:
         fh.write(text)
-    with open(os.path.join(a.out, f"spring_{a.cluster}.json"), "w") as fh:
+    with open(os.path.join(a.out, f"spring_{a.cluster}_{a.R:g}.json"), "w") as fh:
         json.dump([{k: c[k] for k in ("cluster", "theta", "R", "points", "summary")}
                    for c in cases], fh, indent=1)
     try:
-        plot(cases, os.path.join(a.out, f"spring_{a.cluster}.png"))
+        plot(cases, os.path.join(a.out, f"spring_{a.cluster}_{a.R:g}.png"))
     except ImportError:
-        print(f"matplotlib not installed: no spring_{a.cluster}.png", file=sys.stderr)
+        print(f"matplotlib not installed: no spring_{a.cluster}_{a.R:g}.png", file=sys.stderr)
     sys.stdout.write(text)
     return 0
 
