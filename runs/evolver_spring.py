@@ -255,20 +255,24 @@ def main(argv=None):
             ap.error(f"--angles {t:g}: the {a.cluster}'s spheres overlap on a droplet of "
                      f"R = {a.R:g} a (centres {gap:.3f} a apart); take a larger --R or "
                      "--cluster pair")
-    from omm_colloid.evolver import EVOLVER_DEFAULTS, EvolverNotFound, find_evolver
-    try:
-        find_evolver()
-    except EvolverNotFound as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
     if a.max_delta is not None and not a.max_delta >= 0:
         ap.error(f"--max-delta {a.max_delta:g}: need a pull of 0 a or more")
+    from omm_colloid.evolver import EVOLVER_DEFAULTS, EvolverNotFound, find_evolver
+
+    def path_of(th, p):
+        return os.path.join(a.out, f"spring_{a.cluster}_{th:g}_{a.R:g}_{p}.csv")
+    if not all(os.path.exists(path_of(th, p)) for th in angles for p in points):
+        try:                       # a case to compute (finished ones are only read back)
+            find_evolver()
+        except EvolverNotFound as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     os.makedirs(a.out, exist_ok=True)
     cases = []
     for th in angles:
         laws = law_stiffness(a.R, th, len(CLUSTERS[a.cluster]))
         for p in points:
-            path = os.path.join(a.out, f"spring_{a.cluster}_{th:g}_{a.R:g}_{p}.csv")
+            path = path_of(th, p)
             if os.path.exists(path):
                 rows = read_rows(path)
             else:

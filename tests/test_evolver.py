@@ -1434,6 +1434,56 @@ def test_a_pulled_sphere_is_held_by_a_softer_spring_than_the_spherical_droplet_s
     assert e1 - e0 < rise_spherical                      # 0.008 < 0.068 gamma_D a^2
 
 
+def test_spring_script_reads_its_cases_back_and_measures_them(tmp_path):
+    """runs/evolver_spring.py on finished cases (no Evolver needed): a force G = 4 y - 20 y^2
+    beyond the mesh equilibrium y = u - 0.03 > 0 (linear before) gives u0 = 0.03 a, the
+    stiffness of the first 0.05 a beyond it 4 - 20 * 0.05 = 3 (least squares of y^2 on six
+    evenly spaced y from 0 has slope 0.05) and the largest force 0.2 at y = 0.1; a last row
+    without a surface (the mesh failed) is reported, not summarised; a contact line below
+    detach_radius is the letting-go; the laws' stiffnesses are those of
+    forces.capillary_hessian and geometry.spherical_hessian."""
+    from omm_colloid.forces import capillary_hessian
+    from omm_colloid.geometry import spherical_hessian
+    fields = ["delta", "u", "energy", "force", "line_radius", "vertices", "wall_s"]
+
+    def case(name, rows):
+        with open(tmp_path / name, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(fields)
+            w.writerows(rows)
+    u = np.round(np.arange(0, 0.2001, 0.01), 12)
+    y = u - 0.03
+    G = 4 * y - 20 * np.maximum(y, 0) ** 2
+    case("spring_octahedron_150_2_12.csv",
+         [[2 * x, x, 1.0, g, 0.3 - x, 500, 10 * i] for i, (x, g) in enumerate(zip(u, G))]
+         + [[0.42, 0.21, "nan", "nan", "nan", 500, "nan"]])
+    case("spring_octahedron_150_2_16.csv",
+         [[2 * x, x, 1.0, g, 0.3 - x, 600, 10 * i] for i, (x, g) in enumerate(zip(u, G))]
+         + [[0.42, 0.21, 1.0, 0.1, 0.001, 600, 300]])
+    script = os.path.join(os.path.dirname(__file__), "..", "runs", "evolver_spring.py")
+    r = subprocess.run([sys.executable, script, "--angles", "150", "--line-points", "12,16",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    failed, let_go = json.loads((tmp_path / "spring_octahedron_2.json").read_text())
+    assert (tmp_path / "spring_octahedron_2.png").stat().st_size > 0
+    for c in (failed, let_go):
+        s = c["summary"]
+        assert s["u0"] == pytest.approx(0.03, abs=1e-9)
+        assert s["stiffness"] == pytest.approx(3.0, rel=1e-9)
+        assert (s["max_force"], s["u_at_max_force"]) == pytest.approx((0.2, 0.13))
+    assert failed["summary"]["surface_failed_u"] == pytest.approx(0.21)
+    assert failed["summary"]["let_go_u"] is None
+    assert let_go["summary"]["let_go_u"] == pytest.approx(0.21)
+    assert let_go["summary"]["surface_failed_u"] is None
+    assert "(the surface failed at 0.210)" in r.stdout
+    a, t = np.ones(6), np.full(6, 150.0)
+    st = DropletState(2.0, a, t)
+    H = capillary_hessian(st, "fd")
+    assert failed["summary"]["k_fd"] == pytest.approx(H[0, 0] + H[0, 1])
+    H = spherical_hessian(2.0, a, t)
+    assert failed["summary"]["k_rigid"] == pytest.approx(H[0, 0] + H[0, 1])
+
+
 @needs_evolver
 def test_reduced_scheme_follows_the_newton_scheme():
     """Three volume steps of N = 4 with the reduced scheme end within 1e-4 gamma_D a^2 of the
