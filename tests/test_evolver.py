@@ -107,6 +107,14 @@ def test_start_circles_of_spheres_on_the_interface_are_young_s():
         ev.start_contact_circles(R, close, np.full(4, 1.9), np.ones(4))
 
 
+#: the imports of the small scripts that the tests below run in a subprocess of their own
+_SCRIPT_IMPORTS = ("import numpy as np\n"
+                   "from omm_colloid import evolver as ev\n"
+                   "from omm_colloid.geometry import DropletState\n"
+                   "from omm_colloid.protocol import DryingSettings\n"
+                   "from omm_colloid.system import Colloids\n")
+
+
 @needs_evolver
 def test_a_start_below_the_critical_volume_keeps_the_spheres_where_they_are():
     """A start whose spheres are off the interface (a jammed tetrahedron of touching spheres,
@@ -138,11 +146,7 @@ def test_evolver_does_not_outlive_a_script_that_crashes(tmp_path):
     the temporary directory)."""
     script = tmp_path / "crash.py"
     script.write_text(
-        "import numpy as np\n"
-        "from omm_colloid import evolver as ev\n"
-        "from omm_colloid.geometry import DropletState\n"
-        "from omm_colloid.protocol import DryingSettings\n"
-        "from omm_colloid.system import Colloids\n"
+        _SCRIPT_IMPORTS +
         "col = Colloids.uniform(4, 120.0)\n"
         "tet = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(2)\n"
         "b = ev.Backend(col, DryingSettings())\n"
@@ -171,11 +175,7 @@ def test_evolver_does_not_outlive_a_script_that_is_killed(tmp_path, sig):
     import signal
     script = tmp_path / "hold.py"
     script.write_text(
-        "import numpy as np\n"
-        "from omm_colloid import evolver as ev\n"
-        "from omm_colloid.geometry import DropletState\n"
-        "from omm_colloid.protocol import DryingSettings\n"
-        "from omm_colloid.system import Colloids\n"
+        _SCRIPT_IMPORTS +
         "col = Colloids.uniform(2, 90.0)\n"
         "b = ev.Backend(col, DryingSettings(), {'line_points': 6})\n"
         "b.set_positions(np.array([[0, 0, -1.0], [0, 0, 1.0]]))\n"
