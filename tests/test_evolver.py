@@ -222,7 +222,10 @@ def test_missing_binary_error(monkeypatch, tmp_path):
                    "newton scheme's finite-difference parameter steps can push sphere 2 off "
                    "the droplet (theta = 30: |r_2| = 5.6 instead of 2.18), the reduced "
                    "scheme pushes a free vertex into a sphere (0.17 a at 30 deg); on 12-point "
-                   "lines both pass (session 11: 30 deg 23-26 s, 150 deg reduced 227 s)")
+                   "lines both passed in session 11 (30 deg 23-26 s, 150 deg reduced 227 s), "
+                   "but in session 28 the 30 deg case there had its centres 1.7 % inside "
+                   "and its contact lines 10 % below Young's circle (the 3 % check fails); "
+                   "the 8-point 30 deg case takes ~210 s to fail")
 @pytest.mark.parametrize("theta", [30.0, 150.0])
 def test_two_spheres_sit_at_young_angle(theta):
     """Relaxed on a droplet of radius 3, each sphere's centre is where Young's angle puts it,
