@@ -1400,11 +1400,12 @@ class Backend:
         self.session.run(f"conj_grad off; {unfix}")
         return e
 
-    def _repeat(self, cmd, limit, e_old, last=None, last_tol=0.0):
+    def _repeat(self, cmd, limit, e_old, last=None, last_tol=0.0, tol=None):
         """Run ``cmd`` (then ``last``, if given) up to ``limit`` times, until one run lowers U
-        by < ``etol``, or ``last`` alone by < ``last_tol``; returns ``(U, U before the last
-        run, runs, converged)``. A non-finite U ends the run."""
-        e, tol = e_old, self.opt["etol"]
+        by < ``tol`` (default: the option ``etol``), or ``last`` alone by < ``last_tol``;
+        returns ``(U, U before the last run, runs, converged)``. A non-finite U ends the
+        run."""
+        e, tol = e_old, self.opt["etol"] if tol is None else tol
         for it in range(limit):
             self.session.run(cmd)
             e = self.session.values(["total_energy"])[0]

@@ -7,9 +7,9 @@ octahedron``, the default: the four on the equator hold the droplet sideways); t
 volume is fixed. Sphere 2 is pulled outward along the axis in steps of ``h`` (sphere 1, on
 the opposite pole, is the engine's fixed gauge, and the droplet, free to move, centres itself
 between them), so each of the two is ``u = delta / 2`` further from the droplet's centre than
-Young's distance. At
-each step the free surface is relaxed with the centres fixed, and the restoring force on each
-sphere is the derivative of the relaxed energy, the engine's reduced gradient ``G``
+Young's distance. At each step the free surface is relaxed with the centres fixed, and the
+restoring force on each sphere is the derivative of the relaxed energy, the engine's reduced
+gradient ``G``
 (:meth:`omm_colloid.evolver.Backend.reduced_gradient`, the envelope theorem). The pull goes on
 until the liquid lets go of the spheres (contact-line radius below ``detach_radius``) or
 ``--max-delta``.
@@ -93,15 +93,8 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
     def relaxed():
         # the mesh upkeep once, then CG and Newton steps of the surface to |dU| < 1e-9
         b.session.run(f"{fix}; conj_grad on; g 50; u; V; g 20; conj_grad off")
-        e_old = math.inf
-        for _ in range(40):
-            b.session.run(f"{fix}; conj_grad on; g 20; conj_grad off; hessian_seek; "
-                          "hessian_seek")
-            e = b.session.values(["total_energy"])[0]
-            if abs(e - e_old) < 1e-9:
-                break
-            e_old = e
-        return e
+        return b._repeat(f"{fix}; conj_grad on; g 20; conj_grad off; hessian_seek; "
+                         "hessian_seek", 40, math.inf, tol=1e-9)[0]
 
     rows, t0 = [], time.time()
     try:
@@ -119,17 +112,17 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
                     relaxed()
                     b._recentre_poles(0.0, always=True)   # the lines moved with the pull
                     e = relaxed()
-                    G = b.reduced_gradient()
+                    force = float(b.reduced_gradient()[2])    # sphere 2's z
                     radius = float(ev.line_radii(*ev.line_points(b.session), n).min())
                     nv = int(b.session.values(["vertex_count"])[0])
                 except EngineStop as exc:
                     # the mesh failed (a shrinking contact line): a last row without a
                     # surface (nan) records where, and the pull ends
-                    e = radius = math.nan
-                    G, nv = np.full(3 * n, math.nan), rows[-1]["vertices"] if rows else 0
+                    e = force = radius = math.nan
+                    nv = rows[-1]["vertices"] if rows else 0
                     print(f"  theta {theta:g} R {R:g} points {points}: delta {delta:.3f}: "
                           f"the surface failed ({str(exc).splitlines()[0]})", flush=True)
-                row = {"delta": delta, "u": delta / 2, "energy": e, "force": float(G[2]),
+                row = {"delta": delta, "u": delta / 2, "energy": e, "force": force,
                        "line_radius": radius, "vertices": nv,
                        "wall_s": round(time.time() - t0, 1)}
                 w.writerow(row)
@@ -139,7 +132,7 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
                     break
                 if progress:
                     print(f"  theta {theta:g} R {R:g} points {points}: delta {delta:.3f} "
-                          f"G {G[2]:+.5f} line {radius:.4f} ({row['wall_s']:.0f} s)",
+                          f"G {force:+.5f} line {radius:.4f} ({row['wall_s']:.0f} s)",
                           flush=True)
                 if radius < detach:
                     break
@@ -245,12 +238,14 @@ def main(argv=None):
     for p in points:
         if p < 6:
             ap.error(f"--line-points {p}: need at least 6")
+    from scipy.spatial.distance import pdist
+
     from omm_colloid.geometry import center_distance
     dirs = np.array(CLUSTERS[a.cluster])
+    n = len(dirs)
     for t in angles:
         # at Young's distance the spheres must not overlap (octahedron: d > sqrt(2) a)
-        c = dirs * float(center_distance(a.R, [1.0], [t])[0])
-        gap = min(np.linalg.norm(c[i] - c[j]) for i in range(len(c)) for j in range(i))
+        gap = float(pdist(dirs * center_distance(a.R, [1.0], [t])[0]).min())
         if gap < 2.0:
             ap.error(f"--angles {t:g}: the {a.cluster}'s spheres overlap on a droplet of "
                      f"R = {a.R:g} a (centres {gap:.3f} a apart); take a larger --R or "
@@ -270,7 +265,7 @@ def main(argv=None):
     os.makedirs(a.out, exist_ok=True)
     cases = []
     for th in angles:
-        laws = law_stiffness(a.R, th, len(CLUSTERS[a.cluster]))
+        laws = law_stiffness(a.R, th, n)
         for p in points:
             path = path_of(th, p)
             if os.path.exists(path):
@@ -296,7 +291,7 @@ def main(argv=None):
                      f"| {s['full_over_rigid']:.2f} "
                      f"| {s['max_force']:.3f} ({s['u_at_max_force']:.3f}) | {go} "
                      f"| {s['wall_s']:.0f} |")
-    text = (f"Droplet radius R = {a.R:g} a, {a.cluster} ({len(CLUSTERS[a.cluster])} spheres), "
+    text = (f"Droplet radius R = {a.R:g} a, {a.cluster} ({n} spheres), "
             "two opposite spheres pulled apart (u per sphere); "
             "stiffnesses in gamma_D, forces in gamma_D a.\n\n" + "\n".join(lines) + "\n")
     with open(os.path.join(a.out, f"spring_{a.cluster}_{a.R:g}.md"), "w") as fh:

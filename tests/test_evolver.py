@@ -1408,14 +1408,10 @@ def test_a_pulled_sphere_is_held_by_a_softer_spring_than_the_spherical_droplet_s
 
     def relaxed():
         b.session.run(f"{fix}; conj_grad on; g 50; u; V; g 20; conj_grad off")
-        e_old = np.inf
-        for _ in range(40):
-            b.session.run(f"{fix}; conj_grad on; g 20; conj_grad off; hessian_seek")
-            e = b.session.values(["total_energy"])[0]
-            if abs(e - e_old) < 1e-9:
-                return e
-            e_old = e
-        raise AssertionError("the surface did not relax")
+        e, _, _, converged = b._repeat(f"{fix}; conj_grad on; g 20; conj_grad off; "
+                                       "hessian_seek", 40, np.inf, tol=1e-9)
+        assert converged, "the surface did not relax"
+        return e
 
     st = DropletState(R, col.a, col.theta_deg)
     try:
