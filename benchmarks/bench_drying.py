@@ -21,6 +21,9 @@ Cases: OpenMM at N = 100, 1000, 10000 and NumPy at N = 100, 1000. A case longer 
 Without ``--quick``: complete dryings with the OpenMM engine at N = 100, 1000, 10000; a run
 longer than ``--time-limit`` (default 1800 s) is cut (``"completed": false``).
 
+``--only`` also takes the engine ``openmm-newton``: the OpenMM engine with
+``minimizer="newton"`` (:mod:`omm_colloid.newton`; Reference platform), in either mode.
+
 Every case runs in its own child process, one after the other in the same invocation, so
 the ratios are measured on the same machine state and ``peak_rss_mb`` (``ru_maxrss`` of the
 child) belongs to that case alone. An OpenMM step's time is wall time from one volume step
@@ -127,7 +130,9 @@ def run_case(engine, n, quick, steps, time_limit, start_coverage, snapshot):
     if quick and engine == "numpy":
         return replay_window(colloids, snapshot, time_limit)
     kw = {"start_coverage": start_coverage} if quick else {}
-    settings = DryingSettings(seed=0, engine=engine, **kw)
+    if engine == "openmm-newton":      # the OpenMM engine with the newton minimizer
+        kw["minimizer"] = "newton"
+    settings = DryingSettings(seed=0, engine=engine.split("-")[0], **kw)
     holder = {}
     make = protocol.make_backend
 
@@ -252,8 +257,13 @@ def main(argv=None):
         return 0
     cases = QUICK_CASES if a.quick else FULL_CASES
     if a.only:
-        want = {tuple(x.split(":")) for x in a.only.split(",")}
-        cases = [c for c in cases if (c[0], str(c[1])) in want]
+        want = [tuple(x.split(":")) for x in a.only.split(",")]
+        known = {c[0] for c in cases} | {"openmm-newton"}
+        bad = [":".join(w) for w in want if len(w) != 2 or w[0] not in known or not w[1].isdigit()]
+        if bad:
+            ap.error(f"--only: {', '.join(bad)}: not ENGINE:N with ENGINE one of "
+                     f"{', '.join(sorted(known))}")
+        cases = [(e, int(n)) for e, n in want]
     records = []
     t_all = time.time()
     with tempfile.TemporaryDirectory() as tmp:

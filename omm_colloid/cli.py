@@ -44,7 +44,7 @@ def build_parser():
 DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": None, "seed": 0,
                 "dv": 0.01, "potential": "exp", "law": "fd", "regularization": 0.05,
                 "platform": "auto", "engine": "openmm", "out": None, "repulsion": None,
-                "shake": 0.0, "saddle_kick": 3e-4, "engine_options": None}
+                "shake": 0.0, "saddle_kick": 3e-4, "engine_options": None, "minimizer": "lbfgs"}
 
 
 def add_sphere_options(parser):
@@ -82,6 +82,10 @@ def register(sub):
                         "minimiser leave symmetric saddles; 0 switches it off (default 3e-4)")
     d.add_argument("--platform", default=None,
                    help="OpenMM platform: Reference, CPU, CUDA, OpenCL (default auto)")
+    d.add_argument("--minimizer", default=None,
+                   help="relaxation of each volume step (OpenMM engine): lbfgs (OpenMM's, "
+                        "default) or newton (damped Newton on the sparse Hessian, double "
+                        "precision on the Reference platform; faster from N ~ 30 on)")
     d.add_argument("--engine", default=None,
                    help="engine: openmm (default) or another installed engine")
     d.add_argument("--engine-option", dest="engine_option", action="append", default=None,
@@ -137,7 +141,8 @@ def _load_config(path, fail):
 
 def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
-    from .protocol import ENGINES, DryingSettings, available_platforms, check_engine_options
+    from .protocol import (ENGINES, MINIMIZERS, DryingSettings, available_platforms,
+                           check_engine_options)
     from .system import Colloids
 
     def fail(msg):
@@ -178,7 +183,8 @@ def _parse_dry(args, parser):
     kick = number("saddle_kick", float, "--saddle-kick")
     if not (math.isfinite(kick) and 0 <= kick <= 0.1):
         fail(f"--saddle-kick: must lie in [0, 0.1], got {opts['saddle_kick']}")
-    for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume"))):
+    for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume")),
+                         ("minimizer", MINIMIZERS)):
         if opts[key] not in choices:
             fail(f"--{key}: {opts[key]!r} is not one of {', '.join(choices)}")
     engines = ["openmm", *ENGINES]
@@ -231,6 +237,11 @@ def _parse_dry(args, parser):
     plats = available_platforms()
     if opts["platform"] != "auto" and opts["platform"] not in plats:
         fail(f"--platform: {opts['platform']!r} is not available (available: {', '.join(plats)})")
+    if opts["minimizer"] == "newton" and opts["engine"] != "openmm":
+        fail(f"--minimizer newton: only for the openmm engine, not {opts['engine']!r}")
+    if opts["minimizer"] == "newton" and opts["platform"] not in ("auto", "Reference"):
+        fail(f"--minimizer newton: needs the Reference platform (double precision), not "
+             f"--platform {opts['platform']}")
     out = opts["out"] or f"dry-N{n}-seed{seed}"
     if os.path.exists(out) and (not os.path.isdir(out) or (os.listdir(out) and not args.overwrite)):
         fail(f"--out: {out} exists and is not empty (use --overwrite)")
@@ -238,7 +249,8 @@ def _parse_dry(args, parser):
     settings = DryingSettings(dv=dv, potential=opts["potential"], law=opts["law"],
                               regularization=reg, platform=opts["platform"], seed=seed,
                               engine=opts["engine"], repulsion=dict(rep), shake=shake,
-                              saddle_kick=kick, engine_options=eopts)
+                              saddle_kick=kick, engine_options=eopts,
+                              minimizer=opts["minimizer"])
     return colloids, settings, out
 
 

@@ -84,6 +84,7 @@ import weakref
 
 import numpy as np
 
+from .forces import repulsion_step_fraction  # noqa: F401 (part of this module's API)
 from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
@@ -693,36 +694,6 @@ def _number(text):
     newton scheme with ``p`` = 3000 on a 6-point test mesh), which ``float`` does not read;
     it becomes nan, for the callers' finiteness checks to end the run as a mesh failure."""
     return float(text.replace("(", "").replace(")", ""))
-
-
-def repulsion_step_fraction(pos, step, radii, p, z_max=5.0):
-    """Largest fraction ``alpha`` in (0, 1] of the centre move ``step`` (N, 3; a) from ``pos``
-    (N, 3; a) after which no pair of ``U_R = eps exp(p (1 - r/d0))`` has its exponent
-    ``z = p (1 - r/d0)`` above ``max(z_max, z now)``: no pair is pushed deeper than an overlap
-    of ``z_max / p`` of d0 (force ``e^z_max eps p / d0``: for ``z_max`` = 5, 148 times the
-    wall's force at contact, 74 gamma_D a at p = 1000, beyond any capillary load), and a
-    pair already deeper is not pushed further in. Exact: the
-    smallest positive root of ``|r_ij + alpha s_ij|^2 = r_min^2`` over the pairs.
-
-    The reduced scheme's Newton step models ``U_R`` by its Hessian at ``pos``, which is
-    valid over a move of ~d0 / p only; an exponential wall crossed in one step gives
-    energies of ``exp(p x)`` (an overflow at p = 1e4 and an overlap of 7 % of d0)."""
-    from .packing import _all_pairs
-    pos, step = np.asarray(pos, float), np.asarray(step, float)
-    a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
-    i, j, r2 = _all_pairs(pos)
-    d0 = a[i] + a[j]
-    r_min = np.minimum(d0 * (1.0 - z_max / p), np.sqrt(r2))
-    d, s = pos[i] - pos[j], step[i] - step[j]
-    # |d + alpha s|^2 - r_min^2 = A alpha^2 + 2 B alpha + C, C >= 0; a root in (0, 1] only
-    # when the pair approaches (B < 0)
-    A, B, C = np.einsum("ij,ij->i", s, s), np.einsum("ij,ij->i", d, s), r2 - r_min ** 2
-    disc = B * B - A * C
-    hit = (B < 0) & (disc >= 0) & (A > 0)
-    if not np.any(hit):
-        return 1.0
-    roots = (-B[hit] - np.sqrt(disc[hit])) / A[hit]
-    return float(min(1.0, max(0.0, roots.min())))
 
 
 def line_points(session):

@@ -15,8 +15,9 @@ from .geometry import DropletState
 
 __all__ = [
     "REPULSION_NAME", "CAPILLARY_NAME", "REPULSION_DEFAULTS", "CAPILLARY_LAWS",
-    "repulsion_expression", "make_repulsion_force", "make_capillary_force",
-    "set_capillary_state", "effective_free_area", "capillary_hessian", "find_force",
+    "repulsion_expression", "repulsion_pair", "make_repulsion_force", "make_capillary_force",
+    "set_capillary_state", "effective_free_area", "capillary_hessian", "capillary_hessian_parts",
+    "find_force", "repulsion_step_fraction",
     "ALL_PAIRS_MAX", "all_pairs_repulsion", "use_all_pairs_repulsion",
 ]
 
@@ -61,6 +62,77 @@ def repulsion_expression(form: str) -> str:
     Z = repr(REPULSION_TAYLOR_EXPONENT)
     return (f"step(cut_rep - x)*eps_rep*(exp(zm)*(1 + dz + 0.5*dz*dz) - ({shift})); "
             f"dz = z - zm; zm = min(z, {Z}); z = {z}; x = r/(radius1 + radius2)")
+
+
+def repulsion_pair(x, form="exp", eps=None, p=None, cut=None, hessian=False):
+    """The pair energy of :func:`repulsion_expression` and its derivatives, in NumPy.
+
+    ``x = r / d0`` (array, pairs with ``x < cut``; the caller selects them). With ``z(x)`` =
+    ``p (1 - x)`` (``exp``) or ``-p ln x`` (``power``), ``E(z)`` the Taylor-continued
+    exponential (``E' = exp(zm) (1 + z - zm)``, ``E'' = exp(zm)``) and ``s(x)`` the linear
+    shift: ``U = eps [E(z) - s(x)]`` (gamma_D a^2), ``dU/dx = eps [E'(z) z' - s']``,
+    ``d2U/dx2 = eps [E''(z) z'^2 + E'(z) z'']`` (``z' = -p``, ``z'' = 0`` for ``exp``;
+    ``-p / x``, ``p / x^2`` for ``power``). Derivatives in r: divide by ``d0`` and ``d0^2``.
+    Returns ``(U, dU/dx)``, and ``d2U/dx2`` too when ``hessian``.
+    """
+    eps = REPULSION_DEFAULTS["eps"] if eps is None else float(eps)
+    p = REPULSION_DEFAULTS["p"] if p is None else float(p)
+    c = REPULSION_DEFAULTS["cut"] if cut is None else float(cut)
+    x = np.asarray(x, dtype=float)
+    if form == "exp":
+        z, dz1, dz2 = p * (1.0 - x), -p, 0.0
+        s, ds = math.exp(p * (1.0 - c)) * (1.0 - p * (x - c)), -p * math.exp(p * (1.0 - c))
+    elif form == "power":
+        z, dz1, dz2 = -p * np.log(x), -p / x, p / (x * x)
+        s, ds = c ** (-p) - p * c ** (-p - 1.0) * (x - c), -p * c ** (-p - 1.0)
+    else:
+        raise ValueError(f"unknown repulsion form {form!r} (expected 'exp' or 'power')")
+    zm = np.minimum(z, REPULSION_TAYLOR_EXPONENT)
+    dz = z - zm
+    ez = np.exp(zm)
+    energy = eps * (ez * (1.0 + dz + 0.5 * dz * dz) - s)
+    d1 = eps * (ez * (1.0 + dz) * dz1 - ds)
+    if not hessian:
+        return energy, d1
+    return energy, d1, eps * (ez * dz1 * dz1 + ez * (1.0 + dz) * dz2)
+
+
+def repulsion_step_fraction(pos, step, radii, p, z_max=5.0, form="exp"):
+    """Largest fraction ``alpha`` in (0, 1] of the centre move ``step`` (N, 3; a) from ``pos``
+    (N, 3; a) after which no pair of the excluded volume has its exponent ``z`` (``p (1 -
+    r/d0)`` for ``exp``, ``-p ln(r/d0)`` for ``power``) above ``max(z_max, z now)``: no pair
+    is pushed deeper than the overlap where ``z = z_max`` (force ``~e^z_max eps p / d0``: for
+    ``z_max`` = 5, 148 times the wall's force at contact), and a pair already deeper is not
+    pushed further in. Exact: the smallest positive root of ``|r_ij + alpha s_ij|^2 =
+    r_min^2`` over the pairs that the move can bring that close (cKDTree above a few dozen
+    spheres, so O(N)).
+
+    A Newton step models the wall by its Hessian at ``pos``, valid over a move of ~d0 / p
+    only; an exponential wall crossed in one step gives energies of ``exp(p x)`` (an overflow
+    at p = 1e4 and an overlap of 7 % of d0). Used by the Surface Evolver engine's reduced
+    scheme and by :mod:`omm_colloid.newton`."""
+    from .packing import _candidate_pairs
+    pos, step = np.asarray(pos, float), np.asarray(step, float)
+    a = np.broadcast_to(np.asarray(radii, float), (len(pos),))
+    reach = 2.0 * float(a.max()) + 2.0 * float(np.sqrt(np.max(np.einsum("ij,ij->i", step, step))))
+    pairs = _candidate_pairs(pos, reach)
+    if len(pairs) == 0:
+        return 1.0
+    i, j = pairs[:, 0], pairs[:, 1]
+    d, s = pos[i] - pos[j], step[i] - step[j]
+    r2 = np.einsum("ij,ij->i", d, d)
+    d0 = a[i] + a[j]
+    x_min = 1.0 - z_max / p if form == "exp" else math.exp(-z_max / p)
+    r_min = np.minimum(d0 * x_min, np.sqrt(r2))
+    # |d + alpha s|^2 - r_min^2 = A alpha^2 + 2 B alpha + C, C >= 0; a root in (0, 1] only
+    # when the pair approaches (B < 0)
+    A, B, C = np.einsum("ij,ij->i", s, s), np.einsum("ij,ij->i", d, s), r2 - r_min ** 2
+    disc = B * B - A * C
+    hit = (B < 0) & (disc >= 0) & (A > 0)
+    if not np.any(hit):
+        return 1.0
+    roots = (-B[hit] - np.sqrt(disc[hit])) / A[hit]
+    return float(min(1.0, max(0.0, roots.min())))
 
 
 def make_repulsion_force(radii, form="exp", eps=None, p=None, cut=None):
@@ -263,21 +335,32 @@ def capillary_weights(state: DropletState):
     return k, np.sqrt(k * state.area * cb), k * cb, state.area
 
 
-def capillary_hessian(state: DropletState, law="fd", regularization=0.0):
-    """Second derivatives (gamma_D, (N, N)) of the law's energy (:func:`make_capillary_force`)
-    in the radial displacements ``u_i``: ``diag(k) + w w^T / D`` (``"fd"``) or
-    ``diag(k) + (q A^T + A q^T) / D + K A A^T / D^2`` (``"volume"``), D the regularised free
-    area. Beside :func:`omm_colloid.geometry.spherical_hessian`, the exact expansion of the
-    surface energy that both approximate (README, the laws' "Against the exact expansion")."""
+def capillary_hessian_parts(state: DropletState, law="fd", regularization=0.0):
+    """The law's Hessian in the radial displacements ``u_i`` as ``diag(k) + L C L^T``.
+
+    Returns ``k`` (N,), ``L`` (N, m) and ``C`` (m, m) (gamma_D): ``L = w``, ``C = 1/D`` for
+    ``"fd"``; ``L = [q, A]``, ``C = [[0, 1/D], [1/D, K/D^2]]`` for ``"volume"``
+    (:func:`make_capillary_force`; D the regularised free area). The collective part has
+    rank 1 or 2, which the Newton relaxation (:mod:`omm_colloid.newton`) keeps apart."""
     if law not in CAPILLARY_LAWS:
         raise ValueError(f"unknown capillary law {law!r} (expected one of {CAPILLARY_LAWS})")
     k, w, q, A = capillary_weights(state)
     D = effective_free_area(state, regularization)
-    H = np.diag(k)
     if law == "fd":
-        return H + np.outer(w, w) / D
+        return k, w[:, None], np.array([[1.0 / D]])
     K = float(np.sum(q * np.clip(state.cos_beta, 0.0, None)))
-    return H + (np.outer(q, A) + np.outer(A, q)) / D + K * np.outer(A, A) / D ** 2
+    return k, np.stack([q, A], axis=1), np.array([[0.0, 1.0 / D], [1.0 / D, K / D ** 2]])
+
+
+def capillary_hessian(state: DropletState, law="fd", regularization=0.0):
+    """Second derivatives (gamma_D, (N, N)) of the law's energy (:func:`make_capillary_force`)
+    in the radial displacements ``u_i``: ``diag(k) + w w^T / D`` (``"fd"``) or
+    ``diag(k) + (q A^T + A q^T) / D + K A A^T / D^2`` (``"volume"``), D the regularised free
+    area (:func:`capillary_hessian_parts`). Beside :func:`omm_colloid.geometry.spherical_hessian`,
+    the exact expansion of the surface energy that both approximate (README, the laws'
+    "Against the exact expansion")."""
+    k, L, C = capillary_hessian_parts(state, law, regularization)
+    return np.diag(k) + L @ C @ L.T
 
 
 def set_capillary_state(context, force, state: DropletState, regularization: float):

@@ -35,8 +35,8 @@ import math
 import numpy as np
 from scipy.optimize import minimize
 
-from .forces import (REPULSION_DEFAULTS, REPULSION_TAYLOR_EXPONENT, capillary_weights,
-                     effective_free_area)
+from .forces import (REPULSION_DEFAULTS, capillary_weights, effective_free_area,
+                     repulsion_pair)
 from .system import make_topology
 
 __all__ = ["Backend", "capillary_energy", "repulsion_energy", "total_energy"]
@@ -73,10 +73,9 @@ def capillary_energy(pos, state, law="fd", regularization=0.05):
 def repulsion_energy(pos, radii, form="exp", eps=None, p=None, cut=None):
     """Excluded-volume energy (gamma_D a^2) and gradient (N, 3) (gamma_D a), all pairs dense.
 
-    Pair distances by broadcasting, ``(N, N)`` arrays. Pair energy: module docstring;
-    derivative ``dU/dx = eps [E'(z) dz/dx - s'(x)]`` with ``E'(z) = exp(zm) (1 + z - zm)``,
-    ``dz/dx = -p`` (exp) or ``-p / x`` (power), ``s'(x) = -p exp(p (1 - c))`` (exp) or
-    ``-p c^(-p-1)`` (power); ``dU/dr = (dU/dx) / d0``.
+    Pair distances by broadcasting, ``(N, N)`` arrays. Pair energy (module docstring) and
+    its derivative ``dU/dx`` from :func:`omm_colloid.forces.repulsion_pair`;
+    ``dU/dr = (dU/dx) / d0``.
     """
     eps = REPULSION_DEFAULTS["eps"] if eps is None else float(eps)
     p_ = REPULSION_DEFAULTS["p"] if p is None else float(p)
@@ -93,24 +92,9 @@ def repulsion_energy(pos, radii, form="exp", eps=None, p=None, cut=None):
     grad = np.zeros_like(x_)
     if len(i) == 0:
         return 0.0, grad
-    xp = x[i, j]
-    if form == "exp":
-        z = p_ * (1.0 - xp)
-        dzdx = -p_
-        s = math.exp(p_ * (1.0 - c)) * (1.0 - p_ * (xp - c))
-        dsdx = -p_ * math.exp(p_ * (1.0 - c))
-    elif form == "power":
-        z = -p_ * np.log(xp)
-        dzdx = -p_ / xp
-        s = c ** (-p_) - p_ * c ** (-p_ - 1.0) * (xp - c)
-        dsdx = -p_ * c ** (-p_ - 1.0)
-    else:
-        raise ValueError(f"unknown repulsion form {form!r} (expected 'exp' or 'power')")
-    zm = np.minimum(z, REPULSION_TAYLOR_EXPONENT)
-    dz = z - zm
-    ez = np.exp(zm)
-    energy = 0.5 * eps * float(np.sum(ez * (1.0 + dz + 0.5 * dz * dz) - s))  # each pair twice
-    dudr = eps * (ez * (1.0 + dz) * dzdx - dsdx) / d0[i, j]
+    pair_u, dudx = repulsion_pair(x[i, j], form, eps, p_, c)
+    energy = 0.5 * float(np.sum(pair_u))            # each pair twice
+    dudr = dudx / d0[i, j]
     # sum_j dU(r_ij)/dr_ij (r_i - r_j) / r_ij over ordered pairs (i, j): the full gradient
     g = (dudr / r[i, j])[:, None] * diff[i, j]
     np.add.at(grad, i, g)

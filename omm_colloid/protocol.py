@@ -56,8 +56,8 @@ import numpy as np
 import openmm as mm
 
 from . import __version__
-from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_NAME, find_force,
-                     set_capillary_state, use_all_pairs_repulsion)
+from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
+                     find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
@@ -144,6 +144,8 @@ class DryingSettings:
     liquid_gone_fraction: float = 1e-3  #: liquid gone below this fraction of V_c
     max_steps: int = 20000           #: hard cap on volume steps
     platform: str = "auto"           #: OpenMM platform; auto: Reference to N=200, CPU above
+    minimizer: str = "lbfgs"         #: "lbfgs" (OpenMM's) or "newton" (omm_colloid.newton;
+                                     #: double precision: auto means Reference for every N)
     seed: int = 0                    #: random start
     engine: str = "openmm"           #: "openmm" (this module) or another engine in ENGINES
     shake: float = 0.0               #: RMS random tangential kick (a) before each relaxation
@@ -255,17 +257,27 @@ def available_platforms():
 
 #: ``platform="auto"`` uses Reference (double precision) up to this many particles, CPU above.
 AUTO_CPU_ABOVE = 200
+#: relaxation of a volume step: OpenMM's L-BFGS, or damped Newton (:mod:`omm_colloid.newton`)
+MINIMIZERS = ("lbfgs", "newton")
 
 
-def _platform_for(name, n):
+def _platform_for(name, n, minimizer="lbfgs"):
     """OpenMM platform and properties for ``--platform name`` and ``n`` particles.
 
     ``auto``: Reference (double precision) for ``n <= AUTO_CPU_ABOVE``, CPU (one thread, its
-    pair forces in single precision) above. CPU runs one thread (runs go in parallel, not
-    threads, OPENMM_NOTES.md); CUDA and OpenCL run in mixed precision.
+    pair forces in single precision) above; Reference for every ``n`` with the ``newton``
+    minimizer, whose line search compares energies to ~1e-12 (a single-precision platform
+    is refused for it). CPU runs one thread (runs go in parallel, not threads,
+    OPENMM_NOTES.md); CUDA and OpenCL run in mixed precision.
     """
+    if minimizer not in MINIMIZERS:
+        raise ValueError(f"minimizer {minimizer!r}: unknown (expected one of "
+                         f"{', '.join(MINIMIZERS)})")
     if name == "auto":
-        name = "Reference" if n <= AUTO_CPU_ABOVE else "CPU"
+        name = "Reference" if n <= AUTO_CPU_ABOVE or minimizer == "newton" else "CPU"
+    if minimizer == "newton" and name != "Reference":
+        raise ValueError(f"--platform {name}: the newton minimizer needs double-precision "
+                         "energies (use --platform Reference or auto)")
     if name not in available_platforms():
         raise ValueError(f"--platform {name}: not available (available: "
                          f"{', '.join(available_platforms())})")
@@ -312,7 +324,7 @@ class OpenMMBackend:
                                                   s.regularization, s.repulsion)
         _, self.capillary = find_force(self.system, CAPILLARY_NAME)
         find_force(self.system, REPULSION_NAME)[1].setForceGroup(self.REPULSION_GROUP)
-        plat, props = _platform_for(s.platform, colloids.n)
+        plat, props = _platform_for(s.platform, colloids.n, s.minimizer)
         if plat.getName() == "Reference" and colloids.n <= ALL_PAIRS_MAX:
             use_all_pairs_repulsion(self.system)   # same energy, 40x cheaper at N = 9
         self.context = mm.Context(self.system, mm.VerletIntegrator(1e-3), plat, props)
@@ -320,6 +332,8 @@ class OpenMMBackend:
         self.single_precision = self.platform != "Reference" and props.get(
             "Precision", "single") != "double"
         self.settings = s
+        self.colloids = colloids
+        self.state = None
         self.tolerance = s.force_tol
         #: an ``openmm.MinimizationReporter`` passed to every minimiser call (None: none), e.g.
         #: to count L-BFGS iterations (benchmarks/profile_drying.py); ``rounds``: minimiser
@@ -350,10 +364,32 @@ class OpenMMBackend:
         return self.context.getState(getForces=True).getForces(asNumpy=True)._value
 
     def set_droplet(self, state):
+        self.state = state
         set_capillary_state(self.context, self.capillary, state, self.settings.regularization)
+
+    def energy_forces(self, pos):
+        """``(energy (gamma_D a^2), forces (N, 3; gamma_D a))`` at ``pos``; moves the context."""
+        self.context.setPositions(pos)
+        st = self.context.getState(getEnergy=True, getForces=True)
+        return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
+
+    def _relax_newton(self):
+        from .newton import model_hessian, newton_relax
+        s, c = self.settings, self.colloids
+        rep = {**REPULSION_DEFAULTS, **(s.repulsion or {})}
+        start = self.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+        pos, energy, fmax, self.rounds = newton_relax(
+            self.energy_forces,
+            lambda x: model_hessian(x, self.state, c.a, s.law, s.regularization, s.potential,
+                                    s.repulsion),
+            start, c.a, s.force_tol, s.max_iterations, rep["p"], s.potential)
+        self.context.setPositions(pos)
+        return pos, energy, fmax
 
     def relax(self):
         s = self.settings
+        if s.minimizer == "newton":
+            return self._relax_newton()
         tol = s.force_tol
         extra = () if self.reporter is None else (self.reporter,)
         for k in range(s.max_relax_rounds):

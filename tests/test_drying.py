@@ -77,7 +77,9 @@ def _cli(*args, cwd):
     (["--saddle-kick", "-1"], "--saddle-kick"), (["--saddle-kick", "x"], "--saddle-kick"),
     (["-n", "3", "--radii", "1,-1,1"], "--radii"),
     (["-n", "3", "--contact-angles", "90,90"], "--contact-angles"),
-    (["--platform", "Nope"], "--platform"),
+    (["--platform", "Nope"], "--platform"), (["--minimizer", "cg"], "--minimizer"),
+    (["--minimizer", "newton", "--platform", "CPU"], "--minimizer newton: needs the Reference"),
+    (["--minimizer", "newton", "--engine", "numpy"], "--minimizer newton: only for the openmm"),
 ])
 def test_cli_bad_input(tmp_path, args, needle):
     p = _cli("dry", *args, "--out", "o", cwd=tmp_path)
