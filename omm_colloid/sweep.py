@@ -301,6 +301,9 @@ def register(sub):
                    help="relaxation engine (default openmm)")
     p.add_argument("--dv", default="0.01", help="relative volume step, in (0, 0.1]")
     p.add_argument("--platform", default="auto", help="OpenMM platform (default auto)")
+    p.add_argument("--minimizer", choices=["lbfgs", "newton"], default="lbfgs",
+                   help="relaxation of each volume step (openmm engine; newton: Reference "
+                        "platform, faster from N ~ 30 on; default lbfgs)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_sweep, parser=p)
@@ -357,6 +360,11 @@ def _parse_sweep(args, parser):
         except ValueError as e:
             parser.error(str(e))
     settings = {"dv": dv, "engine": args.engine, "platform": args.platform}
+    if args.minimizer != "lbfgs":     # absent for lbfgs: the settings of earlier sweeps
+        if args.engine != "openmm" or args.platform not in ("auto", "Reference"):
+            parser.error(f"--minimizer newton: needs --engine openmm and the Reference "
+                         f"platform, not {args.engine} on {args.platform}")
+        settings["minimizer"] = args.minimizer
     return make_jobs(ns, angles, seeds, ratios), settings, workers
 
 

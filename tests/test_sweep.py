@@ -150,7 +150,9 @@ def test_sweep_cli_bad_input(tmp_path):
     for args, needle in [(["-n", "1"], "-n"), (["-n", "x"], "-n"),
                          (["-n", "3", "--contact-angle", "180"], "--contact-angle"),
                          (["-n", "3", "--radii-ratio", "0"], "--radii-ratio"),
-                         (["-n", "3", "--workers", "0"], "--workers")]:
+                         (["-n", "3", "--workers", "0"], "--workers"),
+                         (["-n", "3", "--minimizer", "newton", "--engine", "numpy"],
+                          "--minimizer newton")]:
         p = _cli(*args, "--out", "o", cwd=tmp_path)
         assert p.returncode == 2 and needle in p.stderr.strip().splitlines()[-1]
         assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
