@@ -57,6 +57,8 @@ __all__ = ["model_hessian", "newton_relax"]
 LAMBDA_MIN = 1e-6
 #: first damping of a relaxation (gamma_D)
 LAMBDA_START = 1e-3
+#: the relaxation gives up (returns where it is) when the damping would exceed this (gamma_D)
+LAMBDA_MAX = 1e12
 #: largest move of one sphere in one iteration (a)
 MAX_MOVE = 0.05
 #: deepest excluded-volume exponent a step may reach (repulsion_step_fraction)
@@ -146,13 +148,16 @@ def newton_relax(evaluate, hessian, pos, radii, tol, max_iterations, p, form="ex
         it += 1
         S, U, C = hessian(x)
         fl = f.ravel()
-        while True:
+        s = None
+        while lam <= LAMBDA_MAX:
             lu = _factor(S, lam)
             if lu is not None:
                 s = _solve(lu, U, C, fl)
                 if fl @ s > 0.0:
                     break
             lam = max(10.0 * lam, LAMBDA_MIN)
+        if lam > LAMBDA_MAX:          # no descent step at any damping (non-finite input)
+            break
         s = s.reshape(n, 3)
         move = float(np.sqrt(np.max(np.einsum("ij,ij->i", s, s))))
         alpha = min(1.0, MAX_MOVE / move, repulsion_step_fraction(x, s, radii, p, Z_MAX, form))

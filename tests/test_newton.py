@@ -116,3 +116,18 @@ def test_newton_dries_to_the_same_packing_as_lbfgs(n, angle):
     assert compare_packings(new.positions, ref.positions).same
     assert max(f["max_force"] for f in new.frames) < DryingSettings().force_tol
     assert new.to_json()["parameters"]["minimizer"] == "newton"
+
+
+def test_newton_relax_gives_up_on_a_hessian_without_descent():
+    """A Hessian that gives no descent direction at any damping (here nan) ends the
+    relaxation where it is, above the tolerance, instead of looping."""
+    col, st, x = _cluster()
+    ctx = _context(col, st, "fd", "exp", 0.05)
+
+    def bad(y):
+        S, U, C = model_hessian(y, st, col.a)
+        return S * np.nan, U, C
+
+    pos, energy, fmax, it = newton_relax(lambda y: _energy_forces(ctx, y), bad, x, col.a,
+                                         1e-8, 50, 1e4)
+    assert it == 1 and fmax > 1e-8 and np.array_equal(pos, x)
