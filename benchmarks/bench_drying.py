@@ -21,8 +21,10 @@ Cases: OpenMM at N = 100, 1000, 10000 and NumPy at N = 100, 1000. A case longer 
 Without ``--quick``: complete dryings with the OpenMM engine at N = 100, 1000, 10000; a run
 longer than ``--time-limit`` (default 1800 s) is cut (``"completed": false``).
 
-``--only`` also takes the engine ``openmm-newton``: the OpenMM engine with
-``minimizer="newton"`` (:mod:`omm_colloid.newton`; Reference platform), in either mode.
+``--only`` also takes the engines ``openmm-newton``: the OpenMM engine with
+``minimizer="newton"`` (:mod:`omm_colloid.newton`; Reference platform), and ``openmm-cpu``:
+the OpenMM engine on the CPU platform whatever N (auto: Reference up to N = 200), in either
+mode.
 
 Every case runs in its own child process, one after the other in the same invocation, so
 the ratios are measured on the same machine state and ``peak_rss_mb`` (``ru_maxrss`` of the
@@ -132,6 +134,8 @@ def run_case(engine, n, quick, steps, time_limit, start_coverage, snapshot):
     kw = {"start_coverage": start_coverage} if quick else {}
     if engine == "openmm-newton":      # the OpenMM engine with the newton minimizer
         kw["minimizer"] = "newton"
+    if engine == "openmm-cpu":         # the OpenMM engine on the CPU platform at any N
+        kw["platform"] = "CPU"
     settings = DryingSettings(seed=0, engine=engine.split("-")[0], **kw)
     holder = {}
     make = protocol.make_backend
@@ -258,7 +262,7 @@ def main(argv=None):
     cases = QUICK_CASES if a.quick else FULL_CASES
     if a.only:
         want = [tuple(x.split(":")) for x in a.only.split(",")]
-        known = {c[0] for c in cases} | {"openmm-newton"}
+        known = {c[0] for c in cases} | {"openmm-newton", "openmm-cpu"}
         bad = [":".join(w) for w in want if len(w) != 2 or w[0] not in known or not w[1].isdigit()]
         if bad:
             ap.error(f"--only: {', '.join(bad)}: not ENGINE:N with ENGINE one of "

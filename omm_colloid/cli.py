@@ -85,7 +85,8 @@ def register(sub):
     d.add_argument("--minimizer", default=None,
                    help="relaxation of each volume step (OpenMM engine): lbfgs (OpenMM's, "
                         "default) or newton (damped Newton on the sparse Hessian, double "
-                        "precision on the Reference platform; faster from N ~ 30 on)")
+                        "precision on the Reference platform; faster than lbfgs from N ~ 30 "
+                        "to ~200)")
     d.add_argument("--engine", default=None,
                    help="engine: openmm (default) or another installed engine")
     d.add_argument("--engine-option", dest="engine_option", action="append", default=None,
