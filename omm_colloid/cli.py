@@ -142,8 +142,8 @@ def _load_config(path, fail):
 
 def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
-    from .protocol import (ENGINES, MINIMIZERS, DryingSettings, available_platforms,
-                           check_engine_options)
+    from .protocol import (ENGINES, DryingSettings, available_platforms, check_engine_options,
+                           check_minimizer)
     from .system import Colloids
 
     def fail(msg):
@@ -184,8 +184,7 @@ def _parse_dry(args, parser):
     kick = number("saddle_kick", float, "--saddle-kick")
     if not (math.isfinite(kick) and 0 <= kick <= 0.1):
         fail(f"--saddle-kick: must lie in [0, 0.1], got {opts['saddle_kick']}")
-    for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume")),
-                         ("minimizer", MINIMIZERS)):
+    for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume"))):
         if opts[key] not in choices:
             fail(f"--{key}: {opts[key]!r} is not one of {', '.join(choices)}")
     engines = ["openmm", *ENGINES]
@@ -238,11 +237,10 @@ def _parse_dry(args, parser):
     plats = available_platforms()
     if opts["platform"] != "auto" and opts["platform"] not in plats:
         fail(f"--platform: {opts['platform']!r} is not available (available: {', '.join(plats)})")
-    if opts["minimizer"] == "newton" and opts["engine"] != "openmm":
-        fail(f"--minimizer newton: only for the openmm engine, not {opts['engine']!r}")
-    if opts["minimizer"] == "newton" and opts["platform"] not in ("auto", "Reference"):
-        fail(f"--minimizer newton: needs the Reference platform (double precision), not "
-             f"--platform {opts['platform']}")
+    try:
+        check_minimizer(opts["minimizer"], opts["engine"], opts["platform"])
+    except ValueError as e:
+        fail(str(e))
     out = opts["out"] or f"dry-N{n}-seed{seed}"
     if os.path.exists(out) and (not os.path.isdir(out) or (os.listdir(out) and not args.overwrite)):
         fail(f"--out: {out} exists and is not empty (use --overwrite)")

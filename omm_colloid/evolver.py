@@ -84,7 +84,7 @@ import weakref
 
 import numpy as np
 
-from .forces import repulsion_step_fraction  # noqa: F401 (part of this module's API)
+from .forces import repulsion_step_fraction
 from .protocol import EngineEnd, EngineStop
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",

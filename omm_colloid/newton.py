@@ -49,7 +49,7 @@ from scipy.sparse.linalg import splu
 
 from .forces import (REPULSION_DEFAULTS, capillary_hessian_parts, repulsion_pair,
                      repulsion_step_fraction)
-from .packing import _candidate_pairs
+from .packing import _pairs
 
 __all__ = ["model_hessian", "newton_relax"]
 
@@ -85,14 +85,11 @@ def model_hessian(pos, state, radii, law="fd", regularization=0.05, form="exp",
     blocks = [k[:, None, None] * ee + (g / rr)[:, None, None] * (eye - ee)]
     bi = [np.arange(n)]
     bj = [np.arange(n)]
-    pairs = _candidate_pairs(x, rep["cut"] * 2.0 * float(a.max()))
-    if len(pairs):
-        i, j = pairs[:, 0], pairs[:, 1]
+    pairs, r, d0 = _pairs(x, a, rep["cut"] - 1.0)       # within cut * 2 max(a)
+    near = r < rep["cut"] * d0
+    if np.any(near):
+        i, j, r, d0 = pairs[near, 0], pairs[near, 1], r[near], d0[near]
         dv = x[i] - x[j]
-        r = np.sqrt(np.einsum("ij,ij->i", dv, dv))
-        d0 = a[i] + a[j]
-        near = r < rep["cut"] * d0
-        i, j, dv, r, d0 = i[near], j[near], dv[near], r[near], d0[near]
         _, d1, d2 = repulsion_pair(r / d0, form, rep["eps"], rep["p"], rep["cut"], hessian=True)
         d1, d2 = d1 / d0, d2 / d0 ** 2
         nn = dv[:, :, None] * dv[:, None, :] / (r * r)[:, None, None]
@@ -111,7 +108,7 @@ def model_hessian(pos, state, radii, law="fd", regularization=0.05, form="exp",
 
 def _factor(S, lam):
     """SuperLU of ``S + lam 1`` in symmetric mode, or None unless it is positive definite."""
-    A = (S + lam * sp.identity(S.shape[0], format="csc")).tocsc()
+    A = S + lam * sp.identity(S.shape[0], format="csc")
     try:
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
@@ -123,7 +120,7 @@ def _factor(S, lam):
 def _solve(lu, U, C, b):
     """``(A + U C U^T)^{-1} b`` by the Woodbury identity, ``lu`` the factor of A."""
     y = lu.solve(b)
-    Z = lu.solve(U) if U.shape[1] > 1 else lu.solve(U[:, 0])[:, None]
+    Z = lu.solve(U)
     M = np.linalg.inv(C) + U.T @ Z
     return y - Z @ np.linalg.solve(M, U.T @ y)
 
@@ -163,11 +160,12 @@ def newton_relax(evaluate, hessian, pos, radii, tol, max_iterations, p, form="ex
         alpha = min(1.0, MAX_MOVE / move, repulsion_step_fraction(x, s, radii, p, Z_MAX, form))
         slope = -(fl @ s.ravel())
         while True:
-            e_new, f_new = evaluate(x + alpha * s)
+            x_new = x + alpha * s
+            e_new, f_new = evaluate(x_new)
             if e_new <= energy + 1e-4 * alpha * slope or alpha < 1e-12:
                 break
             alpha *= 0.3
-        x, energy, f = x + alpha * s, e_new, f_new
+        x, energy, f = x_new, e_new, f_new
         if alpha == 1.0:
             lam = max(lam / 5.0, LAMBDA_MIN)
         elif alpha < 0.1:

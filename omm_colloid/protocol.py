@@ -261,23 +261,31 @@ AUTO_CPU_ABOVE = 200
 MINIMIZERS = ("lbfgs", "newton")
 
 
+def check_minimizer(minimizer, engine="openmm", platform="auto"):
+    """Raise ValueError (one line) unless ``minimizer`` is one of :data:`MINIMIZERS` that
+    ``engine`` on ``platform`` can use: ``newton`` runs in the OpenMM engine only, on the
+    Reference platform (``auto`` picks it), because its line search compares energies to
+    ~1e-12, which single precision cannot. Called by :func:`make_backend` and by the
+    ``dry`` and ``sweep`` commands before any work."""
+    if minimizer not in MINIMIZERS:
+        raise ValueError(f"--minimizer: {minimizer!r} is not one of {', '.join(MINIMIZERS)}")
+    if minimizer == "newton" and engine != "openmm":
+        raise ValueError(f"--minimizer newton: only for the openmm engine, not {engine!r}")
+    if minimizer == "newton" and platform not in ("auto", "Reference"):
+        raise ValueError("--minimizer newton: needs the Reference platform (double "
+                         f"precision), not --platform {platform}")
+
+
 def _platform_for(name, n, minimizer="lbfgs"):
     """OpenMM platform and properties for ``--platform name`` and ``n`` particles.
 
     ``auto``: Reference (double precision) for ``n <= AUTO_CPU_ABOVE``, CPU (one thread, its
     pair forces in single precision) above; Reference for every ``n`` with the ``newton``
-    minimizer, whose line search compares energies to ~1e-12 (a single-precision platform
-    is refused for it). CPU runs one thread (runs go in parallel, not threads,
-    OPENMM_NOTES.md); CUDA and OpenCL run in mixed precision.
+    minimizer (:func:`check_minimizer`). CPU runs one thread (runs go in parallel, not
+    threads, OPENMM_NOTES.md); CUDA and OpenCL run in mixed precision.
     """
-    if minimizer not in MINIMIZERS:
-        raise ValueError(f"minimizer {minimizer!r}: unknown (expected one of "
-                         f"{', '.join(MINIMIZERS)})")
     if name == "auto":
         name = "Reference" if n <= AUTO_CPU_ABOVE or minimizer == "newton" else "CPU"
-    if minimizer == "newton" and name != "Reference":
-        raise ValueError(f"--platform {name}: the newton minimizer needs double-precision "
-                         "energies (use --platform Reference or auto)")
     if name not in available_platforms():
         raise ValueError(f"--platform {name}: not available (available: "
                          f"{', '.join(available_platforms())})")
@@ -426,6 +434,7 @@ def make_backend(colloids: Colloids, s: "DryingSettings"):
     if s.engine not in ("openmm", *ENGINES):
         raise ValueError(f"unknown engine {s.engine!r} (available: openmm, {', '.join(ENGINES)})")
     check_engine_options(s.engine, s.engine_options)
+    check_minimizer(s.minimizer, s.engine, s.platform)
     if s.engine == "openmm":
         return OpenMMBackend(colloids, s)
     import importlib

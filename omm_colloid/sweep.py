@@ -361,9 +361,11 @@ def _parse_sweep(args, parser):
             parser.error(str(e))
     settings = {"dv": dv, "engine": args.engine, "platform": args.platform}
     if args.minimizer != "lbfgs":     # absent for lbfgs: the settings of earlier sweeps
-        if args.engine != "openmm" or args.platform not in ("auto", "Reference"):
-            parser.error(f"--minimizer newton: needs --engine openmm and the Reference "
-                         f"platform, not {args.engine} on {args.platform}")
+        from .protocol import check_minimizer
+        try:
+            check_minimizer(args.minimizer, args.engine, args.platform)
+        except ValueError as e:
+            parser.error(str(e))
         settings["minimizer"] = args.minimizer
     return make_jobs(ns, angles, seeds, ratios), settings, workers
 

@@ -131,3 +131,15 @@ def test_newton_relax_gives_up_on_a_hessian_without_descent():
     pos, energy, fmax, it = newton_relax(lambda y: _energy_forces(ctx, y), bad, x, col.a,
                                          1e-8, 50, 1e4)
     assert it == 1 and fmax > 1e-8 and np.array_equal(pos, x)
+
+
+def test_newton_is_refused_where_it_cannot_run():
+    """The Python API refuses what the CLI refuses: newton with another engine or on a
+    single-precision platform (one-line ValueError, before any work)."""
+    c = Colloids.uniform(4, 90.0)
+    with pytest.raises(ValueError, match="only for the openmm engine"):
+        dry(c, DryingSettings(engine="numpy", minimizer="newton"))
+    with pytest.raises(ValueError, match="needs the Reference platform"):
+        dry(c, DryingSettings(platform="CPU", minimizer="newton"))
+    with pytest.raises(ValueError, match="is not one of lbfgs, newton"):
+        dry(c, DryingSettings(minimizer="cg"))
