@@ -13,7 +13,7 @@
    <Atom name="QC" type="colloid"/>
   </Residue>
  </Residues>
- <CustomNonbondedForce energy="step(cut_rep - x)*eps_rep*(exp(zm)*(1 + dz + 0.5*dz*dz) - (cut_rep^(-p_rep) - p_rep*cut_rep^(-p_rep-1)*(x-cut_rep))); dz = z - zm; zm = min(z, 10.0); z = -p_rep*log(x); x = r/(radius1 + radius2)" bondCutoff="0">
+ <CustomNonbondedForce energy="step(cut_rep - x)*eps_rep*(exp(zm)*(1 + dz + 0.5*dz*dz) - (cut_rep^(-p_rep) - p_rep*cut_rep^(-p_rep-1)*(x-cut_rep))); dz = z - zm; zm = min(z, 10.0); z = max(-p_rep*log(x), -p_rep*log(cut_rep)); x = r/(radius1 + radius2)" bondCutoff="0">
   <GlobalParameter name="eps_rep" defaultValue="0.001"/>
   <GlobalParameter name="p_rep" defaultValue="10000"/>
   <GlobalParameter name="cut_rep" defaultValue="1.01"/>

@@ -52,11 +52,20 @@ def repulsion_expression(form: str) -> str:
     for ``x < c`` and 0 beyond; ``U`` and ``dU/dr`` both vanish at ``x = c``, so the minimiser
     converges (a sharp cutoff stalls it, OPENMM_NOTES.md). Global parameters: ``eps_rep``
     (gamma_D a^2), ``p_rep``, ``cut_rep``.
+
+    The exponent ``z`` is floored at its value at the cutoff (``p (1 - c)``, ``-p ln c``).
+    Inside the cutoff this changes nothing, and beyond it the ``step`` factor zeroes the pair
+    anyway. The CPU platform evaluates the expression for every pair of its neighbour blocks,
+    including pairs far beyond the cutoff, and without the floor ``exp`` of their exponents
+    (~ -1e3 with p = 1e4) underflows through subnormal floats: one evaluation at N = 1000
+    cost 2.5 times as much (benchmarks/README.md, "Session 30").
     """
     if form == "exp":
-        z, shift = "p_rep*(1-x)", "exp(p_rep*(1-cut_rep))*(1 - p_rep*(x-cut_rep))"
+        z = "max(p_rep*(1-x), p_rep*(1-cut_rep))"
+        shift = "exp(p_rep*(1-cut_rep))*(1 - p_rep*(x-cut_rep))"
     elif form == "power":
-        z, shift = "-p_rep*log(x)", "cut_rep^(-p_rep) - p_rep*cut_rep^(-p_rep-1)*(x-cut_rep)"
+        z = "max(-p_rep*log(x), -p_rep*log(cut_rep))"
+        shift = "cut_rep^(-p_rep) - p_rep*cut_rep^(-p_rep-1)*(x-cut_rep)"
     else:
         raise ValueError(f"unknown repulsion form {form!r} (expected 'exp' or 'power')")
     Z = repr(REPULSION_TAYLOR_EXPONENT)

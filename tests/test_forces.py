@@ -168,6 +168,23 @@ def test_repulsion_smooth_at_cutoff(form):
 
 
 @pytest.mark.parametrize("form", ["exp", "power"])
+def test_repulsion_exponent_floor_changes_nothing_inside_cutoff(form):
+    """The expression floors its exponent at the cutoff's value (a speed fix on the CPU
+    platform). Inside the cutoff the pair energy and force are still those of
+    forces.repulsion_pair, which has no floor; beyond the cutoff they are exactly zero."""
+    from omm_colloid.forces import repulsion_pair
+    eps, p, cut = (REPULSION_DEFAULTS[k] for k in ("eps", "p", "cut"))
+    for x in [0.995, 0.9995, 1.0, 1.002, 1.006, 1.009, cut * (1 - 1e-6)]:
+        e, f = _pair_energy(form, 2.0 * x)
+        e_ref, d1 = repulsion_pair(x, form)
+        scale = eps * (np.exp(p * (1 - x)) if form == "exp" else x ** -p)  # unshifted term
+        assert e == pytest.approx(e_ref, rel=1e-9, abs=1e-9 * scale)
+        assert f == pytest.approx(-d1 / 2.0, rel=1e-9, abs=1e-9 * p * scale)
+    for x in [cut * (1 + 1e-6), 1.02, 1.5, 3.0]:
+        assert _pair_energy(form, 2.0 * x) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("form", ["exp", "power"])
 def test_repulsion_force_is_gradient_and_dominates_at_one_percent(form):
     h = 1e-7
     for r in [1.990, 1.998, 2.003, 2.015]:
