@@ -44,7 +44,8 @@ def build_parser():
 DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": None, "seed": 0,
                 "dv": 0.01, "potential": "exp", "law": "fd", "regularization": 0.05,
                 "platform": "auto", "engine": "openmm", "out": None, "repulsion": None,
-                "shake": 0.0, "saddle_kick": 3e-4, "engine_options": None, "minimizer": "lbfgs"}
+                "shake": 0.0, "saddle_kick": 3e-4, "engine_options": None, "minimizer": "lbfgs",
+                "threads": 1}
 
 
 def add_sphere_options(parser):
@@ -82,6 +83,10 @@ def register(sub):
                         "minimiser leave symmetric saddles; 0 switches it off (default 3e-4)")
     d.add_argument("--platform", default=None,
                    help="OpenMM platform: Reference, CPU, CUDA, OpenCL (default auto)")
+    d.add_argument("--threads", default=None, metavar="K",
+                   help="threads of the CPU platform (default 1): 2 made one N = 1000 run 1.5 "
+                        "times faster, but a run with more than one thread does not give "
+                        "the same result twice")
     d.add_argument("--minimizer", default=None,
                    help="relaxation of each volume step (OpenMM engine): lbfgs (OpenMM's, "
                         "default) or newton (damped Newton on the sparse Hessian, double "
@@ -143,7 +148,7 @@ def _load_config(path, fail):
 def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
     from .protocol import (ENGINES, DryingSettings, available_platforms, check_engine_options,
-                           check_minimizer)
+                           check_minimizer, check_threads)
     from .system import Colloids
 
     def fail(msg):
@@ -172,6 +177,7 @@ def _parse_dry(args, parser):
     if n < 2:
         fail(f"-n: need at least 2 spheres, got {n}")
     seed = number("seed", int, "--seed")
+    threads = number("threads", int, "--threads")
     dv = number("dv", float, "--dv")
     if not (math.isfinite(dv) and 0.0 < dv <= 0.1):
         fail(f"--dv: must lie in (0, 0.1], got {opts['dv']}")
@@ -239,6 +245,7 @@ def _parse_dry(args, parser):
         fail(f"--platform: {opts['platform']!r} is not available (available: {', '.join(plats)})")
     try:
         check_minimizer(opts["minimizer"], opts["engine"], opts["platform"])
+        check_threads(threads, opts["engine"], opts["platform"], n, opts["minimizer"])
     except ValueError as e:
         fail(str(e))
     out = opts["out"] or f"dry-N{n}-seed{seed}"
@@ -249,7 +256,7 @@ def _parse_dry(args, parser):
                               regularization=reg, platform=opts["platform"], seed=seed,
                               engine=opts["engine"], repulsion=dict(rep), shake=shake,
                               saddle_kick=kick, engine_options=eopts,
-                              minimizer=opts["minimizer"])
+                              minimizer=opts["minimizer"], threads=threads)
     return colloids, settings, out
 
 

@@ -144,6 +144,8 @@ class DryingSettings:
     liquid_gone_fraction: float = 1e-3  #: liquid gone below this fraction of V_c
     max_steps: int = 20000           #: hard cap on volume steps
     platform: str = "auto"           #: OpenMM platform; auto: Reference to N=200, CPU above
+    threads: int = 1                 #: CPU platform threads per run; > 1 is faster for one
+                                     #: large run, but its results change from run to run
     minimizer: str = "lbfgs"         #: "lbfgs" (OpenMM's) or "newton" (omm_colloid.newton;
                                      #: double precision: auto means Reference for every N)
     seed: int = 0                    #: random start
@@ -261,6 +263,37 @@ AUTO_CPU_ABOVE = 200
 MINIMIZERS = ("lbfgs", "newton")
 
 
+def check_threads(threads, engine="openmm", platform="auto", n=None, minimizer="lbfgs"):
+    """Raise ValueError (one line) unless ``threads`` is a positive integer that the run can
+    use: more than one thread only with the openmm engine on the CPU platform, named or
+    picked by ``auto`` for ``n`` particles (:func:`resolve_platform`). Called by
+    :func:`make_backend` and by the ``dry`` command before any work."""
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"--threads: must be a positive integer, got {threads!r}")
+    if threads == 1:
+        return
+    if engine != "openmm":
+        raise ValueError(f"--threads {threads}: only for the openmm engine, not {engine!r}")
+    if minimizer == "newton":
+        raise ValueError(f"--threads {threads}: the newton minimizer runs on the Reference "
+                         "platform, which has one thread")
+    if platform not in ("auto", "CPU"):
+        raise ValueError(f"--threads {threads}: only the CPU platform runs threads, not "
+                         f"--platform {platform}")
+    if n is not None and resolve_platform(platform, n) != "CPU":
+        raise ValueError(f"--threads {threads}: N = {n} runs on the Reference platform with "
+                         "--platform auto, which has one thread (use --platform CPU)")
+
+
+def resolve_platform(name, n, minimizer="lbfgs"):
+    """The OpenMM platform name that ``--platform name`` means for ``n`` particles: ``auto`` is
+    Reference (double precision) for ``n <= AUTO_CPU_ABOVE`` or with the ``newton``
+    minimizer, CPU above; any other name is itself."""
+    if name == "auto":
+        return "Reference" if n <= AUTO_CPU_ABOVE or minimizer == "newton" else "CPU"
+    return name
+
+
 def check_minimizer(minimizer, engine="openmm", platform="auto"):
     """Raise ValueError (one line) unless ``minimizer`` is one of :data:`MINIMIZERS` that
     ``engine`` on ``platform`` can use: ``newton`` runs in the OpenMM engine only, on the
@@ -276,23 +309,24 @@ def check_minimizer(minimizer, engine="openmm", platform="auto"):
                          f"precision), not --platform {platform}")
 
 
-def _platform_for(name, n, minimizer="lbfgs"):
+def _platform_for(name, n, minimizer="lbfgs", threads=1):
     """OpenMM platform and properties for ``--platform name`` and ``n`` particles.
 
-    ``auto``: Reference (double precision) for ``n <= AUTO_CPU_ABOVE``, CPU (one thread, its
-    pair forces in single precision) above; Reference for every ``n`` with the ``newton``
-    minimizer (:func:`check_minimizer`). CPU runs one thread (runs go in parallel, not
-    threads, OPENMM_NOTES.md); CUDA and OpenCL run in mixed precision.
+    ``auto``: Reference (double precision) for ``n <= AUTO_CPU_ABOVE``, CPU (its pair forces
+    in single precision) above; Reference for every ``n`` with the ``newton`` minimizer
+    (:func:`resolve_platform`, :func:`check_minimizer`). CPU runs ``threads`` threads, one by
+    default: runs go in parallel, not threads (OPENMM_NOTES.md), and one thread gives the
+    same result every time (two threads: 1.5 times faster for one N = 1000 run, with results
+    that differ from run to run, benchmarks/README.md). CUDA and OpenCL run in mixed precision.
     """
-    if name == "auto":
-        name = "Reference" if n <= AUTO_CPU_ABOVE or minimizer == "newton" else "CPU"
+    name = resolve_platform(name, n, minimizer)
     if name not in available_platforms():
         raise ValueError(f"--platform {name}: not available (available: "
                          f"{', '.join(available_platforms())})")
     plat = mm.Platform.getPlatformByName(name)
     props = {}
     if name == "CPU":
-        props["Threads"] = "1"
+        props["Threads"] = str(int(threads))
     elif name in ("CUDA", "OpenCL"):
         props["Precision"] = "mixed"
     return plat, props
@@ -332,7 +366,7 @@ class OpenMMBackend:
                                                   s.regularization, s.repulsion)
         _, self.capillary = find_force(self.system, CAPILLARY_NAME)
         find_force(self.system, REPULSION_NAME)[1].setForceGroup(self.REPULSION_GROUP)
-        plat, props = _platform_for(s.platform, colloids.n, s.minimizer)
+        plat, props = _platform_for(s.platform, colloids.n, s.minimizer, s.threads)
         if plat.getName() == "Reference" and colloids.n <= ALL_PAIRS_MAX:
             use_all_pairs_repulsion(self.system)   # same energy, 40x cheaper at N = 9
         self.context = mm.Context(self.system, mm.VerletIntegrator(1e-3), plat, props)
@@ -380,6 +414,15 @@ class OpenMMBackend:
         self.context.setPositions(pos)
         st = self.context.getState(getEnergy=True, getForces=True)
         return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
+
+    def hessian(self, pos):
+        """The model's exact Hessian (3N x 3N, gamma_D) at ``pos`` and the current droplet
+        state, dense: :func:`omm_colloid.newton.model_hessian`, ``S + U C U^T``."""
+        from .newton import model_hessian
+        s = self.settings
+        S, U, C = model_hessian(pos, self.state, self.colloids.a, s.law, s.regularization,
+                                s.potential, s.repulsion)
+        return S.toarray() + U @ C @ U.T
 
     def _relax_newton(self):
         from .newton import model_hessian, newton_relax
@@ -435,6 +478,7 @@ def make_backend(colloids: Colloids, s: "DryingSettings"):
         raise ValueError(f"unknown engine {s.engine!r} (available: openmm, {', '.join(ENGINES)})")
     check_engine_options(s.engine, s.engine_options)
     check_minimizer(s.minimizer, s.engine, s.platform)
+    check_threads(s.threads, s.engine, s.platform, colloids.n, s.minimizer)
     if s.engine == "openmm":
         return OpenMMBackend(colloids, s)
     import importlib
@@ -795,13 +839,17 @@ def final_stability(backend, pos, n):
     """``{"lowest_eigenvalue", "n_negative", "minimum"}`` of the final packing, or None.
 
     The Hessian spectrum (:func:`omm_colloid.stability.hessian_spectrum`, rotations removed)
-    at the last droplet state, for ``n <= stability.MAX_N``; ``minimum`` is False when an
+    at the last droplet state, for ``n <= stability.MAX_N``; on a single-precision platform
+    the backend's analytic ``hessian(pos)`` instead of differences of its forces; ``minimum`` is False when an
     eigenvalue is below ``-NEGATIVE_CURVATURE``: the minimiser stopped on a saddle.
     """
-    from .stability import MAX_N, hessian_spectrum
+    from .stability import MAX_N, hessian_spectrum, spectrum
     if n > MAX_N or n < 2:
         return None
-    w = hessian_spectrum(backend.forces, pos)
+    if getattr(backend, "single_precision", False) and hasattr(backend, "hessian"):
+        w = spectrum(backend.hessian(pos), pos)      # differences of float forces are noise
+    else:
+        w = hessian_spectrum(backend.forces, pos)
     backend.set_positions(pos)
     neg = int(np.sum(w < -NEGATIVE_CURVATURE))
     return {"lowest_eigenvalue": float(w[0]), "n_negative": neg, "minimum": neg == 0}

@@ -8,13 +8,17 @@ a negative eigenvalue is a direction in which the packing can still lower its en
 
 ``H`` is built by central differences of the engine's forces,
 ``H[:, k] = -(F(r + h e_k) - F(r - h e_k)) / (2 h)``, ``h = 1e-6 a`` (6N force evaluations:
-for small N; :data:`MAX_N`), then symmetrised.
+for small N; :data:`MAX_N`), then symmetrised. On a single-precision platform (OpenMM's CPU
+platform, whose pair forces are float) such differences are noise: a position rounded to
+1e-7 a moves a contact force by ~1e-3 gamma_D a, 1e3 gamma_D in ``H``. A drying there takes
+the analytic Hessian of the model instead (:func:`omm_colloid.newton.model_hessian`, through
+``OpenMMBackend.hessian``), and :func:`spectrum` gives its eigenvalues.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["hessian", "hessian_spectrum", "MAX_N"]
+__all__ = ["hessian", "hessian_spectrum", "spectrum", "MAX_N"]
 
 #: Largest N for which final.json records the spectrum (6N force evaluations, 3N x 3N eigvalsh).
 MAX_N = 100
@@ -50,8 +54,15 @@ def hessian_spectrum(force_fn, positions, h=1e-6):
     Hessian); the remaining ``3N - 3`` eigenvalues are returned in ascending order, so
     ``spectrum[0] < 0`` means the packing is a saddle, not a minimum.
     """
+    return spectrum(hessian(force_fn, positions, h), positions)
+
+
+def spectrum(H, positions):
+    """Eigenvalues (ascending, gamma_D) of the Hessian ``H`` (3N x 3N) of the packing at
+    ``positions`` (N, 3; a), without its three rotational zero modes
+    (:func:`hessian_spectrum`; ``H`` from differences or from
+    :func:`omm_colloid.newton.model_hessian`)."""
     pos = np.asarray(positions, dtype=float)
-    H = hessian(force_fn, pos, h)
     # orthonormal basis of the complement of the rotations
     rot = np.stack([np.cross(np.eye(3)[a], pos).ravel() for a in range(3)], axis=1)
     q, _ = np.linalg.qr(rot)

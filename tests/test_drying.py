@@ -80,6 +80,9 @@ def _cli(*args, cwd):
     (["--platform", "Nope"], "--platform"), (["--minimizer", "cg"], "--minimizer"),
     (["--minimizer", "newton", "--platform", "CPU"], "--minimizer newton: needs the Reference"),
     (["--minimizer", "newton", "--engine", "numpy"], "--minimizer newton: only for the openmm"),
+    (["--threads", "0"], "--threads: must be a positive"), (["--threads", "x"], "--threads"),
+    (["--threads", "2"], "--threads 2: N = 9 runs on the Reference platform"),
+    (["--threads", "2", "--engine", "numpy"], "--threads 2: only for the openmm"),
 ])
 def test_cli_bad_input(tmp_path, args, needle):
     p = _cli("dry", *args, "--out", "o", cwd=tmp_path)

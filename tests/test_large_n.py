@@ -136,6 +136,33 @@ def test_platform_auto():
     assert _platform_for("Reference", 10**5)[0].getName() == "Reference"
     with pytest.raises(ValueError):
         _platform_for("Nope", 10)
+    assert _platform_for("CPU", 9, threads=2)[1] == {"Threads": "2"}
+
+
+def test_threads_reach_the_cpu_context_and_are_refused_elsewhere():
+    from omm_colloid.protocol import make_backend
+    col = Colloids.uniform(9)
+    b = make_backend(col, DryingSettings(platform="CPU", threads=2))
+    assert b.context.getPlatform().getPropertyValue(b.context, "Threads") == "2"
+    for s, needle in [(DryingSettings(threads=2), "N = 9 runs on the Reference"),
+                      (DryingSettings(threads=2, platform="Reference"), "not --platform"),
+                      (DryingSettings(threads=2, engine="numpy"), "only for the openmm"),
+                      (DryingSettings(threads=0), "positive integer")]:
+        with pytest.raises(ValueError, match=needle):
+            make_backend(col, s)
+
+
+def test_stability_on_single_precision_uses_the_model_hessian():
+    """On the CPU platform (float pair forces) differences of the forces made the octahedron
+    a saddle (3 eigenvalues of -38.6 gamma_D); the model's Hessian gives Reference's spectrum."""
+    from omm_colloid.protocol import dry
+    col = Colloids.uniform(6)
+    cpu = dry(col, DryingSettings(platform="CPU"))
+    ref = dry(col, DryingSettings(platform="Reference"))
+    assert cpu.stability["minimum"] and ref.stability["minimum"]
+    assert cpu.second_moment == pytest.approx(12.0, rel=1e-3)
+    assert cpu.stability["lowest_eigenvalue"] == pytest.approx(
+        ref.stability["lowest_eigenvalue"], rel=1e-4)
 
 
 def _compressed_ring(n=40, R=30.0, squeeze=0.9995):
