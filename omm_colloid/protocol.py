@@ -840,8 +840,9 @@ def final_stability(backend, pos, n):
 
     The Hessian spectrum (:func:`omm_colloid.stability.hessian_spectrum`, rotations removed)
     at the last droplet state, for ``n <= stability.MAX_N``; on a single-precision platform
-    the backend's analytic ``hessian(pos)`` instead of differences of its forces; ``minimum`` is False when an
-    eigenvalue is below ``-NEGATIVE_CURVATURE``: the minimiser stopped on a saddle.
+    the backend's analytic ``hessian(pos)`` instead of differences of its forces.
+    ``minimum`` is False when an eigenvalue is below ``-NEGATIVE_CURVATURE``: the minimiser
+    stopped on a saddle.
     """
     from .stability import MAX_N, hessian_spectrum, spectrum
     if n > MAX_N or n < 2:
