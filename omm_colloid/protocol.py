@@ -263,26 +263,25 @@ AUTO_CPU_ABOVE = 200
 MINIMIZERS = ("lbfgs", "newton")
 
 
-def check_threads(threads, engine="openmm", platform="auto", n=None, minimizer="lbfgs"):
+def check_threads(threads, engine, platform, n, minimizer="lbfgs"):
     """Raise ValueError (one line) unless ``threads`` is a positive integer that the run can
     use: more than one thread only with the openmm engine on the CPU platform, named or
-    picked by ``auto`` for ``n`` particles (:func:`resolve_platform`). Called by
-    :func:`make_backend` and by the ``dry`` command before any work."""
+    picked by ``auto`` for ``n`` particles and ``minimizer`` (:func:`resolve_platform`).
+    Called by :func:`make_backend` and by the ``dry`` command before any work."""
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise ValueError(f"--threads: must be a positive integer, got {threads!r}")
     if threads == 1:
         return
     if engine != "openmm":
         raise ValueError(f"--threads {threads}: only for the openmm engine, not {engine!r}")
-    if minimizer == "newton":
-        raise ValueError(f"--threads {threads}: the newton minimizer runs on the Reference "
-                         "platform, which has one thread")
     if platform not in ("auto", "CPU"):
         raise ValueError(f"--threads {threads}: only the CPU platform runs threads, not "
                          f"--platform {platform}")
-    if n is not None and resolve_platform(platform, n) != "CPU":
-        raise ValueError(f"--threads {threads}: N = {n} runs on the Reference platform with "
-                         "--platform auto, which has one thread (use --platform CPU)")
+    if resolve_platform(platform, n, minimizer) != "CPU":
+        raise ValueError(f"--threads {threads}: " + (
+            "the newton minimizer runs on the Reference platform, which has one thread"
+            if minimizer == "newton" else f"N = {n} runs on the Reference platform with "
+            "--platform auto, which has one thread (use --platform CPU)"))
 
 
 def resolve_platform(name, n, minimizer="lbfgs"):
@@ -326,7 +325,7 @@ def _platform_for(name, n, minimizer="lbfgs", threads=1):
     plat = mm.Platform.getPlatformByName(name)
     props = {}
     if name == "CPU":
-        props["Threads"] = str(int(threads))
+        props["Threads"] = str(threads)
     elif name in ("CUDA", "OpenCL"):
         props["Precision"] = "mixed"
     return plat, props
@@ -415,24 +414,26 @@ class OpenMMBackend:
         st = self.context.getState(getEnergy=True, getForces=True)
         return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
 
-    def hessian(self, pos):
-        """The model's exact Hessian (3N x 3N, gamma_D) at ``pos`` and the current droplet
-        state, dense: :func:`omm_colloid.newton.model_hessian`, ``S + U C U^T``."""
+    def model_hessian(self, pos):
+        """``(S, U, C)`` of the model's exact Hessian ``S + U C U^T`` (gamma_D) at ``pos`` and
+        the current droplet state: :func:`omm_colloid.newton.model_hessian`."""
         from .newton import model_hessian
         s = self.settings
-        S, U, C = model_hessian(pos, self.state, self.colloids.a, s.law, s.regularization,
-                                s.potential, s.repulsion)
+        return model_hessian(pos, self.state, self.colloids.a, s.law, s.regularization,
+                             s.potential, s.repulsion)
+
+    def hessian(self, pos):
+        """:meth:`model_hessian` as one dense 3N x 3N matrix (gamma_D)."""
+        S, U, C = self.model_hessian(pos)
         return S.toarray() + U @ C @ U.T
 
     def _relax_newton(self):
-        from .newton import model_hessian, newton_relax
+        from .newton import newton_relax
         s, c = self.settings, self.colloids
         rep = {**REPULSION_DEFAULTS, **(s.repulsion or {})}
         start = self.context.getState(getPositions=True).getPositions(asNumpy=True)._value
         pos, energy, fmax, self.rounds = newton_relax(
-            self.energy_forces,
-            lambda x: model_hessian(x, self.state, c.a, s.law, s.regularization, s.potential,
-                                    s.repulsion),
+            self.energy_forces, self.model_hessian,
             start, c.a, s.force_tol, s.max_iterations, rep["p"], s.potential)
         self.context.setPositions(pos)
         return pos, energy, fmax
