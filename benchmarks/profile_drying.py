@@ -11,9 +11,10 @@ wall time of the relaxation (s), the L-BFGS iterations of OpenMM's minimiser (co
 ``MinimizationReporter``; its Python callback costs < 2 % at N = 1000), the minimiser calls
 (rounds, at most ``max_relax_rounds``), the largest force after it and the tolerance it met
 (raised above ``force_tol`` by the measured single-precision noise on the CPU platform), and
-whether the critical volume was passed. The run is cut after ``--time-limit`` seconds.
-Prints a summary by phase (before the critical volume, the critical step and the three after
-it, the rest) and writes the records (``--json``).
+whether the critical volume was passed, and the step's second moment. The run is cut after
+``--time-limit`` seconds. Prints a summary by phase (before the critical volume, the critical
+step and the three after it, the rest) and writes the records (``--json``; also every 10
+steps during the run, so a killed run keeps the steps it timed).
 """
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ import time
 import numpy as np
 import openmm as mm
 
+from omm_colloid.packing import second_moment
 from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
 from omm_colloid.system import Colloids
 from omm_colloid.cli import quiet_pipe
@@ -49,10 +51,11 @@ class CountIterations(mm.MinimizationReporter):
 class ProfiledBackend(OpenMMBackend):
     """The OpenMM backend, recording each relaxation (and cutting the run at a time limit)."""
 
-    def __init__(self, colloids, settings, time_limit):
+    def __init__(self, colloids, settings, time_limit, save=None):
         super().__init__(colloids, settings)
         self.reporter = CountIterations()
         self.records, self.t0, self.time_limit = [], time.perf_counter(), time_limit
+        self.save = save   # called with the records every 10 steps
         self.R, self.d = None, None
 
     def set_droplet(self, state):
@@ -67,7 +70,10 @@ class ProfiledBackend(OpenMMBackend):
         u = np.abs(np.linalg.norm(pos, axis=1) - self.d)
         self.records.append({"seconds": time.perf_counter() - t, "iterations": self.reporter.n - n0,
                              "rounds": self.rounds, "max_force": fmax, "tolerance": self.tolerance,
-                             "droplet_radius": self.R, "max_offset": float(np.max(u))})
+                             "droplet_radius": self.R, "max_offset": float(np.max(u)),
+                             "second_moment": float(second_moment(pos))})
+        if self.save and len(self.records) % 10 == 0:
+            self.save(self.records, "running")
         return pos, energy, fmax
 
 
@@ -80,8 +86,16 @@ def main(argv=None):
     a = ap.parse_args(argv)
     colloids = Colloids.uniform(a.n, 90.0)
     s = DryingSettings(start_coverage=a.start_coverage)
-    b = ProfiledBackend(colloids, s, a.time_limit)
     t = time.perf_counter()
+
+    def save(rec, status, wall=None):
+        crit = next((k for k, x in enumerate(rec) if x["max_offset"] > s.critical_tol), None)
+        with open(a.json, "w") as fh:
+            json.dump({"n": a.n, "platform": b.platform,
+                       "wall_s": time.perf_counter() - t if wall is None else wall,
+                       "status": status, "critical_step": crit, "steps": rec}, fh, indent=1)
+
+    b = ProfiledBackend(colloids, s, a.time_limit, save if a.json else None)
     status = "cut at the time limit"
     try:
         r = dry(colloids, s, backend=b)
@@ -107,9 +121,7 @@ def main(argv=None):
         print(f"| {name} | {len(part)} | {sec:.1f} | {sec / len(part):.3g} | {it / len(part):.0f} "
               f"| {lim} |")
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump({"n": a.n, "platform": b.platform, "wall_s": wall, "status": status,
-                       "critical_step": crit, "steps": rec}, fh, indent=1)
+        save(rec, status, wall)
     return 0
 
 
