@@ -217,42 +217,52 @@ def test_missing_binary_error(monkeypatch, tmp_path):
     assert "--engine evolver" in last and "not found" in last
 
 
-@needs_evolver
-@pytest.mark.xfail(strict=False, reason="known: 8-point contact lines are too coarse: the "
-                   "newton scheme's finite-difference parameter steps can push sphere 2 off "
-                   "the droplet (theta = 30: |r_2| = 5.6 instead of 2.18), the reduced "
-                   "scheme pushes a free vertex into a sphere (0.17 a at 30 deg); on 12-point "
-                   "lines both passed in session 11 (30 deg 23-26 s, 150 deg reduced 227 s), "
-                   "but in session 28 the 30 deg case there had its centres 1.7 % inside "
-                   "and its contact lines 10 % below Young's circle (the 3 % check fails); "
-                   "the 8-point 30 deg case takes ~210 s to fail")
-@pytest.mark.parametrize("theta", [30.0, 150.0])
-def test_two_spheres_sit_at_young_angle(theta):
-    """Relaxed on a droplet of radius 3, each sphere's centre is where Young's angle puts it,
-    d = sqrt(R^2 + a^2 - 2 R a cos theta), to the mesh's accuracy (2 % on 8-point lines),
-    and the liquid volume is the target."""
+def _young_errors(theta, R, line_points):
+    """Two spheres of contact angle ``theta`` relaxed on a droplet of radius ``R`` with
+    ``line_points``-point contact lines: the relative errors of their centre distances and
+    contact-line radii against Young's angle on the fitted droplet, and the run's checks."""
     col = Colloids.uniform(2, theta)
-    b = ev.Backend(col, DryingSettings(), {"line_points": 8, "etol": 1e-5})
+    b = ev.Backend(col, DryingSettings(), {"line_points": line_points, "etol": 1e-5})
     try:
-        st = DropletState(3.0, col.a, col.theta_deg)
+        st = DropletState(R, col.a, col.theta_deg)
         b.set_positions(np.array([[0, 0, 1.0], [1.0, 0, 0]]) * st.d[:, None])
         b.set_droplet(st)
-        pos, energy, _ = b.relax()
+        pos, _, _ = b.relax()
+        r = np.linalg.norm(pos, axis=1)
         d = center_distance(b.fit_radius, col.a, col.theta_deg)
-        assert np.linalg.norm(pos, axis=1) == pytest.approx(d, rel=0.02)
-        assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
         # each contact line is the circle where the sphere meets the droplet at angle theta:
         # radius R a sin(theta) / d (the triangle droplet centre, sphere centre, line point)
-        rho = b.fit_radius * col.a * np.sin(np.deg2rad(theta)) / np.linalg.norm(pos, axis=1)
-        assert b.line_radii == pytest.approx(rho, rel=0.03)
-        # and far from where the supplementary angle would put them (1.7 a away)
+        rho = b.fit_radius * col.a * np.sin(np.deg2rad(theta)) / r
+        assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
+        # far from where the supplementary angle would put them (1.7 a away at 30 deg)
         other = center_distance(b.fit_radius, col.a, 180.0 - col.theta_deg)
-        assert np.all(np.abs(np.linalg.norm(pos, axis=1) - d) < 0.2 * np.abs(other - d))
+        assert np.all(np.abs(r - d) < 0.2 * np.abs(other - d))
         workdir = b.workdir
         assert os.path.isfile(os.path.join(workdir, "droplet.fe"))
     finally:
         b.close()
     assert not os.path.exists(workdir)   # close removes Evolver's folder
+    return r / d - 1.0, np.asarray(b.line_radii) / rho - 1.0
+
+
+@needs_evolver
+@pytest.mark.parametrize("theta, R", [(30.0, 3.0), (150.0, 1.5)])
+def test_two_spheres_converge_to_young_angle_as_the_lines_are_refined(theta, R):
+    """Relaxed on a droplet of radius R with 12- and then 16-point contact lines, each
+    sphere's centre converges to where Young's angle puts it, d = sqrt(R^2 + a^2 - 2 R a
+    cos theta), and its contact line to that circle, radius R a sin(theta) / d, at second
+    order in the line spacing. Measured (session 31): centres -1.67 / -0.96 % (30 deg,
+    R = 3) and +1.52 / +0.85 % (150 deg, R = 1.5), line radii -10.2 / -5.5 % and
+    -23.9 / -12.4 %; the errors shrink 1.7-1.9 times, and their Richardson extrapolation
+    (order 2) lies within -0.05 / +0.6 % and -0.01 / +2.4 % of Young's. A contact angle off
+    by 1 deg moves d by 0.2-0.25 %, the supplementary angle by 40-80 %. (On 8-point lines
+    the finite-difference parameter steps can throw a sphere off the droplet: too coarse.)"""
+    (c12, l12), (c16, l16) = _young_errors(theta, R, 12), _young_errors(theta, R, 16)
+    for e12, e16 in ((c12, c16), (l12, l16)):
+        assert np.all(np.abs(e16) < np.abs(e12) / 1.5)   # the mesh error falls ...
+    extrapolate = lambda e12, e16: (16**2 * e16 - 12**2 * e12) / (16**2 - 12**2)  # noqa: E731
+    assert np.all(np.abs(extrapolate(c12, c16)) < 3e-3)   # ... to Young's angle
+    assert np.all(np.abs(extrapolate(l12, l16)) < 4e-2)
 
 
 @needs_evolver
