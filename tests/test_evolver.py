@@ -233,6 +233,7 @@ def _young_errors(theta, R, line_points):
         # each contact line is the circle where the sphere meets the droplet at angle theta:
         # radius R a sin(theta) / d (the triangle droplet centre, sphere centre, line point)
         rho = b.fit_radius * col.a * np.sin(np.deg2rad(theta)) / r
+        errors = r / d - 1.0, np.asarray(b.line_radii) / rho - 1.0
         assert b.session.values(["body[1].volume"])[0] == pytest.approx(b.volume, rel=1e-8)
         # far from where the supplementary angle would put them (1.7 a away at 30 deg)
         other = center_distance(b.fit_radius, col.a, 180.0 - col.theta_deg)
@@ -242,7 +243,7 @@ def _young_errors(theta, R, line_points):
     finally:
         b.close()
     assert not os.path.exists(workdir)   # close removes Evolver's folder
-    return r / d - 1.0, np.asarray(b.line_radii) / rho - 1.0
+    return errors
 
 
 @needs_evolver
