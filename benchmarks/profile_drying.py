@@ -13,8 +13,8 @@ wall time of the relaxation (s), the L-BFGS iterations of OpenMM's minimiser (co
 (raised above ``force_tol`` by the measured single-precision noise on the CPU platform), and
 whether the critical volume was passed, and the step's second moment. The run is cut after
 ``--time-limit`` seconds. Prints a summary by phase (before the critical volume, the critical
-step and the three after it, the rest) and writes the records (``--json``; also every 10
-steps during the run, so a killed run keeps the steps it timed).
+step and the three after it, the rest) and writes the records (``--json``; also during the
+run, at most every ``SAVE_EVERY_S`` seconds, so a killed run keeps the steps it timed).
 """
 from __future__ import annotations
 
@@ -30,6 +30,10 @@ from omm_colloid.packing import second_moment
 from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
 from omm_colloid.system import Colloids
 from omm_colloid.cli import quiet_pipe
+
+
+#: seconds of wall time between two saves of the records during the run
+SAVE_EVERY_S = 60.0
 
 
 class _Cut(Exception):
@@ -55,7 +59,7 @@ class ProfiledBackend(OpenMMBackend):
         super().__init__(colloids, settings)
         self.reporter = CountIterations()
         self.records, self.t0, self.time_limit = [], time.perf_counter(), time_limit
-        self.save = save   # called with the records every 10 steps
+        self.save, self.saved_at = save, self.t0   # save(records, status): during the run
         self.R, self.d = None, None
 
     def set_droplet(self, state):
@@ -72,8 +76,9 @@ class ProfiledBackend(OpenMMBackend):
                              "rounds": self.rounds, "max_force": fmax, "tolerance": self.tolerance,
                              "droplet_radius": self.R, "max_offset": float(np.max(u)),
                              "second_moment": float(second_moment(pos))})
-        if self.save and len(self.records) % 10 == 0:
+        if self.save and time.perf_counter() - self.saved_at > SAVE_EVERY_S:
             self.save(self.records, "running")
+            self.saved_at = time.perf_counter()
         return pos, energy, fmax
 
 
@@ -88,12 +93,15 @@ def main(argv=None):
     s = DryingSettings(start_coverage=a.start_coverage)
     t = time.perf_counter()
 
+    def critical_step(rec):
+        return next((k for k, x in enumerate(rec) if x["max_offset"] > s.critical_tol), None)
+
     def save(rec, status, wall=None):
-        crit = next((k for k, x in enumerate(rec) if x["max_offset"] > s.critical_tol), None)
         with open(a.json, "w") as fh:
             json.dump({"n": a.n, "platform": b.platform,
                        "wall_s": time.perf_counter() - t if wall is None else wall,
-                       "status": status, "critical_step": crit, "steps": rec}, fh, indent=1)
+                       "status": status, "critical_step": critical_step(rec), "steps": rec},
+                      fh, indent=1)
 
     b = ProfiledBackend(colloids, s, a.time_limit, save if a.json else None)
     status = "cut at the time limit"
@@ -104,7 +112,7 @@ def main(argv=None):
         pass
     wall = time.perf_counter() - t
     rec = b.records
-    crit = next((k for k, x in enumerate(rec) if x["max_offset"] > s.critical_tol), None)
+    crit = critical_step(rec)
     phases = ([("before V_c", 0, crit), ("critical step + 3", crit, crit + 4),
                ("after", crit + 4, len(rec))] if crit is not None else [("before V_c", 0, len(rec))])
     print(f"N = {a.n}, platform {b.platform}: {len(rec)} volume steps in {wall:.1f} s ({status}); "
