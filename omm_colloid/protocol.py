@@ -278,10 +278,12 @@ def check_threads(threads, engine, platform, n, minimizer="lbfgs"):
         raise ValueError(f"--threads {threads}: only the CPU platform runs threads, not "
                          f"--platform {platform}")
     if resolve_platform(platform, n, minimizer) != "CPU":
-        raise ValueError(f"--threads {threads}: " + (
-            "the newton minimizer runs on the Reference platform, which has one thread"
-            if minimizer == "newton" else f"N = {n} runs on the Reference platform with "
-            "--platform auto, which has one thread (use --platform CPU)"))
+        if minimizer == "newton":
+            why, hint = "the newton minimizer runs on the Reference platform", ""
+        else:
+            why = f"N = {n} runs on the Reference platform with --platform auto"
+            hint = " (use --platform CPU)"
+        raise ValueError(f"--threads {threads}: {why}, which has one thread{hint}")
 
 
 def resolve_platform(name, n, minimizer="lbfgs"):

@@ -217,6 +217,11 @@ def test_missing_binary_error(monkeypatch, tmp_path):
     assert "--engine evolver" in last and "not found" in last
 
 
+def _richardson(e12, e16):
+    """Order-2 Richardson extrapolation of errors measured on 12- and 16-point lines."""
+    return (16**2 * e16 - 12**2 * e12) / (16**2 - 12**2)
+
+
 def _young_errors(theta, R, line_points):
     """Two spheres of contact angle ``theta`` relaxed on a droplet of radius ``R`` with
     ``line_points``-point contact lines: the relative errors of their centre distances and
@@ -261,9 +266,8 @@ def test_two_spheres_converge_to_young_angle_as_the_lines_are_refined(theta, R):
     (c12, l12), (c16, l16) = _young_errors(theta, R, 12), _young_errors(theta, R, 16)
     for e12, e16 in ((c12, c16), (l12, l16)):
         assert np.all(np.abs(e16) < np.abs(e12) / 1.5)   # the mesh error falls ...
-    extrapolate = lambda e12, e16: (16**2 * e16 - 12**2 * e12) / (16**2 - 12**2)  # noqa: E731
-    assert np.all(np.abs(extrapolate(c12, c16)) < 3e-3)   # ... to Young's angle
-    assert np.all(np.abs(extrapolate(l12, l16)) < 4e-2)
+    assert np.all(np.abs(_richardson(c12, c16)) < 3e-3)   # ... to Young's angle
+    assert np.all(np.abs(_richardson(l12, l16)) < 4e-2)
 
 
 @needs_evolver
