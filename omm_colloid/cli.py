@@ -2,7 +2,8 @@
 
 Each subcommand lives in a module that defines ``register(subparsers)``; ``register`` adds
 the subparser and sets ``handler=f(args, parser) -> exit code`` with ``set_defaults``. Input
-errors go through ``parser.error`` (one line, exit 2) before any work starts.
+errors go through ``parser.error`` (one line, exit 2: :class:`OneLineParser`) before any work
+starts.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import math
 import os
 import sys
 
-__all__ = ["main", "build_parser", "COMMAND_MODULES"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES", "OneLineParser"]
 
 #: Modules providing subcommands (``register(subparsers)``), in the order of ``--help``.
 COMMAND_MODULES = ["omm_colloid.cli", "omm_colloid.cli_analysis", "omm_colloid.cli_packings",
@@ -30,8 +31,17 @@ def _float_list(text, what):
     return vals
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line, ``prog: error: message``, and exit 2:
+    the usage block that argparse prints first is left to ``--help``. The subcommands'
+    parsers are of this class too (``add_subparsers`` takes the parent's class)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser():
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="omm-colloid",
         description="Evaporation-driven assembly of colloidal spheres on a droplet (OpenMM).")
     sub = p.add_subparsers(dest="command", required=True)
@@ -177,6 +187,8 @@ def _parse_dry(args, parser):
     if n < 2:
         fail(f"-n: need at least 2 spheres, got {n}")
     seed = number("seed", int, "--seed")
+    if seed < 0:
+        fail(f"--seed: must be a non-negative integer, got {seed}")
     threads = number("threads", int, "--threads")
     dv = number("dv", float, "--dv")
     if not (math.isfinite(dv) and 0.0 < dv <= 0.1):
@@ -249,7 +261,9 @@ def _parse_dry(args, parser):
     except ValueError as e:
         fail(str(e))
     out = opts["out"] or f"dry-N{n}-seed{seed}"
-    if os.path.exists(out) and (not os.path.isdir(out) or (os.listdir(out) and not args.overwrite)):
+    if os.path.exists(out) and not os.path.isdir(out):
+        fail(f"--out: {out} is a file, not a folder")
+    if os.path.isdir(out) and os.listdir(out) and not args.overwrite:
         fail(f"--out: {out} exists and is not empty (use --overwrite)")
     colloids = Colloids(tuple(radii), tuple(angles))
     settings = DryingSettings(dv=dv, potential=opts["potential"], law=opts["law"],
@@ -321,13 +335,17 @@ def _cmd_dry(args, parser):
     else:
         colloids, settings, out = _parse_dry(args, parser)
         start = _parse_start(args, colloids, parser)
-        os.makedirs(out, exist_ok=True)
     if settings.engine == "evolver":   # a missing binary: one line, exit 2, before any file
         from . import evolver
         try:
             evolver.find_evolver(settings.engine_options.get("binary"))
         except evolver.EvolverNotFound as e:
             parser.error(f"--engine evolver: {e}")
+    if not args.resume:
+        try:
+            os.makedirs(out, exist_ok=True)
+        except OSError as e:
+            parser.error(f"--out: cannot create {out}: {e.strerror}")
     result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
                  resume=bool(args.resume), start=start)
     if result.status == "interrupted":

@@ -12,7 +12,9 @@ frame of a drying run (``DryingSettings(stop_at_critical=True)``), contacts by
 """
 from __future__ import annotations
 
+import contextlib
 import csv
+import gc
 import io
 import json
 import os
@@ -53,6 +55,20 @@ def register(sub):
     r.set_defaults(handler=_cmd_rigidity, parser=r)
 
 
+@contextlib.contextmanager
+def _quiet_failed_readers():
+    """Silence Python's "Exception ignored in __del__" report while a run is read: a
+    ``MDAnalysis.Universe`` that fails on a corrupt DCD leaves its reader half built, and that
+    reader's ``close()`` fails on the file it never opened when it is freed, which would print
+    a traceback beside the one-line error."""
+    hook, sys.unraisablehook = sys.unraisablehook, lambda unraisable: None
+    try:
+        yield
+    finally:
+        gc.collect()
+        sys.unraisablehook = hook
+
+
 def _cmd_analyze(args, parser):
     from .analysis import ANALYSIS_COLUMNS, analyze_run
     from .output import atomic_write_text
@@ -60,12 +76,16 @@ def _cmd_analyze(args, parser):
     d = args.dir
     if not os.path.isdir(d):
         parser.error(f"DIR: {d} is not a folder")
-    try:
-        res = analyze_run(d)
-    except FileNotFoundError as e:
-        parser.error(str(e))
-    except Exception as e:  # unreadable DCD/PDB: one line, exit 2
-        parser.error(f"{d}: cannot read the run ({type(e).__name__}: {e})".splitlines()[0])
+    error = None
+    with _quiet_failed_readers():
+        try:
+            res = analyze_run(d)
+        except FileNotFoundError as e:
+            error = str(e)
+        except Exception as e:  # unreadable DCD/PDB: one line, exit 2
+            error = f"{d}: cannot read the run ({type(e).__name__}: {e})".splitlines()[0]
+    if error is not None:
+        parser.error(error)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(ANALYSIS_COLUMNS)
@@ -133,6 +153,8 @@ def _cmd_rigidity(args, parser):
         seed = int(args.seed)
     except ValueError:
         parser.error(f"--seed: not an integer: {args.seed!r}")
+    if seed < 0:
+        parser.error(f"--seed: must be a non-negative integer, got {seed}")
     try:
         angle = float(args.contact_angle)
     except ValueError:

@@ -84,7 +84,7 @@ def _parse_critical(args, parser):
     from .system import Colloids
 
     n = _int(args.n, "-n", parser, lo=2)
-    seed = _int(args.seed, "--seed", parser)
+    seed = _int(args.seed, "--seed", parser, lo=0)
     try:
         if args.contact_angles is not None:
             angles = _float_list(args.contact_angles, "--contact-angles")

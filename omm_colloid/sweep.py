@@ -203,6 +203,38 @@ def local_cluster(workers, platform="auto"):
                             dashboard_address=None, env=env, preload=[__name__])
 
 
+def _run_jobs(client, todo, out, settings, rows, res_path, bar):
+    """Submit ``todo`` to ``client`` and append each run's row to ``res_path`` (and ``rows``)
+    as it finishes; a task that is lost is recorded as failed."""
+    from distributed import as_completed
+    # Largest N first (submission order and priority): the runs that cost most start
+    # first, so the last runs to finish are short ones and no worker idles long at the
+    # end of a sweep over N.
+    todo.sort(key=lambda j: -j["n"])
+    futures = [client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
+                             pure=False, priority=j["n"]) for j in todo]
+    by_future = dict(zip(futures, todo))
+    with open(res_path, "a", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+        for fut in as_completed(futures):
+            job = by_future[fut]
+            try:
+                row = fut.result()
+            except Exception as e:  # the worker died or the task was lost
+                row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
+                row.update(status="failed", end_reason=f"task lost: {type(e).__name__}",
+                           message=str(e).splitlines()[0] if str(e) else "",
+                           wall_s=float("nan"))
+            row = {k: _cell(row.get(k)) for k in RESULT_COLUMNS}
+            rows[row["key"]] = row
+            w.writerow(row)
+            fh.flush()
+            if bar is not None:
+                failed = sum(r["status"] != "completed" for r in rows.values())
+                bar.set_postfix(failed=failed, refresh=False)
+                bar.update(1)
+
+
 def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=False, client=None):
     """Run ``jobs`` (from :func:`make_jobs`) on Dask; return all rows of results.csv.
 
@@ -211,7 +243,6 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
     Runs that already have a row in ``out/results.csv`` are skipped.
     """
     settings = dict(settings or {})
-    os.makedirs(os.path.join(out, "runs"), exist_ok=True)
     meta_path = os.path.join(out, "sweep.json")
     if os.path.exists(meta_path):
         with open(meta_path) as fh:
@@ -219,63 +250,37 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
         if old != json.loads(json.dumps(settings)):
             raise ValueError(f"--out {out}: holds a sweep with other settings ({old}); "
                              "use another folder")
-    else:
-        write_json(meta_path, {"settings": settings})
     res_path = os.path.join(out, "results.csv")
     rows = read_results(res_path)
     todo = [j for j in jobs if j["key"] not in rows]
-    _write_results(res_path, rows)  # a clean file (header, complete rows) to append to
-    if todo:
-        own = client is None
-        cluster = None
+    own = client is None and bool(todo)
+    cluster = None
+    if own:   # before any file is written: an unreachable scheduler leaves no folder behind
+        from distributed import Client
+        if scheduler:
+            client = Client(scheduler)
+        else:
+            cluster = local_cluster(workers, settings.get("platform", "auto"))
+            client = Client(cluster)
+    bar = None
+    try:
+        os.makedirs(os.path.join(out, "runs"), exist_ok=True)
+        if not os.path.exists(meta_path):
+            write_json(meta_path, {"settings": settings})
+        _write_results(res_path, rows)  # a clean file (header, complete rows) to append to
+        if todo:
+            if progress:
+                from tqdm import tqdm
+                bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
+                           file=sys.stderr, desc="sweep")
+            _run_jobs(client, todo, out, settings, rows, res_path, bar)
+    finally:
+        if bar is not None:
+            bar.close()
         if own:
-            from distributed import Client
-            if scheduler:
-                client = Client(scheduler)
-            else:
-                cluster = local_cluster(workers, settings.get("platform", "auto"))
-                client = Client(cluster)
-        bar = None
-        if progress:
-            from tqdm import tqdm
-            bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
-                       file=sys.stderr, desc="sweep")
-        try:
-            from distributed import as_completed
-            # Largest N first (submission order and priority): the runs that cost most start
-            # first, so the last runs to finish are short ones and no worker idles long at the
-            # end of a sweep over N.
-            todo.sort(key=lambda j: -j["n"])
-            futures = [client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
-                                     pure=False, priority=j["n"]) for j in todo]
-            by_future = dict(zip(futures, todo))
-            with open(res_path, "a", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
-                for fut in as_completed(futures):
-                    job = by_future[fut]
-                    try:
-                        row = fut.result()
-                    except Exception as e:  # the worker died or the task was lost
-                        row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio",
-                                                   "seed")}
-                        row.update(status="failed", end_reason=f"task lost: {type(e).__name__}",
-                                   message=str(e).splitlines()[0] if str(e) else "",
-                                   wall_s=float("nan"))
-                    row = {k: _cell(row.get(k)) for k in RESULT_COLUMNS}
-                    rows[row["key"]] = row
-                    w.writerow(row)
-                    fh.flush()
-                    if bar is not None:
-                        failed = sum(r["status"] != "completed" for r in rows.values())
-                        bar.set_postfix(failed=failed, refresh=False)
-                        bar.update(1)
-        finally:
-            if bar is not None:
-                bar.close()
-            if own:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+            client.close()
+            if cluster is not None:
+                cluster.close()
     _write_results(res_path, rows)
     return [rows[k] for k in sorted(rows, key=lambda k: _sort_key(rows[k]))]
 

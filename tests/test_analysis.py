@@ -239,6 +239,25 @@ def test_cli_analyze_errors(tmp_path, capsys, make):
     assert "error:" in err[-1] and ("not a drying run" in err[-1] or "not a folder" in err[-1])
 
 
+def test_cli_analyze_corrupt_dcd_is_one_line(n4_run, tmp_path):
+    """A DCD whose header is damaged: exit 2 and the one error line, without the traceback
+    that MDAnalysis' half-built reader prints when it is freed."""
+    import shutil
+    import subprocess
+    import sys
+    _, out = n4_run
+    d = tmp_path / "run"
+    shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
+    dcd = bytearray((d / "trajectory.dcd").read_bytes())
+    dcd[4:12] = b"garbage!"
+    (d / "trajectory.dcd").write_bytes(bytes(dcd))
+    p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "analyze", str(d)],
+                       capture_output=True, text=True)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert "cannot read the run" in lines[0] and not (d / "analysis.csv").exists()
+
+
 def test_dense_and_tree_pair_search_agree(monkeypatch):
     """Small N uses dense distances, large N a cKDTree: the same contacts, overlap, angle."""
     import omm_colloid.packing as pk

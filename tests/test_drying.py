@@ -83,13 +83,28 @@ def _cli(*args, cwd):
     (["--threads", "0"], "--threads: must be a positive"), (["--threads", "x"], "--threads"),
     (["--threads", "2"], "--threads 2: N = 9 runs on the Reference platform"),
     (["--threads", "2", "--engine", "numpy"], "--threads 2: only for the openmm"),
+    (["--seed", "-1"], "--seed: must be a non-negative integer, got -1"),
+    (["--seed", "x"], "--seed"), (["--bogus"], "unrecognized arguments: --bogus"),
 ])
 def test_cli_bad_input(tmp_path, args, needle):
     p = _cli("dry", *args, "--out", "o", cwd=tmp_path)
     assert p.returncode == 2
-    last = p.stderr.strip().splitlines()[-1]
-    assert needle in last and "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr          # no usage block: the error line alone
+    assert lines[0].startswith("omm-colloid") and " error: " in lines[0] and needle in lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_out_that_cannot_be_a_folder(tmp_path):
+    """``--out`` naming a file, or a folder under a file: one line naming it, exit 2, no files."""
+    (tmp_path / "f").write_text("")
+    for out, needle in [("f", "--out: f is a file, not a folder"),
+                        ("f/sub", "--out: cannot create f/sub: Not a directory")]:
+        for extra in ([], ["--overwrite"]):
+            p = _cli("dry", "-n", "3", "--out", out, "--quiet", *extra, cwd=tmp_path)
+            lines = p.stderr.strip().splitlines()
+            assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr
+    assert os.listdir(tmp_path) == ["f"] and (tmp_path / "f").read_text() == ""
 
 
 def test_cli_start_from_another_run(tmp_path):

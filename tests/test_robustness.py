@@ -105,6 +105,16 @@ def test_resume_refuses_a_completed_or_missing_run(tmp_path):
     assert p.returncode == 2 and "not an interrupted run" in p.stderr
 
 
+@pytest.mark.parametrize("args", [["dry", "-n", "3", "--out", "o"],
+                                  ["rigidity", "-n", "4", "--source", "simulated"],
+                                  ["critical", "-n", "4"]])
+def test_negative_seed_is_refused_in_one_line(tmp_path, args):
+    p = _cli(*args, "--seed", "-1", cwd=tmp_path)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "--seed" in lines[0], p.stderr
+    assert os.listdir(tmp_path) == []
+
+
 def test_config_file_and_override(tmp_path):
     (tmp_path / "run.toml").write_text('n = 4\nseed = 2\ncontact-angle = 120\ndv = 0.02\n')
     p = _cli("dry", "--config", "run.toml", "--seed", "5", "--out", "o", "--quiet", "--json",

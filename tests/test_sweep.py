@@ -159,3 +159,12 @@ def test_sweep_cli_bad_input(tmp_path):
     p = _cli("-n", "3", "--out", "o", cwd=tmp_path, env={"OMM_COLLOID_START_METHOD": "bogus"})
     assert p.returncode == 2 and "OMM_COLLOID_START_METHOD=bogus" in p.stderr.splitlines()[-1]
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_sweep_unreachable_scheduler_writes_nothing(tmp_path):
+    """No scheduler at ``--scheduler``: one line, exit 2, and no --out folder."""
+    p = _cli("-n", "3", "--scheduler", "tcp://127.0.0.1:1", "--out", "S", "--quiet",
+             cwd=tmp_path, env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"})
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "127.0.0.1:1" in lines[0], p.stderr
+    assert not (tmp_path / "S").exists()
