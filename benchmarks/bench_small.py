@@ -4,7 +4,7 @@
 Usage::
 
     python benchmarks/bench_small.py --json bench-small.json [--n 4,9,14,30] [--repeat 1]
-                                     [--pairs]
+                                     [--pairs | --pairs-only]
 
 For every N: one complete drying of N identical spheres at 90 degrees, seed 0, the default
 parameters (fixed 1 % volume steps, saddle kick), with the OpenMM engine and then the NumPy
@@ -15,11 +15,13 @@ threads limited to 1 before NumPy is imported; OpenMM's Reference platform is se
 
 ``--pairs`` also times one force evaluation of the excluded volume alone on the Reference
 platform, neighbour-listed ``CustomNonbondedForce`` against the all-pairs ``CustomBondForce``
-(:func:`omm_colloid.forces.all_pairs_repulsion`), N = 9 .. 400: the measurement behind
-``forces.ALL_PAIRS_MAX``.
+(:func:`omm_colloid.forces.all_pairs_repulsion`), N = 9 .. 400, at a random start and at the
+critical volume (median of 3): the measurement behind ``forces.ALL_PAIRS_MAX``.
+``--pairs-only`` skips the dryings.
 
 Records (``--json OUT``): ``{"engine", "n", "wall_s", "volume_steps", "final_second_moment",
-"status"}`` (and ``pairs``: ``{"n", "nonbonded_us", "all_pairs_us"}``). Tables go to stdout.
+"status"}`` (and ``pairs``: ``{"n", "nonbonded_start_us", "all_pairs_start_us",
+"nonbonded_critical_us", "all_pairs_critical_us"}``). Tables go to stdout.
 """
 from __future__ import annotations
 
@@ -58,11 +60,31 @@ def one(n, engine, repeat):
             "final_second_moment": r.second_moment, "status": r.status}
 
 
+#: N of the ``--pairs`` table
+PAIR_N = (9, 14, 30, 60, 100, 110, 120, 150, 200, 400)
+
+
+def _time_evaluations(ctx, pos, k):
+    """Microseconds per force-and-energy evaluation of ``ctx`` at ``pos`` (median of 3)."""
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(k):
+            ctx.setPositions(pos)
+            ctx.getState(getForces=True, getEnergy=True)
+        times.append((time.perf_counter() - t0) / k * 1e6)
+    return round(float(np.median(times)), 1)
+
+
 def pair_cost(n):
-    """Microseconds per evaluation of the excluded volume alone, both forms (Reference)."""
+    """Microseconds per evaluation of the excluded volume alone, both forms (Reference), at a
+    random start (coverage 0.4: few pairs within the cutoff) and at the critical volume of a
+    drying (seed 0, 90 deg, start coverage 0.45: the jammed shell, where a drying's steps cost)."""
     col = Colloids.uniform(n)
     st = DropletState(radius_for_coverage(0.4, col.a, col.theta_deg), col.a, col.theta_deg)
-    pos = random_start(col, st.d, st.psi, np.random.default_rng(0))
+    states = {"start": random_start(col, st.d, st.psi, np.random.default_rng(0)),
+              "critical": np.asarray(dry(col, DryingSettings(stop_at_critical=True,
+                                                              start_coverage=0.45)).positions)}
     out = {"n": n}
     nb = make_repulsion_force(col.a)
     for key, force in (("nonbonded_us", nb), ("all_pairs_us", all_pairs_repulsion(nb))):
@@ -71,13 +93,11 @@ def pair_cost(n):
             s.addParticle(1.0)
         s.addForce(force)
         ctx = mm.Context(s, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName("Reference"))
-        ctx.setPositions(pos)
-        integ = ctx.getIntegrator()
-        integ.step(10)
         k = max(20, 20000 // n)
-        t0 = time.perf_counter()
-        integ.step(k)          # one force evaluation per step, no Python in between
-        out[key] = round((time.perf_counter() - t0) / k * 1e6, 2)
+        for state, pos in states.items():
+            ctx.setPositions(pos)
+            ctx.getState(getForces=True, getEnergy=True)     # warm-up
+            out[f"{key[:-3]}_{state}_us"] = _time_evaluations(ctx, pos, k)
     return out
 
 
@@ -87,8 +107,9 @@ def main(argv=None):
     ap.add_argument("--n", default="4,9,14,30")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--pairs", action="store_true")
+    ap.add_argument("--pairs-only", action="store_true", help="only the --pairs table")
     args = ap.parse_args(argv)
-    ns = [int(x) for x in args.n.split(",")]
+    ns = [] if args.pairs_only else [int(x) for x in args.n.split(",")]
     dry(Colloids.uniform(3, 90.0))  # warm-up: imports, OpenMM plugin loading
     recs = []
     for n in ns:
@@ -97,25 +118,29 @@ def main(argv=None):
             recs.append(rec)
             print(f"N={n:3d} {engine:7s} {rec['wall_s']:8.2f} s {rec['volume_steps']:5d} steps "
                   f"M={rec['final_second_moment']:.4f}", file=sys.stderr, flush=True)
-    pairs = [pair_cost(n) for n in (9, 14, 30, 60, 100, 200, 400)] if args.pairs else []
+    pairs = [pair_cost(n) for n in PAIR_N] if args.pairs or args.pairs_only else []
     with open(args.json, "w") as fh:
         json.dump({"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                "processor": platform.processor() or platform.machine(),
                                "openmm": mm.version.full_version,
                                "load_average": os.getloadavg()},
                    "records": recs, "pairs": pairs}, fh, indent=2)
-    print("| N | engine | wall (s) | volume steps | final M | NumPy / OpenMM |")
-    print("|---|---|---|---|---|---|")
+    if recs:
+        print("| N | engine | wall (s) | volume steps | final M | NumPy / OpenMM |")
+        print("|---|---|---|---|---|---|")
     by = {(r["n"], r["engine"]): r for r in recs}
     for r in recs:
         ratio = by[(r["n"], "numpy")]["wall_s"] / by[(r["n"], "openmm")]["wall_s"]
         print(f"| {r['n']} | {r['engine']} | {r['wall_s']:.2f} | {r['volume_steps']} | "
               f"{r['final_second_moment']:.4f} | {ratio:.1f}x |")
     if pairs:
-        print("\n| N | CustomNonbondedForce (us) | all-pairs CustomBondForce (us) |")
-        print("|---|---|---|")
+        print("\n| N | start: neighbour list (us) | start: all pairs (us) | critical: neighbour "
+              "list (us) | critical: all pairs (us) | critical: all pairs / neighbour list |")
+        print("|---|---|---|---|---|---|")
         for p in pairs:
-            print(f"| {p['n']} | {p['nonbonded_us']} | {p['all_pairs_us']} |")
+            print(f"| {p['n']} | {p['nonbonded_start_us']} | {p['all_pairs_start_us']} | "
+                  f"{p['nonbonded_critical_us']} | {p['all_pairs_critical_us']} | "
+                  f"{p['all_pairs_critical_us'] / p['nonbonded_critical_us']:.2f} |")
 
 
 if __name__ == "__main__":

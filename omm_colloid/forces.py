@@ -198,11 +198,15 @@ def configure_repulsion_cutoff(force, radii):
 
 
 #: Largest N for which the Reference platform evaluates the excluded volume over all pairs
-#: (:func:`all_pairs_repulsion`): measured per force evaluation on this machine
-#: (``benchmarks/bench_small.py --pairs``), the all-pairs bond force costs 1.5 / 12 / 120 /
-#: 490 us at N = 9 / 30 / 100 / 200 against 63 / 87 / 280 / 560 us for the neighbour-listed
-#: ``CustomNonbondedForce``, whose fixed cost per call dominates at small N.
-ALL_PAIRS_MAX = 200
+#: (:func:`all_pairs_repulsion`) instead of the neighbour-listed ``CustomNonbondedForce``, whose
+#: fixed cost per call dominates at small N. Measured per evaluation at the critical volume
+#: (``benchmarks/bench_small.py --pairs``, session 32): all pairs / neighbour list = 0.04 /
+#: 0.48 / 0.88 / 1.2 / 1.5 / 2.1 at N = 9 / 60 / 100 / 120 / 150 / 200, so the two cost the same
+#: near N = 110 (an earlier run of that benchmark, at a random start only, had put it near 200;
+#: today's random-start column does not reproduce that). Dryings to 6 steps past
+#: V_c took 1.4-2.0 times less with the neighbour list at N = 150 and 200
+#: (``benchmarks/bench_all_pairs.py``).
+ALL_PAIRS_MAX = 110
 
 
 def all_pairs_repulsion(nonbonded):
