@@ -366,6 +366,10 @@ def _cmd_dry(args, parser):
                      f"{st['lowest_eigenvalue']:.3g} gamma_D)" if st["minimum"] else
                      f"\nfinal packing: a SADDLE ({st['n_negative']} negative Hessian "
                      f"eigenvalues, lowest {st['lowest_eigenvalue']:.3g} gamma_D)")
+        rx = result.relaxation
+        if rx is not None and not rx["met"]:
+            crit += (f"\nfinal state NOT relaxed: largest force {rx['max_force']:.3g} gamma_D a, "
+                     f"tolerance {rx['tolerance']:.3g} (frames.csv max_force)")
         print(f"N = {colloids.n}: {result.status} ({result.end_reason}) after "
               f"{len(result.frames)} frames, {result.wall_s:.1f} s\n"
               f"final second moment M = {result.second_moment:.4f} a^2, "

@@ -183,6 +183,7 @@ class DryingResult:
     signal: int | None = None
     schedule: dict | None = None
     stability: dict | None = None
+    relaxation: dict | None = None
 
     def to_json(self):
         """The content of final.json."""
@@ -205,6 +206,7 @@ class DryingResult:
             "parameters": asdict(self.settings),
             "schedule": self.schedule,
             "stability": self.stability,
+            "relaxation": self.relaxation,
             "config": {"n": self.colloids.n, "radii": list(self.colloids.radii),
                        "contact_angles": list(self.colloids.contact_angles_deg),
                        **asdict(self.settings)},
@@ -801,6 +803,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
                 message=message)
             result.schedule = schedule.describe()
+            result.relaxation = final_relaxation(last, getattr(backend, "tolerance", s.force_tol))
             if (status == "completed" and frames and sys.exc_info()[0] is None
                     and hook("forces") and not engine_end):
                 result.stability = final_stability(backend, good, colloids.n)
@@ -832,6 +835,18 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     backend.close()
     result.signal = stop.signum
     return result
+
+
+def final_relaxation(last_frame, tolerance):
+    """``{"max_force", "tolerance", "met"}`` of the last recorded frame: its largest force
+    (gamma_D a) against the tolerance its relaxation had to meet (``force_tol``, raised to the
+    measured rounding noise on a single-precision platform). ``met`` is False where the step
+    ended at the round limit instead (e.g. the frozen packing of a large droplet far below
+    V_c). None without a frame or where the engine reports no force (Surface Evolver)."""
+    if last_frame is None or not math.isfinite(last_frame["max_force"]):
+        return None
+    f = float(last_frame["max_force"])
+    return {"max_force": f, "tolerance": float(tolerance), "met": f < float(tolerance)}
 
 
 #: A Hessian eigenvalue below -NEGATIVE_CURVATURE (gamma_D) makes the final state a saddle.

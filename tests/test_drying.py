@@ -340,3 +340,16 @@ def test_the_end_test_on_rigid_packings_waits_out_a_floppy_plateau():
     assert raw["ended_at"] == 149
     only_tbp = replay_end_test(frames[80:], vol[80:], 0, 1e-3, 2.0, radii=1.0, rigid_radii=1.0)
     assert only_tbp["ended_at"] == 69
+
+
+def test_final_json_says_whether_the_last_frame_met_the_force_tolerance(tmp_path):
+    """``relaxation``: the last frame's largest force against the tolerance of its step."""
+    r = dry(Colloids.uniform(4, 90.0), DryingSettings(), out_dir=str(tmp_path / "ok"))
+    rx = json.loads((tmp_path / "ok" / "final.json").read_text())["relaxation"]
+    assert rx == r.relaxation and rx["met"] and rx["tolerance"] == 1e-4
+    assert rx["max_force"] == r.frames[-1]["max_force"] < 1e-4
+    # one L-BFGS iteration per step cannot relax a step: the result says so
+    r = dry(Colloids.uniform(6, 90.0), DryingSettings(max_iterations=1, max_relax_rounds=1,
+                                                      stop_at_critical=True))
+    assert r.relaxation["met"] is False and r.relaxation["max_force"] > 1e-4
+    assert r.relaxation["max_force"] == r.frames[-1]["max_force"]
