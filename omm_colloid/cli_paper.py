@@ -99,7 +99,7 @@ def _cmd_paper(args, parser):
     c = replace(c, fig5_engine=args.fig5_engine, minmoment=not args.no_minmoment)
     try:
         check_out_dir(args.out, args.overwrite)
-    except FileExistsError as e:
+    except ValueError as e:
         parser.error(str(e))
     summary = reproduce(args.out, c, workers=args.workers or os.cpu_count() or 1,
                         progress=not args.quiet)

@@ -59,12 +59,16 @@ def write_json(path, obj):
 
 
 def check_out_dir(path, overwrite):
-    """Refuse an existing non-empty output folder unless ``overwrite``; create it otherwise."""
+    """Refuse an existing non-empty output folder unless ``overwrite``; create it otherwise.
+    Raises ValueError with a one-line message naming ``--out`` (also when it cannot be made)."""
     if os.path.isdir(path) and os.listdir(path) and not overwrite:
-        raise FileExistsError(f"--out {path}: folder exists and is not empty (use --overwrite)")
+        raise ValueError(f"--out {path}: folder exists and is not empty (use --overwrite)")
     if os.path.exists(path) and not os.path.isdir(path):
-        raise FileExistsError(f"--out {path}: exists and is not a folder")
-    os.makedirs(path, exist_ok=True)
+        raise ValueError(f"--out {path}: exists and is not a folder")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"--out {path}: cannot create it: {e.strerror}") from None
 
 
 class DCDWriter:

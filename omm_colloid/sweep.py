@@ -359,6 +359,11 @@ def _parse_sweep(args, parser):
                      f"{', '.join(available_platforms())})")
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         parser.error(f"--out: {args.out} exists and is not a folder")
+    parent = os.path.dirname(os.path.abspath(args.out))
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
+        parser.error(f"--out: cannot create {args.out} ({parent} is not a writable folder)")
     if args.scheduler is None:
         try:
             start_method(args.platform)  # a bad OMM_COLLOID_START_METHOD, before any file

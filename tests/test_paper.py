@@ -99,6 +99,12 @@ def test_paper_rejects_bad_options(tmp_path, capsys):
         assert e.value.code == 2
         assert msg in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+    (tmp_path / "f").write_text("")
+    for out, msg in (("f", "exists and is not a folder"), ("f/sub", "cannot create it")):
+        with pytest.raises(SystemExit) as e:
+            main(["paper", "--out", str(tmp_path / out), "--quick"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1 and msg in err[0]
 
 
 def test_packing_classes_and_modal():
