@@ -384,13 +384,21 @@ def _cmd_dry(args, parser):
 def quiet_pipe(func, *args):
     """``func(*args)``'s return value, or 141 when its reader closed stdout (``omm-colloid
     dry | head``, ``python runs/table2.py | head``): the files are written; end quietly as
-    Unix tools do, without a traceback at exit. The command line and the run scripts end
-    through this."""
+    Unix tools do, without a traceback at exit. A KeyboardInterrupt (Ctrl-C; SIGTERM in a job
+    pool, :func:`omm_colloid.paper.run_jobs`) ends it with one line and 128 + the signal
+    number. The command line and the run scripts end through this."""
     try:
         return func(*args)
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except KeyboardInterrupt as e:   # Ctrl-C, or SIGTERM in a job pool (paper.run_jobs)
+        import signal
+        signum = e.args[0] if e.args and isinstance(e.args[0], int) else signal.SIGINT
+        print(f"{os.path.basename(sys.argv[0])}: interrupted ({signal.Signals(signum).name}); "
+              "the runs finished or interrupted so far are kept in their folders",
+              file=sys.stderr)
+        return 128 + signum
 
 
 def main(argv=None):

@@ -278,7 +278,12 @@ def _table1_row(job):
 
 def run_job(job):
     """Run one job (a dict from :func:`dry_job`, :func:`table1_row_job` or
-    :func:`minmoment_jobs`) and return its result dict (picklable)."""
+    :func:`minmoment_jobs`) and return its result dict (picklable). Raises
+    KeyboardInterrupt without starting once a signal has stopped a run in this process
+    (:func:`omm_colloid.protocol.signal_seen`): a stopping pool's worker starts nothing new."""
+    from .protocol import signal_seen
+    if signal_seen():
+        raise KeyboardInterrupt(f"{job['label']}: not started, the pool is stopping")
     t0 = time.time()
     if job["kind"] == "dry":
         res = _dry_result(job, _dry_from_job(job))
@@ -342,13 +347,63 @@ def run_jobs(jobs, workers=None, progress=True):
             out[job["key"]] = run_job(job)
             report(i, job, out[job["key"]])
         return out
-    with ProcessPoolExecutor(max_workers=workers) as ex:
-        futs = {ex.submit(run_job, job): job for job in todo}
-        for i, f in enumerate(as_completed(futs), 1):
-            job = futs[f]
-            out[job["key"]] = f.result()
-            report(i, job, out[job["key"]])
+    ex = ProcessPoolExecutor(max_workers=workers)
+    futs = {ex.submit(run_job, job): job for job in todo}   # the workers start here
+    try:
+        with _TermAsInterrupt():
+            for i, f in enumerate(as_completed(futs), 1):
+                job = futs[f]
+                out[job["key"]] = f.result()
+                report(i, job, out[job["key"]])
+    except KeyboardInterrupt:
+        _stop_workers(ex)
+        raise
+    ex.shutdown()
     return out
+
+
+class _TermAsInterrupt:
+    """SIGTERM raises KeyboardInterrupt in the pool's parent (main thread only), as Ctrl-C
+    does, so that ``run_jobs`` stops its workers instead of dying and leaving them behind."""
+
+    def __enter__(self):
+        import signal
+        import threading
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGTERM, self._handle)
+        return self
+
+    @staticmethod
+    def _handle(signum, frame):
+        raise KeyboardInterrupt(signum)
+
+    def __exit__(self, *exc):
+        import signal
+        if self._old is not None:
+            signal.signal(signal.SIGTERM, self._old)
+        return False
+
+
+#: seconds a worker is given to end its run cleanly after SIGTERM before it is killed
+STOP_GRACE_S = 30.0
+
+
+def _stop_workers(ex):
+    """Cancel the jobs not started and stop the workers: each gets SIGTERM, on which ``dry``
+    ends its run after the current volume step with its frames kept (status "interrupted":
+    a rerun resumes it), and is killed if it has not exited after :data:`STOP_GRACE_S`."""
+    import multiprocessing
+    ex.shutdown(wait=False, cancel_futures=True)
+    workers = multiprocessing.active_children()
+    for p in workers:
+        p.terminate()
+    deadline = time.time() + STOP_GRACE_S
+    for p in workers:
+        p.join(max(0.0, deadline - time.time()))
+        if p.is_alive():
+            p.kill()
+            p.join()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -502,6 +502,16 @@ def check_engine_options(engine, options):
     importlib.import_module(ENGINES[engine]).check_options(options)
 
 
+#: set once a drying in this process was stopped by a signal (:func:`signal_seen`)
+_SIGNAL_SEEN = False
+
+
+def signal_seen():
+    """Whether a drying in this process has been stopped by SIGINT or SIGTERM: a job pool's
+    worker (``paper.run_job``) then starts no further run."""
+    return _SIGNAL_SEEN
+
+
 class _Interrupt:
     """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly.
 
@@ -522,10 +532,15 @@ class _Interrupt:
 
     def _handle(self, signum, frame):
         import signal
-        if self.signum is not None:
+        global _SIGNAL_SEEN
+        _SIGNAL_SEEN = True
+        if self.signum is None:
+            self.signum = signum
+        elif signum == self.signum:
             signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
             raise KeyboardInterrupt
-        self.signum = signum
+        # a signal of the other kind (Ctrl-C reaches a pool's workers, then their parent
+        # passes SIGTERM on: paper.run_jobs) changes nothing: the step is being finished
 
     def __exit__(self, *exc):
         import signal

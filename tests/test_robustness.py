@@ -275,3 +275,33 @@ def test_engine_end_ends_the_drying_on_the_last_recorded_frame(tmp_path, after_c
     fin = json.loads((out / "final.json").read_text())
     assert fin["status"] == res.status and fin["n_frames"] == len(res.frames)
     assert len(_rows(out / "frames.csv")) == _dcd_frames(out) == len(res.frames)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_job_pool_stops_its_workers_on_a_signal(tmp_path, sig):
+    """``python runs/table2.py`` (a pool of dryings, ``paper.run_jobs``) sent SIGTERM (its
+    parent only, as ``kill`` or ``timeout`` do) or SIGINT (the whole process group, as Ctrl-C
+    does): one line, exit 128 + signal, no worker left running, and the same command run
+    again completes, reading back what was done."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    cmd = [sys.executable, os.path.join(root, "runs", "table2.py"), "--quick", "--workers", "2",
+           "--out", str(tmp_path / "t2")]
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                         start_new_session=True)
+    first = p.stderr.readline()            # the first finished run: the pool is working
+    assert first.startswith("[1/"), first
+    workers = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True,
+                             text=True).stdout.split()
+    assert workers
+    if sig == signal.SIGTERM:
+        p.send_signal(sig)
+    else:
+        os.killpg(p.pid, sig)
+    rest = p.stderr.read()
+    assert p.wait(timeout=60) == 128 + sig
+    assert "Traceback" not in rest and rest.strip().splitlines()[-1].endswith(
+        "the runs finished or interrupted so far are kept in their folders")
+    time.sleep(0.5)
+    assert not [w for w in workers if os.path.exists(f"/proc/{w}")]
+    again = subprocess.run(cmd, capture_output=True, text=True)
+    assert again.returncode == 0 and "read back" in again.stderr
