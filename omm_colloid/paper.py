@@ -342,10 +342,14 @@ def run_jobs(jobs, workers=None, progress=True):
             _log(f"[{i}/{len(todo)} {time.time() - t0:6.0f} s] {job['label']}: "
                  f"{_describe(job, res)} ({res.get('job_wall_s', 0.0):.1f} s)")
 
+    from .protocol import signal_seen
+    signal_seen(reset=True)   # a signal an earlier drying of this process met is not ours
     if workers == 1 or len(todo) <= 1:
         for i, job in enumerate(todo, 1):
             out[job["key"]] = run_job(job)
             report(i, job, out[job["key"]])
+            if signal_seen() and i < len(todo):   # that run stopped on Ctrl-C / SIGTERM
+                raise KeyboardInterrupt
         return out
     ex = ProcessPoolExecutor(max_workers=workers)
     futs = {ex.submit(run_job, job): job for job in todo}   # the workers start here

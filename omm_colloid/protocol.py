@@ -506,10 +506,15 @@ def check_engine_options(engine, options):
 _SIGNAL_SEEN = False
 
 
-def signal_seen():
-    """Whether a drying in this process has been stopped by SIGINT or SIGTERM: a job pool's
-    worker (``paper.run_job``) then starts no further run."""
-    return _SIGNAL_SEEN
+def signal_seen(reset=False):
+    """Whether a drying in this process has been stopped by SIGINT or SIGTERM since the flag
+    was last reset (``reset=True`` clears it and returns the old value): a job pool's worker
+    (``paper.run_job``) then starts no further run; ``paper.run_jobs`` clears it first."""
+    global _SIGNAL_SEEN
+    seen = _SIGNAL_SEEN
+    if reset:
+        _SIGNAL_SEEN = False
+    return seen
 
 
 class _Interrupt:

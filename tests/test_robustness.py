@@ -305,3 +305,13 @@ def test_a_job_pool_stops_its_workers_on_a_signal(tmp_path, sig):
     assert not [w for w in workers if os.path.exists(f"/proc/{w}")]
     again = subprocess.run(cmd, capture_output=True, text=True)
     assert again.returncode == 0 and "read back" in again.stderr
+
+
+def test_a_signal_met_by_an_earlier_drying_does_not_stop_a_later_pool(tmp_path):
+    """A drying stopped by SIGINT in this process (an interactive session) leaves the flag
+    that stops a pool's workers set; ``run_jobs`` clears it, so later jobs still run."""
+    from omm_colloid import paper, protocol
+    protocol._SIGNAL_SEEN = True
+    jobs = [paper.dry_job(str(tmp_path), 3, [90.0] * 3, 0)]
+    res = paper.run_jobs(jobs, workers=1, progress=False)
+    assert list(res.values())[0]["status"] == "completed" and not protocol.signal_seen()
