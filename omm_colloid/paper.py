@@ -347,10 +347,8 @@ def run_jobs(jobs, workers=None, progress=True):
     if workers == 1 or len(todo) <= 1:
         for i, job in enumerate(todo, 1):
             out[job["key"]] = run_job(job)
-            report(i, job, out[job["key"]])
-            if signal_seen() and i < len(todo):   # that run stopped on Ctrl-C / SIGTERM
-                raise KeyboardInterrupt
-        return out
+            report(i, job, out[job["key"]])   # after a run a signal stopped, the next
+        return out                                 # run_job raises KeyboardInterrupt
     ex = ProcessPoolExecutor(max_workers=workers)
     futs = {ex.submit(run_job, job): job for job in todo}   # the workers start here
     try:
