@@ -159,6 +159,7 @@ def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
     from .protocol import (ENGINES, DryingSettings, available_platforms, check_engine_options,
                            check_minimizer, check_threads)
+    from .output import out_dir_problem
     from .system import Colloids
 
     def fail(msg):
@@ -261,10 +262,9 @@ def _parse_dry(args, parser):
     except ValueError as e:
         fail(str(e))
     out = opts["out"] or f"dry-N{n}-seed{seed}"
-    if os.path.exists(out) and not os.path.isdir(out):
-        fail(f"--out: {out} is a file, not a folder")
-    if os.path.isdir(out) and os.listdir(out) and not args.overwrite:
-        fail(f"--out: {out} exists and is not empty (use --overwrite)")
+    problem = out_dir_problem(out, args.overwrite)
+    if problem:
+        fail(problem)
     colloids = Colloids(tuple(radii), tuple(angles))
     settings = DryingSettings(dv=dv, potential=opts["potential"], law=opts["law"],
                               regularization=reg, platform=opts["platform"], seed=seed,
@@ -343,9 +343,10 @@ def _cmd_dry(args, parser):
             parser.error(f"--engine evolver: {e}")
     if not args.resume:
         try:
-            os.makedirs(out, exist_ok=True)
-        except OSError as e:
-            parser.error(f"--out: cannot create {out}: {e.strerror}")
+            from .output import check_out_dir
+            check_out_dir(out, overwrite=True)   # checked in _parse_dry; made here
+        except ValueError as e:
+            parser.error(str(e))
     result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
                  resume=bool(args.resume), start=start)
     if result.status == "interrupted":

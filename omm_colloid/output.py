@@ -17,7 +17,7 @@ import numpy as np
 from openmm import app, unit
 
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
-           "check_out_dir"]
+           "check_out_dir", "out_dir_problem"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2, deg).
 FRAME_COLUMNS = ["frame", "volume", "droplet_radius", "second_moment", "energy", "max_force",
@@ -58,13 +58,29 @@ def write_json(path, obj):
     atomic_write_text(path, json.dumps(obj, indent=2, default=_jsonable) + "\n")
 
 
-def check_out_dir(path, overwrite):
-    """Refuse an existing non-empty output folder unless ``overwrite``; create it otherwise.
-    Raises ValueError with a one-line message naming ``--out`` (also when it cannot be made)."""
-    if os.path.isdir(path) and os.listdir(path) and not overwrite:
-        raise ValueError(f"--out {path}: folder exists and is not empty (use --overwrite)")
+def out_dir_problem(path, overwrite=True):
+    """What is wrong with ``path`` as an output folder, as a one-line message naming
+    ``--out``, or None. Creates nothing, so a command can check before any work or file:
+    a path that is (or lies under) a file, a folder that cannot be made or written, and,
+    unless ``overwrite``, an existing folder that is not empty."""
     if os.path.exists(path) and not os.path.isdir(path):
-        raise ValueError(f"--out {path}: exists and is not a folder")
+        return f"--out {path}: exists and is not a folder"
+    if not overwrite and os.path.isdir(path) and os.listdir(path):
+        return f"--out {path}: folder exists and is not empty (use --overwrite)"
+    nearest = os.path.abspath(path)
+    while not os.path.exists(nearest):
+        nearest = os.path.dirname(nearest)
+    if not os.path.isdir(nearest) or not os.access(nearest, os.W_OK):
+        return f"--out {path}: cannot create it ({nearest} is not a writable folder)"
+    return None
+
+
+def check_out_dir(path, overwrite):
+    """Create the output folder ``path`` after :func:`out_dir_problem`; raises ValueError with
+    its one-line message (also when the folder cannot be made)."""
+    problem = out_dir_problem(path, overwrite)
+    if problem:
+        raise ValueError(problem)
     try:
         os.makedirs(path, exist_ok=True)
     except OSError as e:

@@ -34,7 +34,7 @@ import shutil
 import sys
 import time
 
-from .output import atomic_write_text, write_json
+from .output import atomic_write_text, out_dir_problem, write_json
 from .ranges import parse_range as _parse_range
 
 __all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", "run_sweep",
@@ -357,13 +357,9 @@ def _parse_sweep(args, parser):
     if args.platform != "auto" and args.platform not in available_platforms():
         parser.error(f"--platform: {args.platform!r} is not available (available: "
                      f"{', '.join(available_platforms())})")
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        parser.error(f"--out: {args.out} exists and is not a folder")
-    parent = os.path.dirname(os.path.abspath(args.out))
-    while not os.path.exists(parent):
-        parent = os.path.dirname(parent)
-    if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
-        parser.error(f"--out: cannot create {args.out} ({parent} is not a writable folder)")
+    problem = out_dir_problem(args.out)   # a sweep resumes in a folder that is not empty
+    if problem:
+        parser.error(problem)
     if args.scheduler is None:
         try:
             start_method(args.platform)  # a bad OMM_COLLOID_START_METHOD, before any file

@@ -98,13 +98,28 @@ def test_cli_bad_input(tmp_path, args, needle):
 def test_cli_out_that_cannot_be_a_folder(tmp_path):
     """``--out`` naming a file, or a folder under a file: one line naming it, exit 2, no files."""
     (tmp_path / "f").write_text("")
-    for out, needle in [("f", "--out: f is a file, not a folder"),
-                        ("f/sub", "--out: cannot create f/sub: Not a directory")]:
+    for out, needle in [("f", "--out f: exists and is not a folder"),
+                        ("f/sub", "--out f/sub: cannot create it (")]:
         for extra in ([], ["--overwrite"]):
             p = _cli("dry", "-n", "3", "--out", out, "--quiet", *extra, cwd=tmp_path)
             lines = p.stderr.strip().splitlines()
             assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr
     assert os.listdir(tmp_path) == ["f"] and (tmp_path / "f").read_text() == ""
+
+
+def test_out_dir_problem(tmp_path):
+    """The one check of ``--out`` that dry, paper and sweep share: it creates nothing."""
+    from omm_colloid.output import out_dir_problem
+    (tmp_path / "f").write_text("")
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("")
+    new = tmp_path / "a" / "b"
+    assert out_dir_problem(str(new)) is None and out_dir_problem(str(tmp_path / "full")) is None
+    assert "exists and is not a folder" in out_dir_problem(str(tmp_path / "f"))
+    assert f"({tmp_path / 'f'} is not a writable folder)" in out_dir_problem(str(tmp_path / "f/s"))
+    assert "(use --overwrite)" in out_dir_problem(str(tmp_path / "full"), overwrite=False)
+    assert out_dir_problem(str(tmp_path / "full"), overwrite=True) is None
+    assert not (tmp_path / "a").exists()
 
 
 def test_cli_start_from_another_run(tmp_path):

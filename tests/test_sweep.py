@@ -157,7 +157,8 @@ def test_sweep_cli_bad_input(tmp_path):
         assert p.returncode == 2 and needle in p.stderr.strip().splitlines()[-1]
         assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
     (tmp_path / "f").write_text("")
-    for out, needle in (("f", "exists and is not a folder"), ("f/sub", "cannot create f/sub")):
+    for out, needle in (("f", "--out f: exists and is not a folder"),
+                        ("f/sub", "--out f/sub: cannot create it (")):
         p = _cli("-n", "3", "--out", out, cwd=tmp_path)
         lines = p.stderr.strip().splitlines()
         assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr
