@@ -279,11 +279,13 @@ def _table1_row(job):
 def run_job(job):
     """Run one job (a dict from :func:`dry_job`, :func:`table1_row_job` or
     :func:`minmoment_jobs`) and return its result dict (picklable). Raises
-    KeyboardInterrupt without starting once a signal has stopped a run in this process
-    (:func:`omm_colloid.protocol.signal_seen`): a stopping pool's worker starts nothing new."""
+    KeyboardInterrupt(signal number) without starting once a signal has stopped a run in
+    this process (:func:`omm_colloid.protocol.signal_seen`): a stopping pool's worker starts
+    nothing new, and the command exits 128 + that signal (``cli.quiet_pipe``)."""
     from .protocol import signal_seen
-    if signal_seen():
-        raise KeyboardInterrupt(f"{job['label']}: not started, the pool is stopping")
+    signum = signal_seen()
+    if signum:
+        raise KeyboardInterrupt(signum)
     t0 = time.time()
     if job["kind"] == "dry":
         res = _dry_result(job, _dry_from_job(job))
@@ -347,8 +349,10 @@ def run_jobs(jobs, workers=None, progress=True):
     if workers == 1 or len(todo) <= 1:
         for i, job in enumerate(todo, 1):
             out[job["key"]] = run_job(job)
-            report(i, job, out[job["key"]])   # after a run a signal stopped, the next
-        return out                                 # run_job raises KeyboardInterrupt
+            report(i, job, out[job["key"]])
+            if signal_seen():   # the run a signal stopped (kept, resumable) ends the pool,
+                raise KeyboardInterrupt(signal_seen())   # the last one too: exit 128 + it
+        return out
     ex = ProcessPoolExecutor(max_workers=workers)
     futs = {ex.submit(run_job, job): job for job in todo}   # the workers start here
     try:
@@ -370,10 +374,8 @@ class _TermAsInterrupt:
 
     def __enter__(self):
         import signal
-        import threading
-        self._old = None
-        if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGTERM, self._handle)
+        from .protocol import install_signal_handlers
+        self._old = install_signal_handlers((signal.SIGTERM,), self._handle)
         return self
 
     @staticmethod
@@ -381,9 +383,8 @@ class _TermAsInterrupt:
         raise KeyboardInterrupt(signum)
 
     def __exit__(self, *exc):
-        import signal
-        if self._old is not None:
-            signal.signal(signal.SIGTERM, self._old)
+        from .protocol import restore_signal_handlers
+        restore_signal_handlers(self._old)
         return False
 
 

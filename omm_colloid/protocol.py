@@ -502,19 +502,36 @@ def check_engine_options(engine, options):
     importlib.import_module(ENGINES[engine]).check_options(options)
 
 
-#: set once a drying in this process was stopped by a signal (:func:`signal_seen`)
-_SIGNAL_SEEN = False
+#: the signal that stopped a drying in this process, None if none did (:func:`signal_seen`)
+_SIGNAL_SEEN = None
 
 
 def signal_seen(reset=False):
-    """Whether a drying in this process has been stopped by SIGINT or SIGTERM since the flag
-    was last reset (``reset=True`` clears it and returns the old value): a job pool's worker
+    """The number of the signal (SIGINT or SIGTERM) that stopped a drying in this process
+    since the flag was last cleared, or None; ``reset=True`` clears it. A job pool's worker
     (``paper.run_job``) then starts no further run; ``paper.run_jobs`` clears it first."""
     global _SIGNAL_SEEN
     seen = _SIGNAL_SEEN
     if reset:
-        _SIGNAL_SEEN = False
+        _SIGNAL_SEEN = None
     return seen
+
+
+def install_signal_handlers(signals, handler):
+    """Set ``handler`` for each of ``signals`` and return the old handlers, {signal: old},
+    for :func:`restore_signal_handlers`. Only the main thread may set handlers; in any other
+    thread (a Dask worker's) nothing is set and {} returned."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, handler) for sig in signals}
+
+
+def restore_signal_handlers(old):
+    import signal
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
 
 
 class _Interrupt:
@@ -529,16 +546,13 @@ class _Interrupt:
 
     def __enter__(self):
         import signal
-        import threading
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handle)
+        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), self._handle)
         return self
 
     def _handle(self, signum, frame):
         import signal
         global _SIGNAL_SEEN
-        _SIGNAL_SEEN = True
+        _SIGNAL_SEEN = _SIGNAL_SEEN or signum
         if self.signum is None:
             self.signum = signum
         elif signum == self.signum:
@@ -548,9 +562,7 @@ class _Interrupt:
         # passes SIGTERM on: paper.run_jobs) changes nothing: the step is being finished
 
     def __exit__(self, *exc):
-        import signal
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
+        restore_signal_handlers(self._old)
         return False
 
 
