@@ -60,8 +60,14 @@ def _quiet_failed_readers():
     """Silence Python's "Exception ignored in __del__" report while a run is read: a
     ``MDAnalysis.Universe`` that fails on a corrupt DCD leaves its reader half built, and that
     reader's ``close()`` fails on the file it never opened when it is freed, which would print
-    a traceback beside the one-line error."""
-    hook, sys.unraisablehook = sys.unraisablehook, lambda unraisable: None
+    a traceback beside the one-line error. Reports from anything else still go through."""
+    hook = sys.unraisablehook
+
+    def quiet(unraisable):
+        if not (getattr(unraisable.object, "__module__", None) or "").startswith("MDAnalysis."):
+            hook(unraisable)
+
+    sys.unraisablehook = quiet
     try:
         yield
     finally:
