@@ -16,28 +16,29 @@ stdout. ``benchmarks/bench_small.py --pairs`` times one evaluation of each form 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 
 import omm_colloid.protocol as protocol
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.system import Colloids
+from omm_colloid.script_options import int_list, integer, out_file
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--json", required=True)
-    ap.add_argument("--n", default="150,200")
-    ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--caps", default="200,110", help="values of ALL_PAIRS_MAX to compare")
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", required=True, type=out_file)
+    ap.add_argument("--n", type=int_list(2), default="150,200")
+    ap.add_argument("--repeat", type=integer(1), default=2)
+    ap.add_argument("--caps", type=int_list(0), default="200,110",
+                    help="values of ALL_PAIRS_MAX to compare")
     args = ap.parse_args(argv)
-    caps = [int(c) for c in args.caps.split(",")]
+    caps = args.caps
     shipped = protocol.ALL_PAIRS_MAX
     recs = []
     try:
-        for n in (int(x) for x in args.n.split(",")):
+        for n in args.n:
             col = Colloids.uniform(n, 90.0)
             first = protocol.dry(col, protocol.DryingSettings(stop_at_critical=True,
                                                               start_coverage=0.45))

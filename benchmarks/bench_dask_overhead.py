@@ -13,7 +13,6 @@ not the two vCPUs' contention that ``bench_sweep.py`` also contains.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -21,7 +20,8 @@ import tempfile
 import time
 
 from omm_colloid.sweep import local_cluster, make_jobs, run_one, start_method
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import integer, out_file
 
 
 def timed_run(job, out):
@@ -32,9 +32,9 @@ def timed_run(job, out):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--json")
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--workers", type=integer(1), default=1)
+    ap.add_argument("--json", type=out_file)
     a = ap.parse_args(argv)
     from distributed import Client
     jobs = make_jobs([3, 4, 5, 6], [60.0, 90.0, 120.0, 150.0], [0, 1, 2, 3])

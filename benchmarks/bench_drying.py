@@ -50,7 +50,9 @@ import tempfile
 import time
 
 import numpy as np
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import integer, number, out_file
+
 
 QUICK_CASES = [("openmm", 100), ("numpy", 100), ("openmm", 1000), ("numpy", 1000),
                ("openmm", 10000)]
@@ -241,13 +243,13 @@ def _time_per_call(f, repeat=20):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="a fixed window of steps per case")
-    ap.add_argument("--json", required=True, help="output file (list of records)")
-    ap.add_argument("--steps", type=int, default=6, help="window of --quick (default 6)")
-    ap.add_argument("--start-coverage", type=float, default=0.45,
+    ap.add_argument("--json", required=True, type=out_file, help="output file (list of records)")
+    ap.add_argument("--steps", type=integer(1), default=6, help="window of --quick (default 6)")
+    ap.add_argument("--start-coverage", type=number(gt=0.0, lt=1.0), default=0.45,
                     help="start coverage of --quick runs (default 0.45)")
-    ap.add_argument("--time-limit", type=float, default=None,
+    ap.add_argument("--time-limit", type=number(gt=0.0), default=None,
                     help="cut a case after this many seconds (default: 300 quick, 1800 full)")
     ap.add_argument("--only", default=None, help="comma-separated engine:n cases to run")
     ap.add_argument("--case", default=None, help=argparse.SUPPRESS)  # engine:n:quick:snapshot
@@ -260,13 +262,14 @@ def main(argv=None):
             json.dump(rec, fh)
         return 0
     cases = QUICK_CASES if a.quick else FULL_CASES
-    if a.only:
+    if a.only is not None:
         want = [tuple(x.split(":")) for x in a.only.split(",")]
         known = {c[0] for c in cases} | {"openmm-newton", "openmm-cpu"}
-        bad = [":".join(w) for w in want if len(w) != 2 or w[0] not in known or not w[1].isdigit()]
+        bad = [":".join(w) for w in want if len(w) != 2 or w[0] not in known
+               or not w[1].isdigit() or int(w[1]) < 2]
         if bad:
-            ap.error(f"--only: {', '.join(bad)}: not ENGINE:N with ENGINE one of "
-                     f"{', '.join(sorted(known))}")
+            ap.error(f"--only: {', '.join(bad) or repr(a.only)}: not ENGINE:N with N >= 2 and "
+                     f"ENGINE one of {', '.join(sorted(known))}")
         cases = [(e, int(n)) for e, n in want]
     records = []
     t_all = time.time()

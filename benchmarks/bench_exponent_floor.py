@@ -25,15 +25,16 @@ gave the same frames. The JSON holds a list of records {"case", "expression", "w
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.forces import REPULSION_NAME, find_force
 from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
 from omm_colloid.system import Colloids
+from omm_colloid.script_options import integer, out_file
+
 
 FLOORS = ("max(p_rep*(1-x), p_rep*(1-cut_rep))", "max(-p_rep*log(x), -p_rep*log(cut_rep))")
 UNFLOORED = ("p_rep*(1-x)", "-p_rep*log(x)")
@@ -65,10 +66,11 @@ def run(case, n, settings, unfloored):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--json", required=True)
-    ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=108, help="volume steps of the N = 1000 case")
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", required=True, type=out_file)
+    ap.add_argument("--repeat", type=integer(1), default=2)
+    ap.add_argument("--steps", type=integer(1), default=108,
+                    help="volume steps of the N = 1000 case")
     a = ap.parse_args(argv)
     cases = [("N = 9, complete", 9, DryingSettings()),
              ("N = 30, complete", 30, DryingSettings()),

@@ -31,7 +31,6 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse
 import json
 import platform
 import sys
@@ -44,7 +43,8 @@ from omm_colloid.forces import all_pairs_repulsion, make_repulsion_force
 from omm_colloid.geometry import DropletState, radius_for_coverage
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.system import Colloids, random_start
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import int_list, integer, out_file
 
 
 def one(n, engine, repeat):
@@ -102,14 +102,14 @@ def pair_cost(n):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--json", required=True)
-    ap.add_argument("--n", default="4,9,14,30")
-    ap.add_argument("--repeat", type=int, default=1)
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", required=True, type=out_file)
+    ap.add_argument("--n", type=int_list(2), default="4,9,14,30")
+    ap.add_argument("--repeat", type=integer(1), default=1)
     ap.add_argument("--pairs", action="store_true")
     ap.add_argument("--pairs-only", action="store_true", help="only the --pairs table")
     args = ap.parse_args(argv)
-    ns = [] if args.pairs_only else [int(x) for x in args.n.split(",")]
+    ns = [] if args.pairs_only else args.n
     dry(Colloids.uniform(3, 90.0))  # warm-up: imports, OpenMM plugin loading
     recs = []
     for n in ns:

@@ -13,7 +13,6 @@ Usage: python benchmarks/bench_sweep.py --json bench-sweep.json [--workers 2]
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -21,13 +20,14 @@ import tempfile
 import time
 
 from omm_colloid.sweep import make_jobs, run_one, run_sweep, start_method
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import integer, out_file
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--json", required=True)
-    ap.add_argument("--workers", type=int, default=2)
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", required=True, type=out_file)
+    ap.add_argument("--workers", type=integer(1), default=2)
     a = ap.parse_args(argv)
     jobs = make_jobs([3, 4, 5, 6], [60.0, 90.0, 120.0, 150.0], [0, 1, 2, 3])
     with tempfile.TemporaryDirectory() as tmp:

@@ -24,7 +24,6 @@ the scale-free shape distance and largest displacement between the two relaxed s
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -34,11 +33,12 @@ from pathlib import Path
 import numpy as np
 import openmm as mm
 
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.forces import set_capillary_state
 from omm_colloid.packing import shape_distance
 from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
 from omm_colloid.system import Colloids
+from omm_colloid.script_options import integer, number, out_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from profile_drying import CountIterations  # noqa: E402
@@ -147,16 +147,19 @@ class CompareBackend(OpenMMBackend):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("-n", type=int, default=1000)
-    ap.add_argument("--after", type=int, default=3, help="steps compared from V_c on")
-    ap.add_argument("--before", type=int, default=0, help="compare every K-th step before V_c")
-    ap.add_argument("--dt0", type=float, default=0.002, help="FIRE's first time step")
-    ap.add_argument("--dtmax", type=float, default=0.02, help="FIRE's largest time step")
-    ap.add_argument("--maxmove", type=float, default=1e-3, help="cap on one move (a)")
-    ap.add_argument("--chunk", type=int, default=20, help="FIRE steps between checks")
-    ap.add_argument("--max-fire", type=int, default=30000, help="FIRE steps per relaxation")
-    ap.add_argument("--json")
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("-n", type=integer(2), default=1000)
+    ap.add_argument("--after", type=integer(0), default=3, help="steps compared from V_c on")
+    ap.add_argument("--before", type=integer(0), default=0,
+                    help="compare every K-th step before V_c (0: none)")
+    ap.add_argument("--dt0", type=number(gt=0.0), default=0.002, help="FIRE's first time step")
+    ap.add_argument("--dtmax", type=number(gt=0.0), default=0.02,
+                    help="FIRE's largest time step")
+    ap.add_argument("--maxmove", type=number(gt=0.0), default=1e-3, help="cap on one move (a)")
+    ap.add_argument("--chunk", type=integer(1), default=20, help="FIRE steps between checks")
+    ap.add_argument("--max-fire", type=integer(1), default=30000,
+                    help="FIRE steps per relaxation")
+    ap.add_argument("--json", type=out_file)
     a = ap.parse_args(argv)
     colloids = Colloids.uniform(a.n, 90.0)
     s = DryingSettings()

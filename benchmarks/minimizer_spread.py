@@ -15,24 +15,25 @@ M, contacts, end, frames, wall time, and the energy at frames 240-360 every 40.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.system import Colloids
+from omm_colloid.script_options import out_file
+
 
 VARIANTS = [("default", {}), ("force_tol 5e-5", {"force_tol": 5e-5}),
             ("saddle_kick 2e-4", {"saddle_kick": 2e-4})]
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("-n", type=int, default=60)
     ap.add_argument("--angle", type=float, default=90.0)
-    ap.add_argument("--json")
+    ap.add_argument("--json", type=out_file)
     a = ap.parse_args(argv)
     if a.n < 2 or not 0.0 < a.angle < 180.0:
         ap.error(f"need -n >= 2 and --angle in (0, 180), got {a.n}, {a.angle}")

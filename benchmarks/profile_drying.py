@@ -18,7 +18,6 @@ run, at most every ``SAVE_EVERY_S`` seconds, so a killed run keeps the steps it 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -29,7 +28,8 @@ import openmm as mm
 from omm_colloid.packing import second_moment
 from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
 from omm_colloid.system import Colloids
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import integer, number, out_file
 
 
 #: seconds of wall time between two saves of the records during the run
@@ -83,11 +83,11 @@ class ProfiledBackend(OpenMMBackend):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("-n", type=int, default=1000)
-    ap.add_argument("--start-coverage", type=float, default=0.3)
-    ap.add_argument("--time-limit", type=float, default=600.0)
-    ap.add_argument("--json")
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("-n", type=integer(2), default=1000)
+    ap.add_argument("--start-coverage", type=number(gt=0.0, lt=1.0), default=0.3)
+    ap.add_argument("--time-limit", type=number(gt=0.0), default=600.0)
+    ap.add_argument("--json", type=out_file)
     a = ap.parse_args(argv)
     colloids = Colloids.uniform(a.n, 90.0)
     s = DryingSettings(start_coverage=a.start_coverage)

@@ -22,7 +22,6 @@ shared 2-core machine (load average 6-10 from other jobs) and include that load.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import os
@@ -35,7 +34,8 @@ OUT = os.path.join(HERE, "out", "critical")
 DEFAULT_NS = "4-30,40,50,60,70,80,90,100"
 
 from omm_colloid.reference import PAPER_TABLE1  # reference column only
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import int_range, integer
 
 
 def best_known(n):
@@ -109,12 +109,13 @@ def fmt(v, spec):
 
 
 def main(argv=None):
-    from omm_colloid.cli_packings import parse_range
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--ns", default=DEFAULT_NS)
-    p.add_argument("--workers", type=int, default=2)
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    p.add_argument("--ns", type=int_range(2, 1000), default=DEFAULT_NS,
+                   help=f"N, in 2..1000 (default {DEFAULT_NS})")
+    p.add_argument("--workers", type=integer(1), default=2,
+                   help="worker processes, at least 1; at most 2 are used (default 2)")
     a = p.parse_args(argv)
-    ns = parse_range(a.ns, 2, 1000)
+    ns = a.ns
     os.makedirs(os.path.join(OUT, "per_n"), exist_ok=True)
     t0 = time.time()
     results = {}

@@ -16,7 +16,6 @@ given is not a run.
     python runs/end_test_replay.py runs/out/s16_n5_30_from2vc [--tol 1e-3] [--ratio 2] [--closed]
         [--rigid]
 """
-import argparse
 import json
 import os
 import sys
@@ -24,8 +23,9 @@ import sys
 import numpy as np
 
 from omm_colloid.analysis import load_run_frames
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.protocol import replay_end_test
+from omm_colloid.script_options import existing_dir, integer, number, out_file
 
 
 def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):
@@ -54,10 +54,10 @@ def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("runs", nargs="+", help="run folders")
-    ap.add_argument("--tol", type=float, help="end_tol (default: the run's)")
-    ap.add_argument("--ratio", type=float, help="volume ratio (default: the run's)")
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("runs", nargs="+", type=existing_dir, help="run folders")
+    ap.add_argument("--tol", type=number(gt=0.0), help="end_tol (default: the run's)")
+    ap.add_argument("--ratio", type=number(gt=1.0), help="volume ratio (default: the run's)")
     shape = ap.add_mutually_exclusive_group()
     shape.add_argument("--closed", action="store_true", default=None,
                        help="compare the shapes with their contacts closed")
@@ -68,8 +68,9 @@ def main(argv=None):
                       help="fire only on a rigid packing (packing.is_rigid)")
     rule.add_argument("--any-packing", dest="rigid", action="store_false",
                       help="fire on any unchanged packing, floppy or rigid")
-    ap.add_argument("--last", type=int, default=5, help="anchors printed per run (default 5)")
-    ap.add_argument("--json", help="write the results here")
+    ap.add_argument("--last", type=integer(1), default=5,
+                    help="anchors printed per run (default 5)")
+    ap.add_argument("--json", type=out_file, help="write the results here")
     a = ap.parse_args(argv)
     out = []
     for d in a.runs:

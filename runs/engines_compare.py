@@ -17,16 +17,15 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
 from omm_colloid.output import atomic_write_text, write_json
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.reference import PAPER_TABLE2
-from omm_colloid.sweep import parse_range
 from omm_colloid.system import Colloids
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import check_out_dir, int_range, integer
 
 SAME = 2e-3
 
@@ -41,13 +40,14 @@ def _run(job):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="runs/out/engines_compare")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--n", default="3-14")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=integer(1), default=2)
+    ap.add_argument("--n", type=int_range(2), default="3-14")
+    ap.add_argument("--seed", type=integer(0), default=0)
     a = ap.parse_args(argv)
-    ns = parse_range(a.n)
+    check_out_dir(ap, a.out)
+    ns = a.n
     jobs = [(n, e, a.seed) for n in ns for e in ("openmm", "numpy")]
     with ProcessPoolExecutor(a.workers) as ex:
         res = list(ex.map(_run, jobs))

@@ -14,7 +14,6 @@ contact angle of the run). Writes ``OUT.csv`` and ``OUT.md``.
 
     python runs/evolver_critical.py runs/out --out runs/out/s11_critical_replay
 """
-import argparse
 import csv
 import json
 import os
@@ -23,11 +22,12 @@ import sys
 import numpy as np
 
 from omm_colloid.analysis import load_run
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.evolver import EVOLVER_DEFAULTS, contact_forces
 from omm_colloid.geometry import critical_volume
 from omm_colloid.packing import reference_angle_deg
 from omm_colloid.rigidity import JAM_TOLERANCE, jam_residual
+from omm_colloid.script_options import existing_dir, out_prefix
 
 FORCE_LIMIT = 0.1   # the sessions 5-10 default of ``critical_force``
 STEPS = EVOLVER_DEFAULTS["critical_steps"]
@@ -81,9 +81,9 @@ def replay(d):
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("folders", nargs="+")
-    p.add_argument("--out", required=True, help="output path without extension")
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    p.add_argument("folders", nargs="+", type=existing_dir)
+    p.add_argument("--out", required=True, type=out_prefix, help="output path without extension")
     a = p.parse_args()
     recs = []
     for d in run_folders(a.folders):

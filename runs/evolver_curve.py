@@ -13,7 +13,6 @@ of the same case in O) are given by folder instead; the files go to E:
 
     python runs/evolver_curve.py --evolver E --openmm O
 """
-import argparse
 import csv
 import json
 import os
@@ -22,7 +21,8 @@ import sys
 import numpy as np
 
 from omm_colloid.reference import PAPER_TABLE2
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import check, existing_dir, run_dir
 
 
 def load(d):
@@ -34,15 +34,19 @@ def load(d):
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("case", nargs="?",
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    p.add_argument("case", nargs="?", type=existing_dir,
                    help="a case folder of runs/evolver_table.py (holds openmm/, evolver/)")
-    p.add_argument("--evolver", help="an Evolver run folder (instead of CASE/evolver)")
-    p.add_argument("--openmm", help="an OpenMM run folder of the same case (CASE/openmm)")
+    p.add_argument("--evolver", type=run_dir,
+                   help="an Evolver run folder (instead of CASE/evolver)")
+    p.add_argument("--openmm", type=run_dir,
+                   help="an OpenMM run folder of the same case (CASE/openmm)")
     a = p.parse_args()
     if a.case:
         ev_dir, om_dir, out = (os.path.join(a.case, "evolver"), os.path.join(a.case, "openmm"),
                                a.case)
+        for d in (ev_dir, om_dir):
+            check(p, f"CASE {a.case}", run_dir, d)
     elif a.evolver and a.openmm:
         ev_dir, om_dir, out = a.evolver, a.openmm, a.evolver
     else:

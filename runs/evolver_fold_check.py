@@ -12,7 +12,6 @@ Usage: python runs/evolver_fold_check.py RUN_DIR [RUN_DIR ...]
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -22,7 +21,8 @@ import numpy as np
 
 from omm_colloid import evolver as ev
 from omm_colloid.analysis import load_run_frames
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import existing_dir
 
 
 def check_run(run_dir):
@@ -59,8 +59,8 @@ def check_run(run_dir):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("runs", nargs="+", metavar="RUN_DIR")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", metavar="RUN_DIR", type=existing_dir)
     args = ap.parse_args(argv)
     print("| run | contact angles (deg) | frames | W min | W max | frames the test ends |")
     print("|---|---|---|---|---|---|")

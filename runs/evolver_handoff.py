@@ -21,7 +21,6 @@ of the case from its random start. OUT/handoff.csv (and .json) has one row per f
     python runs/evolver_handoff.py runs/out/s13_n7_90_seed1 --frames 150,210,250,289 \\
         --out runs/out/s14_handoff_n7_90
 """
-import argparse
 import csv
 import json
 import os
@@ -30,11 +29,12 @@ import sys
 import numpy as np
 
 from omm_colloid.analysis import _positions_a, load_run_frames
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.comparison import compare_packings
 from omm_colloid.output import write_json
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.system import Colloids
+from omm_colloid.script_options import check_out_dir, int_list, run_dir
 
 COLUMNS = ["frame", "volume", "droplet_radius", "evolver_second_moment", "evolver_height_spread",
            "first_height_spread", "first_relax_rmsd",
@@ -49,9 +49,10 @@ def frames_of(run_dir):
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("evolver", help="an Evolver run folder (omm-colloid dry --engine evolver)")
-    p.add_argument("--frames", required=True,
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    p.add_argument("evolver", type=run_dir,
+                   help="an Evolver run folder (omm-colloid dry --engine evolver)")
+    p.add_argument("--frames", required=True, type=int_list(),
                    help="comma-separated frame numbers of that run (-1: its last frame)")
     p.add_argument("--out", required=True, help="folder for the OpenMM runs and the table")
     args = p.parse_args()
@@ -59,15 +60,13 @@ def main():
         fin = json.load(open(os.path.join(args.evolver, "final.json")))
         rows, traj = frames_of(args.evolver)
     except (OSError, ValueError, KeyError) as e:
-        sys.exit(f"evolver_handoff: {args.evolver}: not a finished run folder ({e})")
-    try:
-        picks = [int(x) for x in args.frames.split(",")]
-    except ValueError:
-        sys.exit(f"evolver_handoff: --frames {args.frames!r}: need comma-separated integers")
+        p.error(f"{args.evolver}: not a finished run folder ({e})")
+    picks = args.frames
     n_frames = min(len(rows), len(traj))
     bad = [k for k in picks if not -n_frames <= k < n_frames]
     if bad:
-        sys.exit(f"evolver_handoff: --frames {bad[0]}: the run has frames 0..{n_frames - 1}")
+        p.error(f"--frames {bad[0]}: the run has frames 0..{n_frames - 1}")
+    check_out_dir(p, args.out)
     colloids = Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"]))
     s = DryingSettings(seed=int(fin["parameters"]["seed"]))
     own = dry(colloids, s, out_dir=os.path.join(args.out, "openmm"))

@@ -13,14 +13,14 @@ Usage: python runs/evolver_pole_check.py FILE.fe [FILE.fe ...]
 """
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 
 import numpy as np
 
 from omm_colloid import evolver as ev
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import existing_file
 
 
 def check(path):
@@ -39,8 +39,8 @@ def check(path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("files", nargs="+", metavar="FILE.fe")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("files", nargs="+", metavar="FILE.fe", type=existing_file)
     args = ap.parse_args(argv)
     for path in args.files:
         try:

@@ -15,7 +15,6 @@ the surface's own Hessian is analytic and sparse.
 
     python runs/evolver_profile.py --n 6 --angle 30 --steps 8 --out runs/out/evolver_profile
 """
-import argparse
 import json
 import os
 import sys
@@ -26,7 +25,8 @@ from omm_colloid import evolver
 from omm_colloid.protocol import DryingSettings
 from omm_colloid.protocol import dry as protocol_dry
 from omm_colloid.system import Colloids
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import angle, check_out_dir, evolver_options, integer, need_evolver
 
 
 def kind(cmd):
@@ -96,21 +96,22 @@ def state_costs(path, n, repeat=100):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=6)
-    ap.add_argument("--angle", type=float, default=30.0)
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=integer(2), default=6)
+    ap.add_argument("--angle", type=angle, default=30.0)
     ap.add_argument("--steps", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--options", default="{}", help="engine options, JSON")
+    ap.add_argument("--seed", type=integer(0), default=0)
+    ap.add_argument("--options", type=evolver_options, default="{}", help="engine options, JSON")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out",
                                                   "evolver_profile"))
     a = ap.parse_args(argv)
     if a.steps < 1:
         ap.error(f"--steps {a.steps}: must be at least 1")
-    os.makedirs(a.out, exist_ok=True)
+    need_evolver(ap, a.options.get("binary"))
+    check_out_dir(ap, a.out)
     col = Colloids.uniform(a.n, a.angle)
     s = DryingSettings(engine="evolver", seed=a.seed)
-    backend = DumpingBackend(col, s, {**json.loads(a.options), "max_steps": a.steps})
+    backend = DumpingBackend(col, s, {**a.options, "max_steps": a.steps})
     backend.dump_path = os.path.abspath(os.path.join(a.out, "last_state.fe"))
     evolver.EvolverSession = TimedSession   # the backend opens its session on the 1st step
     t = time.perf_counter()

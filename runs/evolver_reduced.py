@@ -14,36 +14,39 @@ times are comparable), and prints both.
     python runs/evolver_reduced.py --n 4 --steps 0            # the whole drying
     python runs/evolver_reduced.py --n 9 --steps 6 --polish 0 --gtol 1e-3   # session 9's form
 """
-import argparse
-import json
 import os
 import sys
 import time
 
 from omm_colloid import evolver
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.protocol import DryingSettings
 from omm_colloid.system import Colloids
+from omm_colloid.script_options import angle, check_out_dir, evolver_options, integer, need_evolver, number
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=9)
-    ap.add_argument("--angle", type=float, default=90.0)
-    ap.add_argument("--steps", type=int, default=6, help="volume steps (0: to the end)")
-    ap.add_argument("--gtol", type=float, default=evolver.EVOLVER_DEFAULTS["reduced_gtol"],
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=integer(2), default=9)
+    ap.add_argument("--angle", type=angle, default=90.0)
+    ap.add_argument("--steps", type=integer(0), default=6, help="volume steps (0: to the end)")
+    ap.add_argument("--gtol", type=number(gt=0.0),
+                    default=evolver.EVOLVER_DEFAULTS["reduced_gtol"],
                     help="reduced_gtol of the reduced scheme (gamma_D a)")
-    ap.add_argument("--polish", type=int, default=evolver.EVOLVER_DEFAULTS["polish"],
+    ap.add_argument("--polish", type=integer(0), default=evolver.EVOLVER_DEFAULTS["polish"],
                     help="at most this many joint Newton steps ending each reduced step")
     ap.add_argument("--only", choices=["reduced", "newton"], default=None,
                     help="run one of the two schemes only")
-    ap.add_argument("--options", default="{}", help="engine options of both runs, JSON")
+    ap.add_argument("--options", type=evolver_options, default="{}",
+                    help="engine options of both runs, JSON")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out",
                                                   "evolver_reduced"))
     a = ap.parse_args(argv)
+    need_evolver(ap, a.options.get("binary"))
+    check_out_dir(ap, a.out)
     col = Colloids.uniform(a.n, a.angle)
     s = DryingSettings(engine="evolver", seed=0)
-    base = {**json.loads(a.options), "max_steps": a.steps or None}
+    base = {**a.options, "max_steps": a.steps or None}
     schemes = {"reduced": {"scheme": "reduced", "reduced_gtol": a.gtol, "polish": a.polish},
                "newton": {"scheme": "newton"}}
     for name, extra in schemes.items():

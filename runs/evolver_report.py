@@ -8,12 +8,12 @@ critical volumes, and the cost of each engine (wall time, per volume step, their
 
     python runs/evolver_report.py runs/out/s4_ev90 runs/out/s4_ev3150 --out runs/out/evolver_report
 """
-import argparse
 import csv
 import json
 import os
 import sys
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import check_out_dir, existing_dir
 
 COLS = [("n", "N", "{}"), ("angle", "theta", "{:g}"), ("M_min_ref", "M_2 (ref.)", "{}"),
         ("M_evolver", "M Evolver", "{:.4f}"), ("dev_evolver_pct", "dev. %", "{:+.3f}"),
@@ -36,15 +36,21 @@ def fmt(v, f):
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("folders", nargs="+")
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    p.add_argument("folders", nargs="+", type=existing_dir)
     p.add_argument("--out", default="runs/out/evolver_report")
     a = p.parse_args()
     rows = []
     for d in a.folders:
         path = os.path.join(d, "evolver_table.json")
-        if os.path.exists(path):
-            rows += json.load(open(path))
+        if not os.path.isfile(path):
+            p.error(f"{d}: not a runs/evolver_table.py folder (no evolver_table.json)")
+        try:
+            with open(path) as fh:
+                rows += json.load(fh)
+        except (OSError, ValueError) as e:
+            p.error(f"{path}: not readable ({e})")
+    check_out_dir(p, a.out)
     rows.sort(key=lambda r: (r["angle"], r["n"], r["seed"]))
     for r in rows:
         r["within"] = "yes" if abs(r["dev_evolver_pct"]) <= 0.5 else "NO"

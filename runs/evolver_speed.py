@@ -7,7 +7,6 @@ the common volumes against the first (reference) setting.
 
     python runs/evolver_speed.py --n 4 --angle 90 --steps 20 --out runs/out/evolver_speed
 """
-import argparse
 import json
 import os
 import sys
@@ -16,7 +15,8 @@ import time
 from omm_colloid import evolver
 from omm_colloid.protocol import DryingSettings
 from omm_colloid.system import Colloids
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import angle, check_out_dir, integer, need_evolver
 
 SETTINGS = {   # explicit, so a setting means the same whatever the engine's defaults
     # the engine's first scheme (the reference); 12-point lines, the mesh of the measurements
@@ -60,18 +60,24 @@ for _v in SETTINGS.values():
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--n", type=int, default=4)
-    p.add_argument("--angle", type=float, default=90.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=20, help="volume steps (0: to the end)")
-    p.add_argument("--settings", default="joint,split")
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=integer(2), default=4)
+    p.add_argument("--angle", type=angle, default=90.0)
+    p.add_argument("--seed", type=integer(0), default=0)
+    p.add_argument("--steps", type=integer(0), default=20, help="volume steps (0: to the end)")
+    p.add_argument("--settings", default="joint,split",
+                   help="comma-separated names of SETTINGS (default joint,split)")
     p.add_argument("--out", default="runs/out/evolver_speed")
     a = p.parse_args()
-    os.makedirs(a.out, exist_ok=True)
+    names = a.settings.split(",")
+    bad = [name for name in names if name not in SETTINGS]
+    if bad:
+        p.error(f"--settings: {bad[0]!r} is not one of {', '.join(SETTINGS)}")
+    need_evolver(p)
+    check_out_dir(p, a.out)
     col = Colloids.uniform(a.n, a.angle)
     rows = {}
-    for name in a.settings.split(","):
+    for name in names:
         opts = dict(SETTINGS[name], max_steps=a.steps or None)
         d = os.path.join(a.out, f"N{a.n}-{a.angle:g}-s{a.seed}-{name}")
         t = time.time()

@@ -34,7 +34,6 @@ Usage: python runs/evolver_spring.py [--cluster octahedron|pair] [--angles 30,90
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -44,7 +43,8 @@ import time
 
 import numpy as np
 
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import check_out_dir, float_list, int_list, number
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 #: pull step in delta (a) and the largest pull, per contact angle: the liquid lets go of a
@@ -213,23 +213,19 @@ def plot(cases, path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cluster", default="octahedron", choices=sorted(CLUSTERS))
-    ap.add_argument("--angles", default="30,90,150")
-    ap.add_argument("--R", type=float, default=2.0, help="droplet radius (a)")
-    ap.add_argument("--line-points", default="12,16")
-    ap.add_argument("--spacing", type=float, default=0.3,
+    ap.add_argument("--angles", type=float_list(), default="30,90,150")
+    ap.add_argument("--R", type=number(), default=2.0, help="droplet radius (a)")
+    ap.add_argument("--line-points", type=int_list(), default="12,16")
+    ap.add_argument("--spacing", type=number(gt=0.0), default=0.3,
                     help="free-surface edge length at the start (a; the 150 deg lines are "
                          "short, and their spacing would need ~4000 vertices)")
-    ap.add_argument("--max-delta", type=float, default=None,
+    ap.add_argument("--max-delta", type=number(), default=None,
                     help="largest pull delta (a); default 40 steps")
     ap.add_argument("--out", default=os.path.join(HERE, "out", "evolver_spring"))
     a = ap.parse_args(argv)
-    try:
-        angles = [float(x) for x in a.angles.split(",")]
-        points = [int(x) for x in a.line_points.split(",")]
-    except ValueError as e:
-        ap.error(f"--angles/--line-points: {e}")
+    angles, points = a.angles, a.line_points
     for t in angles:
         if t not in STEP:
             ap.error(f"--angles {t:g}: one of {', '.join(f'{k:g}' for k in STEP)}")
@@ -260,9 +256,8 @@ def main(argv=None):
         try:                       # a case to compute (finished ones are only read back)
             find_evolver()
         except EvolverNotFound as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-    os.makedirs(a.out, exist_ok=True)
+            ap.error(f"Surface Evolver: {e}")
+    check_out_dir(ap, a.out)
     cases = []
     for th in angles:
         laws = law_stiffness(a.R, th, n)

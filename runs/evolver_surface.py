@@ -10,14 +10,14 @@ small and vertices inside the spheres is a crumpled mesh.
 
     python runs/evolver_surface.py runs/out/s7_n6_90_sh05/N6-90-s0/evolver/evolver_failure.fe
 """
-import argparse
 import re
 import sys
 
 import numpy as np
 
 from omm_colloid.evolver import line_radii, penetration
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import existing_file
 
 TINY_FACET = 1e-6   # a^2
 
@@ -55,13 +55,13 @@ def read_dump(path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dump")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dump", type=existing_file)
     args = ap.parse_args(argv)
     try:
         centres, radii, verts, cons, areas = read_dump(args.dump)
     except (OSError, ValueError) as e:
-        sys.exit(f"evolver_surface: {args.dump}: {e}")
+        ap.error(f"{args.dump}: {e}")
     n = len(centres)
     free = verts[cons == 0]
     on_line = cons > 0

@@ -10,7 +10,6 @@ campaign resumes where it stopped. One process, one case at a time.
 
     python runs/evolver_table.py --n 4-9 --angles 90,30,150 --out runs/out/evolver_table
 """
-import argparse
 import csv
 import json
 import os
@@ -20,10 +19,11 @@ import time
 from omm_colloid import evolver
 from omm_colloid.packing import shape_distance
 from omm_colloid.protocol import DryingSettings, dry
-from omm_colloid.ranges import parse_range
 from omm_colloid.reference import PAPER_TABLE2
 from omm_colloid.system import Colloids
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import angle_list, check_out_dir, evolver_options, int_range, integer, \
+    need_evolver
 
 FIELDS = ["n", "angle", "seed", "M_min_ref", "M_evolver", "M_openmm", "dev_evolver_pct",
           "dev_openmm_pct", "evolver_vs_openmm_pct", "packing_rmsd", "evolver_status",
@@ -66,20 +66,24 @@ def run_case(n, angle, seed, out, options):
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--n", default="4-9")
-    p.add_argument("--angles", default="90,30,150")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--options", default="{}", help="Evolver engine options (JSON)")
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    ns = sorted(PAPER_TABLE2)
+    p.add_argument("--n", type=int_range(ns[0], ns[-1]), default="4-9",
+                   help=f"N, within Table 2's {ns[0]}..{ns[-1]} (default 4-9)")
+    p.add_argument("--angles", type=angle_list, default="90,30,150")
+    p.add_argument("--seed", type=integer(0), default=0)
+    p.add_argument("--options", type=evolver_options, default="{}",
+                   help="Evolver engine options (JSON)")
     p.add_argument("--out", default="runs/out/evolver_table")
     a = p.parse_args()
-    options = json.loads(a.options)
-    os.makedirs(a.out, exist_ok=True)
+    options = a.options
+    need_evolver(p, options.get("binary"))
+    check_out_dir(p, a.out)
     jpath = os.path.join(a.out, "evolver_table.json")
     rows = json.load(open(jpath)) if os.path.exists(jpath) else []
     done = {(r["n"], r["angle"], r["seed"]) for r in rows}
-    for angle in (float(x) for x in a.angles.split(",")):
-        for n in parse_range(a.n):
+    for angle in a.angles:
+        for n in a.n:
             if (n, angle, a.seed) in done:
                 continue
             print(f"{time.strftime('%H:%M:%S')} start N={n} angle={angle:g}", flush=True)

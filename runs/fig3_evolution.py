@@ -10,19 +10,20 @@ Usage: python runs/fig3_evolution.py [--out runs/out/fig3] [--seed 0]
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
 from omm_colloid.paper import fig3
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import check_out_dir, integer
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out", "fig3"))
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=integer(0), default=0)
     a = ap.parse_args(argv)
+    check_out_dir(ap, a.out)
     s = fig3(a.out, a.seed, workers=1)
     print(f"M_critical = {s['M_critical']:.4f} (paper, reference: 27), M_final = "
           f"{s['M_final']:.4f} (paper, reference: 25.899 theory, 25.946 simulation); "

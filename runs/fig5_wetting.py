@@ -17,21 +17,24 @@ Usage: python runs/fig5_wetting.py [--out runs/out/fig5] [--seeds 3] [--workers 
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
 from omm_colloid.paper import FIG5_MIXTURES, fig5
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.protocol import ENGINES
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import WORKERS_HELP, check_out_dir, integer, need_evolver, number
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out", "fig5"))
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--engine", default="openmm")
-    ap.add_argument("--dv", type=float, default=None, help="relative volume step (default 0.01)")
+    ap.add_argument("--seeds", type=integer(1), default=3,
+                    help="seeds 0..S-1 per mixture, S at least 1 (default 3)")
+    ap.add_argument("--workers", type=integer(1), default=os.cpu_count() or 1, help=WORKERS_HELP)
+    ap.add_argument("--engine", default="openmm", choices=["openmm", *ENGINES])
+    ap.add_argument("--dv", type=number(gt=0.0, le=0.1), default=None,
+                    help="relative volume step, in (0, 0.1] (default 0.01)")
     ap.add_argument("--start-above-critical", type=float, default=None, metavar="X",
                     help="engine other than openmm: begin at the OpenMM run's frame at X V_c")
     ap.add_argument("--mixtures", nargs="+", default=None, metavar="N1,N2",
@@ -49,6 +52,9 @@ def main(argv=None):
         ap.error(f"--start-above-critical {x}: need a positive number")
     if x is not None and a.engine == "openmm":
         ap.error("--start-above-critical: only with an engine other than openmm")
+    if a.engine == "evolver":
+        need_evolver(ap)
+    check_out_dir(ap, a.out)
     settings = {"dv": a.dv} if a.dv else None
     s = fig5(a.out, tuple(range(a.seeds)), settings, a.engine, a.workers,
              start_above_critical=x, mixtures=mixtures)

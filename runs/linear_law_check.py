@@ -20,17 +20,17 @@ simulation). Usage: ``python runs/linear_law_check.py [--ns 4,9,12] [--angles 30
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import sys
 
 import numpy as np
 
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.forces import capillary_hessian
 from omm_colloid.geometry import DropletState, critical_radius, spherical_hessian
 from omm_colloid.packing import reference_angle_deg
+from omm_colloid.script_options import angle_list, check_out_dir, int_list
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RATIOS = (1.2, 2.0, 5.0)
@@ -55,22 +55,17 @@ def rows(ns, angles):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ns", default="4,9,12", help="comma-separated N (4..60)")
-    ap.add_argument("--angles", default="30,90,150", help="comma-separated contact angles (deg)")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ns", type=int_list(), default="4,9,12", help="comma-separated N (4..60)")
+    ap.add_argument("--angles", type=angle_list, default="30,90,150",
+                    help="comma-separated contact angles (deg)")
     ap.add_argument("--out", default=os.path.join(HERE, "out", "linear_law"))
     a = ap.parse_args(argv)
-    try:
-        ns = [int(x) for x in a.ns.split(",")]
-        angles = [float(x) for x in a.angles.split(",")]
-    except ValueError as e:
-        ap.error(f"--ns/--angles: {e}")
+    ns, angles = a.ns, a.angles
     bad = [n for n in ns if reference_angle_deg(n) is None]
     if bad:
         ap.error(f"--ns {bad[0]}: no Tammes packing shipped (4..60)")
-    bad = [t for t in angles if not 0.0 < t < 180.0]
-    if bad:
-        ap.error(f"--angles {bad[0]:g}: need 0 < angle < 180")
+    check_out_dir(ap, a.out)
     table = list(rows(ns, angles))
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "linear_law_check.csv"), "w", newline="") as fh:

@@ -16,7 +16,6 @@ Usage: ``python runs/min_moment_table.py [--ns 3-32] [--workers 2]``.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import os
@@ -26,7 +25,8 @@ from collections import Counter
 from multiprocessing import Pool
 
 import numpy as np
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import int_range, integer
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "out", "min_moment")
@@ -53,13 +53,14 @@ def describe(res):
 
 
 def main(argv=None):
-    from omm_colloid.cli_packings import parse_range
     from omm_colloid.reference import PAPER_TABLE2
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--ns", default="3-32")
-    p.add_argument("--workers", type=int, default=2)
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    p.add_argument("--ns", type=int_range(2, 32), default="3-32",
+                   help="N, in 2..32 (default 3-32)")
+    p.add_argument("--workers", type=integer(1), default=2,
+                   help="worker processes, at least 1; at most 2 are used (default 2)")
     a = p.parse_args(argv)
-    ns = parse_range(a.ns, 2, 32)
+    ns = a.ns
     os.makedirs(OUT, exist_ok=True)
     t0 = time.time()
     with Pool(min(a.workers, 2)) as pool:   # at most 2 processes (shared machine)

@@ -13,7 +13,6 @@ Usage: python runs/saddles.py [--n 7,8] [--seeds 8] [--out runs/out/saddles]
 """
 from __future__ import annotations
 
-import argparse
 import collections
 import os
 import sys
@@ -22,20 +21,22 @@ import time
 from omm_colloid.output import atomic_write_text, write_json
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.system import Colloids
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import check_out_dir, int_list, integer
 
 TOLERANCES = (0.8e-4, 1e-4, 1.25e-4)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", default="7,8")
-    ap.add_argument("--seeds", type=int, default=8)
+    ap = OneLineParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int_list(2), default="7,8")
+    ap.add_argument("--seeds", type=integer(1), default=8)
     ap.add_argument("--out", default="runs/out/saddles")
     args = ap.parse_args(argv)
+    check_out_dir(ap, args.out)
     t0 = time.time()
     rows = []
-    for n in (int(x) for x in args.n.split(",")):
+    for n in args.n:
         for kick in (0.0, DryingSettings().saddle_kick):
             found, saddles, runs = collections.Counter(), 0, 0
             for tol in TOLERANCES:

@@ -18,23 +18,25 @@ Usage: python runs/table1.py [--out runs/out/table1] [--ns 4-29] [--seed 0] [--w
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
-from omm_colloid.cli_analysis import parse_range
 from omm_colloid.paper import PAPER_TABLE1, table1  # noqa: F401  (PAPER_TABLE1 re-exported)
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import check_out_dir, int_range, integer
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out", "table1"))
-    ap.add_argument("--ns", default="4-29")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--ns", type=int_range(4, 29), default="4-29",
+                    help="N of the rows, within Table 1's 4..29 (default 4-29)")
+    ap.add_argument("--seed", type=integer(0), default=0)
+    ap.add_argument("--workers", type=integer(1), default=2,
+                    help="worker processes, at least 1 (default 2)")
     a = ap.parse_args(argv)
-    sys.stdout.write(table1(a.out, parse_range(a.ns), a.seed, a.workers))
+    check_out_dir(ap, a.out)
+    sys.stdout.write(table1(a.out, a.ns, a.seed, a.workers))
     return 0
 
 

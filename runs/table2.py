@@ -19,19 +19,20 @@ uniqueness sections, 192 runs; --quick: the main table with seed 0 only.)
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
 from omm_colloid.paper import NS_TABLE2, table2
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import WORKERS_HELP, check_out_dir, integer
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="runs/out/table2")
-    ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--seeds", type=integer(1), default=4,
+                    help="seeds 0..S-1 per N, S at least 1 (default 4)")
+    ap.add_argument("--workers", type=integer(1), default=os.cpu_count() or 1, help=WORKERS_HELP)
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--full", action="store_true",
                    help="add the sensitivity and uniqueness sections (192 runs)")
@@ -39,6 +40,7 @@ def main(argv=None):
                    help="the main table only (the default; kept for old command lines)")
     g.add_argument("--quick", action="store_true", help="the main table with seed 0 only")
     args = ap.parse_args(argv)
+    check_out_dir(ap, args.out)
     seeds = [0] if args.quick else list(range(args.seeds))
     extras = args.full
     angles = [30.0, 90.0, 150.0] if extras else [90.0]

@@ -11,25 +11,26 @@ Usage: python runs/uniqueness.py [--out runs/out/uniqueness] [--ns 3-14]
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
-from omm_colloid.cli_analysis import parse_range
 from omm_colloid.paper import uniqueness
-from omm_colloid.cli import quiet_pipe
+from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.script_options import WORKERS_HELP, angle_list, check_out_dir, int_range, integer
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out", "uniqueness"))
-    ap.add_argument("--ns", default="3-14")
-    ap.add_argument("--angles", default="10,50,90,130,170")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--ns", type=int_range(2), default="3-14", help="N, at least 2 (default 3-14)")
+    ap.add_argument("--angles", type=angle_list, default="10,50,90,130,170",
+                    help="contact angles, degrees in (0, 180) (default 10,50,90,130,170)")
+    ap.add_argument("--seeds", type=integer(1), default=3,
+                    help="seeds 0..S-1 per cell, S at least 1 (default 3)")
+    ap.add_argument("--workers", type=integer(1), default=os.cpu_count() or 1, help=WORKERS_HELP)
     a = ap.parse_args(argv)
-    angles = [float(x) for x in a.angles.split(",") if x.strip()]
-    uniqueness(a.out, parse_range(a.ns), angles, tuple(range(a.seeds)), a.workers)
+    check_out_dir(ap, a.out)
+    uniqueness(a.out, a.ns, a.angles, tuple(range(a.seeds)), a.workers)
     with open(os.path.join(a.out, "uniqueness.md")) as fh:
         sys.stdout.write(fh.read())
     return 0

@@ -168,7 +168,9 @@ def test_closed_stdout_pipe_ends_quietly(tmp_path):
 def test_run_scripts_end_quietly_on_a_closed_pipe(tmp_path):
     """``python runs/<script>.py | head``: every run and benchmark script ends through
     ``cli.quiet_pipe``, which turns the reader's going away into exit 141 without a
-    traceback (checked on a function that prints more than a pipe buffer holds)."""
+    traceback (checked on a function that prints more than a pipe buffer holds). Every
+    script parses with ``cli.OneLineParser``: an unknown option or a bad value (checked on
+    four of them) is one line on stderr naming it, exit 2, before any file is written."""
     import glob
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     scripts = sorted(glob.glob(os.path.join(root, "runs", "*.py"))
@@ -177,6 +179,30 @@ def test_run_scripts_end_quietly_on_a_closed_pipe(tmp_path):
     for path in scripts:
         text = open(path).read()
         assert text.rstrip().endswith("sys.exit(quiet_pipe(main))"), path
+        assert "OneLineParser(" in text and "ArgumentParser(" not in text, path
+    out = str(tmp_path / "out")
+    bad = {"runs/table2.py": [["--workers", "0"], "--workers", "got 0"],
+           "runs/fig5_wetting.py": [["--seeds", "-1"], "--seeds", "got -1"],
+           "runs/critical_table.py": [["--ns", "5-3"], "--ns", "'5-3'"],
+           "benchmarks/bench_drying.py": [["--steps", "0"], "--steps", "got 0"]}
+    procs = []
+    for script, (args, flag, value) in bad.items():
+        common = (["--json", str(tmp_path / "b.json")] if "bench" in script else
+                  [] if "critical" in script else ["--out", out])
+        for argv, needles in ((["--bogus-option"], ["--bogus-option"]), (args, [flag, value])):
+            cmd = [sys.executable, os.path.join(root, script), *common, *argv]
+            procs.append((cmd, needles, subprocess.Popen(
+                cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                cwd=tmp_path)))
+    for cmd, needles, p in procs:
+        stdout, stderr = p.communicate(timeout=60)
+        lines = stderr.splitlines()
+        assert p.returncode == 2 and len(lines) == 1, (cmd, stderr)
+        name = os.path.basename(cmd[1])
+        assert lines[0].startswith(f"{name}: error: "), (cmd, stderr)
+        assert all(n in lines[0] for n in needles), (cmd, stderr)
+        assert stdout == "", (cmd, stdout)
+    assert not os.path.exists(out) and not os.path.exists(tmp_path / "b.json")
     code = ("import sys; from omm_colloid.cli import quiet_pipe\n"
             "def main():\n    for _ in range(1000): print('x' * 1000)\n"
             "sys.exit(quiet_pipe(main))\n")
@@ -307,11 +333,33 @@ def test_a_job_pool_stops_its_workers_on_a_signal(tmp_path, sig):
     assert again.returncode == 0 and "read back" in again.stderr
 
 
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_serial_pool_ends_on_the_run_a_signal_stopped(tmp_path, sig):
+    """``run_jobs`` in this process (one job, or ``--workers 1``): a signal stops the
+    drying after its step with its frames kept, and the pool ends there with one line and
+    exit 128 + that signal, the last job too, not with exit 0 and a table of a half run."""
+    code = ("import sys; from omm_colloid import paper; from omm_colloid.cli import quiet_pipe\n"
+            f"job = paper.dry_job({str(tmp_path)!r}, 30, [90.0] * 30, 0)\n"
+            "sys.exit(quiet_pipe(paper.run_jobs, [job], 1, False))\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not list(tmp_path.rglob("frames.csv")) and time.time() - t0 < 60:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    p.send_signal(sig)
+    err = p.stderr.read()
+    assert p.wait(timeout=60) == 128 + sig, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and signal.Signals(sig).name in lines[0], err
+    fin = list(tmp_path.rglob("final.json"))
+    assert len(fin) == 1 and '"interrupted"' in fin[0].read_text()
+
+
 def test_a_signal_met_by_an_earlier_drying_does_not_stop_a_later_pool(tmp_path):
     """A drying stopped by SIGINT in this process (an interactive session) leaves the flag
     that stops a pool's workers set; ``run_jobs`` clears it, so later jobs still run."""
     from omm_colloid import paper, protocol
-    protocol._SIGNAL_SEEN = True
+    protocol._SIGNAL_SEEN = signal.SIGINT
     jobs = [paper.dry_job(str(tmp_path), 3, [90.0] * 3, 0)]
     res = paper.run_jobs(jobs, workers=1, progress=False)
     assert list(res.values())[0]["status"] == "completed" and not protocol.signal_seen()
