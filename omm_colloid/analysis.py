@@ -190,15 +190,17 @@ class StartError(ValueError):
         self.option, self.message = option, message
 
 
-def start_from_run(run_dir, n, frame=None, above_critical=None):
+def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     """``(positions (n, 3) in a, droplet radius in a, info)``: a frame of the run in ``run_dir``
     to begin a drying at (``protocol.dry(start=)``; ``omm-colloid dry --start-from``).
 
     ``frame``: its index (negative: from the end; default the last); or ``above_critical`` X:
     the last frame whose volume is at least X times the run's critical volume (final.json).
-    ``info`` = {"from" (absolute folder), "frame", "volume"}. Raises :class:`StartError`
-    (one line) for a folder without frames, a wrong sphere count, a frame out of range, X not
-    positive, no critical volume or no frame above X V_c, or both ``frame`` and X.
+    ``radii``: this run's sphere radii (a), which must be the run's (its final.json), else
+    its frames would overlap or float apart. ``info`` = {"from" (absolute folder), "frame",
+    "volume"}. Raises :class:`StartError` (one line) for a folder without frames, a wrong
+    sphere count or other radii, a frame out of range, X not positive, no critical volume or
+    no frame above X V_c, or both ``frame`` and X.
     """
     import json
     import math
@@ -214,6 +216,12 @@ def start_from_run(run_dir, n, frame=None, above_critical=None):
         raise StartError("start-from", f"{run_dir} has {u.atoms.n_atoms} spheres, this run {n}")
     if n_frames == 0:
         raise StartError("start-from", f"{run_dir} has no frames")
+    if radii is not None:
+        theirs = _run_radii(run_dir, n)
+        if not np.allclose(theirs, radii, rtol=1e-9, atol=0.0):
+            k = int(np.argmax(np.abs(theirs - np.asarray(radii, dtype=float))))
+            raise StartError("start-from", f"{run_dir}'s sphere {k} has radius {theirs[k]:g} a, "
+                             f"this run's {radii[k]:g} a: start from a run of the same spheres")
     if above_critical is not None:
         try:
             x = float(above_critical)

@@ -308,6 +308,7 @@ def _parse_resume(args, parser):
 def _parse_start(args, colloids, parser):
     """``dry(start=)`` from --start-from DIR[:FRAME] / --start-above-critical X, or None."""
     from .analysis import StartError, start_from_run
+    from .protocol import check_start_volume
     above = args.start_above_critical
     if not args.start_from:
         if above is not None:
@@ -318,9 +319,14 @@ def _parse_start(args, colloids, parser):
     if sep and head and tail.lstrip("-").isdigit():
         run_dir, frame = head, int(tail)
     try:
-        return start_from_run(run_dir, colloids.n, frame, above)
+        pos, R, info = start_from_run(run_dir, colloids.n, frame, above, colloids.radii)
     except StartError as e:
         parser.error(f"--{e.option}: {e.message}")
+    try:
+        check_start_volume(R, colloids)
+    except ValueError as e:
+        parser.error(f"--start-from {args.start_from}: {e}")
+    return pos, R, info
 
 
 def _cmd_dry(args, parser):
@@ -374,7 +380,7 @@ def _cmd_dry(args, parser):
         print(f"N = {colloids.n}: {result.status} ({result.end_reason}) after "
               f"{len(result.frames)} frames, {result.wall_s:.1f} s\n"
               f"final second moment M = {result.second_moment:.4f} a^2, "
-              f"{result.n_contacts} contacts, max overlap {100 * result.max_overlap:.3f} % of d0\n"
+              f"{result.n_contacts} contact{'' if result.n_contacts == 1 else 's'}, max overlap {100 * result.max_overlap:.3f} % of d0\n"
               f"{crit}\nfiles in {out}: topology.pdb trajectory.dcd frames.csv final.json")
     if result.status == "failed":
         print(f"omm-colloid: run failed: {result.message}", file=sys.stderr)

@@ -506,6 +506,19 @@ def check_engine_options(engine, options):
 _SIGNAL_SEEN = None
 
 
+def check_start_volume(R, colloids):
+    """The liquid volume (a^3) of a given start's droplet of radius ``R`` (a) carrying
+    ``colloids``; ValueError (one line) unless R is a positive number and that volume is
+    positive (a droplet smaller than the spheres' lenses holds no liquid to dry)."""
+    if not (math.isfinite(R) and R > 0):
+        raise ValueError(f"start droplet radius {R}: need a positive number (a)")
+    V = liquid_volume(R, colloids.a, colloids.theta_deg)
+    if not V > 0:
+        raise ValueError(f"the droplet of radius {R:.6g} a holds no liquid with these spheres "
+                         f"(volume {V:.3g} a^3)")
+    return V
+
+
 def signal_seen(reset=False):
     """The number of the signal (SIGINT or SIGTERM) that stopped a drying in this process
     since the flag was last cleared, or None; ``reset=True`` clears it. A job pool's worker
@@ -692,9 +705,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             if pos.shape != (colloids.n, 3) or not np.all(np.isfinite(pos)):
                 raise ValueError(f"start positions: shape {pos.shape}, need finite "
                                  f"({colloids.n}, 3)")
-            if not (math.isfinite(R) and R > 0):
-                raise ValueError(f"start droplet radius {R}: need a positive number (a)")
-            V, state = liquid_volume(R, a, th), DropletState(R, a, th)
+            V, state = check_start_volume(R, colloids), DropletState(R, a, th)
             start_record = {"droplet_radius": R, "positions": pos.tolist(),
                             **(start[2] if len(start) > 2 else {})}
         else:

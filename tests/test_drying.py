@@ -144,6 +144,8 @@ def test_cli_start_from_another_run(tmp_path):
     for args, needle in [
             (["--start-from", "nowhere"], "--start-from: nowhere is not a run folder"),
             (["-n", "6", "--start-from", "base"], "base has 5 spheres, this run 6"),
+            (["--radii", "1,1,1,1,2", "--start-from", "base"],
+             "base's sphere 4 has radius 1 a, this run's 2 a"),
             (["--start-from", "base:9999"], "frame 9999: base has frames 0.."),
             (["--start-from", "base", "--start-above-critical", "-1"], "-1 is not a positive"),
             (["--start-from", "base", "--start-above-critical", "1e9"], "no frame of base"),
@@ -154,6 +156,17 @@ def test_cli_start_from_another_run(tmp_path):
         last = p.stderr.strip().splitlines()[-1]
         assert p.returncode == 2 and needle in last and "Traceback" not in p.stderr, p.stderr
         assert not (tmp_path / "bad").exists()
+
+
+def test_a_start_whose_droplet_holds_no_liquid_is_refused():
+    """``dry(start=)`` with a droplet smaller than its spheres' lenses (a negative liquid
+    volume) is refused in one line, before any frame, instead of a run ending at once."""
+    from omm_colloid.protocol import check_start_volume
+    c = Colloids.uniform(4, 90.0)
+    pos = 1.5 * np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(3)
+    assert check_start_volume(3.0, c) > 0
+    with pytest.raises(ValueError, match="holds no liquid with these spheres"):
+        dry(c, DryingSettings(), start=(pos, 0.3))
 
 
 def test_cli_refuses_overwrite(tmp_path):
