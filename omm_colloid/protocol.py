@@ -547,14 +547,21 @@ def restore_signal_handlers(old):
         signal.signal(sig, handler)
 
 
+#: seconds after a stop signal in which the same signal again is the same request
+REPEAT_GRACE_S = 1.0
+
+
 class _Interrupt:
     """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly.
 
-    A second signal of the same kind falls through to Python's default behaviour.
+    The same signal again more than :data:`REPEAT_GRACE_S` later (Ctrl-C pressed twice)
+    stops at once, with KeyboardInterrupt(signal number); within that second it is the same
+    request, sent twice (``timeout`` and ``kill -- -PGID`` signal the process and its group).
     """
 
     def __init__(self):
         self.signum = None
+        self._first = None
         self._old = {}
 
     def __enter__(self):
@@ -567,10 +574,10 @@ class _Interrupt:
         global _SIGNAL_SEEN
         _SIGNAL_SEEN = _SIGNAL_SEEN or signum
         if self.signum is None:
-            self.signum = signum
-        elif signum == self.signum:
+            self.signum, self._first = signum, time.monotonic()
+        elif signum == self.signum and time.monotonic() - self._first > REPEAT_GRACE_S:
             signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt(signum)
         # a signal of the other kind (Ctrl-C reaches a pool's workers, then their parent
         # passes SIGTERM on: paper.run_jobs) changes nothing: the step is being finished
 
@@ -837,6 +844,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         finally:
             if bar is not None:
                 bar.close()
+            stopped_by = sys.exc_info()[0]
+            if stopped_by is not None and status == "completed":   # inside a step
+                status, reason = "interrupted", "interrupted"
+                message = f"stopped inside a step ({stopped_by.__name__}) at volume {V:.6g}"
             last = frames[-1] if frames else None
             result = DryingResult(
                 colloids=colloids, settings=s, status=status, end_reason=reason,

@@ -29,6 +29,27 @@ def _dcd_frames(out):
                             os.path.join(out, "trajectory.dcd")).trajectory.n_frames
 
 
+def test_a_repeated_stop_signal_within_the_grace_is_one_request(monkeypatch):
+    """``timeout`` and ``kill -- -PGID`` deliver SIGTERM twice (to the process and to its
+    group): within ``REPEAT_GRACE_S`` the second is the same request, and the step is still
+    finished; the same signal later (Ctrl-C pressed again) stops at once, naming it."""
+    from omm_colloid import protocol
+    monkeypatch.setattr(protocol, "REPEAT_GRACE_S", 0.2)
+    before = signal.getsignal(signal.SIGTERM)
+    with protocol._Interrupt() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        assert stop.signum == signal.SIGTERM
+        time.sleep(0.3)
+        with pytest.raises(KeyboardInterrupt) as e:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)
+        assert e.value.args == (signal.SIGTERM,)
+    assert signal.getsignal(signal.SIGTERM) == before
+    protocol.signal_seen(reset=True)
+
+
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_interrupt_then_resume_equals_straight_run(tmp_path, sig, code):
     args = ["dry", "-n", "9", "--seed", "4", "--quiet"]
