@@ -840,7 +840,11 @@ class EvolverSession:
         self.proc = subprocess.Popen([self.binary, "-x", datafile], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True, bufsize=1, cwd=workdir,
-                                     preexec_fn=_parent_death_signal())
+                                     preexec_fn=_parent_death_signal(),
+                                     start_new_session=True)
+        # its own session: a signal to the whole process group (Ctrl-C in a terminal,
+        # `timeout`, `kill -- -PGID`) reaches only Python, which finishes the step and dumps
+        # the surface (an interrupted run's checkpoint) before it closes this session;
         # an Evolver left behind spins on its closed stdin (orphans of crashed scripts were
         # found at 40-100 % of a core): kill it when this session is collected or Python
         # exits, and, on Linux, when Python is killed (_parent_death_signal; session 27 found

@@ -1100,7 +1100,9 @@ def test_penetration_of_the_free_surface_into_a_sphere():
 @needs_evolver
 def test_interrupted_run_resumes_on_its_own_surface(tmp_path):
     """An interrupted Evolver run keeps its relaxed surface (checkpoint_evolver.fe) and the
-    resumed run goes on from it: the same frames as a straight run, not a fresh mesh."""
+    resumed run goes on from it: the same frames as a straight run, not a fresh mesh. Evolver
+    runs in its own session, so that a signal to the whole process group (Ctrl-C in a
+    terminal, ``timeout``) does not reach it before Python has dumped that surface."""
     import signal
     from omm_colloid.protocol import dry as protocol_dry
 
@@ -1110,6 +1112,7 @@ def test_interrupted_run_resumes_on_its_own_surface(tmp_path):
         def relax(self):
             StopAfter.calls += 1
             if StopAfter.calls == 3:
+                assert os.getsid(self.session.proc.pid) != os.getsid(0)
                 os.kill(os.getpid(), signal.SIGINT)
             return super().relax()
 
