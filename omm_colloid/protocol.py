@@ -588,6 +588,20 @@ class _Interrupt:
 
 CHECKPOINT_JSON = "checkpoint.json"
 CHECKPOINT_OPENMM = "checkpoint.chk"
+#: files an earlier run in the same folder may have left, removed when a new run starts
+#: there (``dry --overwrite``): its checkpoint, ``analyze``'s table, and a Surface Evolver
+#: run's checkpoint, kept surfaces and logs (glob patterns)
+EARLIER_RUN_FILES = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, "analysis.csv", "checkpoint_evolver.*",
+                     "evolver_*.fe", "evolver_*.log")
+
+
+def remove_earlier_run_files(out_dir):
+    """Remove :data:`EARLIER_RUN_FILES` from ``out_dir``; other files are left alone."""
+    import glob
+    for pattern in EARLIER_RUN_FILES:
+        for path in glob.glob(os.path.join(glob.escape(out_dir), pattern)):
+            if os.path.isfile(path):
+                os.unlink(path)
 
 
 def packing_change(pos_a, pos_b, radii=None):
@@ -731,6 +745,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         frames, critical, anchor, step0, V_next, last_step = [], None, None, 0, None, None
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
+            remove_earlier_run_files(out_dir)
         writer = RunWriter(out_dir, backend.topology, pos) if out_dir else None
     status, reason, message = "completed", "", ""
     engine_end = False   # an EngineEnd: the backend no longer holds the last frame's droplet

@@ -177,6 +177,24 @@ def test_cli_refuses_overwrite(tmp_path):
     assert os.listdir(tmp_path / "o") == ["keep.txt"]
 
 
+def test_overwrite_leaves_nothing_of_the_earlier_run(tmp_path):
+    """``--overwrite`` over an earlier run: its files the new run does not write itself
+    (``analyze``'s table, an Evolver run's kept surface and log, a checkpoint) are removed,
+    and a file of the user's is kept."""
+    from omm_colloid import evolver, protocol
+    assert _cli("dry", "-n", "4", "--out", "o", "--quiet", cwd=tmp_path).returncode == 0
+    assert _cli("analyze", "o", cwd=tmp_path).returncode == 0
+    for name in ("evolver_failure.fe", "evolver_failure.log", "checkpoint.json",
+                 *evolver.Backend.checkpoint_files, "keep.txt"):
+        (tmp_path / "o" / name).write_text("earlier")
+    p = _cli("dry", "-n", "3", "--out", "o", "--quiet", "--overwrite", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert sorted(os.listdir(tmp_path / "o")) == ["final.json", "frames.csv", "keep.txt",
+                                                  "topology.pdb", "trajectory.dcd"]
+    assert json.loads((tmp_path / "o" / "final.json").read_text())["n_particles"] == 3
+    assert "analysis.csv" in protocol.EARLIER_RUN_FILES
+
+
 def test_cli_runs_and_reports(tmp_path):
     p = _cli("dry", "-n", "3", "--out", "o", "--quiet", "--json", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
