@@ -32,7 +32,7 @@ def main(argv=None):
           f"M = {result.critical['second_moment']:.4f} a^2")
     print(f"final second moment M = {result.second_moment:.4f} a^2")
 
-    # read the trajectory back with MDAnalysis (DCD Angstrom = 10 a)
+    # read the trajectory back with MDAnalysis (the DCD is in Angstrom, 1 a = 10 A)
     u = oc.load_run(run_dir)
     M = oc.SecondMoment(u.atoms).run().results.second_moment
     assert np.allclose(M, [row["second_moment"] for row in result.frames], rtol=1e-5)

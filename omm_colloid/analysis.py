@@ -1,6 +1,6 @@
 """Trajectory analysis of drying runs with MDAnalysis (``AnalysisBase`` subclasses).
 
-A run's ``topology.pdb`` + ``trajectory.dcd`` hold Angstrom = 10 a (OpenMM nm stands for a);
+A run's ``topology.pdb`` + ``trajectory.dcd`` hold Angstrom, 1 a = 10 A (OpenMM nm stands for a);
 every class here converts back with :data:`ANGSTROM_PER_A` and reports lengths in units of a.
 The droplet centre is the origin of the simulation box.
 

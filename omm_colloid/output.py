@@ -92,7 +92,7 @@ class DCDWriter:
 
     The bytes are those of ``openmm.app.DCDFile`` for a non-periodic topology (little-endian
     CHARMM header, frame count and last step updated in the header at every frame, X, Y, Z
-    as float32 records in Angstrom = 10 nm), so OpenMM can append to it and MDAnalysis, mdtraj
+    as float32 records in Angstrom, 1 nm = 10 A), so OpenMM can append to it and MDAnalysis, mdtraj
     and VMD read it. OpenMM's writer converts coordinates in a Python loop (11 ms per frame at
     N = 1e4); this one costs one ``astype`` and three writes per frame (OPENMM_NOTES.md; the
     library writers of MDAnalysis and mdtraj cannot append, which a resumed run needs).

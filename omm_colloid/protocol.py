@@ -195,7 +195,7 @@ class DryingResult:
             "contact_angles_deg": list(self.colloids.contact_angles_deg),
             "radii": list(self.colloids.radii),
             "positions": np.asarray(self.positions).tolist(),
-            "units": {"length": "a (particle radius; DCD/PDB Angstrom = 10 a)",
+            "units": {"length": "a (particle radius; DCD/PDB store Angstrom: 1 a = 10 A)",
                       "second_moment": "a^2", "energy": "gamma_D a^2", "volume": "a^3"},
             "second_moment": self.second_moment,
             "second_moment_at_contact": _at_contact(self.positions, self.colloids.radii),
