@@ -157,8 +157,11 @@ class AngularPacking(AnalysisBase):
 def load_run(run_dir):
     """MDAnalysis Universe of a run folder (``topology.pdb`` + ``trajectory.dcd``).
 
-    Raises ``FileNotFoundError`` when the folder does not hold a run.
+    Raises ``FileNotFoundError`` when the folder does not hold a run, and ValueError when
+    the DCD holds fewer frames than the run's final.json records (a truncated file).
     """
+    import json
+
     import MDAnalysis as mda
 
     top = os.path.join(run_dir, "topology.pdb")
@@ -168,7 +171,16 @@ def load_run(run_dir):
         raise FileNotFoundError(f"{run_dir}: not a drying run (missing {', '.join(missing)})")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # element-less atoms, no box: expected
-        return mda.Universe(top, traj)
+        u = mda.Universe(top, traj)
+    try:
+        with open(os.path.join(run_dir, "final.json")) as fh:
+            recorded = json.load(fh).get("n_frames")
+    except (OSError, ValueError):
+        recorded = None   # a run still going, or killed before its end: nothing to check
+    if isinstance(recorded, int) and u.trajectory.n_frames < recorded:
+        raise ValueError(f"trajectory.dcd holds {u.trajectory.n_frames} frames, final.json "
+                         f"records {recorded}: the file is truncated")
+    return u
 
 
 def load_run_frames(run_dir):

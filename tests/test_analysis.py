@@ -258,6 +258,26 @@ def test_cli_analyze_corrupt_dcd_is_one_line(n4_run, tmp_path):
     assert "cannot read the run" in lines[0] and not (d / "analysis.csv").exists()
 
 
+def test_cli_analyze_truncated_dcd_is_refused(n4_run, tmp_path):
+    """A DCD cut short (its header intact, frames missing) is not analysed as a shorter run:
+    exit 2, one line giving both counts, no analysis.csv."""
+    import shutil
+    import subprocess
+    import sys
+    _, out = n4_run
+    d = tmp_path / "run"
+    shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
+    n = json.loads((d / "final.json").read_text())["n_frames"]
+    dcd = (d / "trajectory.dcd").read_bytes()
+    (d / "trajectory.dcd").write_bytes(dcd[:len(dcd) * 2 // 3])
+    p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "analyze", str(d)],
+                       capture_output=True, text=True)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert f"final.json records {n}: the file is truncated" in lines[0]
+    assert not (d / "analysis.csv").exists()
+
+
 def test_dense_and_tree_pair_search_agree(monkeypatch):
     """Small N uses dense distances, large N a cKDTree: the same contacts, overlap, angle."""
     import omm_colloid.packing as pk
