@@ -22,13 +22,15 @@ COMMAND_MODULES = ["omm_colloid.cli", "omm_colloid.cli_analysis", "omm_colloid.c
 
 
 def _float_list(text, what):
+    items = [x.strip() for x in text.split(",")]
+    if not any(items):
+        raise argparse.ArgumentTypeError(f"{what}: empty list")
+    if not all(items):
+        raise argparse.ArgumentTypeError(f"{what}: an empty item in {text!r}")
     try:
-        vals = [float(x) for x in text.split(",") if x.strip() != ""]
+        return [float(x) for x in items]
     except ValueError:
         raise argparse.ArgumentTypeError(f"{what}: not a comma-separated list of numbers: {text!r}")
-    if not vals:
-        raise argparse.ArgumentTypeError(f"{what}: empty list")
-    return vals
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -159,6 +161,7 @@ def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
     from .protocol import (ENGINES, DryingSettings, available_platforms, check_engine_options,
                            check_minimizer, check_threads)
+    from .forces import check_repulsion
     from .output import out_dir_problem
     from .system import Colloids
 
@@ -176,6 +179,8 @@ def _parse_dry(args, parser):
         opts["contact_angles"] = None
     if args.contact_angles is not None:
         opts["contact_angle"] = None
+    if opts["contact_angle"] is not None and opts["contact_angles"] is not None:
+        fail("--config: give contact-angle or contact-angles, not both")
 
     def number(key, kind, flag):
         try:
@@ -235,11 +240,10 @@ def _parse_dry(args, parser):
     for r in radii:
         if not (math.isfinite(r) and r > 0.0):
             fail(f"--radii: {r} is not a positive radius")
-    rep = opts["repulsion"] or {}
-    for k, v in rep.items():
-        if k not in ("eps", "p", "cut") or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                or v <= 0:
-            fail(f"--config: repulsion.{k} = {v!r} is not a positive number for eps, p or cut")
+    try:
+        rep = check_repulsion(opts["repulsion"] or {})
+    except ValueError as e:
+        fail(f"--config: {e}")
     eopts = dict(opts["engine_options"] or {})
     for item in args.engine_option or []:
         key, eq, text = item.partition("=")

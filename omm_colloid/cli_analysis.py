@@ -16,7 +16,6 @@ import contextlib
 import csv
 import gc
 import io
-import json
 import os
 import sys
 
@@ -108,7 +107,8 @@ def _cmd_analyze(args, parser):
         res["units"] = {"second_moment": "a^2", "radius_of_gyration": "a",
                         "min_angle_deg": "deg", "min_circle_gap_deg": "deg",
                         "coverage": "fraction of the sphere"}
-        print(json.dumps(res))
+        from .output import json_text
+        print(json_text(res))
     else:
         print("frame second_moment(a^2)")
         for k, m in zip(res["frame"], res["second_moment"]):
@@ -173,7 +173,8 @@ def _cmd_rigidity(args, parser):
         print(f"omm-colloid: {e}", file=sys.stderr)
         return 1
     if args.json:
-        print(json.dumps(rows))
+        from .output import json_text
+        print(json_text(rows))
         return 0
     print(f"{'N':>3} {'n_c':>4} {'n_f':>4} {'n_m':>4} {'n_d':>4} {'1+n_d=n_m':>9}  "
           f"{'min angle':>11}  rattlers / mobile(freedoms)")

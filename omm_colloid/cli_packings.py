@@ -14,7 +14,6 @@ Every input error goes through ``parser.error``: one line on stderr, exit 2, bef
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 
@@ -145,8 +144,8 @@ def _cmd_critical(args, parser):
         print("omm-colloid: interrupted", file=sys.stderr)
         return 130
     if args.json:
-        json.dump(out, sys.stdout)
-        sys.stdout.write("\n")
+        from .output import json_text
+        print(json_text(out))
     elif out["min_angle_deg"] is None:
         print(f"N = {colloids.n}: no seed reached the critical volume")
     else:
@@ -180,8 +179,8 @@ def _cmd_tammes(args, parser):
            "source": ("Lai, Yue, Hao, Glover & Lv, Comput. Oper. Res. 151, 106121 (2023)"
                       if n >= 6 else "Hardin, Sloane & Smith, Tables of spherical codes")}
     if args.json:
-        json.dump(out, sys.stdout)
-        sys.stdout.write("\n")
+        from .output import json_text
+        print(json_text(out))
     else:
         print(f"N = {n}: best-known Tammes packing, min angular separation "
               f"{out['min_angle_deg']:.9f} deg ({out['source']})")
@@ -203,10 +202,10 @@ def _cmd_min_moment(args, parser):
         print("omm-colloid: interrupted (finished N are cached)", file=sys.stderr)
         return 130
     if args.json:
-        json.dump([{"n": r["n"], "second_moment": r["second_moment"],
-                    "positions": r["positions"], "n_contacts": r["n_contacts"],
-                    "cached": r["cached"]} for r in res], sys.stdout)
-        sys.stdout.write("\n")
+        from .output import json_text
+        print(json_text([{"n": r["n"], "second_moment": r["second_moment"],
+                          "positions": r["positions"], "n_contacts": r["n_contacts"],
+                          "cached": r["cached"]} for r in res]))
     else:
         print("   N   M_2 (a^2)  contacts  cached")
         for r in res:

@@ -31,6 +31,23 @@ CAPILLARY_NAME = "Capillary"
 REPULSION_DEFAULTS = {"eps": 0.001, "p": 10000.0, "cut": 1.01}
 
 
+def check_repulsion(params):
+    """``params`` (a dict of :data:`REPULSION_DEFAULTS`' keys) as floats; ValueError (one line)
+    for another key or a value that is not a finite number with eps > 0, p > 0 and cut > 1
+    (the cutoff lies beyond contact, in units of d0)."""
+    out = {}
+    for key, value in params.items():
+        if key not in REPULSION_DEFAULTS:
+            raise ValueError(f"repulsion.{key}: unknown (known: {', '.join(REPULSION_DEFAULTS)})")
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
+            and math.isfinite(value) and value > (1.0 if key == "cut" else 0.0)
+        if not ok:
+            need = "a number above 1 (units of d0)" if key == "cut" else "a positive number"
+            raise ValueError(f"repulsion.{key} = {value!r}: need {need}")
+        out[key] = float(value)
+    return out
+
+
 #: Beyond this exponent (an overlap of 0.1 % of d0, force ~1e5 gamma_D a, 100 times any contact
 #: force of a drying) the exponential is continued by its second-order Taylor polynomial, so a
 #: trial step of the minimiser into a deep overlap meets a stiff but finite force instead of
@@ -170,9 +187,9 @@ def make_repulsion_force(radii, form="exp", eps=None, p=None, cut=None):
     openmm.CustomNonbondedForce
         Named ``"ExcludedVolume"`` (:data:`REPULSION_NAME`).
     """
-    eps = REPULSION_DEFAULTS["eps"] if eps is None else eps
-    p = REPULSION_DEFAULTS["p"] if p is None else p
-    cut = REPULSION_DEFAULTS["cut"] if cut is None else cut
+    given = check_repulsion({k: v for k, v in (("eps", eps), ("p", p), ("cut", cut))
+                             if v is not None})
+    eps, p, cut = ({**REPULSION_DEFAULTS, **given}[k] for k in ("eps", "p", "cut"))
     f = mm.CustomNonbondedForce(repulsion_expression(form))
     f.addGlobalParameter("eps_rep", eps)
     f.addGlobalParameter("p_rep", p)

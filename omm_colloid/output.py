@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import struct
 import tempfile
@@ -17,7 +18,7 @@ import numpy as np
 from openmm import app, unit
 
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
-           "check_out_dir", "out_dir_problem"]
+           "json_text", "check_out_dir", "out_dir_problem"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2, deg).
 FRAME_COLUMNS = ["frame", "volume", "droplet_radius", "second_moment", "energy", "max_force",
@@ -53,9 +54,28 @@ def _jsonable(o):
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
+def _strict(o):
+    if isinstance(o, dict):
+        return {k: _strict(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple, np.ndarray)):
+        return [_strict(v) for v in (o.tolist() if isinstance(o, np.ndarray) else o)]
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def json_text(obj, indent=None):
+    """Strict JSON of ``obj``: NumPy arrays and scalars converted, NaN and infinities written
+    as null (Python would write the bare tokens NaN and Infinity, which strict parsers,
+    JavaScript's JSON.parse among them, refuse)."""
+    return json.dumps(_strict(obj), indent=indent, default=_jsonable, allow_nan=False)
+
+
 def write_json(path, obj):
-    """Atomic, indented JSON (NumPy arrays and scalars converted)."""
-    atomic_write_text(path, json.dumps(obj, indent=2, default=_jsonable) + "\n")
+    """Atomic, indented :func:`json_text`."""
+    atomic_write_text(path, json_text(obj, indent=2) + "\n")
 
 
 def out_dir_problem(path, overwrite=True):

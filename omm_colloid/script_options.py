@@ -94,9 +94,11 @@ def int_range(lo=None, hi=None):
 
 
 def _items(text, kind, what):
-    parts = [x.strip() for x in str(text).split(",") if x.strip()]
-    if not parts:
+    parts = [x.strip() for x in str(text).split(",")]
+    if not any(parts):
         _bad(f"an empty list: {text!r}")
+    if not all(parts):
+        _bad(f"an empty item in {text!r}")
     out = []
     for x in parts:
         try:

@@ -77,6 +77,7 @@ def _cli(*args, cwd):
     (["--saddle-kick", "-1"], "--saddle-kick"), (["--saddle-kick", "x"], "--saddle-kick"),
     (["-n", "3", "--radii", "1,-1,1"], "--radii"),
     (["-n", "3", "--contact-angles", "90,90"], "--contact-angles"),
+    (["-n", "3", "--contact-angles", "90,,90"], "--contact-angles: an empty item in '90,,90'"),
     (["--platform", "Nope"], "--platform"), (["--minimizer", "cg"], "--minimizer"),
     (["--minimizer", "newton", "--platform", "CPU"], "--minimizer newton: needs the Reference"),
     (["--minimizer", "newton", "--engine", "numpy"], "--minimizer newton: only for the openmm"),

@@ -149,7 +149,10 @@ def test_config_file_and_override(tmp_path):
 
 @pytest.mark.parametrize("text,needle", [("n = [", "not valid TOML"), ("colour = 3", "unknown option"),
                                           ("n = 4\ncontact-angles = [90, 90]", "--contact-angles"),
-                                          ("[repulsion]\neps = -1", "repulsion.eps")])
+                                          ("[repulsion]\neps = -1", "repulsion.eps"),
+                                          ("[repulsion]\ncut = 0.9", "repulsion.cut = 0.9: need"),
+                                          ("contact-angle = 90\ncontact-angles = [90, 90, 90]",
+                                           "not both")])
 def test_bad_config(tmp_path, text, needle):
     (tmp_path / "bad.toml").write_text(text)
     p = _cli("dry", "--config", "bad.toml", "--out", "o", cwd=tmp_path)
@@ -159,12 +162,27 @@ def test_bad_config(tmp_path, text, needle):
     assert p.returncode == 2 and "cannot read" in p.stderr
 
 
+def _no_nan(token):
+    raise AssertionError(f"{token} in JSON: not strict JSON")
+
+
+def test_json_files_are_strict(tmp_path):
+    """NaN and infinities (a run that failed before its first frame has no M) are written as
+    null: strict parsers (JavaScript's JSON.parse) refuse Python's bare NaN tokens."""
+    import numpy as np
+    from omm_colloid.output import write_json
+    write_json(str(tmp_path / "x.json"), {"m": float("nan"), "v": [np.float64("-inf"), 1.5],
+                                          "a": np.array([np.nan, 2.0]), "k": np.int64(3)})
+    assert json.loads((tmp_path / "x.json").read_text(), parse_constant=_no_nan) == {
+        "m": None, "v": [None, 1.5], "a": [None, 2.0], "k": 3}
+
+
 def test_forced_fault_keeps_frames(tmp_path):
     # an absurdly weak repulsion cannot keep the spheres apart: overlap beyond 1 % of d0
     (tmp_path / "weak.toml").write_text("n = 6\n[repulsion]\neps = 1e-6\np = 20\n")
     p = _cli("dry", "--config", "weak.toml", "--out", "o", "--quiet", cwd=tmp_path)
     assert p.returncode == 1 and "overlap" in p.stderr and "Traceback" not in p.stderr
-    fin = json.loads((tmp_path / "o" / "final.json").read_text())
+    fin = json.loads((tmp_path / "o" / "final.json").read_text(), parse_constant=_no_nan)
     assert fin["status"] == "failed" and "volume" in fin["message"]
     rows = _rows(tmp_path / "o" / "frames.csv")
     assert len(rows) == fin["n_frames"] == _dcd_frames(tmp_path / "o") > 0
