@@ -59,7 +59,7 @@ LAMBDA_MIN = 1e-6
 LAMBDA_START = 1e-3
 #: the relaxation gives up (returns where it is) when the damping would exceed this (gamma_D)
 LAMBDA_MAX = 1e12
-#: largest move of one sphere in one iteration (a)
+#: largest move of one sphere in one iteration (units of the smallest sphere radius)
 MAX_MOVE = 0.05
 #: deepest excluded-volume exponent a step may reach (repulsion_step_fraction)
 Z_MAX = 8.0
@@ -135,6 +135,7 @@ def newton_relax(evaluate, hessian, pos, radii, tol, max_iterations, p, form="ex
     """
     x = np.array(pos, dtype=float)
     n = len(x)
+    r_min = float(np.min(radii))
     energy, f = evaluate(x)
     lam = LAMBDA_START
     it = 0
@@ -157,7 +158,8 @@ def newton_relax(evaluate, hessian, pos, radii, tol, max_iterations, p, form="ex
             break
         s = s.reshape(n, 3)
         move = float(np.sqrt(np.max(np.einsum("ij,ij->i", s, s))))
-        alpha = min(1.0, MAX_MOVE / move, repulsion_step_fraction(x, s, radii, p, Z_MAX, form))
+        alpha = min(1.0, MAX_MOVE * r_min / move,
+                    repulsion_step_fraction(x, s, radii, p, Z_MAX, form))
         slope = -(fl @ s.ravel())
         while True:
             x_new = x + alpha * s

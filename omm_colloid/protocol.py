@@ -125,7 +125,10 @@ class EngineEnd(RuntimeError):
 
 @dataclass
 class DryingSettings:
-    """Parameters of one drying run (defaults: the documented set used for every case)."""
+    """Parameters of one drying run (defaults: the documented set used for every case).
+
+    Lengths (a), forces (gamma_D a) and the repulsion's energy are given for spheres of radius
+    1 a; a drying applies them scaled to its smallest sphere (:func:`scaled_settings`)."""
 
     dv: float = 0.01                 #: relative volume decrease per step where the packing changes
     dv_max: float = 0.1              #: largest step where nothing can change (adaptive)
@@ -477,6 +480,31 @@ def _kick(pos, sigma, rng):
     return q * (r / np.linalg.norm(q, axis=1)[:, None])
 
 
+def length_scale(colloids: Colloids) -> float:
+    """The run's length scale L (a): the smallest sphere radius. :func:`scaled_settings`
+    applies the settings' lengths, forces and repulsion energy for spheres of radius 1 a
+    times L, L and L^2."""
+    return float(min(colloids.radii))
+
+
+def scaled_settings(s: "DryingSettings", colloids: Colloids) -> "DryingSettings":
+    """The settings a drying of ``colloids`` runs with: ``saddle_kick``, ``shake`` and
+    ``critical_tol`` (a) times L, ``force_tol`` (gamma_D a) times L and the excluded volume's
+    ``eps`` (gamma_D a^2) times L^2, L = :func:`length_scale`. The defaults are set for spheres
+    of radius 1 a; capillary energies scale as L^2 and forces as L, so with this spheres of
+    radius s dry as a copy of spheres of radius 1 scaled by s (M by s^2), where fixed values
+    were loose or tight against their size (a kick of 3e-4 a broke a cluster of spheres of
+    0.1 a). Unchanged (the same object) for L = 1; final.json records the settings as given."""
+    L = length_scale(colloids)
+    if L == 1.0:
+        return s
+    from dataclasses import replace
+    rep = {**REPULSION_DEFAULTS, **(s.repulsion or {})}
+    rep["eps"] *= L * L
+    return replace(s, saddle_kick=s.saddle_kick * L, shake=s.shake * L,
+                   critical_tol=s.critical_tol * L, force_tol=s.force_tol * L, repulsion=rep)
+
+
 def make_backend(colloids: Colloids, s: "DryingSettings"):
     """The relaxation backend of engine ``s.engine`` (see :class:`OpenMMBackend`)."""
     if s.engine not in ("openmm", *ENGINES):
@@ -694,7 +722,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     run: ``runs/evolver_handoff.py``, ``omm-colloid dry --start-from``); final.json records it
     as ``start``, with the dict ``info`` (where it came from) merged in.
     """
-    s = settings or DryingSettings()
+    given = settings or DryingSettings()
+    s = scaled_settings(given, colloids)
     t0 = time.time()
     a, th = colloids.a, colloids.theta_deg
     backend = backend or make_backend(colloids, s)
@@ -865,7 +894,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 message = f"stopped inside a step ({stopped_by.__name__}) at volume {V:.6g}"
             last = frames[-1] if frames else None
             result = DryingResult(
-                colloids=colloids, settings=s, status=status, end_reason=reason,
+                colloids=colloids, settings=given, status=status, end_reason=reason,
                 positions=good, second_moment=last["second_moment"] if last else float("nan"),
                 max_overlap=last["max_overlap"] if last else float("nan"),
                 n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,

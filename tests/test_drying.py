@@ -96,6 +96,25 @@ def test_cli_bad_input(tmp_path, args, needle):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("scale", [0.01, 10.0])
+def test_spheres_of_another_size_dry_as_a_scaled_copy(scale):
+    """Spheres of radius s dry as spheres of radius 1 scaled by s (protocol.scaled_settings:
+    the kicks, tolerances and repulsion energy scale with the smallest radius): the same
+    critical frame and frames, M / s^2 and V_c / s^3 equal. With the fixed values of radius
+    1, a kick of 3e-4 a broke a cluster of spheres of 0.1 a and 0.01 a overlapped by 78 %."""
+    from omm_colloid.protocol import scaled_settings
+    s = DryingSettings(seed=1)
+    assert scaled_settings(s, Colloids.uniform(4, 90.0)) is s
+    ref = dry(Colloids.uniform(4, 90.0), s)
+    r = dry(Colloids((scale,) * 4, (90.0,) * 4), s)
+    assert r.status == ref.status == "completed" and len(r.frames) == len(ref.frames)
+    assert r.settings == s                              # final.json: the settings as given
+    assert r.critical["frame"] == ref.critical["frame"]
+    assert r.second_moment / scale ** 2 == pytest.approx(ref.second_moment, rel=1e-9)
+    assert r.critical["volume"] / scale ** 3 == pytest.approx(ref.critical["volume"], rel=1e-9)
+    assert r.max_overlap < 0.01
+
+
 def test_cli_out_that_cannot_be_a_folder(tmp_path):
     """``--out`` naming a file, or a folder under a file: one line naming it, exit 2, no files."""
     (tmp_path / "f").write_text("")
