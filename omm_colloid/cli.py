@@ -289,6 +289,11 @@ def _parse_resume(args, parser):
         with open(path) as fh:
             fin = json.load(fh)
     except (OSError, ValueError):
+        if os.path.isfile(os.path.join(out, "frames.csv")):
+            parser.error(f"--resume: {out} has frames but no readable final.json: the run is "
+                         "still going, or was killed (SIGKILL, a crash) before it could write "
+                         "its checkpoint; its frames are readable (analyze), and "
+                         "--overwrite starts it again")
         parser.error(f"--resume: {out} holds no readable final.json (not a run folder?)")
     if fin.get("status") != "interrupted" or not os.path.exists(os.path.join(out, CHECKPOINT_JSON)):
         parser.error(f"--resume: the run in {out} has status {fin.get('status')!r}, "
@@ -414,7 +419,9 @@ def quiet_pipe(func, *args):
 
 def main(argv=None):
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:   # named by the subcommand's parser: "omm-colloid dry: error: ..."
+        args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
     return quiet_pipe(args.handler, args, args.parser)
 
 

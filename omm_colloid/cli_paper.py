@@ -38,9 +38,9 @@ def register(sub):
         "paper", help="reproduce every table and figure of Lauga & Brenner (2004)",
         description="Run Table 1, Table 2, Figure 3, Figure 5, the uniqueness grid and the "
                     "minimal-moment clusters; write DIR/REPORT.md (ours beside the paper's), "
-                    "DIR/summary.json, PNG figures and every run (DIR/runs/). About 700 CPU-seconds: "
-                    "6-7 min on 2 free cores, 17 min measured on a shared 2-core machine; "
-                    "--quick: a tiny grid in under a minute (not the paper's numbers).")
+                    "DIR/summary.json, PNG figures and every run (DIR/runs/). 2-3 min on 2 free "
+                    "cores (README, 'Reproducing the paper'); --quick: a tiny grid in 15-30 s "
+                    "(not the paper's numbers).")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes (default: os.cpu_count())")

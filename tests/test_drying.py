@@ -85,7 +85,8 @@ def _cli(*args, cwd):
     (["--threads", "2"], "--threads 2: N = 9 runs on the Reference platform"),
     (["--threads", "2", "--engine", "numpy"], "--threads 2: only for the openmm"),
     (["--seed", "-1"], "--seed: must be a non-negative integer, got -1"),
-    (["--seed", "x"], "--seed"), (["--bogus"], "unrecognized arguments: --bogus"),
+    (["--seed", "x"], "--seed"),
+    (["--bogus"], "omm-colloid dry: error: unrecognized arguments: --bogus"),
 ])
 def test_cli_bad_input(tmp_path, args, needle):
     p = _cli("dry", *args, "--out", "o", cwd=tmp_path)
