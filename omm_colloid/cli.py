@@ -279,9 +279,9 @@ def _parse_dry(args, parser):
 
 
 def _parse_resume(args, parser):
-    """Colloids and settings of the interrupted run in ``args.resume`` (from its final.json)."""
+    """Colloids and settings of the interrupted (or killed) run in ``args.resume`` (from its final.json)."""
     from dataclasses import fields
-    from .protocol import CHECKPOINT_JSON, DryingSettings
+    from .protocol import DryingSettings, resume_problem
     from .system import Colloids
     out = args.resume
     path = os.path.join(out, "final.json")
@@ -291,13 +291,13 @@ def _parse_resume(args, parser):
     except (OSError, ValueError):
         if os.path.isfile(os.path.join(out, "frames.csv")):
             parser.error(f"--resume: {out} has frames but no readable final.json: the run is "
-                         "still going, or was killed (SIGKILL, a crash) before it could write "
-                         "its checkpoint; its frames are readable (analyze), and "
+                         "still going, or was killed (SIGKILL, a crash) before its first "
+                         "checkpoint; its frames are readable (analyze), and "
                          "--overwrite starts it again")
         parser.error(f"--resume: {out} holds no readable final.json (not a run folder?)")
-    if fin.get("status") != "interrupted" or not os.path.exists(os.path.join(out, CHECKPOINT_JSON)):
-        parser.error(f"--resume: the run in {out} has status {fin.get('status')!r}, "
-                     "not an interrupted run with a checkpoint")
+    problem = resume_problem(out, fin)
+    if problem:
+        parser.error(f"--resume: {problem}")
     names = {f.name for f in fields(DryingSettings)}
     params = {k: v for k, v in fin["parameters"].items() if k in names}
     if params.get("engine") == "evolver":

@@ -119,8 +119,8 @@ def dry_job(root, n, angles, seed=0, variant="default", settings=None, stop_at_c
     A folder that already holds a finished run of the same job (final.json: status completed
     or failed, the same settings, angles, start and omm_colloid version, made by this code:
     the same :func:`~omm_colloid.protocol.source_digest`) is read back instead of run again;
-    an interrupted one (same settings, angles, start and version) is resumed from its
-    checkpoint by this code. Delete the folder to run it afresh.
+    an interrupted one, or one killed after a checkpoint (same settings, angles, start and
+    version), is resumed from its checkpoint by this code. Delete the folder to run it afresh.
 
     Parameters
     ----------
@@ -196,8 +196,8 @@ def _dry_from_job(job):
         fin = None    # finished by other code: run afresh (an interrupted run still resumes)
     os.makedirs(job["out"], exist_ok=True)
     colloids = Colloids((1.0,) * job["n"], job["angles"])
-    resume = (fin is not None and fin.get("status") == "interrupted"
-              and os.path.exists(os.path.join(job["out"], "checkpoint.json")))
+    from .protocol import resume_problem
+    resume = fin is not None and resume_problem(job["out"], fin) is None
     return dry(colloids, s, out_dir=job["out"], start=None if resume else start, resume=resume)
 
 

@@ -619,8 +619,39 @@ CHECKPOINT_OPENMM = "checkpoint.chk"
 #: files an earlier run in the same folder may have left, removed when a new run starts
 #: there (``dry --overwrite``): its checkpoint, ``analyze``'s table, and a Surface Evolver
 #: run's checkpoint, kept surfaces and logs (glob patterns)
-EARLIER_RUN_FILES = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, "analysis.csv", "checkpoint_evolver.*",
-                     "evolver_*.fe", "evolver_*.log")
+EARLIER_RUN_FILES = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOINT_OPENMM + ".tmp",
+                     "analysis.csv", "checkpoint_evolver.*", "evolver_*.fe", "evolver_*.log")
+
+
+#: seconds of drying between the checkpoints a run writes while it goes on (with final.json,
+#: status "running"), so that a run killed without warning (SIGKILL, a crash, a lost machine)
+#: resumes from its last one; an interrupt (SIGINT/SIGTERM) writes one at once
+CHECKPOINT_EVERY_S = 300.0
+
+
+def _alive(pid):
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, TypeError, ValueError, OverflowError):
+        return True
+    return True
+
+
+def resume_problem(out_dir, fin):
+    """Why the run in ``out_dir`` (its final.json read as ``fin``) cannot be resumed, as one
+    line, or None: it needs a checkpoint and the status "interrupted", or "running" with the
+    process that ran it gone (a run killed without warning; one recorded on another machine
+    is taken to be gone)."""
+    status = fin.get("status")
+    if not os.path.exists(os.path.join(out_dir, CHECKPOINT_JSON)) or status not in (
+            "interrupted", "running"):
+        return f"the run in {out_dir} has status {status!r}, not an interrupted run with a checkpoint"
+    run = fin.get("running") or {}
+    if status == "running" and run.get("host") == _platform.node() and _alive(run.get("pid")):
+        return f"the run in {out_dir} is still running (pid {run.get('pid')} on this machine)"
+    return None
 
 
 def remove_earlier_run_files(out_dir):
@@ -783,6 +814,26 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         from tqdm import tqdm
         bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}",
                    initial=len(frames))
+    def make_result(status, reason, message):
+        """The DryingResult of the frames so far, and the backend's extras (final.json)."""
+        last = frames[-1] if frames else None
+        result = DryingResult(
+            colloids=colloids, settings=given, status=status, end_reason=reason,
+            positions=good, second_moment=last["second_moment"] if last else float("nan"),
+            max_overlap=last["max_overlap"] if last else float("nan"),
+            n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
+            paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
+            message=message)
+        result.schedule = schedule.describe()
+        result.relaxation = final_relaxation(last, getattr(backend, "tolerance", s.force_tol))
+        extras = backend.final_extras() if hook("final_extras") else {}
+        if start_record is not None:  # where the ramp began (not the random start)
+            extras["start"] = start_record
+        for key, value in extras.items():
+            setattr(result, key, value)
+        return result, extras
+
+    saved_at = time.time()
     with _Interrupt() as stop:
         try:
             for step in range(step0, max_steps + 1):
@@ -879,6 +930,14 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 prev = pos
                 last_step = {"step": step, "volume": V, "droplet_radius": R,
                              "next_volume": V_next, "schedule": schedule.get_state()}
+                if writer and time.time() - saved_at >= CHECKPOINT_EVERY_S:
+                    # between two steps, as an interrupt's: a killed run resumes from here
+                    _save_checkpoint(out_dir, backend, good, last_step, critical, anchor, rng,
+                                     time.time() - t0, True, start_record)
+                    running, extras = make_result("running", "", "")
+                    writer.write_final({**running.to_json(), **extras, "running": {
+                        "pid": os.getpid(), "host": _platform.node()}})
+                    saved_at = time.time()
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",
@@ -892,24 +951,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             if stopped_by is not None and status == "completed":   # inside a step
                 status, reason = "interrupted", "interrupted"
                 message = f"stopped inside a step ({stopped_by.__name__}) at volume {V:.6g}"
-            last = frames[-1] if frames else None
-            result = DryingResult(
-                colloids=colloids, settings=given, status=status, end_reason=reason,
-                positions=good, second_moment=last["second_moment"] if last else float("nan"),
-                max_overlap=last["max_overlap"] if last else float("nan"),
-                n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
-                paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
-                message=message)
-            result.schedule = schedule.describe()
-            result.relaxation = final_relaxation(last, getattr(backend, "tolerance", s.force_tol))
+            result, extras = make_result(status, reason, message)
             if (status == "completed" and frames and sys.exc_info()[0] is None
                     and hook("forces") and not engine_end):
                 result.stability = final_stability(backend, good, colloids.n)
-            extras = backend.final_extras() if hook("final_extras") else {}
-            if start_record is not None:  # where the ramp began (not the random start)
-                extras["start"] = start_record
-            for key, value in extras.items():
-                setattr(result, key, value)
             try:
                 if writer:
                     writer.close()
@@ -923,7 +968,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,
                                              rng, result.wall_s, clean, start_record)
                     else:
-                        ends = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, *hook("checkpoint_files", ()))
+                        ends = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOINT_OPENMM + ".tmp",
+                                *hook("checkpoint_files", ()))
                         for f in ends:
                             if os.path.exists(os.path.join(out_dir, f)):
                                 os.unlink(os.path.join(out_dir, f))
@@ -977,24 +1023,40 @@ def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wa
     """Protocol state after the last written frame (JSON, exact floats) + OpenMM checkpoint,
     or the backend's own state (hook ``save_state(out_dir)``) when the run stopped cleanly
     between two steps (``clean``); else any older backend state there is removed. ``start``:
-    the record of a given start (``dry(start=)``), so that the resumed run's final.json keeps it."""
+    the record of a given start (``dry(start=)``), so that the resumed run's final.json keeps it.
+
+    checkpoint.json is written last and holds the SHA-1 of each of the other files (``files``):
+    a run killed while it wrote them resumes from checkpoint.json's own positions
+    (:func:`_load_checkpoint`), not from a half-written or newer file."""
     from .output import write_json
     data = dict(last_step, positions=np.asarray(pos).tolist(), critical=critical,
                 anchor=None if anchor is None else [np.asarray(anchor[0]).tolist(), anchor[1],
                                                     anchor[2]],
                 rng=rng.bit_generator.state, wall_s=wall_s, start=start)
+    names = []
     ctx = getattr(backend, "context", None)
     if ctx is not None:
         backend.set_positions(pos)
-        with open(os.path.join(out_dir, CHECKPOINT_OPENMM), "wb") as fh:
+        path = os.path.join(out_dir, CHECKPOINT_OPENMM)
+        with open(path + ".tmp", "wb") as fh:
             fh.write(ctx.createCheckpoint())
+        os.replace(path + ".tmp", path)
+        names.append(CHECKPOINT_OPENMM)
     if getattr(backend, "save_state", None):
         for f in getattr(backend, "checkpoint_files", ()):
             if os.path.exists(os.path.join(out_dir, f)):
                 os.unlink(os.path.join(out_dir, f))
         if clean:
             backend.save_state(out_dir)
+            names += [f for f in backend.checkpoint_files if os.path.exists(os.path.join(out_dir, f))]
+    data["files"] = {f: _sha1(os.path.join(out_dir, f)) for f in names}
     write_json(os.path.join(out_dir, CHECKPOINT_JSON), data)
+
+
+def _sha1(path):
+    import hashlib
+    with open(path, "rb") as fh:
+        return hashlib.sha1(fh.read()).hexdigest()
 
 
 def read_frames(out_dir):
@@ -1017,13 +1079,17 @@ def _load_checkpoint(out_dir, backend):
     # frames written after the checkpoint (a resumed run killed without a checkpoint of its
     # own) are dropped here and by RunWriter(keep_frames=), so the run is redone from it
     frames = [f for f in frames if f["frame"] <= ck["step"]]
+    def intact(name):   # written with this checkpoint.json (older ones record no files)
+        path = os.path.join(out_dir, name)
+        return os.path.exists(path) and ("files" not in ck or ck["files"].get(name) == _sha1(path))
+
     ctx = getattr(backend, "context", None)
-    chk = os.path.join(out_dir, CHECKPOINT_OPENMM)
-    if ctx is not None and os.path.exists(chk):
-        with open(chk, "rb") as fh:
+    if ctx is not None and intact(CHECKPOINT_OPENMM):
+        with open(os.path.join(out_dir, CHECKPOINT_OPENMM), "rb") as fh:
             ctx.loadCheckpoint(fh.read())
     else:
         backend.set_positions(np.asarray(ck["positions"]))
-        if getattr(backend, "load_state", None):
-            backend.load_state(out_dir)
+        if getattr(backend, "load_state", None) and all(
+                intact(f) for f in getattr(backend, "checkpoint_files", ())):
+            backend.load_state(out_dir)   # else a fresh mesh, as after a stop inside a step
     return ck, frames

@@ -21,6 +21,11 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
+def _cli_code(code, *args, cwd):
+    return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, capture_output=True,
+                          text=True)
+
+
 def _dcd_frames(out):
     import MDAnalysis as mda
     with warnings.catch_warnings():
@@ -84,6 +89,50 @@ def test_interrupt_then_resume_equals_straight_run(tmp_path, sig, code):
     assert fin2["second_moment"] == pytest.approx(m_straight, rel=1e-6)
     assert len(_rows(frames)) == n_straight == _dcd_frames(tmp_path / "cut")
     assert not (tmp_path / "cut" / "checkpoint.json").exists()
+
+
+def test_a_run_killed_without_warning_resumes_from_its_last_checkpoint(tmp_path):
+    """A run writes a checkpoint and final.json (status "running") every CHECKPOINT_EVERY_S
+    (here shortened): killed by SIGKILL, it resumes from the last one and ends as a straight
+    run does, also from checkpoint.json's positions when a file it records is damaged; while
+    it still runs, --resume refuses it. Writing checkpoints does not change the trajectory
+    (the straight run here writes one after every step)."""
+    args = ["dry", "-n", "9", "--seed", "4", "--quiet"]
+    straight = _cli(*args, "--out", "straight", "--json", cwd=tmp_path)
+    assert straight.returncode == 0, straight.stderr
+    n_straight = len(_rows(tmp_path / "straight" / "frames.csv"))
+    code = ("import sys; from omm_colloid import protocol; from omm_colloid.cli import main\n"
+            "protocol.CHECKPOINT_EVERY_S = float(sys.argv[1]); sys.exit(main(sys.argv[2:]))\n")
+    every = _cli_code(code, "0", *args, "--out", "every", "--json", cwd=tmp_path)
+    assert every.returncode == 0, every.stderr
+    a, b = json.loads(every.stdout), json.loads(straight.stdout)
+    assert a["second_moment"] == b["second_moment"] and a["n_frames"] == b["n_frames"]
+    p = subprocess.Popen([sys.executable, "-c", code, "0.02", *args, "--dv", "0.002",
+                          "--out", "cut"], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    fin = tmp_path / "cut" / "final.json"
+    t0 = time.time()
+    while time.time() - t0 < 120 and not (fin.exists() and json.loads(fin.read_text())[
+            "n_frames"] > 200):
+        time.sleep(0.05)
+    early = _cli("dry", "--resume", "cut", "--quiet", cwd=tmp_path)
+    assert early.returncode == 2 and "is still running (pid" in early.stderr, early.stderr
+    p.kill()
+    p.wait(timeout=60)
+    ck = json.loads(fin.read_text())
+    assert ck["status"] == "running" and ck["running"]["pid"] == p.pid
+    assert (tmp_path / "cut" / "checkpoint.json").exists()
+    assert len(_rows(tmp_path / "cut" / "frames.csv")) >= ck["n_frames"] > 200
+    chk = tmp_path / "cut" / "checkpoint.chk"     # as if killed while writing it: not used
+    chk.write_bytes(chk.read_bytes()[:100])
+    resumed = _cli("dry", "--resume", "cut", "--quiet", "--json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    cut = _cli(*args, "--dv", "0.002", "--out", "cut-straight", "--json", cwd=tmp_path)
+    assert json.loads(resumed.stdout)["status"] == "completed"
+    assert json.loads(resumed.stdout)["second_moment"] == pytest.approx(
+        json.loads(cut.stdout)["second_moment"], rel=1e-6)
+    assert len(_rows(tmp_path / "cut" / "frames.csv")) == _dcd_frames(tmp_path / "cut") == \
+        len(_rows(tmp_path / "cut-straight" / "frames.csv"))
+    assert not (tmp_path / "cut" / "checkpoint.json").exists() and n_straight > 0
 
 
 def test_a_resumed_run_killed_hard_resumes_again_from_its_checkpoint(tmp_path):
