@@ -814,6 +814,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         from tqdm import tqdm
         bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}",
                    initial=len(frames))
+
     def make_result(status, reason, message):
         """The DryingResult of the frames so far, and the backend's extras (final.json)."""
         last = frames[-1] if frames else None
@@ -1079,6 +1080,7 @@ def _load_checkpoint(out_dir, backend):
     # frames written after the checkpoint (a resumed run killed without a checkpoint of its
     # own) are dropped here and by RunWriter(keep_frames=), so the run is redone from it
     frames = [f for f in frames if f["frame"] <= ck["step"]]
+
     def intact(name):   # written with this checkpoint.json (older ones record no files)
         path = os.path.join(out_dir, name)
         return os.path.exists(path) and ("files" not in ck or ck["files"].get(name) == _sha1(path))
