@@ -741,7 +741,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         start=None):
     """Dry a droplet carrying ``colloids``; write the run into ``out_dir`` if given.
 
-    Returns a :class:`DryingResult`. ``progress`` shows a bar on stderr. ``resume`` continues
+    Returns a :class:`DryingResult`. ``out_dir`` is written over, as ``dry --overwrite`` does
+    (an earlier run's files there are replaced, other files kept); the command line refuses a
+    non-empty folder without ``--overwrite``. ``progress`` shows a bar on stderr. ``resume`` continues
     the interrupted run in ``out_dir`` from its checkpoint (same settings, same result as an
     uninterrupted run). SIGINT/SIGTERM end the run after the current step with status
     "interrupted", every frame flushed and a checkpoint written. ``schedule`` (a
