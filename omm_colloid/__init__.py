@@ -15,7 +15,7 @@ volume schedules          :class:`VolumeSchedule`, :class:`Geometric`, :class:`C
 the drying protocol       :func:`dry` -> :class:`DryingResult`; :class:`DryingSettings`
 analysis (MDAnalysis)     :class:`SecondMoment`, :class:`Contacts`, :class:`AngularPacking`,
                           :func:`load_run`, :func:`analyze_run`
-comparing packings        :func:`compare_packings`, :func:`same_packing`
+comparing packings        :func:`compare_packings`, :func:`same_packing`, :func:`compare_run`
 ========================  ===============================================================
 """
 __version__ = "0.1.0"
@@ -35,7 +35,7 @@ _EXPORTS = {
     "dry": "protocol", "DryingSettings": "protocol", "DryingResult": "protocol",
     "SecondMoment": "analysis", "Contacts": "analysis", "AngularPacking": "analysis",
     "load_run": "analysis", "analyze_run": "analysis",
-    "compare_packings": "comparison", "same_packing": "comparison",
+    "compare_packings": "comparison", "same_packing": "comparison", "compare_run": "comparison",
 }
 
 _SUBMODULES = ("api", "geometry", "forces", "system", "schedules", "protocol", "analysis",

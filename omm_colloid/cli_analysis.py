@@ -1,7 +1,12 @@
-"""Subcommands ``analyze`` (a run's DCD through MDAnalysis) and ``rigidity`` (Table 1).
+"""Subcommands ``analyze`` (a run's DCD through MDAnalysis), ``compare`` (runs against the
+known packings) and ``rigidity`` (Table 1).
 
 ``omm-colloid analyze DIR [--json]``: per-frame second moment (a^2), radius of gyration (a),
 contacts, minimal angle and circle gap of the run in DIR; writes ``DIR/analysis.csv``.
+
+``omm-colloid compare DIR... [--json]``: each run's final cluster against the minimal-moment
+cluster of its N and its critical packing against the best-known Tammes packing
+(:func:`omm_colloid.comparison.compare_run`).
 
 ``omm-colloid rigidity -n RANGE --source reference|simulated [--json]``: contacts n_c,
 independent capillary forces n_f, modes n_m = 2N - 2 + n_f - n_c, continuous freedoms n_d and
@@ -30,7 +35,7 @@ def parse_range(text):
 
 
 def register(sub):
-    """Add ``analyze`` and ``rigidity`` to the ``omm-colloid`` subparsers."""
+    """Add ``analyze``, ``compare`` and ``rigidity`` to the ``omm-colloid`` subparsers."""
     a = sub.add_parser("analyze", help="analyse a run folder's trajectory with MDAnalysis",
                        description="Read DIR/topology.pdb and DIR/trajectory.dcd with MDAnalysis; "
                                    "print the second moment of every frame (units of a^2) and "
@@ -39,6 +44,16 @@ def register(sub):
     a.add_argument("--json", action="store_true",
                    help='print {"second_moment": [...], "radius_of_gyration": [...], ...}')
     a.set_defaults(handler=_cmd_analyze, parser=a)
+
+    c = sub.add_parser("compare", help="compare runs' clusters with the known packings",
+                       description="For each run folder: the final cluster against the "
+                                   "minimal-second-moment cluster of its N (M / M_2 - 1, same "
+                                   "packing, N <= 32; computed once and cached) and the critical "
+                                   "packing against the best-known Tammes packing (angle "
+                                   "deficit, same packing, N = 4..60). Identical spheres only.")
+    c.add_argument("dirs", nargs="+", metavar="DIR", help="folders written by omm-colloid dry")
+    c.add_argument("--json", action="store_true", help="print a JSON list, one object per run")
+    c.set_defaults(handler=_cmd_compare, parser=c)
 
     r = sub.add_parser("rigidity", help="contacts, forces and modes of critical packings (Table 1)",
                        description="Table 1 of Lauga & Brenner (2004): n_c, n_f, "
@@ -125,6 +140,55 @@ def _simulated_positions(n, seed, angle):
     if r.critical is None:
         raise RuntimeError(f"N={n}: the run ended ({r.end_reason}) before the critical volume")
     return r.critical["positions"]
+
+
+def _cmd_compare(args, parser):
+    from .comparison import compare_run
+    from .minmoment import min_moment_cluster
+
+    for d in args.dirs:
+        if not os.path.isfile(os.path.join(d, "final.json")):
+            parser.error(f"DIR: {d} is not a drying run (no final.json)")
+    seen = set()
+
+    def min_moment(n):   # the search takes seconds to a minute the first time for each N
+        res = min_moment_cluster(n)
+        if not res["cached"] and n not in seen:
+            print(f"omm-colloid compare: computed the minimal-moment cluster of N = {n} in "
+                  f"{res['wall_s']:.0f} s (cached from now on)", file=sys.stderr)
+        seen.add(n)
+        return res
+
+    rows = []
+    for d in args.dirs:
+        try:
+            rows.append(compare_run(d, min_moment))
+        except ValueError as e:
+            parser.error(str(e))
+    if args.json:
+        from .output import json_text
+        print(json_text(rows))
+        return 0
+
+    def cell(v, fmt):
+        return "-" if v is None else ("yes" if v else "no") if isinstance(v, bool) else fmt % v
+
+    width = max(len("run"), *(len(r["run"]) for r in rows))
+    print(f"{'run':<{width}} {'N':>4} {'status':<11} {'M':>10} {'M_2':>10} {'M/M_2-1':>9} "
+          f"{'same':>4}  {'crit angle':>10} {'Tammes':>9} {'deficit':>8} {'same':>4}")
+    for r in rows:
+        print(f"{r['run']:<{width}} {r['n']:>4} {str(r['status']):<11} "
+              f"{cell(r['second_moment'], '%.4f'):>10} {cell(r['min_moment'], '%.4f'):>10} "
+              f"{cell(r['moment_excess'] and 100 * r['moment_excess'], '%+.3f%%'):>9} "
+              f"{cell(r['same_as_min_moment'], '%s'):>4}  "
+              f"{cell(r['critical_min_angle_deg'], '%.4f'):>10} "
+              f"{cell(r['tammes_angle_deg'], '%.4f'):>9} "
+              f"{cell(r['angle_deficit'] and 100 * r['angle_deficit'], '%.3f%%'):>8} "
+              f"{cell(r['same_as_tammes'], '%s'):>4}" + (f"  ({r['note']})" if r["note"] else ""))
+    print("M_2: minimal second moment of N touching spheres (this package's search, "
+          "omm-colloid reference min-moment); Tammes: best-known packing (package data); "
+          "same: compare_packings, rmsd <= 0.02")
+    return 0
 
 
 def rigidity_rows(ns, source="reference", seed=0, contact_angle=90.0):

@@ -33,7 +33,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist, pdist
 
 __all__ = ["SAME_PACKING_TOL", "PackingComparison", "compare_packings", "same_packing",
-           "pair_distance_fingerprint"]
+           "pair_distance_fingerprint", "compare_run", "RUN_COMPARISON_KEYS"]
 
 #: Largest RMS deviation (in RMS radii, i.e. ~radians for unit vectors) of the same packing.
 #: A simulated critical packing deviates from its ideal circle packing by ~1e-3 (soft contacts)
@@ -190,3 +190,77 @@ def _small(x, y, fp, tol):
 def same_packing(pos_a, pos_b, **kw):
     """``compare_packings(...).same``."""
     return compare_packings(pos_a, pos_b, **kw).same
+
+
+#: Keys of :func:`compare_run`'s dict, in the order of ``omm-colloid compare``'s table.
+RUN_COMPARISON_KEYS = ("run", "n", "status", "second_moment", "min_moment", "moment_excess",
+                       "same_as_min_moment", "rmsd_to_min_moment", "critical_min_angle_deg",
+                       "tammes_angle_deg", "angle_deficit", "same_as_tammes", "rmsd_to_tammes",
+                       "note")
+
+
+def compare_run(run_dir, min_moment=None):
+    """A drying run's clusters against the known packings of identical spheres.
+
+    The final cluster (final.json ``positions``) against the minimal-second-moment cluster of
+    its N (:func:`omm_colloid.minmoment.min_moment_cluster`, computed once and cached;
+    N = 2..32; times r^2 for spheres of radius r): ``moment_excess = M / M_2 - 1`` and ``compare_packings`` of the free clusters
+    (``center=True``, scale-free). The critical packing (final.json ``critical``) against the
+    best-known Tammes packing of its N shipped with the package (N = 4..60):
+    ``angle_deficit = 1 - theta_min / theta_Tammes`` and ``compare_packings`` of the
+    directions seen from the droplet centre (``center=False``). A comparison that does not
+    apply (unequal radii; unequal contact angles for the critical packing, whose spheres then
+    sit at different heights; N out of range; no critical volume) is None, with the reason in
+    ``note``. ``min_moment``: a callable ``n -> min_moment_cluster dict`` (tests, caching).
+
+    Returns a dict with the keys :data:`RUN_COMPARISON_KEYS` (lengths in a, angles in degrees).
+    Raises ValueError (one line) for a folder without a readable final.json.
+    """
+    import json
+    import os
+
+    from .packing import load_reference_packing, min_angle_deg, reference_angle_deg
+
+    try:
+        with open(os.path.join(run_dir, "final.json")) as fh:
+            fin = json.load(fh)
+        n, pos = int(fin["n_particles"]), np.asarray(fin["positions"], dtype=float)
+        radii, angles = fin["radii"], fin["contact_angles_deg"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ValueError(f"{run_dir}: not a drying run (no readable final.json)") from None
+    out = dict.fromkeys(RUN_COMPARISON_KEYS)
+    out.update(run=run_dir, n=n, status=fin.get("status"), second_moment=fin.get("second_moment"))
+    notes = []
+    if len(set(radii)) > 1:
+        out["note"] = "unequal radii: the known packings are for identical spheres"
+        return out
+    if min_moment is None:
+        from .minmoment import MAX_N, min_moment_cluster as min_moment
+    else:
+        from .minmoment import MAX_N
+    m = out["second_moment"]
+    if 2 <= n <= MAX_N and m is not None and np.all(np.isfinite(pos)):
+        ref = min_moment(n)
+        m2 = ref["second_moment"] * radii[0] ** 2    # computed for unit spheres
+        c = compare_packings(pos, ref["positions"], center=True, scale_free=True)
+        out.update(min_moment=m2, moment_excess=m / m2 - 1.0,
+                   same_as_min_moment=bool(c.same), rmsd_to_min_moment=c.rmsd)
+    elif not 2 <= n <= MAX_N:
+        notes.append(f"no minimal-moment cluster beyond N = {MAX_N}")
+    crit = fin.get("critical")
+    angle = reference_angle_deg(n)
+    if crit is None:
+        notes.append("no critical volume")
+    elif len(set(angles)) > 1:
+        notes.append("mixed contact angles: the critical packing is not a Tammes packing")
+    elif angle is None:
+        notes.append("no best-known Tammes packing of this N shipped (4..60)")
+    else:
+        cpos = np.asarray(crit["positions"], dtype=float)
+        c = compare_packings(load_reference_packing(n), cpos, center=False)
+        theta = min_angle_deg(cpos)
+        out.update(critical_min_angle_deg=theta, tammes_angle_deg=angle,
+                   angle_deficit=1.0 - theta / angle, same_as_tammes=bool(c.same),
+                   rmsd_to_tammes=c.rmsd)
+    out["note"] = "; ".join(notes) or None
+    return out

@@ -1,6 +1,7 @@
 """MDAnalysis analyses of runs, the packing comparison and the ``analyze`` command."""
 import csv
 import json
+import os
 import warnings
 
 import MDAnalysis as mda
@@ -289,3 +290,50 @@ def test_dense_and_tree_pair_search_agree(monkeypatch):
     tree = (pk.overlap_and_contacts(pos, 1.0, tol=0.3), pk.min_angle_deg(pos),
             sorted(map(tuple, pk.contact_pairs(pos, 1.0, tol=0.3))))
     assert dense[2] and dense == tree
+
+
+def _tetrahedron(n):
+    """The minimal-moment cluster of 4 unit spheres, analytically: the regular tetrahedron of
+    edge 2 (M = 6), in place of the search (``compare_run(min_moment=)``)."""
+    assert n == 4
+    v = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(2.0)
+    return {"second_moment": 6.0, "positions": v.tolist()}
+
+
+def test_compare_run_against_the_known_packings(n4_run, tmp_path):
+    """N = 4 dries into the tetrahedron: its M within 1e-3 of M_2 = 6 and the same packing;
+    its critical packing the Tammes tetrahedron (109.47 deg). Unequal radii: not compared."""
+    from omm_colloid.comparison import RUN_COMPARISON_KEYS, compare_run
+    _, out = n4_run
+    r = compare_run(str(out), _tetrahedron)
+    assert tuple(r) == RUN_COMPARISON_KEYS and r["n"] == 4 and r["status"] == "completed"
+    assert r["min_moment"] == 6.0 and abs(r["moment_excess"]) < 1e-3 and r["same_as_min_moment"]
+    assert r["rmsd_to_min_moment"] < 1e-3
+    assert r["tammes_angle_deg"] == pytest.approx(109.4712206, abs=1e-6)
+    assert 0 <= r["angle_deficit"] < 1e-3 and r["same_as_tammes"] and r["note"] is None
+    fin = json.loads((out / "final.json").read_text())
+    poly = tmp_path / "poly"
+    poly.mkdir()
+    (poly / "final.json").write_text(json.dumps({**fin, "radii": [1.0, 1.0, 1.0, 1.2]}))
+    p = compare_run(str(poly), _tetrahedron)
+    assert p["min_moment"] is None and "unequal radii" in p["note"]
+    with pytest.raises(ValueError, match="not a drying run"):
+        compare_run(str(tmp_path))
+
+
+def test_cli_compare(n4_run, tmp_path, monkeypatch):
+    """``omm-colloid compare DIR --json``: one strict-JSON object per run (the search's M_2
+    of N = 4 is the tetrahedron's 6); a folder that is not a run: one line, exit 2."""
+    import subprocess
+    import sys
+    _, out = n4_run
+    env = {**os.environ, "OMM_COLLOID_CACHE": str(tmp_path / "cache")}
+    p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "compare", str(out), "--json"],
+                       capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    (row,) = json.loads(p.stdout)
+    assert row["min_moment"] == pytest.approx(6.0, abs=1e-6) and row["same_as_min_moment"]
+    p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "compare", str(out),
+                        str(tmp_path)], capture_output=True, text=True, env=env)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "is not a drying run" in lines[0]
