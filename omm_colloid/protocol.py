@@ -738,7 +738,7 @@ def default_schedule(s: DryingSettings, max_dv=None):
 
 def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None,
         progress=False, resume=False, schedule: VolumeSchedule | None = None, backend=None,
-        start=None):
+        start=None, should_stop=None):
     """Dry a droplet carrying ``colloids``; write the run into ``out_dir`` if given.
 
     Returns a :class:`DryingResult`. ``out_dir`` is written over, as ``dry --overwrite`` does
@@ -753,7 +753,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     ``start``: ``(positions (N, 3) in a, droplet radius R in a[, info])`` to begin the ramp at,
     instead of the random start at the settings' coverage (e.g. a frame of another engine's
     run: ``runs/evolver_handoff.py``, ``omm-colloid dry --start-from``); final.json records it
-    as ``start``, with the dict ``info`` (where it came from) merged in.
+    as ``start``, with the dict ``info`` (where it came from) merged in. ``should_stop``: a
+    callable asked before each volume step; when it returns true the run ends as on SIGINT
+    (status "interrupted", its checkpoint written; a sweep's worker, where no signal reaches
+    the drying thread, is stopped this way).
     """
     given = settings or DryingSettings()
     s = scaled_settings(given, colloids)
@@ -840,9 +843,11 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     with _Interrupt() as stop:
         try:
             for step in range(step0, max_steps + 1):
-                if stop.signum is not None:
+                if stop.signum is not None or (should_stop is not None and should_stop()):
                     status, reason = "interrupted", "interrupted"
-                    message = f"interrupted by signal {stop.signum} at volume {V:.6g}"
+                    message = (f"interrupted by signal {stop.signum} at volume {V:.6g}"
+                               if stop.signum is not None else
+                               f"interrupted (stop requested) at volume {V:.6g}")
                     break
                 if step > 0:
                     V_new = V_next

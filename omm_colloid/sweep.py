@@ -32,6 +32,7 @@ import math
 import os
 import shutil
 import sys
+import threading
 import time
 
 from .output import atomic_write_text, out_dir_problem, write_json
@@ -82,22 +83,59 @@ def job_colloids(job):
     return Colloids(radii, (float(job["contact_angle"]),) * n)
 
 
-def run_one(job, run_dir, settings=None):
-    """Dry one job into ``run_dir`` (emptied first) and return its results.csv row.
+#: set in a worker process by SIGTERM (:func:`dask_setup`): its run stops after its step
+_WORKER_STOP = threading.Event()
+#: the file in ``DIR/runs`` whose presence tells every run of a stopping sweep to end after
+#: its current step (a file, so that workers on other machines see it too)
+STOP_FILE = ".stop"
+
+
+def _resumable(run_dir, colloids, s):
+    """Whether ``run_dir`` holds this run, interrupted (or killed after a checkpoint) with
+    the same spheres and settings: a stopped sweep resumes it instead of starting afresh."""
+    from dataclasses import asdict
+    from .protocol import resume_problem
+    try:
+        with open(os.path.join(run_dir, "final.json")) as fh:
+            fin = json.load(fh)
+    except (OSError, ValueError):
+        return False
+    return (resume_problem(run_dir, fin) is None
+            and fin.get("parameters") == json.loads(json.dumps(asdict(s)))
+            and fin.get("radii") == list(colloids.radii)
+            and fin.get("contact_angles_deg") == list(colloids.contact_angles_deg))
+
+
+def run_one(job, run_dir, settings=None, stop_path=None):
+    """Dry one job into ``run_dir`` and return its results.csv row.
 
     ``settings``: keyword arguments of :class:`~omm_colloid.protocol.DryingSettings` other
-    than the seed. Never raises for a failing run: an exception becomes status ``failed``.
+    than the seed. The run resumes what a stopped sweep left in ``run_dir`` (the same run,
+    interrupted after a step), else starts afresh in the emptied folder. It ends after its
+    current step, status "interrupted" (no row is recorded for it; the next sweep resumes
+    it), once ``stop_path`` exists or the worker got SIGTERM; it does not start then. Never
+    raises for a failing run: an exception becomes status ``failed``.
     """
     from .protocol import DryingSettings, dry
     t0 = time.time()
     row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
+
+    def stop():
+        return _WORKER_STOP.is_set() or (stop_path is not None and os.path.exists(stop_path))
+
+    if stop():
+        row.update(status="interrupted", end_reason="not started: the sweep is stopping",
+                   wall_s=0.0)
+        return row
     try:
         colloids = job_colloids(job)
         s = DryingSettings(seed=int(job["seed"]), **(settings or {}))
-        if os.path.isdir(run_dir):
-            shutil.rmtree(run_dir)  # left by an interrupted sweep: start it again
-        os.makedirs(run_dir)
-        r = dry(colloids, s, out_dir=run_dir)
+        resume = _resumable(run_dir, colloids, s)
+        if not resume:
+            if os.path.isdir(run_dir):
+                shutil.rmtree(run_dir)  # another run, or one stopped inside a step
+            os.makedirs(run_dir)
+        r = dry(colloids, s, out_dir=run_dir, resume=resume, should_stop=stop)
         c = r.critical or {}
         row.update(status=r.status, end_reason=r.end_reason, second_moment=r.second_moment,
                    n_contacts=r.n_contacts, max_overlap=r.max_overlap,
@@ -175,6 +213,13 @@ def dask_setup(worker=None):
     """
     from threadpoolctl import threadpool_limits
     threadpool_limits(limits=int(os.environ.get("OMP_NUM_THREADS") or 1))
+    # Ctrl-C in a terminal reaches the whole process group: it is the parent's to handle
+    # (it stops the runs through STOP_FILE); SIGTERM (kill -- -PGID) ends this worker's run
+    # after its step instead of killing it mid-step (_WORKER_STOP)
+    import signal
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, lambda signum, frame: _WORKER_STOP.set())
 
 
 def local_cluster(workers, platform="auto"):
@@ -205,34 +250,67 @@ def local_cluster(workers, platform="auto"):
 
 def _run_jobs(client, todo, out, settings, rows, res_path, bar):
     """Submit ``todo`` to ``client`` and append each run's row to ``res_path`` (and ``rows``)
-    as it finishes; a task that is lost is recorded as failed."""
+    as it finishes; a task that is lost is recorded as failed, a run that a stop interrupted
+    is not recorded (the next sweep resumes it).
+
+    Ctrl-C or SIGTERM (KeyboardInterrupt here): :data:`STOP_FILE` is written, so every run
+    ends after its current step with its checkpoint and no waiting run starts; the rows of
+    what finishes meanwhile are recorded, then KeyboardInterrupt is raised again. A second
+    Ctrl-C stops at once (the workers are then killed inside their steps)."""
     from distributed import as_completed
     # Largest N first (submission order and priority): the runs that cost most start
     # first, so the last runs to finish are short ones and no worker idles long at the
     # end of a sweep over N.
     todo.sort(key=lambda j: -j["n"])
+    stop_path = os.path.join(out, "runs", STOP_FILE)
     futures = [client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
-                             pure=False, priority=j["n"]) for j in todo]
+                             stop_path, pure=False, priority=j["n"]) for j in todo]
     by_future = dict(zip(futures, todo))
+    left, stopping = set(futures), None
     with open(res_path, "a", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
-        for fut in as_completed(futures):
-            job = by_future[fut]
+        while left:
             try:
-                row = fut.result()
-            except Exception as e:  # the worker died or the task was lost
-                row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
-                row.update(status="failed", end_reason=f"task lost: {type(e).__name__}",
-                           message=str(e).splitlines()[0] if str(e) else "",
-                           wall_s=float("nan"))
-            row = {k: _cell(row.get(k)) for k in RESULT_COLUMNS}
-            rows[row["key"]] = row
-            w.writerow(row)
-            fh.flush()
-            if bar is not None:
-                failed = sum(r["status"] != "completed" for r in rows.values())
-                bar.set_postfix(failed=failed, refresh=False)
-                bar.update(1)
+                for fut in as_completed(list(left)):
+                    left.discard(fut)
+                    _record(fut, by_future[fut], rows, w, fh, bar)
+            except KeyboardInterrupt as e:
+                if stopping is not None:
+                    raise
+                stopping = e
+                with open(stop_path, "w") as stop_fh:
+                    stop_fh.write("stop\n")
+                if bar is not None:
+                    bar.clear()
+                print("omm-colloid sweep: stopping; the running runs end after their current "
+                      "volume step and are resumed by the next sweep (Ctrl-C again: at once)",
+                      file=sys.stderr, flush=True)
+    if stopping is not None:
+        raise stopping
+
+
+def _record(fut, job, rows, w, fh, bar):
+    """The row of a finished task, appended to results.csv (not for an interrupted run)."""
+    try:
+        row = fut.result()
+    except Exception as e:  # the worker died or the task was lost
+        row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
+        row.update(status="failed", end_reason=f"task lost: {type(e).__name__}",
+                   message=str(e).splitlines()[0] if str(e) else "", wall_s=float("nan"))
+    if row.get("status") == "interrupted":
+        return
+    row = {k: _cell(row.get(k)) for k in RESULT_COLUMNS}
+    rows[row["key"]] = row
+    w.writerow(row)
+    fh.flush()
+    if bar is not None:
+        failed = sum(r["status"] != "completed" for r in rows.values())
+        bar.set_postfix(failed=failed, refresh=False)
+        bar.update(1)
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(signum)
 
 
 def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=False, client=None):
@@ -268,12 +346,21 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
         if not os.path.exists(meta_path):
             write_json(meta_path, {"settings": settings})
         _write_results(res_path, rows)  # a clean file (header, complete rows) to append to
+        stop_path = os.path.join(out, "runs", STOP_FILE)
+        if os.path.exists(stop_path):
+            os.unlink(stop_path)          # left by the sweep stopped before this one
         if todo:
             if progress:
                 from tqdm import tqdm
                 bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
                            file=sys.stderr, desc="sweep")
-            _run_jobs(client, todo, out, settings, rows, res_path, bar)
+            import signal
+            from .protocol import install_signal_handlers, restore_signal_handlers
+            handlers = install_signal_handlers((signal.SIGTERM,), _raise_interrupt)
+            try:
+                _run_jobs(client, todo, out, settings, rows, res_path, bar)
+            finally:
+                restore_signal_handlers(handlers)
     finally:
         if bar is not None:
             bar.close()
@@ -378,6 +465,8 @@ def _parse_sweep(args, parser):
 
 def _cmd_sweep(args, parser):
     jobs, settings, workers = _parse_sweep(args, parser)
+    keys = {j["key"] for j in jobs}
+    before = len(keys & set(read_results(os.path.join(args.out, "results.csv"))))
     t0 = time.time()
     try:
         rows = run_sweep(jobs, args.out, settings, workers=workers, scheduler=args.scheduler,
@@ -387,15 +476,22 @@ def _cmd_sweep(args, parser):
     except OSError as e:  # e.g. no scheduler at --scheduler
         print(f"omm-colloid sweep: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"omm-colloid: sweep interrupted; finished runs kept in {args.out}/results.csv",
-              file=sys.stderr)
-        return 130
-    keys = {j["key"] for j in jobs}
+    except KeyboardInterrupt as e:
+        import signal
+        signum = e.args[0] if e.args and isinstance(e.args[0], int) else signal.SIGINT
+        print(f"omm-colloid: sweep interrupted ({signal.Signals(signum).name}); finished runs "
+              f"kept in {args.out}/results.csv; the same command goes on (interrupted runs "
+              "resume)", file=sys.stderr)
+        return 128 + signum
     mine = [r for r in rows if r["key"] in keys]
     failed = [r for r in mine if r["status"] != "completed"]
-    print(f"{len(mine)} runs ({len(mine) - len(failed)} completed, {len(failed)} failed) in "
+    print(f"{len(mine)} runs ({len(mine) - len(failed)} completed, {len(failed)} failed; "
+          f"{len(mine) - before} run now, {before} from an earlier sweep) in "
           f"{time.time() - t0:.1f} s; results in {os.path.join(args.out, 'results.csv')}")
     for r in failed:
         print(f"failed: {r['key']}: {r['end_reason']} {r['message']}", file=sys.stderr)
+    if len(mine) < len(keys):   # stopped on their worker (SIGTERM there): not recorded
+        print(f"omm-colloid sweep: {len(keys) - len(mine)} runs not finished (stopped on "
+              "their worker); the same command resumes them", file=sys.stderr)
+        return 1
     return 1 if failed else 0

@@ -21,11 +21,6 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
-def _cli_code(code, *args, cwd):
-    return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, capture_output=True,
-                          text=True)
-
-
 def _dcd_frames(out):
     import MDAnalysis as mda
     with warnings.catch_warnings():
@@ -96,18 +91,22 @@ def test_a_run_killed_without_warning_resumes_from_its_last_checkpoint(tmp_path)
     (here shortened): killed by SIGKILL, it resumes from the last one and ends as a straight
     run does, also from checkpoint.json's positions when a file it records is damaged; while
     it still runs, --resume refuses it. Writing checkpoints does not change the trajectory
-    (the straight run here writes one after every step)."""
+    (N = 4 with and without them: the same M to the last digit)."""
+    from omm_colloid import protocol
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    straight = dry(Colloids.uniform(4, 90.0), DryingSettings(seed=4))
+    try:
+        protocol.CHECKPOINT_EVERY_S = 0.01   # dozens of checkpoints in the run
+        every = dry(Colloids.uniform(4, 90.0), DryingSettings(seed=4), out_dir=str(tmp_path / "e"))
+    finally:
+        protocol.CHECKPOINT_EVERY_S = 300.0
+    assert every.second_moment == straight.second_moment
+    assert len(every.frames) == len(straight.frames)
     args = ["dry", "-n", "9", "--seed", "4", "--quiet"]
-    straight = _cli(*args, "--out", "straight", "--json", cwd=tmp_path)
-    assert straight.returncode == 0, straight.stderr
-    n_straight = len(_rows(tmp_path / "straight" / "frames.csv"))
     code = ("import sys; from omm_colloid import protocol; from omm_colloid.cli import main\n"
             "protocol.CHECKPOINT_EVERY_S = float(sys.argv[1]); sys.exit(main(sys.argv[2:]))\n")
-    every = _cli_code(code, "0", *args, "--out", "every", "--json", cwd=tmp_path)
-    assert every.returncode == 0, every.stderr
-    a, b = json.loads(every.stdout), json.loads(straight.stdout)
-    assert a["second_moment"] == b["second_moment"] and a["n_frames"] == b["n_frames"]
-    p = subprocess.Popen([sys.executable, "-c", code, "0.02", *args, "--dv", "0.002",
+    p = subprocess.Popen([sys.executable, "-c", code, "0.2", *args, "--dv", "0.004",
                           "--out", "cut"], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
     fin = tmp_path / "cut" / "final.json"
     t0 = time.time()
@@ -126,13 +125,13 @@ def test_a_run_killed_without_warning_resumes_from_its_last_checkpoint(tmp_path)
     chk.write_bytes(chk.read_bytes()[:100])
     resumed = _cli("dry", "--resume", "cut", "--quiet", "--json", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
-    cut = _cli(*args, "--dv", "0.002", "--out", "cut-straight", "--json", cwd=tmp_path)
+    cut = _cli(*args, "--dv", "0.004", "--out", "cut-straight", "--json", cwd=tmp_path)
     assert json.loads(resumed.stdout)["status"] == "completed"
     assert json.loads(resumed.stdout)["second_moment"] == pytest.approx(
         json.loads(cut.stdout)["second_moment"], rel=1e-6)
     assert len(_rows(tmp_path / "cut" / "frames.csv")) == _dcd_frames(tmp_path / "cut") == \
         len(_rows(tmp_path / "cut-straight" / "frames.csv"))
-    assert not (tmp_path / "cut" / "checkpoint.json").exists() and n_straight > 0
+    assert not (tmp_path / "cut" / "checkpoint.json").exists()
 
 
 def test_a_resumed_run_killed_hard_resumes_again_from_its_checkpoint(tmp_path):

@@ -73,6 +73,53 @@ def test_sweep_cli_runs_and_resumes(tmp_path):
     assert p.returncode == 2 and "other settings" in p.stderr
 
 
+@pytest.fixture(scope="module")
+def straight_n9():
+    """M of the two runs the stopped sweep below holds, dried straight in this process."""
+    from omm_colloid.protocol import DryingSettings, dry
+    return {seed: dry(job_colloids({"n": 9, "contact_angle": 90.0, "radii_ratio": 1.0}),
+                      DryingSettings(seed=seed, dv=0.002)).second_moment for seed in (0, 1)}
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_stopped_sweep_resumes_its_runs(tmp_path, sig, straight_n9):
+    """Ctrl-C (SIGINT to the whole process group) or SIGTERM to the sweep alone: the running
+    runs end after their step with a checkpoint (status "interrupted", no row); two lines on
+    stderr, no Dask traceback, exit 128 + the signal. The same command then resumes them, to
+    the M of straight runs."""
+    import signal
+    import time
+    signum = getattr(signal, sig)
+    args = ["-n", "9", "--seeds", "0-1", "--dv", "0.002", "--workers", "2", "--quiet"]
+    cmd = [sys.executable, "-m", "omm_colloid.cli", "sweep", *args, "--out", "s"]
+    p = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    t0 = time.time()
+    while time.time() - t0 < 120 and not any(
+            len(f.read_text().splitlines()) > 300 for f in (tmp_path / "s").rglob("frames.csv")):
+        time.sleep(0.05)
+    if signum == signal.SIGINT:
+        os.killpg(p.pid, signum)
+    else:
+        p.send_signal(signum)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 128 + signum, err
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err and len(lines) == 2, err
+    assert "stopping" in lines[0] and f"sweep interrupted ({sig})" in lines[1]
+    runs = tmp_path / "s" / "runs"
+    stopped = [d for d in runs.iterdir() if d.is_dir()]
+    assert stopped and all(json.loads((d / "final.json").read_text())["status"] == "interrupted"
+                           and (d / "checkpoint.json").exists() for d in stopped)
+    assert not ({r["key"] for r in _rows(tmp_path / "s" / "results.csv")}
+                & {d.name for d in stopped})
+    again = _cli(*args, "--out", "s", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    rows = _rows(tmp_path / "s" / "results.csv")
+    assert [float(r["second_moment"]) for r in rows] == [straight_n9[0], straight_n9[1]]
+    assert not (runs / ".stop").exists()
+
+
 def test_sweep_records_a_failing_run(tmp_path):
     from distributed import Client, LocalCluster
     jobs = make_jobs([3], [90.0], [0, 1])
