@@ -412,7 +412,8 @@ def quiet_pipe(func, *args):
         import signal
         signum = e.args[0] if e.args and isinstance(e.args[0], int) else signal.SIGINT
         print(f"{os.path.basename(sys.argv[0])}: interrupted ({signal.Signals(signum).name}); "
-              "the runs finished or interrupted so far are kept in their folders",
+              "the runs finished or interrupted so far are kept in their folders, and the "
+              "same command goes on from them",
               file=sys.stderr)
         return 128 + signum
 

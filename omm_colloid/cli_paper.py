@@ -4,7 +4,8 @@
 Figure 3, Figure 5, the uniqueness grid and the minimal-moment clusters
 (:func:`omm_colloid.paper.reproduce`) and writes ``DIR/REPORT.md``, ``DIR/summary.json``, the
 PNG figures and every drying run (``DIR/runs/``). Progress goes to stderr. An existing
-non-empty ``--out`` is refused unless ``--overwrite``.
+non-empty ``--out`` is refused unless ``--overwrite``, or it holds an earlier reproduction
+(``paper-run.json``): then the same command goes on, reading its finished runs back.
 """
 from __future__ import annotations
 
@@ -47,7 +48,10 @@ def register(sub):
     p.add_argument("--quick", action="store_true",
                    help="tiny grid (N = 3, 4, 2 seeds, 2 angles; Table 1 N = 4, 5; one Figure 5 "
                         "seed with dv = 0.1): a smoke test, not the paper's numbers")
-    p.add_argument("--overwrite", action="store_true", help="allow a non-empty --out")
+    p.add_argument("--overwrite", action="store_true",
+                   help="allow a non-empty --out that is not an earlier reproduction's (one "
+                        "is taken up without it: its finished runs are read back, interrupted "
+                        "ones resumed)")
     p.add_argument("--seeds", default=None,
                    help="seeds of Table 2 and the uniqueness grid, e.g. 0-2 (default 0-2)")
     p.add_argument("--angles", default=None,
@@ -67,7 +71,7 @@ def register(sub):
 def _cmd_paper(args, parser):
     from dataclasses import replace
     from .output import check_out_dir
-    from .paper import PaperConfig, reproduce
+    from .paper import PAPER_MARKER, PaperConfig, reproduce
     from .protocol import ENGINES
 
     if args.workers is not None and args.workers < 1:
@@ -97,8 +101,9 @@ def _cmd_paper(args, parser):
     if 90.0 not in c.angles:
         c = replace(c, angles=tuple(sorted(set(c.angles) | {90.0})))
     c = replace(c, fig5_engine=args.fig5_engine, minmoment=not args.no_minmoment)
+    again = os.path.isfile(os.path.join(args.out, PAPER_MARKER))   # an earlier reproduction
     try:
-        check_out_dir(args.out, args.overwrite)
+        check_out_dir(args.out, args.overwrite or again)
     except ValueError as e:
         parser.error(str(e))
     summary = reproduce(args.out, c, workers=args.workers or os.cpu_count() or 1,

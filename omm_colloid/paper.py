@@ -1598,6 +1598,11 @@ def _all_jobs(root, c: PaperConfig):
     return jobs
 
 
+#: written first into a ``paper`` folder: the same command takes the folder up again without
+#: ``--overwrite`` (an interrupted reproduction goes on, its finished runs read back)
+PAPER_MARKER = "paper-run.json"
+
+
 def reproduce(out, config: PaperConfig | None = None, workers=None, progress=True,
               results=None):
     """Run every reproduction into ``out``: REPORT.md, summary.json, the figures, the runs.
@@ -1605,8 +1610,8 @@ def reproduce(out, config: PaperConfig | None = None, workers=None, progress=Tru
     Parameters
     ----------
     out : str
-        Output folder (created; callers check it is empty, :func:`omm_colloid.output.
-        check_out_dir`).
+        Output folder (created; the command checks it is empty or an earlier reproduction's,
+        :data:`PAPER_MARKER`).
     config : PaperConfig, optional
     workers : int, optional
         Worker processes (default ``os.cpu_count()``).
@@ -1624,6 +1629,7 @@ def reproduce(out, config: PaperConfig | None = None, workers=None, progress=Tru
     c = config or PaperConfig()
     workers = max(1, int(workers or os.cpu_count() or 1))
     os.makedirs(out, exist_ok=True)
+    write_json(os.path.join(out, PAPER_MARKER), {"config": asdict(c)})
     t0 = time.time()
     jobs = _all_jobs(out, c)
     if progress:

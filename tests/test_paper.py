@@ -39,7 +39,7 @@ def test_quick_paper_summary(quick_run):
     s = json.loads((quick_run / "summary.json").read_text())
     for key in ("table1", "table2", "fig3", "fig5", "uniqueness"):
         assert key in s
-    assert set(s["table2"]) == {"3", "4"}
+    assert set(s["table2"]) == {"3", "4"} and (quick_run / "paper-run.json").exists()
     # triangle and tetrahedron: the final clusters are the touching ones (soft contacts)
     assert s["table2"]["3"] == pytest.approx(4.0, rel=2e-3)
     assert s["table2"]["4"] == pytest.approx(6.0, rel=2e-3)
@@ -88,6 +88,24 @@ def test_paper_refuses_non_empty_out(tmp_path, capsys):
     assert "not empty" in capsys.readouterr().err
     assert (tmp_path / "x.txt").read_text() == "keep me"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]
+
+
+def test_paper_takes_up_its_own_earlier_folder(tmp_path, monkeypatch, capsys):
+    """A folder holding an earlier (e.g. interrupted) reproduction, marked by paper-run.json,
+    is taken up by the same command without --overwrite: it goes on, reading finished runs
+    back (dry_job); any other non-empty folder still needs --overwrite."""
+    from omm_colloid import paper
+    calls = []
+    fake = {"n_jobs": 1, "wall_s": 0.0, "workers": 1, "table2": {"3": 4.0},
+            "fig3": {"M_critical": 27.0, "M_final": 25.9}, "fig5": {"2,7": 30.0}}
+    monkeypatch.setattr(paper, "reproduce", lambda out, *a, **k: calls.append(out) or fake)
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "x").write_text("a run")
+    with pytest.raises(SystemExit):
+        main(["paper", "--out", str(tmp_path), "--quick"])
+    assert "not empty" in capsys.readouterr().err and not calls
+    (tmp_path / paper.PAPER_MARKER).write_text("{}")
+    assert main(["paper", "--out", str(tmp_path), "--quick"]) == 0 and calls == [str(tmp_path)]
 
 
 def test_paper_rejects_bad_options(tmp_path, capsys):

@@ -413,7 +413,8 @@ def test_a_job_pool_stops_its_workers_on_a_signal(tmp_path, sig):
     rest = p.stderr.read()
     assert p.wait(timeout=60) == 128 + sig
     assert "Traceback" not in rest and rest.strip().splitlines()[-1].endswith(
-        "the runs finished or interrupted so far are kept in their folders")
+        "the runs finished or interrupted so far are kept in their folders, and the same "
+        "command goes on from them")
     time.sleep(0.5)
     assert not [w for w in workers if os.path.exists(f"/proc/{w}")]
     again = subprocess.run(cmd, capture_output=True, text=True)
