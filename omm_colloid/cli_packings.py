@@ -158,7 +158,7 @@ def _cmd_critical(args, parser):
               f"{out['min_angle_deg']:.6f} deg{refs}\n"
               f"V_c = {out['volume']:.6g} a^3, R_c = {out['droplet_radius']:.6f} a; "
               f"n_c = {out['n_c']}, n_f = {out['n_f']}, n_m = {out['n_m']}\n"
-              f"best seed {out['best_seed']} of {out['seeds_run']} run "
+              f"best: seed {out['best_seed']} ({out['seeds_run']} seeds run) "
               f"(found by {out['times_found']}; {out['min_angle_deg_seeds']:.6f} deg before "
               f"annealing: {ann.get('kicks', 0)} kicks, {ann.get('accepted', 0)} accepted), "
               f"{out['wall_s']:.1f} s")

@@ -1038,7 +1038,7 @@ def _fig3_png(path, r, snaps, summary):
         hi = max(m[k0:].max(), summary["paper_reference"]["M_critical"])
         ins.set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
         ins.tick_params(labelsize=7)
-        ins.set_title("below V$_c$ (zoom)", fontsize=7)
+        ins.set_title("from 5 frames before V$_c$ on (zoom)", fontsize=7)
         ins.grid(alpha=0.3)
     ax.set_xlabel("droplet volume V (a$^3$), drying from left to right")
     ax.set_ylabel("second moment M (a$^2$)")

@@ -325,8 +325,11 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
     if os.path.exists(meta_path):
         with open(meta_path) as fh:
             old = json.load(fh).get("settings", {})
-        if old != json.loads(json.dumps(settings)):
-            raise ValueError(f"--out {out}: holds a sweep with other settings ({old}); "
+        new = json.loads(json.dumps(settings))
+        if old != new:
+            diff = ", ".join(f"{k} {old.get(k)!r} there, {new.get(k)!r} here"
+                             for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k))
+            raise ValueError(f"--out {out}: holds a sweep with other settings ({diff}); "
                              "use another folder")
     res_path = os.path.join(out, "results.csv")
     rows = read_results(res_path)
@@ -368,7 +371,8 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
             client.close()
             if cluster is not None:
                 cluster.close()
-    _write_results(res_path, rows)
+        if os.path.isdir(os.path.join(out, "runs")):
+            _write_results(res_path, rows)   # sorted, also after an interrupt
     return [rows[k] for k in sorted(rows, key=lambda k: _sort_key(rows[k]))]
 
 
