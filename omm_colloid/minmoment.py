@@ -11,7 +11,8 @@ The problem (Sloane, Hardin, Duff & Conway, Discrete Comput. Geom. 14, 237 (1995
 in units of ``a^2`` (summed, not averaged; the same ``M`` as :func:`omm_colloid.packing.
 second_moment`). Checks: triangle 4, tetrahedron 6, octahedron 12.
 
-Method (:func:`min_moment_cluster`, one parameter set for all N, :class:`MinMomentSettings`):
+Method (:func:`min_moment_cluster`, one parameter set for all N but the number of random
+starts, which grows with the search space: :class:`MinMomentSettings`):
 
 1. **Local minimisation** (:class:`Compressor`): a penalty compression with OpenMM's L-BFGS
    minimiser of ``E_K(r) = sum_i |r_i|^2 + K sum_{i<j} max(0, 4 a^2 - |r_i - r_j|^2)^2`` for
@@ -45,7 +46,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 __all__ = ["MinMomentSettings", "cache_dir", "local_minimum", "polish", "min_moment_cluster",
-           "min_moment_clusters", "MAX_N"]
+           "min_moment_clusters", "MAX_N", "starts_for"]
 
 #: Largest N offered (the range of Sloane et al.'s putative optima).
 MAX_N = 32
@@ -57,14 +58,27 @@ _ALGORITHM = "minmoment-v4"
 
 @dataclass(frozen=True)
 class MinMomentSettings:
-    """Parameters of the global search (one set for every N)."""
+    """Parameters of the global search (one set for every N; ``starts`` by :func:`starts_for`
+    unless given)."""
 
-    starts: int = 4              #: independent random starts
+    starts: int | None = None    #: independent random starts; None: :func:`starts_for`
     hops: int = 40               #: basin-hopping steps per start
     step: float = 0.35           #: RMS Gaussian displacement per component (a)
     temperature: float = 0.3     #: Metropolis temperature (a^2)
     polish: int = 4              #: distinct minima polished exactly with SLSQP
     seed: int = 0                #: random seed
+
+
+#: random starts of the search up to N = 14 (the range of the paper's Table 2) and beyond
+STARTS_SMALL, STARTS_LARGE = 4, 16
+
+
+def starts_for(n):
+    """The default number of random starts for ``n`` spheres: 4 up to N = 14, where every
+    N reproduces Sloane et al.'s M_2, and 16 beyond, where 4 starts from seed 0 ended above
+    the lowest minimum found at N = 23, 27, 28, 29, 30 and 32 and 16 reached it at all but
+    N = 30 and 32 (``runs/min_moment_budget.py``, README)."""
+    return STARTS_SMALL if int(n) <= 14 else STARTS_LARGE
 
 
 def cache_dir():
@@ -257,6 +271,9 @@ def min_moment_cluster(n, settings: MinMomentSettings | None = None, use_cache=T
     if not 2 <= n <= MAX_N:
         raise ValueError(f"n must lie in 2..{MAX_N}, got {n}")
     s = settings or MinMomentSettings()
+    if s.starts is None:
+        from dataclasses import replace
+        s = replace(s, starts=starts_for(n))
     key = hashlib.sha1(json.dumps([_ALGORITHM, asdict(s)], sort_keys=True).encode()).hexdigest()[:12]
     path = os.path.join(cache_dir(), "minmoment", f"N{n:03d}-{key}.json")
     if use_cache and os.path.isfile(path):

@@ -1,7 +1,8 @@
 """Minimal-second-moment clusters of N = 3..32 touching unit spheres, computed here.
 
 Runs :func:`omm_colloid.minmoment.min_moment_cluster` with its default settings (one set for
-every N: 4 random starts x 40 basin-hopping steps, OpenMM penalty compressions, SLSQP polish
+every N but the starts: 4 random starts up to N = 14 and 16 beyond, x 40 basin-hopping
+steps, OpenMM penalty compressions, SLSQP polish
 of the 4 best distinct minima) and writes ``runs/out/min_moment/table.{md,csv,json}`` plus one
 ``N<n>.xyz`` per cluster. Results come from and go to the package cache (``$OMM_COLLOID_CACHE``
 or ``~/.cache/omm-colloid``), so a rerun is instant.
