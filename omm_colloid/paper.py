@@ -355,32 +355,30 @@ def run_jobs(jobs, workers=None, progress=True):
         return out
     ex = ProcessPoolExecutor(max_workers=workers)
     futs = {ex.submit(run_job, job): job for job in todo}   # the workers start here
-    try:
-        with _TermAsInterrupt():
+    with _TermAsInterrupt():   # also over the stop: a signal's second copy does not cut it
+        try:
             for i, f in enumerate(as_completed(futs), 1):
                 job = futs[f]
                 out[job["key"]] = f.result()
                 report(i, job, out[job["key"]])
-    except KeyboardInterrupt:
-        _stop_workers(ex)
-        raise
+        except KeyboardInterrupt:
+            _stop_workers(ex)
+            raise
     ex.shutdown()
     return out
 
 
 class _TermAsInterrupt:
     """SIGTERM raises KeyboardInterrupt in the pool's parent (main thread only), as Ctrl-C
-    does, so that ``run_jobs`` stops its workers instead of dying and leaving them behind."""
+    does, so that ``run_jobs`` stops its workers instead of dying and leaving them behind;
+    either signal repeated within a second is one request (:class:`~omm_colloid.protocol.
+    InterruptOnce`), so that ``timeout``'s second copy does not cut the workers' stop short."""
 
     def __enter__(self):
         import signal
-        from .protocol import install_signal_handlers
-        self._old = install_signal_handlers((signal.SIGTERM,), self._handle)
+        from .protocol import InterruptOnce, install_signal_handlers
+        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), InterruptOnce())
         return self
-
-    @staticmethod
-    def _handle(signum, frame):
-        raise KeyboardInterrupt(signum)
 
     def __exit__(self, *exc):
         from .protocol import restore_signal_handlers

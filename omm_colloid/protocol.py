@@ -579,6 +579,23 @@ def restore_signal_handlers(old):
 REPEAT_GRACE_S = 1.0
 
 
+class InterruptOnce:
+    """A signal handler that raises KeyboardInterrupt(signal number) in the main thread, once
+    per request: the same signal again within :data:`REPEAT_GRACE_S` of the first (``timeout``
+    and ``kill -- -PGID`` signal a process and its group) is dropped, a later one raises
+    again (Ctrl-C pressed twice: stop at once). For the parents of job pools and sweeps."""
+
+    def __init__(self):
+        self._first = {}
+
+    def __call__(self, signum, frame):
+        now = time.monotonic()
+        if now - self._first.get(signum, -math.inf) <= REPEAT_GRACE_S:
+            return
+        self._first[signum] = now
+        raise KeyboardInterrupt(signum)
+
+
 class _Interrupt:
     """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly.
 
@@ -619,7 +636,7 @@ CHECKPOINT_OPENMM = "checkpoint.chk"
 #: files an earlier run in the same folder may have left, removed when a new run starts
 #: there (``dry --overwrite``): its checkpoint, ``analyze``'s table, and a Surface Evolver
 #: run's checkpoint, kept surfaces and logs (glob patterns)
-EARLIER_RUN_FILES = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOINT_OPENMM + ".tmp",
+EARLIER_RUN_FILES = ("final.json", CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOINT_OPENMM + ".tmp",
                      "analysis.csv", "checkpoint_evolver.*", "evolver_*.fe", "evolver_*.log")
 
 
@@ -629,12 +646,21 @@ EARLIER_RUN_FILES = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOINT_OPENMM + ".t
 CHECKPOINT_EVERY_S = 300.0
 
 
-def _alive(pid):
+def still_running(fin):
+    """Whether the run a final.json with status "running" records is still going: its
+    process is alive on this machine. One recorded on another machine, or with this process's
+    own pid (a reused pid, e.g. in a restarted container), is taken to be gone; so is every
+    one on Windows, where ``os.kill(pid, 0)`` would end the process."""
+    run = fin.get("running") or {}
+    pid = run.get("pid")
+    if (fin.get("status") != "running" or run.get("host") != _platform.node()
+            or os.name == "nt" or not isinstance(pid, int) or pid == os.getpid()):
+        return False
     try:
-        os.kill(int(pid), 0)
+        os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except (PermissionError, TypeError, ValueError, OverflowError):
+    except (PermissionError, OverflowError):
         return True
     return True
 
@@ -642,15 +668,17 @@ def _alive(pid):
 def resume_problem(out_dir, fin):
     """Why the run in ``out_dir`` (its final.json read as ``fin``) cannot be resumed, as one
     line, or None: it needs a checkpoint and the status "interrupted", or "running" with the
-    process that ran it gone (a run killed without warning; one recorded on another machine
-    is taken to be gone)."""
+    process that ran it gone (:func:`still_running`: a run killed without warning)."""
     status = fin.get("status")
-    if not os.path.exists(os.path.join(out_dir, CHECKPOINT_JSON)) or status not in (
-            "interrupted", "running"):
+    if still_running(fin):
+        return (f"the run in {out_dir} is still running (pid {fin['running']['pid']} on this "
+                "machine)")
+    has_checkpoint = os.path.exists(os.path.join(out_dir, CHECKPOINT_JSON))
+    if status == "running" and not has_checkpoint:
+        return (f"the run in {out_dir} was killed (SIGKILL, a crash) before its first "
+                "checkpoint; its frames are readable (analyze), and --overwrite starts it again")
+    if not has_checkpoint or status not in ("interrupted", "running"):
         return f"the run in {out_dir} has status {status!r}, not an interrupted run with a checkpoint"
-    run = fin.get("running") or {}
-    if status == "running" and run.get("host") == _platform.node() and _alive(run.get("pid")):
-        return f"the run in {out_dir} is still running (pid {run.get('pid')} on this machine)"
     return None
 
 
@@ -749,7 +777,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     "interrupted", every frame flushed and a checkpoint written. ``schedule`` (a
     :class:`~omm_colloid.schedules.VolumeSchedule`) replaces the settings' default ramp; a
     resumed run must be given the same schedule. ``backend``: an engine backend already built
-    (e.g. with engine options of its own), else ``make_backend(colloids, settings)``.
+    (e.g. with engine options of its own; build it with ``scaled_settings(settings,
+    colloids)``), else ``make_backend(colloids, scaled_settings(settings, colloids))``.
     ``start``: ``(positions (N, 3) in a, droplet radius R in a[, info])`` to begin the ramp at,
     instead of the random start at the settings' coverage (e.g. a frame of another engine's
     run: ``runs/evolver_handoff.py``, ``omm-colloid dry --start-from``); final.json records it
@@ -839,7 +868,17 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             setattr(result, key, value)
         return result, extras
 
+    def write_running():
+        """final.json of a run going on: status "running", this process's pid and host, the
+        frames so far (an earlier run's final.json is replaced at once)."""
+        running, extras = make_result("running", "", "")
+        writer.write_final({**running.to_json(), **extras,
+                            "running": {"pid": os.getpid(), "host": _platform.node()}})
+
+    if writer:
+        write_running()
     saved_at = time.time()
+    body_done = False
     with _Interrupt() as stop:
         try:
             for step in range(step0, max_steps + 1):
@@ -942,9 +981,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     # between two steps, as an interrupt's: a killed run resumes from here
                     _save_checkpoint(out_dir, backend, good, last_step, critical, anchor, rng,
                                      time.time() - t0, True, start_record)
-                    running, extras = make_result("running", "", "")
-                    writer.write_final({**running.to_json(), **extras, "running": {
-                        "pid": os.getpid(), "host": _platform.node()}})
+                    write_running()
                     saved_at = time.time()
                 if bar is not None:
                     bar.update(1)
@@ -952,36 +989,38 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                                     crit="yes" if critical else "no", refresh=False)
             else:
                 reason = "max_steps reached"
+            body_done = True
         finally:
             if bar is not None:
                 bar.close()
-            stopped_by = sys.exc_info()[0]
-            if stopped_by is not None and status == "completed":   # inside a step
+            # an exception of this run's own (not one its caller is handling) ended it
+            raised = None if body_done else sys.exc_info()[0]
+            if raised is not None and status == "completed":   # inside a step
                 status, reason = "interrupted", "interrupted"
-                message = f"stopped inside a step ({stopped_by.__name__}) at volume {V:.6g}"
+                message = f"stopped inside a step ({raised.__name__}) at volume {V:.6g}"
             result, extras = make_result(status, reason, message)
-            if (status == "completed" and frames and sys.exc_info()[0] is None
+            if (status == "completed" and frames and raised is None
                     and hook("forces") and not engine_end):
                 result.stability = final_stability(backend, good, colloids.n)
             try:
                 if writer:
                     writer.close()
-                    if status == "interrupted" or sys.exc_info()[0] is not None:
+                    if status == "interrupted" or raised is not None:
                         result.status = "interrupted"
                         if frames and last_step is not None:
                             # (a resumed run stopped before its first step keeps its
                             # checkpoint as it is: nothing was done since)
                             # the backend's own state only after a clean stop between two steps
-                            clean = sys.exc_info()[0] is None
                             _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,
-                                             rng, result.wall_s, clean, start_record)
-                    else:
+                                             rng, result.wall_s, raised is None, start_record)
+                        writer.write_final({**result.to_json(), **extras})
+                    else:   # final.json first: a kill between the two keeps the checkpoint
+                        writer.write_final({**result.to_json(), **extras})
                         ends = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOINT_OPENMM + ".tmp",
                                 *hook("checkpoint_files", ()))
                         for f in ends:
                             if os.path.exists(os.path.join(out_dir, f)):
                                 os.unlink(os.path.join(out_dir, f))
-                    writer.write_final({**result.to_json(), **extras})
             finally:
                 if hook("close"):   # after the checkpoint: save_state may need the engine
                     backend.close()

@@ -85,22 +85,28 @@ def job_colloids(job):
 
 #: set in a worker process by SIGTERM (:func:`dask_setup`): its run stops after its step
 _WORKER_STOP = threading.Event()
+#: set in the environment of :func:`local_cluster`'s workers (:func:`dask_setup`)
+LOCAL_WORKER_ENV = "OMM_COLLOID_SWEEP_LOCAL_WORKER"
 #: the file in ``DIR/runs`` whose presence tells every run of a stopping sweep to end after
 #: its current step (a file, so that workers on other machines see it too)
 STOP_FILE = ".stop"
 
 
-def _resumable(run_dir, colloids, s):
-    """Whether ``run_dir`` holds this run, interrupted (or killed after a checkpoint) with
-    the same spheres and settings: a stopped sweep resumes it instead of starting afresh."""
-    from dataclasses import asdict
-    from .protocol import resume_problem
+def _read_final(run_dir):
     try:
         with open(os.path.join(run_dir, "final.json")) as fh:
-            fin = json.load(fh)
+            return json.load(fh)
     except (OSError, ValueError):
-        return False
-    return (resume_problem(run_dir, fin) is None
+        return {}
+
+
+def _resumable(run_dir, fin, colloids, s):
+    """Whether ``run_dir`` (its final.json read as ``fin``) holds this run, interrupted (or
+    killed after a checkpoint) with the same spheres and settings: a stopped sweep resumes
+    it instead of starting afresh."""
+    from dataclasses import asdict
+    from .protocol import resume_problem
+    return (bool(fin) and resume_problem(run_dir, fin) is None
             and fin.get("parameters") == json.loads(json.dumps(asdict(s)))
             and fin.get("radii") == list(colloids.radii)
             and fin.get("contact_angles_deg") == list(colloids.contact_angles_deg))
@@ -116,7 +122,7 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     it), once ``stop_path`` exists or the worker got SIGTERM; it does not start then. Never
     raises for a failing run: an exception becomes status ``failed``.
     """
-    from .protocol import DryingSettings, dry
+    from .protocol import DryingSettings, dry, still_running
     t0 = time.time()
     row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
 
@@ -130,7 +136,12 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     try:
         colloids = job_colloids(job)
         s = DryingSettings(seed=int(job["seed"]), **(settings or {}))
-        resume = _resumable(run_dir, colloids, s)
+        fin = _read_final(run_dir)
+        if still_running(fin):   # another process dries it now (a sweep run twice at once)
+            row.update(status="interrupted", end_reason="still running in another process "
+                       f"(pid {fin['running']['pid']})", wall_s=time.time() - t0)
+            return row
+        resume = _resumable(run_dir, fin, colloids, s)
         if not resume:
             if os.path.isdir(run_dir):
                 shutil.rmtree(run_dir)  # another run, or one stopped inside a step
@@ -216,8 +227,11 @@ def dask_setup(worker=None):
     # Ctrl-C in a terminal reaches the whole process group: it is the parent's to handle
     # (it stops the runs through STOP_FILE); SIGTERM (kill -- -PGID) ends this worker's run
     # after its step instead of killing it mid-step (_WORKER_STOP)
+    # Only in the workers of local_cluster: a worker of a real cluster keeps Dask's own
+    # handling (its manager's SIGTERM ends it; its run resumes from a periodic checkpoint).
     import signal
-    if threading.current_thread() is threading.main_thread():
+    if (os.environ.get(LOCAL_WORKER_ENV) == "1"
+            and threading.current_thread() is threading.main_thread()):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, lambda signum, frame: _WORKER_STOP.set())
 
@@ -235,6 +249,7 @@ def local_cluster(workers, platform="auto"):
     from distributed import LocalCluster
     env = {v: os.environ.get(v, "1") for v in
            ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    env[LOCAL_WORKER_ENV] = "1"
     # The workers take Dask's configuration from this process (copied or forked), not from
     # an environment variable set for them, which they read too late.
     profile = os.environ.get("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
@@ -272,8 +287,8 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar):
         while left:
             try:
                 for fut in as_completed(list(left)):
-                    left.discard(fut)
                     _record(fut, by_future[fut], rows, w, fh, bar)
+                    left.discard(fut)
             except KeyboardInterrupt as e:
                 if stopping is not None:
                     raise
@@ -307,10 +322,6 @@ def _record(fut, job, rows, w, fh, bar):
         failed = sum(r["status"] != "completed" for r in rows.values())
         bar.set_postfix(failed=failed, refresh=False)
         bar.update(1)
-
-
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt(signum)
 
 
 def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=False, client=None):
@@ -358,8 +369,8 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
                 bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
                            file=sys.stderr, desc="sweep")
             import signal
-            from .protocol import install_signal_handlers, restore_signal_handlers
-            handlers = install_signal_handlers((signal.SIGTERM,), _raise_interrupt)
+            from .protocol import InterruptOnce, install_signal_handlers, restore_signal_handlers
+            handlers = install_signal_handlers((signal.SIGINT, signal.SIGTERM), InterruptOnce())
             try:
                 _run_jobs(client, todo, out, settings, rows, res_path, bar)
             finally:

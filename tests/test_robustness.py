@@ -134,6 +134,59 @@ def test_a_run_killed_without_warning_resumes_from_its_last_checkpoint(tmp_path)
     assert not (tmp_path / "cut" / "checkpoint.json").exists()
 
 
+def test_a_run_records_itself_as_running_from_its_start(tmp_path):
+    """A run replaces an earlier run's final.json at once with its own (status "running",
+    0 frames): while it goes on, analyze reads its frames (no false "truncated"), --resume
+    refuses it; killed before its first checkpoint, --resume says so in one line."""
+    assert _cli("dry", "-n", "4", "--out", "o", "--quiet", cwd=tmp_path).returncode == 0
+    p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "9", "--dv",
+                          "0.002", "--out", "o", "--overwrite", "--quiet"], cwd=tmp_path,
+                         stderr=subprocess.PIPE, text=True)
+    frames = tmp_path / "o" / "frames.csv"
+    t0 = time.time()
+    while time.time() - t0 < 60 and not (
+            frames.exists() and len(frames.read_text().splitlines()) > 50
+            and json.loads((tmp_path / "o" / "final.json").read_text())["n_particles"] == 9):
+        time.sleep(0.05)
+    fin = json.loads((tmp_path / "o" / "final.json").read_text())
+    assert fin["status"] == "running" and fin["running"]["pid"] == p.pid
+    assert _cli("analyze", "o", cwd=tmp_path).returncode == 0
+    r = _cli("dry", "--resume", "o", cwd=tmp_path)
+    assert r.returncode == 2 and "is still running" in r.stderr
+    p.kill()
+    p.wait(timeout=60)
+    r = _cli("dry", "--resume", "o", cwd=tmp_path)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "before its first checkpoint" in lines[0]
+
+
+def test_a_drying_called_while_an_exception_is_handled_completes():
+    """``dry()`` inside an ``except`` block: the caller's exception is not the run's, the
+    run completes (its stability checked), not "interrupted"."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    try:
+        raise ValueError("the caller's")
+    except ValueError:
+        r = dry(Colloids.uniform(3, 90.0), DryingSettings())
+    assert r.status == "completed" and r.stability is not None and not r.message
+
+
+def test_a_pool_parent_takes_a_repeated_signal_as_one(monkeypatch):
+    """InterruptOnce (the parents of job pools and sweeps): a signal's second copy within the
+    grace is dropped, the same signal later raises again."""
+    from omm_colloid import protocol
+    monkeypatch.setattr(protocol, "REPEAT_GRACE_S", 0.2)
+    h = protocol.InterruptOnce()
+    with pytest.raises(KeyboardInterrupt) as e:
+        h(signal.SIGTERM, None)
+    assert e.value.args == (signal.SIGTERM,)
+    h(signal.SIGTERM, None)                 # the copy: nothing
+    time.sleep(0.3)
+    with pytest.raises(KeyboardInterrupt):
+        h(signal.SIGTERM, None)
+
+
 def test_a_resumed_run_killed_hard_resumes_again_from_its_checkpoint(tmp_path):
     """A resumed run killed without a checkpoint of its own (SIGKILL) has appended frames after
     the checkpoint it started from; resuming again drops them (DCD and frames.csv) and ends

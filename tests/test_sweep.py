@@ -120,6 +120,25 @@ def test_a_stopped_sweep_resumes_its_runs(tmp_path, sig, straight_n9):
     assert not (runs / ".stop").exists()
 
 
+def test_a_sweep_leaves_a_run_that_another_process_dries(tmp_path):
+    """A run folder whose final.json says "running" in a live process on this machine (a
+    sweep started twice on one folder) is neither deleted nor run: the row is left out."""
+    import platform
+    from omm_colloid.sweep import run_one
+    job = make_jobs([4], [90.0], [0])[0]
+    run_dir = tmp_path / job["key"]
+    run_dir.mkdir()
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (run_dir / "final.json").write_text(json.dumps({
+            "status": "running", "running": {"pid": other.pid, "host": platform.node()}}))
+        row = run_one(job, str(run_dir))
+    finally:
+        other.kill()
+    assert row["status"] == "interrupted" and "still running" in row["end_reason"]
+    assert sorted(os.listdir(run_dir)) == ["final.json"]
+
+
 def test_sweep_records_a_failing_run(tmp_path):
     from distributed import Client, LocalCluster
     jobs = make_jobs([3], [90.0], [0, 1])
