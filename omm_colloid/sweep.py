@@ -256,9 +256,14 @@ def local_cluster(workers, platform="auto"):
     method = start_method(platform)
     if method == "fork":
         from . import protocol  # noqa: F401  (what every run imports: the copies start ready)
+    import warnings
     with dask.config.set({"distributed.worker.multiprocessing-method": method,
                           "distributed.worker.profile.enabled":
-                              profile.strip().lower() in ("1", "true", "yes")}):
+                              profile.strip().lower() in ("1", "true", "yes")}), \
+            warnings.catch_warnings():
+        # the scheduler's HTTP server moves to a free port when 8787 is taken (another
+        # sweep or cluster on this machine): nothing to warn the user about
+        warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
         return LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                             dashboard_address=None, env=env, preload=[__name__])
 

@@ -88,8 +88,15 @@ def test_a_stopped_sweep_resumes_its_runs(tmp_path, sig, straight_n9):
     stderr, no Dask traceback, exit 128 + the signal. The same command then resumes them, to
     the M of straight runs."""
     import signal
+    import socket
     import time
     signum = getattr(signal, sig)
+    busy = socket.socket()   # Dask's HTTP port taken, as by another sweep: no warning either
+    try:
+        busy.bind(("127.0.0.1", 8787))
+        busy.listen()
+    except OSError:
+        pass                 # taken already
     args = ["-n", "9", "--seeds", "0-1", "--dv", "0.002", "--workers", "2", "--quiet"]
     cmd = [sys.executable, "-m", "omm_colloid.cli", "sweep", *args, "--out", "s"]
     p = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -118,6 +125,7 @@ def test_a_stopped_sweep_resumes_its_runs(tmp_path, sig, straight_n9):
     rows = _rows(tmp_path / "s" / "results.csv")
     assert [float(r["second_moment"]) for r in rows] == [straight_n9[0], straight_n9[1]]
     assert not (runs / ".stop").exists()
+    busy.close()
 
 
 def test_a_sweep_leaves_a_run_that_another_process_dries(tmp_path):
