@@ -410,7 +410,8 @@ def quiet_pipe(func, *args):
         return 141
     except KeyboardInterrupt as e:   # Ctrl-C, or SIGTERM in a job pool (paper.run_jobs)
         import signal
-        signum = e.args[0] if e.args and isinstance(e.args[0], int) else signal.SIGINT
+        from .protocol import interrupt_signal
+        signum = interrupt_signal(e)
         print(f"{os.path.basename(sys.argv[0])}: interrupted ({signal.Signals(signum).name}); "
               "the runs finished or interrupted so far are kept in their folders, and the "
               "same command goes on from them",

@@ -216,14 +216,11 @@ def compare_run(run_dir, min_moment=None):
     Returns a dict with the keys :data:`RUN_COMPARISON_KEYS` (lengths in a, angles in degrees).
     Raises ValueError (one line) for a folder without a readable final.json.
     """
-    import json
-    import os
-
     from .packing import load_reference_packing, min_angle_deg, reference_angle_deg
+    from .protocol import read_final
 
+    fin = read_final(run_dir)
     try:
-        with open(os.path.join(run_dir, "final.json")) as fh:
-            fin = json.load(fh)
         n, pos = int(fin["n_particles"]), np.asarray(fin["positions"], dtype=float)
         radii, angles = fin["radii"], fin["contact_angles_deg"]
     except (OSError, ValueError, KeyError, TypeError):

@@ -181,7 +181,8 @@ def _dry_from_job(job):
         from .analysis import start_from_run
         start = start_from_run(job["start"]["from"], job["n"],
                                above_critical=job["start"]["above_critical"])
-    fin = _read_final(job["out"])
+    from .protocol import read_final
+    fin = read_final(job["out"])
     from . import __version__
     from .protocol import source_digest
     versions = (fin or {}).get("versions", {})
@@ -199,14 +200,6 @@ def _dry_from_job(job):
     from .protocol import resume_problem
     resume = fin is not None and resume_problem(job["out"], fin) is None
     return dry(colloids, s, out_dir=job["out"], start=None if resume else start, resume=resume)
-
-
-def _read_final(out):
-    try:
-        with open(os.path.join(out, "final.json")) as fh:
-            return json.load(fh)
-    except (OSError, ValueError):
-        return None
 
 
 def _start_key(start):
@@ -355,7 +348,8 @@ def run_jobs(jobs, workers=None, progress=True):
         return out
     ex = ProcessPoolExecutor(max_workers=workers)
     futs = {ex.submit(run_job, job): job for job in todo}   # the workers start here
-    with _TermAsInterrupt():   # also over the stop: a signal's second copy does not cut it
+    from .protocol import interrupt_once
+    with interrupt_once():   # also over the stop: a signal's second copy does not cut it
         try:
             for i, f in enumerate(as_completed(futs), 1):
                 job = futs[f]
@@ -366,24 +360,6 @@ def run_jobs(jobs, workers=None, progress=True):
             raise
     ex.shutdown()
     return out
-
-
-class _TermAsInterrupt:
-    """SIGTERM raises KeyboardInterrupt in the pool's parent (main thread only), as Ctrl-C
-    does, so that ``run_jobs`` stops its workers instead of dying and leaving them behind;
-    either signal repeated within a second is one request (:class:`~omm_colloid.protocol.
-    InterruptOnce`), so that ``timeout``'s second copy does not cut the workers' stop short."""
-
-    def __enter__(self):
-        import signal
-        from .protocol import InterruptOnce, install_signal_handlers
-        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), InterruptOnce())
-        return self
-
-    def __exit__(self, *exc):
-        from .protocol import restore_signal_handlers
-        restore_signal_handlers(self._old)
-        return False
 
 
 #: seconds a worker is given to end its run cleanly after SIGTERM before it is killed

@@ -596,6 +596,28 @@ class InterruptOnce:
         raise KeyboardInterrupt(signum)
 
 
+class interrupt_once:
+    """Context manager: SIGINT and SIGTERM raise KeyboardInterrupt(signal number) through
+    :class:`InterruptOnce` (the main thread only), the old handlers restored on exit. The
+    parents of job pools (``paper.run_jobs``) and sweeps use it, so that SIGTERM stops their
+    workers as Ctrl-C does instead of killing the parent alone."""
+
+    def __enter__(self):
+        import signal
+        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), InterruptOnce())
+        return self
+
+    def __exit__(self, *exc):
+        restore_signal_handlers(self._old)
+        return False
+
+
+def interrupt_signal(exc):
+    """The signal number a KeyboardInterrupt carries (:class:`InterruptOnce`), else SIGINT."""
+    import signal
+    return exc.args[0] if exc.args and isinstance(exc.args[0], int) else signal.SIGINT
+
+
 class _Interrupt:
     """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly.
 
@@ -644,6 +666,16 @@ EARLIER_RUN_FILES = ("final.json", CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOIN
 #: status "running"), so that a run killed without warning (SIGKILL, a crash, a lost machine)
 #: resumes from its last one; an interrupt (SIGINT/SIGTERM) writes one at once
 CHECKPOINT_EVERY_S = 300.0
+
+
+def read_final(out_dir):
+    """The run's final.json in ``out_dir`` as a dict, or None where there is none readable."""
+    import json
+    try:
+        with open(os.path.join(out_dir, "final.json")) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return None
 
 
 def still_running(fin):
@@ -1007,15 +1039,17 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     writer.close()
                     if status == "interrupted" or raised is not None:
                         result.status = "interrupted"
+                    # final.json first: a kill before the checkpoint is written or removed
+                    # leaves the earlier checkpoint, which is consistent with its frames
+                    writer.write_final({**result.to_json(), **extras})
+                    if result.status == "interrupted":
                         if frames and last_step is not None:
                             # (a resumed run stopped before its first step keeps its
                             # checkpoint as it is: nothing was done since)
                             # the backend's own state only after a clean stop between two steps
                             _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,
                                              rng, result.wall_s, raised is None, start_record)
-                        writer.write_final({**result.to_json(), **extras})
-                    else:   # final.json first: a kill between the two keeps the checkpoint
-                        writer.write_final({**result.to_json(), **extras})
+                    else:
                         ends = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOINT_OPENMM + ".tmp",
                                 *hook("checkpoint_files", ()))
                         for f in ends:

@@ -92,14 +92,6 @@ LOCAL_WORKER_ENV = "OMM_COLLOID_SWEEP_LOCAL_WORKER"
 STOP_FILE = ".stop"
 
 
-def _read_final(run_dir):
-    try:
-        with open(os.path.join(run_dir, "final.json")) as fh:
-            return json.load(fh)
-    except (OSError, ValueError):
-        return {}
-
-
 def _resumable(run_dir, fin, colloids, s):
     """Whether ``run_dir`` (its final.json read as ``fin``) holds this run, interrupted (or
     killed after a checkpoint) with the same spheres and settings: a stopped sweep resumes
@@ -122,7 +114,7 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     it), once ``stop_path`` exists or the worker got SIGTERM; it does not start then. Never
     raises for a failing run: an exception becomes status ``failed``.
     """
-    from .protocol import DryingSettings, dry, still_running
+    from .protocol import DryingSettings, dry, read_final, still_running
     t0 = time.time()
     row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
 
@@ -136,7 +128,7 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     try:
         colloids = job_colloids(job)
         s = DryingSettings(seed=int(job["seed"]), **(settings or {}))
-        fin = _read_final(run_dir)
+        fin = read_final(run_dir) or {}
         if still_running(fin):   # another process dries it now (a sweep run twice at once)
             row.update(status="interrupted", end_reason="still running in another process "
                        f"(pid {fin['running']['pid']})", wall_s=time.time() - t0)
@@ -373,13 +365,9 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
                 from tqdm import tqdm
                 bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
                            file=sys.stderr, desc="sweep")
-            import signal
-            from .protocol import InterruptOnce, install_signal_handlers, restore_signal_handlers
-            handlers = install_signal_handlers((signal.SIGINT, signal.SIGTERM), InterruptOnce())
-            try:
+            from .protocol import interrupt_once
+            with interrupt_once():
                 _run_jobs(client, todo, out, settings, rows, res_path, bar)
-            finally:
-                restore_signal_handlers(handlers)
     finally:
         if bar is not None:
             bar.close()
@@ -498,7 +486,8 @@ def _cmd_sweep(args, parser):
         return 2
     except KeyboardInterrupt as e:
         import signal
-        signum = e.args[0] if e.args and isinstance(e.args[0], int) else signal.SIGINT
+        from .protocol import interrupt_signal
+        signum = interrupt_signal(e)
         print(f"omm-colloid: sweep interrupted ({signal.Signals(signum).name}); finished runs "
               f"kept in {args.out}/results.csv; the same command goes on (interrupted runs "
               "resume)", file=sys.stderr)
