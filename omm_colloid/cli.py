@@ -22,15 +22,12 @@ COMMAND_MODULES = ["omm_colloid.cli", "omm_colloid.cli_analysis", "omm_colloid.c
 
 
 def _float_list(text, what):
-    items = [x.strip() for x in text.split(",")]
-    if not any(items):
-        raise argparse.ArgumentTypeError(f"{what}: empty list")
-    if not all(items):
-        raise argparse.ArgumentTypeError(f"{what}: an empty item in {text!r}")
+    """``"30,90"`` -> ``[30.0, 90.0]`` (:func:`omm_colloid.ranges.parse_list`); errors name ``what``."""
+    from .ranges import parse_list
     try:
-        return [float(x) for x in items]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{what}: not a comma-separated list of numbers: {text!r}")
+        return parse_list(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{what}: {e}") from None
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -151,9 +148,9 @@ def _load_config(path, fail):
             v = ",".join(str(x) for x in v)
         out[key] = v
     if out.get("repulsion") is not None and not isinstance(out["repulsion"], dict):
-        fail(f"--config: repulsion must be a table like {{eps = 0.001, p = 10000}}")
+        fail("--config: repulsion must be a table like {{eps = 0.001, p = 10000}}")
     if out.get("engine_options") is not None and not isinstance(out["engine_options"], dict):
-        fail(f"--config: engine_options must be a table like {{steric_shell = 0.05}}")
+        fail("--config: engine_options must be a table like {{steric_shell = 0.05}}")
     return out
 
 

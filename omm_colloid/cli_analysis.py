@@ -24,14 +24,9 @@ import io
 import os
 import sys
 
-from .ranges import parse_range as _parse_range
+from .ranges import parse_range
 
 __all__ = ["register", "parse_range", "rigidity_rows"]
-
-
-def parse_range(text):
-    """``"4-29"`` or ``"4,9,12"`` -> sorted list of ints (see :func:`omm_colloid.ranges.parse_range`)."""
-    return _parse_range(text)
 
 
 def register(sub):

@@ -17,20 +17,10 @@ import argparse
 import math
 import sys
 
-from .cli import add_sphere_options
-from .ranges import parse_range as _parse_range
+from .cli import _float_list, add_sphere_options
+from .ranges import parse_range
 
 __all__ = ["register", "parse_range"]
-
-
-def _float_list(text, what):
-    from .cli import _float_list as fl
-    return fl(text, what)
-
-
-def parse_range(text, lo, hi):
-    """Sorted distinct ints of ``text`` within ``[lo, hi]`` (:func:`omm_colloid.ranges.parse_range`)."""
-    return _parse_range(text, lo, hi)
 
 
 def register(sub):

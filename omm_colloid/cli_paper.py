@@ -12,11 +12,12 @@ from __future__ import annotations
 import os
 import sys
 
+from .ranges import parse_list, parse_range
+
 __all__ = ["register"]
 
 
 def _ints(text, flag, parser):
-    from .cli_analysis import parse_range
     try:
         return tuple(parse_range(text))
     except ValueError as e:
@@ -25,10 +26,10 @@ def _ints(text, flag, parser):
 
 def _floats(text, flag, parser):
     try:
-        vals = tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        parser.error(f"{flag}: not a comma-separated list of numbers: {text!r}")
-    if not vals or not all(0.0 < v < 180.0 for v in vals):
+        vals = tuple(parse_list(text))
+    except ValueError as e:
+        parser.error(f"{flag}: {e}")
+    if not all(0.0 < v < 180.0 for v in vals):
         parser.error(f"{flag}: need contact angles in (0, 180) degrees, got {text!r}")
     return vals
 

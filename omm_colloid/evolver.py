@@ -548,7 +548,7 @@ def datafile_text(centres, radii, cos_theta, q, verts, tris, on_line, volume, ep
     L += ["", "faces"]
     for k, row in enumerate(fe):
         L.append(f"{k + 1} " + " ".join(str(x) for x in row))
-    L += ["", "bodies", f"1 " + " ".join(str(k + 1) for k in range(len(fe)))
+    L += ["", "bodies", "1 " + " ".join(str(k + 1) for k in range(len(fe)))
           + f" volume {volume:.17g}", ""]
     return "\n".join(L)
 

@@ -18,7 +18,7 @@ import numpy as np
 from openmm import app
 import openmm as mm
 
-from .forces import (CAPILLARY_NAME, REPULSION_NAME, configure_repulsion_cutoff,
+from .forces import (REPULSION_NAME, configure_repulsion_cutoff,
                      make_capillary_force)
 
 __all__ = ["forcefield_path", "load_forcefield", "CapillaryForceGenerator", "POTENTIAL_FILES"]

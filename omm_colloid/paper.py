@@ -1116,7 +1116,7 @@ def fig5_assemble(results, root, seeds=(0,), settings=None, engine="openmm", png
     by_mix = {}
     for j in jobs:
         by_mix.setdefault(j["angles"].count(FIG5_ANGLES[0]), []).append(results[j["key"]])
-    mixes, mixtures, table = mixtures, {}, []
+    mixes, mixtures = mixtures, {}
     for n1, n2 in mixes:
         rs = by_mix[n1]
         classes = packing_classes([r["positions"] for r in rs])

@@ -1,7 +1,41 @@
-"""Integer ranges on the command line: ``"4-29"``, ``"4,9,12"``, ``"3-5,9"``."""
+"""Lists on the command line: integer ranges (``"4-29"``, ``"4,9,12"``, ``"3-5,9"``) and
+comma-separated numbers (``"30,90,150"``). The one place where such text is split; each
+command wraps the ``ValueError`` in its own error line."""
 from __future__ import annotations
 
-__all__ = ["parse_range"]
+__all__ = ["parse_range", "parse_list"]
+
+
+def parse_list(text, kind=float, what="a number"):
+    """``"30,90,150"`` -> ``[30.0, 90.0, 150.0]``: comma-separated items, in the order given.
+
+    Parameters
+    ----------
+    text : str
+        The list; spaces around the items are ignored.
+    kind : callable
+        Converts one item (``float``, ``int``); it raises ``ValueError`` on a bad item.
+    what : str
+        The item's description in the error message (``"a number"``, ``"an integer"``).
+
+    Raises
+    ------
+    ValueError
+        With a one-line message naming the bad part: an empty list, an empty item
+        (``"90,,90"``), or an item ``kind`` refuses.
+    """
+    parts = [x.strip() for x in str(text).split(",")]
+    if not any(parts):
+        raise ValueError(f"an empty list: {text!r}")
+    if not all(parts):
+        raise ValueError(f"an empty item in {text!r}")
+    out = []
+    for x in parts:
+        try:
+            out.append(kind(x))
+        except ValueError:
+            raise ValueError(f"{x!r} is not {what} (in {text!r}, a comma-separated list)") from None
+    return out
 
 
 def parse_range(text, lo=None, hi=None):

@@ -14,7 +14,7 @@ import json
 import math
 import os
 
-from omm_colloid.ranges import parse_range
+from omm_colloid.ranges import parse_list, parse_range
 
 __all__ = ["integer", "number", "int_range", "int_list", "float_list", "angle", "angle_list",
            "json_object", "evolver_options", "existing_dir", "run_dir", "existing_file",
@@ -94,18 +94,10 @@ def int_range(lo=None, hi=None):
 
 
 def _items(text, kind, what):
-    parts = [x.strip() for x in str(text).split(",")]
-    if not any(parts):
-        _bad(f"an empty list: {text!r}")
-    if not all(parts):
-        _bad(f"an empty item in {text!r}")
-    out = []
-    for x in parts:
-        try:
-            out.append(kind(x))
-        except ValueError:
-            _bad(f"{x!r} is not {what} (in {text!r}, a comma-separated list)")
-    return out
+    try:
+        return parse_list(text, kind, what)
+    except ValueError as e:
+        _bad(str(e))
 
 
 def int_list(lo=None, hi=None):

@@ -36,7 +36,7 @@ import threading
 import time
 
 from .output import atomic_write_text, out_dir_problem, write_json
-from .ranges import parse_range as _parse_range
+from .ranges import parse_list, parse_range as _parse_range
 
 __all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", "run_sweep",
            "read_results", "parse_range", "register", "local_cluster", "start_method",
@@ -412,12 +412,9 @@ def register(sub):
 def _parse_sweep(args, parser):
     def floats(text, what):
         try:
-            vals = [float(x) for x in text.split(",") if x.strip()]
-        except ValueError:
-            parser.error(f"{what}: not a comma-separated list of numbers: {text!r}")
-        if not vals:
-            parser.error(f"{what}: empty list")
-        return vals
+            return parse_list(text)
+        except ValueError as e:
+            parser.error(f"{what}: {e}")
 
     try:
         ns = parse_range(args.n, "-n")

@@ -1256,7 +1256,7 @@ def test_a_step_the_reduced_scheme_fails_is_redone_with_the_newton_scheme(failur
                 b.opt["scheme"] = "newton"
             if inject:
                 schemes = []
-                real_reduced, real_relax = b._relax_reduced, b._relax
+                real_relax = b._relax
 
                 def failing_reduced():
                     b.session.run("cth2 := 0.5; recalc")

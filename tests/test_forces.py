@@ -1,5 +1,4 @@
 """Forces: finite differences, eq. (fd), smoothness of the repulsion, the force field XML."""
-import re
 import xml.etree.ElementTree as ET
 
 import numpy as np

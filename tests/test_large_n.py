@@ -1,12 +1,10 @@
 """Pieces of the large-N path: scalable random start, fast DCD writer, platform choice and
 the precision-aware force tolerance of the OpenMM engine."""
-import os
 import subprocess
 import sys
 import warnings
 
 import numpy as np
-import openmm as mm
 import pytest
 from openmm import app, unit
 from scipy.spatial import cKDTree

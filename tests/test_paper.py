@@ -111,6 +111,7 @@ def test_paper_takes_up_its_own_earlier_folder(tmp_path, monkeypatch, capsys):
 def test_paper_rejects_bad_options(tmp_path, capsys):
     for argv, msg in ((["--fig5-engine", "nope"], "--fig5-engine"),
                       (["--angles", "0,90"], "--angles"), (["--table1-ns", "2-5"], "--table1-ns"),
+                      (["--angles", "90,"], "--angles: an empty item in '90,'"),
                       (["--workers", "0"], "--workers")):
         with pytest.raises(SystemExit) as e:
             main(["paper", "--out", str(tmp_path / "o"), *argv])

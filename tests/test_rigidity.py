@@ -91,6 +91,20 @@ def test_parse_range():
             parse_range(bad)
 
 
+def test_parse_list():
+    from omm_colloid.ranges import parse_list
+    assert parse_list(" 30, 90 ,150") == [30.0, 90.0, 150.0]
+    assert parse_list("3,1", int, "an integer") == [3, 1]
+    for bad, msg in (("", "an empty list: ''"), (" , ", "an empty list"),
+                     ("90,,90", "an empty item in '90,,90'"), ("90,", "an empty item"),
+                     ("90,x", "'x' is not a number (in '90,x', a comma-separated list)")):
+        with pytest.raises(ValueError) as e:
+            parse_list(bad)
+        assert msg in str(e.value)
+    with pytest.raises(ValueError, match="'1.5' is not an integer"):
+        parse_list("1.5", int, "an integer")
+
+
 def test_cli_rigidity_json(capsys):
     assert main(["rigidity", "-n", "4,6,12", "--source", "reference", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)

@@ -310,7 +310,7 @@ def test_run_scripts_end_quietly_on_a_closed_pipe(tmp_path):
     ``cli.quiet_pipe``, which turns the reader's going away into exit 141 without a
     traceback (checked on a function that prints more than a pipe buffer holds). Every
     script parses with ``cli.OneLineParser``: an unknown option or a bad value (checked on
-    four of them) is one line on stderr naming it, exit 2, before any file is written."""
+    five of them) is one line on stderr naming it, exit 2, before any file is written."""
     import glob
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     scripts = sorted(glob.glob(os.path.join(root, "runs", "*.py"))
@@ -324,6 +324,7 @@ def test_run_scripts_end_quietly_on_a_closed_pipe(tmp_path):
     bad = {"runs/table2.py": [["--workers", "0"], "--workers", "got 0"],
            "runs/fig5_wetting.py": [["--seeds", "-1"], "--seeds", "got -1"],
            "runs/critical_table.py": [["--ns", "5-3"], "--ns", "'5-3'"],
+           "runs/saddles.py": [["--n", "7,,8"], "--n", "an empty item in '7,,8'"],
            "benchmarks/bench_drying.py": [["--steps", "0"], "--steps", "got 0"]}
     procs = []
     for script, (args, flag, value) in bad.items():

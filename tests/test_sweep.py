@@ -224,6 +224,8 @@ def test_sweep_cli_bad_input(tmp_path):
     for args, needle in [(["-n", "1"], "-n"), (["-n", "x"], "-n"),
                          (["-n", "3", "--contact-angle", "180"], "--contact-angle"),
                          (["-n", "3", "--radii-ratio", "0"], "--radii-ratio"),
+                         (["-n", "3", "--contact-angle", "90,,60"],
+                          "--contact-angle: an empty item in '90,,60'"),
                          (["-n", "3", "--workers", "0"], "--workers"),
                          (["-n", "3", "--minimizer", "newton", "--engine", "numpy"],
                           "--minimizer newton")]:
