@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 import sys
@@ -181,14 +180,13 @@ def _dry_from_job(job):
         from .analysis import start_from_run
         start = start_from_run(job["start"]["from"], job["n"],
                                above_critical=job["start"]["above_critical"])
-    from .protocol import read_final
-    fin = read_final(job["out"])
     from . import __version__
-    from .protocol import source_digest
+    from .protocol import read_final, resume_problem, same_run, source_digest
+    colloids = Colloids((1.0,) * job["n"], job["angles"])
+    fin = read_final(job["out"])
     versions = (fin or {}).get("versions", {})
-    if fin is not None and (fin.get("parameters") != json.loads(json.dumps(asdict(s)))
+    if fin is not None and (not same_run(fin, colloids, s)
                             or versions.get("omm_colloid") != __version__
-                            or fin.get("contact_angles_deg") != list(job["angles"])
                             or _start_key(fin.get("start")) != _start_key(start)):
         fin = None    # another job's run: run this one afresh over it
     if fin is not None and fin.get("status") in ("completed", "failed"):
@@ -196,8 +194,6 @@ def _dry_from_job(job):
             return _FinishedRun(job["out"], fin)
         fin = None    # finished by other code: run afresh (an interrupted run still resumes)
     os.makedirs(job["out"], exist_ok=True)
-    colloids = Colloids((1.0,) * job["n"], job["angles"])
-    from .protocol import resume_problem
     resume = fin is not None and resume_problem(job["out"], fin) is None
     return dry(colloids, s, out_dir=job["out"], start=None if resume else start, resume=resume)
 

@@ -678,6 +678,16 @@ def read_final(out_dir):
         return None
 
 
+def same_run(fin, colloids, settings):
+    """Whether a final.json (read as ``fin``) records a run of these spheres (their radii and
+    contact angles) with these :class:`DryingSettings` (every field, as JSON writes them):
+    the check before a sweep or ``paper`` takes up what a folder holds."""
+    import json
+    return (fin.get("parameters") == json.loads(json.dumps(asdict(settings)))
+            and fin.get("radii") == list(colloids.radii)
+            and fin.get("contact_angles_deg") == list(colloids.contact_angles_deg))
+
+
 def still_running(fin):
     """Whether the run a final.json with status "running" records is still going: its
     process is alive on this machine. One recorded on another machine, or with this process's

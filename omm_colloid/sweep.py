@@ -96,12 +96,8 @@ def _resumable(run_dir, fin, colloids, s):
     """Whether ``run_dir`` (its final.json read as ``fin``) holds this run, interrupted (or
     killed after a checkpoint) with the same spheres and settings: a stopped sweep resumes
     it instead of starting afresh."""
-    from dataclasses import asdict
-    from .protocol import resume_problem
-    return (bool(fin) and resume_problem(run_dir, fin) is None
-            and fin.get("parameters") == json.loads(json.dumps(asdict(s)))
-            and fin.get("radii") == list(colloids.radii)
-            and fin.get("contact_angles_deg") == list(colloids.contact_angles_deg))
+    from .protocol import resume_problem, same_run
+    return bool(fin) and same_run(fin, colloids, s) and resume_problem(run_dir, fin) is None
 
 
 def run_one(job, run_dir, settings=None, stop_path=None):
