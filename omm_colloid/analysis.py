@@ -154,14 +154,28 @@ class AngularPacking(AnalysisBase):
         self.results.coverage[k] = float(np.sum(1.0 - np.cos(psi)) / 2.0)
 
 
-def load_run(run_dir):
+def _read_final(run_dir):
+    """The run's final.json as a dict; ``{}`` where there is none (a run killed before it
+    wrote one). Raises ValueError (one line) for one that is not JSON: its radii and frame
+    count are not to be guessed."""
+    import json
+    path = os.path.join(run_dir, "final.json")
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path} is not readable ({e})") from None
+
+
+def load_run(run_dir, final=None):
     """MDAnalysis Universe of a run folder (``topology.pdb`` + ``trajectory.dcd``).
 
-    Raises ``FileNotFoundError`` when the folder does not hold a run, and ValueError when
-    the DCD holds fewer frames than the run's final.json records (a truncated file).
+    ``final``: the run's final.json, where the caller has read it already. Raises
+    ``FileNotFoundError`` when the folder does not hold a run, and ValueError when the DCD
+    holds fewer frames than the run's final.json records (a truncated file).
     """
-    import json
-
     import MDAnalysis as mda
 
     top = os.path.join(run_dir, "topology.pdb")
@@ -172,25 +186,21 @@ def load_run(run_dir):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # element-less atoms, no box: expected
         u = mda.Universe(top, traj)
-    try:
-        with open(os.path.join(run_dir, "final.json")) as fh:
-            recorded = json.load(fh).get("n_frames")
-    except (OSError, ValueError):
-        recorded = None   # a run still going, or killed before its end: nothing to check
+    recorded = (_read_final(run_dir) if final is None else final).get("n_frames")
     if isinstance(recorded, int) and u.trajectory.n_frames < recorded:
         raise ValueError(f"trajectory.dcd holds {u.trajectory.n_frames} frames, final.json "
                          f"records {recorded}: the file is truncated")
     return u
 
 
-def load_run_frames(run_dir):
+def load_run_frames(run_dir, final=None):
     """``(rows, universe)`` of a run folder: frames.csv as a list of dicts of strings and
     :func:`load_run`'s Universe (positions in a: ``u.atoms.positions / 10``)."""
     import csv
 
     with open(os.path.join(run_dir, "frames.csv")) as fh:
         rows = list(csv.DictReader(fh))
-    return rows, load_run(run_dir)
+    return rows, load_run(run_dir, final)
 
 
 class StartError(ValueError):
@@ -214,13 +224,13 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     sphere count or other radii, a frame out of range, X not positive, no critical volume or
     no frame above X V_c, or both ``frame`` and X.
     """
-    import json
     import math
 
     if frame is not None and above_critical is not None:
         raise StartError("start-above-critical", "give it or a FRAME in --start-from, not both")
     try:
-        rows, u = load_run_frames(run_dir)
+        fin = _read_final(run_dir)
+        rows, u = load_run_frames(run_dir, fin)
     except (OSError, ValueError) as e:
         raise StartError("start-from", f"{run_dir} is not a run folder with frames ({e})") from None
     n_frames = min(len(rows), len(u.trajectory))
@@ -229,7 +239,7 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     if n_frames == 0:
         raise StartError("start-from", f"{run_dir} has no frames")
     if radii is not None:
-        theirs = _run_radii(run_dir, n)
+        theirs = _run_radii(fin, n)
         if not np.allclose(theirs, radii, rtol=1e-9, atol=0.0):
             k = int(np.argmax(np.abs(theirs - np.asarray(radii, dtype=float))))
             raise StartError("start-from", f"{run_dir}'s sphere {k} has radius {theirs[k]:g} a, "
@@ -241,11 +251,7 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
             x = float("nan")
         if not (math.isfinite(x) and x > 0):
             raise StartError("start-above-critical", f"{above_critical} is not a positive number")
-        try:
-            with open(os.path.join(run_dir, "final.json")) as fh:
-                crit = json.load(fh).get("critical")
-        except (OSError, ValueError):
-            crit = None
+        crit = fin.get("critical")
         if not crit:
             raise StartError("start-above-critical", f"the run in {run_dir} has no critical volume")
         ks = [k for k in range(n_frames) if float(rows[k]["volume"]) >= x * crit["volume"]]
@@ -263,15 +269,11 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     return _positions_a(u.atoms).copy(), float(rows[frame]["droplet_radius"]), info
 
 
-def _run_radii(run_dir, n):
-    import json
-
-    path = os.path.join(run_dir, "final.json")
-    if os.path.isfile(path):
-        with open(path) as fh:
-            radii = json.load(fh).get("radii")
-        if radii is not None and len(radii) == n:
-            return np.asarray(radii, dtype=float)
+def _run_radii(fin, n):
+    """The radii (a) a run's final.json (read as ``fin``) records; 1 without them."""
+    radii = fin.get("radii")
+    if radii is not None and len(radii) == n:
+        return np.asarray(radii, dtype=float)
     return np.ones(n)
 
 
@@ -280,9 +282,10 @@ def analyze_run(run_dir):
 
     Radii come from ``final.json`` when present (an interrupted run has none: radius 1).
     """
-    u = load_run(run_dir)
+    fin = _read_final(run_dir)
+    u = load_run(run_dir, fin)
     ag = u.atoms
-    radii = _run_radii(run_dir, ag.n_atoms)
+    radii = _run_radii(fin, ag.n_atoms)
     m = SecondMoment(ag).run()
     c = Contacts(ag, radii).run()
     a = AngularPacking(ag, radii).run()

@@ -278,19 +278,15 @@ def _parse_dry(args, parser):
 def _parse_resume(args, parser):
     """Colloids and settings of the interrupted (or killed) run in ``args.resume`` (from its final.json)."""
     from dataclasses import fields
-    from .protocol import DryingSettings, resume_problem
+    from .output import read_final
+    from .protocol import KILLED_BEFORE_CHECKPOINT, DryingSettings, resume_problem
     from .system import Colloids
     out = args.resume
-    path = os.path.join(out, "final.json")
-    try:
-        with open(path) as fh:
-            fin = json.load(fh)
-    except (OSError, ValueError):
+    fin = read_final(out)
+    if fin is None:
         if os.path.isfile(os.path.join(out, "frames.csv")):
             parser.error(f"--resume: {out} has frames but no readable final.json: the run is "
-                         "still going, or was killed (SIGKILL, a crash) before its first "
-                         "checkpoint; its frames are readable (analyze), and "
-                         "--overwrite starts it again")
+                         f"still going, or was {KILLED_BEFORE_CHECKPOINT}")
         parser.error(f"--resume: {out} holds no readable final.json (not a run folder?)")
     problem = resume_problem(out, fin)
     if problem:

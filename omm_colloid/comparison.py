@@ -217,7 +217,7 @@ def compare_run(run_dir, min_moment=None):
     Raises ValueError (one line) for a folder without a readable final.json.
     """
     from .packing import load_reference_packing, min_angle_deg, reference_angle_deg
-    from .protocol import read_final
+    from .output import read_final
 
     fin = read_final(run_dir)
     try:

@@ -18,7 +18,7 @@ import numpy as np
 from openmm import app, unit
 
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
-           "json_text", "check_out_dir", "out_dir_problem"]
+           "json_text", "check_out_dir", "out_dir_problem", "read_final"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2, deg).
 FRAME_COLUMNS = ["frame", "volume", "droplet_radius", "second_moment", "energy", "max_force",
@@ -234,3 +234,12 @@ class RunWriter:
 
     def write_final(self, data):
         write_json(self.paths["final"], data)
+
+
+def read_final(out_dir):
+    """The run's final.json in ``out_dir`` as a dict, or None where there is none readable."""
+    try:
+        with open(os.path.join(out_dir, "final.json")) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return None

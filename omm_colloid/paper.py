@@ -181,7 +181,8 @@ def _dry_from_job(job):
         start = start_from_run(job["start"]["from"], job["n"],
                                above_critical=job["start"]["above_critical"])
     from . import __version__
-    from .protocol import read_final, resume_problem, same_run, source_digest
+    from .output import read_final
+    from .protocol import resume_problem, same_run, source_digest
     colloids = Colloids((1.0,) * job["n"], job["angles"])
     fin = read_final(job["out"])
     versions = (fin or {}).get("versions", {})

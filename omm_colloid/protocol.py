@@ -668,16 +668,6 @@ EARLIER_RUN_FILES = ("final.json", CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOIN
 CHECKPOINT_EVERY_S = 300.0
 
 
-def read_final(out_dir):
-    """The run's final.json in ``out_dir`` as a dict, or None where there is none readable."""
-    import json
-    try:
-        with open(os.path.join(out_dir, "final.json")) as fh:
-            return json.load(fh)
-    except (OSError, ValueError):
-        return None
-
-
 def same_run(fin, colloids, settings):
     """Whether a final.json (read as ``fin``) records a run of these spheres (their radii and
     contact angles) with these :class:`DryingSettings` (every field, as JSON writes them):
@@ -707,6 +697,11 @@ def still_running(fin):
     return True
 
 
+#: why a run cannot resume that left frames but no checkpoint, and what can be done
+KILLED_BEFORE_CHECKPOINT = ("killed (SIGKILL, a crash) before its first checkpoint; its frames "
+                            "are readable (analyze), and --overwrite starts it again")
+
+
 def resume_problem(out_dir, fin):
     """Why the run in ``out_dir`` (its final.json read as ``fin``) cannot be resumed, as one
     line, or None: it needs a checkpoint and the status "interrupted", or "running" with the
@@ -717,8 +712,7 @@ def resume_problem(out_dir, fin):
                 "machine)")
     has_checkpoint = os.path.exists(os.path.join(out_dir, CHECKPOINT_JSON))
     if status == "running" and not has_checkpoint:
-        return (f"the run in {out_dir} was killed (SIGKILL, a crash) before its first "
-                "checkpoint; its frames are readable (analyze), and --overwrite starts it again")
+        return f"the run in {out_dir} was {KILLED_BEFORE_CHECKPOINT}"
     if not has_checkpoint or status not in ("interrupted", "running"):
         return f"the run in {out_dir} has status {status!r}, not an interrupted run with a checkpoint"
     return None

@@ -35,7 +35,7 @@ import sys
 import threading
 import time
 
-from .output import atomic_write_text, out_dir_problem, write_json
+from .output import atomic_write_text, out_dir_problem, read_final, write_json
 from .ranges import parse_list, parse_range as _parse_range
 
 __all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", "run_sweep",
@@ -110,7 +110,7 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     it), once ``stop_path`` exists or the worker got SIGTERM; it does not start then. Never
     raises for a failing run: an exception becomes status ``failed``.
     """
-    from .protocol import DryingSettings, dry, read_final, still_running
+    from .protocol import DryingSettings, dry, still_running
     t0 = time.time()
     row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
 

@@ -279,6 +279,29 @@ def test_cli_analyze_truncated_dcd_is_refused(n4_run, tmp_path):
     assert not (d / "analysis.csv").exists()
 
 
+def test_damaged_final_json_is_refused_not_guessed(n4_run, tmp_path, capsys):
+    """A final.json that is not JSON (its radii and frame count unknown): analyze and
+    --start-from refuse the run in one line naming the file, instead of taking radius 1
+    (analyze) or ending in a traceback (--start-from); a missing final.json is a run killed
+    before it wrote one, analysed with radius 1 as before."""
+    import shutil
+    from omm_colloid.analysis import StartError, analyze_run, start_from_run
+    from omm_colloid.cli import main
+    _, out = n4_run
+    d = tmp_path / "run"
+    shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
+    (d / "final.json").write_text('{"status": "compl')
+    with pytest.raises(StartError, match="final.json is not readable"):
+        start_from_run(str(d), 4)
+    with pytest.raises(SystemExit) as e:
+        main(["analyze", str(d)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1 and "final.json is not readable" in err[0]
+    assert not (d / "analysis.csv").exists()
+    (d / "final.json").unlink()
+    assert len(analyze_run(str(d))["second_moment"]) > 1
+
+
 def test_dense_and_tree_pair_search_agree(monkeypatch):
     """Small N uses dense distances, large N a cKDTree: the same contacts, overlap, angle."""
     import omm_colloid.packing as pk
