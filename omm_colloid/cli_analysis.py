@@ -168,20 +168,28 @@ def _cmd_compare(args, parser):
     def cell(v, fmt):
         return "-" if v is None else ("yes" if v else "no") if isinstance(v, bool) else fmt % v
 
+    def pct(v, fmt):
+        return cell(None if v is None else 100 * v, fmt)
+
     width = max(len("run"), *(len(r["run"]) for r in rows))
-    print(f"{'run':<{width}} {'N':>4} {'status':<11} {'M':>10} {'M_2':>10} {'M/M_2-1':>9} "
-          f"{'same':>4}  {'crit angle':>10} {'Tammes':>9} {'deficit':>8} {'same':>4}")
+    print(f"{'run':<{width}} {'N':>4} {'status':<11} {'M':>10} {'M contact':>10} {'M_2':>10} "
+          f"{'M/M_2-1':>9} {'contact':>9} {'same':>4}  {'crit angle':>10} {'Tammes':>9} "
+          f"{'deficit':>8} {'same':>4}")
     for r in rows:
         print(f"{r['run']:<{width}} {r['n']:>4} {str(r['status']):<11} "
-              f"{cell(r['second_moment'], '%.4f'):>10} {cell(r['min_moment'], '%.4f'):>10} "
-              f"{cell(r['moment_excess'] and 100 * r['moment_excess'], '%+.3f%%'):>9} "
+              f"{cell(r['second_moment'], '%.4f'):>10} "
+              f"{cell(r['second_moment_at_contact'], '%.4f'):>10} "
+              f"{cell(r['min_moment'], '%.4f'):>10} "
+              f"{pct(r['moment_excess'], '%+.3f%%'):>9} "
+              f"{pct(r['moment_excess_at_contact'], '%+.3f%%'):>9} "
               f"{cell(r['same_as_min_moment'], '%s'):>4}  "
               f"{cell(r['critical_min_angle_deg'], '%.4f'):>10} "
               f"{cell(r['tammes_angle_deg'], '%.4f'):>9} "
-              f"{cell(r['angle_deficit'] and 100 * r['angle_deficit'], '%.3f%%'):>8} "
+              f"{pct(r['angle_deficit'], '%.3f%%'):>8} "
               f"{cell(r['same_as_tammes'], '%s'):>4}" + (f"  ({r['note']})" if r["note"] else ""))
-    print("M_2: minimal second moment of N touching spheres (this package's search, "
-          "omm-colloid reference min-moment); Tammes: best-known packing (package data); "
+    print("M contact: the final cluster with its soft contacts closed; M_2: minimal second "
+          "moment of N touching spheres (this package's search, omm-colloid reference "
+          "min-moment); contact: M contact / M_2 - 1; Tammes: best-known packing (package data); "
           "same: compare_packings, rmsd <= 0.02")
     return 0
 

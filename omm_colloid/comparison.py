@@ -193,7 +193,8 @@ def same_packing(pos_a, pos_b, **kw):
 
 
 #: Keys of :func:`compare_run`'s dict, in the order of ``omm-colloid compare``'s table.
-RUN_COMPARISON_KEYS = ("run", "n", "status", "second_moment", "min_moment", "moment_excess",
+RUN_COMPARISON_KEYS = ("run", "n", "status", "second_moment", "second_moment_at_contact",
+                       "min_moment", "moment_excess", "moment_excess_at_contact",
                        "same_as_min_moment", "rmsd_to_min_moment", "critical_min_angle_deg",
                        "tammes_angle_deg", "angle_deficit", "same_as_tammes", "rmsd_to_tammes",
                        "note")
@@ -205,7 +206,10 @@ def compare_run(run_dir, min_moment=None):
     The final cluster (final.json ``positions``) against the minimal-second-moment cluster of
     its N (:func:`omm_colloid.minmoment.min_moment_cluster`, computed once and cached;
     N = 2..32; times r^2 for spheres of radius r): ``moment_excess = M / M_2 - 1`` and ``compare_packings`` of the free clusters
-    (``center=True``, scale-free). The critical packing (final.json ``critical``) against the
+    (``center=True``, scale-free); ``moment_excess_at_contact`` is the same for the cluster
+    with its soft contacts closed (final.json ``second_moment_at_contact``), the M that
+    compares with M_2's touching spheres free of the soft wall's overlaps and gaps
+    (~1e-4 relative). The critical packing (final.json ``critical``) against the
     best-known Tammes packing of its N shipped with the package (N = 4..60):
     ``angle_deficit = 1 - theta_min / theta_Tammes`` and ``compare_packings`` of the
     directions seen from the droplet centre (``center=False``). A comparison that does not
@@ -226,7 +230,8 @@ def compare_run(run_dir, min_moment=None):
     except (OSError, ValueError, KeyError, TypeError):
         raise ValueError(f"{run_dir}: not a drying run (no readable final.json)") from None
     out = dict.fromkeys(RUN_COMPARISON_KEYS)
-    out.update(run=run_dir, n=n, status=fin.get("status"), second_moment=fin.get("second_moment"))
+    out.update(run=run_dir, n=n, status=fin.get("status"), second_moment=fin.get("second_moment"),
+               second_moment_at_contact=fin.get("second_moment_at_contact"))
     notes = []
     if len(set(radii)) > 1:
         out["note"] = "unequal radii: the known packings are for identical spheres"
@@ -240,7 +245,9 @@ def compare_run(run_dir, min_moment=None):
         ref = min_moment(n)
         m2 = ref["second_moment"] * radii[0] ** 2    # computed for unit spheres
         c = compare_packings(pos, ref["positions"], center=True, scale_free=True)
+        mc = out["second_moment_at_contact"]
         out.update(min_moment=m2, moment_excess=m / m2 - 1.0,
+                   moment_excess_at_contact=None if mc is None else mc / m2 - 1.0,
                    same_as_min_moment=bool(c.same), rmsd_to_min_moment=c.rmsd)
     elif not 2 <= n <= MAX_N:
         notes.append(f"no minimal-moment cluster beyond N = {MAX_N}")

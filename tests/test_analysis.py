@@ -324,14 +324,17 @@ def _tetrahedron(n):
 
 
 def test_compare_run_against_the_known_packings(n4_run, tmp_path):
-    """N = 4 dries into the tetrahedron: its M within 1e-3 of M_2 = 6 and the same packing;
-    its critical packing the Tammes tetrahedron (109.47 deg). Unequal radii: not compared."""
+    """N = 4 dries into the tetrahedron: its M within 1e-3 of M_2 = 6 and the same packing,
+    its M with the contacts closed equal to 6 to 1e-9 (the soft contacts' gaps make the
+    difference); its critical packing the Tammes tetrahedron (109.47 deg). Unequal radii: not compared."""
     from omm_colloid.comparison import RUN_COMPARISON_KEYS, compare_run
     _, out = n4_run
     r = compare_run(str(out), _tetrahedron)
     assert tuple(r) == RUN_COMPARISON_KEYS and r["n"] == 4 and r["status"] == "completed"
     assert r["min_moment"] == 6.0 and abs(r["moment_excess"]) < 1e-3 and r["same_as_min_moment"]
     assert r["rmsd_to_min_moment"] < 1e-3
+    assert r["second_moment_at_contact"] == pytest.approx(6.0, abs=1e-9)
+    assert abs(r["moment_excess_at_contact"]) < 1e-9 < abs(r["moment_excess"])
     assert r["tammes_angle_deg"] == pytest.approx(109.4712206, abs=1e-6)
     assert 0 <= r["angle_deficit"] < 1e-3 and r["same_as_tammes"] and r["note"] is None
     fin = json.loads((out / "final.json").read_text())
