@@ -307,14 +307,19 @@ def _parse_resume(args, parser):
     return Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"])), settings, out
 
 
-def _parse_start(args, colloids, parser):
-    """``dry(start=)`` from --start-from DIR[:FRAME] / --start-above-critical X, or None."""
+def _parse_start(args, colloids, settings, parser):
+    """``dry(start=)`` from --start-from DIR[:FRAME] / --start-above-critical X, or None
+    (the random start, whose size is checked here, before any file is written)."""
     from .analysis import StartError, start_from_run
-    from .protocol import check_start_volume
+    from .protocol import check_start_size, check_start_volume
     above = args.start_above_critical
     if not args.start_from:
         if above is not None:
             parser.error("--start-above-critical: needs --start-from DIR")
+        try:
+            check_start_size(colloids, settings.start_coverage)
+        except ValueError as e:
+            parser.error(f"--radii: {e}")
         return None
     run_dir, frame = args.start_from, None
     head, sep, tail = run_dir.rpartition(":")
@@ -342,7 +347,7 @@ def _cmd_dry(args, parser):
         colloids, settings, out = _parse_resume(args, parser)
     else:
         colloids, settings, out = _parse_dry(args, parser)
-        start = _parse_start(args, colloids, parser)
+        start = _parse_start(args, colloids, settings, parser)
     if settings.engine == "evolver":   # a missing binary: one line, exit 2, before any file
         from . import evolver
         try:
@@ -365,10 +370,15 @@ def _cmd_dry(args, parser):
         with open(result.paths["final"]) as fh:
             sys.stdout.write(fh.read())
     else:
+        def num(x):   # 4 decimals, or 6 significant digits for spheres far from 1 a
+            return f"{x:.4f}" if 1e-2 <= abs(x) < 1e7 else f"{x:.6g}"
+
         c = result.critical
         crit = (f"critical volume {c['volume']:.4g} a^3 (frame {c['frame']}, "
-                f"M = {c['second_moment']:.4f}, min angle {c['min_angle_deg']:.3f} deg)"
-                if c else "critical volume not reached")
+                f"M = {num(c['second_moment'])}, min angle {c['min_angle_deg']:.3f} deg)"
+                if c else "critical volume not in this run: its start is already jammed, below "
+                "it (the run it came from has it)" if getattr(result, "start_below_critical", False)
+                else "critical volume not reached")
         st = result.stability
         if st is not None:
             crit += (f"\nfinal packing: a minimum (lowest Hessian eigenvalue "
@@ -381,7 +391,7 @@ def _cmd_dry(args, parser):
                      f"tolerance {rx['tolerance']:.3g} (frames.csv max_force)")
         print(f"N = {colloids.n}: {result.status} ({result.end_reason}) after "
               f"{len(result.frames)} frames, {result.wall_s:.1f} s\n"
-              f"final second moment M = {result.second_moment:.4f} a^2, "
+              f"final second moment M = {num(result.second_moment)} a^2, "
               f"{result.n_contacts} contact{'' if result.n_contacts == 1 else 's'}, max overlap {100 * result.max_overlap:.3f} % of d0\n"
               f"{crit}\nfiles in {out}: topology.pdb trajectory.dcd frames.csv final.json")
     if result.status == "failed":

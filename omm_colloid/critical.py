@@ -409,11 +409,12 @@ def critical_packing(colloids: Colloids, settings: CriticalSettings | None = Non
         anneal["min_angle_deg_start"] = best["min_angle_deg"]
     pos = best_e * center_distance(R, colloids.a, colloids.theta_deg)[:, None]
     n_c, n_f, n_m, src = rigidity_counts(pos, colloids)
+    theta = min_separation_deg(best_e)
     out.update({
-        "min_angle_deg": min_separation_deg(best_e),
+        "min_angle_deg": theta,
         "min_angle_deg_seeds": best["min_angle_deg"],
         "reference_angle_deg": ref,
-        "relative_deficit": (None if ref is None else 1.0 - best["min_angle_deg"] / ref),
+        "relative_deficit": (None if ref is None else 1.0 - theta / ref),   # of the final packing
         "volume": float(liquid_volume(R, colloids.a, colloids.theta_deg)),
         "droplet_radius": R,
         "positions": pos.tolist(),

@@ -174,7 +174,8 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
 
     The drying goes from large to small R, so the physically continued branch is the largest
     root under the previous radius ``r_hi``. Returns ``None`` when no root exists down to
-    ``r_lo`` (default ``1e-6``): the liquid volume cannot be that small in the spherical state.
+    ``r_lo`` (default ``1e-6`` times the smallest radius): the liquid volume cannot be that
+    small in the spherical state.
     """
     a, th = _arrays(radii, contact_angles_deg)
     cth = np.cos(th)
@@ -185,7 +186,7 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     f_hi = f(hi)
     if f_hi < 0:
         raise ValueError(f"volume {V} is above V(r_hi={hi})")
-    lo_limit = 1e-6 if r_lo is None else float(r_lo)
+    lo_limit = 1e-6 * float(np.min(a)) if r_lo is None else float(r_lo)
     # a small volume step: secant iterations from hi and the bare-sphere estimate
     # (dV/dR = 4 pi R^2) converge in ~3 evaluations; accepted only if the root lies within
     # ten times that estimate below hi (the nearest root, i.e. the largest one; the lenses
@@ -208,7 +209,7 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     while r > lo_limit:
         r_next = max(r - step, lo_limit)
         if f(r_next) <= 0:
-            return brentq(f, r_next, r, xtol=1e-13, rtol=1e-14)
+            return brentq(f, r_next, r, xtol=1e-13 * float(np.min(a)), rtol=1e-14)
         r = r_next
     return None
 
@@ -260,11 +261,13 @@ def critical_volume(packing_angle_deg, n, radius=1.0, contact_angle_deg=90.0):
     return liquid_volume(R, np.full(n, radius), np.full(n, contact_angle_deg))
 
 
-def radius_for_coverage(fraction, radii, contact_angles_deg, r_max=1e4):
+def radius_for_coverage(fraction, radii, contact_angles_deg):
     """Droplet radius at which the circles of influence cover ``fraction`` of the sphere.
 
     Coverage is ``sum_i (1 - cos psi_i) / 2``; it decreases with R. Used to start the drying
-    well above the critical volume for any mixture of sizes and contact angles.
+    well above the critical volume for any mixture of sizes and contact angles. Every bound
+    and tolerance is relative to the largest radius, so spheres of any size give the same
+    droplet in their units.
     """
     def g(r):
         return np.sum(1.0 - np.cos(influence_angle(r, radii, contact_angles_deg))) / 2.0 - fraction
@@ -272,9 +275,12 @@ def radius_for_coverage(fraction, radii, contact_angles_deg, r_max=1e4):
     lo = a_max * (1.0 + 1e-9)
     while g(lo) < 0:  # tiny droplet still under-covered (few particles): shrink further
         lo *= 0.5
-        if lo < 1e-6:
+        if lo < 1e-6 * a_max:
             raise ValueError("coverage fraction cannot be reached")
-    return brentq(g, lo, r_max, xtol=1e-12)
+    hi = 1e4 * a_max
+    while g(hi) > 0:  # many spheres: a droplet of more than 1e4 radii
+        hi *= 4.0
+    return brentq(g, lo, hi, xtol=1e-12 * a_max)
 
 
 def radius_for_gap(directions, gap, radii, contact_angles_deg, r_hi):
@@ -307,9 +313,9 @@ def radius_for_gap(directions, gap, radii, contact_angles_deg, r_hi):
     lo = hi
     while g(lo) > 0:
         lo *= 0.5
-        if lo < 1e-6:
+        if lo < 1e-6 * float(np.min(a)):
             return hi
-    return brentq(g, lo, hi, xtol=1e-12)
+    return brentq(g, lo, hi, xtol=1e-12 * float(np.min(a)))
 
 
 class DropletState:

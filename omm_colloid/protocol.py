@@ -360,6 +360,15 @@ class OpenMMBackend:
     translation invariant) and ``noise = max_i |F_i(r + t) - F_i(r)|``; the tolerance of
     that step becomes ``max(force_tol, NOISE_FACTOR noise)`` (kept in ``self.tolerance``).
     On Reference (double precision) nothing changes.
+
+    Units inside OpenMM: its nm is ``L`` a, L = :func:`length_scale` (the smallest radius),
+    so the Context always holds spheres whose smallest radius is 1 and the settings for them
+    (``force_tol / L``, ``eps / L^2``: the settings before :func:`scaled_settings`); every
+    method here takes and returns a, gamma_D a^2 and gamma_D a. OpenMM's L-BFGS limits each
+    line-search step to 1 nm and floors its tolerance's position scale at 1 nm, so in nm = a
+    spheres of 0.1 a took steps of 5 diameters after a shake and were scattered (N = 6 at
+    0.1 a: critical packings of 29-56 deg instead of the octahedron's 90). For L = 1 nothing
+    is converted.
     """
 
     #: force group of the excluded-volume force (the capillary force stays in group 0)
@@ -368,8 +377,17 @@ class OpenMMBackend:
     NOISE_FACTOR = 4.0
 
     def __init__(self, colloids: Colloids, s: "DryingSettings"):
-        self.system, self.topology = build_system(colloids, s.potential, s.law,
-                                                  s.regularization, s.repulsion)
+        L = self.length = length_scale(colloids)
+        red, rs = colloids, s
+        if L != 1.0:
+            from dataclasses import replace
+            red = Colloids(tuple(r / L for r in colloids.radii), colloids.contact_angles_deg)
+            rep = {**REPULSION_DEFAULTS, **(s.repulsion or {})}
+            rep["eps"] /= L * L
+            rs = replace(s, force_tol=s.force_tol / L, repulsion=rep)
+        self._reduced = red
+        self.system, self.topology = build_system(red, rs.potential, rs.law,
+                                                  rs.regularization, rs.repulsion)
         _, self.capillary = find_force(self.system, CAPILLARY_NAME)
         find_force(self.system, REPULSION_NAME)[1].setForceGroup(self.REPULSION_GROUP)
         plat, props = _platform_for(s.platform, colloids.n, s.minimizer, s.threads)
@@ -397,29 +415,39 @@ class OpenMMBackend:
         """
         grp = {self.REPULSION_GROUP}
         f0 = self.context.getState(getForces=True, groups=grp).getForces(asNumpy=True)._value
-        self.context.setPositions(pos + np.array([3e-4, 7e-4, 5e-4]))
+        self.set_positions(pos + np.array([3e-4, 7e-4, 5e-4]) * self.length)
         f1 = self.context.getState(getForces=True, groups=grp).getForces(asNumpy=True)._value
-        self.context.setPositions(pos)
+        self.set_positions(pos)
         d = f1 - f0
-        return float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d))))
+        return float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d)))) * self.length
 
     def set_positions(self, pos):
-        self.context.setPositions(np.asarray(pos))
+        pos = np.asarray(pos)
+        self.context.setPositions(pos if self.length == 1.0 else pos / self.length)
+
+    def _positions(self, st):
+        """Positions (a) of an OpenMM State."""
+        pos = st.getPositions(asNumpy=True)._value
+        return pos if self.length == 1.0 else pos * self.length
 
     def forces(self, pos):
         """Forces (N, 3; gamma_D a) at ``pos`` for the current droplet state (moves the context)."""
-        self.context.setPositions(np.asarray(pos))
-        return self.context.getState(getForces=True).getForces(asNumpy=True)._value
+        self.set_positions(pos)
+        return self.context.getState(getForces=True).getForces(asNumpy=True)._value * self.length
 
     def set_droplet(self, state):
         self.state = state
+        if self.length != 1.0:   # the same droplet in the Context's units
+            red = self._reduced
+            state = DropletState(state.R / self.length, red.radii, red.contact_angles_deg)
         set_capillary_state(self.context, self.capillary, state, self.settings.regularization)
 
     def energy_forces(self, pos):
         """``(energy (gamma_D a^2), forces (N, 3; gamma_D a))`` at ``pos``; moves the context."""
-        self.context.setPositions(pos)
+        self.set_positions(pos)
         st = self.context.getState(getEnergy=True, getForces=True)
-        return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
+        L = self.length
+        return st.getPotentialEnergy()._value * L * L, st.getForces(asNumpy=True)._value * L
 
     def model_hessian(self, pos):
         """``(S, U, C)`` of the model's exact Hessian ``S + U C U^T`` (gamma_D) at ``pos`` and
@@ -438,35 +466,36 @@ class OpenMMBackend:
         from .newton import newton_relax
         s, c = self.settings, self.colloids
         rep = {**REPULSION_DEFAULTS, **(s.repulsion or {})}
-        start = self.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+        start = self._positions(self.context.getState(getPositions=True))
         pos, energy, fmax, self.rounds = newton_relax(
             self.energy_forces, self.model_hessian,
             start, c.a, s.force_tol, s.max_iterations, rep["p"], s.potential)
-        self.context.setPositions(pos)
+        self.set_positions(pos)
         return pos, energy, fmax
 
     def relax(self):
         s = self.settings
         if s.minimizer == "newton":
             return self._relax_newton()
-        tol = s.force_tol
+        tol, L = s.force_tol, self.length
         extra = () if self.reporter is None else (self.reporter,)
         for k in range(s.max_relax_rounds):
             self.rounds = k + 1
-            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * tol, s.max_iterations, *extra)
+            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * tol / L, s.max_iterations,
+                                             *extra)
             st = self.context.getState(getPositions=True, getForces=True, getEnergy=True)
             f = st.getForces(asNumpy=True)._value
-            fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f))))
+            fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f)))) * L
             if not math.isfinite(fmax) or fmax < tol:
                 break
             if k == 0 and self.single_precision:
-                noise = self.force_noise(st.getPositions(asNumpy=True)._value)
+                noise = self.force_noise(self._positions(st))
                 tol = max(tol, self.NOISE_FACTOR * noise)
                 if fmax < tol:
                     break
         self.tolerance = tol
-        pos = st.getPositions(asNumpy=True)._value
-        energy = st.getPotentialEnergy()._value
+        pos = self._positions(st)
+        energy = st.getPotentialEnergy()._value * L * L
         return np.array(pos), float(energy), fmax
 
 
@@ -532,6 +561,25 @@ def check_engine_options(engine, options):
 
 #: the signal that stopped a drying in this process, None if none did (:func:`signal_seen`)
 _SIGNAL_SEEN = None
+
+
+#: largest distance from the droplet centre (a) that the PDB topology holds: its coordinate
+#: fields are 8 characters wide (below 1e7 Angstrom = 1e6 a)
+PDB_MAX_A = 1e6
+
+
+def check_start_size(colloids, start_coverage):
+    """The random start's droplet radius (a) at ``start_coverage``; ValueError (one line) when
+    its spheres would reach beyond :data:`PDB_MAX_A` from the centre, where the PDB topology
+    cannot hold their coordinates (spheres of radius ~1e5 a and more). A drying scales with the
+    radii, so smaller radii give the same run in other units."""
+    R = radius_for_coverage(start_coverage, colloids.a, colloids.theta_deg)
+    reach = R + 2.0 * max(colloids.radii)
+    if not reach < PDB_MAX_A:
+        raise ValueError(f"radii up to {max(colloids.radii):g} a: the start droplet (radius "
+                         f"{R:.3g} a) reaches beyond the {PDB_MAX_A:g} a the PDB topology "
+                         "holds; the drying scales with the radii: give them in larger units")
+    return R
 
 
 def check_start_volume(R, colloids):
@@ -849,6 +897,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         t0 -= ck.get("wall_s", 0.0)
         start_record = ck.get("start")   # a run begun with start= keeps the record
         writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
+        stale = os.path.join(out_dir, "analysis.csv")  # of the frames before: the run adds more
+        if os.path.isfile(stale):
+            os.unlink(stale)
         last_step = None   # until this run's first step: the checkpoint on disk stays valid
     else:
         if start is not None:
@@ -861,7 +912,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             **(start[2] if len(start) > 2 else {})}
         else:
             start_record = None
-            R = radius_for_coverage(hook("start_coverage") or s.start_coverage, a, th)
+            R = check_start_size(colloids, hook("start_coverage") or s.start_coverage)
             V = liquid_volume(R, a, th)
             state = DropletState(R, a, th)
             pos = random_start(colloids, state.d, state.psi, rng)
@@ -892,7 +943,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             colloids=colloids, settings=given, status=status, end_reason=reason,
             positions=good, second_moment=last["second_moment"] if last else float("nan"),
             max_overlap=last["max_overlap"] if last else float("nan"),
-            n_contacts=last["n_contacts"] if last else 0, critical=critical, frames=frames,
+            n_contacts=last["n_contacts"] if last else 0,
+            critical=None if critical and critical.get("at_start") else critical, frames=frames,
             paths=dict(writer.paths) if writer else {}, wall_s=time.time() - t0,
             message=message)
         result.schedule = schedule.describe()
@@ -900,6 +952,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         extras = backend.final_extras() if hook("final_extras") else {}
         if start_record is not None:  # where the ramp began (not the random start)
             extras["start"] = start_record
+            if critical and critical.get("at_start"):
+                extras["start_below_critical"] = True
         for key, value in extras.items():
             setattr(result, key, value)
         return result, extras
@@ -995,8 +1049,13 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
                                 "second_moment": row["second_moment"],
                                 "min_angle_deg": row["min_angle_deg"], "positions": pos.tolist()}
+                    if row["frame"] == 0 and start_record is not None:
+                        # a given start already jammed: V_c lies at or above it, not in this
+                        # run; the ramp goes on as below V_c, but no critical volume is reported
+                        critical["at_start"] = True
                     if s.stop_at_critical:
-                        reason = "critical volume reached"
+                        reason = ("the start is already below the critical volume"
+                                  if critical.get("at_start") else "critical volume reached")
                         break
                 changed = True
                 if critical is not None:
@@ -1037,7 +1096,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             result, extras = make_result(status, reason, message)
             if (status == "completed" and frames and raised is None
                     and hook("forces") and not engine_end):
-                result.stability = final_stability(backend, good, colloids.n)
+                result.stability = final_stability(backend, good, colloids)
             try:
                 if writer:
                     writer.close()
@@ -1082,22 +1141,23 @@ def final_relaxation(last_frame, tolerance):
 NEGATIVE_CURVATURE = 1e-2
 
 
-def final_stability(backend, pos, n):
+def final_stability(backend, pos, colloids):
     """``{"lowest_eigenvalue", "n_negative", "minimum"}`` of the final packing, or None.
 
-    The Hessian spectrum (:func:`omm_colloid.stability.hessian_spectrum`, rotations removed)
-    at the last droplet state, for ``n <= stability.MAX_N``; on a single-precision platform
+    The Hessian spectrum (:func:`omm_colloid.stability.hessian_spectrum`, rotations removed,
+    steps ``h = 1e-6 L``, L = :func:`length_scale`) at the last droplet state, for
+    ``N <= stability.MAX_N``; on a single-precision platform
     the backend's analytic ``hessian(pos)`` instead of differences of its forces.
     ``minimum`` is False when an eigenvalue is below ``-NEGATIVE_CURVATURE``: the minimiser
     stopped on a saddle.
     """
     from .stability import MAX_N, hessian_spectrum, spectrum
-    if n > MAX_N or n < 2:
+    if colloids.n > MAX_N or colloids.n < 2:
         return None
     if getattr(backend, "single_precision", False) and hasattr(backend, "hessian"):
         w = spectrum(backend.hessian(pos), pos)      # differences of float forces are noise
     else:
-        w = hessian_spectrum(backend.forces, pos)
+        w = hessian_spectrum(backend.forces, pos, h=1e-6 * length_scale(colloids))
     backend.set_positions(pos)
     neg = int(np.sum(w < -NEGATIVE_CURVATURE))
     return {"lowest_eigenvalue": float(w[0]), "n_negative": neg, "minimum": neg == 0}

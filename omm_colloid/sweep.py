@@ -461,7 +461,15 @@ def _parse_sweep(args, parser):
         except ValueError as e:
             parser.error(str(e))
         settings["minimizer"] = args.minimizer
-    return make_jobs(ns, angles, seeds, ratios), settings, workers
+    jobs = make_jobs(ns, angles, seeds, ratios)
+    from .protocol import DryingSettings, check_start_size
+    coverage = DryingSettings().start_coverage
+    for job in {(j["n"], j["contact_angle"], j["radii_ratio"]): j for j in jobs}.values():
+        try:   # a start the topology cannot hold: refused before any run, not failed in each
+            check_start_size(job_colloids(job), coverage)
+        except ValueError as e:
+            parser.error(f"--radii-ratio {job['radii_ratio']:g} (N = {job['n']}): {e}")
+    return jobs, settings, workers
 
 
 def _cmd_sweep(args, parser):

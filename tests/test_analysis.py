@@ -283,7 +283,7 @@ def test_damaged_final_json_is_refused_not_guessed(n4_run, tmp_path, capsys):
     """A final.json that is not JSON (its radii and frame count unknown): analyze and
     --start-from refuse the run in one line naming the file, instead of taking radius 1
     (analyze) or ending in a traceback (--start-from); a missing final.json is a run killed
-    before it wrote one, analysed with radius 1 as before."""
+    before it wrote one, analysed with radius 1 as before, which analyze says on stderr."""
     import shutil
     from omm_colloid.analysis import StartError, analyze_run, start_from_run
     from omm_colloid.cli import main
@@ -300,6 +300,8 @@ def test_damaged_final_json_is_refused_not_guessed(n4_run, tmp_path, capsys):
     assert not (d / "analysis.csv").exists()
     (d / "final.json").unlink()
     assert len(analyze_run(str(d))["second_moment"]) > 1
+    assert main(["analyze", str(d)]) == 0     # the PDB has no radii: said on stderr
+    assert "has no final.json: every sphere taken to have radius 1 a" in capsys.readouterr().err
 
 
 def test_dense_and_tree_pair_search_agree(monkeypatch):

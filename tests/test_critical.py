@@ -66,6 +66,17 @@ def test_tetrahedron_octahedron_icosahedron(platonic, n):
     assert r["volume"] > 0
 
 
+def test_deficit_is_that_of_the_reported_packing():
+    """N = 13: the seeds jam at 56.81 deg and the annealing reaches the best-known 57.137; the
+    deficit printed and in the JSON is that of the annealed packing (it was the seeds', 0.57 %,
+    beside the annealed angle)."""
+    r = critical_packing(Colloids.uniform(13, 90.0), CriticalSettings(max_seeds=3))
+    assert r["min_angle_deg_seeds"] < r["min_angle_deg"] - 0.1
+    assert r["relative_deficit"] == pytest.approx(
+        1.0 - r["min_angle_deg"] / r["reference_angle_deg"], abs=1e-15)
+    assert abs(r["relative_deficit"]) < 1e-6
+
+
 def test_refinement_recovers_a_compressed_packing():
     """A slightly scrambled icosahedron at too small a droplet refines back to the exact one."""
     ref = load_reference_packing(12)

@@ -97,12 +97,14 @@ def test_cli_bad_input(tmp_path, args, needle):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("scale", [0.01, 10.0])
+@pytest.mark.parametrize("scale", [1e-7, 0.01, 10.0, 1e5])
 def test_spheres_of_another_size_dry_as_a_scaled_copy(scale):
     """Spheres of radius s dry as spheres of radius 1 scaled by s (protocol.scaled_settings:
     the kicks, tolerances and repulsion energy scale with the smallest radius): the same
-    critical frame and frames, M / s^2 and V_c / s^3 equal. With the fixed values of radius
-    1, a kick of 3e-4 a broke a cluster of spheres of 0.1 a and 0.01 a overlapped by 78 %."""
+    critical frame and frames, M / s^2 and V_c / s^3 equal, the same Hessian spectrum
+    (gamma_D, scale-free; its finite-difference step scales too). With the fixed values of
+    radius 1, a kick of 3e-4 a broke a cluster of spheres of 0.1 a and 0.01 a overlapped by
+    78 %; with the geometry's fixed bounds 1e4 a crashed and 1e-7 a ended after one frame."""
     from omm_colloid.protocol import scaled_settings
     s = DryingSettings(seed=1)
     assert scaled_settings(s, Colloids.uniform(4, 90.0)) is s
@@ -114,6 +116,40 @@ def test_spheres_of_another_size_dry_as_a_scaled_copy(scale):
     assert r.second_moment / scale ** 2 == pytest.approx(ref.second_moment, rel=1e-9)
     assert r.critical["volume"] / scale ** 3 == pytest.approx(ref.critical["volume"], rel=1e-9)
     assert r.max_overlap < 0.01
+    assert r.stability["minimum"] and r.stability["lowest_eigenvalue"] == pytest.approx(
+        ref.stability["lowest_eigenvalue"], rel=1e-3)
+
+
+@pytest.mark.parametrize("scale", [0.1, 0.01])
+def test_shaken_drying_of_small_spheres_reaches_the_same_critical_packing(scale):
+    """``critical``'s stage 1 (a drying shaken by kicks of 0.02 a before V_c): six spheres of
+    0.1 a and 0.01 a jam as the octahedron (90 deg) at V_c / s^3 of radius 1, every relaxation
+    met. OpenMM's L-BFGS limits a line-search step to 1 nm: with nm = a, small spheres pushed
+    apart after a kick flew several diameters and jammed at 29-56 deg; the Context now works
+    in units of the smallest radius (OpenMMBackend)."""
+    s = DryingSettings(seed=0, shake=0.02, stop_at_critical=True)
+    ref = dry(Colloids.uniform(6, 90.0), s)
+    r = dry(Colloids((scale,) * 6, (90.0,) * 6), s)
+    assert ref.critical["min_angle_deg"] == pytest.approx(90.0, abs=0.01)
+    assert r.critical["min_angle_deg"] == pytest.approx(90.0, abs=0.01)
+    assert r.critical["volume"] / scale ** 3 == pytest.approx(ref.critical["volume"], rel=1e-6)
+    assert r.relaxation["met"] and len(r.frames) == len(ref.frames)
+
+
+def test_spheres_too_large_for_the_topology_are_refused(tmp_path):
+    """Radii whose start droplet reaches beyond the 1e6 a that the PDB topology holds (its
+    8-character coordinates): one line naming the radius, exit 2, no folder (dry and sweep);
+    1e5 a still dries (test above)."""
+    import subprocess
+    import sys
+    for sub_args in (["dry", "-n", "4", "--radii", "1e6,1e6,1e6,1e6"],
+                     ["sweep", "-n", "4", "--radii-ratio", "1,1e6", "--workers", "1"]):
+        p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", *sub_args, "--out", "o"],
+                           capture_output=True, text=True, cwd=tmp_path)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1, p.stderr
+        assert "--radii" in lines[0] and "1e+06 a" in lines[0] and "PDB topology" in lines[0]
+        assert not (tmp_path / "o").exists()
 
 
 def test_cli_out_that_cannot_be_a_folder(tmp_path):
@@ -159,6 +195,12 @@ def test_cli_start_from_another_run(tmp_path):
     assert fin["start"]["droplet_radius"] == float(rows[k]["droplet_radius"])
     first = list(csv.DictReader(open(tmp_path / "o" / "frames.csv")))[0]
     assert float(first["volume"]) == pytest.approx(float(rows[k]["volume"]), rel=1e-12)
+    # the last frame, far below V_c, is jammed already: no critical volume in that run
+    p = _cli("dry", "-n", "5", "--start-from", "base", "--out", "below", cwd=tmp_path)
+    fin = json.loads((tmp_path / "below" / "final.json").read_text())
+    assert p.returncode == 0 and fin["critical"] is None and fin["start_below_critical"] is True
+    assert fin["status"] == "completed" and "critical volume not in this run" in p.stdout
+    assert "start_below_critical" not in json.loads((tmp_path / "o" / "final.json").read_text())
     p = _cli("dry", "-n", "5", "--start-from", "base:3", "--out", "o3", "--quiet", cwd=tmp_path)
     assert p.returncode == 0 and json.loads((tmp_path / "o3" / "final.json").read_text())[
         "start"]["frame"] == 3

@@ -76,6 +76,7 @@ def test_interrupt_then_resume_equals_straight_run(tmp_path, sig, code):
     assert 80 <= len(rows) < n_straight
     assert _dcd_frames(tmp_path / "cut") == len(rows)
     assert (tmp_path / "cut" / "checkpoint.json").exists()
+    (tmp_path / "cut" / "analysis.csv").write_text("frame\n0\n")   # analyze of the frames so far
 
     resumed = _cli("dry", "--resume", "cut", "--quiet", "--json", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
@@ -84,6 +85,7 @@ def test_interrupt_then_resume_equals_straight_run(tmp_path, sig, code):
     assert fin2["second_moment"] == pytest.approx(m_straight, rel=1e-6)
     assert len(_rows(frames)) == n_straight == _dcd_frames(tmp_path / "cut")
     assert not (tmp_path / "cut" / "checkpoint.json").exists()
+    assert not (tmp_path / "cut" / "analysis.csv").exists()   # it described fewer frames
 
 
 def test_a_run_killed_without_warning_resumes_from_its_last_checkpoint(tmp_path):
