@@ -1233,6 +1233,10 @@ def _load_checkpoint(out_dir, backend):
     if ctx is not None and intact(CHECKPOINT_OPENMM):
         with open(os.path.join(out_dir, CHECKPOINT_OPENMM), "rb") as fh:
             ctx.loadCheckpoint(fh.read())
+        if getattr(backend, "length", 1.0) != 1.0:
+            # the Context's units are L a since 2026-12-23; a checkpoint of an earlier run
+            # holds positions in a, so the positions (a) of checkpoint.json are loaded over it
+            backend.set_positions(np.asarray(ck["positions"]))
     else:
         backend.set_positions(np.asarray(ck["positions"]))
         if getattr(backend, "load_state", None) and all(

@@ -462,3 +462,23 @@ def test_final_json_says_whether_the_last_frame_met_the_force_tolerance(tmp_path
                                                       stop_at_critical=True))
     assert r.relaxation["met"] is False and r.relaxation["max_force"] > 1e-4
     assert r.relaxation["max_force"] == r.frames[-1]["max_force"]
+
+
+def test_spheres_of_another_size_interrupted_and_resumed(tmp_path):
+    """A drying of spheres of 0.5 a stopped after 100 frames (``dry(should_stop=)``) and
+    resumed from its checkpoint ends as the straight run, with the OpenMM Context in units of
+    the smallest radius (its checkpoint.chk too)."""
+    c = Colloids((0.5,) * 5 + (0.7,), (90.0,) * 6)
+    s = DryingSettings(seed=2)
+    straight = dry(c, s)
+    seen = []
+
+    def stop():
+        seen.append(1)
+        return len(seen) > 100
+
+    cut = dry(c, s, out_dir=str(tmp_path / "r"), should_stop=stop)
+    assert cut.status == "interrupted" and 50 < len(cut.frames) < len(straight.frames)
+    resumed = dry(c, s, out_dir=str(tmp_path / "r"), resume=True)
+    assert resumed.status == "completed" and len(resumed.frames) == len(straight.frames)
+    assert resumed.second_moment == pytest.approx(straight.second_moment, rel=1e-6)
