@@ -1,5 +1,6 @@
 """Critical packings (omm_colloid.critical) and the critical / reference command lines."""
 import json
+import math
 
 import numpy as np
 import pytest
@@ -7,7 +8,7 @@ import pytest
 from omm_colloid.cli import main
 from omm_colloid.critical import (CriticalSettings, critical_packing, refine_jammed,
                                   touching_pairs)
-from omm_colloid.geometry import center_distance, influence_angle
+from omm_colloid.geometry import center_distance, critical_volume, influence_angle
 from omm_colloid.packing import load_reference_packing, reference_angle_deg
 from omm_colloid.system import Colloids
 
@@ -35,9 +36,14 @@ def _same_directions(e, ref):
     return float(np.max(np.abs(a - b)))
 
 
+#: no wall-clock budgets: the seeds and the annealing's patience alone decide, so a slow
+#: machine gets the same packings
+NO_CLOCK = {"budget_s": math.inf, "anneal_budget_s": math.inf}
+
+
 @pytest.fixture(scope="module")
 def platonic():
-    cs = CriticalSettings(min_seeds=2, max_seeds=4)
+    cs = CriticalSettings(min_seeds=2, max_seeds=4, **NO_CLOCK)
     return {n: critical_packing(Colloids.uniform(n, 90.0), cs) for n in (4, 6, 12)}
 
 
@@ -63,14 +69,15 @@ def test_tetrahedron_octahedron_icosahedron(platonic, n):
     psi = influence_angle(r["droplet_radius"], 1.0, 90.0)[0]
     assert r["min_angle_deg"] == pytest.approx(np.rad2deg(2 * psi), rel=1e-7)
     assert r["seeds_run"] == len(r["restarts"]) >= 2
-    assert r["volume"] > 0
+    # V_c of the best-known packing: the circles' radius R_c from its angle, V(R_c)
+    assert r["volume"] == pytest.approx(critical_volume(reference_angle_deg(n), n), rel=1e-6)
 
 
 def test_deficit_is_that_of_the_reported_packing():
     """N = 13: the seeds jam at 56.81 deg and the annealing reaches the best-known 57.137; the
     deficit printed and in the JSON is that of the annealed packing (it was the seeds', 0.57 %,
     beside the annealed angle)."""
-    r = critical_packing(Colloids.uniform(13, 90.0), CriticalSettings(max_seeds=3))
+    r = critical_packing(Colloids.uniform(13, 90.0), CriticalSettings(max_seeds=3, **NO_CLOCK))
     assert r["min_angle_deg_seeds"] < r["min_angle_deg"] - 0.1
     assert r["relative_deficit"] == pytest.approx(
         1.0 - r["min_angle_deg"] / r["reference_angle_deg"], abs=1e-15)
@@ -98,7 +105,7 @@ def test_refinement_recovers_a_compressed_packing():
 ])
 def test_unequal_circles_do_not_overlap(radii, angles):
     c = Colloids(radii, angles)
-    r = critical_packing(c, CriticalSettings(min_seeds=1, max_seeds=2, confirm=1))
+    r = critical_packing(c, CriticalSettings(min_seeds=1, max_seeds=2, confirm=1, **NO_CLOCK))
     assert r["min_angle_deg"] is not None and r["reference_angle_deg"] is None
     R = r["droplet_radius"]
     p = np.asarray(r["positions"])
@@ -164,7 +171,8 @@ def test_annealing_keeps_an_optimal_packing_and_never_loosens():
     ref = load_reference_packing(8)
     iu, ju = np.triu_indices(8, 1)
     R_ref = _fit_radius(ref, c.a, c.theta_deg, np.stack([iu, ju], 1), 2.0)
-    e, R, rec = anneal_jammed(ref, c, R_ref, patience=5, rng=np.random.default_rng(2))
+    e, R, rec = anneal_jammed(ref, c, R_ref, patience=5, budget_s=math.inf,
+                              rng=np.random.default_rng(2))
     assert rec["kicks"] == 5 and rec["accepted"] == 0 and R == R_ref
     assert np.rad2deg(2 * influence_angle(R, 1.0, 90.0)[0]) == pytest.approx(
         reference_angle_deg(8), rel=1e-8)

@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from omm_colloid.packing import contact_pairs, second_moment
+from omm_colloid.packing import contact_pairs, second_moment, second_moment_at_contact
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.system import Colloids
 
@@ -23,20 +23,25 @@ def tetrahedron_run(tmp_path_factory):
 def test_tetrahedron(tetrahedron_run):
     r, _ = tetrahedron_run
     assert r.status == "completed"
-    assert r.second_moment == pytest.approx(6.0, rel=5e-3)
+    assert r.second_moment == pytest.approx(6.0, rel=5e-4)          # soft contacts
+    assert second_moment_at_contact(r.positions, r.colloids.a) == pytest.approx(6.0, abs=1e-6)
     assert len(contact_pairs(r.positions, r.colloids.a)) == 6
-    assert all(f["max_overlap"] < 0.01 for f in r.frames)
+    assert all(f["max_overlap"] < 1e-3 for f in r.frames)   # a run fails only beyond 1e-2
     assert r.critical is not None
     assert r.critical["min_angle_deg"] == pytest.approx(109.4712, abs=0.05)
 
 
 def test_octahedron_and_n9():
     r6 = dry(Colloids.uniform(6, 90.0), DryingSettings(seed=2))
-    assert r6.second_moment == pytest.approx(12.0, rel=5e-3)
+    assert second_moment_at_contact(r6.positions, r6.colloids.a) == pytest.approx(12.0, abs=1e-6)
     assert len(contact_pairs(r6.positions, r6.colloids.a)) == 12
     r9 = dry(Colloids.uniform(9, 90.0), DryingSettings(seed=0))
-    assert r9.second_moment == pytest.approx(25.899, rel=5e-3)
-    assert max(f["max_overlap"] for f in r9.frames) < 0.01
+    # the minimal moment of N = 9, Table 2's M_2 = 25.899 (3 decimals; the paper's own
+    # simulation ended at 25.946, far outside this)
+    assert second_moment_at_contact(r9.positions, r9.colloids.a) == pytest.approx(25.899,
+                                                                                  abs=6e-4)
+    assert r9.n_contacts == 21
+    assert max(f["max_overlap"] for f in r9.frames) < 1e-3
 
 
 def test_files_read_back(tetrahedron_run):
@@ -482,3 +487,39 @@ def test_spheres_of_another_size_interrupted_and_resumed(tmp_path):
     resumed = dry(c, s, out_dir=str(tmp_path / "r"), resume=True)
     assert resumed.status == "completed" and len(resumed.frames) == len(straight.frames)
     assert resumed.second_moment == pytest.approx(straight.second_moment, rel=1e-6)
+
+
+@pytest.mark.parametrize("n,theta,seed", [(4, 90.0, 1), (6, 90.0, 2), (12, 90.0, 0),
+                                          (4, 30.0, 1), (6, 150.0, 1)])
+def test_critical_volume_of_a_drying_against_the_best_known_packing(n, theta, seed):
+    """The drying's critical volume (the first step with a sphere 1e-3 a off the interface)
+    lies within two 1 % volume steps below V_c of the best-known packing (the tetrahedron,
+    octahedron, icosahedron: the circles of influence touch at the Tammes angle, R_c, V(R_c))
+    and its packing is that one."""
+    from omm_colloid.geometry import critical_volume
+    from omm_colloid.packing import reference_angle_deg
+    r = dry(Colloids.uniform(n, theta), DryingSettings(seed=seed, stop_at_critical=True))
+    vc = critical_volume(reference_angle_deg(n), n, contact_angle_deg=theta)
+    assert 0.99 ** 2 <= r.critical["volume"] / vc <= 1.0
+    assert r.critical["min_angle_deg"] == pytest.approx(reference_angle_deg(n), abs=1e-3)
+
+
+def test_the_ramp_ends_when_the_liquid_is_gone_or_the_linear_law_fails():
+    """The two ends of the ramp besides the unchanged packing. N = 9 at 30 deg: the volume
+    falls below 1e-3 V_c (``liquid_gone_fraction``) before its packing stays unchanged for a
+    hundredfold fall, and the last frame is the last step above it. N = 2 at 90 deg: the
+    pair never jams, and the ramp ends where one more step would bring cos(beta) below 0.05
+    (``min_cos_beta``), the last frame still above it."""
+    from omm_colloid.geometry import DropletState, radius_from_volume
+    s = DryingSettings(seed=1)
+    r = dry(Colloids.uniform(9, 30.0), s)
+    v = r.frames[-1]["volume"] / r.critical["volume"]
+    assert r.end_reason == "liquid gone" and s.liquid_gone_fraction <= v
+    assert v * (1.0 - s.dv) < s.liquid_gone_fraction
+    r2 = dry(Colloids.uniform(2, 90.0), s)
+    assert r2.status == "completed" and r2.end_reason.startswith("linear law invalid")
+    last = r2.frames[-1]
+    a, th = np.ones(2), np.full(2, 90.0)
+    assert DropletState(last["droplet_radius"], a, th).cos_beta.min() >= s.min_cos_beta
+    R_next = radius_from_volume(last["volume"] * (1.0 - s.dv), a, th, last["droplet_radius"])
+    assert DropletState(R_next, a, th).cos_beta.min() < s.min_cos_beta

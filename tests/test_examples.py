@@ -36,7 +36,7 @@ def test_dry_droplet(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
     final = json.loads((tmp_path / "d9" / "run" / "final.json").read_text())
     assert final["status"] == "completed"
-    assert final["second_moment"] == pytest.approx(25.899, abs=0.01)   # paper Table 2, N = 9
+    assert final["second_moment"] == pytest.approx(25.899, rel=2e-4)   # paper Table 2, N = 9
     assert "final second moment" in out
 
 

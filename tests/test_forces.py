@@ -79,6 +79,35 @@ def test_fd_law_is_paper_eq_fd_for_identical_spheres(theta):
     np.testing.assert_allclose(F, expected, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("law", ["fd", "volume"])
+def test_capillary_law_of_unequal_spheres_written_out(law):
+    """Unequal radii and contact angles: OpenMM's forces equal the documented laws written
+    out here from the geometry (``geometry.cos_beta``, ``cap_area``, ``free_area``), not from
+    the weights the force is loaded with. fd: ``F_i = -(k_i u_i + w_i W / D) e_i``,
+    ``w_i = sqrt(k_i A_i cos beta_i)``, ``W = sum_j w_j u_j``; volume: the gradient of
+    ``sum_i k_i/2 (u_i + cos beta_i S / D)^2``, ``S = sum_j A_j u_j``."""
+    from omm_colloid.geometry import cap_area, center_distance, cos_beta, free_area
+    a = np.array([1.0, 0.7, 1.3, 1.0, 0.9, 1.6])
+    th = np.array([20.0, 90.0, 160.0, 60.0, 120.0, 45.0])
+    R = 2.7
+    ctx, st = _capillary_context(Colloids(tuple(a), tuple(th)), R, law, reg=0.0)
+    pos = _positions_near_interface(st, np.random.default_rng(11))
+    _, F = _energy_forces(ctx, pos)
+    cb, A = cos_beta(R, a, th), cap_area(R, a, th)
+    D = free_area(R, a, th)
+    assert D > 0 and np.all(cb > 0)
+    r = np.linalg.norm(pos, axis=1)
+    u = r - center_distance(R, a, th)
+    k = 2 * np.pi * cb
+    if law == "fd":
+        w = np.sqrt(k * A * cb)
+        fr = -(k * u + w * np.dot(w, u) / D)
+    else:
+        v = u + cb * np.dot(A, u) / D
+        fr = -(k * v + A / D * np.dot(k * v, cb))
+    np.testing.assert_allclose(F, fr[:, None] * pos / r[:, None], rtol=1e-9, atol=1e-12)
+
+
 def test_volume_law_collective_coefficient():
     """MODEL.md's energy gives -k (u + (2c + N c^2) sum u): documented, not eq. (fd)."""
     n, R = 6, 2.0

@@ -1,6 +1,5 @@
 """Minimal-second-moment clusters (omm_colloid.minmoment) and their cache."""
 import json
-import time
 
 import numpy as np
 import pytest
@@ -20,12 +19,22 @@ def cache(tmp_path, monkeypatch):
     return tmp_path / "cache"
 
 
+#: M_2 of the regular minimal clusters of unit spheres, closed forms: the triangle
+#: (3 x (2/sqrt 3)^2), tetrahedron, triangular bipyramid (28/3), octahedron and pentagonal
+#: bipyramid (5 R^2 + 2 h^2 with R = 1/sin 36 deg, h^2 = 4 - R^2: 14 + 6 sqrt(5) / 5)
+EXACT_M2 = {3: 4.0, 4: 6.0, 5: 28.0 / 3.0, 6: 12.0, 7: 14.0 + 1.2 * np.sqrt(5.0)}
+
+
 @pytest.mark.parametrize("n", [3, 4, 5, 6, 7, 8])
 def test_small_clusters_match_table2(cache, n):
+    """The search's M_2: the closed forms of the regular clusters to 1e-6; against the
+    paper's Table 2 (3 decimals) within its rounding and the search's polish (6e-4)."""
     r = min_moment_cluster(n, QUICK)
     x = np.asarray(r["positions"])
     assert r["second_moment"] == pytest.approx(second_moment(x), abs=1e-9)
-    assert abs(r["second_moment"] - PAPER_TABLE2[n][2]) < 0.01   # reference M_2, Table 2
+    if n in EXACT_M2:
+        assert r["second_moment"] == pytest.approx(EXACT_M2[n], abs=1e-6)
+    assert abs(r["second_moment"] - PAPER_TABLE2[n][2]) < 6e-4   # reference M_2, Table 2
     iu, ju = np.triu_indices(n, 1)
     assert np.linalg.norm(x[iu] - x[ju], axis=1).min() > 2.0 - 1e-7  # no overlaps
     expected_contacts = {3: 3, 4: 6, 6: 12}
@@ -41,29 +50,39 @@ def test_polish_octahedron():
     assert m == pytest.approx(12.0, abs=1e-7)
 
 
-def test_cache_hit(cache):
+def _no_search(monkeypatch):
+    """Make any search fail: what follows must come from the cache."""
+    import omm_colloid.minmoment as mmod
+
+    def fail(*a, **k):
+        raise AssertionError("searched instead of reading the cache")
+    monkeypatch.setattr(mmod, "_search", fail)
+
+
+def test_cache_hit(cache, monkeypatch):
     assert cache_dir() == str(cache)
     r1 = min_moment_cluster(5, QUICK)
     assert not r1["cached"]
     assert len(list((cache / "minmoment").glob("N005-*.json"))) == 1
-    t0 = time.time()
-    r2 = min_moment_cluster(5, QUICK)
-    assert r2["cached"] and time.time() - t0 < 0.5
+    with monkeypatch.context() as m:
+        _no_search(m)
+        r2 = min_moment_cluster(5, QUICK)
+    assert r2["cached"]
     assert r2["second_moment"] == r1["second_moment"] and r2["positions"] == r1["positions"]
     # other settings are another cache entry
     r3 = min_moment_cluster(5, MinMomentSettings(starts=1, hops=5))
     assert not r3["cached"]
 
 
-def test_cli_min_moment_cached(cache, capsys):
+def test_cli_min_moment_cached(cache, capsys, monkeypatch):
     assert main(["reference", "min-moment", "-n", "3-4", "--json"]) == 0
     first = json.loads(capsys.readouterr().out)
     assert [r["n"] for r in first] == [3, 4]
     assert [round(r["second_moment"], 6) for r in first] == [4.0, 6.0]
-    t0 = time.time()
+    _no_search(monkeypatch)
     assert main(["reference", "min-moment", "-n", "3,4", "--json"]) == 0
     second = json.loads(capsys.readouterr().out)
-    assert time.time() - t0 < 1.0 and all(r["cached"] for r in second)
+    assert all(r["cached"] for r in second)
     assert [r["second_moment"] for r in second] == [r["second_moment"] for r in first]
 
 

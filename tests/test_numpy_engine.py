@@ -121,9 +121,11 @@ def test_engines_give_the_same_packing(n):
     r_omm = dry(Colloids.uniform(n, 90.0), DryingSettings(seed=0))
     r_np = dry(Colloids.uniform(n, 90.0), DryingSettings(seed=0, engine="numpy"))
     assert r_omm.status == r_np.status == "completed"
-    assert r_np.second_moment == pytest.approx(r_omm.second_moment, rel=2e-3)
+    # the same model: 5e-8 apart in M measured (the volume law instead of eq. (fd) moves M
+    # by 5e-4, another regularisation by 3e-4, so this tells a wrong law apart)
+    assert r_np.second_moment == pytest.approx(r_omm.second_moment, rel=1e-6)
     assert same_packing(r_np.positions, r_omm.positions)   # up to rotation and relabelling
     assert r_np.stability["minimum"] and r_omm.stability["minimum"]
     assert r_np.n_contacts == r_omm.n_contacts
     assert r_np.critical["min_angle_deg"] == pytest.approx(r_omm.critical["min_angle_deg"],
-                                                           abs=0.05)
+                                                           abs=2e-3)

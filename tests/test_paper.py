@@ -43,16 +43,28 @@ def test_quick_paper_summary(quick_run):
     # triangle and tetrahedron: the final clusters are the touching ones (soft contacts)
     assert s["table2"]["3"] == pytest.approx(4.0, rel=2e-3)
     assert s["table2"]["4"] == pytest.approx(6.0, rel=2e-3)
-    # Figure 3 is the full N = 9 run even in --quick: the issue's criteria
+    # Figure 3 is the full N = 9 run even in --quick: it ends at the minimal moment (the
+    # paper's M_2 = 25.899, to 2e-4: the soft contacts' overlaps; the paper's own simulation
+    # ended at 25.946, 0.18 % above, outside this window)
     assert abs(s["fig3"]["M_critical"] - 27.0) / 27.0 < 0.01
-    assert abs(s["fig3"]["M_final"] - 25.899) / 25.899 < 0.005
+    assert abs(s["fig3"]["M_final"] - 25.899) / 25.899 < 2e-4
     assert set(s["fig5"]) == set(PAPER_FIG5) == {"2,7", "4,5", "6,3", "8,1"}
-    assert all(math.isfinite(m) and m > 20.0 for m in s["fig5"].values())
+    # each Figure 5 value is that mixture's drying (seed 0, --quick's 10 % step), read back
+    from omm_colloid.paper import _fig5_angles
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    for key, m in s["fig5"].items():
+        n1, n2 = map(int, key.split(","))
+        r = dry(Colloids((1.0,) * 9, _fig5_angles(n1, n2)), DryingSettings(seed=0, dv=0.1))
+        assert m == pytest.approx(r.second_moment, rel=1e-9), key
     assert s["table1"]["4"]["reference_packing"] == [6, 1, 1]
     assert s["table1"]["4"]["simulated"] == [6, 1, 1]
     u = s["uniqueness"]["fraction"]
     assert set(u) == {"3", "4"} and set(u["3"]) == {"50", "90"}
-    assert all(0.0 < f <= 1.0 for row in u.values() for f in row.values())
+    # N = 3 and 4 have one packing each (triangle, tetrahedron): every seed ends in it
+    assert all(f == 1.0 for row in u.values() for f in row.values())
+    for n, m in (("3", 4.0), ("4", 6.0)):
+        assert all(v == pytest.approx(m, rel=1e-3) for v in s["uniqueness"]["M_modal"][n].values())
     # the paper's numbers only under paper_reference
     assert s["paper_reference"]["fig5"] == PAPER_FIG5
 

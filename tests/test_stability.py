@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from omm_colloid.packing import second_moment_at_contact
 from omm_colloid.protocol import DryingSettings, dry
 from omm_colloid.stability import hessian, hessian_spectrum
 from omm_colloid.system import Colloids
@@ -56,7 +57,10 @@ def test_n8_without_kick_ends_on_saddles_only():
         if not r.stability["minimum"]:
             assert r.stability["n_negative"] == 2 and r.stability["lowest_eigenvalue"] < -1.0
         k = dry(Colloids.uniform(8), DryingSettings(seed=seed))
-        assert k.stability["minimum"] and k.second_moment == pytest.approx(21.1555, abs=1e-3)
+        # the snub disphenoid: 18 contacts, Table 2's M_2 = 21.157 with the contacts closed
+        assert k.stability["minimum"] and k.n_contacts == 18
+        assert second_moment_at_contact(k.positions, k.colloids.a) == pytest.approx(21.157,
+                                                                                    abs=6e-4)
 
 
 def test_final_json_records_stability(tmp_path):
@@ -64,3 +68,24 @@ def test_final_json_records_stability(tmp_path):
     dry(Colloids.uniform(5), DryingSettings(), out_dir=str(tmp_path))
     st = json.load(open(tmp_path / "final.json"))["stability"]
     assert st["minimum"] is True and st["lowest_eigenvalue"] > 0
+
+
+def test_the_kick_is_tangential_with_the_rms_it_is_given():
+    """``protocol._kick``: every sphere keeps its distance from the droplet centre, the
+    displacement is (to first order) tangential, and its RMS over many spheres is sigma
+    (within the sampling error ~ sigma / sqrt(N))."""
+    from omm_colloid.protocol import _kick
+    rng = np.random.default_rng(0)
+    n, sigma = 20000, 1e-3
+    pos = rng.normal(size=(n, 3))
+    pos *= (3.0 + rng.uniform(size=n))[:, None] / np.linalg.norm(pos, axis=1)[:, None]
+    q = _kick(pos, sigma, np.random.default_rng(1))
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), np.linalg.norm(pos, axis=1),
+                               rtol=1e-14)
+    d = q - pos
+    e = pos / np.linalg.norm(pos, axis=1)[:, None]
+    radial = np.abs(np.einsum("ij,ij->i", d, e))
+    d2 = np.einsum("ij,ij->i", d, d)
+    assert np.all(radial <= d2 / np.linalg.norm(pos, axis=1))   # second order: |d|^2 / (2 r)
+    rms = np.sqrt(np.mean(d2))
+    assert rms == pytest.approx(sigma, rel=5.0 / np.sqrt(n))
