@@ -1,6 +1,5 @@
 """``omm-colloid paper``: a --quick run end to end, its files, and the refusal of a full --out."""
 import json
-import math
 import os
 
 import numpy as np
