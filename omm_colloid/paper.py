@@ -60,9 +60,7 @@ __all__ = ["NS_TABLE2", "PAPER_TABLE1", "PAPER_FIG5", "FIG5_MIXTURES", "TABLE2_V
 
 from .reference import PAPER_TABLE1  # noqa: E402  (reference column only)
 
-#: The paper's Figure 5 (N = 9; key "n1,n2": n1 spheres at 160 deg, n2 at 20 deg): final M
-#: of its full surface-energy simulations (a^2), reference column only.
-PAPER_FIG5 = {"2,7": 27.706, "4,5": 27.706, "6,3": 29.780, "8,1": 30.754}
+from .reference import PAPER_FIG3_INSERTS, PAPER_FIG5  # noqa: E402  (reference column only)
 
 #: The mixtures of Figure 5: (n1 at FIG5_ANGLES[0], n2 at FIG5_ANGLES[1]).
 FIG5_MIXTURES = ((2, 7), (4, 5), (6, 3), (8, 1))
@@ -891,10 +889,10 @@ def fig3_jobs(root, seed=0, settings=None):
 
 def _snapshot_frames(trace, critical_frame):
     """Frames shown along the way: where M first falls to the insert values of the paper's
-    Figure 3 above V_c (45.058 and 35.014, reference), the critical frame and the last."""
+    Figure 3 above V_c (its first two, reference), the critical frame and the last."""
     m = np.asarray(trace["second_moment"])
     picks = []
-    for target in (45.058, 35.014):
+    for target in PAPER_FIG3_INSERTS[:2]:
         idx = np.nonzero(m <= target)[0]
         k = int(idx[0]) if len(idx) else 0
         if critical_frame is not None and k >= critical_frame:
@@ -950,10 +948,11 @@ def fig3_assemble(results, root, seed=0, settings=None, png=None):
         f"Critical volume V_c = {summary['V_critical']:.4f} a^3 (frame {summary['critical_frame']}"
         f" of {r['n_frames']}); the run ended: {r['end_reason']}. Criteria of issue 5: M_c "
         f"within 1 % of 27: {'yes' if summary['critical_within_1pct'] else 'NO'}; final M "
-        f"within 0.5 % of 25.899: {'yes' if summary['final_within_0.5pct'] else 'NO'}. "
+        f"within 0.5 % of {ref_f}: {'yes' if summary['final_within_0.5pct'] else 'NO'}. "
         f"Snapshots (frames {', '.join(map(str, snaps))}) at M = "
         + ", ".join(f"{m:.3f}" for m in summary["snapshot_M"])
-        + " (the paper's insert: 45.058, 35.014, 27.016, 25.946, reference).",
+        + " (the paper's inserts: " + ", ".join(f"{m:g}" for m in PAPER_FIG3_INSERTS)
+        + ", reference).",
     ]
     if png:
         _fig3_png(png, r, snaps, summary)
@@ -986,7 +985,8 @@ def _fig3_png(path, r, snaps, summary):
     ax.axhline(summary["paper_reference"]["M_critical"], ls="--", color="tab:red", lw=1,
                label="critical packing M = 27 (paper, reference)")
     ax.axhline(summary["paper_reference"]["M_final_theory"], ls="-", color="tab:blue", lw=1,
-               label="minimal second moment 25.899 (paper, reference)")
+               label=f"minimal second moment {summary['paper_reference']['M_final_theory']:g} "
+                     "(paper, reference)")
     if summary["V_critical"]:
         ax.axvline(summary["V_critical"], ls=":", color="gray", lw=1)
         ax.annotate(f"V$_c$ = {summary['V_critical']:.2f}", (summary["V_critical"], m.max()),
@@ -1174,7 +1174,7 @@ def fig5_assemble(results, root, seeds=(0,), settings=None, engine="openmm", png
     if c is not None:
         md.append(f"{{2,7}} and {{4,5}} the same packing (compare_packings, rmsd <= "
                   f"{SAME_PACKING_TOL}): {'yes' if c.same else 'no'} (rmsd {c.rmsd:.3f}); the "
-                  "paper finds the same packing (M = 27.706, reference).")
+                  f"paper finds the same packing (M = {PAPER_FIG5['2,7']:g}, reference).")
     if start_above_critical is not None and engine != "openmm":
         md.append(f"Engine {engine}: each run began at {start_above_critical:g} V_c, at the frame "
                   "of the OpenMM engine's run of the same mixture and seed (`runs/` holds both).")
@@ -1246,26 +1246,25 @@ def fig5(out, seeds=(0,), settings=None, engine="openmm", workers=None, progress
 
 
 FIG5_EXPLANATION = """\
-Why the linear law does not reproduce Figure 5. The paper's Figure 5 numbers come from its full
-surface-energy simulations (the droplet surface deforms freely around every sphere, and the
-liquid can vanish between them), not from the linear force-displacement law eq. (fd) that this
-model integrates. With per-sphere coefficients the law holds sphere i by a spring
-k_i = 2 pi gamma_D cos(beta_i) at its own undeformed-interface distance from the droplet centre,
+Why the linear law is not expected to reproduce Figure 5 (the mechanism; the tables above give
+what this run's dryings did). The paper's Figure 5 numbers come from its full surface-energy
+simulations (the droplet surface deforms freely around every sphere, and the liquid can vanish
+between them), not from the linear force-displacement law eq. (fd) that this model integrates.
+With per-sphere coefficients the law holds sphere i by a spring k_i = 2 pi gamma_D cos(beta_i)
+at its own undeformed-interface distance from the droplet centre,
 d_i(R) = sqrt(R^2 + a^2 - 2 R a cos theta_i): about R + 0.94 a at 160 deg and R - 0.94 a at
-20 deg, two shells almost 2 a apart. (1) While several 20 deg spheres are present ({2,7}, {4,5},
-{6,3}) the droplet stays a few a in radius, both springs stay stiff (cos beta >= 0.8 in the
-table above), and the drying never forms one compact cluster: the 20 deg spheres make a core,
-pushed outwards by u = |r| - d of several tenths of a (far outside the small displacements the
-law is derived for), while the 160 deg spheres ride on their own outer shell with few contacts.
-M therefore ends above the paper's, and {2,7} and {4,5} end in different arrangements. (2) With
-a single 20 deg sphere ({8,1}) it is buried inside the shell of 160 deg spheres; the droplet
-shrinks until that sphere's cos beta is small (a weak spring) and the run stops when
-cos beta < 0.05 makes the law meaningless, leaving a compact cluster with M below the paper's.
-Nothing in the linear law lets the droplet surface deform so as to pull the spheres of the two
-wettabilities into one cluster as the liquid goes; a different model, not a tolerance,
-separates our numbers from the paper's. The Surface Evolver engine (`omm-colloid paper
---fig5-engine evolver`, omm_colloid/evolver.py) minimises the full surface energy and is the
-way to approach them.
+20 deg, two shells almost 2 a apart. While several 20 deg spheres are present the droplet stays
+a few a in radius and both springs stay stiff (the cos beta columns above), so the 20 deg
+spheres form a core, pushed outwards by displacements u = |r| - d (the u column) that can reach
+tenths of a, far outside the small displacements the law is derived for, while the 160 deg
+spheres ride on their own outer shell. With a single 20 deg sphere it is buried inside the
+shell of 160 deg spheres, and the droplet shrinks until that sphere's cos beta is small (a
+weak spring), where the run ends when cos beta < 0.05 makes the law meaningless (the end
+reasons above). Nothing in the linear law lets the droplet surface deform so as to pull the
+spheres of the two wettabilities into one cluster as the liquid goes; where our numbers differ
+from the paper's, a different model, not a tolerance, is the reason. The Surface Evolver engine
+(`omm-colloid paper --fig5-engine evolver`, omm_colloid/evolver.py) minimises the full surface
+energy and is the way to approach them.
 """
 
 
@@ -1698,12 +1697,15 @@ def _table2_notes(t2):
                   if t["same_as_min_moment"] else
                   f"; it is not the minimal-moment packing of our search (rmsd "
                   f"{t['rmsd_to_min_moment']:.3f})")
-        if abs(t["M"] - t["M_2"]) / t["M_2"] < 2e-3:
-            s += ". The drying reaches the minimal second moment here, where the paper's model " \
-                 "(M_m) stops above it. Every final state is checked to be a minimum (Hessian); " \
-                 "with the saddle kick off (DryingSettings.saddle_kick = 0) our runs can stop on " \
-                 "a symmetric saddle above M_2 (N = 8: the square antiprism, M = 21.654, two " \
-                 "negative eigenvalues), which may be what the paper's M_m is."
+        m2 = t.get("M_2_ours", t["M_2"])   # our own search's where it ran, else the paper's
+        if abs(t["M"] - m2) / m2 < 2e-3:
+            s += (f". The drying reaches the minimal second moment here ({m2:.3f}, "
+                  f"{'our search' if 'M_2_ours' in t else 'reference'}), where the paper's model "
+                  "(M_m) stops above it. Every final state is checked to be a minimum (Hessian); "
+                  "with the saddle kick off (DryingSettings.saddle_kick = 0) runs can stop on a "
+                  "symmetric saddle above M_2 (measured for the README, not in this run: N = 8 "
+                  "on the square antiprism, two negative eigenvalues), which may be what the "
+                  "paper's M_m is.")
         elif t["M"] > t["M_m"] * (1 + 2e-3):
             s += ". Above the paper's model: a kinetic trap or a different compaction path " \
                  "(see the uniqueness table for other seeds and angles)."
@@ -1717,6 +1719,21 @@ def _table2_notes(t2):
             s += "."
         notes.append(s)
     return "\n".join(notes) if notes else "- every N within 0.5 % of both M_exp and M_m."
+
+
+def _fig3_outcome(f3):
+    """The report's paragraph on Figure 3, from the run's summary (the paper's numbers as
+    references)."""
+    ref = f3["paper_reference"]
+    m2, sim, m_c = ref["M_final_theory"], ref["M_final_simulation"], ref["M_critical"]
+    both = f3["critical_within_1pct"] and f3["final_within_0.5pct"]
+    return (f"The paper finds a smooth evolution through the critical packing (M = {m_c:g}, its "
+            f"dashed line) down to the minimal-moment cluster (M_2 = {m2:g}, reference); its own "
+            f"simulation stops {_pct(_rel(sim, m2), 2)} from M_2 ({sim:g}, reference). This "
+            f"drying {'does the same' if both else 'does not'}: M = {f3['M_critical']:.4f} at "
+            f"the critical packing ({_pct(f3['err_critical_vs_27'], 2)} from {m_c:g}) and "
+            f"{f3['M_final']:.4f} at the end ({_pct(f3['err_final_vs_25.899'], 3)} from M_2; "
+            f"{f3['end_reason']}).\n")
 
 
 def _report(c, workers, wall, t_runs, cpu, n_jobs, t1_md, t1_rows, t2, t2_md, f3, f3_md, f5,
@@ -1760,12 +1777,7 @@ def _report(c, workers, wall, t_runs, cpu, n_jobs, t1_md, t1_rows, t2, t2_md, f3
     L.append("## Figure 3: N = 9, second moment against droplet volume\n")
     L.append(f3_md)
     L.append("![Figure 3](fig3_evolution.png)\n")
-    L.append("The paper finds a smooth evolution through the critical packing (M = 27, its "
-             "dashed line) down to the minimal-moment cluster; so does the linear-law drying "
-             "here (the zoom in the figure). The paper's own simulation stops 0.18 % above "
-             "M_2 (25.946, reference); ours ends at M_2 to within the compression of its soft "
-             "contacts (the max overlap column of Table 2), after the packing stayed unchanged "
-             "over a hundredfold volume decrease.\n")
+    L.append(_fig3_outcome(f3))
 
     L.append("## Figure 5: mixed wettability (N = 9, 160 and 20 deg)\n")
     L.append(f5_md)

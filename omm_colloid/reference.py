@@ -23,6 +23,13 @@ def paper_model_mean_error():
 #: Figure 3 (N = 9): second moment at the critical packing and at the end.
 PAPER_FIG3 = {"M_critical": 27.0, "M_final_simulation": 25.946, "M_final_theory": 25.899}
 
+#: Figure 3's inserts (a)-(d): M of the four snapshots of the paper's simulation (a^2).
+PAPER_FIG3_INSERTS = (45.058, 35.014, 27.016, 25.946)
+
+#: Figure 5 (N = 9; key "n1,n2": n1 spheres at 160 deg, n2 at 20 deg): final M of the paper's
+#: full surface-energy simulations (a^2).
+PAPER_FIG5 = {"2,7": 27.706, "4,5": 27.706, "6,3": 29.780, "8,1": 30.754}
+
 
 #: Table 1 (critical packings; N: n_c, n_f, n_m with n_m = 2N - 2 + n_f - n_c; 15a and 15b
 #: have the same counts).
