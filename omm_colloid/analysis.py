@@ -239,7 +239,7 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     if n_frames == 0:
         raise StartError("start-from", f"{run_dir} has no frames")
     if radii is not None:
-        theirs = _run_radii(fin, n)
+        theirs = _run_radii(fin, u)[0]
         if not np.allclose(theirs, radii, rtol=1e-9, atol=0.0):
             k = int(np.argmax(np.abs(theirs - np.asarray(radii, dtype=float))))
             raise StartError("start-from", f"{run_dir}'s sphere {k} has radius {theirs[k]:g} a, "
@@ -269,23 +269,37 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     return _positions_a(u.atoms).copy(), float(rows[frame]["droplet_radius"]), info
 
 
-def _run_radii(fin, n):
-    """The radii (a) a run's final.json (read as ``fin``) records; 1 without them."""
+#: where :func:`_run_radii` found the radii (``analyze_run``'s ``radii_source``)
+RADII_SOURCES = ("final.json", "topology.pdb B-factors", "none: radius 1 a")
+
+
+def _run_radii(fin, u):
+    """``(radii (a), source)`` of a run: final.json's (read as ``fin``), else the PDB's
+    B-factor column (radius in Angstrom, to 0.001 a: ``output.pdb_with_spheres``; PDBs
+    written before it hold zeros there), else 1 a for every sphere."""
+    n = u.atoms.n_atoms
     radii = fin.get("radii")
     if radii is not None and len(radii) == n:
-        return np.asarray(radii, dtype=float)
-    return np.ones(n)
+        return np.asarray(radii, dtype=float), RADII_SOURCES[0]
+    try:
+        beta = np.asarray(u.atoms.tempfactors, dtype=float)
+    except AttributeError:       # a topology without the column
+        beta = np.zeros(n)
+    if np.all(beta > 0):
+        return beta / 10.0, RADII_SOURCES[1]
+    return np.ones(n), RADII_SOURCES[2]
 
 
 def analyze_run(run_dir):
     """All per-frame descriptors of a run folder, as a dict of lists (keys: ANALYSIS_COLUMNS).
 
-    Radii come from ``final.json`` when present (an interrupted run has none: radius 1).
+    Radii come from ``final.json``, else from topology.pdb's B-factor column, else radius 1
+    (``radii`` and ``radii_source``, one of :data:`RADII_SOURCES`, say which).
     """
     fin = _read_final(run_dir)
     u = load_run(run_dir, fin)
     ag = u.atoms
-    radii = _run_radii(fin, ag.n_atoms)
+    radii, source = _run_radii(fin, u)
     m = SecondMoment(ag).run()
     c = Contacts(ag, radii).run()
     a = AngularPacking(ag, radii).run()
@@ -295,4 +309,5 @@ def analyze_run(run_dir):
             "n_contacts": c.results.n_contacts.tolist(),
             "min_angle_deg": a.results.min_angle_deg.tolist(),
             "min_circle_gap_deg": a.results.min_circle_gap_deg.tolist(),
-            "coverage": a.results.coverage.tolist()}
+            "coverage": a.results.coverage.tolist(),
+            "radii": radii.tolist(), "radii_source": source}

@@ -101,9 +101,13 @@ def _cmd_analyze(args, parser):
             error = f"{d}: cannot read the run ({type(e).__name__}: {e})".splitlines()[0]
     if error is not None:
         parser.error(error)
-    if not os.path.isfile(os.path.join(d, "final.json")):   # the PDB does not carry radii
-        print(f"omm-colloid analyze: {d} has no final.json: every sphere taken to have radius "
-              "1 a (contacts and circles of influence)", file=sys.stderr)
+    from .analysis import RADII_SOURCES
+    if res["radii_source"] != RADII_SOURCES[0]:
+        print(f"omm-colloid analyze: {d} has no final.json: " + (
+            "radii from topology.pdb's B-factor column (to 0.001 a)"
+            if res["radii_source"] == RADII_SOURCES[1] else
+            "every sphere taken to have radius 1 a (contacts and circles of influence)"),
+            file=sys.stderr)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(ANALYSIS_COLUMNS)

@@ -191,20 +191,45 @@ class DCDWriter:
         fh.flush()
 
 
+def pdb_with_spheres(text, radii=None, contact_angles_deg=None):
+    """A PDB's atom records with each sphere's contact angle (degrees) in the occupancy
+    column and its radius (Angstrom, 10 per a) in the B-factor column (both ``%6.2f``; a
+    value that does not fit six characters is left as written). VMD reads them as
+    ``occupancy`` and ``beta`` (colour by contact angle; ``radius`` from ``beta``), MDAnalysis
+    as ``occupancies`` and ``tempfactors``."""
+    lines, k = [], 0
+    for line in text.splitlines(keepends=True):
+        if line.startswith(("ATOM  ", "HETATM")) and len(line) >= 66:
+            occ, beta = line[54:60], line[60:66]
+            if contact_angles_deg is not None and len(f"{contact_angles_deg[k]:6.2f}") == 6:
+                occ = f"{contact_angles_deg[k]:6.2f}"
+            if radii is not None and len(f"{10.0 * radii[k]:6.2f}") == 6:
+                beta = f"{10.0 * radii[k]:6.2f}"
+            line = line[:54] + occ + beta + line[66:]
+            k += 1
+        lines.append(line)
+    return "".join(lines)
+
+
 class RunWriter:
     """Writes one run's topology, trajectory and frame table into a folder."""
 
-    def __init__(self, out_dir, topology, first_positions, append=False, keep_frames=None):
+    def __init__(self, out_dir, topology, first_positions, append=False, keep_frames=None,
+                 radii=None, contact_angles_deg=None):
         """``append``: continue the run's files; ``keep_frames``: first drop every frame after
-        that many (DCD and frames.csv), e.g. those written after the checkpoint resumed."""
+        that many (DCD and frames.csv), e.g. those written after the checkpoint resumed;
+        ``radii`` (a), ``contact_angles_deg``: written into the PDB (:func:`pdb_with_spheres`)."""
         self.out_dir = out_dir
         self.topology = topology
         self.paths = {k: os.path.join(out_dir, f) for k, f in
                       [("topology", "topology.pdb"), ("trajectory", "trajectory.dcd"),
                        ("frames", "frames.csv"), ("final", "final.json")]}
         if not append:
+            import io
+            buf = io.StringIO()
+            app.PDBFile.writeFile(topology, np.asarray(first_positions) * unit.nanometer, buf)
             with open(self.paths["topology"], "w") as fh:
-                app.PDBFile.writeFile(topology, np.asarray(first_positions) * unit.nanometer, fh)
+                fh.write(pdb_with_spheres(buf.getvalue(), radii, contact_angles_deg))
         self._dcd_fh = open(self.paths["trajectory"], "r+b" if append else "wb")
         self._dcd = DCDWriter(self._dcd_fh, topology.getNumAtoms(), append=append,
                               keep_frames=keep_frames)

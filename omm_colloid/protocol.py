@@ -927,7 +927,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
             remove_earlier_run_files(out_dir)
-        writer = RunWriter(out_dir, backend.topology, pos) if out_dir else None
+        writer = RunWriter(out_dir, backend.topology, pos, radii=colloids.radii,
+                           contact_angles_deg=colloids.contact_angles_deg) if out_dir else None
     status, reason, message = "completed", "", ""
     engine_end = False   # an EngineEnd: the backend no longer holds the last frame's droplet
     bar = None

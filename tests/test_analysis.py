@@ -283,7 +283,8 @@ def test_damaged_final_json_is_refused_not_guessed(n4_run, tmp_path, capsys):
     """A final.json that is not JSON (its radii and frame count unknown): analyze and
     --start-from refuse the run in one line naming the file, instead of taking radius 1
     (analyze) or ending in a traceback (--start-from); a missing final.json is a run killed
-    before it wrote one, analysed with radius 1 as before, which analyze says on stderr."""
+    before it wrote one, analysed with the radii of the PDB's B-factor column (or radius 1
+    without them), which analyze says on stderr."""
     import shutil
     from omm_colloid.analysis import StartError, analyze_run, start_from_run
     from omm_colloid.cli import main
@@ -299,8 +300,16 @@ def test_damaged_final_json_is_refused_not_guessed(n4_run, tmp_path, capsys):
     assert e.value.code == 2 and len(err) == 1 and "final.json is not readable" in err[0]
     assert not (d / "analysis.csv").exists()
     (d / "final.json").unlink()
-    assert len(analyze_run(str(d))["second_moment"]) > 1
-    assert main(["analyze", str(d)]) == 0     # the PDB has no radii: said on stderr
+    res = analyze_run(str(d))          # the radii from the PDB's B-factors (Angstrom)
+    assert res["radii_source"] == "topology.pdb B-factors" and res["radii"] == [1.0] * 4
+    assert main(["analyze", str(d)]) == 0
+    assert "has no final.json: radii from topology.pdb's B-factor column" in capsys.readouterr().err
+    pdb = (d / "topology.pdb").read_text()    # a PDB from before the radii were written
+    (d / "topology.pdb").write_text("".join(
+        ln[:54] + "  1.00  0.00" + ln[66:] if ln.startswith("HETATM") else ln
+        for ln in pdb.splitlines(keepends=True)))
+    assert analyze_run(str(d))["radii_source"] == "none: radius 1 a"
+    assert main(["analyze", str(d)]) == 0
     assert "has no final.json: every sphere taken to have radius 1 a" in capsys.readouterr().err
 
 

@@ -68,6 +68,22 @@ def test_files_read_back(tetrahedron_run):
     assert fin["parameters"]["dv"] == 0.01 and "openmm" in fin["versions"]
 
 
+def test_the_topology_carries_radii_and_contact_angles(tmp_path):
+    """topology.pdb holds each sphere's contact angle (occupancy) and radius in Angstrom
+    (B-factor), as VMD and MDAnalysis read them; a value too wide for the column is left."""
+    from omm_colloid.output import pdb_with_spheres
+    c = Colloids((1.0, 1.3, 0.8, 1.0, 1.0), (30.0, 90.0, 150.0, 60.0, 90.0))
+    dry(c, DryingSettings(seed=0, max_steps=3), out_dir=str(tmp_path))
+    import MDAnalysis as mda
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = mda.Universe(str(tmp_path / "topology.pdb"), str(tmp_path / "trajectory.dcd"))
+    np.testing.assert_allclose(u.atoms.tempfactors / 10.0, c.radii)
+    np.testing.assert_allclose(u.atoms.occupancies, c.contact_angles_deg)
+    line = "HETATM    1 QC   COL A   1       2.843  -2.987  14.480  1.00  0.00          EP  \n"
+    assert pdb_with_spheres(line, [2000.0], [90.0])[54:66] == " 90.00  0.00"   # 20000 A
+
+
 def _cli(*args, cwd):
     return subprocess.run([sys.executable, "-m", "omm_colloid.cli", *args], cwd=cwd,
                           capture_output=True, text=True)
