@@ -52,7 +52,6 @@ importable, ``n_f`` and ``n_m`` come from its ``rigidity(directions, pairs)`` on
 """
 from __future__ import annotations
 
-import importlib
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -262,19 +261,13 @@ def touching_pairs(positions, colloids: Colloids, tol=CONTACT_TOL):
 def rigidity_counts(positions, colloids: Colloids):
     """``(n_c, n_f, n_m, source)`` of a critical packing (positions in a, on the interface).
 
-    The contacts are :func:`touching_pairs` (so unequal spheres are handled too). With
-    :mod:`omm_colloid.rigidity` (issue 3, written separately) importable, ``n_f`` and
-    ``n_m = 2N - 2 + n_f - n_c`` come from its ``rigidity(directions, pairs)``; otherwise
-    ``n_f = n_m = None``.
+    The contacts are :func:`touching_pairs` (so unequal spheres are handled too); ``n_f``
+    and ``n_m = 2N - 2 + n_f - n_c`` come from :func:`omm_colloid.rigidity.rigidity`.
     """
+    from .rigidity import rigidity
     pairs = touching_pairs(positions, colloids)
-    n_c = len(pairs)
     src = f"touching pairs (tol {CONTACT_TOL:g})"
-    try:
-        rig = importlib.import_module("omm_colloid.rigidity")
-    except ImportError:
-        return n_c, None, None, src + "; no rigidity module"
-    r = rig.rigidity(_unit(positions), pairs=pairs)
+    r = rigidity(_unit(positions), pairs=pairs)
     return int(r.n_c), int(r.n_f), int(r.n_m), src + "; omm_colloid.rigidity.rigidity"
 
 

@@ -60,9 +60,7 @@ def test_tetrahedron_octahedron_icosahedron(platonic, n):
         wrong = e.copy()
         wrong[0] = _unit((e[0] + np.array([0.3, -0.2, 0.25]))[None])[0]
         assert _same_directions(wrong, ref) > 1e-2
-    assert r["n_c"] == TABLE1[n][0]
-    if r["n_f"] is not None:
-        assert (r["n_f"], r["n_m"]) == TABLE1[n][1:]
+    assert (r["n_c"], r["n_f"], r["n_m"]) == TABLE1[n]
     # positions sit on the interface at R_c and the nearest spheres just touch (t = 2 psi)
     d = np.linalg.norm(r["positions"], axis=1)
     assert np.allclose(d, center_distance(r["droplet_radius"], 1.0, 90.0))
