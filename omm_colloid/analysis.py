@@ -174,7 +174,8 @@ def load_run(run_dir, final=None):
 
     ``final``: the run's final.json, where the caller has read it already. Raises
     ``FileNotFoundError`` when the folder does not hold a run, and ValueError when the DCD
-    holds fewer frames than the run's final.json records (a truncated file).
+    holds fewer frames than the run's final.json records (a truncated file) or final.json
+    is not JSON.
     """
     import MDAnalysis as mda
 
@@ -271,12 +272,18 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
 
 #: where :func:`_run_radii` found the radii (``analyze_run``'s ``radii_source``)
 RADII_SOURCES = ("final.json", "topology.pdb B-factors", "none: radius 1 a")
+#: largest relative rounding error of a radius read from the PDB's B-factor column (the
+#: contacts are counted within 1 % of a_i + a_j)
+PDB_RADIUS_ERROR = 1e-3
 
 
 def _run_radii(fin, u):
     """``(radii (a), source)`` of a run: final.json's (read as ``fin``), else the PDB's
-    B-factor column (radius in Angstrom, to 0.001 a: ``output.pdb_with_spheres``; PDBs
-    written before it hold zeros there), else 1 a for every sphere."""
+    B-factor column (radius in Angstrom, ``output.pdb_with_spheres``) where every value is
+    there and rounded by at most :data:`PDB_RADIUS_ERROR` (PDBs written before it hold zeros;
+    spheres below ~0.0005 a are too coarse, above 1e4 a do not fit), else 1 a for every
+    sphere."""
+    from .output import pdb_field_error
     n = u.atoms.n_atoms
     radii = fin.get("radii")
     if radii is not None and len(radii) == n:
@@ -285,7 +292,7 @@ def _run_radii(fin, u):
         beta = np.asarray(u.atoms.tempfactors, dtype=float)
     except AttributeError:       # a topology without the column
         beta = np.zeros(n)
-    if np.all(beta > 0):
+    if all(pdb_field_error(b) <= PDB_RADIUS_ERROR for b in beta):
         return beta / 10.0, RADII_SOURCES[1]
     return np.ones(n), RADII_SOURCES[2]
 

@@ -306,7 +306,10 @@ def relax(target, force_tol=1e-4, max_rounds=20, max_iterations=2000) -> float:
     minimiser called again, up to ``max_rounds`` times, each with tolerance
     ``0.1 force_tol`` and ``max_iterations`` iterations (the settings of
     :class:`~omm_colloid.protocol.DryingSettings`; double precision, i.e. the Reference
-    platform, is assumed).
+    platform, is assumed). It works in the Simulation's own units (nm = a): OpenMM's
+    minimiser limits each step to 1 nm, which for spheres far from radius 1 a is not the
+    step a drying takes (``omm_colloid.dry`` works in units of the smallest radius, and
+    scales ``force_tol`` with it).
 
     Parameters
     ----------

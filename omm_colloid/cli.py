@@ -148,9 +148,9 @@ def _load_config(path, fail):
             v = ",".join(str(x) for x in v)
         out[key] = v
     if out.get("repulsion") is not None and not isinstance(out["repulsion"], dict):
-        fail("--config: repulsion must be a table like {{eps = 0.001, p = 10000}}")
+        fail("--config: repulsion must be a table like {eps = 0.001, p = 10000}")
     if out.get("engine_options") is not None and not isinstance(out["engine_options"], dict):
-        fail("--config: engine_options must be a table like {{steric_shell = 0.05}}")
+        fail("--config: engine_options must be a table like {steric_shell = 0.05}")
     return out
 
 

@@ -103,11 +103,11 @@ def _cmd_analyze(args, parser):
         parser.error(error)
     from .analysis import RADII_SOURCES
     if res["radii_source"] != RADII_SOURCES[0]:
-        print(f"omm-colloid analyze: {d} has no final.json: " + (
-            "radii from topology.pdb's B-factor column (to 0.001 a)"
+        print(f"omm-colloid analyze: {d} has no final.json with the radii: " + (
+            "radii from topology.pdb's B-factor column (rounded by at most 0.1 %)"
             if res["radii_source"] == RADII_SOURCES[1] else
-            "every sphere taken to have radius 1 a (contacts and circles of influence)"),
-            file=sys.stderr)
+            "every sphere taken to have radius 1 a (contacts and circles of influence; its PDB "
+            "holds none precise to 0.1 %)"), file=sys.stderr)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(ANALYSIS_COLUMNS)

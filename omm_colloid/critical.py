@@ -47,8 +47,8 @@ What :func:`critical_packing` does, with one parameter set for every N, size and
    value is used by the search: the best-known angle only appears in the report.
 
 Contacts (``n_c``, :func:`touching_pairs`) are counted on the refined packing: pairs with
-``|r_i - r_j| <= (1 + CONTACT_TOL) (a_i + a_j)`` at ``R_c``. With :mod:`omm_colloid.rigidity`
-importable, ``n_f`` and ``n_m`` come from its ``rigidity(directions, pairs)`` on these pairs.
+``|r_i - r_j| <= (1 + CONTACT_TOL) (a_i + a_j)`` at ``R_c``; ``n_f`` and ``n_m`` come from
+:func:`omm_colloid.rigidity.rigidity` on these pairs.
 """
 from __future__ import annotations
 

@@ -266,21 +266,21 @@ def radius_for_coverage(fraction, radii, contact_angles_deg):
 
     Coverage is ``sum_i (1 - cos psi_i) / 2``; it decreases with R. Used to start the drying
     well above the critical volume for any mixture of sizes and contact angles. Every bound
-    and tolerance is relative to the largest radius, so spheres of any size give the same
-    droplet in their units.
+    and tolerance is relative to the smallest radius (as the run's length scale), so spheres
+    of any size give the same droplet in their units.
     """
     def g(r):
         return np.sum(1.0 - np.cos(influence_angle(r, radii, contact_angles_deg))) / 2.0 - fraction
-    a_max = float(np.max(radii))
+    a_max, a_min = float(np.max(radii)), float(np.min(radii))
     lo = a_max * (1.0 + 1e-9)
     while g(lo) < 0:  # tiny droplet still under-covered (few particles): shrink further
         lo *= 0.5
-        if lo < 1e-6 * a_max:
+        if lo < 1e-6 * a_min:
             raise ValueError("coverage fraction cannot be reached")
-    hi = 1e4 * a_max
-    while g(hi) > 0:  # many spheres: a droplet of more than 1e4 radii
+    hi = 1e4 * a_min
+    while g(hi) > 0:  # many or large spheres: a droplet of more than 1e4 L
         hi *= 4.0
-    return brentq(g, lo, hi, xtol=1e-12 * a_max)
+    return brentq(g, lo, hi, xtol=1e-12 * a_min)
 
 
 def radius_for_gap(directions, gap, radii, contact_angles_deg, r_hi):

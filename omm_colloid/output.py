@@ -191,21 +191,37 @@ class DCDWriter:
         fh.flush()
 
 
+def pdb_field(value):
+    """``value`` in a PDB's six-character number column with as many decimals as fit
+    (``"10.000"``, ``"0.0123"``, ``"150.00"``, ``"123456"``), or None when it does not fit."""
+    for decimals in (4, 3, 2, 1, 0):
+        text = f"{value:6.{decimals}f}"
+        if len(text) == 6:
+            return text
+    return None
+
+
+def pdb_field_error(value):
+    """The largest relative rounding error of :func:`pdb_field` at ``value`` (inf at 0)."""
+    text = pdb_field(value)
+    if text is None or value <= 0:
+        return math.inf
+    decimals = len(text.split(".")[1]) if "." in text else 0
+    return 0.5 * 10.0 ** -decimals / value
+
+
 def pdb_with_spheres(text, radii=None, contact_angles_deg=None):
     """A PDB's atom records with each sphere's contact angle (degrees) in the occupancy
-    column and its radius (Angstrom, 10 per a) in the B-factor column (both ``%6.2f``; a
-    value that does not fit six characters is left as written). VMD reads them as
-    ``occupancy`` and ``beta`` (colour by contact angle; ``radius`` from ``beta``), MDAnalysis
-    as ``occupancies`` and ``tempfactors``."""
+    column and its radius (Angstrom, 10 per a) in the B-factor column (:func:`pdb_field`: as
+    many decimals as six characters hold; a value that does not fit is left as written).
+    VMD reads them as ``occupancy`` and ``beta`` (colour by contact angle; ``radius`` from
+    ``beta``), MDAnalysis as ``occupancies`` and ``tempfactors``."""
     lines, k = [], 0
     for line in text.splitlines(keepends=True):
         if line.startswith(("ATOM  ", "HETATM")) and len(line) >= 66:
-            occ, beta = line[54:60], line[60:66]
-            if contact_angles_deg is not None and len(f"{contact_angles_deg[k]:6.2f}") == 6:
-                occ = f"{contact_angles_deg[k]:6.2f}"
-            if radii is not None and len(f"{10.0 * radii[k]:6.2f}") == 6:
-                beta = f"{10.0 * radii[k]:6.2f}"
-            line = line[:54] + occ + beta + line[66:]
+            occ = contact_angles_deg is not None and pdb_field(contact_angles_deg[k])
+            beta = radii is not None and pdb_field(10.0 * radii[k])
+            line = line[:54] + (occ or line[54:60]) + (beta or line[60:66]) + line[66:]
             k += 1
         lines.append(line)
     return "".join(lines)

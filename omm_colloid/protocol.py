@@ -356,7 +356,7 @@ class OpenMMBackend:
     force below ``force_tol``. When a relaxation round ends above ``force_tol`` on such a
     platform, the noise is measured: the excluded-volume forces (force group
     :data:`REPULSION_GROUP`) are evaluated at the positions and at the positions translated by
-    ``1e-3 a`` (exactly the same forces in exact arithmetic, the pair potential being
+    ``1e-3 L`` (exactly the same forces in exact arithmetic, the pair potential being
     translation invariant) and ``noise = max_i |F_i(r + t) - F_i(r)|``; the tolerance of
     that step becomes ``max(force_tol, NOISE_FACTOR noise)`` (kept in ``self.tolerance``).
     On Reference (double precision) nothing changes.
@@ -410,7 +410,7 @@ class OpenMMBackend:
     def force_noise(self, pos):
         """Largest rounding error of the excluded-volume force on any particle (gamma_D a).
 
-        ``max_i |F_i(r + t) - F_i(r)|`` with the translation ``t = (3, 7, 5) 1e-4 a``;
+        ``max_i |F_i(r + t) - F_i(r)|`` with the translation ``t = (3, 7, 5) 1e-4 L``;
         the context is left at ``pos``.
         """
         grp = {self.REPULSION_GROUP}
@@ -1181,6 +1181,9 @@ def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wa
                 rng=rng.bit_generator.state, wall_s=wall_s, start=start)
     names = []
     ctx = getattr(backend, "context", None)
+    if ctx is not None and getattr(backend, "length", 1.0) != 1.0:
+        ctx = None   # in units of L the positions of checkpoint.json alone (moving the Context
+        # to them would round each by an ulp: a run would depend on when it checkpoints)
     if ctx is not None:
         backend.set_positions(pos)
         path = os.path.join(out_dir, CHECKPOINT_OPENMM)
@@ -1231,13 +1234,13 @@ def _load_checkpoint(out_dir, backend):
         return os.path.exists(path) and ("files" not in ck or ck["files"].get(name) == _sha1(path))
 
     ctx = getattr(backend, "context", None)
+    if getattr(backend, "length", 1.0) != 1.0:
+        # a Context in units of L: checkpoint.json's positions (a), never a checkpoint.chk,
+        # which an earlier version wrote in units of a (its positions and its eps_rep)
+        ctx = None
     if ctx is not None and intact(CHECKPOINT_OPENMM):
         with open(os.path.join(out_dir, CHECKPOINT_OPENMM), "rb") as fh:
             ctx.loadCheckpoint(fh.read())
-        if getattr(backend, "length", 1.0) != 1.0:
-            # the Context's units are L a since 2026-12-23; a checkpoint of an earlier run
-            # holds positions in a, so the positions (a) of checkpoint.json are loaded over it
-            backend.set_positions(np.asarray(ck["positions"]))
     else:
         backend.set_positions(np.asarray(ck["positions"]))
         if getattr(backend, "load_state", None) and all(

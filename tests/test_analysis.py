@@ -303,14 +303,16 @@ def test_damaged_final_json_is_refused_not_guessed(n4_run, tmp_path, capsys):
     res = analyze_run(str(d))          # the radii from the PDB's B-factors (Angstrom)
     assert res["radii_source"] == "topology.pdb B-factors" and res["radii"] == [1.0] * 4
     assert main(["analyze", str(d)]) == 0
-    assert "has no final.json: radii from topology.pdb's B-factor column" in capsys.readouterr().err
+    assert "no final.json with the radii: radii from topology.pdb's B-factor column" in \
+        capsys.readouterr().err
     pdb = (d / "topology.pdb").read_text()    # a PDB from before the radii were written
     (d / "topology.pdb").write_text("".join(
         ln[:54] + "  1.00  0.00" + ln[66:] if ln.startswith("HETATM") else ln
         for ln in pdb.splitlines(keepends=True)))
     assert analyze_run(str(d))["radii_source"] == "none: radius 1 a"
     assert main(["analyze", str(d)]) == 0
-    assert "has no final.json: every sphere taken to have radius 1 a" in capsys.readouterr().err
+    assert "no final.json with the radii: every sphere taken to have radius 1 a" in \
+        capsys.readouterr().err
 
 
 def test_dense_and_tree_pair_search_agree(monkeypatch):

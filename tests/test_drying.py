@@ -81,7 +81,12 @@ def test_the_topology_carries_radii_and_contact_angles(tmp_path):
     np.testing.assert_allclose(u.atoms.tempfactors / 10.0, c.radii)
     np.testing.assert_allclose(u.atoms.occupancies, c.contact_angles_deg)
     line = "HETATM    1 QC   COL A   1       2.843  -2.987  14.480  1.00  0.00          EP  \n"
-    assert pdb_with_spheres(line, [2000.0], [90.0])[54:66] == " 90.00  0.00"   # 20000 A
+    assert pdb_with_spheres(line, [2e5], [90.0])[54:66] == "90.000  0.00"   # 2e6 A: left
+    assert pdb_with_spheres(line, [0.00123], [150.0])[54:66] == "150.000.0123"
+    # read back, a radius rounded by more than 0.1 % (below ~0.0005 a) is not taken
+    from omm_colloid.analysis import PDB_RADIUS_ERROR
+    from omm_colloid.output import pdb_field_error
+    assert pdb_field_error(10.0 * 0.0123) < PDB_RADIUS_ERROR < pdb_field_error(10.0 * 4e-4)
 
 
 def _cli(*args, cwd):
@@ -488,7 +493,7 @@ def test_final_json_says_whether_the_last_frame_met_the_force_tolerance(tmp_path
 def test_spheres_of_another_size_interrupted_and_resumed(tmp_path):
     """A drying of spheres of 0.5 a stopped after 100 frames (``dry(should_stop=)``) and
     resumed from its checkpoint ends as the straight run, with the OpenMM Context in units of
-    the smallest radius (its checkpoint.chk too)."""
+    the smallest radius."""
     c = Colloids((0.5,) * 5 + (0.7,), (90.0,) * 6)
     s = DryingSettings(seed=2)
     straight = dry(c, s)
@@ -500,6 +505,10 @@ def test_spheres_of_another_size_interrupted_and_resumed(tmp_path):
 
     cut = dry(c, s, out_dir=str(tmp_path / "r"), should_stop=stop)
     assert cut.status == "interrupted" and 50 < len(cut.frames) < len(straight.frames)
+    # in units of L, checkpoint.json's positions alone: no OpenMM checkpoint (an earlier
+    # version's, in units of a, would load positions and eps_rep of another scale)
+    assert (tmp_path / "r" / "checkpoint.json").exists()
+    assert not (tmp_path / "r" / "checkpoint.chk").exists()
     resumed = dry(c, s, out_dir=str(tmp_path / "r"), resume=True)
     assert resumed.status == "completed" and len(resumed.frames) == len(straight.frames)
     assert resumed.second_moment == pytest.approx(straight.second_moment, rel=1e-6)
