@@ -35,6 +35,7 @@ import warnings
 import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 
+from .output import PDB_FIELD_ERROR
 from .packing import CONTACT_TOLERANCE, contact_pairs
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
@@ -273,8 +274,8 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
 #: where :func:`_run_radii` found the radii (``analyze_run``'s ``radii_source``)
 RADII_SOURCES = ("final.json", "topology.pdb B-factors", "none: radius 1 a")
 #: largest relative rounding error of a radius read from the PDB's B-factor column (the
-#: contacts are counted within 1 % of a_i + a_j)
-PDB_RADIUS_ERROR = 1e-3
+#: contacts are counted within 1 % of a_i + a_j): the one its writer allows
+PDB_RADIUS_ERROR = PDB_FIELD_ERROR
 
 
 def _run_radii(fin, u):

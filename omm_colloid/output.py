@@ -191,11 +191,21 @@ class DCDWriter:
         fh.flush()
 
 
+#: relative rounding that :func:`pdb_field` allows before it writes more than 2 decimals
+PDB_FIELD_ERROR = 1e-3
+
+
 def pdb_field(value):
-    """``value`` in a PDB's six-character number column with as many decimals as fit
-    (``"10.000"``, ``"0.0123"``, ``"150.00"``, ``"123456"``), or None when it does not fit."""
-    for decimals in (4, 3, 2, 1, 0):
-        text = f"{value:6.{decimals}f}"
+    """``value`` in a PDB's six-character number column: the usual ``%6.2f`` (``" 10.00"``,
+    ``"150.00"``) where it rounds by at most :data:`PDB_FIELD_ERROR`, else 3 or 4 decimals
+    (``" 1.000"``, ``"0.1230"``), else as many as fit (``"1234.5"``); None when it does not
+    fit at all."""
+    fits = [f"{value:6.{d}f}" for d in (2, 3, 4)]
+    for d, text in zip((2, 3, 4), fits):
+        if len(text) == 6 and value > 0 and 0.5 * 10.0 ** -d / value <= PDB_FIELD_ERROR:
+            return text
+    for d in (4, 3, 2, 1, 0):
+        text = f"{value:6.{d}f}"
         if len(text) == 6:
             return text
     return None
@@ -212,8 +222,8 @@ def pdb_field_error(value):
 
 def pdb_with_spheres(text, radii=None, contact_angles_deg=None):
     """A PDB's atom records with each sphere's contact angle (degrees) in the occupancy
-    column and its radius (Angstrom, 10 per a) in the B-factor column (:func:`pdb_field`: as
-    many decimals as six characters hold; a value that does not fit is left as written).
+    column and its radius (Angstrom, 10 per a) in the B-factor column (:func:`pdb_field`:
+    ``%6.2f``, more decimals for small spheres; a value that does not fit is left as written).
     VMD reads them as ``occupancy`` and ``beta`` (colour by contact angle; ``radius`` from
     ``beta``), MDAnalysis as ``occupancies`` and ``tempfactors``."""
     lines, k = [], 0

@@ -70,7 +70,8 @@ def test_files_read_back(tetrahedron_run):
 
 def test_the_topology_carries_radii_and_contact_angles(tmp_path):
     """topology.pdb holds each sphere's contact angle (occupancy) and radius in Angstrom
-    (B-factor), as VMD and MDAnalysis read them; a value too wide for the column is left."""
+    (B-factor), as VMD and MDAnalysis read them: ``%6.2f``, more decimals for small spheres;
+    a value too wide for the column is left."""
     from omm_colloid.output import pdb_with_spheres
     c = Colloids((1.0, 1.3, 0.8, 1.0, 1.0), (30.0, 90.0, 150.0, 60.0, 90.0))
     dry(c, DryingSettings(seed=0, max_steps=3), out_dir=str(tmp_path))
@@ -81,7 +82,8 @@ def test_the_topology_carries_radii_and_contact_angles(tmp_path):
     np.testing.assert_allclose(u.atoms.tempfactors / 10.0, c.radii)
     np.testing.assert_allclose(u.atoms.occupancies, c.contact_angles_deg)
     line = "HETATM    1 QC   COL A   1       2.843  -2.987  14.480  1.00  0.00          EP  \n"
-    assert pdb_with_spheres(line, [2e5], [90.0])[54:66] == "90.000  0.00"   # 2e6 A: left
+    assert pdb_with_spheres(line, [1.0], [90.0])[54:66] == " 90.00 10.00"   # the usual %6.2f
+    assert pdb_with_spheres(line, [2e5], [90.0])[54:66] == " 90.00  0.00"   # 2e6 A: left
     assert pdb_with_spheres(line, [0.00123], [150.0])[54:66] == "150.000.0123"
     # read back, a radius rounded by more than 0.1 % (below ~0.0005 a) is not taken
     from omm_colloid.analysis import PDB_RADIUS_ERROR
