@@ -35,7 +35,7 @@ import warnings
 import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 
-from .output import PDB_FIELD_ERROR
+from .output import PDB_FIELD_ERROR, pdb_field_error, read_final
 from .packing import CONTACT_TOLERANCE, contact_pairs
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
@@ -159,15 +159,7 @@ def _read_final(run_dir):
     """The run's final.json as a dict; ``{}`` where there is none (a run killed before it
     wrote one). Raises ValueError (one line) for one that is not JSON: its radii and frame
     count are not to be guessed."""
-    import json
-    path = os.path.join(run_dir, "final.json")
-    try:
-        with open(path) as fh:
-            return json.load(fh)
-    except FileNotFoundError:
-        return {}
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path} is not readable ({e})") from None
+    return read_final(run_dir, strict=True) or {}
 
 
 def load_run(run_dir, final=None):
@@ -273,18 +265,14 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
 
 #: where :func:`_run_radii` found the radii (``analyze_run``'s ``radii_source``)
 RADII_SOURCES = ("final.json", "topology.pdb B-factors", "none: radius 1 a")
-#: largest relative rounding error of a radius read from the PDB's B-factor column (the
-#: contacts are counted within 1 % of a_i + a_j): the one its writer allows
-PDB_RADIUS_ERROR = PDB_FIELD_ERROR
 
 
 def _run_radii(fin, u):
     """``(radii (a), source)`` of a run: final.json's (read as ``fin``), else the PDB's
     B-factor column (radius in Angstrom, ``output.pdb_with_spheres``) where every value is
-    there and rounded by at most :data:`PDB_RADIUS_ERROR` (PDBs written before it hold zeros;
-    spheres below ~0.0005 a are too coarse, above 1e4 a do not fit), else 1 a for every
-    sphere."""
-    from .output import pdb_field_error
+    there and rounded by at most ``output.PDB_FIELD_ERROR`` (the contacts are counted within
+    1 % of a_i + a_j; PDBs written before it hold zeros; spheres below ~0.0005 a are too
+    coarse, above 1e4 a do not fit), else 1 a for every sphere."""
     n = u.atoms.n_atoms
     radii = fin.get("radii")
     if radii is not None and len(radii) == n:
@@ -293,7 +281,7 @@ def _run_radii(fin, u):
         beta = np.asarray(u.atoms.tempfactors, dtype=float)
     except AttributeError:       # a topology without the column
         beta = np.zeros(n)
-    if all(pdb_field_error(b) <= PDB_RADIUS_ERROR for b in beta):
+    if all(pdb_field_error(b) <= PDB_FIELD_ERROR for b in beta):
         return beta / 10.0, RADII_SOURCES[1]
     return np.ones(n), RADII_SOURCES[2]
 

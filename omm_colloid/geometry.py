@@ -186,7 +186,8 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     f_hi = f(hi)
     if f_hi < 0:
         raise ValueError(f"volume {V} is above V(r_hi={hi})")
-    lo_limit = 1e-6 * float(np.min(a)) if r_lo is None else float(r_lo)
+    a_min = float(np.min(a))
+    lo_limit = 1e-6 * a_min if r_lo is None else float(r_lo)
     # a small volume step: secant iterations from hi and the bare-sphere estimate
     # (dV/dR = 4 pi R^2) converge in ~3 evaluations; accepted only if the root lies within
     # ten times that estimate below hi (the nearest root, i.e. the largest one; the lenses
@@ -209,7 +210,7 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     while r > lo_limit:
         r_next = max(r - step, lo_limit)
         if f(r_next) <= 0:
-            return brentq(f, r_next, r, xtol=1e-13 * float(np.min(a)), rtol=1e-14)
+            return brentq(f, r_next, r, xtol=1e-13 * a_min, rtol=1e-14)
         r = r_next
     return None
 
@@ -310,12 +311,13 @@ def radius_for_gap(directions, gap, radii, contact_angles_deg, r_hi):
     hi = float(r_hi)
     if g(hi) <= 0:
         return hi
+    a_min = float(np.min(a))
     lo = hi
     while g(lo) > 0:
         lo *= 0.5
-        if lo < 1e-6 * float(np.min(a)):
+        if lo < 1e-6 * a_min:
             return hi
-    return brentq(g, lo, hi, xtol=1e-12 * float(np.min(a)))
+    return brentq(g, lo, hi, xtol=1e-12 * a_min)
 
 
 class DropletState:

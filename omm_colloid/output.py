@@ -195,29 +195,27 @@ class DCDWriter:
 PDB_FIELD_ERROR = 1e-3
 
 
+def _pdb_decimals(value):
+    """The decimals :func:`pdb_field` writes ``value`` with, or None when it does not fit."""
+    fitting = [d for d in (2, 3, 4, 1, 0) if len(f"{value:6.{d}f}") == 6]
+    precise = [d for d in fitting if d >= 2 and value > 0
+               and 0.5 * 10.0 ** -d / value <= PDB_FIELD_ERROR]
+    return precise[0] if precise else max(fitting, default=None)
+
+
 def pdb_field(value):
     """``value`` in a PDB's six-character number column: the usual ``%6.2f`` (``" 10.00"``,
     ``"150.00"``) where it rounds by at most :data:`PDB_FIELD_ERROR`, else 3 or 4 decimals
     (``" 1.000"``, ``"0.1230"``), else as many as fit (``"1234.5"``); None when it does not
     fit at all."""
-    fits = [f"{value:6.{d}f}" for d in (2, 3, 4)]
-    for d, text in zip((2, 3, 4), fits):
-        if len(text) == 6 and value > 0 and 0.5 * 10.0 ** -d / value <= PDB_FIELD_ERROR:
-            return text
-    for d in (4, 3, 2, 1, 0):
-        text = f"{value:6.{d}f}"
-        if len(text) == 6:
-            return text
-    return None
+    d = _pdb_decimals(value)
+    return None if d is None else f"{value:6.{d}f}"
 
 
 def pdb_field_error(value):
     """The largest relative rounding error of :func:`pdb_field` at ``value`` (inf at 0)."""
-    text = pdb_field(value)
-    if text is None or value <= 0:
-        return math.inf
-    decimals = len(text.split(".")[1]) if "." in text else 0
-    return 0.5 * 10.0 ** -decimals / value
+    d = _pdb_decimals(value)
+    return math.inf if d is None or value <= 0 else 0.5 * 10.0 ** -d / value
 
 
 def pdb_with_spheres(text, radii=None, contact_angles_deg=None):
@@ -287,10 +285,17 @@ class RunWriter:
         write_json(self.paths["final"], data)
 
 
-def read_final(out_dir):
-    """The run's final.json in ``out_dir`` as a dict, or None where there is none readable."""
+def read_final(out_dir, strict=False):
+    """The run's final.json in ``out_dir`` as a dict, or None where there is none readable.
+    ``strict``: None only where there is none; one that cannot be read or is not JSON raises
+    ValueError (one line naming the file)."""
+    path = os.path.join(out_dir, "final.json")
     try:
-        with open(os.path.join(out_dir, "final.json")) as fh:
+        with open(path) as fh:
             return json.load(fh)
-    except (OSError, ValueError):
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as e:
+        if strict:
+            raise ValueError(f"{path} is not readable ({e})") from None
         return None

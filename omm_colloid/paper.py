@@ -58,9 +58,8 @@ __all__ = ["NS_TABLE2", "PAPER_TABLE1", "PAPER_FIG5", "FIG5_MIXTURES", "TABLE2_V
            "uniqueness_jobs", "uniqueness_assemble", "uniqueness", "minmoment_jobs",
            "fig2_assemble", "draw_cluster", "reproduce"]
 
-from .reference import PAPER_TABLE1  # noqa: E402  (reference column only)
-
-from .reference import PAPER_FIG3_INSERTS, PAPER_FIG5  # noqa: E402  (reference column only)
+# the paper's numbers, for the reference columns only
+from .reference import PAPER_FIG3_INSERTS, PAPER_FIG5, PAPER_TABLE1  # noqa: E402
 
 #: The mixtures of Figure 5: (n1 at FIG5_ANGLES[0], n2 at FIG5_ANGLES[1]).
 FIG5_MIXTURES = ((2, 7), (4, 5), (6, 3), (8, 1))
@@ -947,7 +946,7 @@ def fig3_assemble(results, root, seed=0, settings=None, png=None):
         "",
         f"Critical volume V_c = {summary['V_critical']:.4f} a^3 (frame {summary['critical_frame']}"
         f" of {r['n_frames']}); the run ended: {r['end_reason']}. Criteria of issue 5: M_c "
-        f"within 1 % of 27: {'yes' if summary['critical_within_1pct'] else 'NO'}; final M "
+        f"within 1 % of {ref_c:g}: {'yes' if summary['critical_within_1pct'] else 'NO'}; final M "
         f"within 0.5 % of {ref_f}: {'yes' if summary['final_within_0.5pct'] else 'NO'}. "
         f"Snapshots (frames {', '.join(map(str, snaps))}) at M = "
         + ", ".join(f"{m:.3f}" for m in summary["snapshot_M"])
@@ -983,7 +982,8 @@ def _fig3_png(path, r, snaps, summary):
             f"{summary['seed']})")
     ax.plot(v, m, ".", color="k", ms=2)
     ax.axhline(summary["paper_reference"]["M_critical"], ls="--", color="tab:red", lw=1,
-               label="critical packing M = 27 (paper, reference)")
+               label=f"critical packing M = {summary['paper_reference']['M_critical']:g} "
+                     "(paper, reference)")
     ax.axhline(summary["paper_reference"]["M_final_theory"], ls="-", color="tab:blue", lw=1,
                label=f"minimal second moment {summary['paper_reference']['M_final_theory']:g} "
                      "(paper, reference)")

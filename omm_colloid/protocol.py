@@ -378,13 +378,9 @@ class OpenMMBackend:
 
     def __init__(self, colloids: Colloids, s: "DryingSettings"):
         L = self.length = length_scale(colloids)
-        red, rs = colloids, s
+        red, rs = colloids, _rescaled(s, L, inverse=True)
         if L != 1.0:
-            from dataclasses import replace
             red = Colloids(tuple(r / L for r in colloids.radii), colloids.contact_angles_deg)
-            rep = {**REPULSION_DEFAULTS, **(s.repulsion or {})}
-            rep["eps"] /= L * L
-            rs = replace(s, force_tol=s.force_tol / L, repulsion=rep)
         self._reduced = red
         self.system, self.topology = build_system(red, rs.potential, rs.law,
                                                   rs.regularization, rs.repulsion)
@@ -524,14 +520,23 @@ def scaled_settings(s: "DryingSettings", colloids: Colloids) -> "DryingSettings"
     radius s dry as a copy of spheres of radius 1 scaled by s (M by s^2), where fixed values
     were loose or tight against their size (a kick of 3e-4 a broke a cluster of spheres of
     0.1 a). Unchanged (the same object) for L = 1; final.json records the settings as given."""
-    L = length_scale(colloids)
+    return _rescaled(s, length_scale(colloids))
+
+
+def _rescaled(s: "DryingSettings", L, inverse=False) -> "DryingSettings":
+    """:func:`scaled_settings` for the length scale ``L``; ``inverse``: undone (the settings
+    for spheres of radius 1, which :class:`OpenMMBackend`'s Context holds). ``s`` itself for
+    L = 1."""
     if L == 1.0:
         return s
+    import operator
     from dataclasses import replace
+    op = operator.truediv if inverse else operator.mul
     rep = {**REPULSION_DEFAULTS, **(s.repulsion or {})}
-    rep["eps"] *= L * L
-    return replace(s, saddle_kick=s.saddle_kick * L, shake=s.shake * L,
-                   critical_tol=s.critical_tol * L, force_tol=s.force_tol * L, repulsion=rep)
+    rep["eps"] = op(rep["eps"], L * L)
+    return replace(s, saddle_kick=op(s.saddle_kick, L), shake=op(s.shake, L),
+                   critical_tol=op(s.critical_tol, L), force_tol=op(s.force_tol, L),
+                   repulsion=rep)
 
 
 def make_backend(colloids: Colloids, s: "DryingSettings"):
@@ -1180,10 +1185,7 @@ def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wa
                                                     anchor[2]],
                 rng=rng.bit_generator.state, wall_s=wall_s, start=start)
     names = []
-    ctx = getattr(backend, "context", None)
-    if ctx is not None and getattr(backend, "length", 1.0) != 1.0:
-        ctx = None   # in units of L the positions of checkpoint.json alone (moving the Context
-        # to them would round each by an ulp: a run would depend on when it checkpoints)
+    ctx = _checkpoint_context(backend)
     if ctx is not None:
         backend.set_positions(pos)
         path = os.path.join(out_dir, CHECKPOINT_OPENMM)
@@ -1200,6 +1202,16 @@ def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wa
             names += [f for f in backend.checkpoint_files if os.path.exists(os.path.join(out_dir, f))]
     data["files"] = {f: _sha1(os.path.join(out_dir, f)) for f in names}
     write_json(os.path.join(out_dir, CHECKPOINT_JSON), data)
+
+
+def _checkpoint_context(backend):
+    """The OpenMM Context whose checkpoint.chk a checkpoint writes and loads, or None. None
+    too for a Context in units of L != 1: there checkpoint.json's positions (a) alone, since
+    moving the Context to them would round each by an ulp (a run would depend on when it
+    checkpoints) and an earlier version's chk holds positions and eps_rep in units of a."""
+    if getattr(backend, "length", 1.0) != 1.0:
+        return None
+    return getattr(backend, "context", None)
 
 
 def _sha1(path):
@@ -1233,11 +1245,7 @@ def _load_checkpoint(out_dir, backend):
         path = os.path.join(out_dir, name)
         return os.path.exists(path) and ("files" not in ck or ck["files"].get(name) == _sha1(path))
 
-    ctx = getattr(backend, "context", None)
-    if getattr(backend, "length", 1.0) != 1.0:
-        # a Context in units of L: checkpoint.json's positions (a), never a checkpoint.chk,
-        # which an earlier version wrote in units of a (its positions and its eps_rep)
-        ctx = None
+    ctx = _checkpoint_context(backend)
     if ctx is not None and intact(CHECKPOINT_OPENMM):
         with open(os.path.join(out_dir, CHECKPOINT_OPENMM), "rb") as fh:
             ctx.loadCheckpoint(fh.read())

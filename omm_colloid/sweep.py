@@ -92,6 +92,11 @@ LOCAL_WORKER_ENV = "OMM_COLLOID_SWEEP_LOCAL_WORKER"
 STOP_FILE = ".stop"
 
 
+def _stop_path(out):
+    """Where a stopping sweep in ``out`` writes :data:`STOP_FILE`."""
+    return os.path.join(out, "runs", STOP_FILE)
+
+
 def _resumable(run_dir, fin, colloids, s):
     """Whether ``run_dir`` (its final.json read as ``fin``) holds this run, interrupted (or
     killed after a checkpoint) with the same spheres and settings: a stopped sweep resumes
@@ -270,7 +275,7 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar):
     # first, so the last runs to finish are short ones and no worker idles long at the
     # end of a sweep over N.
     todo.sort(key=lambda j: -j["n"])
-    stop_path = os.path.join(out, "runs", STOP_FILE)
+    stop_path = _stop_path(out)
     futures = [client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
                              stop_path, pure=False, priority=j["n"]) for j in todo]
     by_future = dict(zip(futures, todo))
@@ -353,9 +358,8 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
         if not os.path.exists(meta_path):
             write_json(meta_path, {"settings": settings})
         _write_results(res_path, rows)  # a clean file (header, complete rows) to append to
-        stop_path = os.path.join(out, "runs", STOP_FILE)
-        if os.path.exists(stop_path):
-            os.unlink(stop_path)          # left by the sweep stopped before this one
+        if os.path.exists(_stop_path(out)):
+            os.unlink(_stop_path(out))    # left by the sweep stopped before this one
         if todo:
             if progress:
                 from tqdm import tqdm

@@ -86,9 +86,8 @@ def test_the_topology_carries_radii_and_contact_angles(tmp_path):
     assert pdb_with_spheres(line, [2e5], [90.0])[54:66] == " 90.00  0.00"   # 2e6 A: left
     assert pdb_with_spheres(line, [0.00123], [150.0])[54:66] == "150.000.0123"
     # read back, a radius rounded by more than 0.1 % (below ~0.0005 a) is not taken
-    from omm_colloid.analysis import PDB_RADIUS_ERROR
-    from omm_colloid.output import pdb_field_error
-    assert pdb_field_error(10.0 * 0.0123) < PDB_RADIUS_ERROR < pdb_field_error(10.0 * 4e-4)
+    from omm_colloid.output import PDB_FIELD_ERROR, pdb_field_error
+    assert pdb_field_error(10.0 * 0.0123) < PDB_FIELD_ERROR < pdb_field_error(10.0 * 4e-4)
 
 
 def _cli(*args, cwd):
