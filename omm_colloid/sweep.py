@@ -227,6 +227,21 @@ def dask_setup(worker=None):
             and threading.current_thread() is threading.main_thread()):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, lambda signum, frame: _WORKER_STOP.set())
+    if os.environ.get(LOCAL_WORKER_ENV) == "1":
+        # the scheduler lives in the sweep's own process: a heartbeat that finds it gone is
+        # that process closing the cluster (a stopped sweep), whose race Dask logs as an
+        # ERROR with three tracebacks on the sweep's stderr (seen in a loaded CI run)
+        import logging
+        logging.getLogger("distributed.worker").addFilter(_NoClosingHeartbeat())
+
+
+class _NoClosingHeartbeat:
+    """Logging filter: drops a local worker's "Failed to communicate with scheduler during
+    heartbeat" records (:func:`dask_setup`)."""
+
+    def filter(self, record):
+        return not str(record.msg).startswith("Failed to communicate with scheduler during "
+                                              "heartbeat")
 
 
 def local_cluster(workers, platform="auto"):
