@@ -42,10 +42,12 @@ import numpy as np
 import openmm as mm
 from openmm import unit
 
-from .forces import (CAPILLARY_NAME, REPULSION_NAME, find_force, make_capillary_force,
+from .forces import (CAPILLARY_NAME, REPULSION_NAME, check_repulsion, find_force,
+                     make_capillary_force,
                      make_repulsion_force, set_capillary_state)
 from .geometry import DropletState, radius_for_coverage, radius_from_volume
 from .packing import second_moment
+from .protocol import check_setting
 from .system import Colloids, build_system, make_topology, random_start
 
 __all__ = ["BuiltSystem", "build", "add_colloid_forces", "set_droplet_radius",
@@ -135,6 +137,9 @@ def build(colloids: Colloids, potential="exp", law="fd", regularization=0.05, se
         The capillary coefficients are not in a Context yet: after creating one, call
         :func:`set_droplet_radius` (e.g. with ``built.droplet.R``).
     """
+    check_setting("regularization", regularization, "regularization")
+    check_setting("start_coverage", start_coverage, "start_coverage")
+    check_setting("seed", seed, "seed")
     system, topology = build_system(colloids, potential, law, regularization, repulsion)
     a, th = colloids.a, colloids.theta_deg
     state = DropletState(radius_for_coverage(start_coverage, a, th), a, th)
@@ -213,7 +218,7 @@ def add_colloid_forces(system: mm.System, colloids: Colloids, potential="exp", l
     if system.getNumParticles() != colloids.n:
         raise ValueError(f"the System has {system.getNumParticles()} particles; the colloids are "
                          f"{colloids.n} (they must be all its particles, in order)")
-    rep = dict(repulsion or {})
+    rep = check_repulsion(repulsion or {})
     repulsion_force = make_repulsion_force(colloids.a, potential, rep.get("eps"), rep.get("p"),
                                            rep.get("cut"))
     repulsion_force.setForceGroup(int(repulsion_group))
@@ -248,6 +253,13 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
     -------
     DropletState
     """
+    if not isinstance(capillary_force, mm.CustomCVForce):
+        raise ValueError(f"capillary_force: need the CustomCVForce that add_colloid_forces "
+                         f"returns (BuiltSystem.capillary_force), got "
+                         f"{type(capillary_force).__name__}")
+    if isinstance(R, bool) or not isinstance(R, (int, float)) or not (math.isfinite(R) and R > 0):
+        raise ValueError(f"droplet radius R = {R!r}: need a positive number (a)")
+    check_setting("regularization", regularization, "regularization")
     state = DropletState(float(R), colloids.a, colloids.theta_deg)
     set_capillary_state(context, capillary_force, state, regularization)
     return state
@@ -283,6 +295,9 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
     ValueError
         If no spherical droplet state has that volume (the liquid is gone).
     """
+    if isinstance(V, bool) or not isinstance(V, (int, float)) or not (math.isfinite(V) and V > 0):
+        raise ValueError(f"liquid volume V = {V!r}: need a positive number (a^3; at 0 the "
+                         "liquid is gone)")
     a, th = colloids.a, colloids.theta_deg
     if previous_radius is None:
         previous_radius = (3.0 * V / (4.0 * math.pi) + float(np.sum(a ** 3))) ** (1.0 / 3.0)
@@ -323,8 +338,11 @@ def relax(target, force_tol=1e-4, max_rounds=20, max_iterations=2000) -> float:
     float
         The largest force after the last round (gamma_D a).
     """
+    check_setting("force_tol", force_tol, "force_tol")
+    check_setting("max_relax_rounds", max_rounds, "max_rounds")
+    check_setting("max_iterations", max_iterations, "max_iterations")
     context = getattr(target, "context", target)
-    for _ in range(int(max_rounds)):
+    for _ in range(max_rounds):
         mm.LocalEnergyMinimizer.minimize(context, 0.1 * force_tol, int(max_iterations))
         fmax = max_force(context)
         if not math.isfinite(fmax) or fmax < force_tol:

@@ -57,6 +57,13 @@ DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": 
                 "threads": 1}
 
 
+#: the flag (or --config key) of each DryingSettings field that ``dry`` takes
+DRY_FLAGS = {"dv": "--dv", "regularization": "--regularization", "saddle_kick": "--saddle-kick",
+             "seed": "--seed", "threads": "--threads", "potential": "--potential",
+             "law": "--law", "engine": "--engine", "platform": "--platform",
+             "minimizer": "--minimizer", "shake": "shake"}
+
+
 def add_sphere_options(parser):
     """``--contact-angle DEG`` | ``--contact-angles LIST`` and ``--radii LIST``: the spheres of
     a run (``dry``, ``critical``), read back by the same validation."""
@@ -157,7 +164,7 @@ def _load_config(path, fail):
 def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
     from .protocol import (ENGINES, DryingSettings, available_platforms, check_engine_options,
-                           check_minimizer, check_threads)
+                           check_minimizer, check_settings, check_threads)
     from .forces import check_repulsion
     from .output import out_dir_problem
     from .system import Colloids
@@ -194,20 +201,9 @@ def _parse_dry(args, parser):
         fail(f"--seed: must be a non-negative integer, got {seed}")
     threads = number("threads", int, "--threads")
     dv = number("dv", float, "--dv")
-    if not (math.isfinite(dv) and 0.0 < dv <= 0.1):
-        fail(f"--dv: must lie in (0, 0.1], got {opts['dv']}")
     reg = number("regularization", float, "--regularization")
-    if not (math.isfinite(reg) and 0.0 < reg < 1.0):
-        fail(f"--regularization: must lie in (0, 1), got {opts['regularization']}")
     shake = number("shake", float, "shake")
-    if not (math.isfinite(shake) and shake >= 0):
-        fail(f"shake: must be a non-negative number, got {opts['shake']}")
     kick = number("saddle_kick", float, "--saddle-kick")
-    if not (math.isfinite(kick) and 0 <= kick <= 0.1):
-        fail(f"--saddle-kick: must lie in [0, 0.1], got {opts['saddle_kick']}")
-    for key, choices in (("potential", ("exp", "power")), ("law", ("fd", "volume"))):
-        if opts[key] not in choices:
-            fail(f"--{key}: {opts[key]!r} is not one of {', '.join(choices)}")
     engines = ["openmm", *ENGINES]
     if opts["engine"] not in engines:
         fail(f"--engine: {opts['engine']!r} is not available (available: {', '.join(engines)})")
@@ -272,6 +268,10 @@ def _parse_dry(args, parser):
                               engine=opts["engine"], repulsion=dict(rep), shake=shake,
                               saddle_kick=kick, engine_options=eopts,
                               minimizer=opts["minimizer"], threads=threads)
+    try:   # the ranges of dv, regularization, shake, saddle_kick, the potential and law
+        check_settings(settings, colloids, names=DRY_FLAGS)
+    except ValueError as e:
+        fail(str(e))
     return colloids, settings, out
 
 
@@ -336,6 +336,16 @@ def _parse_start(args, colloids, settings, parser):
     return pos, R, info
 
 
+def _how_to_go_on(out):
+    """What the user can do with the interrupted run in ``out``: resume it from its
+    checkpoint, or, where none was written (no step done), start it again."""
+    from .protocol import CHECKPOINT_JSON
+    if os.path.exists(os.path.join(out, CHECKPOINT_JSON)):
+        return f"continue with: omm-colloid dry --resume {out}"
+    return ("no step was checkpointed, so there is nothing to resume: the same command with "
+            "--overwrite starts it again")
+
+
 def _cmd_dry(args, parser):
     import signal
     from .protocol import dry
@@ -360,11 +370,18 @@ def _cmd_dry(args, parser):
             check_out_dir(out, overwrite=True)   # checked in _parse_dry; made here
         except ValueError as e:
             parser.error(str(e))
-    result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
-                 resume=bool(args.resume), start=start)
+    try:
+        result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
+                     resume=bool(args.resume), start=start)
+    except KeyboardInterrupt as e:   # a second Ctrl-C inside a step, or one during start-up
+        from .protocol import interrupt_signal
+        signum = interrupt_signal(e)
+        print(f"omm-colloid: interrupted ({signal.Signals(signum).name}); the frames so far are "
+              f"kept in {out}; {_how_to_go_on(out)}", file=sys.stderr)
+        return 128 + signum
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "
-              f"continue with: omm-colloid dry --resume {out}", file=sys.stderr)
+              f"{_how_to_go_on(out)}", file=sys.stderr)
         return 143 if result.signal == signal.SIGTERM else 130
     if args.json:
         with open(result.paths["final"]) as fh:

@@ -144,11 +144,14 @@ class DCDWriter:
             n = struct.unpack("<i", fh.read(4))[0]
             if n != self.n_atoms:
                 raise ValueError(f"cannot append {self.n_atoms} atoms to a DCD file of {n} atoms")
-            if keep_frames is not None and keep_frames < self.n_frames:
-                # drop the frames after the first keep_frames (a resume from an older checkpoint)
-                frame_bytes = 3 * (4 * self.n_atoms + 8)
-                fh.truncate(104 + comments + 8 + keep_frames * frame_bytes)
-                self.n_frames = keep_frames
+            # drop the frames after the first keep_frames (a resume from an older checkpoint)
+            # and any bytes past the header's last frame (a kill inside a frame's write)
+            keep = self.n_frames if keep_frames is None else min(keep_frames, self.n_frames)
+            end = 104 + comments + 8 + keep * 3 * (4 * self.n_atoms + 8)
+            if fh.seek(0, os.SEEK_END) != end:
+                fh.truncate(end)
+            if keep != self.n_frames:
+                self.n_frames = keep
                 self._write_counts()
             fh.seek(0, os.SEEK_END)
         else:

@@ -57,9 +57,9 @@ import openmm as mm
 
 from . import __version__
 from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
-                     find_force, set_capillary_state, use_all_pairs_repulsion)
+                     check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
-from .output import RunWriter
+from .output import RunWriter, read_final
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
                       second_moment, second_moment_at_contact, shape_distance)
@@ -164,6 +164,85 @@ class DryingSettings:
     repulsion: dict = field(default_factory=dict)  #: overrides of eps, p, cut (forces.py)
     engine_options: dict = field(default_factory=dict)  #: options of a non-OpenMM engine
                                      #: (evolver: keys of evolver.EVOLVER_DEFAULTS)
+
+
+#: the range of every number in :class:`DryingSettings` (:func:`check_settings`): field ->
+#: (kind, lowest, lowest included, highest, highest included); None: no bound
+SETTINGS_RANGES = {
+    "dv": (float, 0.0, False, 0.1, True), "dv_max": (float, 0.0, False, 1.0, False),
+    "regularization": (float, 0.0, False, 1.0, False),
+    "start_coverage": (float, 0.0, False, 1.0, False),
+    "force_tol": (float, 0.0, False, None, False), "max_relax_rounds": (int, 1, True, None, False),
+    "max_iterations": (int, 1, True, None, False), "critical_tol": (float, 0.0, False, None, False),
+    "end_volume_ratio": (float, 1.0, False, None, False),
+    "end_tol": (float, 0.0, False, None, False),
+    "min_cos_beta": (float, 0.0, True, 1.0, False),
+    "liquid_gone_fraction": (float, 0.0, False, 1.0, False),
+    "max_steps": (int, 1, True, None, False),
+    "seed": (int, 0, True, None, False), "shake": (float, 0.0, True, None, False),
+    "saddle_kick": (float, 0.0, True, 0.1, True), "saddle_kick_every": (int, 1, True, None, False),
+}
+#: the choices of the text fields of :class:`DryingSettings`
+SETTINGS_CHOICES = {"potential": ("exp", "power"), "law": ("fd", "volume")}
+
+
+def _range_text(lo, lo_in, hi, hi_in):
+    if hi is None:
+        return f"{'at least' if lo_in else 'above'} {lo:g}"
+    return f"{'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
+
+
+def check_setting(key, v, name=None):
+    """``v`` as the number that the :class:`DryingSettings` field ``key`` takes; ValueError
+    (one line naming ``name``, default ``settings.<key>``, and the value) unless it lies in
+    the field's range (:data:`SETTINGS_RANGES`). Also for the same quantities elsewhere
+    (``api.build``'s ``start_coverage``, ``api.set_droplet_radius``'s ``regularization``)."""
+    import numbers
+    kind, lo, lo_in, hi, hi_in = SETTINGS_RANGES[key]
+    name = name or f"settings.{key}"
+    number = isinstance(v, numbers.Integral if kind is int else numbers.Real) \
+        and not isinstance(v, bool)
+    if not number or not math.isfinite(v):
+        raise ValueError(f"{name}: not {'an integer' if kind is int else 'a finite number'}: {v!r}")
+    if not ((v >= lo if lo_in else v > lo) and (hi is None or (v <= hi if hi_in else v < hi))):
+        raise ValueError(f"{name}: must {'be' if hi is None else 'lie in'} "
+                         f"{_range_text(lo, lo_in, hi, hi_in)}, got {v:g}")
+    return kind(v)
+
+
+def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=None):
+    """Raise ValueError (one line, naming the field and its value) unless every field of ``s``
+    is a value a drying can run with (:data:`SETTINGS_RANGES`, :data:`SETTINGS_CHOICES`, the
+    engine, platform, minimizer and threads, the repulsion's and the engine's options).
+    ``names`` maps a field to the name the message gives it (the command line's flags);
+    by default ``settings.<field>``. Called by :func:`dry` and by ``omm-colloid dry``."""
+    names = names or {}
+    name = lambda key: names.get(key, f"settings.{key}")  # noqa: E731
+    for key in SETTINGS_RANGES:
+        check_setting(key, getattr(s, key), name(key))
+    if s.dv_max < s.dv:
+        raise ValueError(f"{name('dv_max')}: {s.dv_max:g} is below {name('dv')} {s.dv:g}")
+    for key, choices in SETTINGS_CHOICES.items():
+        if getattr(s, key) not in choices:
+            raise ValueError(f"{name(key)}: {getattr(s, key)!r} is not one of {', '.join(choices)}")
+    for key in ("adaptive", "stop_at_critical"):
+        if not isinstance(getattr(s, key), bool):
+            raise ValueError(f"{name(key)}: need True or False, got {getattr(s, key)!r}")
+    engines = ["openmm", *ENGINES]
+    if s.engine not in engines:
+        raise ValueError(f"{name('engine')}: {s.engine!r} is not available (available: "
+                         f"{', '.join(engines)})")
+    if s.platform != "auto" and s.platform not in available_platforms():
+        raise ValueError(f"{name('platform')}: {s.platform!r} is not available (available: "
+                         f"{', '.join(available_platforms())})")
+    check_minimizer(s.minimizer, s.engine, s.platform)
+    if colloids is not None:
+        check_threads(s.threads, s.engine, s.platform, colloids.n, s.minimizer)
+    for key in ("repulsion", "engine_options"):
+        if not isinstance(getattr(s, key), dict):
+            raise ValueError(f"{name(key)}: need a dict, got {getattr(s, key)!r}")
+    check_repulsion(s.repulsion)
+    check_engine_options(s.engine, s.engine_options)
 
 
 @dataclass
@@ -731,6 +810,32 @@ def same_run(fin, colloids, settings):
             and fin.get("contact_angles_deg") == list(colloids.contact_angles_deg))
 
 
+def resume_mismatch(fin, colloids, settings):
+    """How the run a final.json (read as ``fin``) records differs from these spheres and
+    :class:`DryingSettings`, as one line, or None: resuming it with other ones would continue
+    one run as another. Fields the record lacks (an older version's) are not compared, nor
+    engine options it does not list (``dry --resume`` adds those an Evolver run used)."""
+    import json
+    n = len(fin.get("radii") or [])
+    if n != colloids.n:
+        return f"it was dried with {n} spheres, not {colloids.n}"
+    for key, now in (("radii", colloids.radii), ("contact_angles_deg", colloids.contact_angles_deg)):
+        was = fin.get(key) or []
+        for i, (x, y) in enumerate(zip(was, now)):
+            if x != y:
+                return f"its sphere {i} has {key} {x!r}, not {y!r}"
+    now = json.loads(json.dumps(asdict(settings)))
+    for key, was in (fin.get("parameters") or {}).items():
+        if key not in now:
+            continue
+        is_ = now[key]
+        if key == "engine_options" and isinstance(was, dict) and isinstance(is_, dict):
+            is_ = {k: is_.get(k) for k in was}
+        if was != is_:
+            return f"it was dried with settings.{key} = {was!r}, not {now[key]!r}"
+    return None
+
+
 def still_running(fin):
     """Whether the run a final.json with status "running" records is still going: its
     process is alive on this machine. One recorded on another machine, or with this process's
@@ -766,6 +871,9 @@ def resume_problem(out_dir, fin):
     has_checkpoint = os.path.exists(os.path.join(out_dir, CHECKPOINT_JSON))
     if status == "running" and not has_checkpoint:
         return f"the run in {out_dir} was {KILLED_BEFORE_CHECKPOINT}"
+    if status == "interrupted" and not has_checkpoint:
+        return (f"the run in {out_dir} was interrupted before its first step: there is nothing "
+                "to resume, and --overwrite starts it again")
     if not has_checkpoint or status not in ("interrupted", "running"):
         return f"the run in {out_dir} has status {status!r}, not an interrupted run with a checkpoint"
     return None
@@ -877,6 +985,13 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     the drying thread, is stopped this way).
     """
     given = settings or DryingSettings()
+    check_settings(given, colloids)
+    if resume:
+        fin = read_final(out_dir, strict=True) if out_dir is not None else None
+        problem = "it holds no final.json" if fin is None else resume_mismatch(fin, colloids, given)
+        if problem:
+            raise ValueError(f"resume {out_dir}: {problem} (resume a run with the spheres and "
+                             "settings of its final.json, as dry --resume does)")
     s = scaled_settings(given, colloids)
     t0 = time.time()
     a, th = colloids.a, colloids.theta_deg
@@ -905,7 +1020,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         stale = os.path.join(out_dir, "analysis.csv")  # of the frames before: the run adds more
         if os.path.isfile(stale):
             os.unlink(stale)
-        last_step = None   # until this run's first step: the checkpoint on disk stays valid
+        last_step = kept = None   # until this run's first step: the checkpoint on disk stays valid
     else:
         if start is not None:
             pos, R = np.array(start[0], dtype=float), float(start[1])
@@ -929,6 +1044,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         good = prev = pos
         backend.set_positions(pos)
         frames, critical, anchor, step0, V_next, last_step = [], None, None, 0, None, None
+        kept = None
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
             remove_earlier_run_files(out_dir)
@@ -936,6 +1052,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                            contact_angles_deg=colloids.contact_angles_deg) if out_dir else None
     status, reason, message = "completed", "", ""
     engine_end = False   # an EngineEnd: the backend no longer holds the last frame's droplet
+    droplet_loaded = False   # a resumed run ended before its first step has not loaded it
     bar = None
     if progress:
         from tqdm import tqdm
@@ -1005,6 +1122,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     kick = size if step % s.saddle_kick_every == 0 else 0.0
                 try:
                     backend.set_droplet(state)
+                    droplet_loaded = True
                     if step > 0 and kick > 0 and kicks:
                         backend.set_positions(_kick(pos, kick, rng))
                     pos, energy, fmax = backend.relax()
@@ -1075,13 +1193,21 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     critical=critical is not None, packing_changed=changed,
                     step_change=(None if not schedule.uses_step_change else
                                  shape_distance(prev, pos) if critical is not None else np.inf)))
+                if not (isinstance(V_next, (int, float, np.floating)) and 0 <= V_next < V):
+                    status, reason = "failed", "the schedule gave no smaller volume"
+                    message = (f"{type(schedule).__name__}.next_volume returned {V_next!r} at "
+                               f"volume {V:.6g} (step {step}): need a number in [0, {V:.6g})")
+                    break
                 prev = pos
                 last_step = {"step": step, "volume": V, "droplet_radius": R,
                              "next_volume": V_next, "schedule": schedule.get_state()}
+                # the state after this step, which a checkpoint holds: a stop inside the next
+                # step must not save that step's kick draws, critical record or positions
+                kept = (good, critical, anchor, rng.bit_generator.state)
                 if writer and time.time() - saved_at >= CHECKPOINT_EVERY_S:
                     # between two steps, as an interrupt's: a killed run resumes from here
-                    _save_checkpoint(out_dir, backend, good, last_step, critical, anchor, rng,
-                                     time.time() - t0, True, start_record)
+                    _save_checkpoint(out_dir, backend, last_step, kept, time.time() - t0, True,
+                                     start_record)
                     write_running()
                     saved_at = time.time()
                 if bar is not None:
@@ -1090,6 +1216,11 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                                     crit="yes" if critical else "no", refresh=False)
             else:
                 reason = "max_steps reached"
+                if critical is None:   # still floating: not a final cluster
+                    status = "failed"
+                    reason += " before the critical volume"
+                    message = (f"the cap of {max_steps} volume steps (max_steps) was reached "
+                               f"before the critical volume, at volume {V:.6g}")
             body_done = True
         finally:
             if bar is not None:
@@ -1100,9 +1231,15 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 status, reason = "interrupted", "interrupted"
                 message = f"stopped inside a step ({raised.__name__}) at volume {V:.6g}"
             result, extras = make_result(status, reason, message)
+            unchecked = None   # what stopped the Hessian check: raised once final.json is written
             if (status == "completed" and frames and raised is None
                     and hook("forces") and not engine_end):
-                result.stability = final_stability(backend, good, colloids)
+                try:
+                    if not droplet_loaded:
+                        backend.set_droplet(state)
+                    result.stability = final_stability(backend, good, colloids)
+                except BaseException as e:   # e.g. a second Ctrl-C
+                    unchecked = e
             try:
                 if writer:
                     writer.close()
@@ -1116,8 +1253,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             # (a resumed run stopped before its first step keeps its
                             # checkpoint as it is: nothing was done since)
                             # the backend's own state only after a clean stop between two steps
-                            _save_checkpoint(out_dir, backend, good, last_step, critical, anchor,
-                                             rng, result.wall_s, raised is None, start_record)
+                            _save_checkpoint(out_dir, backend, last_step, kept, result.wall_s,
+                                             raised is None, start_record)
                     else:
                         ends = (CHECKPOINT_JSON, CHECKPOINT_OPENMM, CHECKPOINT_OPENMM + ".tmp",
                                 *hook("checkpoint_files", ()))
@@ -1127,6 +1264,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             finally:
                 if hook("close"):   # after the checkpoint: save_state may need the engine
                     backend.close()
+            if unchecked is not None:
+                raise unchecked
     result.signal = stop.signum
     return result
 
@@ -1169,23 +1308,29 @@ def final_stability(backend, pos, colloids):
     return {"lowest_eigenvalue": float(w[0]), "n_negative": neg, "minimum": neg == 0}
 
 
-def _save_checkpoint(out_dir, backend, pos, last_step, critical, anchor, rng, wall_s,
-                     clean=True, start=None):
+def _save_checkpoint(out_dir, backend, last_step, kept, wall_s, clean=True, start=None):
     """Protocol state after the last written frame (JSON, exact floats) + OpenMM checkpoint,
     or the backend's own state (hook ``save_state(out_dir)``) when the run stopped cleanly
-    between two steps (``clean``); else any older backend state there is removed. ``start``:
-    the record of a given start (``dry(start=)``), so that the resumed run's final.json keeps it.
+    between two steps (``clean``); else any older backend state there is removed. ``kept``:
+    ``(positions, critical, anchor, rng state)`` after that step. ``start``: the record of a
+    given start (``dry(start=)``), so that the resumed run's final.json keeps it. A Context in
+    units of L != 1 that stopped cleanly has its own positions saved (``context_positions``,
+    units of L), which the resumed run continues from, as the straight run does.
 
     checkpoint.json is written last and holds the SHA-1 of each of the other files (``files``):
     a run killed while it wrote them resumes from checkpoint.json's own positions
     (:func:`_load_checkpoint`), not from a half-written or newer file."""
     from .output import write_json
+    pos, critical, anchor, rng_state = kept
     data = dict(last_step, positions=np.asarray(pos).tolist(), critical=critical,
                 anchor=None if anchor is None else [np.asarray(anchor[0]).tolist(), anchor[1],
                                                     anchor[2]],
-                rng=rng.bit_generator.state, wall_s=wall_s, start=start)
+                rng=rng_state, wall_s=wall_s, start=start)
     names = []
     ctx = _checkpoint_context(backend)
+    if ctx is None and clean and getattr(backend, "length", 1.0) != 1.0:
+        st = backend.context.getState(getPositions=True)
+        data["context_positions"] = st.getPositions(asNumpy=True)._value.tolist()
     if ctx is not None:
         backend.set_positions(pos)
         path = os.path.join(out_dir, CHECKPOINT_OPENMM)
@@ -1249,6 +1394,8 @@ def _load_checkpoint(out_dir, backend):
     if ctx is not None and intact(CHECKPOINT_OPENMM):
         with open(os.path.join(out_dir, CHECKPOINT_OPENMM), "rb") as fh:
             ctx.loadCheckpoint(fh.read())
+    elif "context_positions" in ck and getattr(backend, "length", 1.0) != 1.0:
+        backend.context.setPositions(np.asarray(ck["context_positions"]))
     else:
         backend.set_positions(np.asarray(ck["positions"]))
         if getattr(backend, "load_state", None) and all(

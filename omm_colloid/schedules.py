@@ -10,9 +10,10 @@ interrupted run resumes exactly. Subclass :class:`VolumeSchedule` to write your 
             return 0.5 * info.volume
 
 The protocol stops when the volume reaches an end (liquid gone, packing unchanged), not the
-schedule. Provided: :class:`Geometric` (fixed relative step, the paper's "1 % or less"),
-:class:`ConstantRate` (fixed absolute step) and :class:`Adaptive` (the default: ``dv``
-wherever the packing can change, larger steps only where it provably cannot).
+schedule. Provided: :class:`Geometric` (fixed relative step, the paper's "1 % or less"; the
+default), :class:`ConstantRate` (fixed absolute step) and :class:`Adaptive` (``dv`` wherever
+the packing can change, larger steps only where it provably cannot; ``DryingSettings(
+adaptive=True)``).
 """
 from __future__ import annotations
 

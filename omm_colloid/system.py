@@ -9,7 +9,7 @@ import openmm as mm
 from openmm import app
 
 from .forcefield import load_forcefield
-from .forces import configure_repulsion_cutoff
+from .forces import check_repulsion, configure_repulsion_cutoff
 
 __all__ = ["Colloids", "make_topology", "build_system", "random_start"]
 
@@ -35,14 +35,19 @@ class Colloids:
         if len(r) < 2:
             raise ValueError(f"need at least 2 particles, got {len(r)}")
         if not np.all(np.isfinite(r)) or np.any(r <= 0):
-            raise ValueError(f"radii must be positive and finite, got {list(r)}")
+            raise ValueError(f"radii must be positive and finite, got {r.tolist()}")
         if not np.all(np.isfinite(t)) or np.any((t <= 0) | (t >= 180)):
-            raise ValueError(f"contact angles must lie in (0, 180) degrees, got {list(t)}")
+            raise ValueError(f"contact angles must lie in (0, 180) degrees, got {t.tolist()}")
         object.__setattr__(self, "radii", tuple(float(x) for x in r))
         object.__setattr__(self, "contact_angles_deg", tuple(float(x) for x in t))
 
     @classmethod
     def uniform(cls, n, contact_angle_deg=90.0, radius=1.0):
+        import numbers
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral):
+            raise ValueError(f"number of spheres n = {n!r}: need an integer")
+        if n < 2:
+            raise ValueError(f"need at least 2 particles, got {n}")
         return cls((radius,) * int(n), (float(contact_angle_deg),) * int(n))
 
     @property
@@ -79,6 +84,7 @@ def build_system(colloids: Colloids, potential="exp", law="fd", regularization=0
     ``repulsion`` optionally overrides the excluded-volume global parameters
     (``{"eps": ..., "p": ...}``). Returns ``(system, topology)``.
     """
+    repulsion = check_repulsion(repulsion or {})
     top = make_topology(colloids.n)
     ff = load_forcefield(potential)
     system = ff.createSystem(top, nonbondedMethod=app.CutoffNonPeriodic,

@@ -430,7 +430,8 @@ def test_short_run_writes_the_protocol_files(tmp_path):
     out.mkdir()
     r = ev.dry(Colloids.uniform(4, 90.0), DryingSettings(engine="evolver", seed=1),
                out_dir=str(out), options={"line_points": 6, "max_steps": 2, "etol": 1e-4})
-    assert r.status == "completed" and r.end_reason == "max_steps reached"
+    # a cap reached while the spheres still float is no final cluster
+    assert r.status == "failed" and r.end_reason == "max_steps reached before the critical volume"
     rows = list(csv.DictReader(open(out / "frames.csv")))
     assert len(rows) == 3 == len(r.frames)
     assert float(rows[1]["volume"]) == pytest.approx(0.99 * float(rows[0]["volume"]))

@@ -1,0 +1,266 @@
+"""The Python API refuses bad input in one line, and a run stopped at an awkward moment
+(inside a step, before its first step, in the final Hessian check, with a torn DCD frame)
+resumes as the straight run or says why it cannot."""
+import json
+import os
+import shutil
+import struct
+
+import numpy as np
+import openmm as mm
+import pytest
+
+import omm_colloid as oc
+from omm_colloid.comparison import compare_packings
+from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
+from omm_colloid.system import Colloids
+
+
+@pytest.mark.parametrize("field,value,needle", [
+    ("regularization", -1.0, "settings.regularization: must lie in (0, 1), got -1"),
+    ("regularization", float("nan"), "settings.regularization: not a finite number: nan"),
+    ("regularization", 1.5, "settings.regularization: must lie in (0, 1)"),
+    ("saddle_kick_every", 0, "settings.saddle_kick_every: must be at least 1, got 0"),
+    ("end_volume_ratio", 0.0, "settings.end_volume_ratio: must be above 1, got 0"),
+    ("dv", "0.01", "settings.dv: not a finite number: '0.01'"),
+    ("dv", 0.99, "settings.dv: must lie in (0, 0.1], got 0.99"),
+    ("force_tol", 0.0, "settings.force_tol: must be above 0"),
+    ("start_coverage", 0.0, "settings.start_coverage: must lie in (0, 1)"),
+    ("seed", 1.5, "settings.seed: not an integer: 1.5"),
+    ("adaptive", 1, "settings.adaptive: need True or False"),
+    ("dv_max", 0.001, "settings.dv_max: 0.001 is below settings.dv 0.01"),
+    ("platform", "bogus", "settings.platform: 'bogus' is not available"),
+    ("repulsion", {"eps": -1}, "repulsion.eps = -1: need a positive number"),
+    ("repulsion", {"foo": 1}, "repulsion.foo: unknown"),
+])
+def test_dry_refuses_bad_settings_before_any_work(tmp_path, field, value, needle):
+    """Before, regularization -1 or NaN dried to M = 3.6e32 with status "completed" and a
+    Hessian "minimum", and other fields ended in ZeroDivisionError or TypeError."""
+    out = tmp_path / "o"
+    with pytest.raises(ValueError) as e:
+        dry(Colloids.uniform(4, 90.0), DryingSettings(**{field: value}), out_dir=str(out))
+    assert needle in str(e.value) and "\n" not in str(e.value)
+    assert not out.exists()
+
+
+def _stop_after(k):
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > k
+    return stop
+
+
+def test_resume_refuses_other_spheres_or_settings(tmp_path):
+    """``dry(resume=True)`` continues the run in the folder only with its own spheres and
+    settings; before, another angle, seed or dv was taken silently (and recorded for the
+    whole run), and another N ended in an OpenMM traceback."""
+    c, s = Colloids.uniform(5, 90.0), DryingSettings(seed=2)
+    out = str(tmp_path / "r")
+    assert dry(c, s, out_dir=out, should_stop=_stop_after(30)).status == "interrupted"
+    for col, st, needle in [
+            (Colloids.uniform(5, 120.0), s, "its sphere 0 has contact_angles_deg 90.0, not 120.0"),
+            (c, DryingSettings(seed=5), "settings.seed = 2, not 5"),
+            (c, DryingSettings(seed=2, dv=0.05), "settings.dv = 0.01, not 0.05"),
+            (Colloids.uniform(6, 90.0), s, "it was dried with 5 spheres, not 6")]:
+        with pytest.raises(ValueError, match=needle):
+            dry(col, st, out_dir=out, resume=True)
+    with pytest.raises(ValueError, match="holds no final.json"):
+        dry(c, s, out_dir=str(tmp_path / "none"), resume=True)
+    straight = dry(c, s)
+    resumed = dry(c, s, out_dir=out, resume=True)
+    assert resumed.status == "completed"
+    np.testing.assert_array_equal(resumed.positions, straight.positions)
+
+
+def _raising_at(at):
+    """A backend class whose ``at``-th relaxation raises KeyboardInterrupt (a second Ctrl-C:
+    a hard stop inside that step)."""
+    class Raise(OpenMMBackend):
+        calls = 0
+
+        def relax(self):
+            Raise.calls += 1
+            if Raise.calls == at:
+                raise KeyboardInterrupt
+            return super().relax()
+    return Raise
+
+
+@pytest.mark.parametrize("at", [31, 36])
+def test_a_hard_stop_inside_a_step_resumes_as_the_straight_run(tmp_path, at):
+    """Relaxation ``at`` is step ``at - 1``: 30 is a kick step, 35 is not. Before, the
+    checkpoint of a stop inside step 30 held the random state after that step's kick draws,
+    so the resumed run kicked with other numbers (frames 3.9e-5 a apart)."""
+    c, s = Colloids.uniform(6, 90.0), DryingSettings(seed=0)
+    straight = dry(c, s, out_dir=str(tmp_path / "straight"))
+    out = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        dry(c, s, out_dir=str(out), backend=_raising_at(at)(c, s))
+    assert json.loads((out / "checkpoint.json").read_text())["step"] == at - 2
+    resumed = dry(c, s, out_dir=str(out), resume=True)
+    assert (out / "frames.csv").read_text() == (tmp_path / "straight" / "frames.csv").read_text()
+    np.testing.assert_array_equal(resumed.positions, straight.positions)
+
+
+@pytest.mark.parametrize("platform", ["Reference", "CPU"])
+def test_a_run_resumed_just_before_its_end_checks_the_right_droplet(tmp_path, platform):
+    """Stopped before the step at which the liquid is gone, then resumed: no step runs, and
+    the final Hessian check must see the last frame's droplet. Before, it saw none: a wrong
+    lowest eigenvalue (-1.5e-10 instead of 3.36) on Reference, an AttributeError traceback on
+    CPU with final.json left "running"."""
+    c = Colloids.uniform(4, 30.0)
+    s = DryingSettings(seed=0, end_volume_ratio=1e12, dv=0.05, platform=platform)
+    straight = dry(c, s)
+    assert straight.end_reason == "liquid gone"
+    out = str(tmp_path / "r")
+    cut = dry(c, s, out_dir=out, should_stop=_stop_after(len(straight.frames)))
+    assert cut.status == "interrupted" and len(cut.frames) == len(straight.frames)
+    resumed = dry(c, s, out_dir=out, resume=True)
+    assert resumed.status == "completed" and resumed.end_reason == "liquid gone"
+    assert resumed.stability == straight.stability and resumed.stability["minimum"]
+
+
+def test_spheres_of_radius_not_a_power_of_two_resume_bitwise(tmp_path):
+    """Spheres of 0.3 a (the Context works in units of L = 0.3) stopped between two steps
+    that are not kick steps: the resumed run continues from the Context's own positions
+    (``context_positions``), so every frame is the straight run's. Before, positions in a
+    divided by L were an ulp off and frames 55-58 differed (2.8e-5 a at the end)."""
+    c, s = Colloids((0.3,) * 5, (90.0,) * 5), DryingSettings(seed=0)
+    straight = dry(c, s, out_dir=str(tmp_path / "straight"))
+    out = tmp_path / "cut"
+    dry(c, s, out_dir=str(out), should_stop=_stop_after(56))
+    ck = json.loads((out / "checkpoint.json").read_text())
+    assert ck["step"] == 55 and "context_positions" in ck
+    resumed = dry(c, s, out_dir=str(out), resume=True)
+    assert (out / "frames.csv").read_text() == (tmp_path / "straight" / "frames.csv").read_text()
+    np.testing.assert_array_equal(resumed.positions, straight.positions)
+
+
+def test_a_torn_dcd_frame_is_cut_on_resume(tmp_path):
+    """Bytes of a frame whose write was cut (a kill before the header's count was updated)
+    are dropped when the run resumes; before, the next frames were appended after them and
+    MDAnalysis could not read the file."""
+    import MDAnalysis as mda
+    c, s = Colloids.uniform(4, 90.0), DryingSettings(seed=0)
+    out = tmp_path / "r"
+    dry(c, s, out_dir=str(out), should_stop=_stop_after(50))
+    dcd = out / "trajectory.dcd"
+    with open(dcd, "ab") as fh:
+        fh.write(struct.pack("<i", 16) + b"\x7f" * 40)
+    r = dry(c, s, out_dir=str(out), resume=True)
+    head = dcd.read_bytes()[:100]
+    n, comments = struct.unpack("<i", head[8:12])[0], struct.unpack("<i", head[92:96])[0]
+    assert n == len(r.frames)
+    assert os.path.getsize(dcd) == 104 + comments + 8 + n * 3 * (4 * c.n + 8)
+    u = mda.Universe(str(out / "topology.pdb"), str(dcd))
+    assert len(u.trajectory) == n
+    np.testing.assert_allclose(u.trajectory[-1].positions / 10.0, r.positions, atol=1e-6)
+
+
+def test_a_stop_in_the_final_hessian_check_still_writes_final_json(tmp_path, monkeypatch):
+    """A second Ctrl-C during the Hessian check of a completed run: final.json says
+    "completed" with every frame (before: "running" and 0 frames), then the interrupt goes on
+    to the caller."""
+    from omm_colloid import protocol
+
+    def stopped(*args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(protocol, "final_stability", stopped)
+    out = tmp_path / "r"
+    with pytest.raises(KeyboardInterrupt):
+        dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out))
+    fin = json.loads((out / "final.json").read_text())
+    rows = (out / "frames.csv").read_text().splitlines()
+    assert fin["status"] == "completed" and fin["n_frames"] == len(rows) - 1 > 100
+    assert fin["stability"] is None and not (out / "checkpoint.json").exists()
+
+
+def test_a_run_interrupted_before_its_first_step_says_there_is_nothing_to_resume(tmp_path):
+    """Before: "has status 'interrupted', not an interrupted run with a checkpoint"."""
+    from omm_colloid.output import read_final
+    from omm_colloid.protocol import resume_problem
+    out = str(tmp_path / "r")
+    r = dry(Colloids.uniform(4, 90.0), DryingSettings(), out_dir=out, should_stop=lambda: True)
+    assert r.status == "interrupted" and not r.frames
+    assert "interrupted before its first step: there is nothing to resume" in \
+        resume_problem(out, read_final(out))
+
+
+def test_a_schedule_that_gives_no_smaller_volume_fails_the_run():
+    class Nan(oc.VolumeSchedule):
+        def next_volume(self, info):
+            return float("nan")
+
+    class Grow(oc.VolumeSchedule):
+        def next_volume(self, info):
+            return 1.01 * info.volume
+    for schedule, shown in ((Nan(), "nan"), (Grow(), "21.9")):
+        r = dry(Colloids.uniform(5, 90.0), schedule=schedule)
+        assert r.status == "failed" and r.end_reason == "the schedule gave no smaller volume"
+        assert f"{type(schedule).__name__}.next_volume returned {shown}" in r.message
+        assert len(r.frames) == 1
+
+
+def test_the_step_cap_before_the_critical_volume_is_no_final_cluster():
+    """Before, ``max_steps`` reached while the spheres still floated was "completed", with a
+    Hessian "minimum" of a packing that had not jammed."""
+    r = dry(Colloids.uniform(4, 90.0), DryingSettings(max_steps=50))
+    assert r.status == "failed" and r.critical is None and r.stability is None
+    assert r.end_reason == "max_steps reached before the critical volume"
+    assert len(r.frames) == 51
+
+
+def test_the_api_functions_refuse_bad_input_in_one_line():
+    c = Colloids.uniform(4, 90.0)
+    b = oc.build(c)
+    ctx = mm.Context(b.system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName("Reference"))
+    ctx.setPositions(b.positions)
+    system = mm.System()
+    for _ in range(4):
+        system.addParticle(1.0)
+    cases = [
+        (lambda: Colloids.uniform(2.7, 90.0), "number of spheres n = 2.7: need an integer"),
+        (lambda: Colloids.uniform(True, 90.0), "n = True: need an integer"),
+        (lambda: Colloids.uniform(-3, 90.0), "need at least 2 particles, got -3"),
+        (lambda: Colloids((1.0, -1.0), (90.0, 90.0)), "got [1.0, -1.0]"),
+        (lambda: oc.build(c, repulsion={"eps": -1}), "repulsion.eps = -1"),
+        (lambda: oc.build(c, repulsion={"epsilon": 5}), "repulsion.epsilon: unknown"),
+        (lambda: oc.build(c, start_coverage=-0.1), "start_coverage: must lie in (0, 1)"),
+        (lambda: oc.add_colloid_forces(system, c, repulsion={"foo": 1}), "repulsion.foo: unknown"),
+        (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, -3.0), "R = -3.0: need a positive"),
+        (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, float("nan")), "R = nan"),
+        (lambda: oc.set_droplet_radius(ctx, b.system.getForce(0), c, 3.0),
+         "need the CustomCVForce that add_colloid_forces returns"),
+        (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, 3.0, regularization=-1),
+         "regularization: must lie in (0, 1)"),
+        (lambda: oc.set_droplet_volume(ctx, b.capillary_force, c, 0.0), "the liquid is gone"),
+        (lambda: oc.relax(ctx, max_rounds=0), "max_rounds: must be at least 1, got 0"),
+        (lambda: compare_packings(np.zeros((1, 3)), np.zeros((1, 3))),
+         "pos_a: need the positions of at least 2 spheres"),
+    ]
+    for call, needle in cases:
+        with pytest.raises(ValueError) as e:
+            call()
+        assert needle in str(e.value) and "\n" not in str(e.value), needle
+    oc.set_droplet_radius(ctx, b.capillary_force, c, b.droplet.R)
+    assert oc.relax(ctx) < 1e-4   # the checks let good input through
+
+
+def test_the_cli_says_how_to_go_on_after_an_interrupt_before_any_step(tmp_path):
+    """A hard stop in the first step leaves no checkpoint, so the line does not say
+    ``--resume`` (before: "the same command goes on from them", which refuses the folder)."""
+    import subprocess
+    import sys
+    code = ("import sys, omm_colloid.protocol as p, omm_colloid.cli as c\n"
+            "p.OpenMMBackend.relax = lambda self: (_ for _ in ()).throw(KeyboardInterrupt)\n"
+            "sys.exit(c.main(sys.argv[1:]))\n")
+    r = subprocess.run([sys.executable, "-c", code, "dry", "-n", "4", "--out", "o", "--quiet"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 130
+    assert r.stderr.strip().splitlines() == [
+        "omm-colloid: interrupted (SIGINT); the frames so far are kept in o; no step was "
+        "checkpointed, so there is nothing to resume: the same command with --overwrite starts "
+        "it again"], r.stderr
+    shutil.rmtree(tmp_path / "o")
