@@ -47,7 +47,7 @@ from .forces import (CAPILLARY_NAME, REPULSION_NAME, check_repulsion, find_force
                      make_repulsion_force, set_capillary_state)
 from .geometry import DropletState, radius_for_coverage, radius_from_volume
 from .packing import second_moment
-from .protocol import check_setting
+from .protocol import check_setting, number_in
 from .system import Colloids, build_system, make_topology, random_start
 
 __all__ = ["BuiltSystem", "build", "add_colloid_forces", "set_droplet_radius",
@@ -139,7 +139,8 @@ def build(colloids: Colloids, potential="exp", law="fd", regularization=0.05, se
     """
     check_setting("regularization", regularization, "regularization")
     check_setting("start_coverage", start_coverage, "start_coverage")
-    check_setting("seed", seed, "seed")
+    if seed is not None:   # None: numpy's fresh entropy
+        check_setting("seed", seed, "seed")
     system, topology = build_system(colloids, potential, law, regularization, repulsion)
     a, th = colloids.a, colloids.theta_deg
     state = DropletState(radius_for_coverage(start_coverage, a, th), a, th)
@@ -257,10 +258,9 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
         raise ValueError(f"capillary_force: need the CustomCVForce that add_colloid_forces "
                          f"returns (BuiltSystem.capillary_force), got "
                          f"{type(capillary_force).__name__}")
-    if isinstance(R, bool) or not isinstance(R, (int, float)) or not (math.isfinite(R) and R > 0):
-        raise ValueError(f"droplet radius R = {R!r}: need a positive number (a)")
+    R = number_in(R, "droplet radius R (a)", lo=0.0)
     check_setting("regularization", regularization, "regularization")
-    state = DropletState(float(R), colloids.a, colloids.theta_deg)
+    state = DropletState(R, colloids.a, colloids.theta_deg)
     set_capillary_state(context, capillary_force, state, regularization)
     return state
 
@@ -295,9 +295,10 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
     ValueError
         If no spherical droplet state has that volume (the liquid is gone).
     """
-    if isinstance(V, bool) or not isinstance(V, (int, float)) or not (math.isfinite(V) and V > 0):
-        raise ValueError(f"liquid volume V = {V!r}: need a positive number (a^3; at 0 the "
-                         "liquid is gone)")
+    try:
+        V = number_in(V, "liquid volume V (a^3)", lo=0.0)
+    except ValueError as e:
+        raise ValueError(f"{e} (at 0 the liquid is gone)") from None
     a, th = colloids.a, colloids.theta_deg
     if previous_radius is None:
         previous_radius = (3.0 * V / (4.0 * math.pi) + float(np.sum(a ** 3))) ** (1.0 / 3.0)

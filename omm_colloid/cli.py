@@ -163,8 +163,7 @@ def _load_config(path, fail):
 
 def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
-    from .protocol import (ENGINES, DryingSettings, available_platforms, check_engine_options,
-                           check_minimizer, check_settings, check_threads)
+    from .protocol import DryingSettings, check_engine_options, check_settings
     from .forces import check_repulsion
     from .output import out_dir_problem
     from .system import Colloids
@@ -197,16 +196,11 @@ def _parse_dry(args, parser):
     if n < 2:
         fail(f"-n: need at least 2 spheres, got {n}")
     seed = number("seed", int, "--seed")
-    if seed < 0:
-        fail(f"--seed: must be a non-negative integer, got {seed}")
     threads = number("threads", int, "--threads")
     dv = number("dv", float, "--dv")
     reg = number("regularization", float, "--regularization")
     shake = number("shake", float, "shake")
     kick = number("saddle_kick", float, "--saddle-kick")
-    engines = ["openmm", *ENGINES]
-    if opts["engine"] not in engines:
-        fail(f"--engine: {opts['engine']!r} is not available (available: {', '.join(engines)})")
     try:
         if opts["contact_angles"] is not None:
             angles = _float_list(str(opts["contact_angles"]), "--contact-angles")
@@ -250,14 +244,6 @@ def _parse_dry(args, parser):
         check_engine_options(opts["engine"], eopts)
     except ValueError as e:
         fail(f"--engine-option: {e}")
-    plats = available_platforms()
-    if opts["platform"] != "auto" and opts["platform"] not in plats:
-        fail(f"--platform: {opts['platform']!r} is not available (available: {', '.join(plats)})")
-    try:
-        check_minimizer(opts["minimizer"], opts["engine"], opts["platform"])
-        check_threads(threads, opts["engine"], opts["platform"], n, opts["minimizer"])
-    except ValueError as e:
-        fail(str(e))
     out = opts["out"] or f"dry-N{n}-seed{seed}"
     problem = out_dir_problem(out, args.overwrite)
     if problem:
@@ -268,7 +254,7 @@ def _parse_dry(args, parser):
                               engine=opts["engine"], repulsion=dict(rep), shake=shake,
                               saddle_kick=kick, engine_options=eopts,
                               minimizer=opts["minimizer"], threads=threads)
-    try:   # the ranges of dv, regularization, shake, saddle_kick, the potential and law
+    try:   # ranges and choices: dv, seed, engine, platform, minimizer, threads, ...
         check_settings(settings, colloids, names=DRY_FLAGS)
     except ValueError as e:
         fail(str(e))
@@ -339,9 +325,13 @@ def _parse_start(args, colloids, settings, parser):
 def _how_to_go_on(out):
     """What the user can do with the interrupted run in ``out``: resume it from its
     checkpoint, or, where none was written (no step done), start it again."""
+    from .output import read_final
     from .protocol import CHECKPOINT_JSON
     if os.path.exists(os.path.join(out, CHECKPOINT_JSON)):
         return f"continue with: omm-colloid dry --resume {out}"
+    if (read_final(out) or {}).get("status") in ("completed", "failed"):
+        return ("the run had ended (final.json), only its final Hessian check was cut "
+                "short (stability: null)")
     return ("no step was checkpointed, so there is nothing to resume: the same command with "
             "--overwrite starts it again")
 
@@ -379,6 +369,9 @@ def _cmd_dry(args, parser):
         print(f"omm-colloid: interrupted ({signal.Signals(signum).name}); the frames so far are "
               f"kept in {out}; {_how_to_go_on(out)}", file=sys.stderr)
         return 128 + signum
+    except ValueError as e:   # e.g. a resumed folder whose trajectory.dcd lost frames
+        print(f"omm-colloid: {out}: {e}", file=sys.stderr)
+        return 1
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "
               f"{_how_to_go_on(out)}", file=sys.stderr)

@@ -136,10 +136,10 @@ def compare_packings(pos_a, pos_b, center=True, scale_free=True, tol=SAME_PACKIN
     PackingComparison
     """
     for name, p in (("pos_a", pos_a), ("pos_b", pos_b)):
-        shape = np.shape(p)
-        if len(shape) != 2 or shape[1] != 3 or shape[0] < 2:
-            raise ValueError(f"{name}: need the positions of at least 2 spheres, shape (N, 3), "
-                             f"got shape {shape}")
+        size = np.size(p)
+        if size % 3 or size < 6:
+            raise ValueError(f"{name}: need the positions of at least 2 spheres, shape (N, 3) "
+                             f"or (3 N,), got shape {np.shape(p)}")
     x, y = _prepare(pos_a, center, scale_free), _prepare(pos_b, center, scale_free)
     if len(y) != len(x):
         return PackingComparison(np.inf, np.inf, np.inf, np.zeros(0, int), np.eye(3), False, tol)

@@ -35,16 +35,12 @@ def check_repulsion(params):
     """``params`` (a dict of :data:`REPULSION_DEFAULTS`' keys) as floats; ValueError (one line)
     for another key or a value that is not a finite number with eps > 0, p > 0 and cut > 1
     (the cutoff lies beyond contact, in units of d0)."""
+    from .ranges import number_in
     out = {}
     for key, value in params.items():
         if key not in REPULSION_DEFAULTS:
             raise ValueError(f"repulsion.{key}: unknown (known: {', '.join(REPULSION_DEFAULTS)})")
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
-            and math.isfinite(value) and value > (1.0 if key == "cut" else 0.0)
-        if not ok:
-            need = "a number above 1 (units of d0)" if key == "cut" else "a positive number"
-            raise ValueError(f"repulsion.{key} = {value!r}: need {need}")
-        out[key] = float(value)
+        out[key] = number_in(value, f"repulsion.{key}", lo=1.0 if key == "cut" else 0.0)
     return out
 
 

@@ -144,12 +144,19 @@ class DCDWriter:
             n = struct.unpack("<i", fh.read(4))[0]
             if n != self.n_atoms:
                 raise ValueError(f"cannot append {self.n_atoms} atoms to a DCD file of {n} atoms")
-            # drop the frames after the first keep_frames (a resume from an older checkpoint)
-            # and any bytes past the header's last frame (a kill inside a frame's write)
-            keep = self.n_frames if keep_frames is None else min(keep_frames, self.n_frames)
-            end = 104 + comments + 8 + keep * 3 * (4 * self.n_atoms + 8)
-            if fh.seek(0, os.SEEK_END) != end:
-                fh.truncate(end)
+            # keep the first keep_frames (a resume from an older checkpoint) of the frames
+            # both counted in the header and whole on disk, and cut what follows (a frame
+            # whose write a kill cut short)
+            first, frame_bytes = 104 + comments + 8, 3 * (4 * self.n_atoms + 8)
+            whole = (fh.seek(0, os.SEEK_END) - first) // frame_bytes
+            keep = min(self.n_frames, whole)
+            if keep_frames is not None:
+                if keep < keep_frames:
+                    raise ValueError(f"the DCD file holds {keep} whole frames, fewer than the "
+                                     f"{keep_frames} to keep")
+                keep = keep_frames
+            if fh.seek(0, os.SEEK_END) > first + keep * frame_bytes:
+                fh.truncate(first + keep * frame_bytes)
             if keep != self.n_frames:
                 self.n_frames = keep
                 self._write_counts()

@@ -60,6 +60,7 @@ from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSIO
                      check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
 from .output import RunWriter, read_final
+from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
                       second_moment, second_moment_at_contact, shape_distance)
@@ -173,7 +174,7 @@ SETTINGS_RANGES = {
     "regularization": (float, 0.0, False, 1.0, False),
     "start_coverage": (float, 0.0, False, 1.0, False),
     "force_tol": (float, 0.0, False, None, False), "max_relax_rounds": (int, 1, True, None, False),
-    "max_iterations": (int, 1, True, None, False), "critical_tol": (float, 0.0, False, None, False),
+    "max_iterations": (int, 0, True, None, False),   # 0: no limit (OpenMM's L-BFGS) "critical_tol": (float, 0.0, False, None, False),
     "end_volume_ratio": (float, 1.0, False, None, False),
     "end_tol": (float, 0.0, False, None, False),
     "min_cos_beta": (float, 0.0, True, 1.0, False),
@@ -186,28 +187,13 @@ SETTINGS_RANGES = {
 SETTINGS_CHOICES = {"potential": ("exp", "power"), "law": ("fd", "volume")}
 
 
-def _range_text(lo, lo_in, hi, hi_in):
-    if hi is None:
-        return f"{'at least' if lo_in else 'above'} {lo:g}"
-    return f"{'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
-
-
 def check_setting(key, v, name=None):
     """``v`` as the number that the :class:`DryingSettings` field ``key`` takes; ValueError
     (one line naming ``name``, default ``settings.<key>``, and the value) unless it lies in
     the field's range (:data:`SETTINGS_RANGES`). Also for the same quantities elsewhere
     (``api.build``'s ``start_coverage``, ``api.set_droplet_radius``'s ``regularization``)."""
-    import numbers
     kind, lo, lo_in, hi, hi_in = SETTINGS_RANGES[key]
-    name = name or f"settings.{key}"
-    number = isinstance(v, numbers.Integral if kind is int else numbers.Real) \
-        and not isinstance(v, bool)
-    if not number or not math.isfinite(v):
-        raise ValueError(f"{name}: not {'an integer' if kind is int else 'a finite number'}: {v!r}")
-    if not ((v >= lo if lo_in else v > lo) and (hi is None or (v <= hi if hi_in else v < hi))):
-        raise ValueError(f"{name}: must {'be' if hi is None else 'lie in'} "
-                         f"{_range_text(lo, lo_in, hi, hi_in)}, got {v:g}")
-    return kind(v)
+    return number_in(v, name or f"settings.{key}", kind, lo, lo_in, hi, hi_in)
 
 
 def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=None):
@@ -235,9 +221,12 @@ def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=
     if s.platform != "auto" and s.platform not in available_platforms():
         raise ValueError(f"{name('platform')}: {s.platform!r} is not available (available: "
                          f"{', '.join(available_platforms())})")
-    check_minimizer(s.minimizer, s.engine, s.platform)
+    check_minimizer(s.minimizer, s.engine, s.platform, name)
+    if s.minimizer == "newton" and s.max_iterations == 0:
+        raise ValueError(f"{name('max_iterations')}: 0 (no limit) is OpenMM L-BFGS's; the newton "
+                         "minimizer needs a limit")
     if colloids is not None:
-        check_threads(s.threads, s.engine, s.platform, colloids.n, s.minimizer)
+        check_threads(s.threads, s.engine, s.platform, colloids.n, s.minimizer, name)
     for key in ("repulsion", "engine_options"):
         if not isinstance(getattr(s, key), dict):
             raise ValueError(f"{name(key)}: need a dict, got {getattr(s, key)!r}")
@@ -347,27 +336,35 @@ AUTO_CPU_ABOVE = 200
 MINIMIZERS = ("lbfgs", "newton")
 
 
-def check_threads(threads, engine, platform, n, minimizer="lbfgs"):
+def _flag(name, key):
+    """What a message calls the setting ``key``: ``name(key)`` where given (check_settings'
+    names), else its command-line flag."""
+    return name(key) if name else "--" + key
+
+
+def check_threads(threads, engine, platform, n, minimizer="lbfgs", name=None):
     """Raise ValueError (one line) unless ``threads`` is a positive integer that the run can
     use: more than one thread only with the openmm engine on the CPU platform, named or
     picked by ``auto`` for ``n`` particles and ``minimizer`` (:func:`resolve_platform`).
-    Called by :func:`make_backend` and by the ``dry`` command before any work."""
+    Called by :func:`make_backend` and by the ``dry`` command before any work. ``name``: what
+    the message calls a setting (a function of the field), by default its flag."""
+    t, p = _flag(name, "threads"), _flag(name, "platform")
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise ValueError(f"--threads: must be a positive integer, got {threads!r}")
+        raise ValueError(f"{t}: must be a positive integer, got {threads!r}")
     if threads == 1:
         return
     if engine != "openmm":
-        raise ValueError(f"--threads {threads}: only for the openmm engine, not {engine!r}")
+        raise ValueError(f"{t} {threads}: only for the openmm engine, not {engine!r}")
     if platform not in ("auto", "CPU"):
-        raise ValueError(f"--threads {threads}: only the CPU platform runs threads, not "
-                         f"--platform {platform}")
+        raise ValueError(f"{t} {threads}: only the CPU platform runs threads, not "
+                         f"{p} {platform}")
     if resolve_platform(platform, n, minimizer) != "CPU":
         if minimizer == "newton":
             why, hint = "the newton minimizer runs on the Reference platform", ""
         else:
-            why = f"N = {n} runs on the Reference platform with --platform auto"
-            hint = " (use --platform CPU)"
-        raise ValueError(f"--threads {threads}: {why}, which has one thread{hint}")
+            why = f"N = {n} runs on the Reference platform with {p} auto"
+            hint = f" (use {p} CPU)"
+        raise ValueError(f"{t} {threads}: {why}, which has one thread{hint}")
 
 
 def resolve_platform(name, n, minimizer="lbfgs"):
@@ -379,19 +376,20 @@ def resolve_platform(name, n, minimizer="lbfgs"):
     return name
 
 
-def check_minimizer(minimizer, engine="openmm", platform="auto"):
+def check_minimizer(minimizer, engine="openmm", platform="auto", name=None):
     """Raise ValueError (one line) unless ``minimizer`` is one of :data:`MINIMIZERS` that
     ``engine`` on ``platform`` can use: ``newton`` runs in the OpenMM engine only, on the
     Reference platform (``auto`` picks it), because its line search compares energies to
     ~1e-12, which single precision cannot. Called by :func:`make_backend` and by the
-    ``dry`` and ``sweep`` commands before any work."""
+    ``dry`` and ``sweep`` commands before any work. ``name``: as :func:`check_threads`'."""
+    m, p = _flag(name, "minimizer"), _flag(name, "platform")
     if minimizer not in MINIMIZERS:
-        raise ValueError(f"--minimizer: {minimizer!r} is not one of {', '.join(MINIMIZERS)}")
+        raise ValueError(f"{m}: {minimizer!r} is not one of {', '.join(MINIMIZERS)}")
     if minimizer == "newton" and engine != "openmm":
-        raise ValueError(f"--minimizer newton: only for the openmm engine, not {engine!r}")
+        raise ValueError(f"{m} newton: only for the openmm engine, not {engine!r}")
     if minimizer == "newton" and platform not in ("auto", "Reference"):
-        raise ValueError("--minimizer newton: needs the Reference platform (double "
-                         f"precision), not --platform {platform}")
+        raise ValueError(f"{m} newton: needs the Reference platform (double "
+                         f"precision), not {p} {platform}")
 
 
 def _platform_for(name, n, minimizer="lbfgs", threads=1):
@@ -670,8 +668,7 @@ def check_start_volume(R, colloids):
     """The liquid volume (a^3) of a given start's droplet of radius ``R`` (a) carrying
     ``colloids``; ValueError (one line) unless R is a positive number and that volume is
     positive (a droplet smaller than the spheres' lenses holds no liquid to dry)."""
-    if not (math.isfinite(R) and R > 0):
-        raise ValueError(f"start droplet radius {R}: need a positive number (a)")
+    R = number_in(R, "start droplet radius", lo=0.0)
     V = liquid_volume(R, colloids.a, colloids.theta_deg)
     if not V > 0:
         raise ValueError(f"the droplet of radius {R:.6g} a holds no liquid with these spheres "
@@ -804,17 +801,15 @@ def same_run(fin, colloids, settings):
     """Whether a final.json (read as ``fin``) records a run of these spheres (their radii and
     contact angles) with these :class:`DryingSettings` (every field, as JSON writes them):
     the check before a sweep or ``paper`` takes up what a folder holds."""
-    import json
-    return (fin.get("parameters") == json.loads(json.dumps(asdict(settings)))
-            and fin.get("radii") == list(colloids.radii)
-            and fin.get("contact_angles_deg") == list(colloids.contact_angles_deg))
+    return resume_mismatch(fin, colloids, settings, strict=True) is None
 
 
-def resume_mismatch(fin, colloids, settings):
+def resume_mismatch(fin, colloids, settings, strict=False):
     """How the run a final.json (read as ``fin``) records differs from these spheres and
     :class:`DryingSettings`, as one line, or None: resuming it with other ones would continue
     one run as another. Fields the record lacks (an older version's) are not compared, nor
-    engine options it does not list (``dry --resume`` adds those an Evolver run used)."""
+    engine options it does not list (``dry --resume`` adds those an Evolver run used);
+    ``strict`` (:func:`same_run`): every field must be recorded, and equal."""
     import json
     n = len(fin.get("radii") or [])
     if n != colloids.n:
@@ -825,11 +820,15 @@ def resume_mismatch(fin, colloids, settings):
             if x != y:
                 return f"its sphere {i} has {key} {x!r}, not {y!r}"
     now = json.loads(json.dumps(asdict(settings)))
-    for key, was in (fin.get("parameters") or {}).items():
+    record = fin.get("parameters") or {}
+    if strict and set(record) != set(now):
+        return f"its settings have the fields {sorted(record)}, not {sorted(now)}"
+    for key, was in record.items():
         if key not in now:
             continue
         is_ = now[key]
-        if key == "engine_options" and isinstance(was, dict) and isinstance(is_, dict):
+        if not strict and key == "engine_options" and isinstance(was, dict) \
+                and isinstance(is_, dict):
             is_ = {k: is_.get(k) for k in was}
         if was != is_:
             return f"it was dried with settings.{key} = {was!r}, not {now[key]!r}"
@@ -1193,10 +1192,14 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     critical=critical is not None, packing_changed=changed,
                     step_change=(None if not schedule.uses_step_change else
                                  shape_distance(prev, pos) if critical is not None else np.inf)))
-                if not (isinstance(V_next, (int, float, np.floating)) and 0 <= V_next < V):
+                try:   # below 0 the next step finds the liquid gone
+                    smaller = math.isfinite(V_next) and V_next < V
+                except TypeError:
+                    smaller = False
+                if not smaller:
                     status, reason = "failed", "the schedule gave no smaller volume"
                     message = (f"{type(schedule).__name__}.next_volume returned {V_next!r} at "
-                               f"volume {V:.6g} (step {step}): need a number in [0, {V:.6g})")
+                               f"volume {V:.6g} (step {step}): need a number below it")
                     break
                 prev = pos
                 last_step = {"step": step, "volume": V, "droplet_radius": R,

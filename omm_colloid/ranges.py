@@ -1,9 +1,37 @@
-"""Lists on the command line: integer ranges (``"4-29"``, ``"4,9,12"``, ``"3-5,9"``) and
-comma-separated numbers (``"30,90,150"``). The one place where such text is split; each
-command wraps the ``ValueError`` in its own error line."""
+"""Numbers a user gives: lists on the command line, integer ranges (``"4-29"``, ``"4,9,12"``,
+``"3-5,9"``) and comma-separated numbers (``"30,90,150"``), the one place where such text is
+split (each command wraps the ``ValueError`` in its own error line); and :func:`number_in`,
+the one check of a number and its range (settings, API arguments, repulsion parameters)."""
 from __future__ import annotations
 
-__all__ = ["parse_range", "parse_list"]
+__all__ = ["parse_range", "parse_list", "number_in"]
+
+
+def _range_text(lo, lo_in, hi, hi_in):
+    if hi is None:
+        return f"{'at least' if lo_in else 'above'} {lo:g}"
+    return f"{'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
+
+
+def number_in(v, name, kind=float, lo=None, lo_in=False, hi=None, hi_in=False):
+    """``v`` as a ``kind`` (float, or int: an integral float such as 2000.0 too), or
+    ValueError in one line naming ``name`` and the value: not a finite number (a bool, a
+    string, NaN), or outside the range from ``lo`` to ``hi`` (None: unbounded; ``*_in``: the
+    end included). The one number check of the settings, the API and the start."""
+    import math
+    try:
+        x = float(v) if not isinstance(v, (bool, str, bytes)) else math.nan
+    except (TypeError, ValueError):
+        x = math.nan
+    shown = repr(v) if isinstance(v, (int, float, str)) or not math.isfinite(x) else repr(x)
+    if not math.isfinite(x) or (kind is int and not x.is_integer()):
+        raise ValueError(f"{name}: not {'an integer' if kind is int else 'a finite number'}: "
+                         f"{shown}")
+    if not ((lo is None or (x >= lo if lo_in else x > lo))
+            and (hi is None or (x <= hi if hi_in else x < hi))):
+        raise ValueError(f"{name}: must {'be' if hi is None else 'lie in'} "
+                         f"{_range_text(lo, lo_in, hi, hi_in)}, got {shown}")
+    return int(x) if kind is int else x
 
 
 def parse_list(text, kind=float, what="a number"):

@@ -450,8 +450,6 @@ def _parse_sweep(args, parser):
         dv = float(args.dv)
     except ValueError:
         parser.error(f"--dv: not a number: {args.dv!r}")
-    if not (math.isfinite(dv) and 0.0 < dv <= 0.1):
-        parser.error(f"--dv: must lie in (0, 0.1], got {args.dv}")
     workers = os.cpu_count() or 1
     if args.workers is not None:
         try:
@@ -460,10 +458,15 @@ def _parse_sweep(args, parser):
             parser.error(f"--workers: not an integer: {args.workers!r}")
         if workers < 1:
             parser.error(f"--workers: need at least 1, got {workers}")
-    from .protocol import available_platforms
-    if args.platform != "auto" and args.platform not in available_platforms():
-        parser.error(f"--platform: {args.platform!r} is not available (available: "
-                     f"{', '.join(available_platforms())})")
+    settings = {"dv": dv, "engine": args.engine, "platform": args.platform}
+    if args.minimizer != "lbfgs":     # absent for lbfgs: the settings of earlier sweeps
+        settings["minimizer"] = args.minimizer
+    from .protocol import DryingSettings, check_settings, check_start_size
+    try:   # the range of dv, the engine, platform and minimizer: as dry's, before any file
+        check_settings(DryingSettings(**settings), names={
+            "dv": "--dv", "engine": "--engine", "platform": "--platform", "minimizer": "--minimizer"})
+    except ValueError as e:
+        parser.error(str(e))
     problem = out_dir_problem(args.out)   # a sweep resumes in a folder that is not empty
     if problem:
         parser.error(problem)
@@ -472,16 +475,7 @@ def _parse_sweep(args, parser):
             start_method(args.platform)  # a bad OMM_COLLOID_START_METHOD, before any file
         except ValueError as e:
             parser.error(str(e))
-    settings = {"dv": dv, "engine": args.engine, "platform": args.platform}
-    if args.minimizer != "lbfgs":     # absent for lbfgs: the settings of earlier sweeps
-        from .protocol import check_minimizer
-        try:
-            check_minimizer(args.minimizer, args.engine, args.platform)
-        except ValueError as e:
-            parser.error(str(e))
-        settings["minimizer"] = args.minimizer
     jobs = make_jobs(ns, angles, seeds, ratios)
-    from .protocol import DryingSettings, check_start_size
     coverage = DryingSettings().start_coverage
     for job in {(j["n"], j["contact_angle"], j["radii_ratio"]): j for j in jobs}.values():
         try:   # a start the topology cannot hold: refused before any run, not failed in each

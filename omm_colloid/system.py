@@ -43,12 +43,9 @@ class Colloids:
 
     @classmethod
     def uniform(cls, n, contact_angle_deg=90.0, radius=1.0):
-        import numbers
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral):
-            raise ValueError(f"number of spheres n = {n!r}: need an integer")
-        if n < 2:
-            raise ValueError(f"need at least 2 particles, got {n}")
-        return cls((radius,) * int(n), (float(contact_angle_deg),) * int(n))
+        from .protocol import number_in
+        n = number_in(n, "number of spheres n", int, 2, True)
+        return cls((radius,) * n, (float(contact_angle_deg),) * n)
 
     @property
     def n(self):

@@ -30,7 +30,7 @@ from omm_colloid.system import Colloids
     ("adaptive", 1, "settings.adaptive: need True or False"),
     ("dv_max", 0.001, "settings.dv_max: 0.001 is below settings.dv 0.01"),
     ("platform", "bogus", "settings.platform: 'bogus' is not available"),
-    ("repulsion", {"eps": -1}, "repulsion.eps = -1: need a positive number"),
+    ("repulsion", {"eps": -1}, "repulsion.eps: must be above 0, got -1"),
     ("repulsion", {"foo": 1}, "repulsion.foo: unknown"),
 ])
 def test_dry_refuses_bad_settings_before_any_work(tmp_path, field, value, needle):
@@ -159,6 +159,36 @@ def test_a_torn_dcd_frame_is_cut_on_resume(tmp_path):
     np.testing.assert_allclose(u.trajectory[-1].positions / 10.0, r.positions, atol=1e-6)
 
 
+def test_a_dcd_shorter_than_its_header_is_cut_to_its_whole_frames(tmp_path):
+    """A header that counts more frames than the file holds: the writer keeps the whole ones
+    (before, ``truncate`` padded the file with zeros), and refuses to keep more than exist."""
+    from omm_colloid.output import DCDWriter
+    path = tmp_path / "t.dcd"
+    with open(path, "wb") as fh:
+        w = DCDWriter(fh, 4)
+        for k in range(3):
+            w.write(np.full((4, 3), float(k)))
+    frame = 3 * (4 * 4 + 8)
+    size = os.path.getsize(path)
+    with open(path, "r+b") as fh:
+        fh.truncate(size - frame - frame // 2)   # 1.5 frames left, the header still says 3
+    with open(path, "r+b") as fh:
+        with pytest.raises(ValueError, match="holds 1 whole frames, fewer than the 2 to keep"):
+            DCDWriter(fh, 4, append=True, keep_frames=2)
+    with open(path, "r+b") as fh:
+        w = DCDWriter(fh, 4, append=True)
+        assert w.n_frames == 1
+        w.write(np.full((4, 3), 7.0))
+    assert os.path.getsize(path) == size - frame
+    import mdtraj
+    top = mdtraj.Topology()
+    chain = top.add_chain()
+    for _ in range(4):
+        top.add_atom("C", mdtraj.element.carbon, top.add_residue("COL", chain))
+    t = mdtraj.load_dcd(str(path), top=top)
+    np.testing.assert_allclose(t.xyz[:, 0, 0], [0.0, 7.0])
+
+
 def test_a_stop_in_the_final_hessian_check_still_writes_final_json(tmp_path, monkeypatch):
     """A second Ctrl-C during the Hessian check of a completed run: final.json says
     "completed" with every frame (before: "running" and 0 frames), then the interrupt goes on
@@ -188,6 +218,26 @@ def test_a_run_interrupted_before_its_first_step_says_there_is_nothing_to_resume
         resume_problem(out, read_final(out))
 
 
+def test_checks_take_what_worked_before():
+    """The checks refuse bad values only: OpenMM's max_iterations = 0 (no limit), integral
+    floats for integer fields, numpy numbers, a flat (3 N,) array, ``build(seed=None)``."""
+    from omm_colloid.protocol import check_settings
+    r = dry(Colloids.uniform(3, 90.0), DryingSettings(max_iterations=0))
+    assert r.status == "completed"
+    with pytest.raises(ValueError, match="settings.max_iterations: 0 .no limit. is OpenMM"):
+        check_settings(DryingSettings(max_iterations=0, minimizer="newton"))
+    check_settings(DryingSettings(max_iterations=2000.0, saddle_kick_every=10.0,
+                                  dv=np.float32(0.01)), Colloids.uniform(4, 90.0))
+    assert Colloids.uniform(4.0, 90.0).n == 4 == Colloids.uniform(np.int64(4), 90.0).n
+    c = Colloids.uniform(4, 90.0)
+    b = oc.build(c, seed=None)
+    ctx = mm.Context(b.system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName("Reference"))
+    assert oc.set_droplet_radius(ctx, b.capillary_force, c, np.float32(3.0)).R == 3.0
+    assert oc.set_droplet_radius(ctx, b.capillary_force, c, np.array(3.0)).R == 3.0
+    x = np.random.default_rng(0).normal(size=(5, 3))
+    assert compare_packings(x.ravel(), x).same
+
+
 def test_a_schedule_that_gives_no_smaller_volume_fails_the_run():
     class Nan(oc.VolumeSchedule):
         def next_volume(self, info):
@@ -201,6 +251,12 @@ def test_a_schedule_that_gives_no_smaller_volume_fails_the_run():
         assert r.status == "failed" and r.end_reason == "the schedule gave no smaller volume"
         assert f"{type(schedule).__name__}.next_volume returned {shown}" in r.message
         assert len(r.frames) == 1
+
+    class Overshoot(oc.VolumeSchedule):   # below 0: the liquid is gone, as before
+        def next_volume(self, info):
+            return info.volume - 1e3
+    r = dry(Colloids.uniform(5, 90.0), schedule=Overshoot())
+    assert r.status == "completed" and r.end_reason == "liquid gone" and len(r.frames) == 1
 
 
 def test_the_step_cap_before_the_critical_volume_is_no_final_cluster():
@@ -221,16 +277,17 @@ def test_the_api_functions_refuse_bad_input_in_one_line():
     for _ in range(4):
         system.addParticle(1.0)
     cases = [
-        (lambda: Colloids.uniform(2.7, 90.0), "number of spheres n = 2.7: need an integer"),
-        (lambda: Colloids.uniform(True, 90.0), "n = True: need an integer"),
-        (lambda: Colloids.uniform(-3, 90.0), "need at least 2 particles, got -3"),
+        (lambda: Colloids.uniform(2.7, 90.0), "number of spheres n: not an integer: 2.7"),
+        (lambda: Colloids.uniform(True, 90.0), "n: not an integer: True"),
+        (lambda: Colloids.uniform(-3, 90.0), "n: must be at least 2, got -3"),
         (lambda: Colloids((1.0, -1.0), (90.0, 90.0)), "got [1.0, -1.0]"),
-        (lambda: oc.build(c, repulsion={"eps": -1}), "repulsion.eps = -1"),
+        (lambda: oc.build(c, repulsion={"eps": -1}), "repulsion.eps: must be above 0, got -1"),
         (lambda: oc.build(c, repulsion={"epsilon": 5}), "repulsion.epsilon: unknown"),
         (lambda: oc.build(c, start_coverage=-0.1), "start_coverage: must lie in (0, 1)"),
         (lambda: oc.add_colloid_forces(system, c, repulsion={"foo": 1}), "repulsion.foo: unknown"),
-        (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, -3.0), "R = -3.0: need a positive"),
-        (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, float("nan")), "R = nan"),
+        (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, -3.0), "droplet radius R (a): must be above 0, got -3.0"),
+        (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, float("nan")),
+         "droplet radius R (a): not a finite number: nan"),
         (lambda: oc.set_droplet_radius(ctx, b.system.getForce(0), c, 3.0),
          "need the CustomCVForce that add_colloid_forces returns"),
         (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, 3.0, regularization=-1),
@@ -264,3 +321,11 @@ def test_the_cli_says_how_to_go_on_after_an_interrupt_before_any_step(tmp_path):
         "checkpointed, so there is nothing to resume: the same command with --overwrite starts "
         "it again"], r.stderr
     shutil.rmtree(tmp_path / "o")
+    # a stop in the final Hessian check: the run had ended, nothing to resume or overwrite
+    code = ("import sys, omm_colloid.protocol as p, omm_colloid.cli as c\n"
+            "p.final_stability = lambda *a: (_ for _ in ()).throw(KeyboardInterrupt)\n"
+            "sys.exit(c.main(sys.argv[1:]))\n")
+    r = subprocess.run([sys.executable, "-c", code, "dry", "-n", "4", "--out", "o", "--quiet"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 130 and "the run had ended (final.json), only its final Hessian " \
+        "check was cut short" in r.stderr, r.stderr

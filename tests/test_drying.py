@@ -111,7 +111,7 @@ def _cli(*args, cwd):
     (["--threads", "0"], "--threads: must be a positive"), (["--threads", "x"], "--threads"),
     (["--threads", "2"], "--threads 2: N = 9 runs on the Reference platform"),
     (["--threads", "2", "--engine", "numpy"], "--threads 2: only for the openmm"),
-    (["--seed", "-1"], "--seed: must be a non-negative integer, got -1"),
+    (["--seed", "-1"], "--seed: must be at least 0, got -1"),
     (["--seed", "x"], "--seed"),
     (["--bogus"], "omm-colloid dry: error: unrecognized arguments: --bogus"),
 ])
@@ -314,7 +314,7 @@ def test_a_drying_from_a_given_start(tmp_path):
     np.testing.assert_array_equal(fin["start"]["positions"], e * d)
     with pytest.raises(ValueError, match=r"start positions: shape \(5, 3\), need finite \(6, 3\)"):
         dry(col, DryingSettings(), start=(e[:5], 2.0))
-    with pytest.raises(ValueError, match="start droplet radius -1.0: need a positive number"):
+    with pytest.raises(ValueError, match=r"start droplet radius: must be above 0, got -1.0"):
         dry(col, DryingSettings(), start=(e, -1.0))
 
 

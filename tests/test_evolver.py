@@ -1129,7 +1129,9 @@ def test_interrupted_run_resumes_on_its_own_surface(tmp_path):
     assert fin["parameters"]["engine_options"] == opts   # what --resume reads back
     resumed = protocol_dry(col, s, out_dir=str(tmp_path / "b"), resume=True,
                            backend=ev.Backend(col, s))
-    assert resumed.status == "completed" and len(resumed.frames) == len(straight.frames) == 5
+    # both end at the cap of 4 steps, before the critical volume
+    assert resumed.status == straight.status == "failed" and len(resumed.frames) == len(straight.frames) == 5
+    assert resumed.end_reason == straight.end_reason == "max_steps reached before the critical volume"
     np.testing.assert_allclose(resumed.positions, straight.positions, atol=1e-6)
     for a, b in zip(resumed.frames, straight.frames):
         assert a["second_moment"] == pytest.approx(b["second_moment"], abs=1e-6)

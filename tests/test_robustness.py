@@ -253,7 +253,7 @@ def test_config_file_and_override(tmp_path):
 @pytest.mark.parametrize("text,needle", [("n = [", "not valid TOML"), ("colour = 3", "unknown option"),
                                           ("n = 4\ncontact-angles = [90, 90]", "--contact-angles"),
                                           ("[repulsion]\neps = -1", "repulsion.eps"),
-                                          ("[repulsion]\ncut = 0.9", "repulsion.cut = 0.9: need"),
+                                          ("[repulsion]\ncut = 0.9", "repulsion.cut: must be above 1, got 0.9"),
                                           ("contact-angle = 90\ncontact-angles = [90, 90, 90]",
                                            "not both")])
 def test_bad_config(tmp_path, text, needle):
