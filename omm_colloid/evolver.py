@@ -215,13 +215,33 @@ EVOLVER_EXTRA_OPTIONS = ("binary",)
 #: Options that may be None (what None means: the comments above).
 _NONE_OK = ("spacing", "start_gap", "kick", "max_steps", "start_coverage", "critical_force")
 SCHEMES = ("newton", "reduced", "split", "joint")
+#: the range of each number among :data:`EVOLVER_DEFAULTS` (lowest, lowest included, highest,
+#: highest included; None: unbounded): beyond it a run fails far from its cause or runs
+#: nonsense (a negative start gap, a shell as thick as the sphere, a 1-point contact line)
+EVOLVER_RANGES = {
+    "line_points": (3, True, None, False), "spacing": (0.0, False, None, False),
+    "steric_shell": (0.0, True, 0.5, False), "eps": (0.0, False, None, False),
+    "p": (0.0, False, None, False), "etol": (0.0, False, None, False),
+    "block": (1, True, None, False), "max_blocks": (1, True, None, False),
+    "surface_iters": (1, True, None, False), "max_rounds": (1, True, None, False),
+    "newton_tol": (0.0, True, None, False), "reduced_gtol": (0.0, False, None, False),
+    "reduced_h": (0.0, False, None, False), "max_move": (0.0, False, None, False),
+    "critical_force": (0.0, False, None, False), "critical_steps": (1, True, None, False),
+    "start_gap": (0.0, False, None, False), "kick": (0.0, True, None, False),
+    "max_area_jump": (0.0, False, None, False), "max_penetration": (0.0, False, None, False),
+    "detach_radius": (0.0, True, None, False), "snap_fraction": (0.0, True, 1.0, False),
+    "end_volume_ratio": (1.0, False, None, False), "max_dv": (0.0, False, 0.1, True),
+    "max_steps": (1, True, None, False), "start_coverage": (0.0, False, 1.0, False),
+}
 
 
 def check_options(options):
     """Raise ValueError (one line, naming the key and the value) for an unknown Evolver option
     or a value of the wrong kind; the kind is that of the default in :data:`EVOLVER_DEFAULTS`
     (numbers finite, integers whole and non-negative, ``predict`` true or false, ``scheme``
-    one of :data:`SCHEMES`). Returns the options unchanged."""
+    one of :data:`SCHEMES`), in the range of :data:`EVOLVER_RANGES`. Returns the options
+    unchanged."""
+    from .ranges import number_in
     for key, v in (options or {}).items():
         if key in EVOLVER_EXTRA_OPTIONS:
             if not isinstance(v, str):
@@ -248,6 +268,9 @@ def check_options(options):
                     "a non-negative integer" if isinstance(default, int) or key == "max_steps"
                     else "a finite number")
             raise ValueError(f"Evolver option {key}: {v!r} is not {kind}")
+        if key in EVOLVER_RANGES:
+            whole = isinstance(default, int) or key == "max_steps"
+            number_in(v, f"Evolver option {key}", int if whole else float, *EVOLVER_RANGES[key])
     return options
 
 

@@ -252,18 +252,18 @@ class RunWriter:
                  radii=None, contact_angles_deg=None):
         """``append``: continue the run's files; ``keep_frames``: first drop every frame after
         that many (DCD and frames.csv), e.g. those written after the checkpoint resumed;
-        ``radii`` (a), ``contact_angles_deg``: written into the PDB (:func:`pdb_with_spheres`)."""
+        ``radii`` (a), ``contact_angles_deg``: written into the PDB (:func:`pdb_with_spheres`).
+        topology.pdb holds ``first_positions`` until the first frame, then that frame's (the
+        start relaxed: for the Evolver engine up to 0.3 a from the unrelaxed start)."""
         self.out_dir = out_dir
         self.topology = topology
         self.paths = {k: os.path.join(out_dir, f) for k, f in
                       [("topology", "topology.pdb"), ("trajectory", "trajectory.dcd"),
                        ("frames", "frames.csv"), ("final", "final.json")]}
+        self._spheres = (radii, contact_angles_deg)
+        self._topology_frame = not append   # write topology.pdb again at the first frame
         if not append:
-            import io
-            buf = io.StringIO()
-            app.PDBFile.writeFile(topology, np.asarray(first_positions) * unit.nanometer, buf)
-            with open(self.paths["topology"], "w") as fh:
-                fh.write(pdb_with_spheres(buf.getvalue(), radii, contact_angles_deg))
+            self._write_topology(first_positions)
         self._dcd_fh = open(self.paths["trajectory"], "r+b" if append else "wb")
         self._dcd = DCDWriter(self._dcd_fh, topology.getNumAtoms(), append=append,
                               keep_frames=keep_frames)
@@ -279,8 +279,18 @@ class RunWriter:
         self._csv_fh.flush()
         self.n_frames = 0
 
+    def _write_topology(self, positions):
+        import io
+        buf = io.StringIO()
+        app.PDBFile.writeFile(self.topology, np.asarray(positions) * unit.nanometer, buf)
+        atomic_write_text(self.paths["topology"], pdb_with_spheres(buf.getvalue(),
+                                                                   *self._spheres))
+
     def write_frame(self, positions, row):
         """Append one DCD frame (positions in a) and its CSV row; both flushed."""
+        if self._topology_frame:
+            self._write_topology(positions)
+            self._topology_frame = False
         self._dcd.write(positions)
         self._csv.writerow({k: row[k] for k in FRAME_COLUMNS})
         self._csv_fh.flush()

@@ -183,6 +183,10 @@ SETTINGS_RANGES = {
     "seed": (int, 0, True, None, False), "shake": (float, 0.0, True, None, False),
     "saddle_kick": (float, 0.0, True, 0.1, True), "saddle_kick_every": (int, 1, True, None, False),
 }
+#: the fields of :class:`DryingSettings` that only the OpenMM engine reads (the Evolver engine
+#: has its own surface energy, excluded volume, kicks and relaxation: its engine options)
+OPENMM_ONLY = ("platform", "potential", "law", "regularization", "repulsion", "saddle_kick",
+               "saddle_kick_every", "shake", "force_tol", "max_relax_rounds", "max_iterations")
 #: the choices of the text fields of :class:`DryingSettings`
 SETTINGS_CHOICES = {"potential": ("exp", "power"), "law": ("fd", "volume")}
 
@@ -222,6 +226,14 @@ def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=
         raise ValueError(f"{name('platform')}: {s.platform!r} is not available (available: "
                          f"{', '.join(available_platforms())})")
     check_minimizer(s.minimizer, s.engine, s.platform, name)
+    if s.engine != "openmm":   # set to other than the default, where no engine would use it
+        unused = OPENMM_ONLY if s.engine == "evolver" else ("platform",)
+        default = DryingSettings()
+        for key in unused:
+            if getattr(s, key) != getattr(default, key):
+                raise ValueError(f"{name(key)} {getattr(s, key)!r}: the {s.engine} engine does not "
+                                 f"use it (only the openmm engine does)"
+                                 + ("; see its engine options" if s.engine == "evolver" else ""))
     if s.minimizer == "newton" and s.max_iterations == 0:
         raise ValueError(f"{name('max_iterations')}: 0 (no limit) is OpenMM L-BFGS's; the newton "
                          "minimizer needs a limit")
@@ -1401,7 +1413,12 @@ def _load_checkpoint(out_dir, backend):
         backend.context.setPositions(np.asarray(ck["context_positions"]))
     else:
         backend.set_positions(np.asarray(ck["positions"]))
-        if getattr(backend, "load_state", None) and all(
-                intact(f) for f in getattr(backend, "checkpoint_files", ())):
-            backend.load_state(out_dir)   # else a fresh mesh, as after a stop inside a step
+        if getattr(backend, "load_state", None):
+            if all(intact(f) for f in getattr(backend, "checkpoint_files", ())):
+                backend.load_state(out_dir)
+            else:   # a fresh mesh, as after a stop inside a step
+                print(f"omm-colloid: {out_dir} holds no saved state of the engine (the run was "
+                      "stopped inside a step): it resumes on a fresh one around the "
+                      "checkpoint's spheres, which is not the uninterrupted run",
+                      file=sys.stderr)
     return ck, frames

@@ -3,6 +3,7 @@
 resumes as the straight run or says why it cannot."""
 import json
 import os
+import re
 import shutil
 import struct
 
@@ -303,6 +304,52 @@ def test_the_api_functions_refuse_bad_input_in_one_line():
         assert needle in str(e.value) and "\n" not in str(e.value), needle
     oc.set_droplet_radius(ctx, b.capillary_force, c, b.droplet.R)
     assert oc.relax(ctx) < 1e-4   # the checks let good input through
+
+
+def test_engine_settings_that_no_engine_would_use_are_refused():
+    """OpenMM-only settings given to the Evolver engine (``--potential power``, a platform,
+    a kick) were ignored without a word and recorded as if used; out-of-range Evolver
+    options failed far from their cause (a folder left, exit 1) or ran nonsense."""
+    from omm_colloid.evolver import check_options
+    from omm_colloid.protocol import check_settings
+    for kw, needle in [({"potential": "power"}, "settings.potential 'power': the evolver engine"),
+                       ({"platform": "CPU"}, "settings.platform 'CPU': the evolver engine"),
+                       ({"saddle_kick": 0.01}, "settings.saddle_kick 0.01: the evolver"),
+                       ({"repulsion": {"p": 100.0}}, "settings.repulsion")]:
+        with pytest.raises(ValueError, match=needle):
+            check_settings(DryingSettings(engine="evolver", **kw))
+    with pytest.raises(ValueError, match="settings.platform 'CPU': the numpy engine"):
+        check_settings(DryingSettings(engine="numpy", platform="CPU"))
+    check_settings(DryingSettings(engine="numpy", potential="power", regularization=0.1))
+    for opts, needle in [({"steric_shell": 0.6}, "steric_shell: must lie in [0, 0.5), got 0.6"),
+                         ({"max_dv": 0}, "max_dv: must lie in (0, 0.1], got 0"),
+                         ({"line_points": 2}, "line_points: must be at least 3, got 2"),
+                         ({"start_gap": -1}, "start_gap: must be above 0, got -1"),
+                         ({"max_steps": 0}, "max_steps: must be at least 1, got 0"),
+                         ({"snap_fraction": 2}, "snap_fraction: must lie in [0, 1), got 2")]:
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            check_options(opts)
+    check_options({"steric_shell": 0.05, "line_points": 6, "max_steps": None, "kick": 0})
+
+
+def test_a_resume_without_the_engine_state_says_it_starts_afresh(tmp_path, capsys):
+    from omm_colloid.protocol import _load_checkpoint
+    out = str(tmp_path / "r")
+    dry(Colloids.uniform(4, 90.0), DryingSettings(), out_dir=out, should_stop=_stop_after(5))
+
+    class Engine:   # an engine with a state of its own, which the checkpoint lacks
+        checkpoint_files = ("engine_state.fe",)
+        loaded = False
+
+        def set_positions(self, pos):
+            pass
+
+        def load_state(self, out_dir):
+            Engine.loaded = True
+    _load_checkpoint(out, Engine())
+    assert not Engine.loaded
+    assert "resumes on a fresh one around the checkpoint's spheres, which is not the " \
+        "uninterrupted run" in capsys.readouterr().err
 
 
 def test_the_cli_says_how_to_go_on_after_an_interrupt_before_any_step(tmp_path):

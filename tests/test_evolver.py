@@ -437,6 +437,9 @@ def test_short_run_writes_the_protocol_files(tmp_path):
     assert float(rows[1]["volume"]) == pytest.approx(0.99 * float(rows[0]["volume"]))
     t = mdtraj.load(str(out / "trajectory.dcd"), top=str(out / "topology.pdb"))
     assert t.n_frames == 3 and t.n_atoms == 4
+    # topology.pdb holds frame 0, the start relaxed (it held the unrelaxed start, 0.3 a away)
+    pdb = mdtraj.load(str(out / "topology.pdb"))
+    assert np.max(np.abs(pdb.xyz[0] - t.xyz[0])) < 1e-4   # nm = a; the PDB's 0.001 A
     m = float(((t.xyz[-1] - t.xyz[-1].mean(0)) ** 2).sum())   # mdtraj nm = a
     assert m == pytest.approx(r.second_moment, rel=1e-4)
     fin = json.load(open(out / "final.json"))
