@@ -1010,9 +1010,7 @@ class Backend:
         self.settings = settings
         self.topology = make_topology(colloids.n)
         self.a = colloids.a
-        shell = float(self.opt["steric_shell"])
-        if not 0.0 <= shell < 0.5:
-            raise ValueError(f"steric_shell {shell}: must be in [0, 0.5)")
+        shell = float(self.opt["steric_shell"])   # in [0, 0.5): check_options
         self.a_wet = self.a * (1.0 - shell)   # the wetted core (Young's angle acts here)
         self.th = colloids.theta_deg
         self.cth = np.cos(np.deg2rad(self.th))

@@ -294,7 +294,7 @@ def test_steric_shell_moves_young_angle_to_the_core():
         assert "/2)" in open(os.path.join(b.workdir, "droplet.fe")).read()   # d0 = 1 + 1
     finally:
         b.close()
-    with pytest.raises(ValueError, match="steric_shell 0.6"):
+    with pytest.raises(ValueError, match=r"steric_shell: must lie in \[0, 0.5\), got 0.6"):
         ev.Backend(col, DryingSettings(), {"steric_shell": 0.6})
 
 
@@ -584,6 +584,7 @@ def test_a_mesh_failure_fails_the_run_and_keeps_the_surface(tmp_path, monkeypatc
     with the frames so far and the surface as it failed, a datafile Evolver loads again."""
     out = tmp_path / "run"
     out.mkdir()
+    monkeypatch.delitem(ev.EVOLVER_RANGES, "max_penetration")   # a user's must be positive
     r = ev.dry(Colloids.uniform(3, 90.0), DryingSettings(engine="evolver", seed=1),
                out_dir=str(out), options={"line_points": 6, "etol": 1e-4, "settle": 0,
                                           "max_penetration": -10.0})
