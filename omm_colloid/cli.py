@@ -397,8 +397,9 @@ def _cmd_dry(args, parser):
                      f"eigenvalues, lowest {st['lowest_eigenvalue']:.3g} gamma_D)")
         ev = getattr(result, "evolver", None) or {}
         if ev.get("unconverged_steps"):
-            crit += (f"\n{ev['unconverged_steps']} of {len(result.frames)} volume steps ended at "
-                     "the Evolver's round limit without converging (final.json evolver)")
+            crit += (f"\n{ev['unconverged_steps']} relaxations (a step redone in halves counts "
+                     "each try) ended at the Evolver's round limit without converging "
+                     "(final.json evolver.unconverged_steps)")
         rx = result.relaxation
         if rx is not None and not rx["met"]:
             crit += (f"\nfinal state NOT relaxed: largest force {rx['max_force']:.3g} gamma_D a, "

@@ -185,8 +185,9 @@ SETTINGS_RANGES = {
 }
 #: the fields of :class:`DryingSettings` that only the OpenMM engine reads (the Evolver engine
 #: has its own surface energy, excluded volume, kicks and relaxation: its engine options)
+#: (shake and saddle_kick_every are read by every engine that kicks: the Evolver's ``kick``)
 OPENMM_ONLY = ("platform", "potential", "law", "regularization", "repulsion", "saddle_kick",
-               "saddle_kick_every", "shake", "force_tol", "max_relax_rounds", "max_iterations")
+               "force_tol", "max_relax_rounds", "max_iterations")
 #: the choices of the text fields of :class:`DryingSettings`
 SETTINGS_CHOICES = {"potential": ("exp", "power"), "law": ("fd", "volume")}
 
@@ -200,12 +201,15 @@ def check_setting(key, v, name=None):
     return number_in(v, name or f"settings.{key}", kind, lo, lo_in, hi, hi_in)
 
 
-def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=None):
+def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=None,
+                   new_run=True):
     """Raise ValueError (one line, naming the field and its value) unless every field of ``s``
     is a value a drying can run with (:data:`SETTINGS_RANGES`, :data:`SETTINGS_CHOICES`, the
     engine, platform, minimizer and threads, the repulsion's and the engine's options).
     ``names`` maps a field to the name the message gives it (the command line's flags);
-    by default ``settings.<field>``. Called by :func:`dry` and by ``omm-colloid dry``."""
+    by default ``settings.<field>``. Called by :func:`dry` and by ``omm-colloid dry``.
+    ``new_run``: also refuse fields the engine does not read (:data:`OPENMM_ONLY`), which a
+    resumed run made before this check may have recorded."""
     names = names or {}
     name = lambda key: names.get(key, f"settings.{key}")  # noqa: E731
     for key in SETTINGS_RANGES:
@@ -226,7 +230,7 @@ def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=
         raise ValueError(f"{name('platform')}: {s.platform!r} is not available (available: "
                          f"{', '.join(available_platforms())})")
     check_minimizer(s.minimizer, s.engine, s.platform, name)
-    if s.engine != "openmm":   # set to other than the default, where no engine would use it
+    if new_run and s.engine != "openmm":   # set to other than the default: no engine uses it
         unused = OPENMM_ONLY if s.engine == "evolver" else ("platform",)
         default = DryingSettings()
         for key in unused:
@@ -996,7 +1000,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     the drying thread, is stopped this way).
     """
     given = settings or DryingSettings()
-    check_settings(given, colloids)
+    check_settings(given, colloids, new_run=not resume)
     if resume:
         fin = read_final(out_dir, strict=True) if out_dir is not None else None
         problem = "it holds no final.json" if fin is None else resume_mismatch(fin, colloids, given)

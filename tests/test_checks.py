@@ -320,6 +320,11 @@ def test_engine_settings_that_no_engine_would_use_are_refused():
             check_settings(DryingSettings(engine="evolver", **kw))
     with pytest.raises(ValueError, match="settings.platform 'CPU': the numpy engine"):
         check_settings(DryingSettings(engine="numpy", platform="CPU"))
+    # a resumed run recorded before the check (its engine ignored the field) goes on
+    check_settings(DryingSettings(engine="numpy", platform="CPU"), new_run=False)
+    # the Evolver kicks with its option kick, every saddle_kick_every steps
+    check_settings(DryingSettings(engine="evolver", saddle_kick_every=5, shake=0.02,
+                                  engine_options={"kick": 0.01}))
     check_settings(DryingSettings(engine="numpy", potential="power", regularization=0.1))
     for opts, needle in [({"steric_shell": 0.6}, "steric_shell: must lie in [0, 0.5), got 0.6"),
                          ({"max_dv": 0}, "max_dv: must lie in (0, 0.1], got 0"),
