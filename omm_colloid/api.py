@@ -47,7 +47,8 @@ from .forces import (CAPILLARY_NAME, REPULSION_NAME, check_repulsion, find_force
                      make_repulsion_force, set_capillary_state)
 from .geometry import DropletState, radius_for_coverage, radius_from_volume
 from .packing import second_moment
-from .protocol import check_setting, number_in
+from .protocol import check_setting
+from .ranges import number_in
 from .system import Colloids, build_system, make_topology, random_start
 
 __all__ = ["BuiltSystem", "build", "add_colloid_forces", "set_droplet_radius",

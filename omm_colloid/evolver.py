@@ -251,6 +251,7 @@ def check_options(options):
             raise ValueError(f"unknown Evolver option {key!r} "
                              f"(known: {', '.join(sorted(EVOLVER_DEFAULTS))}, binary)")
         default = EVOLVER_DEFAULTS[key]
+        whole = isinstance(default, int) or key == "max_steps"   # bool: true or false below
         if v is None and key in _NONE_OK:
             continue
         if isinstance(default, bool):
@@ -258,18 +259,15 @@ def check_options(options):
         elif isinstance(default, str):
             ok = isinstance(v, str) and (key != "scheme" or v in SCHEMES)
         else:
-            whole = isinstance(default, int) or key == "max_steps"
             ok = (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
                   and (not whole or (v >= 0 and float(v).is_integer())))
         if not ok:
             kind = ("true or false" if isinstance(default, bool) else
                     f"one of {', '.join(SCHEMES)}" if key == "scheme" else
                     "a string" if isinstance(default, str) else
-                    "a non-negative integer" if isinstance(default, int) or key == "max_steps"
-                    else "a finite number")
+                    "a non-negative integer" if whole else "a finite number")
             raise ValueError(f"Evolver option {key}: {v!r} is not {kind}")
         if key in EVOLVER_RANGES:
-            whole = isinstance(default, int) or key == "max_steps"
             number_in(v, f"Evolver option {key}", int if whole else float, *EVOLVER_RANGES[key])
     return options
 

@@ -174,7 +174,8 @@ SETTINGS_RANGES = {
     "regularization": (float, 0.0, False, 1.0, False),
     "start_coverage": (float, 0.0, False, 1.0, False),
     "force_tol": (float, 0.0, False, None, False), "max_relax_rounds": (int, 1, True, None, False),
-    "max_iterations": (int, 0, True, None, False),   # 0: no limit (OpenMM's L-BFGS) "critical_tol": (float, 0.0, False, None, False),
+    "max_iterations": (int, 0, True, None, False),   # 0: no limit (OpenMM's L-BFGS)
+    "critical_tol": (float, 0.0, False, None, False),
     "end_volume_ratio": (float, 1.0, False, None, False),
     "end_tol": (float, 0.0, False, None, False),
     "min_cos_beta": (float, 0.0, True, 1.0, False),
@@ -1058,8 +1059,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     pos = pos / np.linalg.norm(pos, axis=1)[:, None] * state.d[:, None]
         good = prev = pos
         backend.set_positions(pos)
-        frames, critical, anchor, step0, V_next, last_step = [], None, None, 0, None, None
-        kept = None
+        frames, critical, anchor, step0, V_next = [], None, None, 0, None
+        last_step = kept = None
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
             remove_earlier_run_files(out_dir)

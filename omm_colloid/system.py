@@ -43,7 +43,7 @@ class Colloids:
 
     @classmethod
     def uniform(cls, n, contact_angle_deg=90.0, radius=1.0):
-        from .protocol import number_in
+        from .ranges import number_in
         n = number_in(n, "number of spheres n", int, 2, True)
         return cls((radius,) * n, (float(contact_angle_deg),) * n)
 

@@ -26,6 +26,7 @@ from omm_colloid.system import Colloids
     ("dv", "0.01", "settings.dv: not a finite number: '0.01'"),
     ("dv", 0.99, "settings.dv: must lie in (0, 0.1], got 0.99"),
     ("force_tol", 0.0, "settings.force_tol: must be above 0"),
+    ("critical_tol", -1e-3, "settings.critical_tol: must be above 0, got -0.001"),
     ("start_coverage", 0.0, "settings.start_coverage: must lie in (0, 1)"),
     ("seed", 1.5, "settings.seed: not an integer: 1.5"),
     ("adaptive", 1, "settings.adaptive: need True or False"),
