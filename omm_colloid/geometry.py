@@ -47,6 +47,17 @@ def _d(R, a, cth):
     return np.sqrt(R * R + a * a - 2.0 * R * a * cth)
 
 
+def _cap(R, a, cth, sth, d):
+    """``A_i = 2 pi R^2 (1 - cos beta_i)``, with ``1 - cos beta = a^2 sin^2(theta) / (d (d + R -
+    a cos theta))`` where ``R > a cos theta``: ``1 - (R - a cos theta)/d`` cancels to rounding
+    as theta -> 0 or 180 deg (a sphere just inside or outside the droplet, its cap ~theta^2),
+    and came out negative there."""
+    s = R - a * cth
+    with np.errstate(divide="ignore", invalid="ignore"):
+        small = a * a * sth * sth / (d * (d + np.abs(s)))
+    return 2.0 * np.pi * R * R * np.where(s > 0, small, 1.0 - s / d)
+
+
 def _volume(R, a, cth):
     return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, _d(R, a, cth))))
 
@@ -66,7 +77,9 @@ def cos_beta(R, radii, contact_angles_deg):
 
 def cap_area(R, radii, contact_angles_deg):
     """Area ``A_i = 2 pi R^2 (1 - cos beta_i)`` of the droplet cap replaced by particle i (a^2)."""
-    return 2.0 * np.pi * R * R * (1.0 - cos_beta(R, radii, contact_angles_deg))
+    a, th = _arrays(radii, contact_angles_deg)
+    cth = np.cos(th)
+    return _cap(R, a, cth, np.sin(th), _d(R, a, cth))
 
 
 def free_area(R, radii, contact_angles_deg):
@@ -218,7 +231,8 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
 def influence_angle(R, radii, contact_angles_deg):
     """Half-angle ``psi_i = asin(a_i / d_i)`` of the circle of influence (radians)."""
     a, th = _arrays(radii, contact_angles_deg)
-    return np.arcsin(np.clip(a / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
+    with np.errstate(divide="ignore"):  # d = 0: a sphere centred on the droplet's, psi = pi/2
+        return np.arcsin(np.clip(a / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
 
 
 def contact_line_clearance(R, radii, contact_angles_deg, touch_radii=None):
@@ -338,7 +352,7 @@ class DropletState:
         self.R = float(R)
         self.d = _d(R, a, cth)
         self.cos_beta = (R - a * cth) / self.d
-        self.area = 2.0 * np.pi * R * R * (1.0 - self.cos_beta)
+        self.area = _cap(R, a, cth, np.sin(th), self.d)
         self.stiffness = 2.0 * np.pi * self.cos_beta
         self.free_area = 4.0 * np.pi * R * R - float(np.sum(self.area))
         self.psi = np.arcsin(np.clip(a / self.d, -1.0, 1.0))

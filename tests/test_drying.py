@@ -44,6 +44,15 @@ def test_octahedron_and_n9():
     assert max(f["max_overlap"] for f in r9.frames) < 1e-3
 
 
+@pytest.mark.parametrize("theta", [1e-7, 180.0 - 1e-7])
+def test_contact_angles_at_the_ends_of_their_range_dry(theta):
+    # a sphere almost wholly inside (outside) the liquid: its cap ~theta^2 had rounded to
+    # below 0 and the drying ended "failed" on NaN at its third step
+    r = dry(Colloids.uniform(4, theta), DryingSettings(seed=1))
+    assert r.status == "completed"
+    assert second_moment_at_contact(r.positions, r.colloids.a) == pytest.approx(6.0, abs=1e-6)
+
+
 def test_files_read_back(tetrahedron_run):
     r, out = tetrahedron_run
     import MDAnalysis as mda

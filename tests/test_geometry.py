@@ -29,6 +29,19 @@ def test_cap_area_limits():
     assert g.free_area(3.0, np.ones(0), np.ones(0)) == pytest.approx(4 * np.pi * 9)
 
 
+@pytest.mark.parametrize("theta", [1e-7, 1e-3, 179.999, 180.0 - 1e-7])
+def test_cap_area_of_a_sphere_just_inside_or_outside_the_droplet(theta):
+    # theta -> 0 (180): the sphere sits inside (outside) the droplet, tangent to it, d = R -+ a;
+    # its cap tends to 2 pi R^2 a^2 theta'^2 / (2 d^2) with theta' = theta or 180 - theta.
+    # 1 - (R - a cos theta)/d cancels there to rounding (it had given 0 or < 0, and NaN forces)
+    R, a = 2.5, 1.0
+    t = np.deg2rad(min(theta, 180.0 - theta))
+    d = R - a if theta < 90 else R + a
+    limit = np.pi * R * R * (a * t / d) ** 2
+    assert g.cap_area(R, a, theta)[0] == pytest.approx(limit, rel=1e-5, abs=0.0)
+    assert g.DropletState(R, [a], [theta]).area[0] == g.cap_area(R, a, theta)[0]
+
+
 def _lens_by_quadrature(R, a, d):
     # cross-section of the intersection along the axis of centres
     def area(z):
