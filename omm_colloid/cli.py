@@ -232,18 +232,21 @@ def _parse_dry(args, parser):
     except ValueError as e:
         fail(f"--config: {e}")
     eopts = dict(opts["engine_options"] or {})
+    given = set()          # the keys the command line sets (it overrides the config's)
     for item in args.engine_option or []:
         key, eq, text = item.partition("=")
         if not eq or not key.strip():
             fail(f"--engine-option: {item!r} is not KEY=VALUE")
+        given.add(key.strip())
         try:
             eopts[key.strip()] = json.loads(text)
         except ValueError:
             eopts[key.strip()] = text
-    try:
-        check_engine_options(opts["engine"], eopts)
-    except ValueError as e:
-        fail(f"--engine-option: {e}")
+    for key, value in eopts.items():   # each option is checked on its own: name its source
+        try:
+            check_engine_options(opts["engine"], {key: value})
+        except ValueError as e:
+            fail(f"{'--engine-option' if key in given else '--config [engine_options]'}: {e}")
     out = opts["out"] or f"dry-N{n}-seed{seed}"
     problem = out_dir_problem(out, args.overwrite)
     if problem:

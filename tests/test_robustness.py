@@ -255,7 +255,9 @@ def test_config_file_and_override(tmp_path):
                                           ("[repulsion]\neps = -1", "repulsion.eps"),
                                           ("[repulsion]\ncut = 0.9", "repulsion.cut: must be above 1, got 0.9"),
                                           ("contact-angle = 90\ncontact-angles = [90, 90, 90]",
-                                           "not both")])
+                                           "not both"),
+                                          ('engine = "evolver"\n[engine_options]\nsteric_shell = -1',
+                                           "--config [engine_options]: Evolver option steric_shell")])
 def test_bad_config(tmp_path, text, needle):
     (tmp_path / "bad.toml").write_text(text)
     p = _cli("dry", "--config", "bad.toml", "--out", "o", cwd=tmp_path)
