@@ -73,6 +73,7 @@ best-fit centre).
 from __future__ import annotations
 
 import collections
+import functools
 import math
 import os
 import shutil
@@ -323,14 +324,29 @@ def find_evolver(path=None):
     if cand:
         found = shutil.which(cand)
         if found:
-            return found
+            return _is_evolver(found)
         raise EvolverNotFound(f"Surface Evolver binary {cand!r} not found")
     for name in EVOLVER_NAMES:
         found = shutil.which(name)
         if found:
-            return found
+            return _is_evolver(found)
     raise EvolverNotFound("Surface Evolver not found on PATH (install it: "
                           "apt-get install evolver-nox)")
+
+
+@functools.lru_cache(maxsize=None)
+def _is_evolver(binary):
+    """``binary`` if ``binary -V`` prints Surface Evolver's banner, else EvolverNotFound: another
+    program (``binary=/usr/bin/true``) had started and the run failed at its first step."""
+    try:
+        out = subprocess.run([binary, "-V"], stdin=subprocess.DEVNULL, capture_output=True,
+                             timeout=30).stdout
+    except (OSError, subprocess.SubprocessError) as e:
+        raise EvolverNotFound(f"{binary!r} does not run as Surface Evolver ({e})") from None
+    if b"Surface Evolver" not in out:
+        raise EvolverNotFound(f"{binary!r} is not Surface Evolver ({binary} -V prints no "
+                              "'Surface Evolver' banner)")
+    return binary
 
 
 def _frame(e):

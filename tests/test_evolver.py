@@ -6,6 +6,7 @@ Tests that run Evolver are skipped when the binary is missing (``.ci/run`` insta
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -215,6 +216,19 @@ def test_missing_binary_error(monkeypatch, tmp_path):
     assert p.returncode == 2
     last = p.stderr.strip().splitlines()[-1]
     assert "--engine evolver" in last and "not found" in last
+
+
+def test_a_binary_that_is_not_evolver_is_refused(tmp_path):
+    # it had started, exited at once, and the run failed ("Surface Evolver exited (code 0)")
+    true = shutil.which("true")
+    with pytest.raises(ev.EvolverNotFound, match="is not Surface Evolver"):
+        ev.find_evolver(true)
+    p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "4", "--engine",
+                        "evolver", "--engine-option", f"binary={true}",
+                        "--out", str(tmp_path / "x"), "--quiet"], capture_output=True, text=True)
+    assert p.returncode == 2 and not (tmp_path / "x").exists()
+    last = p.stderr.strip().splitlines()
+    assert len(last) == 1 and "is not Surface Evolver" in last[0], p.stderr
 
 
 def _richardson(e12, e16):
