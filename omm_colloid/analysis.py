@@ -5,11 +5,12 @@ every class here converts back with :data:`ANGSTROM_PER_A` and reports lengths i
 The droplet centre is the origin of the simulation box.
 
 - :class:`SecondMoment`: ``M = sum_i |r_i - r_0|^2`` (a^2, summed, not averaged; ``r_0`` the
-  centroid) and the radius of gyration ``R_g = sqrt(M / N)`` (a), per frame.
+  centroid, :func:`omm_colloid.packing.second_moment`) and the radius of gyration
+  ``R_g = sqrt(M / N)`` (a), per frame.
 - :class:`Contacts`: the contact pairs of every frame, by
   :func:`omm_colloid.packing.contact_pairs`: centre distance below ``(1 + tol)(a_i + a_j)`` with
-  ``tol`` = :data:`omm_colloid.packing.CONTACT_TOLERANCE` = 1 % of d0 (the excluded-volume force
-  at that gap is ~1e-4 gamma_D a). In the simulated critical packings of N = 4..29
+  ``tol`` = :data:`omm_colloid.packing.CONTACT_TOLERANCE` = 1 % of d0 (where the excluded-volume
+  force is cut off: it is 0 at that gap and ~2e-4 gamma_D a at 0.1 %). In the simulated critical packings of N = 4..29
   (``runs/table1.py``) the counted pairs sit at gaps of 4e-4 to 9.3e-3 d0 (below 1.2e-3 for
   N <= 18) and the nearest uncounted pair at 1.0e-2 d0 or more, so for N >= 19 the count
   depends on the tolerance (README, Table 1).
@@ -19,7 +20,9 @@ The droplet centre is the origin of the simulation box.
   :func:`omm_colloid.geometry.influence_angle` on the undeformed interface, where
   ``|r_i| = d_i(R)``), their coverage ``sum_i (1 - cos psi_i) / 2`` of the sphere, and the
   smallest circle gap ``min_{i<j} [theta_ij - (psi_i + psi_j)]`` (degrees; 0 when two circles
-  touch, negative when spheres are pushed off the interface).
+  touch, which for identical spheres on the interface is when they touch; spheres at unequal
+  depths, of other radii or contact angles, touch at a negative gap (e.g. -15 deg for 30 and
+  150 deg at R = 4 a), so it is no contact criterion for them: :class:`Contacts` is).
 
 Example
 -------
@@ -36,7 +39,7 @@ import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 
 from .output import PDB_FIELD_ERROR, pdb_field_error, read_final
-from .packing import CONTACT_TOLERANCE, contact_pairs
+from .packing import CONTACT_TOLERANCE, contact_pairs, second_moment
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
            "analyze_run", "ANALYSIS_COLUMNS", "load_run_frames", "start_from_run", "StartError"]
@@ -74,9 +77,7 @@ class SecondMoment(AnalysisBase):
         self.results.second_moment = np.zeros(self.n_frames)
 
     def _single_frame(self):
-        r = _positions_a(self._ag)
-        c = r - r.mean(axis=0)
-        self.results.second_moment[self._frame_index] = np.einsum("ij,ij->", c, c)
+        self.results.second_moment[self._frame_index] = second_moment(_positions_a(self._ag))
 
     def _conclude(self):
         self.results.radius_of_gyration = np.sqrt(self.results.second_moment / self._ag.n_atoms)

@@ -341,7 +341,7 @@ def _how_to_go_on(out):
 
 def _cmd_dry(args, parser):
     import signal
-    from .protocol import dry
+    from .protocol import dry, off_droplet_summary
 
     start = None
     if args.resume:
@@ -403,6 +403,12 @@ def _cmd_dry(args, parser):
             crit += (f"\n{ev['unconverged_steps']} relaxations (a step redone in halves counts "
                      "each try) ended at the Evolver's round limit without converging "
                      "(final.json evolver.unconverged_steps)")
+        off = off_droplet_summary(result.frames)
+        if off["frames"]:
+            crit += (f"\nin {off['frames']} of {len(result.frames)} frames (from frame "
+                     f"{off['first_frame']}) a sphere no longer met the spherical droplet's "
+                     f"surface (up to {off['max']:.3g} a off it), where the linear law is "
+                     "extrapolated (frames.csv off_droplet)")
         rx = result.relaxation
         if rx is not None and not rx["met"]:
             crit += (f"\nfinal state NOT relaxed: largest force {rx['max_force']:.3g} gamma_D a, "

@@ -59,7 +59,9 @@ import numpy as np
 from scipy.optimize import brentq, minimize
 
 from .geometry import center_distance, cos_beta, liquid_volume
+from .packing import contact_pairs, max_overlap, min_angle_deg
 from .protocol import DryingSettings, dry
+from .rigidity import unit_directions as _unit
 from .system import Colloids
 
 __all__ = ["CONTACT_TOL", "CriticalSettings", "critical_packing", "refine_jammed",
@@ -93,13 +95,7 @@ class CriticalSettings:
 
 def min_separation_deg(dirs):
     """Smallest angle between two of the directions ``dirs`` (any lengths), degrees."""
-    from .packing import min_angle_deg
     return min_angle_deg(dirs)
-
-
-def _unit(p):
-    p = np.asarray(p, float)
-    return p / np.linalg.norm(p, axis=1)[:, None]
 
 
 def _r_min(a, th):
@@ -242,20 +238,15 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
     e, R = best
     dots = np.clip(np.einsum("ij,ij->i", e, e0), -1.0, 1.0)
     info["rms_shift_deg"] = float(np.rad2deg(np.sqrt(np.mean(np.arccos(dots) ** 2))))
-    p = e * center_distance(R, a, th)[:, None]
-    dist = np.linalg.norm(p[iu] - p[ju], axis=1)
-    info["max_overlap"] = float(max(0.0, np.max(1.0 - dist / (a[iu] + a[ju]))))
+    info["max_overlap"] = max_overlap(e * center_distance(R, a, th)[:, None], a)
     return e, float(R), info
 
 
 def touching_pairs(positions, colloids: Colloids, tol=CONTACT_TOL):
-    """Index pairs ``(i, j)``, i < j, of touching spheres: ``|r_i - r_j| <= (1 + tol)(a_i + a_j)``
-    (positions in a)."""
-    p = np.asarray(positions, float)
-    iu, ju = np.triu_indices(len(p), 1)
-    dist = np.linalg.norm(p[iu] - p[ju], axis=1)
-    keep = dist <= (1.0 + tol) * (colloids.a[iu] + colloids.a[ju])
-    return np.stack([iu[keep], ju[keep]], axis=1)
+    """Index pairs ``(i, j)``, i < j, of touching spheres: ``|r_i - r_j| < (1 + tol)(a_i + a_j)``
+    (positions in a; :func:`omm_colloid.packing.contact_pairs` at the refined packing's
+    tolerance)."""
+    return contact_pairs(positions, colloids.a, tol)
 
 
 def rigidity_counts(positions, colloids: Colloids):
@@ -292,9 +283,7 @@ def anneal_jammed(e, colloids: Colloids, R, sigma=0.15, patience=15, budget_s=60
     rec = {"kicks": 0, "accepted": 0, "R_start": float(R)}
     fails = 0
     while fails < patience and time.time() - t0 < budget_s:
-        c = np.clip(e @ e.T, -1.0, 1.0)
-        np.fill_diagonal(c, -1.0)
-        t_min = float(np.arccos(c.max()))
+        t_min = float(np.deg2rad(min_angle_deg(e)))
         k = rng.normal(scale=sigma * t_min / np.sqrt(2.0), size=e.shape)
         k -= np.einsum("ij,ij->i", k, e)[:, None] * e
         trial = _unit(e + k)

@@ -351,14 +351,16 @@ def effective_free_area(state: DropletState, regularization: float) -> float:
 def capillary_weights(state: DropletState):
     """Per-particle coefficients of both laws at a droplet state, clamped where cos(beta) < 0.
 
-    Returns ``k, w, q, A`` with ``k_i = 2 pi cos(beta_i)``, ``w_i = sqrt(k_i A_i cos(beta_i))``,
-    ``q_i = k_i cos(beta_i)`` and ``A_i``. Where ``cos(beta_i) <= 0`` (strongly wetting spheres on a
+    Returns ``k, w, q, A, K`` with ``k_i = 2 pi cos(beta_i)``, ``w_i = sqrt(k_i A_i cos(beta_i))``,
+    ``q_i = k_i cos(beta_i)``, ``A_i`` and law "volume"'s ``K = sum_i k_i cos(beta_i)^2``
+    (gamma_D, a float). Where ``cos(beta_i) <= 0`` (strongly wetting spheres on a
     tiny droplet) the linear law means nothing; the coefficients are set to 0 there and the
     protocol ends the drying before it happens (see protocol).
     """
     cb = np.clip(state.cos_beta, 0.0, None)
     k = 2.0 * np.pi * cb
-    return k, np.sqrt(k * state.area * cb), k * cb, state.area
+    q = k * cb
+    return k, np.sqrt(k * state.area * cb), q, state.area, float(np.sum(q * cb))
 
 
 def capillary_hessian_parts(state: DropletState, law="fd", regularization=0.0):
@@ -370,11 +372,10 @@ def capillary_hessian_parts(state: DropletState, law="fd", regularization=0.0):
     rank 1 or 2, which the Newton relaxation (:mod:`omm_colloid.newton`) keeps apart."""
     if law not in CAPILLARY_LAWS:
         raise ValueError(f"unknown capillary law {law!r} (expected one of {CAPILLARY_LAWS})")
-    k, w, q, A = capillary_weights(state)
+    k, w, q, A, K = capillary_weights(state)
     D = effective_free_area(state, regularization)
     if law == "fd":
         return k, w[:, None], np.array([[1.0 / D]])
-    K = float(np.sum(q * np.clip(state.cos_beta, 0.0, None)))
     return k, np.stack([q, A], axis=1), np.array([[0.0, 1.0 / D], [1.0 / D, K / D ** 2]])
 
 
@@ -403,7 +404,7 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
     regularization : float
         Floor ``delta`` of the free area (:func:`effective_free_area`).
     """
-    k, w, q, A = capillary_weights(state)
+    k, w, q, A, K = capillary_weights(state)
     inner = force.getInnerContext(context)
     inner_system = inner.getSystem()
     names = [force.getCollectiveVariableName(i) for i in range(force.getNumCollectiveVariables())]
@@ -421,7 +422,7 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
     D = effective_free_area(state, regularization)
     context.setParameter("Dfree", D)
     if "Q" in names:
-        context.setParameter("Kcoll", float(np.sum(q * np.clip(state.cos_beta, 0.0, None))))
+        context.setParameter("Kcoll", K)
 
 
 def find_force(system, name):

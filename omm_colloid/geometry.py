@@ -41,21 +41,27 @@ def _arrays(radii, contact_angles_deg):
     return a, th
 
 
-# The formulas, on validated arrays (a, cos theta): the public functions below and the hot
-# paths (DropletState, the root search of radius_from_volume) all call these.
+# The formulas, on validated arrays (a, cos theta): the root search of radius_from_volume and
+# DropletState call these; the public per-sphere functions below read DropletState.
 def _d(R, a, cth):
     return np.sqrt(R * R + a * a - 2.0 * R * a * cth)
 
 
 def _cap(R, a, cth, sth, d):
-    """``A_i = 2 pi R^2 (1 - cos beta_i)``, with ``1 - cos beta = a^2 sin^2(theta) / (d (d + R -
-    a cos theta))`` where ``R > a cos theta``: ``1 - (R - a cos theta)/d`` cancels to rounding
-    as theta -> 0 or 180 deg (a sphere just inside or outside the droplet, its cap ~theta^2),
-    and came out negative there."""
-    s = R - a * cth
-    with np.errstate(divide="ignore", invalid="ignore"):
-        small = a * a * sth * sth / (d * (d + np.abs(s)))
-    return 2.0 * np.pi * R * R * np.where(s > 0, small, 1.0 - s / d)
+    """``A_i = 2 pi R^2 (1 - cos beta_i)``. Where ``1 - cos beta = 1 - (R - a cos theta)/d`` is
+    below 1e-6 it has lost digits to rounding (theta -> 0 or 180 deg: a sphere just inside or
+    outside the droplet, its cap ~theta^2; it came out <= 0 there), and the same quantity is
+    taken as ``a^2 sin^2(theta) / (d (d + R - a cos theta))``, which does not cancel (the
+    two agree to ~1e-10 at the switch; above it every cap is the one of earlier versions, to
+    the bit, so recorded trajectories are unchanged)."""
+    with np.errstate(divide="ignore", invalid="ignore"):   # d = 0: R = a at theta = 0
+        one_minus = 1.0 - (R - a * cth) / d
+        small = one_minus < 1e-6
+        if np.any(small):
+            s = R - a * cth
+            exact = a * a * sth * sth / (d * (d + np.abs(s)))
+            one_minus = np.where(small & (s > 0), exact, one_minus)
+    return 2.0 * np.pi * R * R * one_minus
 
 
 def _volume(R, a, cth):
@@ -70,21 +76,17 @@ def center_distance(R, radii, contact_angles_deg):
 
 def cos_beta(R, radii, contact_angles_deg):
     """``cos(beta_i) = (R - a_i cos theta_i) / d_i`` (dimensionless)."""
-    a, th = _arrays(radii, contact_angles_deg)
-    cth = np.cos(th)
-    return (R - a * cth) / _d(R, a, cth)
+    return DropletState(R, radii, contact_angles_deg).cos_beta
 
 
 def cap_area(R, radii, contact_angles_deg):
     """Area ``A_i = 2 pi R^2 (1 - cos beta_i)`` of the droplet cap replaced by particle i (a^2)."""
-    a, th = _arrays(radii, contact_angles_deg)
-    cth = np.cos(th)
-    return _cap(R, a, cth, np.sin(th), _d(R, a, cth))
+    return DropletState(R, radii, contact_angles_deg).area
 
 
 def free_area(R, radii, contact_angles_deg):
     """Free area ``D = 4 pi R^2 - sum_i A_i`` (a^2). Negative once the caps would overlap."""
-    return 4.0 * np.pi * R * R - np.sum(cap_area(R, radii, contact_angles_deg))
+    return DropletState(R, radii, contact_angles_deg).free_area
 
 
 def lens_volume(R, a, d):
@@ -168,10 +170,9 @@ def spherical_hessian(R, radii, contact_angles_deg):
     ``k c = 2 pi cos(beta) A cos(beta) / D``; MODEL.md's law (``--law volume``) has ``2 k c``."""
     a, th = _arrays(radii, contact_angles_deg)
     cth = np.cos(th)
-    d = _d(R, a, cth)
-    cb = (R - a * cth) / d
-    x, cap, _ = _cut(R, a, d)
-    D = 4.0 * np.pi * R * R - float(np.sum(cap))
+    st = DropletState(R, a, np.rad2deg(th))
+    d, cb, D = st.d, st.cos_beta, st.free_area
+    x = R * cb                      # the cut plane's distance from the droplet centre
     t = np.pi * R * R * (1.0 - cb * cb) / D
     p = 2.0 / R
     dcap = 4.0 * np.pi * R - 2.0 * np.pi * x - 2.0 * np.pi * R * R / d
@@ -230,9 +231,7 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
 
 def influence_angle(R, radii, contact_angles_deg):
     """Half-angle ``psi_i = asin(a_i / d_i)`` of the circle of influence (radians)."""
-    a, th = _arrays(radii, contact_angles_deg)
-    with np.errstate(divide="ignore"):  # d = 0: a sphere centred on the droplet's, psi = pi/2
-        return np.arcsin(np.clip(a / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
+    return DropletState(R, radii, contact_angles_deg).psi
 
 
 def contact_line_clearance(R, radii, contact_angles_deg, touch_radii=None):
@@ -345,8 +344,8 @@ class DropletState:
     __slots__ = ("R", "d", "cos_beta", "area", "stiffness", "free_area", "psi")
 
     def __init__(self, R, radii, contact_angles_deg):
-        # center_distance, cos_beta, cap_area and influence_angle with d computed once
-        # (one DropletState per volume step; tested equal to the functions)
+        # the one place of these formulas (one DropletState per volume step; cos_beta, cap_area,
+        # free_area and influence_angle read it)
         a, th = _arrays(radii, contact_angles_deg)
         cth = np.cos(th)
         self.R = float(R)
@@ -355,7 +354,8 @@ class DropletState:
         self.area = _cap(R, a, cth, np.sin(th), self.d)
         self.stiffness = 2.0 * np.pi * self.cos_beta
         self.free_area = 4.0 * np.pi * R * R - float(np.sum(self.area))
-        self.psi = np.arcsin(np.clip(a / self.d, -1.0, 1.0))
+        with np.errstate(divide="ignore"):  # d = 0: a sphere centred on the droplet's, pi/2
+            self.psi = np.arcsin(np.clip(a / self.d, -1.0, 1.0))
 
 
 def droplet_state(R, radii, contact_angles_deg):

@@ -45,6 +45,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from .packing import second_moment as _moment
+
 __all__ = ["MinMomentSettings", "cache_dir", "local_minimum", "polish", "min_moment_cluster",
            "min_moment_clusters", "MAX_N", "starts_for"]
 
@@ -89,11 +91,6 @@ def cache_dir():
         return env
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return os.path.join(base, "omm-colloid")
-
-
-def _moment(x):
-    c = x - x.mean(axis=0)
-    return float(np.einsum("ij,ij->", c, c))
 
 
 class Compressor:

@@ -10,7 +10,7 @@ two engines minimise the same function.
 Energy (reduced units: length a, energy gamma_D a^2, force gamma_D a), ``U = U_cap + U_R``:
 
 - capillary, with ``u_i = |r_i| - d_i(R0)`` and the coefficients of
-  :func:`omm_colloid.forces.capillary_weights` (``k_i, w_i, q_i, A_i``) and the regularised
+  :func:`omm_colloid.forces.capillary_weights` (``k_i, w_i, q_i, A_i, K``) and the regularised
   free area ``D`` of :func:`omm_colloid.forces.effective_free_area`:
 
   - law ``fd``: ``U_cap = sum_i k_i u_i^2 / 2 + W^2 / (2 D)``, ``W = sum_i w_i u_i``;
@@ -51,7 +51,7 @@ def capillary_energy(pos, state, law="fd", regularization=0.05):
     :func:`omm_colloid.forces.make_capillary_force`).
     """
     p = np.asarray(pos, dtype=float)
-    k, w, q, A = capillary_weights(state)
+    k, w, q, A, K = capillary_weights(state)
     D = effective_free_area(state, regularization)
     r = np.sqrt(np.einsum("ij,ij->i", p, p))
     u = r - state.d
@@ -62,7 +62,6 @@ def capillary_energy(pos, state, law="fd", regularization=0.05):
     elif law == "volume":
         Q = float(q @ u)
         S = float(A @ u)
-        K = float(np.sum(q * np.clip(state.cos_beta, 0.0, None)))
         energy = 0.5 * float(k @ (u * u)) + Q * S / D + K * S * S / (2.0 * D * D)
         dudr = k * u + q * (S / D) + A * (Q / D) + A * (K * S / (D * D))
     else:
@@ -96,7 +95,8 @@ def repulsion_energy(pos, radii, form="exp", eps=None, p=None, cut=None):
     energy = 0.5 * float(np.sum(pair_u))            # each pair twice
     dudr = dudx / d0[i, j]
     # sum_j dU(r_ij)/dr_ij (r_i - r_j) / r_ij over ordered pairs (i, j): the full gradient
-    g = (dudr / r[i, j])[:, None] * diff[i, j]
+    # (coincident spheres, r = 0: no direction, no force, as OpenMM's pair force gives)
+    g = (dudr / np.where(r[i, j] > 0.0, r[i, j], np.inf))[:, None] * diff[i, j]
     np.add.at(grad, i, g)
     return energy, grad
 

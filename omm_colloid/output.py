@@ -7,6 +7,7 @@ frame is flushed as it is written, so an interrupted run keeps all the frames it
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -20,9 +21,11 @@ from openmm import app, unit
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
            "json_text", "check_out_dir", "out_dir_problem", "read_final"]
 
-#: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2, deg).
+#: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
+#: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
+#: no longer meets the spherical droplet's (the linear law is extrapolated for it there).
 FRAME_COLUMNS = ["frame", "volume", "droplet_radius", "second_moment", "energy", "max_force",
-                 "max_overlap", "n_contacts", "free_area", "min_angle_deg"]
+                 "max_overlap", "n_contacts", "free_area", "min_angle_deg", "off_droplet"]
 
 
 def atomic_write_text(path, text):
@@ -267,11 +270,24 @@ class RunWriter:
         self._dcd_fh = open(self.paths["trajectory"], "r+b" if append else "wb")
         self._dcd = DCDWriter(self._dcd_fh, topology.getNumAtoms(), append=append,
                               keep_frames=keep_frames)
-        if append and keep_frames is not None:
+        if append:
             with open(self.paths["frames"], newline="") as fh:
                 lines = fh.readlines()
-            if len(lines) > keep_frames + 1:        # the header line and keep_frames rows
-                atomic_write_text(self.paths["frames"], "".join(lines[:keep_frames + 1]))
+            cut = keep_frames is not None and len(lines) > keep_frames + 1  # header + rows
+            if cut:
+                lines = lines[:keep_frames + 1]
+            if lines and lines[0].strip().split(",") != FRAME_COLUMNS:
+                # a run written before a column was added: the header gets it, the
+                # earlier rows an empty field (read back as nan)
+                old = list(csv.DictReader(lines))
+                buf = io.StringIO()
+                w = csv.DictWriter(buf, fieldnames=FRAME_COLUMNS, restval="",
+                                   extrasaction="ignore", lineterminator="\r\n")
+                w.writeheader()
+                w.writerows(old)
+                atomic_write_text(self.paths["frames"], buf.getvalue())
+            elif cut:
+                atomic_write_text(self.paths["frames"], "".join(lines))
         self._csv_fh = open(self.paths["frames"], "a" if append else "w", newline="")
         self._csv = csv.DictWriter(self._csv_fh, fieldnames=FRAME_COLUMNS)
         if not append:
@@ -280,7 +296,6 @@ class RunWriter:
         self.n_frames = 0
 
     def _write_topology(self, positions):
-        import io
         buf = io.StringIO()
         app.PDBFile.writeFile(self.topology, np.asarray(positions) * unit.nanometer, buf)
         atomic_write_text(self.paths["topology"], pdb_with_spheres(buf.getvalue(),

@@ -13,13 +13,17 @@ __all__ = ["CONTACT_TOLERANCE", "second_moment", "contact_pairs", "max_overlap",
            "reference_angle_deg", "close_contacts", "is_rigid"]
 
 #: Two spheres are in contact when their centre distance is below ``(1 + tol) (a_i + a_j)``.
-#: 1 % of d0: the excluded-volume force at that gap is ~1e-4 gamma_D a (forces.py), far below
-#: the capillary forces of a packed cluster, while contacts under load sit within 0.5 %.
+#: 1 % of d0: where the excluded-volume force is cut off (forces.py; ~2e-4 gamma_D a at a 0.1 %
+#: gap), far below the capillary forces of a packed cluster; contacts under load sit within 0.5 %.
 CONTACT_TOLERANCE = 0.01
 
 
 def second_moment(pos):
-    """``M = sum_i |r_i - r_0|^2``, ``r_0`` the centroid (units of a^2), summed, not averaged."""
+    """``M = sum_i |r_i - r_0|^2``, ``r_0`` the centroid (units of a^2), summed, not averaged.
+
+    The paper's M (identical spheres) is about the centre of mass, which is the centroid there.
+    For spheres of other sizes this stays the unweighted sum about the centroid (what the
+    minimal-moment tables rank), not a mass-weighted moment."""
     p = np.asarray(pos, dtype=float)
     c = p - p.mean(axis=0)
     return float(np.einsum("ij,ij->", c, c))

@@ -295,6 +295,7 @@ class DryingResult:
             "schedule": self.schedule,
             "stability": self.stability,
             "relaxation": self.relaxation,
+            "off_droplet": off_droplet_summary(self.frames),
             "config": {"n": self.colloids.n, "radii": list(self.colloids.radii),
                        "contact_angles": list(self.colloids.contact_angles_deg),
                        **asdict(self.settings)},
@@ -1167,14 +1168,16 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                                "; last good frame kept")
                     break
                 good = pos
-                u = np.linalg.norm(pos, axis=1) - state.d
+                dist = np.linalg.norm(pos, axis=1)
+                u = dist - state.d
                 ov, n_contacts = overlap_and_contacts(pos, a)
                 row = {"frame": len(frames), "volume": V, "droplet_radius": R,
                        "second_moment": second_moment(pos), "energy": energy, "max_force": fmax,
                        "max_overlap": ov, "n_contacts": n_contacts,
                        "free_area": (backend.free_area(state) if hook("free_area")
                                      else state.free_area),
-                       "min_angle_deg": min_angle_deg(pos)}
+                       "min_angle_deg": min_angle_deg(pos),
+                       "off_droplet": float(np.max(np.abs(dist - R) - a))}
                 frames.append(row)
                 if writer:
                     writer.write_frame(pos, row)
@@ -1386,11 +1389,25 @@ def _sha1(path):
 
 
 def read_frames(out_dir):
-    """The rows of a run's frames.csv as dicts of numbers (``frame``, ``n_contacts`` int)."""
+    """The rows of a run's frames.csv as dicts of numbers (``frame``, ``n_contacts`` int; an
+    empty field, a column added after the row was written, is nan)."""
     import csv
     with open(os.path.join(out_dir, "frames.csv")) as fh:
-        return [{k: (int(v) if k in ("frame", "n_contacts") else float(v)) for k, v in r.items()}
-                for r in csv.DictReader(fh)]
+        return [{k: (int(v) if k in ("frame", "n_contacts") else float(v) if v else math.nan)
+                 for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def off_droplet_summary(frames):
+    """final.json's ``off_droplet``: the frames in which a sphere's surface no longer met the
+    spherical droplet's (frames.csv ``off_droplet`` > 0: a sphere pushed beyond ``R + a_i``
+    by its neighbours, or wholly inside the liquid), where the linear law is extrapolated: at
+    high contact angles a sphere can move out only ~``a (1 - cos(180 - theta))`` before
+    (0.015 a at 170 deg), and the full surface (Surface Evolver engine) lets go of it there.
+    ``{"frames", "first_frame", "max"}`` (max in a; None when no frame had one)."""
+    vals = [(f["frame"], f.get("off_droplet", math.nan)) for f in frames]
+    off = [(i, v) for i, v in vals if v > 0.0]
+    return {"frames": len(off), "first_frame": off[0][0] if off else None,
+            "max": max(v for _, v in off) if off else None}
 
 
 def _load_checkpoint(out_dir, backend):

@@ -284,8 +284,9 @@ def jam_residual(positions, radii=1.0, tol=None, centre=None):
     for a loose cluster, whose spheres the pull can still move. It does not depend on the
     size of the capillary force, so it is the same test at every contact angle. Counting
     (torques vanish identically: every force is central or along a centre line): ``N + n_c``
-    unknowns against ``3N - 3`` equations, so balance needs ``n_c >= 2N - 3`` contacts
-    among the loaded spheres (the tetrahedron's 6 at N = 4), and the signs decide.
+    unknowns, fixed only up to their scale, against ``3N - 3`` equations, so balance needs
+    ``n_c >= 2N - 2`` contacts among the loaded spheres (the tetrahedron's 6 at N = 4), and
+    the signs decide.
     """
     from scipy.optimize import nnls
 

@@ -51,7 +51,7 @@ def hessian_spectrum(force_fn, positions, h=1e-6):
     """Eigenvalues of :func:`hessian` without the three rotational zero modes (gamma_D).
 
     The rotations ``omega x r_i`` are projected out exactly (they are zero modes of the exact
-    Hessian); the remaining ``3N - 3`` eigenvalues are returned in ascending order, so
+    Hessian); the remaining ``3N - 3`` eigenvalues (:func:`spectrum`) are returned in ascending order, so
     ``spectrum[0] < 0`` means the packing is a saddle, not a minimum.
     """
     return spectrum(hessian(force_fn, positions, h), positions)
@@ -61,11 +61,12 @@ def spectrum(H, positions):
     """Eigenvalues (ascending, gamma_D) of the Hessian ``H`` (3N x 3N) of the packing at
     ``positions`` (N, 3; a), without its three rotational zero modes
     (:func:`hessian_spectrum`; ``H`` from differences or from
-    :func:`omm_colloid.newton.model_hessian`)."""
+    :func:`omm_colloid.newton.model_hessian`). Spheres all on one line through the droplet
+    centre (N = 2 at opposite poles) have two rotations, not three: ``3N - 2`` values then."""
     pos = np.asarray(positions, dtype=float)
-    # orthonormal basis of the complement of the rotations
+    # orthonormal basis of the complement of the rotations, by the rank of their span
     rot = np.stack([np.cross(np.eye(3)[a], pos).ravel() for a in range(3)], axis=1)
-    q, _ = np.linalg.qr(rot)
-    full, _ = np.linalg.qr(np.hstack([q, np.eye(pos.size)]))
-    comp = full[:, 3:]
+    u, sv, _ = np.linalg.svd(rot, full_matrices=True)
+    rank = int(np.sum(sv > 1e-9 * max(float(sv[0]), 1e-300)))
+    comp = u[:, rank:]
     return np.linalg.eigvalsh(comp.T @ H @ comp)

@@ -368,6 +368,53 @@ def test_a_started_run_interrupted_and_resumed_keeps_its_start(tmp_path):
     np.testing.assert_array_equal(fb["start"]["positions"], start[0])
 
 
+def test_spheres_off_the_droplet_are_recorded(tmp_path, tetrahedron_run):
+    """frames.csv's off_droplet is max_i(||r_i| - R| - a_i), and final.json counts the frames
+    where it is positive: at 170 deg a sphere can move out only ~0.015 a before its surface
+    leaves the droplet's, and after V_c the shrinking droplet leaves the jammed spheres (the
+    physics review measured 458 of 873 frames from frame 415, up to 0.176 a); at 90 deg the
+    tetrahedron never leaves it. A run written before the column resumes with it added."""
+    import math
+    from omm_colloid.geometry import DropletState
+    from omm_colloid.protocol import OpenMMBackend, read_frames
+    r90, out90 = tetrahedron_run
+    fin90 = json.loads((out90 / "final.json").read_text())
+    assert fin90["off_droplet"] == {"frames": 0, "first_frame": None, "max": None}
+    assert max(f["off_droplet"] for f in r90.frames) < 0.0
+    col = Colloids.uniform(4, 170.0)
+    r = dry(col, DryingSettings(seed=1), out_dir=str(tmp_path / "a"))
+    fin = json.loads((tmp_path / "a" / "final.json").read_text())
+    off = fin["off_droplet"]
+    assert off["frames"] > 0 and off["first_frame"] > fin["critical"]["frame"]
+    assert off["frames"] == sum(f["off_droplet"] > 0 for f in r.frames)
+    assert off["max"] == max(f["off_droplet"] for f in r.frames) > 0.01
+    last = r.frames[-1]                                         # the column's formula
+    dist = np.linalg.norm(r.positions, axis=1)
+    assert last["off_droplet"] == pytest.approx(np.max(np.abs(dist - last["droplet_radius"]) - 1.0),
+                                                abs=1e-9)
+    # at the first step the spheres sit at d_i(R) = R + 0.985 a, inside the reach
+    st = DropletState(r.frames[0]["droplet_radius"], col.a, col.theta_deg)
+    assert r.frames[0]["off_droplet"] == pytest.approx(float(np.max(st.d - st.R - 1.0)), abs=1e-6)
+    # an interrupted run of the format before the column, resumed
+    s = DryingSettings(seed=1)
+    straight = dry(Colloids.uniform(5, 90.0), s, out_dir=str(tmp_path / "s"))
+    cut = dry(Colloids.uniform(5, 90.0), s, out_dir=str(tmp_path / "c"),
+              backend=_interrupting(OpenMMBackend, 30)(Colloids.uniform(5, 90.0), s))
+    assert cut.status == "interrupted"
+    path = tmp_path / "c" / "frames.csv"
+    lines = path.read_text().splitlines()
+    path.write_text("".join(",".join(line.split(",")[:-1]) + "\r\n" for line in lines))
+    assert "off_droplet" not in path.read_text()
+    resumed = dry(Colloids.uniform(5, 90.0), s, out_dir=str(tmp_path / "c"), resume=True)
+    assert resumed.status == "completed" and resumed.second_moment == straight.second_moment
+    rows = read_frames(str(tmp_path / "c"))
+    assert len(rows) == len(straight.frames) and "off_droplet" in rows[0]
+    n_old = sum(math.isnan(f["off_droplet"]) for f in rows)
+    assert 0 < n_old < len(rows)
+    assert [f["off_droplet"] for f in rows[n_old:]] == [f["off_droplet"]
+                                                       for f in straight.frames[n_old:]]
+
+
 def test_a_resumed_run_stopped_hard_in_its_first_step_keeps_its_checkpoint(tmp_path):
     """A second signal (Python's KeyboardInterrupt) during the first relaxation of a resumed
     run: before, the run died in its own cleanup (``last_step`` unset, an UnboundLocalError

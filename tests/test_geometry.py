@@ -103,17 +103,26 @@ def test_coverage_radius():
     assert cov == pytest.approx(0.3)
 
 
-def test_droplet_state_equals_the_functions():
-    from omm_colloid.geometry import (DropletState, cap_area, center_distance, cos_beta,
-                                      influence_angle)
+def test_droplet_state_is_the_cut_of_two_spheres():
+    # at d_i(R) the droplet and sphere i cut in the plane x = (d^2 + R^2 - a^2) / (2 d) from the
+    # droplet centre (two spheres' radical plane): cos beta = x / R, A = 2 pi R (R - x), the
+    # triangle of the two centres and a contact-line point has the angle theta there
+    # (sin beta / a = sin theta / d); the sphere's rim is seen from the centre at asin(a / d)
+    from omm_colloid.geometry import DropletState
     a = np.array([1.0, 0.5, 2.0, 1.3])
     th = np.array([90.0, 30.0, 150.0, 170.0])
     for R in (0.7, 1.9, 6.0):
         st = DropletState(R, a, th)
-        np.testing.assert_allclose(st.d, center_distance(R, a, th), rtol=1e-14)
-        np.testing.assert_allclose(st.cos_beta, cos_beta(R, a, th), rtol=1e-14)
-        np.testing.assert_allclose(st.area, cap_area(R, a, th), rtol=1e-13)
-        np.testing.assert_allclose(st.psi, influence_angle(R, a, th), rtol=1e-14)
+        d = st.d
+        x = (d * d + R * R - a * a) / (2 * d)
+        np.testing.assert_allclose(d * d, R * R + a * a - 2 * R * a * np.cos(np.deg2rad(th)),
+                                   rtol=1e-14)
+        np.testing.assert_allclose(st.cos_beta, x / R, rtol=1e-13)
+        np.testing.assert_allclose(st.area, 2 * np.pi * R * (R - x), rtol=1e-12)
+        np.testing.assert_allclose(np.sqrt(1 - st.cos_beta ** 2), a * np.sin(np.deg2rad(th)) / d,
+                                   rtol=1e-12)          # the law of sines at the contact line
+        np.testing.assert_allclose(np.sin(st.psi), np.minimum(a / d, 1.0), rtol=1e-14)
+        assert st.free_area == pytest.approx(4 * np.pi * R * R - st.area.sum(), rel=1e-14)
 
 
 def test_radius_for_gap_puts_the_closest_pair_at_the_gap():

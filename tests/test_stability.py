@@ -45,6 +45,23 @@ def test_spectrum_removes_rotations_and_finds_a_saddle():
     assert w[0] == pytest.approx(-2.0, abs=1e-6)  # the saddle is seen
 
 
+def test_spectrum_of_spheres_on_one_line_through_the_centre():
+    # N = 2 at opposite poles: the rotation about their axis moves nothing, so two rotations
+    # are removed, not three. Radial springs k_i (|r_i| - 1)^2 / 2: the full Hessian has the
+    # radial eigenvalues k_1, k_2 and four tangential zeros, two of them the rotations. The
+    # first version dropped an arbitrary third direction and returned a mixed value.
+    k = np.array([2.0, 5.0])
+    pos = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+
+    def forces(p):
+        r = np.linalg.norm(p, axis=1)[:, None]
+        return -k[:, None] * (r - 1.0) * p / r
+
+    w = hessian_spectrum(forces, pos)
+    assert len(w) == 4
+    np.testing.assert_allclose(w, [0.0, 0.0, 2.0, 5.0], atol=1e-6)
+
+
 def test_n8_without_kick_ends_on_saddles_only():
     """Without the kick some seeds end on the square antiprism (M ~ 21.65): every such end
     state has negative Hessian eigenvalues; every 21.16 end state is a minimum. With the
