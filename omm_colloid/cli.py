@@ -86,7 +86,7 @@ def register(sub):
     add_sphere_options(d)
     d.add_argument("--seed", default=None, help="random seed of the start (default 0)")
     d.add_argument("--dv", default=None,
-                   help="relative volume step where the packing changes, in (0, 0.1] "
+                   help="relative volume step where the packing changes, in [1e-9, 0.1] "
                         "(default 0.01)")
     d.add_argument("--potential", choices=["exp", "power"], default=None,
                    help="excluded-volume form (default exp)")
@@ -247,7 +247,13 @@ def _parse_dry(args, parser):
             check_engine_options(opts["engine"], {key: value})
         except ValueError as e:
             fail(f"{'--engine-option' if key in given else '--config [engine_options]'}: {e}")
-    out = opts["out"] or f"dry-N{n}-seed{seed}"
+    out = opts["out"]
+    if out is None:
+        out = f"dry-N{n}-seed{seed}"
+    elif not isinstance(out, str):          # from a config: out = 5
+        fail(f"--config: out must be a folder name (a string), got {out!r}")
+    elif not out.strip():
+        fail(f"--out: {out!r} is no folder name")
     problem = out_dir_problem(out, args.overwrite)
     if problem:
         fail(problem)
@@ -435,6 +441,13 @@ def quiet_pipe(func, *args):
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except OSError as e:   # e.g. stdout on a full disk (> /dev/full): one line, not a traceback
+        if e.filename is None:   # a write to stdout: Python would fail again at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        where = f" ({e.filename})" if e.filename else ""
+        print(f"{os.path.basename(sys.argv[0])}: cannot go on: {e.strerror or e}{where}",
+              file=sys.stderr)
+        return 1
     except KeyboardInterrupt as e:   # Ctrl-C, or SIGTERM in a job pool (paper.run_jobs)
         import signal
         from .protocol import interrupt_signal

@@ -130,9 +130,10 @@ def _cmd_critical(args, parser):
 
     try:
         out = critical_packing(colloids, cs, seed=seed, progress=progress)
-    except KeyboardInterrupt:
-        print("omm-colloid: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        from .protocol import interrupt_signal
+        print("omm-colloid critical: interrupted", file=sys.stderr)
+        return 128 + interrupt_signal(e)
     if args.json:
         from .output import json_text
         print(json_text(out))

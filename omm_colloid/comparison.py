@@ -218,9 +218,10 @@ def compare_run(run_dir, min_moment=None):
     best-known Tammes packing of its N shipped with the package (N = 4..60):
     ``angle_deficit = 1 - theta_min / theta_Tammes`` and ``compare_packings`` of the
     directions seen from the droplet centre (``center=False``). A comparison that does not
-    apply (unequal radii; unequal contact angles for the critical packing, whose spheres then
-    sit at different heights; N out of range; no critical volume) is None, with the reason in
-    ``note``. ``min_moment``: a callable ``n -> min_moment_cluster dict`` (tests, caching).
+    apply (a run that did not complete: failed, interrupted or still running, whose
+    positions are no final cluster; unequal radii; unequal contact angles for the critical
+    packing, whose spheres then sit at different heights; N out of range; no critical volume)
+    is None, with the reason in ``note``. ``min_moment``: a callable ``n -> min_moment_cluster dict`` (tests, caching).
 
     Returns a dict with the keys :data:`RUN_COMPARISON_KEYS` (lengths in a, angles in degrees).
     Raises ValueError (one line) for a folder without a readable final.json.
@@ -246,7 +247,12 @@ def compare_run(run_dir, min_moment=None):
     else:
         from .minmoment import MAX_N
     m = out["second_moment"]
-    if 2 <= n <= MAX_N and m is not None and np.all(np.isfinite(pos)):
+    ended = out["status"] == "completed"     # failed, interrupted, running: no final cluster
+    if not ended:
+        notes.append(f"run {out['status']}: no final cluster to compare"
+                     + (" (dry --resume DIR finishes it)"
+                        if out["status"] in ("interrupted", "running") else ""))
+    elif 2 <= n <= MAX_N and m is not None and np.all(np.isfinite(pos)):
         ref = min_moment(n)
         m2 = ref["second_moment"] * radii[0] ** 2    # computed for unit spheres
         c = compare_packings(pos, ref["positions"], center=True, scale_free=True)
@@ -259,7 +265,7 @@ def compare_run(run_dir, min_moment=None):
     crit = fin.get("critical")
     angle = reference_angle_deg(n)
     if crit is None:
-        notes.append("no critical volume")
+        notes.append("no critical volume" + ("" if ended else " yet"))
     elif len(set(angles)) > 1:
         notes.append("mixed contact angles: the critical packing is not a Tammes packing")
     elif angle is None:

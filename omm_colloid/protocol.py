@@ -170,8 +170,11 @@ class DryingSettings:
 #: the range of every number in :class:`DryingSettings` (:func:`check_settings`): field ->
 #: (kind, lowest, lowest included, highest, highest included); None: no bound
 SETTINGS_RANGES = {
-    "dv": (float, 0.0, False, 0.1, True), "dv_max": (float, 0.0, False, 1.0, False),
-    "regularization": (float, 0.0, False, 1.0, False),
+    # below 1e-9 a volume step is lost to rounding or never ends (--dv 1e-300 had failed at
+    # its first step, "next_volume returned the same volume"); a floor of the free area below
+    # 1e-12 overflows the collective term to inf (1e-300: NaN at step 507)
+    "dv": (float, 1e-9, True, 0.1, True), "dv_max": (float, 1e-9, True, 1.0, False),
+    "regularization": (float, 1e-12, True, 1.0, False),
     "start_coverage": (float, 0.0, False, 1.0, False),
     "force_tol": (float, 0.0, False, None, False), "max_relax_rounds": (int, 1, True, None, False),
     "max_iterations": (int, 0, True, None, False),   # 0: no limit (OpenMM's L-BFGS)
@@ -757,6 +760,17 @@ class interrupt_once:
     def __exit__(self, *exc):
         restore_signal_handlers(self._old)
         return False
+
+
+def stop_if_interrupted(result):
+    """Raise KeyboardInterrupt(signal number) when ``result`` (a :class:`DryingResult`) ended
+    "interrupted": a caller that runs one drying after another (``omm-colloid critical``'s
+    seeds, ``rigidity --source simulated``, the run scripts) then stops at Ctrl-C or SIGTERM
+    instead of starting the next one. Returns ``result`` otherwise."""
+    import signal
+    if result.status == "interrupted":
+        raise KeyboardInterrupt(result.signal or signal.SIGINT)
+    return result
 
 
 def interrupt_signal(exc):

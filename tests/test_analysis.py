@@ -356,6 +356,14 @@ def test_compare_run_against_the_known_packings(n4_run, tmp_path):
     (poly / "final.json").write_text(json.dumps({**fin, "radii": [1.0, 1.0, 1.0, 1.2]}))
     p = compare_run(str(poly), _tetrahedron)
     assert p["min_moment"] is None and "unequal radii" in p["note"]
+    # a run that did not complete holds no final cluster (its random start had been compared
+    # with M_2: +125 %); its critical packing, recorded, still is one
+    for status in ("failed", "interrupted", "running"):
+        (poly / "final.json").write_text(json.dumps({**fin, "status": status}))
+        p = compare_run(str(poly), _tetrahedron)
+        assert p["min_moment"] is None and p["moment_excess"] is None
+        assert f"run {status}: no final cluster" in p["note"]
+        assert p["same_as_tammes"]
     with pytest.raises(ValueError, match="not a drying run"):
         compare_run(str(tmp_path))
 

@@ -18,13 +18,15 @@ from omm_colloid.system import Colloids
 
 
 @pytest.mark.parametrize("field,value,needle", [
-    ("regularization", -1.0, "settings.regularization: must lie in (0, 1), got -1"),
+    ("regularization", -1.0, "settings.regularization: must lie in [1e-12, 1), got -1"),
+    ("regularization", 1e-300, "settings.regularization: must lie in [1e-12, 1), got 1e-300"),
     ("regularization", float("nan"), "settings.regularization: not a finite number: nan"),
-    ("regularization", 1.5, "settings.regularization: must lie in (0, 1)"),
+    ("regularization", 1.5, "settings.regularization: must lie in [1e-12, 1)"),
     ("saddle_kick_every", 0, "settings.saddle_kick_every: must be at least 1, got 0"),
     ("end_volume_ratio", 0.0, "settings.end_volume_ratio: must be above 1, got 0"),
     ("dv", "0.01", "settings.dv: not a finite number: '0.01'"),
-    ("dv", 0.99, "settings.dv: must lie in (0, 0.1], got 0.99"),
+    ("dv", 0.99, "settings.dv: must lie in [1e-09, 0.1], got 0.99"),
+    ("dv", 1e-300, "settings.dv: must lie in [1e-09, 0.1], got 1e-300"),
     ("force_tol", 0.0, "settings.force_tol: must be above 0"),
     ("critical_tol", -1e-3, "settings.critical_tol: must be above 0, got -0.001"),
     ("start_coverage", 0.0, "settings.start_coverage: must lie in (0, 1)"),
@@ -293,7 +295,7 @@ def test_the_api_functions_refuse_bad_input_in_one_line():
         (lambda: oc.set_droplet_radius(ctx, b.system.getForce(0), c, 3.0),
          "need the CustomCVForce that add_colloid_forces returns"),
         (lambda: oc.set_droplet_radius(ctx, b.capillary_force, c, 3.0, regularization=-1),
-         "regularization: must lie in (0, 1)"),
+         "regularization: must lie in [1e-12, 1)"),
         (lambda: oc.set_droplet_volume(ctx, b.capillary_force, c, 0.0), "the liquid is gone"),
         (lambda: oc.relax(ctx, max_rounds=0), "max_rounds: must be at least 1, got 0"),
         (lambda: compare_packings(np.zeros((1, 3)), np.zeros((1, 3))),

@@ -133,6 +133,13 @@ def test_cli_bad_input(tmp_path, args, needle):
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_empty_out_is_refused(tmp_path):
+    # it had been taken as no --out: the run went to dry-N4-seed0/
+    p = _cli("dry", "-n", "4", "--out", "", cwd=tmp_path)
+    assert p.returncode == 2 and "--out: '' is no folder name" in p.stderr
+    assert os.listdir(tmp_path) == []
+
+
 @pytest.mark.parametrize("scale", [1e-7, 0.01, 10.0, 1e5])
 def test_spheres_of_another_size_dry_as_a_scaled_copy(scale):
     """Spheres of radius s dry as spheres of radius 1 scaled by s (protocol.scaled_settings:

@@ -256,6 +256,7 @@ def test_config_file_and_override(tmp_path):
                                           ("[repulsion]\ncut = 0.9", "repulsion.cut: must be above 1, got 0.9"),
                                           ("contact-angle = 90\ncontact-angles = [90, 90, 90]",
                                            "not both"),
+                                          ("n = 4\nout = 5", "--config: out must be a folder name"),
                                           ('engine = "evolver"\n[engine_options]\nsteric_shell = -1',
                                            "--config [engine_options]: Evolver option steric_shell")])
 def test_bad_config(tmp_path, text, needle):
@@ -509,3 +510,44 @@ def test_a_signal_met_by_an_earlier_drying_does_not_stop_a_later_pool(tmp_path):
     jobs = [paper.dry_job(str(tmp_path), 3, [90.0] * 3, 0)]
     res = paper.run_jobs(jobs, workers=1, progress=False)
     assert list(res.values())[0]["status"] == "completed" and not protocol.signal_seen()
+
+
+@pytest.mark.parametrize("args,sig", [(["critical", "-n", "40"], signal.SIGINT),
+                                      (["rigidity", "-n", "10-60", "--source", "simulated"],
+                                       signal.SIGTERM)])
+def test_commands_that_dry_one_run_after_another_stop_at_a_signal(tmp_path, args, sig):
+    """Each drying of ``critical``'s seeds and ``rigidity --source simulated``'s rows ends
+    "interrupted" at the signal; the command had gone on to the next one (printing a result
+    and exit 0 or 1, ignoring Ctrl-C for minutes at large N) and now stops, 128 + signal."""
+    p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", *args], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # signal it once a drying has set its handlers (SIGTERM caught: /proc's SigCgt mask), not
+    # during the imports, where the default action ends the process
+    t0 = time.time()
+    while time.time() - t0 < 60 and p.poll() is None:
+        try:
+            with open(f"/proc/{p.pid}/status") as fh:
+                mask = next(int(x.split()[1], 16) for x in fh if x.startswith("SigCgt:"))
+            if mask >> (signal.SIGTERM - 1) & 1:
+                break
+        except (OSError, StopIteration):
+            if time.time() - t0 > 8.0:       # no /proc here: the imports are done by then
+                break
+        time.sleep(0.05)
+    time.sleep(0.5)
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 128 + sig, err
+    assert err.strip().splitlines()[-1].endswith(": interrupted") and "Traceback" not in err
+
+
+def test_output_that_cannot_be_written_is_one_line(tmp_path):
+    """stdout on a full disk: one line and exit 1 (it had been a traceback of OSError)."""
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full here")
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "reference", "tammes",
+                            "-n", "6"], stdout=full, stderr=subprocess.PIPE, text=True)
+    assert p.returncode == 1
+    (line,) = p.stderr.strip().splitlines()
+    assert line.endswith(": cannot go on: No space left on device")
