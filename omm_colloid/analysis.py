@@ -272,7 +272,7 @@ def _run_radii(fin, u):
     """``(radii (a), source)`` of a run: final.json's (read as ``fin``), else the PDB's
     B-factor column (radius in Angstrom, ``output.pdb_with_spheres``) where every value is
     there and rounded by at most ``output.PDB_FIELD_ERROR`` (the contacts are counted within
-    1 % of a_i + a_j; PDBs written before it hold zeros; spheres below ~0.0005 a are too
+    1 % of a_i + a_j; PDBs written before it hold zeros; spheres below 0.005 a are too
     coarse, above 1e4 a do not fit), else 1 a for every sphere."""
     n = u.atoms.n_atoms
     radii = fin.get("radii")

@@ -98,7 +98,7 @@ def _cmd_analyze(args, parser):
         except FileNotFoundError as e:
             error = str(e)
         except Exception as e:  # unreadable DCD/PDB: one line, exit 2
-            error = f"{d}: cannot read the run ({type(e).__name__}: {e})".splitlines()[0]
+            error = " ".join(f"{d}: cannot read the run ({type(e).__name__}: {e})".split())
     if error is not None:
         parser.error(error)
     from .analysis import RADII_SOURCES

@@ -30,7 +30,7 @@ def register(sub):
                                    "with tangential shaking, refine the critical frame to the "
                                    "continuous ramp, anneal the densest jam at V_c (kicks and "
                                    "exact recompression) and report it with every restart.")
-    c.add_argument("-n", "--n", dest="n", required=True, help="number of spheres")
+    c.add_argument("-n", "--n", dest="n", required=True, help="number of spheres, at least 3")
     add_sphere_options(c)
     c.add_argument("--seed", default="0", help="first seed (seeds S, S+1, ... are tried)")
     c.add_argument("--budget", default=None,
@@ -72,7 +72,7 @@ def _parse_critical(args, parser):
     from .critical import CriticalSettings
     from .system import Colloids
 
-    n = _int(args.n, "-n", parser, lo=2)
+    n = _int(args.n, "-n", parser, lo=3)   # two spheres never jam: no critical volume
     seed = _int(args.seed, "--seed", parser, lo=0)
     try:
         if args.contact_angles is not None:

@@ -350,12 +350,13 @@ class DropletState:
         cth = np.cos(th)
         self.R = float(R)
         self.d = _d(R, a, cth)
-        self.cos_beta = (R - a * cth) / self.d
+        # d = 0 (R = a at theta -> 0, probed by the start's coverage search): psi = pi/2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.cos_beta = (R - a * cth) / self.d
+            self.psi = np.arcsin(np.clip(a / self.d, -1.0, 1.0))
         self.area = _cap(R, a, cth, np.sin(th), self.d)
         self.stiffness = 2.0 * np.pi * self.cos_beta
         self.free_area = 4.0 * np.pi * R * R - float(np.sum(self.area))
-        with np.errstate(divide="ignore"):  # d = 0: a sphere centred on the droplet's, pi/2
-            self.psi = np.arcsin(np.clip(a / self.d, -1.0, 1.0))
 
 
 def droplet_state(R, radii, contact_angles_deg):

@@ -277,10 +277,13 @@ def min_moment_cluster(n, settings: MinMomentSettings | None = None, use_cache=T
         try:
             with open(path) as fh:
                 out = json.load(fh)
-            out["cached"] = True
-            return out
+            if (isinstance(out, dict) and out.get("n") == n
+                    and np.shape(out.get("positions")) == (n, 3)
+                    and isinstance(out.get("second_moment"), float)):
+                out["cached"] = True
+                return out
         except (OSError, ValueError):
-            pass
+            pass                 # a damaged or foreign file: searched again, and replaced
     t0 = time.time()
     if n == 2:
         best = np.array([[-1.0, 0, 0], [1.0, 0, 0]])
@@ -300,11 +303,16 @@ def min_moment_cluster(n, settings: MinMomentSettings | None = None, use_cache=T
            "wall_s": time.time() - t0, "cached": False, "settings": asdict(s),
            "algorithm": _ALGORITHM, "units": {"length": "a", "second_moment": "a^2"}}
     if use_cache:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        tmp = f"{path}.{os.getpid()}.tmp"
-        with open(tmp, "w") as fh:
-            json.dump(out, fh)
-        os.replace(tmp, path)
+        try:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            tmp = f"{path}.{os.getpid()}.tmp"
+            with open(tmp, "w") as fh:
+                json.dump(out, fh)
+            os.replace(tmp, path)
+        except OSError as e:     # the result stands; only the cache is lost
+            import sys
+            print(f"omm-colloid: the minimal-moment cache cannot be written ({e.strerror}: "
+                  f"{e.filename}); set OMM_COLLOID_CACHE to a writable folder", file=sys.stderr)
     return out
 
 

@@ -327,7 +327,10 @@ def read_final(out_dir, strict=False):
     path = os.path.join(out_dir, "final.json")
     try:
         with open(path) as fh:
-            return json.load(fh)
+            fin = json.load(fh)
+        if not isinstance(fin, dict):
+            raise ValueError(f"a JSON {type(fin).__name__}, not a run's object")
+        return fin
     except FileNotFoundError:
         return None
     except (OSError, ValueError) as e:

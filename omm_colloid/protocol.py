@@ -676,12 +676,19 @@ def check_start_size(colloids, start_coverage):
     its spheres would reach beyond :data:`PDB_MAX_A` from the centre, where the PDB topology
     cannot hold their coordinates (spheres of radius ~1e5 a and more). A drying scales with the
     radii, so smaller radii give the same run in other units."""
-    R = radius_for_coverage(start_coverage, colloids.a, colloids.theta_deg)
-    reach = R + 2.0 * max(colloids.radii)
+    big = max(colloids.radii)
+    if big < PDB_MAX_A:   # (beyond, the droplet holding the sphere is beyond it too)
+        with np.errstate(all="ignore"):
+            R = radius_for_coverage(start_coverage, colloids.a, colloids.theta_deg)
+    else:
+        R = math.inf
+    reach = R + 2.0 * big
     if not reach < PDB_MAX_A:
-        raise ValueError(f"radii up to {max(colloids.radii):g} a: the start droplet (radius "
-                         f"{R:.3g} a) reaches beyond the {PDB_MAX_A:g} a the PDB topology "
-                         "holds; the drying scales with the radii: give them in larger units")
+        what = (f"the start droplet (radius {R:.3g} a) reaches" if math.isfinite(R)
+                else "the spheres reach")
+        raise ValueError(f"radii up to {big:g} a: {what} beyond the {PDB_MAX_A:g} a the PDB "
+                         "topology holds; the drying scales with the radii: give them in "
+                         "larger units")
     return R
 
 

@@ -384,3 +384,12 @@ def test_the_cli_says_how_to_go_on_after_an_interrupt_before_any_step(tmp_path):
                        cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 130 and "the run had ended (final.json), only its final Hessian " \
         "check was cut short" in r.stderr, r.stderr
+
+
+def test_a_final_json_that_is_no_object_is_no_run(tmp_path):
+    # a JSON list had passed as a run and ended in AttributeError ('list' has no 'get')
+    from omm_colloid.output import read_final
+    (tmp_path / "final.json").write_text("[1, 2]")
+    assert read_final(str(tmp_path)) is None
+    with pytest.raises(ValueError, match="a JSON list, not a run's object"):
+        read_final(str(tmp_path), strict=True)

@@ -186,6 +186,9 @@ def test_spheres_too_large_for_the_topology_are_refused(tmp_path):
     import subprocess
     import sys
     for sub_args in (["dry", "-n", "4", "--radii", "1e6,1e6,1e6,1e6"],
+                     # (the start's coverage search had ended in SciPy's "function value
+                     # is NaN" and RuntimeWarnings)
+                     ["dry", "-n", "4", "--radii", "1,1,1,1e300"],
                      ["sweep", "-n", "4", "--radii-ratio", "1,1e6", "--workers", "1"]):
         p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", *sub_args, "--out", "o"],
                            capture_output=True, text=True, cwd=tmp_path)

@@ -74,6 +74,25 @@ def test_cache_hit(cache, monkeypatch):
     assert not r3["cached"]
 
 
+def test_a_damaged_cache_entry_is_searched_again_and_an_unwritable_cache_is_one_line(
+        cache, tmp_path, monkeypatch, capsys):
+    # valid JSON without the result's keys had ended in KeyError after the table's header;
+    # a cache path under a file, in NotADirectoryError with the search's result lost
+    r1 = min_moment_cluster(5, QUICK)
+    (entry,) = (cache / "minmoment").glob("N005-*.json")
+    entry.write_text('{"n": 5}')
+    r2 = min_moment_cluster(5, QUICK)
+    assert not r2["cached"] and r2["second_moment"] == r1["second_moment"]
+    assert json.loads(entry.read_text())["second_moment"] == r1["second_moment"]   # replaced
+    capsys.readouterr()
+    (tmp_path / "afile").write_text("")
+    monkeypatch.setenv("OMM_COLLOID_CACHE", str(tmp_path / "afile"))
+    r3 = min_moment_cluster(5, QUICK)
+    assert r3["second_moment"] == r1["second_moment"]
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "the minimal-moment cache cannot be written" in line and "OMM_COLLOID_CACHE" in line
+
+
 def test_cli_min_moment_cached(cache, capsys, monkeypatch):
     assert main(["reference", "min-moment", "-n", "3-4", "--json"]) == 0
     first = json.loads(capsys.readouterr().out)
