@@ -40,14 +40,14 @@ def main(argv=None):
     try:
         for n in args.n:
             col = Colloids.uniform(n, 90.0)
-            first = protocol.dry(col, protocol.DryingSettings(stop_at_critical=True,
+            first = protocol.dry_or_stop(col, protocol.DryingSettings(stop_at_critical=True,
                                                               start_coverage=0.45))
             steps = first.critical["frame"] + 6
             for rep in range(args.repeat):
                 for cap in caps:
                     protocol.ALL_PAIRS_MAX = cap   # read by OpenMMBackend when it builds
                     t0 = time.perf_counter()
-                    r = protocol.dry(col, protocol.DryingSettings(max_steps=steps,
+                    r = protocol.dry_or_stop(col, protocol.DryingSettings(max_steps=steps,
                                                                   start_coverage=0.45))
                     rec = {"n": n, "all_pairs_max": cap, "rep": rep, "frames": len(r.frames),
                            "critical_frame": r.critical["frame"] if r.critical else None,

@@ -271,6 +271,11 @@ def main(argv=None):
             ap.error(f"--only: {', '.join(bad) or repr(a.only)}: not ENGINE:N with N >= 2 and "
                      f"ENGINE one of {', '.join(sorted(known))}")
         cases = [(e, int(n)) for e, n in want]
+    if a.quick:   # the NumPy engine replays the window the OpenMM engine recorded before it
+        for i, (e, n) in enumerate(cases):
+            if e == "numpy" and ("openmm", n) not in cases[:i]:
+                ap.error(f"--only numpy:{n} with --quick: needs openmm:{n} before it (it "
+                         "replays that run's window of volume steps)")
     records = []
     t_all = time.time()
     with tempfile.TemporaryDirectory() as tmp:
@@ -307,7 +312,7 @@ def main(argv=None):
               f"{' (cut)' if r.get('cut') else ''} | "
               f"{'' if ev is None else format(1e3 * ev, '.3g')} | "
               f"{r['wall_s']:.1f} | {r['peak_rss_mb']:.0f} |")
-    return 0
+    return 1 if any("error" in r for r in records) else 0
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ Usage::
 30). Inside the cutoff that changes nothing, and beyond it the pair is zeroed anyway. But the
 CPU platform evaluates the expression for every pair of its neighbour blocks, and without the
 floor ``exp(z)`` of the far pairs (``z ~ -1e3`` with ``p = 1e4``) underflows through
-subnormal floats. The Reference platform's all-pairs form (N <= 200) evaluates every pair.
+subnormal floats. The Reference platform's all-pairs form (N <= forces.ALL_PAIRS_MAX = 110) evaluates every pair.
 
 Here both expressions run in one process, alternately, ``--repeat`` times each: the shipped
 backend, and the same backend with the floor taken out of its force
@@ -31,7 +31,7 @@ import time
 
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.forces import REPULSION_NAME, find_force
-from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
+from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry_or_stop as dry   # a stop signal ends the loop
 from omm_colloid.system import Colloids
 from omm_colloid.script_options import integer, out_file
 

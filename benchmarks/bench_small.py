@@ -41,7 +41,7 @@ import openmm as mm
 
 from omm_colloid.forces import all_pairs_repulsion, make_repulsion_force
 from omm_colloid.geometry import DropletState, radius_for_coverage
-from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop signal ends the loop
 from omm_colloid.system import Colloids, random_start
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.script_options import int_list, integer, out_file

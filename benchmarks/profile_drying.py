@@ -10,8 +10,9 @@ Dries N identical spheres at 90 degrees with the OpenMM engine (seed 0, default 
 wall time of the relaxation (s), the L-BFGS iterations of OpenMM's minimiser (counted by a
 ``MinimizationReporter``; its Python callback costs < 2 % at N = 1000), the minimiser calls
 (rounds, at most ``max_relax_rounds``), the largest force after it and the tolerance it met
-(raised above ``force_tol`` by the measured single-precision noise on the CPU platform), and
-whether the critical volume was passed, and the step's second moment. The run is cut after
+(raised above ``force_tol`` by the measured single-precision noise on the CPU platform), the
+largest offset from the interface ``max_offset`` (a; the critical volume is passed where it
+exceeds ``critical_tol``) and the step's second moment. The run is cut after
 ``--time-limit`` seconds. Prints a summary by phase (before the critical volume, the critical
 step and the three after it, the rest) and writes the records (``--json``; also during the
 run, at most every ``SAVE_EVERY_S`` seconds, so a killed run keeps the steps it timed).

@@ -373,7 +373,7 @@ def _cmd_dry(args, parser):
         result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
                      resume=bool(args.resume), start=start)
     except KeyboardInterrupt as e:   # a second Ctrl-C inside a step, or one during start-up
-        from .protocol import interrupt_signal
+        from .signals import interrupt_signal
         signum = interrupt_signal(e)
         print(f"omm-colloid: interrupted ({signal.Signals(signum).name}); the frames so far are "
               f"kept in {out}; {_how_to_go_on(out)}", file=sys.stderr)
@@ -430,14 +430,28 @@ def _cmd_dry(args, parser):
     return 0
 
 
-def quiet_pipe(func, *args):
+#: what an interrupted command that keeps its runs, and goes on from them when run again,
+#: adds to its "interrupted" line (``omm-colloid paper`` and ``sweep``, the pool scripts)
+RESUMES_NOTE = ("the runs finished or interrupted so far are kept in their folders, and the "
+                "same command goes on from them")
+
+
+def quiet_pipe(func, *args, resumes=None):
     """``func(*args)``'s return value, or 141 when its reader closed stdout (``omm-colloid
     dry | head``, ``python runs/table2.py | head``): the files are written; end quietly as
-    Unix tools do, without a traceback at exit. A KeyboardInterrupt (Ctrl-C; SIGTERM in a job
-    pool, :func:`omm_colloid.paper.run_jobs`) ends it with one line and 128 + the signal
-    number. The command line and the run scripts end through this."""
+    Unix tools do, without a traceback at exit. Ctrl-C or SIGTERM (both raise
+    KeyboardInterrupt here, once per request: :class:`omm_colloid.signals.interrupt_once`; a
+    drying in progress stops cleanly first) end it with one line and 128 + the signal
+    number; ``resumes`` (default: the command's ``resumes`` attribute, set by ``paper`` and
+    ``sweep``) adds that running it again goes on (:data:`RESUMES_NOTE`). An OSError (stdout
+    on a full disk) is one line and 1. The command line and the run scripts end through
+    this."""
+    from .signals import interrupt_once, interrupt_signal
+    if resumes is None:
+        resumes = bool(args) and getattr(args[0], "resumes", False)
     try:
-        return func(*args)
+        with interrupt_once():
+            return func(*args)
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
@@ -448,14 +462,11 @@ def quiet_pipe(func, *args):
         print(f"{os.path.basename(sys.argv[0])}: cannot go on: {e.strerror or e}{where}",
               file=sys.stderr)
         return 1
-    except KeyboardInterrupt as e:   # Ctrl-C, or SIGTERM in a job pool (paper.run_jobs)
+    except KeyboardInterrupt as e:
         import signal
-        from .protocol import interrupt_signal
         signum = interrupt_signal(e)
-        print(f"{os.path.basename(sys.argv[0])}: interrupted ({signal.Signals(signum).name}); "
-              "the runs finished or interrupted so far are kept in their folders, and the "
-              "same command goes on from them",
-              file=sys.stderr)
+        print(f"{os.path.basename(sys.argv[0])}: interrupted ({signal.Signals(signum).name})"
+              + (f"; {RESUMES_NOTE}" if resumes else ""), file=sys.stderr)
         return 128 + signum
 
 

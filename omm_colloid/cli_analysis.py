@@ -248,7 +248,7 @@ def _cmd_rigidity(args, parser):
         print(f"omm-colloid: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as e:     # Ctrl-C or SIGTERM during a simulated row
-        from .protocol import interrupt_signal
+        from .signals import interrupt_signal
         print("omm-colloid rigidity: interrupted", file=sys.stderr)
         return 128 + interrupt_signal(e)
     if args.json:

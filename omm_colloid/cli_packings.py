@@ -131,7 +131,7 @@ def _cmd_critical(args, parser):
     try:
         out = critical_packing(colloids, cs, seed=seed, progress=progress)
     except KeyboardInterrupt as e:
-        from .protocol import interrupt_signal
+        from .signals import interrupt_signal
         print("omm-colloid critical: interrupted", file=sys.stderr)
         return 128 + interrupt_signal(e)
     if args.json:

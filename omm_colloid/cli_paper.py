@@ -66,7 +66,7 @@ def register(sub):
     p.add_argument("--no-minmoment", action="store_true",
                    help="skip the minimal-moment clusters (Figure 2 then shows ours only)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.set_defaults(handler=_cmd_paper, parser=p)
+    p.set_defaults(handler=_cmd_paper, parser=p, resumes=True)
 
 
 def _cmd_paper(args, parser):

@@ -340,9 +340,9 @@ def run_jobs(jobs, workers=None, progress=True):
             if signal_seen():   # the run a signal stopped (kept, resumable) ends the pool,
                 raise KeyboardInterrupt(signal_seen())   # the last one too: exit 128 + it
         return out
-    ex = ProcessPoolExecutor(max_workers=workers)
+    from .signals import default_handlers, interrupt_once
+    ex = ProcessPoolExecutor(max_workers=workers, initializer=default_handlers)
     futs = {ex.submit(run_job, job): job for job in todo}   # the workers start here
-    from .protocol import interrupt_once
     with interrupt_once():   # also over the stop: a signal's second copy does not cut it
         try:
             for i, f in enumerate(as_completed(futs), 1):
@@ -350,7 +350,7 @@ def run_jobs(jobs, workers=None, progress=True):
                 out[job["key"]] = f.result()
                 report(i, job, out[job["key"]])
         except KeyboardInterrupt:
-            _stop_workers(ex)
+            stop_workers(ex)
             raise
     ex.shutdown()
     return out
@@ -360,7 +360,7 @@ def run_jobs(jobs, workers=None, progress=True):
 STOP_GRACE_S = 30.0
 
 
-def _stop_workers(ex):
+def stop_workers(ex):
     """Cancel the jobs not started and stop the workers: each gets SIGTERM, on which ``dry``
     ends its run after the current volume step with its frames kept (status "interrupted":
     a rerun resumes it), and is killed if it has not exited after :data:`STOP_GRACE_S`."""

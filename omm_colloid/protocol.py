@@ -715,58 +715,16 @@ def signal_seen(reset=False):
     return seen
 
 
-def install_signal_handlers(signals, handler):
-    """Set ``handler`` for each of ``signals`` and return the old handlers, {signal: old},
-    for :func:`restore_signal_handlers`. Only the main thread may set handlers; in any other
-    thread (a Dask worker's) nothing is set and {} returned."""
-    import signal
-    import threading
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    return {sig: signal.signal(sig, handler) for sig in signals}
+def dry_or_stop(*args, **kwargs):
+    """:func:`dry`, for a loop of dryings (the run scripts): one ended by Ctrl-C or SIGTERM
+    ("interrupted") raises KeyboardInterrupt (:func:`stop_if_interrupted`) instead of
+    returning, so that the loop stops instead of starting the next drying."""
+    return stop_if_interrupted(dry(*args, **kwargs))
 
 
-def restore_signal_handlers(old):
-    import signal
-    for sig, handler in old.items():
-        signal.signal(sig, handler)
-
-
-#: seconds after a stop signal in which the same signal again is the same request
-REPEAT_GRACE_S = 1.0
-
-
-class InterruptOnce:
-    """A signal handler that raises KeyboardInterrupt(signal number) in the main thread, once
-    per request: the same signal again within :data:`REPEAT_GRACE_S` of the first (``timeout``
-    and ``kill -- -PGID`` signal a process and its group) is dropped, a later one raises
-    again (Ctrl-C pressed twice: stop at once). For the parents of job pools and sweeps."""
-
-    def __init__(self):
-        self._first = {}
-
-    def __call__(self, signum, frame):
-        now = time.monotonic()
-        if now - self._first.get(signum, -math.inf) <= REPEAT_GRACE_S:
-            return
-        self._first[signum] = now
-        raise KeyboardInterrupt(signum)
-
-
-class interrupt_once:
-    """Context manager: SIGINT and SIGTERM raise KeyboardInterrupt(signal number) through
-    :class:`InterruptOnce` (the main thread only), the old handlers restored on exit. The
-    parents of job pools (``paper.run_jobs``) and sweeps use it, so that SIGTERM stops their
-    workers as Ctrl-C does instead of killing the parent alone."""
-
-    def __enter__(self):
-        import signal
-        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), InterruptOnce())
-        return self
-
-    def __exit__(self, *exc):
-        restore_signal_handlers(self._old)
-        return False
+# the signal helpers live in omm_colloid.signals (light: the command line's quiet_pipe uses
+# them without importing OpenMM); protocol's _Interrupt reads its own REPEAT_GRACE_S
+from .signals import REPEAT_GRACE_S, install_signal_handlers, restore_signal_handlers  # noqa: E402
 
 
 def stop_if_interrupted(result):
@@ -778,12 +736,6 @@ def stop_if_interrupted(result):
     if result.status == "interrupted":
         raise KeyboardInterrupt(result.signal or signal.SIGINT)
     return result
-
-
-def interrupt_signal(exc):
-    """The signal number a KeyboardInterrupt carries (:class:`InterruptOnce`), else SIGINT."""
-    import signal
-    return exc.args[0] if exc.args and isinstance(exc.args[0], int) else signal.SIGINT
 
 
 class _Interrupt:

@@ -380,7 +380,7 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
                 from tqdm import tqdm
                 bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
                            file=sys.stderr, desc="sweep")
-            from .protocol import interrupt_once
+            from .signals import interrupt_once
             with interrupt_once():
                 _run_jobs(client, todo, out, settings, rows, res_path, bar)
     finally:
@@ -421,7 +421,7 @@ def register(sub):
                         "platform, faster than lbfgs from N ~ 30 to ~200; default lbfgs)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(handler=_cmd_sweep, parser=p)
+    p.set_defaults(handler=_cmd_sweep, parser=p, resumes=True)
 
 
 def _parse_sweep(args, parser):
@@ -500,7 +500,7 @@ def _cmd_sweep(args, parser):
         return 2
     except KeyboardInterrupt as e:
         import signal
-        from .protocol import interrupt_signal
+        from .signals import interrupt_signal
         signum = interrupt_signal(e)
         print(f"omm-colloid: sweep interrupted ({signal.Signals(signum).name}); finished runs "
               f"kept in {args.out}/results.csv; the same command goes on (interrupted runs "

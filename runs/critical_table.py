@@ -110,8 +110,8 @@ def fmt(v, spec):
 
 def main(argv=None):
     p = OneLineParser(description=__doc__.splitlines()[0])
-    p.add_argument("--ns", type=int_range(2, 1000), default=DEFAULT_NS,
-                   help=f"N, in 2..1000 (default {DEFAULT_NS})")
+    p.add_argument("--ns", type=int_range(3, 1000), default=DEFAULT_NS,
+                   help=f"N, in 3..1000 (two spheres never jam; default {DEFAULT_NS})")
     p.add_argument("--workers", type=integer(1), default=2,
                    help="worker processes, at least 1; at most 2 are used (default 2)")
     a = p.parse_args(argv)
@@ -126,6 +126,13 @@ def main(argv=None):
             print(f"N={r['N']:3d} reached {fmt(r['reached_deg'], '.5f')} best-known "
                   f"{fmt(r['best_known_deg'], '.5f')} deficit {fmt(r['deficit_pct'], '.4f')} % "
                   f"seeds {r['seeds_run']} ({r['wall_s']:.0f} s)", flush=True)
+    # the table holds every N computed so far in OUT, not only this call's --ns (the README
+    # makes it in parts: --ns 4-14, then --ns 15-30)
+    import glob
+    for path in glob.glob(os.path.join(OUT, "per_n", "N*.json")):
+        with open(path) as fh:
+            res = json.load(fh)
+        results.setdefault(res["n"], res)
     rows = [row_of(results[n]) for n in sorted(results)]
     with open(os.path.join(OUT, "table.json"), "w") as fh:
         json.dump({"rows": rows, "settings": results[ns[0]]["settings"],

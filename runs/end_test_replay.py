@@ -31,8 +31,9 @@ from omm_colloid.script_options import existing_dir, integer, number, out_file
 def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):
     with open(os.path.join(run_dir, "final.json")) as fh:
         fin = json.load(fh)
-    if not fin.get("critical"):
-        return {"run": run_dir, "error": "no critical volume: the end test never applied"}
+    if not fin.get("critical"):   # a run, but one the end test never applied to
+        return {"run": run_dir, "status": fin.get("status"), "end_reason": fin.get("end_reason"),
+                "note": "no critical volume: the end test never applied"}
     par = fin["parameters"]
     ev_opt = (fin.get("evolver") or {}).get("options", {})
     tol = par["end_tol"] if tol is None else tol
@@ -81,8 +82,8 @@ def main(argv=None):
         except (ValueError, KeyError) as e:
             r = {"run": d, "error": f"not a readable run ({type(e).__name__}: {e})"}
         out.append(r)
-        if "error" in r:
-            print(f"{d}: {r['error']}")
+        if "error" in r or "note" in r:
+            print(f"{d}: {r.get('error') or r['note']}")
             continue
         fired = ("never" if r["ended_at"] is None else
                  f"at frame {r['ended_at']} (V = {r['volume']:.5g})")

@@ -58,6 +58,9 @@ def replay(d):
     radii = np.asarray(fj["radii"], float)
     rows = list(csv.DictReader(open(os.path.join(d, "frames.csv"))))
     u = load_run(d)
+    # the run's own excluded volume (a p = 3000 run replayed with p = 3000)
+    eopts = fj["parameters"].get("engine_options") or {}
+    eps, p_wall = (eopts.get(k, EVOLVER_DEFAULTS[k]) for k in ("eps", "p"))
     vol, jam, jam0, force, res = [], [], [], [], []
     for _, row in zip(u.trajectory, rows):
         p = u.atoms.positions.astype(float) / 10.0   # DCD Angstrom -> a
@@ -66,10 +69,11 @@ def replay(d):
         res.append(r)
         jam.append(r < JAM_TOLERANCE)
         jam0.append(jam_residual(p, radii, centre=np.zeros(3)) < JAM_TOLERANCE)
-        f = contact_forces(p, radii, EVOLVER_DEFAULTS["eps"], EVOLVER_DEFAULTS["p"])
+        f = contact_forces(p, radii, eps, p_wall)
         force.append(float(f.max()) > FORCE_LIMIT)
-    vc = float(critical_volume(reference_angle_deg(n), n, 1.0, th[0])) if np.ptp(radii) == 0 \
-        else float("nan")
+    ref = reference_angle_deg(n)     # None outside the shipped Tammes packings (4..60)
+    vc = (float(critical_volume(ref, n, 1.0, th[0])) if np.ptp(radii) == 0 and ref is not None
+          else float("nan"))
     frac = lambda v: None if v is None else v / vc   # noqa: E731
     engine = fj["parameters"].get("engine", "openmm")
     return {"run": d, "engine": engine, "n": n, "angle": th[0], "Vc_theory": vc,

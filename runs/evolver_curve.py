@@ -57,6 +57,9 @@ def main():
 
     Vo, Mo, fo = load(om_dir)
     Ve, Me, fe = load(ev_dir)
+    for d, V in ((om_dir, Vo), (ev_dir, Ve)):
+        if len(V) == 0:
+            p.error(f"{d}: the run has no frames (it failed or stopped before its first)")
     n = fe["n_particles"]
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(Vo, Mo, "-", color="0.4", label="OpenMM engine (linear law)")

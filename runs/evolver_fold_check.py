@@ -64,15 +64,18 @@ def main(argv=None):
     args = ap.parse_args(argv)
     print("| run | contact angles (deg) | frames | W min | W max | frames the test ends |")
     print("|---|---|---|---|---|---|")
+    skipped = 0
     for d in args.runs:
         r = check_run(d)
         if r is None:
+            print(f"skipped {d}: not a Surface Evolver engine run with frames", file=sys.stderr)
+            skipped += 1
             continue
         angles, n, lo, hi, bad = r
         shown = ", ".join(map(str, bad[:5])) + (" ..." if len(bad) > 5 else "") or "none"
         print(f"| {os.path.basename(os.path.normpath(d))} | {', '.join(f'{t:g}' for t in angles)}"
               f" | {n} | {lo:.4g} | {hi:.4g} | {shown} |")
-    return 0
+    return 1 if skipped == len(args.runs) else 0
 
 
 if __name__ == "__main__":

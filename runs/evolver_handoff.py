@@ -32,7 +32,7 @@ from omm_colloid.analysis import _positions_a, load_run_frames
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.comparison import compare_packings
 from omm_colloid.output import write_json
-from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop signal ends the loop
 from omm_colloid.system import Colloids
 from omm_colloid.script_options import check_out_dir, int_list, run_dir
 

@@ -42,16 +42,18 @@ def main(argv=None):
     ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="+", metavar="FILE.fe", type=existing_file)
     args = ap.parse_args(argv)
+    unread = 0
     for path in args.files:
         try:
             off, radius = check(path)
         except (OSError, ev.EngineStop) as e:
-            print(f"{path}: not read ({str(e).splitlines()[0]})")
+            print(f"{path}: not read ({str(e).splitlines()[0]})", file=sys.stderr)
+            unread += 1
             continue
         cells = "  ".join(f"{i + 1}: {o:.2f}/{r:.2f}" for i, (o, r) in enumerate(zip(off, radius)))
         print(f"{path}\n  pole off / line radius (deg) per sphere: {cells}\n"
               f"  largest ratio {np.nanmax(off / radius):.3f} (POLE_MARGIN {ev.POLE_MARGIN})")
-    return 0
+    return 1 if unread else 0      # a file that is no Evolver surface of the engine
 
 
 if __name__ == "__main__":

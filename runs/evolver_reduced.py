@@ -20,7 +20,7 @@ import time
 
 from omm_colloid import evolver
 from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.protocol import DryingSettings
+from omm_colloid.protocol import DryingSettings, stop_if_interrupted
 from omm_colloid.system import Colloids
 from omm_colloid.script_options import angle, check_out_dir, evolver_options, integer, need_evolver, number
 
@@ -53,7 +53,8 @@ def main(argv=None):
         if a.only and name != a.only:
             continue
         t = time.time()
-        r = evolver.dry(col, s, out_dir=os.path.join(a.out, name), options={**base, **extra})
+        r = stop_if_interrupted(evolver.dry(col, s, out_dir=os.path.join(a.out, name),
+                                            options={**base, **extra}))
         ex, last = r.evolver, r.frames[-1]
         print(f"{name:8s} {time.time() - t:7.1f} s  {len(r.frames) - 1} steps  "
               f"{sum(ex['rounds_per_step'])} rounds  {ex['unconverged_steps']} unconverged  "

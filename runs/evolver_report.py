@@ -62,7 +62,8 @@ def main():
             w.writerow({**r, "options": json.dumps(r.get("options", {}))})
     L = ["# Surface Evolver engine against the OpenMM engine (runs/evolver_table.py)", "",
          "M_2: minimal second moment (Sloane et al., the paper's Table 2), reference only. "
-         "One seed per case (seed 0), the same random start for both engines.", "",
+         f"Seeds: {', '.join(str(s) for s in sorted({r.get('seed', 0) for r in rows}))} "
+         "(one per case), the same random start for both engines.", "",
          "| " + " | ".join(c[1] for c in COLS) + " |",
          "|" + "---|" * len(COLS)]
     for r in rows:

@@ -13,7 +13,7 @@ import sys
 import time
 
 from omm_colloid import evolver
-from omm_colloid.protocol import DryingSettings
+from omm_colloid.protocol import DryingSettings, stop_if_interrupted
 from omm_colloid.system import Colloids
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.script_options import angle, check_out_dir, integer, need_evolver
@@ -81,8 +81,8 @@ def main():
         opts = dict(SETTINGS[name], max_steps=a.steps or None)
         d = os.path.join(a.out, f"N{a.n}-{a.angle:g}-s{a.seed}-{name}")
         t = time.time()
-        r = evolver.dry(col, DryingSettings(engine="evolver", seed=a.seed), out_dir=d,
-                        options=opts)
+        r = stop_if_interrupted(evolver.dry(col, DryingSettings(engine="evolver", seed=a.seed),
+                                            out_dir=d, options=opts))
         wall = time.time() - t
         ex = getattr(r, "evolver", {})
         rows[name] = {"options": opts, "wall_s": wall, "steps": len(r.frames),

@@ -26,10 +26,10 @@ mesh's own equilibrium ``u0`` (where ``G`` changes sign): the stiffness ``dG/du`
 first ``0.05 a`` beyond it, the largest restoring force and the displacement at which the
 liquid let go.
 
-Writes ``OUT/spring_<cluster>_<theta>_<R>_<points>.csv`` per case (resumable: a finished
-case is read back), and ``OUT/spring_<cluster>_<R>.md``, ``.json`` and ``.png``.
+Writes ``OUT/spring_<cluster>_<theta>_<R>_<points>.csv`` per case (``_s<spacing>_d<max
+delta>`` added when those are not the defaults; resumable: a finished case is read back), and ``OUT/spring_<cluster>_<R>.md``, ``.json`` and ``.png``.
 
-Usage: python runs/evolver_spring.py [--cluster octahedron|pair] [--angles 30,90,150] [--R 2]
+Usage: python runs/evolver_spring.py [--cluster octahedron|pair] [--angles 90,150] [--R 2]
        [--line-points 12,16] [--max-delta D] [--out runs/out/evolver_spring]
 """
 from __future__ import annotations
@@ -215,7 +215,9 @@ def plot(cases, path):
 def main(argv=None):
     ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cluster", default="octahedron", choices=sorted(CLUSTERS))
-    ap.add_argument("--angles", type=float_list(), default="30,90,150")
+    ap.add_argument("--angles", type=float_list(), default="90,150",
+                    help="contact angles (deg; default 90,150: at 30 deg the octahedron's "
+                         "spheres overlap on R = 2 a, take --cluster pair)")
     ap.add_argument("--R", type=number(), default=2.0, help="droplet radius (a)")
     ap.add_argument("--line-points", type=int_list(), default="12,16")
     ap.add_argument("--spacing", type=number(gt=0.0), default=0.3,
@@ -250,8 +252,12 @@ def main(argv=None):
         ap.error(f"--max-delta {a.max_delta:g}: need a pull of 0 a or more")
     from omm_colloid.evolver import EVOLVER_DEFAULTS, EvolverNotFound, find_evolver
 
+    # a case's file names every setting of its pull (the defaults' names are those of before)
+    extra = ("" if a.spacing == 0.3 and a.max_delta is None else
+             f"_s{a.spacing:g}" + ("" if a.max_delta is None else f"_d{a.max_delta:g}"))
+
     def path_of(th, p):
-        return os.path.join(a.out, f"spring_{a.cluster}_{th:g}_{a.R:g}_{p}.csv")
+        return os.path.join(a.out, f"spring_{a.cluster}_{th:g}_{a.R:g}_{p}{extra}.csv")
     if not all(os.path.exists(path_of(th, p)) for th in angles for p in points):
         try:                       # a case to compute (finished ones are only read back)
             find_evolver()

@@ -64,6 +64,9 @@ def main(argv=None):
         ap.error(f"{args.dump}: {e}")
     n = len(centres)
     free = verts[cons == 0]
+    if len(free) == 0:
+        ap.error(f"{args.dump}: no free-surface vertex (every vertex lies on a contact line): "
+                 "nothing to measure")
     on_line = cons > 0
     rho = line_radii(cons[on_line] - 1, verts[on_line], n)
     middle = free.mean(axis=0)

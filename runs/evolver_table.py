@@ -18,7 +18,8 @@ import time
 
 from omm_colloid import evolver
 from omm_colloid.packing import shape_distance
-from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.protocol import DryingSettings, stop_if_interrupted
+from omm_colloid.protocol import dry_or_stop as dry   # a stop signal ends the loop
 from omm_colloid.reference import PAPER_TABLE2
 from omm_colloid.system import Colloids
 from omm_colloid.cli import OneLineParser, quiet_pipe
@@ -40,8 +41,8 @@ def run_case(n, angle, seed, out, options):
     r1 = dry(col, DryingSettings(seed=seed), out_dir=os.path.join(out, "openmm"))
     w1 = time.time() - t
     t = time.time()
-    r2 = evolver.dry(col, DryingSettings(engine="evolver", seed=seed),
-                     out_dir=os.path.join(out, "evolver"), options=options)
+    r2 = stop_if_interrupted(evolver.dry(col, DryingSettings(engine="evolver", seed=seed),
+                                         out_dir=os.path.join(out, "evolver"), options=options))
     w2 = time.time() - t
     ex = getattr(r2, "evolver", {})
     pct = lambda m, ref: 100.0 * (m - ref) / ref  # noqa: E731
@@ -81,6 +82,13 @@ def main():
     check_out_dir(p, a.out)
     jpath = os.path.join(a.out, "evolver_table.json")
     rows = json.load(open(jpath)) if os.path.exists(jpath) else []
+    other = [r for r in rows if r.get("options") != options]
+    if other:   # its case folders would be dried again with these options, its rows kept
+        p.error(f"--out {a.out} holds a campaign with --options "
+                f"{json.dumps(other[0].get('options'))}, not {json.dumps(options)}: "
+                "give another --out")
+    # a case ends in the table only when both engines finished it (an interrupted drying
+    # stops the script first: stop_if_interrupted), so a rerun dries the rest
     done = {(r["n"], r["angle"], r["seed"]) for r in rows}
     for angle in a.angles:
         for n in a.n:

@@ -64,4 +64,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(quiet_pipe(main))
+    sys.exit(quiet_pipe(main, resumes=True))

@@ -41,7 +41,8 @@ def main(argv=None):
     p.add_argument("--ns", type=int_range(3, 32), default="20,23,25,27-30,32",
                    help="N, in 3..32 (default 20,23,25,27-30,32)")
     p.add_argument("--starts", type=int_list(1), default="4,16",
-                   help="numbers of random starts (default 4,16; the package default is 4)")
+                   help="numbers of random starts (default 4,16; the package's default is "
+                        "minmoment.starts_for(N): 4 up to N = 14, 16 beyond)")
     p.add_argument("--seeds", type=int_list(0), default="0,1", help="seeds (default 0,1)")
     p.add_argument("--workers", type=integer(1), default=2,
                    help="worker processes, at least 1 (default 2)")

@@ -19,7 +19,7 @@ import sys
 import time
 
 from omm_colloid.output import atomic_write_text, write_json
-from omm_colloid.protocol import DryingSettings, dry
+from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop signal ends the loop
 from omm_colloid.system import Colloids
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.script_options import check_out_dir, int_list, integer

@@ -13,7 +13,8 @@ and ``OUT/table2.md``:
 - and uniqueness: seeds x contact angles 30, 90, 150 deg; the fraction of runs whose final M
   is within 0.2 % of the modal one.
 
-Usage: python runs/table2.py [--out DIR] [--seeds 4] [--workers 2] [--full | --quick]
+Usage: python runs/table2.py [--out DIR] [--seeds 4] [--workers K (default: the CPU count)]
+       [--full | --quick]
 (default: the main table, all seeds at 90 deg, 48 runs; --full: with the sensitivity and
 uniqueness sections, 192 runs; --quick: the main table with seed 0 only.)
 """
@@ -48,4 +49,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(quiet_pipe(main))
+    sys.exit(quiet_pipe(main, resumes=True))

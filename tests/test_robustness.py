@@ -145,10 +145,15 @@ def test_a_run_records_itself_as_running_from_its_start(tmp_path):
                           "0.002", "--out", "o", "--overwrite", "--quiet"], cwd=tmp_path,
                          stderr=subprocess.PIPE, text=True)
     frames = tmp_path / "o" / "frames.csv"
+
+    def new_run_going():     # (--overwrite removes the first run's files one by one)
+        try:
+            return (len(frames.read_text().splitlines()) > 50 and json.loads(
+                (tmp_path / "o" / "final.json").read_text())["n_particles"] == 9)
+        except FileNotFoundError:
+            return False
     t0 = time.time()
-    while time.time() - t0 < 60 and not (
-            frames.exists() and len(frames.read_text().splitlines()) > 50
-            and json.loads((tmp_path / "o" / "final.json").read_text())["n_particles"] == 9):
+    while time.time() - t0 < 60 and not new_run_going():
         time.sleep(0.05)
     fin = json.loads((tmp_path / "o" / "final.json").read_text())
     assert fin["status"] == "running" and fin["running"]["pid"] == p.pid
@@ -177,9 +182,9 @@ def test_a_drying_called_while_an_exception_is_handled_completes():
 def test_a_pool_parent_takes_a_repeated_signal_as_one(monkeypatch):
     """InterruptOnce (the parents of job pools and sweeps): a signal's second copy within the
     grace is dropped, the same signal later raises again."""
-    from omm_colloid import protocol
-    monkeypatch.setattr(protocol, "REPEAT_GRACE_S", 0.2)
-    h = protocol.InterruptOnce()
+    from omm_colloid import signals
+    monkeypatch.setattr(signals, "REPEAT_GRACE_S", 0.2)
+    h = signals.InterruptOnce()
     with pytest.raises(KeyboardInterrupt) as e:
         h(signal.SIGTERM, None)
     assert e.value.args == (signal.SIGTERM,)
@@ -256,7 +261,6 @@ def test_config_file_and_override(tmp_path):
                                           ("[repulsion]\ncut = 0.9", "repulsion.cut: must be above 1, got 0.9"),
                                           ("contact-angle = 90\ncontact-angles = [90, 90, 90]",
                                            "not both"),
-                                          ("n = 4\nout = 5", "--config: out must be a folder name"),
                                           ('engine = "evolver"\n[engine_options]\nsteric_shell = -1',
                                            "--config [engine_options]: Evolver option steric_shell")])
 def test_bad_config(tmp_path, text, needle):
@@ -266,6 +270,14 @@ def test_bad_config(tmp_path, text, needle):
     assert not (tmp_path / "o").exists()
     p = _cli("dry", "--config", "missing.toml", "--out", "o", cwd=tmp_path)
     assert p.returncode == 2 and "cannot read" in p.stderr
+
+
+def test_a_config_whose_out_is_no_string_is_refused(tmp_path):
+    # out = 5 had ended in a TypeError traceback from the folder check
+    (tmp_path / "c.toml").write_text("n = 4\nout = 5\n")
+    p = _cli("dry", "--config", "c.toml", cwd=tmp_path)
+    assert p.returncode == 2 and "--config: out must be a folder name" in p.stderr.splitlines()[-1]
+    assert sorted(os.listdir(tmp_path)) == ["c.toml"]
 
 
 def _no_nan(token):
@@ -323,7 +335,8 @@ def test_run_scripts_end_quietly_on_a_closed_pipe(tmp_path):
     assert scripts
     for path in scripts:
         text = open(path).read()
-        assert text.rstrip().endswith("sys.exit(quiet_pipe(main))"), path
+        assert text.rstrip().endswith(("sys.exit(quiet_pipe(main))",
+                                       "sys.exit(quiet_pipe(main, resumes=True))")), path
         assert "OneLineParser(" in text and "ArgumentParser(" not in text, path
     out = str(tmp_path / "out")
     bad = {"runs/table2.py": [["--workers", "0"], "--workers", "got 0"],
@@ -512,17 +525,27 @@ def test_a_signal_met_by_an_earlier_drying_does_not_stop_a_later_pool(tmp_path):
     assert list(res.values())[0]["status"] == "completed" and not protocol.signal_seen()
 
 
-@pytest.mark.parametrize("args,sig", [(["critical", "-n", "40"], signal.SIGINT),
-                                      (["rigidity", "-n", "10-60", "--source", "simulated"],
-                                       signal.SIGTERM)])
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.parametrize("args,sig", [
+    (["-m", "omm_colloid.cli", "critical", "-n", "40"], signal.SIGINT),
+    (["-m", "omm_colloid.cli", "rigidity", "-n", "10-60", "--source", "simulated"],
+     signal.SIGTERM),
+    ([os.path.join(_ROOT, "runs", "saddles.py"), "--n", "8", "--seeds", "4", "--out", "s"],
+     signal.SIGTERM),
+    ([os.path.join(_ROOT, "runs", "engines_compare.py"), "--n", "12-14", "--workers", "1",
+      "--out", "e"], signal.SIGTERM)])
 def test_commands_that_dry_one_run_after_another_stop_at_a_signal(tmp_path, args, sig):
-    """Each drying of ``critical``'s seeds and ``rigidity --source simulated``'s rows ends
-    "interrupted" at the signal; the command had gone on to the next one (printing a result
-    and exit 0 or 1, ignoring Ctrl-C for minutes at large N) and now stops, 128 + signal."""
-    p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", *args], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # signal it once a drying has set its handlers (SIGTERM caught: /proc's SigCgt mask), not
-    # during the imports, where the default action ends the process
+    """Each drying of ``critical``'s seeds, ``rigidity --source simulated``'s rows and the
+    run scripts' loops ends "interrupted" at the signal; the command had gone on to the next
+    one (printing a result and exit 0 or 1, ignoring Ctrl-C for minutes at large N; a pool
+    script's parent died at SIGTERM and left its worker behind) and now stops, one line and
+    128 + signal, its workers gone."""
+    p = subprocess.Popen([sys.executable, *args], cwd=tmp_path, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    # signal it once its handlers are set (SIGTERM caught: /proc's SigCgt mask), not during
+    # the imports, where the default action ends the process
     t0 = time.time()
     while time.time() - t0 < 60 and p.poll() is None:
         try:
@@ -534,11 +557,15 @@ def test_commands_that_dry_one_run_after_another_stop_at_a_signal(tmp_path, args
             if time.time() - t0 > 8.0:       # no /proc here: the imports are done by then
                 break
         time.sleep(0.05)
-    time.sleep(0.5)
+    time.sleep(1.5)
+    children = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True,
+                              text=True).stdout.split()
     p.send_signal(sig)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 128 + sig, err
-    assert err.strip().splitlines()[-1].endswith(": interrupted") and "Traceback" not in err
+    assert "interrupted" in err.strip().splitlines()[-1] and "Traceback" not in err
+    time.sleep(0.5)
+    assert not [c for c in children if os.path.exists(f"/proc/{c}")]
 
 
 def test_output_that_cannot_be_written_is_one_line(tmp_path):

@@ -1,0 +1,82 @@
+"""Stop signals (SIGINT, SIGTERM) for the commands, the job pools and the drying loop.
+
+Light on purpose (no OpenMM): :func:`omm_colloid.cli.quiet_pipe`, through which every command
+and run script ends, uses :class:`interrupt_once` so that SIGTERM stops a command with one
+line and 128 + 15 as Ctrl-C does, instead of killing it without a word.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+__all__ = ["REPEAT_GRACE_S", "InterruptOnce", "interrupt_once", "install_signal_handlers",
+           "restore_signal_handlers", "default_handlers", "interrupt_signal"]
+
+
+def install_signal_handlers(signals, handler):
+    """Set ``handler`` for each of ``signals`` and return the old handlers, {signal: old},
+    for :func:`restore_signal_handlers`. Only the main thread may set handlers; in any other
+    thread (a Dask worker's) nothing is set and {} returned."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, handler) for sig in signals}
+
+
+def restore_signal_handlers(old):
+    import signal
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
+
+
+#: seconds after a stop signal in which the same signal again is the same request
+REPEAT_GRACE_S = 1.0
+
+
+class InterruptOnce:
+    """A signal handler that raises KeyboardInterrupt(signal number) in the main thread, once
+    per request: the same signal again within :data:`REPEAT_GRACE_S` of the first (``timeout``
+    and ``kill -- -PGID`` signal a process and its group) is dropped, a later one raises
+    again (Ctrl-C pressed twice: stop at once). For the parents of job pools and sweeps."""
+
+    def __init__(self):
+        self._first = {}
+
+    def __call__(self, signum, frame):
+        now = time.monotonic()
+        if now - self._first.get(signum, -math.inf) <= REPEAT_GRACE_S:
+            return
+        self._first[signum] = now
+        raise KeyboardInterrupt(signum)
+
+
+class interrupt_once:
+    """Context manager: SIGINT and SIGTERM raise KeyboardInterrupt(signal number) through
+    :class:`InterruptOnce` (the main thread only), the old handlers restored on exit. The
+    parents of job pools (``paper.run_jobs``) and sweeps use it, so that SIGTERM stops their
+    workers as Ctrl-C does instead of killing the parent alone."""
+
+    def __enter__(self):
+        import signal
+        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), InterruptOnce())
+        return self
+
+    def __exit__(self, *exc):
+        restore_signal_handlers(self._old)
+        return False
+
+
+def default_handlers():
+    """Python's own SIGINT (KeyboardInterrupt) and SIGTERM (end the process) handlers: the
+    initializer of pool workers, which a fork would hand the parent's :class:`InterruptOnce`
+    (an idle worker stopped by SIGTERM would print a KeyboardInterrupt traceback)."""
+    import signal
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def interrupt_signal(exc):
+    """The signal number a KeyboardInterrupt carries (:class:`InterruptOnce`), else SIGINT."""
+    import signal
+    return exc.args[0] if exc.args and isinstance(exc.args[0], int) else signal.SIGINT
