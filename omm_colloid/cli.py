@@ -410,7 +410,7 @@ def _cmd_dry(args, parser):
                      "each try) ended at the Evolver's round limit without converging "
                      "(final.json evolver.unconverged_steps)")
         off = off_droplet_summary(result.frames)
-        if off["frames"]:
+        if off and off["frames"]:
             crit += (f"\nin {off['frames']} of {len(result.frames)} frames (from frame "
                      f"{off['first_frame']}) a sphere no longer met the spherical droplet's "
                      f"surface (up to {off['max']:.3g} a off it), where the linear law is "

@@ -189,9 +189,10 @@ def _cmd_min_moment(args, parser):
         parser.error(f"-n: {e}")
     try:
         res = min_moment_clusters(ns)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:      # Ctrl-C or SIGTERM (quiet_pipe's interrupt_once)
+        from .signals import interrupt_signal
         print("omm-colloid: interrupted (finished N are cached)", file=sys.stderr)
-        return 130
+        return 128 + interrupt_signal(e)
     if args.json:
         from .output import json_text
         print(json_text([{"n": r["n"], "second_moment": r["second_moment"],

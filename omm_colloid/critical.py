@@ -47,7 +47,7 @@ What :func:`critical_packing` does, with one parameter set for every N, size and
    value is used by the search: the best-known angle only appears in the report.
 
 Contacts (``n_c``, :func:`touching_pairs`) are counted on the refined packing: pairs with
-``|r_i - r_j| <= (1 + CONTACT_TOL) (a_i + a_j)`` at ``R_c``; ``n_f`` and ``n_m`` come from
+``|r_i - r_j| < (1 + CONTACT_TOL) (a_i + a_j)`` at ``R_c``; ``n_f`` and ``n_m`` come from
 :func:`omm_colloid.rigidity.rigidity` on these pairs.
 """
 from __future__ import annotations
@@ -67,7 +67,7 @@ from .system import Colloids
 __all__ = ["CONTACT_TOL", "CriticalSettings", "critical_packing", "refine_jammed",
            "touching_pairs", "contact_cosine", "min_separation_deg", "rigidity_counts"]
 
-#: Two spheres of the refined packing touch when ``|r_i - r_j| <= (1 + CONTACT_TOL)(a_i + a_j)``.
+#: Two spheres of the refined packing touch when ``|r_i - r_j| < (1 + CONTACT_TOL)(a_i + a_j)``.
 #: SLSQP holds the active contacts to ~1e-10; the nearest non-touching pair of the best-known
 #: packings N = 4..29 is 4.3e-7 (relative, N = 28; see omm_colloid.rigidity), so 1e-7 keeps
 #: such near-misses out of the contact graph.

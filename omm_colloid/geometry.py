@@ -51,9 +51,10 @@ def _cap(R, a, cth, sth, d):
     """``A_i = 2 pi R^2 (1 - cos beta_i)``. Where ``1 - cos beta = 1 - (R - a cos theta)/d`` is
     below 1e-6 it has lost digits to rounding (theta -> 0 or 180 deg: a sphere just inside or
     outside the droplet, its cap ~theta^2; it came out <= 0 there), and the same quantity is
-    taken as ``a^2 sin^2(theta) / (d (d + R - a cos theta))``, which does not cancel (the
-    two agree to ~1e-10 at the switch; above it every cap is the one of earlier versions, to
-    the bit, so recorded trajectories are unchanged)."""
+    taken as ``a^2 sin^2(theta) / (d (d + R - a cos theta))``, which does not cancel (at the
+    switch the old form is off by its rounding, ~1e-10 relative, up to ~1e-6 where R is
+    within a hair of a: a jump of ~1e-10 a^2; above it every cap is the one of earlier
+    versions, to the bit, so recorded trajectories are unchanged)."""
     with np.errstate(divide="ignore", invalid="ignore"):   # d = 0: R = a at theta = 0
         one_minus = 1.0 - (R - a * cth) / d
         small = one_minus < 1e-6

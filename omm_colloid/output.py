@@ -23,7 +23,8 @@ __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "writ
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
-#: no longer meets the spherical droplet's (the linear law is extrapolated for it there).
+#: no longer meets the spherical droplet's (the linear law is extrapolated for it there; nan
+#: for the Surface Evolver engine, whose surface deforms).
 FRAME_COLUMNS = ["frame", "volume", "droplet_radius", "second_moment", "energy", "max_force",
                  "max_overlap", "n_contacts", "free_area", "min_angle_deg", "off_droplet"]
 

@@ -732,9 +732,15 @@ def stop_if_interrupted(result):
     "interrupted": a caller that runs one drying after another (``omm-colloid critical``'s
     seeds, ``rigidity --source simulated``, the run scripts) then stops at Ctrl-C or SIGTERM
     instead of starting the next one. Returns ``result`` otherwise."""
+    import multiprocessing
     import signal
     if result.status == "interrupted":
-        raise KeyboardInterrupt(result.signal or signal.SIGINT)
+        sig = result.signal or signal.SIGINT
+        if multiprocessing.parent_process() is not None:
+            # a pool's worker, stopped with its parent (which reports it): end quietly,
+            # without the traceback a KeyboardInterrupt prints from a multiprocessing worker
+            raise SystemExit(128 + sig)
+        raise KeyboardInterrupt(sig)
     return result
 
 
@@ -1150,7 +1156,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                        "free_area": (backend.free_area(state) if hook("free_area")
                                      else state.free_area),
                        "min_angle_deg": min_angle_deg(pos),
-                       "off_droplet": float(np.max(np.abs(dist - R) - a))}
+                       # (the linear law's engines; a deformed surface's own, e.g. the
+                       # Evolver's, has no such reach: nan)
+                       "off_droplet": (float(np.max(np.abs(dist - R) - a)) if linear_law
+                                       else math.nan)}
                 frames.append(row)
                 if writer:
                     writer.write_frame(pos, row)
@@ -1376,8 +1385,12 @@ def off_droplet_summary(frames):
     by its neighbours, or wholly inside the liquid), where the linear law is extrapolated: at
     high contact angles a sphere can move out only ~``a (1 - cos(180 - theta))`` before
     (0.015 a at 170 deg), and the full surface (Surface Evolver engine) lets go of it there.
-    ``{"frames", "first_frame", "max"}`` (max in a; None when no frame had one)."""
+    ``{"frames", "first_frame", "max"}`` (max in a; None when no frame had one); None for
+    a run without the column (the Surface Evolver engine's, whose surface deforms and lets go
+    of a sphere by its own test; a run from before the column)."""
     vals = [(f["frame"], f.get("off_droplet", math.nan)) for f in frames]
+    if not any(math.isfinite(v) for _, v in vals):
+        return None
     off = [(i, v) for i, v in vals if v > 0.0]
     return {"frames": len(off), "first_frame": off[0][0] if off else None,
             "max": max(v for _, v in off) if off else None}

@@ -51,7 +51,8 @@ def hessian_spectrum(force_fn, positions, h=1e-6):
     """Eigenvalues of :func:`hessian` without the three rotational zero modes (gamma_D).
 
     The rotations ``omega x r_i`` are projected out exactly (they are zero modes of the exact
-    Hessian); the remaining ``3N - 3`` eigenvalues (:func:`spectrum`) are returned in ascending order, so
+    Hessian); the remaining ``3N - 3`` eigenvalues (``3N - 2`` for spheres on one line
+    through the centre, :func:`spectrum`) are returned in ascending order, so
     ``spectrum[0] < 0`` means the packing is a saddle, not a minimum.
     """
     return spectrum(hessian(force_fn, positions, h), positions)

@@ -35,6 +35,7 @@ DEFAULT_NS = "4-30,40,50,60,70,80,90,100"
 
 from omm_colloid.reference import PAPER_TABLE1  # reference column only
 from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.signals import default_handlers   # workers: Python's own handlers
 from omm_colloid.script_options import int_range, integer
 
 
@@ -119,7 +120,7 @@ def main(argv=None):
     os.makedirs(os.path.join(OUT, "per_n"), exist_ok=True)
     t0 = time.time()
     results = {}
-    with Pool(min(a.workers, 2)) as pool:   # at most 2 processes (shared machine)
+    with Pool(min(a.workers, 2), initializer=default_handlers) as pool:   # at most 2 (shared)
         for res in pool.imap_unordered(run_one, sorted(ns, reverse=True)):
             results[res["n"]] = res
             r = row_of(res)
@@ -162,4 +163,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(quiet_pipe(main))
+    sys.exit(quiet_pipe(main, resumes=True))

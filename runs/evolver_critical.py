@@ -7,7 +7,9 @@ and ``trajectory.dcd``; folders are searched recursively), both V_c tests of
 
 - jam: :func:`omm_colloid.rigidity.jam_residual` < ``JAM_TOLERANCE`` (the default since
   session 11), with the centroid and, as a check, the origin as the droplet centre;
-- force: the largest contact force of U_R above 0.1 gamma_D a (the test of sessions 5-10).
+- force: the largest contact force of U_R above 0.1 gamma_D a (the test of sessions 5-10),
+  with the Evolver run's own ``eps`` and ``p`` (the engine's defaults for other engines' runs:
+  the test the Evolver engine would have applied to their frames).
 
 Volumes are printed as fractions of the theoretical V_c (MODEL.md: the Tammes angle at the
 contact angle of the run). Writes ``OUT.csv`` and ``OUT.md``.
@@ -58,9 +60,11 @@ def replay(d):
     radii = np.asarray(fj["radii"], float)
     rows = list(csv.DictReader(open(os.path.join(d, "frames.csv"))))
     u = load_run(d)
-    # the run's own excluded volume (a p = 3000 run replayed with p = 3000)
-    eopts = fj["parameters"].get("engine_options") or {}
-    eps, p_wall = (eopts.get(k, EVOLVER_DEFAULTS[k]) for k in ("eps", "p"))
+    # the Evolver engine's U_R as the run had it (a p = 3000 run replayed with p = 3000: every
+    # option it used is in final.json); other engines' frames with the Evolver's defaults
+    used = {**EVOLVER_DEFAULTS, **(fj["parameters"].get("engine_options") or {}),
+            **((fj.get("evolver") or {}).get("options") or {})}
+    eps, p_wall = used["eps"], used["p"]
     vol, jam, jam0, force, res = [], [], [], [], []
     for _, row in zip(u.trajectory, rows):
         p = u.atoms.positions.astype(float) / 10.0   # DCD Angstrom -> a

@@ -21,6 +21,7 @@ import time
 from multiprocessing import Pool
 
 from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.signals import default_handlers   # workers: Python's own handlers
 from omm_colloid.script_options import int_list, int_range, integer
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -51,7 +52,7 @@ def main(argv=None):
                    key=lambda c: -c[0] * c[1])   # the longest first
     t0 = time.time()
     rows = []
-    with Pool(min(a.workers, len(cases))) as pool:
+    with Pool(min(a.workers, len(cases)), initializer=default_handlers) as pool:
         for i, r in enumerate(pool.imap_unordered(run_one, cases), 1):
             rows.append(r)
             print(f"[{i}/{len(cases)} {time.time() - t0:6.0f} s] N = {r['n']}, starts "

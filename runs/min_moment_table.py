@@ -27,6 +27,7 @@ from multiprocessing import Pool
 
 import numpy as np
 from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.signals import default_handlers   # workers: Python's own handlers
 from omm_colloid.script_options import int_range, integer
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -64,7 +65,7 @@ def main(argv=None):
     ns = a.ns
     os.makedirs(OUT, exist_ok=True)
     t0 = time.time()
-    with Pool(min(a.workers, 2)) as pool:   # at most 2 processes (shared machine)
+    with Pool(min(a.workers, 2), initializer=default_handlers) as pool:   # at most 2 (shared)
         res = {r["n"]: r for r in pool.imap_unordered(run_one, sorted(ns, reverse=True))}
     rows = []
     for n in sorted(res):

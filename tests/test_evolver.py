@@ -459,6 +459,8 @@ def test_short_run_writes_the_protocol_files(tmp_path):
     fin = json.load(open(out / "final.json"))
     assert fin["parameters"]["engine"] == "evolver" and fin["evolver"]["binary"]
     assert all(f["max_overlap"] == 0.0 for f in r.frames)   # 5 % apart, three 1 % steps
+    # the linear law's off_droplet means nothing on a deformed surface: nan, and no count
+    assert all(rw["off_droplet"] == "nan" for rw in rows) and fin["off_droplet"] is None
     # the run begins where the random start's closest pair is start_gap = 5 % of d0 from
     # contact, not at the start coverage
     from omm_colloid.geometry import radius_for_coverage, radius_for_gap
