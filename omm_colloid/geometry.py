@@ -41,10 +41,21 @@ def _arrays(radii, contact_angles_deg):
     return a, th
 
 
-# The formulas, on validated arrays (a, cos theta): the root search of radius_from_volume and
-# DropletState call these; the public per-sphere functions below read DropletState.
+# The formulas, on validated arrays (a, cos theta; R a number or an array that broadcasts with
+# them): the one place of each. The public functions below, the root search of
+# radius_from_volume and DropletState (one per volume step) call these.
 def _d(R, a, cth):
     return np.sqrt(R * R + a * a - 2.0 * R * a * cth)
+
+
+def _cos_beta(R, a, cth, d):
+    with np.errstate(divide="ignore", invalid="ignore"):   # d = 0: R = a at theta = 0
+        return (R - a * cth) / d
+
+
+def _psi(a, d):
+    with np.errstate(divide="ignore"):   # d = 0: a sphere centred on the droplet's, pi/2
+        return np.arcsin(np.clip(a / d, -1.0, 1.0))
 
 
 def _cap(R, a, cth, sth, d):
@@ -77,17 +88,21 @@ def center_distance(R, radii, contact_angles_deg):
 
 def cos_beta(R, radii, contact_angles_deg):
     """``cos(beta_i) = (R - a_i cos theta_i) / d_i`` (dimensionless)."""
-    return DropletState(R, radii, contact_angles_deg).cos_beta
+    a, th = _arrays(radii, contact_angles_deg)
+    cth = np.cos(th)
+    return _cos_beta(R, a, cth, _d(R, a, cth))
 
 
 def cap_area(R, radii, contact_angles_deg):
     """Area ``A_i = 2 pi R^2 (1 - cos beta_i)`` of the droplet cap replaced by particle i (a^2)."""
-    return DropletState(R, radii, contact_angles_deg).area
+    a, th = _arrays(radii, contact_angles_deg)
+    cth = np.cos(th)
+    return _cap(R, a, cth, np.sin(th), _d(R, a, cth))
 
 
 def free_area(R, radii, contact_angles_deg):
     """Free area ``D = 4 pi R^2 - sum_i A_i`` (a^2). Negative once the caps would overlap."""
-    return DropletState(R, radii, contact_angles_deg).free_area
+    return 4.0 * np.pi * R * R - np.sum(cap_area(R, radii, contact_angles_deg))
 
 
 def lens_volume(R, a, d):
@@ -171,8 +186,9 @@ def spherical_hessian(R, radii, contact_angles_deg):
     ``k c = 2 pi cos(beta) A cos(beta) / D``; MODEL.md's law (``--law volume``) has ``2 k c``."""
     a, th = _arrays(radii, contact_angles_deg)
     cth = np.cos(th)
-    st = DropletState(R, a, np.rad2deg(th))
-    d, cb, D = st.d, st.cos_beta, st.free_area
+    d = _d(R, a, cth)
+    cb = _cos_beta(R, a, cth, d)
+    D = 4.0 * np.pi * R * R - float(np.sum(_cap(R, a, cth, np.sin(th), d)))
     x = R * cb                      # the cut plane's distance from the droplet centre
     t = np.pi * R * R * (1.0 - cb * cb) / D
     p = 2.0 / R
@@ -232,7 +248,8 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
 
 def influence_angle(R, radii, contact_angles_deg):
     """Half-angle ``psi_i = asin(a_i / d_i)`` of the circle of influence (radians)."""
-    return DropletState(R, radii, contact_angles_deg).psi
+    a, th = _arrays(radii, contact_angles_deg)
+    return _psi(a, _d(R, a, np.cos(th)))
 
 
 def contact_line_clearance(R, radii, contact_angles_deg, touch_radii=None):
@@ -345,16 +362,13 @@ class DropletState:
     __slots__ = ("R", "d", "cos_beta", "area", "stiffness", "free_area", "psi")
 
     def __init__(self, R, radii, contact_angles_deg):
-        # the one place of these formulas (one DropletState per volume step; cos_beta, cap_area,
-        # free_area and influence_angle read it)
+        # the formulas above with d computed once (tested equal to the public functions)
         a, th = _arrays(radii, contact_angles_deg)
         cth = np.cos(th)
         self.R = float(R)
         self.d = _d(R, a, cth)
-        # d = 0 (R = a at theta -> 0, probed by the start's coverage search): psi = pi/2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            self.cos_beta = (R - a * cth) / self.d
-            self.psi = np.arcsin(np.clip(a / self.d, -1.0, 1.0))
+        self.cos_beta = _cos_beta(R, a, cth, self.d)
+        self.psi = _psi(a, self.d)
         self.area = _cap(R, a, cth, np.sin(th), self.d)
         self.stiffness = 2.0 * np.pi * self.cos_beta
         self.free_area = 4.0 * np.pi * R * R - float(np.sum(self.area))

@@ -263,3 +263,23 @@ def test_spherical_hessian_is_the_fixed_volume_expansion(case):
 def test_interface_energy_refuses_a_sphere_off_the_interface():
     with pytest.raises(ValueError, match="must cut the droplet"):
         g.interface_energy(2.0, 1.0, 90.0, d=3.5)
+
+
+def test_droplet_state_equals_the_functions_and_they_take_an_array_of_radii_R():
+    # DropletState and the public functions share the formulas (bitwise); the functions take
+    # an array of R that broadcasts with the spheres (it had raised TypeError for a while)
+    a = np.array([1.0, 0.5, 2.0, 1.3])
+    th = np.array([90.0, 30.0, 150.0, 170.0])
+    for R in (0.7, 1.9, 6.0):
+        st = g.DropletState(R, a, th)
+        assert np.array_equal(st.d, g.center_distance(R, a, th))
+        assert np.array_equal(st.cos_beta, g.cos_beta(R, a, th))
+        assert np.array_equal(st.area, g.cap_area(R, a, th))
+        assert np.array_equal(st.psi, g.influence_angle(R, a, th))
+        assert st.free_area == g.free_area(R, a, th)
+    Rs = np.array([2.0, 3.0])
+    np.testing.assert_allclose(g.cos_beta(Rs, 1.0, 90.0), Rs / np.sqrt(Rs ** 2 + 1), rtol=1e-15)
+    np.testing.assert_allclose(g.cap_area(Rs, 1.0, 90.0),
+                               [g.cap_area(R, 1.0, 90.0)[0] for R in Rs], rtol=1e-15)
+    np.testing.assert_allclose(g.influence_angle(Rs, 1.0, 90.0), np.arcsin(1 / np.sqrt(Rs ** 2 + 1)),
+                               rtol=1e-15)
