@@ -135,11 +135,10 @@ def _cmd_analyze(args, parser):
 
 
 def _simulated_positions(n, seed, angle):
-    from .protocol import DryingSettings, dry, stop_if_interrupted
+    from .protocol import DryingSettings, dry_or_stop
     from .system import Colloids
 
-    r = stop_if_interrupted(dry(Colloids.uniform(n, angle),
-                                DryingSettings(seed=seed, stop_at_critical=True)))
+    r = dry_or_stop(Colloids.uniform(n, angle), DryingSettings(seed=seed, stop_at_critical=True))
     if r.critical is None:
         raise RuntimeError(f"N={n}: the run ended ({r.end_reason}) before the critical volume")
     return r.critical["positions"]
@@ -210,7 +209,7 @@ def rigidity_rows(ns, source="reference", seed=0, contact_angle=90.0):
     from .rigidity import rigidity
 
     rows = []
-    for n in ns:   # a Ctrl-C during a simulated row: KeyboardInterrupt (stop_if_interrupted)
+    for n in ns:   # a Ctrl-C during a simulated row: KeyboardInterrupt (dry_or_stop)
         if source == "reference":
             res = rigidity(load_reference_packing(n))
         else:
@@ -247,10 +246,6 @@ def _cmd_rigidity(args, parser):
     except RuntimeError as e:
         print(f"omm-colloid: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt as e:     # Ctrl-C or SIGTERM during a simulated row
-        from .signals import interrupt_signal
-        print("omm-colloid rigidity: interrupted", file=sys.stderr)
-        return 128 + interrupt_signal(e)
     if args.json:
         from .output import json_text
         print(json_text(rows))

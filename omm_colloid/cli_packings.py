@@ -128,12 +128,8 @@ def _cmd_critical(args, parser):
                      else f"no critical volume ({rec['end_reason']})")
                   + f" ({rec['wall_s']:.1f} s)", file=sys.stderr)
 
-    try:
-        out = critical_packing(colloids, cs, seed=seed, progress=progress)
-    except KeyboardInterrupt as e:
-        from .signals import interrupt_signal
-        print("omm-colloid critical: interrupted", file=sys.stderr)
-        return 128 + interrupt_signal(e)
+    # Ctrl-C or SIGTERM: KeyboardInterrupt (dry_or_stop), one line and 128 + it (quiet_pipe)
+    out = critical_packing(colloids, cs, seed=seed, progress=progress)
     if args.json:
         from .output import json_text
         print(json_text(out))

@@ -60,7 +60,7 @@ from scipy.optimize import brentq, minimize
 
 from .geometry import center_distance, cos_beta, liquid_volume
 from .packing import contact_pairs, max_overlap, min_angle_deg
-from .protocol import DryingSettings, dry, stop_if_interrupted
+from .protocol import DryingSettings, dry_or_stop
 from .rigidity import unit_directions as _unit
 from .system import Colloids
 
@@ -303,7 +303,7 @@ def _one_seed(colloids, cs: CriticalSettings, seed, platform):
     ds = DryingSettings(dv=cs.dv, shake=cs.shake, start_coverage=cs.start_coverage,
                         stop_at_critical=True, seed=seed, platform=platform, **cs.drying)
     t0 = time.time()
-    r = stop_if_interrupted(dry(colloids, ds))     # Ctrl-C ends the search, not one seed
+    r = dry_or_stop(colloids, ds)     # Ctrl-C ends the search, not one seed
     c = r.critical
     rec = {"seed": seed, "status": r.status, "end_reason": r.end_reason,
            "frames": len(r.frames)}

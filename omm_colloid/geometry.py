@@ -58,16 +58,16 @@ def _psi(a, d):
         return np.arcsin(np.clip(a / d, -1.0, 1.0))
 
 
-def _cap(R, a, cth, sth, d):
-    """``A_i = 2 pi R^2 (1 - cos beta_i)``. Where ``1 - cos beta = 1 - (R - a cos theta)/d`` is
+def _cap(R, a, cth, sth, d, cb):
+    """``A_i = 2 pi R^2 (1 - cos beta_i)`` (``cb``: :func:`_cos_beta`). Where ``1 - cos beta`` is
     below 1e-6 it has lost digits to rounding (theta -> 0 or 180 deg: a sphere just inside or
     outside the droplet, its cap ~theta^2; it came out <= 0 there), and the same quantity is
     taken as ``a^2 sin^2(theta) / (d (d + R - a cos theta))``, which does not cancel (at the
     switch the old form is off by its rounding, ~1e-10 relative, up to ~1e-6 where R is
     within a hair of a: a jump of ~1e-10 a^2; above it every cap is the one of earlier
     versions, to the bit, so recorded trajectories are unchanged)."""
+    one_minus = 1.0 - cb
     with np.errstate(divide="ignore", invalid="ignore"):   # d = 0: R = a at theta = 0
-        one_minus = 1.0 - (R - a * cth) / d
         small = one_minus < 1e-6
         if np.any(small):
             s = R - a * cth
@@ -97,7 +97,8 @@ def cap_area(R, radii, contact_angles_deg):
     """Area ``A_i = 2 pi R^2 (1 - cos beta_i)`` of the droplet cap replaced by particle i (a^2)."""
     a, th = _arrays(radii, contact_angles_deg)
     cth = np.cos(th)
-    return _cap(R, a, cth, np.sin(th), _d(R, a, cth))
+    d = _d(R, a, cth)
+    return _cap(R, a, cth, np.sin(th), d, _cos_beta(R, a, cth, d))
 
 
 def free_area(R, radii, contact_angles_deg):
@@ -188,7 +189,7 @@ def spherical_hessian(R, radii, contact_angles_deg):
     cth = np.cos(th)
     d = _d(R, a, cth)
     cb = _cos_beta(R, a, cth, d)
-    D = 4.0 * np.pi * R * R - float(np.sum(_cap(R, a, cth, np.sin(th), d)))
+    D = 4.0 * np.pi * R * R - float(np.sum(_cap(R, a, cth, np.sin(th), d, cb)))
     x = R * cb                      # the cut plane's distance from the droplet centre
     t = np.pi * R * R * (1.0 - cb * cb) / D
     p = 2.0 / R
@@ -369,7 +370,7 @@ class DropletState:
         self.d = _d(R, a, cth)
         self.cos_beta = _cos_beta(R, a, cth, self.d)
         self.psi = _psi(a, self.d)
-        self.area = _cap(R, a, cth, np.sin(th), self.d)
+        self.area = _cap(R, a, cth, np.sin(th), self.d, self.cos_beta)
         self.stiffness = 2.0 * np.pi * self.cos_beta
         self.free_area = 4.0 * np.pi * R * R - float(np.sum(self.area))
 

@@ -64,6 +64,7 @@ from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
                       second_moment, second_moment_at_contact, shape_distance)
+from .signals import REPEAT_GRACE_S, install_signal_handlers, restore_signal_handlers
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
@@ -720,11 +721,6 @@ def dry_or_stop(*args, **kwargs):
     ("interrupted") raises KeyboardInterrupt (:func:`stop_if_interrupted`) instead of
     returning, so that the loop stops instead of starting the next drying."""
     return stop_if_interrupted(dry(*args, **kwargs))
-
-
-# the signal helpers live in omm_colloid.signals (light: the command line's quiet_pipe uses
-# them without importing OpenMM); protocol's _Interrupt reads its own REPEAT_GRACE_S
-from .signals import REPEAT_GRACE_S, install_signal_handlers, restore_signal_handlers  # noqa: E402
 
 
 def stop_if_interrupted(result):

@@ -24,7 +24,7 @@ import warnings
 
 import numpy as np
 
-from omm_colloid.analysis import load_run_frames
+from omm_colloid.analysis import load_run
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.output import atomic_write_text, read_final, write_json
 from omm_colloid.protocol import (DryingSettings, dry_or_stop, off_droplet_summary, read_frames,
@@ -43,7 +43,7 @@ def one_case(n, theta, out):
     frames = read_frames(out)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        _, u = load_run_frames(out)
+        u = load_run(out, fin)
     pos = np.array([ts.positions / 10.0 for ts in u.trajectory])    # Angstrom -> a
     vol = np.array([f["volume"] for f in frames])
     crit = fin["critical"]["frame"] if fin.get("critical") else None

@@ -11,6 +11,10 @@ import warnings
 import pytest
 
 
+#: the repository's root (its runs/ and benchmarks/ scripts)
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
 def _cli(*args, cwd):
     return subprocess.run([sys.executable, "-m", "omm_colloid.cli", *args], cwd=cwd,
                           capture_output=True, text=True)
@@ -329,7 +333,7 @@ def test_run_scripts_end_quietly_on_a_closed_pipe(tmp_path):
     script parses with ``cli.OneLineParser``: an unknown option or a bad value (checked on
     five of them) is one line on stderr naming it, exit 2, before any file is written."""
     import glob
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = _ROOT
     scripts = sorted(glob.glob(os.path.join(root, "runs", "*.py"))
                      + glob.glob(os.path.join(root, "benchmarks", "*.py")))
     assert scripts
@@ -468,7 +472,7 @@ def test_a_job_pool_stops_its_workers_on_a_signal(tmp_path, sig):
     parent only, as ``kill`` or ``timeout`` do) or SIGINT (the whole process group, as Ctrl-C
     does): one line, exit 128 + signal, no worker left running, and the same command run
     again completes, reading back what was done."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = _ROOT
     cmd = [sys.executable, os.path.join(root, "runs", "table2.py"), "--quick", "--workers", "2",
            "--out", str(tmp_path / "t2")]
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
@@ -523,9 +527,6 @@ def test_a_signal_met_by_an_earlier_drying_does_not_stop_a_later_pool(tmp_path):
     jobs = [paper.dry_job(str(tmp_path), 3, [90.0] * 3, 0)]
     res = paper.run_jobs(jobs, workers=1, progress=False)
     assert list(res.values())[0]["status"] == "completed" and not protocol.signal_seen()
-
-
-_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.mark.parametrize("args,sig", [
