@@ -727,10 +727,12 @@ def stop_if_interrupted(result):
     """Raise KeyboardInterrupt(signal number) when ``result`` (a :class:`DryingResult`) ended
     "interrupted": a caller that runs one drying after another (``omm-colloid critical``'s
     seeds, ``rigidity --source simulated``, the run scripts) then stops at Ctrl-C or SIGTERM
-    instead of starting the next one. Returns ``result`` otherwise."""
+    instead of starting the next one. A drying that a signal reached in its last step (it
+    completed, or reached the critical volume, before it could stop) stops the loop too: the
+    signal asked for a stop. Returns ``result`` otherwise."""
     import multiprocessing
     import signal
-    if result.status == "interrupted":
+    if result.status == "interrupted" or getattr(result, "signal", None):
         sig = result.signal or signal.SIGINT
         if multiprocessing.parent_process() is not None:
             # a pool's worker, stopped with its parent (which reports it): end quietly,

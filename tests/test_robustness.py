@@ -579,3 +579,26 @@ def test_output_that_cannot_be_written_is_one_line(tmp_path):
     assert p.returncode == 1
     (line,) = p.stderr.strip().splitlines()
     assert line.endswith(": cannot go on: No space left on device")
+
+
+def test_a_signal_in_a_drying_s_last_step_stops_a_loop_of_dryings(monkeypatch):
+    """SIGTERM that arrives while a drying finishes (here: in its final stability check, after
+    its last volume step) lets that drying complete, but ``dry_or_stop`` still stops the loop:
+    a command running one drying after another had gone on to the next one and exited 0 (the
+    race CI met in ``rigidity --source simulated``)."""
+    from omm_colloid import protocol
+    from omm_colloid.system import Colloids
+    real = protocol.final_stability
+
+    def signalled(*a, **k):
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real(*a, **k)
+
+    monkeypatch.setattr(protocol, "final_stability", signalled)
+    col = Colloids.uniform(4, 90.0)
+    res = protocol.dry(col)
+    assert res.status == "completed" and res.signal == signal.SIGTERM
+    with pytest.raises(KeyboardInterrupt) as exc:
+        protocol.dry_or_stop(col)
+    assert exc.value.args == (signal.SIGTERM,)
+    protocol.signal_seen(reset=True)
