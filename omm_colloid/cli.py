@@ -363,6 +363,11 @@ def _cmd_dry(args, parser):
             evolver.find_evolver(settings.engine_options.get("binary"))
         except evolver.EvolverNotFound as e:
             parser.error(f"--engine evolver: {e}")
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if cpus and settings.threads > cpus:   # allowed (a config may be for another machine)
+        print(f"omm-colloid: note: --threads {settings.threads} is more than the {cpus} CPUs "
+              f"this process may use; the run goes on, slower than --threads {cpus}",
+              file=sys.stderr)
     if not args.resume:
         try:
             from .output import check_out_dir

@@ -615,3 +615,17 @@ def test_the_ramp_ends_when_the_liquid_is_gone_or_the_linear_law_fails():
     assert DropletState(last["droplet_radius"], a, th).cos_beta.min() >= s.min_cos_beta
     R_next = radius_from_volume(last["volume"] * (1.0 - s.dv), a, th, last["droplet_radius"])
     assert DropletState(R_next, a, th).cos_beta.min() < s.min_cos_beta
+
+
+def test_cli_more_threads_than_cpus_is_a_note(tmp_path):
+    """``--threads`` above the CPUs this process may use runs (a config may be written for
+    another machine) but says so: 1000 threads on 2 cores had turned a 4-sphere drying of
+    seconds into more than ten minutes, silently."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    p = _cli("dry", "-n", "3", "--threads", str(cpus + 1), "--platform", "CPU", "--quiet",
+             "--out", "o", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.splitlines()[0] == (
+        f"omm-colloid: note: --threads {cpus + 1} is more than the {cpus} CPUs this process "
+        f"may use; the run goes on, slower than --threads {cpus}")
+    assert '"completed"' in (tmp_path / "o" / "final.json").read_text()
