@@ -4,7 +4,7 @@
 Usage::
 
     python benchmarks/bench_small.py --json bench-small.json [--n 4,9,14,30] [--repeat 1]
-                                     [--pairs | --pairs-only]
+                                     [--pairs | --pairs-only] [--quiet]
 
 For every N: one complete drying of N identical spheres at 90 degrees, seed 0, the default
 parameters (fixed 1 % volume steps, saddle kick), with the OpenMM engine and then the NumPy
@@ -21,7 +21,8 @@ critical volume (median of 3): the measurement behind ``forces.ALL_PAIRS_MAX``.
 
 Records (``--json OUT``): ``{"engine", "n", "wall_s", "volume_steps", "final_second_moment",
 "status"}`` (and ``pairs``: ``{"n", "nonbonded_start_us", "all_pairs_start_us",
-"nonbonded_critical_us", "all_pairs_critical_us"}``). Tables go to stdout.
+"nonbonded_critical_us", "all_pairs_critical_us"}``). Tables go to stdout; one line per
+drying and per ``--pairs`` N to stderr as each ends (``--quiet``: none).
 """
 from __future__ import annotations
 
@@ -108,6 +109,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=integer(1), default=1)
     ap.add_argument("--pairs", action="store_true")
     ap.add_argument("--pairs-only", action="store_true", help="only the --pairs table")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = ap.parse_args(argv)
     ns = [] if args.pairs_only else args.n
     dry(Colloids.uniform(3, 90.0))  # warm-up: imports, OpenMM plugin loading
@@ -116,9 +118,18 @@ def main(argv=None):
         for engine in ("openmm", "numpy"):
             rec = one(n, engine, args.repeat)
             recs.append(rec)
-            print(f"N={n:3d} {engine:7s} {rec['wall_s']:8.2f} s {rec['volume_steps']:5d} steps "
-                  f"M={rec['final_second_moment']:.4f}", file=sys.stderr, flush=True)
-    pairs = [pair_cost(n) for n in PAIR_N] if args.pairs or args.pairs_only else []
+            if not args.quiet:
+                print(f"N={n:3d} {engine:7s} {rec['wall_s']:8.2f} s {rec['volume_steps']:5d} "
+                      f"steps M={rec['final_second_moment']:.4f}", file=sys.stderr, flush=True)
+    pairs = []
+    for n in PAIR_N if args.pairs or args.pairs_only else ():
+        t0 = time.perf_counter()
+        pairs.append(pair_cost(n))
+        if not args.quiet:
+            p = pairs[-1]
+            print(f"pairs N={n:3d} {time.perf_counter() - t0:8.2f} s critical: neighbour list "
+                  f"{p['nonbonded_critical_us']} us, all pairs {p['all_pairs_critical_us']} us",
+                  file=sys.stderr, flush=True)
     with open(args.json, "w") as fh:
         json.dump({"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                "processor": platform.processor() or platform.machine(),

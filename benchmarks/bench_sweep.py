@@ -9,7 +9,10 @@ run's files. The workers start as :func:`omm_colloid.sweep.start_method` says (`
 Linux; ``OMM_COLLOID_START_METHOD=spawn`` for Dask's default). Prints and writes (``--json
 OUT``) the two wall times and their ratio, and checks that both give the same second moments.
 
-Usage: python benchmarks/bench_sweep.py --json bench-sweep.json [--workers 2]
+Progress on stderr (``--quiet``: none): a bar over the series' runs, then
+:func:`~omm_colloid.sweep.run_sweep`'s own.
+
+Usage: python benchmarks/bench_sweep.py --json bench-sweep.json [--workers 2] [--quiet]
 """
 from __future__ import annotations
 
@@ -18,6 +21,8 @@ import os
 import sys
 import tempfile
 import time
+
+from tqdm import tqdm
 
 from omm_colloid.sweep import make_jobs, run_one, run_sweep, start_method
 from omm_colloid.cli import OneLineParser, quiet_pipe
@@ -28,14 +33,18 @@ def main(argv=None):
     ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", required=True, type=out_file)
     ap.add_argument("--workers", type=integer(1), default=2)
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = ap.parse_args(argv)
     jobs = make_jobs([3, 4, 5, 6], [60.0, 90.0, 120.0, 150.0], [0, 1, 2, 3])
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        series = {j["key"]: run_one(j, os.path.join(tmp, "series", j["key"])) for j in jobs}
+        series = {j["key"]: run_one(j, os.path.join(tmp, "series", j["key"]))
+                  for j in tqdm(jobs, unit="run", file=sys.stderr, desc="series",
+                                disable=a.quiet)}   # as run_sweep's bar
         t_series = time.perf_counter() - t
         t = time.perf_counter()
-        rows = run_sweep(jobs, os.path.join(tmp, "dask"), workers=a.workers)
+        rows = run_sweep(jobs, os.path.join(tmp, "dask"), workers=a.workers,
+                         progress=not a.quiet)
         t_dask = time.perf_counter() - t
     same = all(abs(float(r["second_moment"]) - series[r["key"]]["second_moment"])
                <= 1e-9 * series[r["key"]]["second_moment"] for r in rows)

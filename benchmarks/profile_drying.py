@@ -16,6 +16,7 @@ exceeds ``critical_tol``) and the step's second moment. The run is cut after
 ``--time-limit`` seconds. Prints a summary by phase (before the critical volume, the critical
 step and the three after it, the rest) and writes the records (``--json``; also during the
 run, at most every ``SAVE_EVERY_S`` seconds, so a killed run keeps the steps it timed).
+The drying's progress bar goes to stderr (``--quiet``: none).
 """
 from __future__ import annotations
 
@@ -89,6 +90,7 @@ def main(argv=None):
     ap.add_argument("--start-coverage", type=number(gt=0.0, lt=1.0), default=0.3)
     ap.add_argument("--time-limit", type=number(gt=0.0), default=600.0)
     ap.add_argument("--json", type=out_file)
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = ap.parse_args(argv)
     colloids = Colloids.uniform(a.n, 90.0)
     s = DryingSettings(start_coverage=a.start_coverage)
@@ -107,7 +109,7 @@ def main(argv=None):
     b = ProfiledBackend(colloids, s, a.time_limit, save if a.json else None)
     status = "cut at the time limit"
     try:
-        r = dry(colloids, s, backend=b)
+        r = dry(colloids, s, backend=b, progress=not a.quiet)
         status = f"{r.status}: {r.end_reason}"
     except _Cut:
         pass

@@ -18,6 +18,8 @@ of the case from its random start. OUT/handoff.csv (and .json) has one row per f
   final cluster and against the Evolver run's last frame (scale-free RMSD,
   :func:`omm_colloid.comparison.compare_packings`; below 0.01: the same packing).
 
+Each drying's progress bar goes to stderr (``--quiet``: none).
+
     python runs/evolver_handoff.py runs/out/s13_n7_90_seed1 --frames 150,210,250,289 \\
         --out runs/out/s14_handoff_n7_90
 """
@@ -55,6 +57,7 @@ def main():
     p.add_argument("--frames", required=True, type=int_list(),
                    help="comma-separated frame numbers of that run (-1: its last frame)")
     p.add_argument("--out", required=True, help="folder for the OpenMM runs and the table")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = p.parse_args()
     try:
         fin = json.load(open(os.path.join(args.evolver, "final.json")))
@@ -69,7 +72,7 @@ def main():
     check_out_dir(p, args.out)
     colloids = Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"]))
     s = DryingSettings(seed=int(fin["parameters"]["seed"]))
-    own = dry(colloids, s, out_dir=os.path.join(args.out, "openmm"))
+    own = dry(colloids, s, out_dir=os.path.join(args.out, "openmm"), progress=not args.quiet)
     evo_last = traj[n_frames - 1]
     print(f"OpenMM engine's own run: {own.status}, M = {own.second_moment:.4f}; Evolver run: "
           f"{fin['status']}, M = {fin['second_moment']:.4f} (rmsd "
@@ -79,7 +82,7 @@ def main():
         k %= n_frames
         R = float(rows[k]["droplet_radius"])
         out = os.path.join(args.out, f"frame-{k}")
-        r = dry(colloids, s, out_dir=out, start=(traj[k], R))
+        r = dry(colloids, s, out_dir=out, start=(traj[k], R), progress=not args.quiet)
         first = frames_of(out)[1][0]
         row = {"frame": k, "volume": float(rows[k]["volume"]), "droplet_radius": R,
                "evolver_second_moment": float(rows[k]["second_moment"]),

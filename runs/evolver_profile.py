@@ -13,6 +13,8 @@ and four energy evaluations for every pair of parameters, so P = 3 (N - 1) centr
 coordinates cost about 2 P (P - 1) energy evaluations per Newton step, growing as N^2 while
 the surface's own Hessian is analytic and sparse.
 
+The drying's progress bar goes to stderr (``--quiet``: none).
+
     python runs/evolver_profile.py --n 6 --angle 30 --steps 8 --out runs/out/evolver_profile
 """
 import json
@@ -104,6 +106,7 @@ def main(argv=None):
     ap.add_argument("--options", type=evolver_options, default="{}", help="engine options, JSON")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out",
                                                   "evolver_profile"))
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = ap.parse_args(argv)
     if a.steps < 1:
         ap.error(f"--steps {a.steps}: must be at least 1")
@@ -116,7 +119,8 @@ def main(argv=None):
     evolver.EvolverSession = TimedSession   # the backend opens its session on the 1st step
     t = time.perf_counter()
     try:
-        r = protocol_dry(col, s, out_dir=os.path.join(a.out, "run"), backend=backend)
+        r = protocol_dry(col, s, out_dir=os.path.join(a.out, "run"), backend=backend,
+                         progress=not a.quiet)
     finally:
         evolver.EvolverSession = TimedSession.__mro__[1]
     wall = time.perf_counter() - t

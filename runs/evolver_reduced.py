@@ -8,7 +8,8 @@ differences, ~2 P (P - 1) energy evaluations for P = 3 (N - 1) centre coordinate
 its rounds and moves them from Python with the reduced gradient and a BFGS estimate of the
 capillary Hessian, then polishes each step with at most ``polish`` joint Newton steps. This
 script runs one case with both schemes, one after the other, in one process (so their wall
-times are comparable), and prints both.
+times are comparable), and prints both; each drying's progress bar goes to stderr
+(``--quiet``: none).
 
     python runs/evolver_reduced.py --n 9 --angle 90 --steps 6 --options '{"steric_shell": 0.05}'
     python runs/evolver_reduced.py --n 4 --steps 0            # the whole drying
@@ -41,6 +42,7 @@ def main(argv=None):
                     help="engine options of both runs, JSON")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out",
                                                   "evolver_reduced"))
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = ap.parse_args(argv)
     need_evolver(ap, a.options.get("binary"))
     check_out_dir(ap, a.out)
@@ -54,7 +56,7 @@ def main(argv=None):
             continue
         t = time.time()
         r = stop_if_interrupted(evolver.dry(col, s, out_dir=os.path.join(a.out, name),
-                                            options={**base, **extra}))
+                                            options={**base, **extra}, progress=not a.quiet))
         ex, last = r.evolver, r.frames[-1]
         print(f"{name:8s} {time.time() - t:7.1f} s  {len(r.frames) - 1} steps  "
               f"{sum(ex['rounds_per_step'])} rounds  {ex['unconverged_steps']} unconverged  "

@@ -3,7 +3,8 @@
 Runs the same drying (N, contact angle, seed) with several engine settings for the first
 ``--steps`` volume steps (or to the end: ``--steps 0``) and writes, per setting, the wall time
 per volume step, the Evolver iterations, and M(V); then the largest |M - M_ref| / M_ref over
-the common volumes against the first (reference) setting.
+the common volumes against the first (reference) setting. Each drying's progress bar goes to
+stderr (``--quiet``: none).
 
     python runs/evolver_speed.py --n 4 --angle 90 --steps 20 --out runs/out/evolver_speed
 """
@@ -68,6 +69,7 @@ def main():
     p.add_argument("--settings", default="joint,split",
                    help="comma-separated names of SETTINGS (default joint,split)")
     p.add_argument("--out", default="runs/out/evolver_speed")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = p.parse_args()
     names = a.settings.split(",")
     bad = [name for name in names if name not in SETTINGS]
@@ -82,7 +84,7 @@ def main():
         d = os.path.join(a.out, f"N{a.n}-{a.angle:g}-s{a.seed}-{name}")
         t = time.time()
         r = stop_if_interrupted(evolver.dry(col, DryingSettings(engine="evolver", seed=a.seed),
-                                            out_dir=d, options=opts))
+                                            out_dir=d, options=opts, progress=not a.quiet))
         wall = time.time() - t
         ex = getattr(r, "evolver", {})
         rows[name] = {"options": opts, "wall_s": wall, "steps": len(r.frames),

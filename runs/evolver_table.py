@@ -6,7 +6,8 @@ the paper's Table 2: reference column only), the packing distance between the tw
 clusters (scale-free RMSD, labels kept: same seed, same start) and the wall time of each
 engine, total and per volume step. Results are appended case by case to
 ``evolver_table.csv`` / ``.json`` in ``--out``; cases already there are skipped, so a killed
-campaign resumes where it stopped. One process, one case at a time.
+campaign resumes where it stopped. One process, one case at a time; each drying's progress
+bar goes to stderr (``--quiet``: none).
 
     python runs/evolver_table.py --n 4-9 --angles 90,30,150 --out runs/out/evolver_table
 """
@@ -34,15 +35,17 @@ FIELDS = ["n", "angle", "seed", "M_min_ref", "M_evolver", "M_openmm", "dev_evolv
           "cost_ratio_per_step", "cost_ratio_total"]
 
 
-def run_case(n, angle, seed, out, options):
+def run_case(n, angle, seed, out, options, progress=False):
     col = Colloids.uniform(n, angle)
     m2 = PAPER_TABLE2[n][2]
     t = time.time()
-    r1 = dry(col, DryingSettings(seed=seed), out_dir=os.path.join(out, "openmm"))
+    r1 = dry(col, DryingSettings(seed=seed), out_dir=os.path.join(out, "openmm"),
+             progress=progress)
     w1 = time.time() - t
     t = time.time()
     r2 = stop_if_interrupted(evolver.dry(col, DryingSettings(engine="evolver", seed=seed),
-                                         out_dir=os.path.join(out, "evolver"), options=options))
+                                         out_dir=os.path.join(out, "evolver"), options=options,
+                                         progress=progress))
     w2 = time.time() - t
     ex = getattr(r2, "evolver", {})
     pct = lambda m, ref: 100.0 * (m - ref) / ref  # noqa: E731
@@ -76,6 +79,7 @@ def main():
     p.add_argument("--options", type=evolver_options, default="{}",
                    help="Evolver engine options (JSON)")
     p.add_argument("--out", default="runs/out/evolver_table")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = p.parse_args()
     options = a.options
     need_evolver(p, options.get("binary"))
@@ -96,7 +100,7 @@ def main():
                 continue
             print(f"{time.strftime('%H:%M:%S')} start N={n} angle={angle:g}", flush=True)
             row = run_case(n, angle, a.seed, os.path.join(a.out, f"N{n}-{angle:g}-s{a.seed}"),
-                           options)
+                           options, progress=not a.quiet)
             row["options"] = options
             rows.append(row)
             with open(jpath, "w") as fh:

@@ -13,7 +13,9 @@ Duff & Conway 1995) for N = 3..14. Structure descriptors of each cluster: contac
 largest distance from the centroid (units of a), and whether a sphere sits at the centre
 (within 0.5 a of the centroid).
 
-Usage: ``python runs/min_moment_table.py [--ns 3-32] [--workers 2]``.
+One line per finished N goes to stderr (``--quiet``: none).
+
+Usage: ``python runs/min_moment_table.py [--ns 3-32] [--workers 2] [--quiet]``.
 """
 from __future__ import annotations
 
@@ -61,12 +63,19 @@ def main(argv=None):
                    help="N, in 2..32 (default 3-32)")
     p.add_argument("--workers", type=integer(1), default=2,
                    help="worker processes, at least 1; at most 2 are used (default 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = p.parse_args(argv)
     ns = a.ns
     os.makedirs(OUT, exist_ok=True)
     t0 = time.time()
+    res = {}
     with Pool(min(a.workers, 2), initializer=default_handlers) as pool:   # at most 2 (shared)
-        res = {r["n"]: r for r in pool.imap_unordered(run_one, sorted(ns, reverse=True))}
+        for i, r in enumerate(pool.imap_unordered(run_one, sorted(ns, reverse=True)), 1):
+            res[r["n"]] = r
+            if not a.quiet:   # as runs/min_moment_budget.py's
+                print(f"[{i}/{len(ns)} {time.time() - t0:6.0f} s] N = {r['n']}: M_2 = "
+                      f"{r['second_moment']:.4f} ({r['wall_s']:.0f} s"
+                      f"{', cached' if r['cached'] else ''})", file=sys.stderr, flush=True)
     rows = []
     for n in sorted(res):
         r = res[n]

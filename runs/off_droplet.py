@@ -11,7 +11,8 @@ protocol's end test, :func:`omm_colloid.protocol.replay_end_test`, replayed on t
 frames: also for runs that ended "liquid gone" before the test fired), the first frame with a
 sphere off the droplet, and whether that came before the last change, i.e. whether the final
 cluster was shaped with the law extrapolated. Writes ``OUT/off_droplet.{md,json}`` and each
-run under ``OUT/runs/`` (read back on a rerun).
+run under ``OUT/runs/`` (read back on a rerun). Each drying's progress bar and one line per
+case go to stderr (``--quiet``: none).
 
 Usage: python runs/off_droplet.py [--ns 4-14] [--angles 90,120,150,170] [--out runs/out/off_droplet]
 """
@@ -33,12 +34,12 @@ from omm_colloid.script_options import check_out_dir, float_list, int_range
 from omm_colloid.system import Colloids
 
 
-def one_case(n, theta, out):
+def one_case(n, theta, out, progress=False):
     """The record of one drying (dried into ``out``, or read back where it completed)."""
     s = DryingSettings(seed=0)
     fin = read_final(out)
     if fin is None or fin.get("status") != "completed":
-        dry_or_stop(Colloids.uniform(n, theta), s, out_dir=out)
+        dry_or_stop(Colloids.uniform(n, theta), s, out_dir=out, progress=progress)
         fin = read_final(out)
     frames = read_frames(out)
     with warnings.catch_warnings():
@@ -65,17 +66,20 @@ def main(argv=None):
     ap.add_argument("--angles", type=float_list(gt=0.0, lt=180.0), default="90,120,150,170",
                     help="contact angles, deg (default 90,120,150,170)")
     ap.add_argument("--out", default="runs/out/off_droplet")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = ap.parse_args(argv)
     check_out_dir(ap, a.out)
     t0, rows = time.time(), []
     total = len(a.ns) * len(a.angles)
     for theta in a.angles:
         for n in a.ns:
-            r = one_case(n, theta, os.path.join(a.out, "runs", f"{theta:g}-N{n}"))
+            r = one_case(n, theta, os.path.join(a.out, "runs", f"{theta:g}-N{n}"),
+                         progress=not a.quiet)
             rows.append(r)
-            print(f"[{len(rows)}/{total} {time.time() - t0:5.0f} s] {theta:g} deg N = {n}: "
-                  f"M = {r['second_moment']:.4f}, first off {r['first_off_frame']}, last change "
-                  f"{r['last_change_frame']}", file=sys.stderr, flush=True)
+            if not a.quiet:
+                print(f"[{len(rows)}/{total} {time.time() - t0:5.0f} s] {theta:g} deg N = {n}: "
+                      f"M = {r['second_moment']:.4f}, first off {r['first_off_frame']}, "
+                      f"last change {r['last_change_frame']}", file=sys.stderr, flush=True)
     L = ["Spheres off the droplet (frames.csv off_droplet > 0), identical spheres, seed 0, "
          "default settings. 'shaped': a sphere was off the droplet before the packing's last "
          "change, so the final cluster was shaped with the linear law extrapolated.", "",
