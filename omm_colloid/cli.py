@@ -451,7 +451,7 @@ def quiet_pipe(func, *args, resumes=None):
     ``sweep``) adds that running it again goes on (:data:`RESUMES_NOTE`). An OSError (stdout
     on a full disk) is one line and 1. The command line and the run scripts end through
     this."""
-    from .signals import interrupt_once, interrupt_signal
+    from .signals import WorkerLost, interrupt_once, interrupt_signal
     if resumes is None:
         resumes = bool(args) and getattr(args[0], "resumes", False)
     try:
@@ -465,6 +465,10 @@ def quiet_pipe(func, *args, resumes=None):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         where = f" ({e.filename})" if e.filename else ""
         print(f"{os.path.basename(sys.argv[0])}: cannot go on: {e.strerror or e}{where}",
+              file=sys.stderr)
+        return 1
+    except WorkerLost as e:
+        print(f"{os.path.basename(sys.argv[0])}: {e}" + (f"; {RESUMES_NOTE}" if resumes else ""),
               file=sys.stderr)
         return 1
     except KeyboardInterrupt as e:

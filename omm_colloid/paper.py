@@ -340,20 +340,48 @@ def run_jobs(jobs, workers=None, progress=True):
             if signal_seen():   # the run a signal stopped (kept, resumable) ends the pool,
                 raise KeyboardInterrupt(signal_seen())   # the last one too: exit 128 + it
         return out
-    from .signals import default_handlers, interrupt_once
+
+    def done(i, job, res):
+        out[job["key"]] = res
+        report(i, job, res)
+
+    pool_map(run_job, todo, workers, done)
+    return out
+
+
+def pool_map(func, items, workers, on_result):
+    """Run ``func(item)`` for each of ``items`` in a pool of ``workers`` processes and call
+    ``on_result(i, item, result)`` here as each finishes (``i`` counts from 1): the one pool
+    loop of ``run_jobs`` and the run scripts.
+
+    A stop signal (SIGINT, SIGTERM: KeyboardInterrupt in this process, or raised by a worker
+    that a signal reached alone, which says so on stderr) stops the workers
+    (:func:`stop_workers`: each drying ends after its step, kept) and is raised again, so that
+    the command exits 128 + signal. A worker that died (killed by SIGKILL, or by the kernel
+    out of memory: the pool is broken) stops the others and raises
+    :class:`~omm_colloid.signals.WorkerLost`, one line and exit 1, not a traceback."""
+    import signal
+    from concurrent.futures.process import BrokenProcessPool
+    from .signals import WorkerLost, default_handlers, interrupt_once, interrupt_signal
     ex = ProcessPoolExecutor(max_workers=workers, initializer=default_handlers)
-    futs = {ex.submit(run_job, job): job for job in todo}   # the workers start here
+    futs = {ex.submit(func, item): item for item in items}   # the workers start here
     with interrupt_once():   # also over the stop: a signal's second copy does not cut it
         try:
             for i, f in enumerate(as_completed(futs), 1):
-                job = futs[f]
-                out[job["key"]] = f.result()
-                report(i, job, out[job["key"]])
-        except KeyboardInterrupt:
+                try:
+                    res = f.result()
+                except KeyboardInterrupt as e:   # raised in a worker: a signal sent to it alone
+                    _log(f"a worker was stopped by {signal.Signals(interrupt_signal(e)).name}"
+                         ": the pool stops")
+                    raise
+                except BrokenProcessPool:
+                    raise WorkerLost("a worker process died (killed, or out of memory): the "
+                                     "pool stops") from None
+                on_result(i, futs[f], res)
+        except (KeyboardInterrupt, WorkerLost):
             stop_workers(ex)
             raise
     ex.shutdown()
-    return out
 
 
 #: seconds a worker is given to end its run cleanly after SIGTERM before it is killed

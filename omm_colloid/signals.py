@@ -10,7 +10,13 @@ import math
 import time
 
 __all__ = ["REPEAT_GRACE_S", "InterruptOnce", "interrupt_once", "install_signal_handlers",
-           "restore_signal_handlers", "default_handlers", "interrupt_signal"]
+           "restore_signal_handlers", "default_handlers", "interrupt_signal", "WorkerLost"]
+
+
+class WorkerLost(RuntimeError):
+    """A job pool's worker process died (SIGKILL, the kernel's out-of-memory killer): the
+    pool stops (:func:`omm_colloid.paper.pool_map`) and the command ends with this one line
+    and exit 1 (:func:`omm_colloid.cli.quiet_pipe`)."""
 
 
 def install_signal_handlers(signals, handler):

@@ -27,7 +27,6 @@ import json
 import os
 import sys
 import time
-from multiprocessing import Pool
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "out", "critical")
@@ -35,7 +34,7 @@ DEFAULT_NS = "4-30,40,50,60,70,80,90,100"
 
 from omm_colloid.reference import PAPER_TABLE1  # reference column only
 from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.signals import default_handlers   # workers: Python's own handlers
+from omm_colloid.paper import pool_map
 from omm_colloid.script_options import int_range, integer
 
 
@@ -120,13 +119,15 @@ def main(argv=None):
     os.makedirs(os.path.join(OUT, "per_n"), exist_ok=True)
     t0 = time.time()
     results = {}
-    with Pool(min(a.workers, 2), initializer=default_handlers) as pool:   # at most 2 (shared)
-        for res in pool.imap_unordered(run_one, sorted(ns, reverse=True)):
-            results[res["n"]] = res
-            r = row_of(res)
-            print(f"N={r['N']:3d} reached {fmt(r['reached_deg'], '.5f')} best-known "
-                  f"{fmt(r['best_known_deg'], '.5f')} deficit {fmt(r['deficit_pct'], '.4f')} % "
-                  f"seeds {r['seeds_run']} ({r['wall_s']:.0f} s)", flush=True)
+
+    def done(i, n, res):
+        results[res["n"]] = res
+        r = row_of(res)
+        print(f"N={r['N']:3d} reached {fmt(r['reached_deg'], '.5f')} best-known "
+              f"{fmt(r['best_known_deg'], '.5f')} deficit {fmt(r['deficit_pct'], '.4f')} % "
+              f"seeds {r['seeds_run']} ({r['wall_s']:.0f} s)", flush=True)
+
+    pool_map(run_one, sorted(ns, reverse=True), min(a.workers, 2), done)   # at most 2 (shared)
     # the table holds every N computed so far in OUT, not only this call's --ns (the README
     # makes it in parts: --ns 4-14, then --ns 15-30)
     import glob

@@ -18,11 +18,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from omm_colloid.output import atomic_write_text, write_json
-from omm_colloid.paper import stop_workers
-from omm_colloid.signals import default_handlers
+from omm_colloid.paper import pool_map
 from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop signal ends the loop
 from omm_colloid.reference import PAPER_TABLE2
 from omm_colloid.system import Colloids
@@ -52,19 +50,14 @@ def main(argv=None):
     ns = a.n
     jobs = [(n, e, a.seed) for n in ns for e in ("openmm", "numpy")]
     # a stop signal stops the workers too (their dryings end after the step) and the script
-    ex = ProcessPoolExecutor(a.workers, initializer=default_handlers)
-    futs = {ex.submit(_run, job): job for job in jobs}
     res = []
-    try:
-        for f in as_completed(futs):
-            res.append(f.result())
-            print(f"[{len(res)}/{len(jobs)}] N = {res[-1]['n']} {res[-1]['engine']}: "
-                  f"M = {res[-1]['second_moment']:.4f} ({res[-1]['wall_s']:.1f} s)",
-                  file=sys.stderr, flush=True)
-    except KeyboardInterrupt:
-        stop_workers(ex)
-        raise
-    ex.shutdown()
+
+    def done(i, job, r):
+        res.append(r)
+        print(f"[{i}/{len(jobs)}] N = {r['n']} {r['engine']}: M = {r['second_moment']:.4f} "
+              f"({r['wall_s']:.1f} s)", file=sys.stderr, flush=True)
+
+    pool_map(_run, jobs, a.workers, done)
     by = {(r["n"], r["engine"]): r for r in res}
     rows = []
     for n in ns:

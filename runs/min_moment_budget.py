@@ -18,10 +18,9 @@ import json
 import os
 import sys
 import time
-from multiprocessing import Pool
 
 from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.signals import default_handlers   # workers: Python's own handlers
+from omm_colloid.paper import pool_map
 from omm_colloid.script_options import int_list, int_range, integer
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -52,13 +51,15 @@ def main(argv=None):
                    key=lambda c: -c[0] * c[1])   # the longest first
     t0 = time.time()
     rows = []
-    with Pool(min(a.workers, len(cases)), initializer=default_handlers) as pool:
-        for i, r in enumerate(pool.imap_unordered(run_one, cases), 1):
-            rows.append(r)
-            print(f"[{i}/{len(cases)} {time.time() - t0:6.0f} s] N = {r['n']}, starts "
-                  f"{r['starts']}, seed {r['seed']}: M_2 = {r['second_moment']:.4f} "
-                  f"({r['wall_s']:.0f} s{', cached' if r['cached'] else ''})",
-                  file=sys.stderr, flush=True)
+
+    def done(i, case, r):
+        rows.append(r)
+        print(f"[{i}/{len(cases)} {time.time() - t0:6.0f} s] N = {r['n']}, starts "
+              f"{r['starts']}, seed {r['seed']}: M_2 = {r['second_moment']:.4f} "
+              f"({r['wall_s']:.0f} s{', cached' if r['cached'] else ''})",
+              file=sys.stderr, flush=True)
+
+    pool_map(run_one, cases, min(a.workers, len(cases)), done)
     rows.sort(key=lambda r: (r["n"], r["starts"], r["seed"]))
     os.makedirs(OUT, exist_ok=True)
     with open(os.path.join(OUT, "budget.csv"), "w", newline="") as fh:

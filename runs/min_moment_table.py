@@ -25,11 +25,10 @@ import os
 import sys
 import time
 from collections import Counter
-from multiprocessing import Pool
 
 import numpy as np
 from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.signals import default_handlers   # workers: Python's own handlers
+from omm_colloid.paper import pool_map
 from omm_colloid.script_options import int_range, integer
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -69,13 +68,15 @@ def main(argv=None):
     os.makedirs(OUT, exist_ok=True)
     t0 = time.time()
     res = {}
-    with Pool(min(a.workers, 2), initializer=default_handlers) as pool:   # at most 2 (shared)
-        for i, r in enumerate(pool.imap_unordered(run_one, sorted(ns, reverse=True)), 1):
-            res[r["n"]] = r
-            if not a.quiet:   # as runs/min_moment_budget.py's
-                print(f"[{i}/{len(ns)} {time.time() - t0:6.0f} s] N = {r['n']}: M_2 = "
-                      f"{r['second_moment']:.4f} ({r['wall_s']:.0f} s"
-                      f"{', cached' if r['cached'] else ''})", file=sys.stderr, flush=True)
+
+    def done(i, n, r):
+        res[r["n"]] = r
+        if not a.quiet:   # as runs/min_moment_budget.py's
+            print(f"[{i}/{len(ns)} {time.time() - t0:6.0f} s] N = {r['n']}: M_2 = "
+                  f"{r['second_moment']:.4f} ({r['wall_s']:.0f} s"
+                  f"{', cached' if r['cached'] else ''})", file=sys.stderr, flush=True)
+
+    pool_map(run_one, sorted(ns, reverse=True), min(a.workers, 2), done)   # at most 2 (shared)
     rows = []
     for n in sorted(res):
         r = res[n]

@@ -602,3 +602,43 @@ def test_a_signal_in_a_drying_s_last_step_stops_a_loop_of_dryings(monkeypatch):
         protocol.dry_or_stop(col)
     assert exc.value.args == (signal.SIGTERM,)
     protocol.signal_seen(reset=True)
+
+
+def _pool_item(item):
+    """A job of ``paper.pool_map``'s tests: "stop" is a worker that a signal reached alone
+    (its drying ends and it raises KeyboardInterrupt(SIGTERM)), "kill" one that dies."""
+    if item == "stop":
+        raise KeyboardInterrupt(signal.SIGTERM)
+    if item == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(0.2)
+    return item
+
+
+@pytest.mark.parametrize("bad,raised", [("stop", KeyboardInterrupt), ("kill", "WorkerLost")])
+def test_a_pool_stops_when_one_worker_is_stopped_or_dies(bad, raised, capsys):
+    """A signal sent to one of a pool's workers stops the pool with its signal (exit 128 +
+    it) and a line saying so; a worker killed outright (SIGKILL, out of memory) stops it with
+    WorkerLost, one line and exit 1: that had been a traceback of BrokenProcessPool. The
+    other workers are gone either way."""
+    import multiprocessing
+    from omm_colloid import paper, signals
+    from omm_colloid.cli import quiet_pipe
+    raised = getattr(signals, raised) if isinstance(raised, str) else raised
+    seen = []
+    with pytest.raises(raised) as exc:
+        paper.pool_map(_pool_item, ["a", bad, "b", "c", "d"], 2, lambda i, it, r: seen.append(r))
+    assert bad not in seen
+    if raised is KeyboardInterrupt:
+        assert exc.value.args == (signal.SIGTERM,)
+        assert "a worker was stopped by SIGTERM: the pool stops" in capsys.readouterr().err
+    assert not [p for p in multiprocessing.active_children() if p.is_alive()]
+
+    def run():
+        paper.pool_map(_pool_item, [bad], 1, lambda i, it, r: None)
+
+    code = quiet_pipe(run)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == (128 + signal.SIGTERM if bad == "stop" else 1)
+    assert err[-1].endswith("interrupted (SIGTERM)" if bad == "stop" else
+                            "a worker process died (killed, or out of memory): the pool stops")
