@@ -2,7 +2,7 @@
 
 Runs the same drying (N, contact angle, seed) with several engine settings for the first
 ``--steps`` volume steps (or to the end: ``--steps 0``) and writes, per setting, the wall time
-per volume step, the Evolver iterations, and M(V); then the largest |M - M_ref| / M_ref over
+per volume step (the start's relaxation, frame 0, included in the time, not in the steps), the Evolver iterations, and M(V); then the largest |M - M_ref| / M_ref over
 the common volumes against the first (reference) setting. Each drying's progress bar goes to
 stderr (``--quiet``: none).
 
@@ -87,8 +87,9 @@ def main():
                                             out_dir=d, options=opts, progress=not a.quiet))
         wall = time.time() - t
         ex = getattr(r, "evolver", {})
-        rows[name] = {"options": opts, "wall_s": wall, "steps": len(r.frames),
-                      "s_per_step": wall / len(r.frames), "status": r.status,
+        steps = max(1, len(r.frames) - 1)   # volume steps: the frames less the start's
+        rows[name] = {"options": opts, "wall_s": wall, "steps": steps,
+                      "s_per_step": wall / steps, "status": r.status,
                       "end": r.end_reason, "M_final": r.second_moment,
                       "iterations": ex.get("iterations"),
                       "unconverged_steps": ex.get("unconverged_steps"),
@@ -99,7 +100,7 @@ def main():
         k = min(len(ref), len(rows[name]["MV"]))
         dev = max(abs(m - m0) / m0 for (_, m0), (_, m) in zip(ref[:k], rows[name]["MV"][:k]))
         rows[name]["max_rel_dM_vs_ref"] = dev
-        print(f"{name:12s} steps {len(r.frames):4d} wall {wall:8.1f} s  {wall / len(r.frames):7.3f}"
+        print(f"{name:12s} steps {steps:4d} wall {wall:8.1f} s  {wall / steps:7.3f}"
               f" s/step  iters {ex.get('iterations')}  unconv {ex.get('unconverged_steps')}"
               f"  M_final {r.second_moment:.4f}  max|dM|/M vs ref {dev:.2e}  {r.end_reason}",
               flush=True)

@@ -4,7 +4,8 @@ For each contact angle and N (in that order: all N at the first angle first), on
 engine at the same seed; final M of each against the minimal second moment M_2 (Sloane et al.,
 the paper's Table 2: reference column only), the packing distance between the two final
 clusters (scale-free RMSD, labels kept: same seed, same start) and the wall time of each
-engine, total and per volume step. Results are appended case by case to
+engine, total and per volume step (the start's relaxation, frame 0, is in the time, not in
+the steps). Results are appended case by case to
 ``evolver_table.csv`` / ``.json`` in ``--out``; cases already there are skipped, so a killed
 campaign resumes where it stopped. One process, one case at a time; each drying's progress
 bar goes to stderr (``--quiet``: none).
@@ -48,6 +49,7 @@ def run_case(n, angle, seed, out, options, progress=False):
                                          progress=progress))
     w2 = time.time() - t
     ex = getattr(r2, "evolver", {})
+    n1, n2 = max(1, len(r1.frames) - 1), max(1, len(r2.frames) - 1)   # volume steps
     pct = lambda m, ref: 100.0 * (m - ref) / ref  # noqa: E731
     crit = lambda r, k: None if r.critical is None else r.critical[k]  # noqa: E731
     return {"n": n, "angle": angle, "seed": seed, "M_min_ref": m2,
@@ -57,15 +59,15 @@ def run_case(n, angle, seed, out, options, progress=False):
             "evolver_vs_openmm_pct": pct(r2.second_moment, r1.second_moment),
             "packing_rmsd": shape_distance(r1.positions, r2.positions),
             "evolver_status": r2.status, "evolver_end": r2.end_reason,
-            "evolver_steps": len(r2.frames), "openmm_steps": len(r1.frames),
+            "evolver_steps": n2, "openmm_steps": n1,
             "Vc_evolver": crit(r2, "volume"), "Vc_openmm": crit(r1, "volume"),
             "M_crit_evolver": crit(r2, "second_moment"),
             "M_crit_openmm": crit(r1, "second_moment"),
             "max_overlap_evolver": r2.max_overlap,
             "unconverged_steps": ex.get("unconverged_steps"),
             "wall_evolver_s": w2, "wall_openmm_s": w1,
-            "s_per_step_evolver": w2 / len(r2.frames), "s_per_step_openmm": w1 / len(r1.frames),
-            "cost_ratio_per_step": (w2 / len(r2.frames)) / (w1 / len(r1.frames)),
+            "s_per_step_evolver": w2 / n2, "s_per_step_openmm": w1 / n1,
+            "cost_ratio_per_step": (w2 / n2) / (w1 / n1),
             "cost_ratio_total": w2 / w1}
 
 
