@@ -141,8 +141,8 @@ class CompareBackend(OpenMMBackend):
                    "max_displacement": float(np.max(np.linalg.norm(pos - fpos, axis=1)))}
             self.records.append(rec)
             print(json.dumps(rec), flush=True)
-            if after and self.step - self.critical_step >= self.args.after - 1:
-                raise _Done
+        if after and self.step - self.critical_step >= self.args.after - 1:
+            raise _Done   # the last step to compare (--after 0: none past V_c) is done
         return pos, energy, fmax
 
 
@@ -161,6 +161,8 @@ def main(argv=None):
                     help="FIRE steps per relaxation")
     ap.add_argument("--json", type=out_file)
     a = ap.parse_args(argv)
+    if a.after == 0 and a.before == 0:
+        ap.error("--after 0 with --before 0: no step to compare")
     colloids = Colloids.uniform(a.n, 90.0)
     s = DryingSettings()
     b = CompareBackend(colloids, s, a)
