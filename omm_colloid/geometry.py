@@ -140,16 +140,28 @@ def liquid_volume(R, radii, contact_angles_deg, d=None):
     return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, d)))
 
 
-def _cut(R, a, d):
+def _cut(R, a, d, th=None):
     """Where sphere (radius ``a``, centre ``d`` from the droplet centre) cuts the droplet
-    sphere: the plane's distance ``x`` from the droplet centre, the droplet cap inside the
-    ball ``2 pi R (R - x)`` and the sphere's area inside the droplet ``2 pi a (a - d + x)``."""
+    sphere: the droplet cap inside the ball, ``2 pi R (R - x)``, and the sphere's area inside
+    the droplet, ``2 pi a (a - d + x)``, with ``x = (d^2 + R^2 - a^2) / (2 d)`` the plane's
+    distance from the droplet centre. Taken as the products ``pi R g p / d`` and
+    ``pi a g q / d`` (``g = R + a - d``, ``p = a + d - R``, ``q = R + d - a``), which do not
+    cancel: near 180 deg (``g -> 0``) and 0 deg (``p`` or ``q -> 0``) the differences had
+    lost digits (7e-4 relative at 179.9999 deg). With ``th`` (radians; ``d = d_i(R)``) the
+    small factors come from the half angles, ``g = 4 R a cos^2(th/2) / (R + a + d)`` and
+    ``d - |R - a| = 4 R a sin^2(th/2) / (d + |R - a|)``, not from ``d``'s rounding."""
     d = np.asarray(d, dtype=float)
     if np.any(d <= np.abs(R - a)) or np.any(d >= R + a):
         raise ValueError("interface_energy: every sphere must cut the droplet's surface "
                          f"(|R - a| < d < R + a; R = {R:g})")
-    x = (d * d + R * R - a * a) / (2.0 * d)
-    return x, 2.0 * np.pi * R * (R - x), 2.0 * np.pi * a * (a - d + x)
+    if th is None:
+        g, p, q = R + a - d, a + d - R, R + d - a
+    else:
+        g = 4.0 * R * a * np.cos(th / 2.0) ** 2 / (R + a + d)
+        low = 4.0 * R * a * np.sin(th / 2.0) ** 2 / (d + np.abs(R - a))
+        p = np.where(R >= a, low, d + (a - R))
+        q = np.where(R >= a, d + (R - a), low)
+    return np.pi * R * g * p / d, np.pi * a * g * q / d
 
 
 def interface_energy(R, radii, contact_angles_deg, d=None):
@@ -163,9 +175,11 @@ def interface_energy(R, radii, contact_angles_deg, d=None):
     ``-W_i``). At ``d_i(R)`` it is stationary under the Laplace pressure ``2/R`` (Young's law);
     :func:`spherical_hessian` is its expansion at fixed volume."""
     a, th = _arrays(radii, contact_angles_deg)
-    if d is None:
-        d = _d(R, a, np.cos(th))
-    _, cap, wet = _cut(R, a, d)
+    if d is None:   # d_i(R) in a form that keeps its digits where R ~ a and theta -> 0
+        d = np.sqrt((R - a) ** 2 + 4.0 * R * a * np.sin(th / 2.0) ** 2)
+        cap, wet = _cut(R, a, d, th)
+    else:
+        cap, wet = _cut(R, a, d)
     return 4.0 * np.pi * R * R - float(np.sum(cap + np.cos(th) * wet))
 
 

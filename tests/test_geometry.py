@@ -283,3 +283,45 @@ def test_droplet_state_equals_the_functions_and_they_take_an_array_of_radii_R():
                                [g.cap_area(R, 1.0, 90.0)[0] for R in Rs], rtol=1e-15)
     np.testing.assert_allclose(g.influence_angle(Rs, 1.0, 90.0), np.arcsin(1 / np.sqrt(Rs ** 2 + 1)),
                                rtol=1e-15)
+
+
+_PI = "3.14159265358979323846264338327950288419716939937510582097494459"
+
+
+def _dec_cut(R, a, theta_deg):
+    """The droplet cap, the wetted area and :func:`geometry.interface_energy` of one sphere
+    at ``d_i(R)``, from their definitions in 60-digit decimal arithmetic (the double angle
+    taken exactly; sin and cos of the small angle, theta/2 or (180 - theta)/2, by series)."""
+    from decimal import Decimal as D, localcontext
+    from math import factorial
+    with localcontext() as ctx:
+        ctx.prec = 60
+        pi, R, a, t = D(_PI), D(R), D(a), D(theta_deg)
+        small = t <= 90
+        y = (t if small else D(180) - t) * pi / D(360)
+        sin_y = sum((-1) ** k * y ** (2 * k + 1) / factorial(2 * k + 1) for k in range(12))
+        cos_y = sum((-1) ** k * y ** (2 * k) / factorial(2 * k) for k in range(12))
+        s, c = (sin_y, cos_y) if small else (cos_y, sin_y)   # sin, cos of theta / 2
+        d = ((R - a) ** 2 + 4 * R * a * s * s).sqrt()
+        x = (d * d + R * R - a * a) / (2 * d)
+        cap, wet = 2 * pi * R * (R - x), 2 * pi * a * (a - d + x)
+        return float(cap), float(wet), float(4 * pi * R * R - cap - (1 - 2 * s * s) * wet)
+
+
+@pytest.mark.parametrize("R,a,theta", [(5.0, 1.0, 1e-4), (5.0, 1.0, 179.9999),
+                                       (1.0, 3.0, 1e-4), (1.0, 3.0, 179.9999),
+                                       (2.0, 2.0, 1e-4), (2.0, 2.0, 179.9999),
+                                       (1.0, 1.0, 1e-3), (1.3, 0.7, 90.0)])
+def test_interface_energy_keeps_its_digits_near_0_and_180_degrees(R, a, theta):
+    """The cap and wetted areas against their definitions in 60-digit arithmetic: the
+    differences R - x and a - d + x had lost up to 1e-4 of them as theta -> 0 or 180 deg (a
+    sphere just inside or outside the droplet), and the energy of a sphere the size of the
+    droplet (R = a, theta -> 0, where E -> 0) 7e-10 a^2, 1.4e-11 of 4 pi R^2."""
+    cap_ref, wet_ref, e_ref = _dec_cut(R, a, theta)
+    th = np.atleast_1d(np.deg2rad(theta))
+    d = np.sqrt((R - a) ** 2 + 4.0 * R * a * np.sin(th / 2.0) ** 2)
+    cap, wet = g._cut(R, np.atleast_1d(a), d, th)
+    assert cap[0] == pytest.approx(cap_ref, rel=1e-12)
+    assert wet[0] == pytest.approx(wet_ref, rel=1e-12)
+    # E = 4 pi R^2 - cap - cos(theta) wet cancels where it is ~0: good to the terms' rounding
+    assert abs(g.interface_energy(R, a, theta) - e_ref) <= 1e-14 * 4.0 * np.pi * R * R
