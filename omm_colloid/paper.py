@@ -359,7 +359,8 @@ def pool_map(func, items, workers, on_result):
     (:func:`stop_workers`: each drying ends after its step, kept) and is raised again, so that
     the command exits 128 + signal. A worker that died (killed by SIGKILL, or by the kernel
     out of memory: the pool is broken) stops the others and raises
-    :class:`~omm_colloid.signals.WorkerLost`, one line and exit 1, not a traceback."""
+    :class:`~omm_colloid.signals.WorkerLost`, one line and exit 1, not a traceback. An error
+    raised by a job or by ``on_result`` stops the workers too, then goes on up."""
     import signal
     from concurrent.futures.process import BrokenProcessPool
     from .signals import WorkerLost, default_handlers, interrupt_once, interrupt_signal
@@ -378,8 +379,8 @@ def pool_map(func, items, workers, on_result):
                     raise WorkerLost("a worker process died (killed, or out of memory): the "
                                      "pool stops") from None
                 on_result(i, futs[f], res)
-        except (KeyboardInterrupt, WorkerLost):
-            stop_workers(ex)
+        except BaseException:   # a signal, a lost worker, an error of a job or of on_result:
+            stop_workers(ex)    # no worker goes on (exit would wait for every queued job)
             raise
     ex.shutdown()
 
@@ -393,16 +394,23 @@ def stop_workers(ex):
     ends its run after the current volume step with its frames kept (status "interrupted":
     a rerun resumes it), and is killed if it has not exited after :data:`STOP_GRACE_S`."""
     import multiprocessing
+    from multiprocessing.connection import wait
+    # the pool's own thread, which reaps the workers once they are gone (shutdown forgets it)
+    manager = getattr(ex, "_executor_manager_thread", None)
     ex.shutdown(wait=False, cancel_futures=True)
     workers = multiprocessing.active_children()
     for p in workers:
         p.terminate()
-    deadline = time.time() + STOP_GRACE_S
-    for p in workers:
-        p.join(max(0.0, deadline - time.time()))
-        if p.is_alive():
-            p.kill()
-            p.join()
+    # each worker's sentinel is ready once it has exited, whichever thread reaps it (a broken
+    # pool's own thread joins them too: p.join here could then return with p still "alive")
+    left, deadline = {p.sentinel: p for p in workers}, time.time() + STOP_GRACE_S
+    while left and time.time() < deadline:
+        for done in wait(list(left), max(0.0, deadline - time.time())):
+            left.pop(done)
+    for p in left.values():
+        p.kill()
+    if manager is not None:
+        manager.join(STOP_GRACE_S)
 
 
 # ---------------------------------------------------------------------------------------------

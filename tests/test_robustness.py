@@ -642,3 +642,14 @@ def test_a_pool_stops_when_one_worker_is_stopped_or_dies(bad, raised, capsys):
     assert code == (128 + signal.SIGTERM if bad == "stop" else 1)
     assert err[-1].endswith("interrupted (SIGTERM)" if bad == "stop" else
                             "a worker process died (killed, or out of memory): the pool stops")
+
+
+def test_a_pool_whose_job_fails_stops_its_other_workers():
+    """An error raised by one job goes on up, and the pool's other workers are stopped: the
+    interpreter would otherwise wait, at exit, for every job still queued."""
+    import multiprocessing
+    from omm_colloid import paper
+    with pytest.raises(ZeroDivisionError):
+        paper.pool_map(_pool_item, ["a", 0, "b", "c", "d", "e", "f"], 2,
+                       lambda i, it, r: 1 / 0 if it == "a" else None)
+    assert not [p for p in multiprocessing.active_children() if p.is_alive()]
