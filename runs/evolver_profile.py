@@ -31,10 +31,12 @@ from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.script_options import angle, check_out_dir, evolver_options, integer, need_evolver
 
 
-def kind(cmd):
-    """The kind of an Evolver command string sent by the engine."""
+def kind(cmd, fixed=False):
+    """The kind of an Evolver command string sent by the engine; ``fixed``: whether the
+    sphere centres are fixed when it runs (the reduced scheme's rounds fix them and move
+    them from Python, so their ``hessian_seek`` is the surface's alone)."""
     if "hessian_seek" in cmd:
-        return "hessian_seek (centres optimising)"
+        return f"hessian_seek (centres {'fixed' if fixed else 'optimising'})"
     if "conj_grad on; g" in cmd:
         return "surface part of a round (CG, mesh upkeep)"
     if cmd.startswith("g "):
@@ -44,21 +46,35 @@ def kind(cmd):
     return "other (setting volume, centres, directions)"
 
 
+def fixed_after(cmd, fixed):
+    """Whether the centres are fixed after ``cmd`` (its ``fix``/``unfix`` commands, in order)."""
+    for part in cmd.split(";"):
+        part = part.strip()
+        if part.startswith("fix "):
+            fixed = True
+        elif part.startswith("unfix "):
+            fixed = False
+    return fixed
+
+
 class TimedSession(evolver.EvolverSession):
     """An EvolverSession that adds each command's wall time to ``TimedSession.seconds``."""
     seconds = defaultdict(float)
     calls = defaultdict(int)
+    fixed = False   # whether the centres are fixed (fix/unfix commands seen so far)
 
     def run(self, commands):
         # a round is sent as one string: time its surface part and its Newton step apart
-        if commands.endswith("; hessian_seek") and "conj_grad on; g" in commands:
-            self.run(commands[:-len("; hessian_seek")])
-            return self.run("hessian_seek")
+        if "conj_grad on; g" in commands and "; hessian_seek" in commands:
+            head, tail = commands.split("; hessian_seek", 1)
+            self.run(head)
+            return self.run("hessian_seek" + tail)
+        k = kind(commands, fixed_after(commands.split("hessian_seek")[0], self.fixed))
         t = time.perf_counter()
         out = super().run(commands)
-        k = kind(commands)
         TimedSession.seconds[k] += time.perf_counter() - t
         TimedSession.calls[k] += 1
+        self.fixed = fixed_after(commands, self.fixed)
         return out
 
 
