@@ -56,8 +56,25 @@ def test_mixed_wettability(tmp_path):
     s = json.loads((tmp_path / "mix" / "summary.json").read_text())
     assert s["status"] == "completed" and s["angles_deg"] == [160.0] * 2 + [20.0] * 4
     assert os.path.isfile(tmp_path / "mix" / "run" / "trajectory.dcd")
-    # the wetting spheres (20 deg) sit deeper in the droplet: larger circles of influence
-    assert s["psi_deg_at_critical"]["20"] > s["psi_deg_at_critical"]["160"]
+    # psi(20 deg) > psi(160 deg) holds at any droplet radius (d_i grows with theta): it says
+    # nothing of the run. The run's own critical frame must: the wetting spheres (20 deg) sit
+    # deeper in the droplet, every sphere at its d_i(R_c), and the closest pair touching.
+    import numpy as np
+    from omm_colloid.geometry import DropletState
+    fin = json.loads((tmp_path / "mix" / "run" / "final.json").read_text())
+    crit = fin["critical"]
+    assert crit["droplet_radius"] == pytest.approx(s["critical_radius"], rel=1e-12)
+    pos = np.asarray(crit["positions"])
+    r = np.linalg.norm(pos, axis=1)
+    assert r[2:].max() < r[:2].min()
+    st = DropletState(s["critical_radius"], np.ones(6), s["angles_deg"])
+    np.testing.assert_allclose(r, st.d, rtol=1e-2)
+    np.testing.assert_allclose(np.rad2deg(st.psi[[0, -1]]),
+                               [s["psi_deg_at_critical"]["160"], s["psi_deg_at_critical"]["20"]],
+                               rtol=1e-12)
+    i, j = np.triu_indices(6, 1)
+    gap = np.linalg.norm(pos[i] - pos[j], axis=1) / 2.0 - 1.0
+    assert abs(gap.min()) < 1e-2                # jammed: the closest spheres touch
     assert s["final_second_moment"] < s["critical_second_moment"]
 
 
@@ -65,7 +82,9 @@ def test_sweep_seeds(tmp_path):
     _run(tmp_path, "sweep_seeds.py", "-n", "5", "--seeds", "2", "--out", "sw")
     rows = _rows(tmp_path / "sw" / "sweep.csv")
     assert [r["seed"] for r in rows] == ["0", "1"]
-    assert rows[0]["same_as_seed0"] == "True"
+    # seed 0 against itself is True whatever compare_packings does: check seed 1, which
+    # dries into the same bipyramid (M asserted below), and its rmsd
+    assert rows[1]["same_as_seed0"] == "True" and float(rows[1]["rmsd_to_seed0"]) < 1e-3
     for r in rows:
         assert r["status"] == "completed"
         assert float(r["final_second_moment"]) == pytest.approx(9.333, abs=0.01)  # Table 2

@@ -279,8 +279,13 @@ def test_droplet_state_equals_the_functions_and_they_take_an_array_of_radii_R():
         assert st.free_area == g.free_area(R, a, th)
     Rs = np.array([2.0, 3.0])
     np.testing.assert_allclose(g.cos_beta(Rs, 1.0, 90.0), Rs / np.sqrt(Rs ** 2 + 1), rtol=1e-15)
+    # (the equalities above share geometry's private helpers: they guard the refactoring
+    # only; the values are checked here against the closed forms at 90 deg)
     np.testing.assert_allclose(g.cap_area(Rs, 1.0, 90.0),
                                [g.cap_area(R, 1.0, 90.0)[0] for R in Rs], rtol=1e-15)
+    np.testing.assert_allclose(g.cap_area(Rs, 1.0, 90.0),
+                               2 * np.pi * Rs ** 2 * (1 - Rs / np.sqrt(Rs ** 2 + 1)), rtol=1e-13)
+    np.testing.assert_allclose(g.center_distance(Rs, 1.0, 90.0), np.hypot(Rs, 1.0), rtol=1e-15)
     np.testing.assert_allclose(g.influence_angle(Rs, 1.0, 90.0), np.arcsin(1 / np.sqrt(Rs ** 2 + 1)),
                                rtol=1e-15)
 

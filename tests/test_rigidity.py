@@ -76,10 +76,29 @@ def test_contact_tolerance_is_in_a_gap():
 
 
 def test_square_pyramid_differs_from_bipyramid():
-    """N = 5 with the equator at 90/90/180 deg: 8 contacts, rigid, no continuous freedom."""
+    """N = 5 with the equator at 90/90/180 deg: 8 contacts, no continuous freedom, sphere 3
+    (its four neighbours on one great circle) a rattler; the reference (the bipyramid) has 6
+    contacts and two freedoms."""
     e = np.array([[0, 0, 1], [0, 0, -1], [1, 0, 0], [0, 1, 0], [-1, 0, 0]], float)
     r = rigidity(e)
-    assert r.n_c == 8 and r.check and r.n_m == 1 + r.n_d
+    ref = rigidity(load_reference_packing(5))
+    assert (r.n_c, r.n_d, r.rattlers) == (8, 0, [3]) and r.check
+    assert (ref.n_c, ref.n_d) == (6, 2) and (r.n_c, r.n_d) != (ref.n_c, ref.n_d)
+
+
+def test_check_fails_where_a_self_stress_carries_no_radial_force():
+    """``Rigidity.check`` (n_m = 1 + n_d) must be able to fail: n_d is counted from the
+    kinematics, independently of n_m. Five generic directions with all ten pairs declared in
+    contact: the bars alone (K5 in 3D) carry a self-stress with every F_i = 0, so
+    n_m = 1 + n_d - (n_s - n_f) = 0 while n_d = 0; a chain of three contacts on four
+    directions has 2N - 3 - 3 = 2 freedoms."""
+    rng = np.random.default_rng(0)
+    e = rng.normal(size=(5, 3))
+    i, j = np.triu_indices(5, 1)
+    k5 = rigidity(e, pairs=np.stack([i, j], axis=1))
+    assert (k5.n_c, k5.n_s, k5.n_f, k5.n_d, k5.n_m) == (10, 3, 2, 0, 0) and not k5.check
+    chain = rigidity(rng.normal(size=(4, 3)), pairs=[[0, 1], [1, 2], [2, 3]])
+    assert (chain.n_d, chain.n_m) == (2, 3) and chain.check
 
 
 def test_parse_range():
