@@ -987,7 +987,9 @@ def fig3_assemble(results, root, seed=0, settings=None, png=None):
         f"Snapshots (frames {', '.join(map(str, snaps))}) at M = "
         + ", ".join(f"{m:.3f}" for m in summary["snapshot_M"])
         + " (the paper's inserts: " + ", ".join(f"{m:g}" for m in PAPER_FIG3_INSERTS)
-        + ", reference).",
+        + ", reference). The frames before V_c are picked where our M first falls to the "
+        "paper's first two insert values, as its inserts are defined, so those two agree by "
+        "construction; the critical and the last frame are ours alone.",
     ]
     if png:
         _fig3_png(png, r, snaps, summary)
