@@ -18,10 +18,8 @@ import os
 import numpy as np
 
 import omm_colloid as oc
-
-#: Lauga & Brenner (2004) Fig. 5, N = 9, n1 spheres at 160 deg and 9 - n1 at 20 deg:
-#: final second moment (a^2) of their full simulation.
-PAPER_FIG5 = {2: 27.706, 4: 27.706, 6: 29.780, 8: 30.754}
+#: Lauga & Brenner (2004) Fig. 5 (reference): {"n1,n2": final M of their full simulation}
+from omm_colloid.reference import PAPER_FIG5
 
 
 def main(argv=None):
@@ -42,6 +40,9 @@ def main(argv=None):
     res = oc.dry(colloids, oc.DryingSettings(seed=args.seed),
                  out_dir=os.path.join(args.out, "run"))
 
+    if res.critical is None:
+        raise SystemExit(f"mixed_wettability.py: the run ended before the critical volume "
+                         f"({res.status}: {res.end_reason})")
     # the circles of influence at the critical volume: larger for the wetting spheres
     Rc = res.critical["droplet_radius"]
     psi = np.rad2deg(oc.DropletState(Rc, colloids.a, colloids.theta_deg).psi)
@@ -52,7 +53,7 @@ def main(argv=None):
         "critical_volume": res.critical["volume"], "critical_radius": Rc,
         "psi_deg_at_critical": {f"{args.angle1:g}": float(psi[0]) if args.n1 else None,
                                 f"{args.angle2:g}": float(psi[-1]) if args.n1 < args.n else None},
-        "paper_fig5_final_second_moment": (PAPER_FIG5.get(args.n1) if
+        "paper_fig5_final_second_moment": (PAPER_FIG5.get(f"{args.n1},{args.n - args.n1}") if
                                            (args.n, args.angle1, args.angle2) == (9, 160.0, 20.0)
                                            else None),
     }

@@ -16,7 +16,6 @@ import argparse
 import csv
 import os
 
-import numpy as np
 import openmm as mm
 from openmm import app, unit
 
