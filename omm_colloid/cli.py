@@ -107,7 +107,7 @@ def register(sub):
                    help="relaxation of each volume step (OpenMM engine): lbfgs (OpenMM's, "
                         "default) or newton (damped Newton on the sparse Hessian, double "
                         "precision on the Reference platform; faster than lbfgs from N ~ 30 "
-                        "to ~200)")
+                        "to ~200-300)")
     d.add_argument("--engine", default=None,
                    help="engine: openmm (default) or another installed engine")
     d.add_argument("--engine-option", dest="engine_option", action="append", default=None,

@@ -41,7 +41,7 @@ def register(sub):
         description="Run Table 1, Table 2, Figure 3, Figure 5, the uniqueness grid and the "
                     "minimal-moment clusters; write DIR/REPORT.md (ours beside the paper's), "
                     "DIR/summary.json, PNG figures and every run (DIR/runs/). 2-3 min on 2 free "
-                    "cores (README, 'Reproducing the paper'); --quick: a tiny grid in 15-30 s "
+                    "cores (README, 'Reproducing the paper'); --quick: a tiny grid in 10-30 s "
                     "(not the paper's numbers).")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--workers", type=int, default=None,

@@ -418,7 +418,7 @@ def register(sub):
     p.add_argument("--platform", default="auto", help="OpenMM platform (default auto)")
     p.add_argument("--minimizer", choices=["lbfgs", "newton"], default="lbfgs",
                    help="relaxation of each volume step (openmm engine; newton: Reference "
-                        "platform, faster than lbfgs from N ~ 30 to ~200; default lbfgs)")
+                        "platform, faster than lbfgs from N ~ 30 to ~200-300; default lbfgs)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_sweep, parser=p, resumes=True)
