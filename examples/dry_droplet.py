@@ -13,13 +13,14 @@ import os
 import numpy as np
 
 import omm_colloid as oc
+from omm_colloid.script_options import angle, integer   # one-line errors
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=int, default=9, help="number of spheres (default 9)")
-    p.add_argument("--contact-angle", type=float, default=90.0, help="degrees (default 90)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-n", type=integer(2), default=9, help="number of spheres (default 9)")
+    p.add_argument("--contact-angle", type=angle, default=90.0, help="degrees (default 90)")
+    p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--out", default="dry_droplet", help="output folder (default dry_droplet)")
     args = p.parse_args(argv)
 

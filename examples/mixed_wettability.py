@@ -18,17 +18,18 @@ import os
 import numpy as np
 
 import omm_colloid as oc
+from omm_colloid.script_options import angle, integer   # one-line errors
 #: Lauga & Brenner (2004) Fig. 5 (reference): {"n1,n2": final M of their full simulation}
 from omm_colloid.reference import PAPER_FIG5
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=int, default=9)
-    p.add_argument("--n1", type=int, default=2, help="spheres at --angle1 (default 2)")
-    p.add_argument("--angle1", type=float, default=160.0)
-    p.add_argument("--angle2", type=float, default=20.0)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-n", type=integer(2), default=9)
+    p.add_argument("--n1", type=integer(0), default=2, help="spheres at --angle1 (default 2)")
+    p.add_argument("--angle1", type=angle, default=160.0)
+    p.add_argument("--angle2", type=angle, default=20.0)
+    p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--out", default="mixed_wettability")
     args = p.parse_args(argv)
     if not 0 <= args.n1 <= args.n:

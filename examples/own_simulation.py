@@ -20,6 +20,7 @@ import openmm as mm
 from openmm import app, unit
 
 import omm_colloid as oc
+from omm_colloid.script_options import integer, number   # one-line errors
 from omm_colloid.geometry import liquid_volume
 from omm_colloid.packing import contact_pairs, second_moment
 
@@ -53,11 +54,12 @@ class ClusterReporter:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=int, default=6, help="number of spheres (default 6)")
-    p.add_argument("--dv", type=float, default=0.01, help="relative volume step (default 0.01)")
-    p.add_argument("--volume-ratio", type=float, default=1e-3,
+    p.add_argument("-n", type=integer(2), default=6, help="number of spheres (default 6)")
+    p.add_argument("--dv", type=number(gt=0.0, lt=0.5), default=0.01,
+                   help="relative volume step (default 0.01)")
+    p.add_argument("--volume-ratio", type=number(gt=0.0, lt=1.0), default=1e-3,
                    help="stop when V has fallen to this fraction of the start (default 1e-3)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--out", default="own_simulation")
     args = p.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)

@@ -14,13 +14,14 @@ import csv
 import os
 
 import omm_colloid as oc
+from omm_colloid.script_options import angle, integer   # one-line errors
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=int, default=7)
-    p.add_argument("--contact-angle", type=float, default=90.0)
-    p.add_argument("--seeds", type=int, default=5, help="seeds 0 .. SEEDS-1 (default 5)")
+    p.add_argument("-n", type=integer(2), default=7)
+    p.add_argument("--contact-angle", type=angle, default=90.0)
+    p.add_argument("--seeds", type=integer(1), default=5, help="seeds 0 .. SEEDS-1 (default 5)")
     p.add_argument("--out", default="sweep_seeds")
     args = p.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
