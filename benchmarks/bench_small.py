@@ -57,7 +57,8 @@ def one(n, engine, repeat):
         if best is None or wall < best[0]:
             best = (wall, r)
     wall, r = best
-    return {"engine": engine, "n": n, "wall_s": round(wall, 3), "volume_steps": len(r.frames),
+    return {"engine": engine, "n": n, "wall_s": round(wall, 3),
+            "volume_steps": max(1, len(r.frames) - 1),   # frame 0 is the start's relaxation
             "final_second_moment": r.second_moment, "status": r.status}
 
 

@@ -7,17 +7,17 @@ Writes the run (``topology.pdb``, ``trajectory.dcd``, ``frames.csv``, ``final.js
 ``OUT/run``, reads the trajectory back with MDAnalysis (``omm_colloid.SecondMoment``) and
 plots M (a^2) against V / V_c to ``OUT/m_vs_volume.png``. About 3 s.
 """
-import argparse
 import os
 
 import numpy as np
 
 import omm_colloid as oc
+from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
 from omm_colloid.script_options import angle, integer   # one-line errors
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = OneLineParser(description=__doc__.splitlines()[0])
     p.add_argument("-n", type=integer(2), default=9, help="number of spheres (default 9)")
     p.add_argument("--contact-angle", type=angle, default=90.0, help="degrees (default 90)")
     p.add_argument("--seed", type=integer(0), default=0)

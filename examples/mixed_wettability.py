@@ -11,20 +11,20 @@ differs from the single-wettability one. Writes ``OUT/run`` and ``OUT/summary.js
 critical second moments, the paper's full-simulation value for N = 9 where it gives one).
 N = 9 takes about 20 s.
 """
-import argparse
 import json
 import os
 
 import numpy as np
 
 import omm_colloid as oc
+from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
 from omm_colloid.script_options import angle, integer   # one-line errors
 #: Lauga & Brenner (2004) Fig. 5 (reference): {"n1,n2": final M of their full simulation}
 from omm_colloid.reference import PAPER_FIG5
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = OneLineParser(description=__doc__.splitlines()[0])
     p.add_argument("-n", type=integer(2), default=9)
     p.add_argument("--n1", type=integer(0), default=2, help="spheres at --angle1 (default 2)")
     p.add_argument("--angle1", type=angle, default=160.0)

@@ -12,7 +12,6 @@ our own, following OpenMM's reporter interface, records V, R, the second moment 
 contacts; ``omm_colloid.report(simulation)`` calls the Simulation's reporters after each
 minimisation (which takes no MD step, so OpenMM would not). A few seconds.
 """
-import argparse
 import csv
 import os
 
@@ -20,6 +19,7 @@ import openmm as mm
 from openmm import app, unit
 
 import omm_colloid as oc
+from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
 from omm_colloid.script_options import integer, number   # one-line errors
 from omm_colloid.geometry import liquid_volume
 from omm_colloid.packing import contact_pairs, second_moment
@@ -53,7 +53,7 @@ class ClusterReporter:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = OneLineParser(description=__doc__.splitlines()[0])
     p.add_argument("-n", type=integer(2), default=6, help="number of spheres (default 6)")
     p.add_argument("--dv", type=number(gt=0.0, lt=0.5), default=0.01,
                    help="relative volume step (default 0.01)")

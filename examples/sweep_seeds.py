@@ -9,16 +9,16 @@ one, and whether the final cluster is the same packing as seed 0's
 claim is that the final cluster does not depend on the start; a kinetic trap above V_c would
 show as a different packing. About 3 s per seed for N = 7. For large sweeps see the CLI.
 """
-import argparse
 import csv
 import os
 
 import omm_colloid as oc
+from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
 from omm_colloid.script_options import angle, integer   # one-line errors
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = OneLineParser(description=__doc__.splitlines()[0])
     p.add_argument("-n", type=integer(2), default=7)
     p.add_argument("--contact-angle", type=angle, default=90.0)
     p.add_argument("--seeds", type=integer(1), default=5, help="seeds 0 .. SEEDS-1 (default 5)")

@@ -363,6 +363,7 @@ def pool_map(func, items, workers, on_result):
     raised by a job or by ``on_result`` stops the workers too, then goes on up."""
     import signal
     from concurrent.futures.process import BrokenProcessPool
+    from multiprocessing.connection import wait
     from .signals import WorkerLost, default_handlers, interrupt_once, interrupt_signal
     ex = ProcessPoolExecutor(max_workers=workers, initializer=default_handlers)
     futs = {ex.submit(func, item): item for item in items}   # the workers start here
@@ -375,7 +376,23 @@ def pool_map(func, items, workers, on_result):
                     _log(f"a worker was stopped by {signal.Signals(interrupt_signal(e)).name}"
                          ": the pool stops")
                     raise
+                except SystemExit as e:   # a worker's dry_or_stop / SIGTERM: 128 + signal
+                    if not (isinstance(e.code, int) and e.code - 128 in
+                            (signal.SIGINT, signal.SIGTERM)):
+                        raise
+                    _log(f"a worker was stopped by {signal.Signals(e.code - 128).name}"
+                         ": the pool stops")
+                    raise KeyboardInterrupt(e.code - 128) from None
                 except BrokenProcessPool:
+                    # an idle worker that SIGTERM reached alone ends the pool too: say so
+                    procs = list(getattr(ex, "_processes", {}).values())
+                    ready = wait([p.sentinel for p in procs], 0)
+                    dead = [p for p in procs if p.sentinel in ready]
+                    stop_workers(ex)   # (joins the pool's thread, which reaps them)
+                    if dead and all(p.exitcode in (-signal.SIGTERM, 128 + signal.SIGTERM)
+                                    for p in dead):
+                        _log("a worker was stopped by SIGTERM: the pool stops")
+                        raise KeyboardInterrupt(signal.SIGTERM) from None
                     raise WorkerLost("a worker process died (killed, or out of memory): the "
                                      "pool stops") from None
                 on_result(i, futs[f], res)

@@ -73,13 +73,21 @@ class interrupt_once:
         return False
 
 
+def _exit_on_signal(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def default_handlers():
-    """Python's own SIGINT (KeyboardInterrupt) and SIGTERM (end the process) handlers: the
-    initializer of pool workers, which a fork would hand the parent's :class:`InterruptOnce`
-    (an idle worker stopped by SIGTERM would print a KeyboardInterrupt traceback)."""
+    """Python's own SIGINT (KeyboardInterrupt) handler and, for SIGTERM, SystemExit(128 +
+    SIGTERM): the initializer of pool workers, which a fork would hand the parent's
+    :class:`InterruptOnce` (an idle worker stopped by SIGTERM would print a KeyboardInterrupt
+    traceback). Not SIG_DFL: an idle worker waits in the call queue's get() holding the
+    queue's shared read lock; killed there outright it never releases it, and a worker that
+    ends its drying after the stop then blocks on that lock until stop_workers kills it
+    (STOP_GRACE_S). SystemExit unwinds the get() and releases the lock, without a traceback."""
     import signal
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, _exit_on_signal)
 
 
 def interrupt_signal(exc):

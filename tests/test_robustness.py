@@ -611,11 +611,14 @@ def _pool_item(item):
         raise KeyboardInterrupt(signal.SIGTERM)
     if item == "kill":
         os.kill(os.getpid(), signal.SIGKILL)
+    if item == "exit":   # a drying that a signal stopped, in dry_or_stop, in a worker
+        raise SystemExit(128 + signal.SIGTERM)
     time.sleep(0.2)
     return item
 
 
-@pytest.mark.parametrize("bad,raised", [("stop", KeyboardInterrupt), ("kill", "WorkerLost")])
+@pytest.mark.parametrize("bad,raised", [("stop", KeyboardInterrupt), ("exit", KeyboardInterrupt),
+                                       ("kill", "WorkerLost")])
 def test_a_pool_stops_when_one_worker_is_stopped_or_dies(bad, raised, capsys):
     """A signal sent to one of a pool's workers stops the pool with its signal (exit 128 +
     it) and a line saying so; a worker killed outright (SIGKILL, out of memory) stops it with
@@ -639,8 +642,8 @@ def test_a_pool_stops_when_one_worker_is_stopped_or_dies(bad, raised, capsys):
 
     code = quiet_pipe(run)
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == (128 + signal.SIGTERM if bad == "stop" else 1)
-    assert err[-1].endswith("interrupted (SIGTERM)" if bad == "stop" else
+    assert code == (1 if bad == "kill" else 128 + signal.SIGTERM)
+    assert err[-1].endswith("interrupted (SIGTERM)" if bad != "kill" else
                             "a worker process died (killed, or out of memory): the pool stops")
 
 
@@ -653,3 +656,37 @@ def test_a_pool_whose_job_fails_stops_its_other_workers():
         paper.pool_map(_pool_item, ["a", 0, "b", "c", "d", "e", "f"], 2,
                        lambda i, it, r: 1 / 0 if it == "a" else None)
     assert not [p for p in multiprocessing.active_children() if p.is_alive()]
+
+
+_STOPS_A_STEP = """
+import os, signal, sys, threading, time
+from omm_colloid import paper, protocol
+from omm_colloid.cli import quiet_pipe
+
+def job(item):
+    if item == "long":   # as dry(): note the signal, finish the step, end
+        with protocol._Interrupt() as stop:
+            while stop.signum is None:
+                time.sleep(0.05)
+            time.sleep(0.3)
+    return item
+
+threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+sys.exit(quiet_pipe(paper.pool_map, job, ["long", "short"], 2, lambda i, it, r: None))
+"""
+
+
+def test_a_pool_with_an_idle_worker_stops_at_once(tmp_path):
+    """SIGTERM to a pool whose one worker is idle (waiting on the job queue) and whose other
+    finishes its step: the stop took the whole grace period (30 s), the idle worker killed
+    by SIGTERM's default action holding the queue's lock that the other then waited for; the
+    workers now leave on SystemExit, and the pool ends within seconds."""
+    script = tmp_path / "stops.py"
+    script.write_text(_STOPS_A_STEP)
+    t0 = time.time()
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=120)
+    took = time.time() - t0
+    assert p.returncode == 128 + signal.SIGTERM, p.stderr
+    assert p.stderr.strip().splitlines()[-1].endswith("interrupted (SIGTERM)")
+    assert took < 20.0, f"the stop took {took:.1f} s (STOP_GRACE_S is 30 s)"
