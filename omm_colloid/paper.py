@@ -377,12 +377,15 @@ def pool_map(func, items, workers, on_result):
                          ": the pool stops")
                     raise
                 except SystemExit as e:   # a worker's dry_or_stop / SIGTERM: 128 + signal
-                    if not (isinstance(e.code, int) and e.code - 128 in
+                    # (from args: once distributed is imported, tblib unpickles it without
+                    # calling __init__, so e.code is None)
+                    code = e.args[0] if e.args else e.code
+                    if not (isinstance(code, int) and code - 128 in
                             (signal.SIGINT, signal.SIGTERM)):
                         raise
-                    _log(f"a worker was stopped by {signal.Signals(e.code - 128).name}"
+                    _log(f"a worker was stopped by {signal.Signals(code - 128).name}"
                          ": the pool stops")
-                    raise KeyboardInterrupt(e.code - 128) from None
+                    raise KeyboardInterrupt(code - 128) from None
                 except BrokenProcessPool:
                     # an idle worker that SIGTERM reached alone ends the pool too: say so
                     procs = list(getattr(ex, "_processes", {}).values())

@@ -628,6 +628,8 @@ def test_a_pool_stops_when_one_worker_is_stopped_or_dies(bad, raised, capsys):
     from omm_colloid import paper, signals
     from omm_colloid.cli import quiet_pipe
     raised = getattr(signals, raised) if isinstance(raised, str) else raised
+    if bad == "exit":   # as after a sweep in this process: importing distributed installs
+        pytest.importorskip("distributed")   # tblib's pickling, which loses SystemExit.code
     seen = []
     with pytest.raises(raised) as exc:
         paper.pool_map(_pool_item, ["a", bad, "b", "c", "d"], 2, lambda i, it, r: seen.append(r))
