@@ -58,7 +58,7 @@ def one(n, engine, repeat):
             best = (wall, r)
     wall, r = best
     return {"engine": engine, "n": n, "wall_s": round(wall, 3),
-            "volume_steps": max(1, len(r.frames) - 1),   # frame 0 is the start's relaxation
+            "volume_steps": max(1, r.volume_steps),
             "final_second_moment": r.second_moment, "status": r.status}
 
 

@@ -373,9 +373,7 @@ def pool_map(func, items, workers, on_result):
                 try:
                     res = f.result()
                 except KeyboardInterrupt as e:   # raised in a worker: a signal sent to it alone
-                    _log(f"a worker was stopped by {signal.Signals(interrupt_signal(e)).name}"
-                         ": the pool stops")
-                    raise
+                    raise _worker_stopped(interrupt_signal(e)) from None
                 except SystemExit as e:   # a worker's dry_or_stop / SIGTERM: 128 + signal
                     # (from args: once distributed is imported, tblib unpickles it without
                     # calling __init__, so e.code is None)
@@ -383,9 +381,7 @@ def pool_map(func, items, workers, on_result):
                     if not (isinstance(code, int) and code - 128 in
                             (signal.SIGINT, signal.SIGTERM)):
                         raise
-                    _log(f"a worker was stopped by {signal.Signals(code - 128).name}"
-                         ": the pool stops")
-                    raise KeyboardInterrupt(code - 128) from None
+                    raise _worker_stopped(code - 128) from None
                 except BrokenProcessPool:
                     # an idle worker that SIGTERM reached alone ends the pool too: say so
                     procs = list(getattr(ex, "_processes", {}).values())
@@ -394,8 +390,7 @@ def pool_map(func, items, workers, on_result):
                     stop_workers(ex)   # (joins the pool's thread, which reaps them)
                     if dead and all(p.exitcode in (-signal.SIGTERM, 128 + signal.SIGTERM)
                                     for p in dead):
-                        _log("a worker was stopped by SIGTERM: the pool stops")
-                        raise KeyboardInterrupt(signal.SIGTERM) from None
+                        raise _worker_stopped(signal.SIGTERM) from None
                     raise WorkerLost("a worker process died (killed, or out of memory): the "
                                      "pool stops") from None
                 on_result(i, futs[f], res)
@@ -403,6 +398,14 @@ def pool_map(func, items, workers, on_result):
             stop_workers(ex)    # no worker goes on (exit would wait for every queued job)
             raise
     ex.shutdown()
+
+
+def _worker_stopped(signum):
+    """Say that a signal stopped one of a pool's workers; the KeyboardInterrupt(signum) that
+    stops the pool (exit 128 + signum)."""
+    import signal
+    _log(f"a worker was stopped by {signal.Signals(signum).name}: the pool stops")
+    return KeyboardInterrupt(signum)
 
 
 #: seconds a worker is given to end its run cleanly after SIGTERM before it is killed

@@ -277,6 +277,11 @@ class DryingResult:
     stability: dict | None = None
     relaxation: dict | None = None
 
+    @property
+    def volume_steps(self):
+        """Volume steps the run took: its frames less frame 0, the start's relaxation."""
+        return max(0, len(self.frames) - 1)
+
     def to_json(self):
         """The content of final.json."""
         return {
@@ -732,7 +737,7 @@ def stop_if_interrupted(result):
     signal asked for a stop. Returns ``result`` otherwise."""
     import multiprocessing
     import signal
-    if result.status == "interrupted" or getattr(result, "signal", None):
+    if result.status == "interrupted" or result.signal:
         sig = result.signal or signal.SIGINT
         if multiprocessing.parent_process() is not None:
             # a pool's worker, stopped with its parent (which reports it): end quietly,

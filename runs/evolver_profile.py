@@ -141,7 +141,7 @@ def main(argv=None):
         evolver.EvolverSession = TimedSession.__mro__[1]
     wall = time.perf_counter() - t
     costs = state_costs(backend.dump_path, a.n)
-    rec = {"n": a.n, "angle": a.angle, "seed": a.seed, "steps": len(r.frames) - 1,
+    rec = {"n": a.n, "angle": a.angle, "seed": a.seed, "steps": r.volume_steps,
            "rounds": sum(backend.rounds), "wall_s": wall,
            "seconds_by_kind": dict(TimedSession.seconds),
            "calls_by_kind": dict(TimedSession.calls), "on_the_last_state": costs}

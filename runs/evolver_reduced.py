@@ -58,7 +58,7 @@ def main(argv=None):
         r = stop_if_interrupted(evolver.dry(col, s, out_dir=os.path.join(a.out, name),
                                             options={**base, **extra}, progress=not a.quiet))
         ex, last = r.evolver, r.frames[-1]
-        print(f"{name:8s} {time.time() - t:7.1f} s  {len(r.frames) - 1} steps  "
+        print(f"{name:8s} {time.time() - t:7.1f} s  {r.volume_steps} steps  "
               f"{sum(ex['rounds_per_step'])} rounds  {ex['unconverged_steps']} unconverged  "
               f"{sum(ex['polish_steps_per_step'])} polishing Newton steps  "
               f"U = {last['energy']:.7f}  M = {last['second_moment']:.5f}  "

@@ -87,7 +87,7 @@ def main():
                                             out_dir=d, options=opts, progress=not a.quiet))
         wall = time.time() - t
         ex = getattr(r, "evolver", {})
-        steps = max(1, len(r.frames) - 1)   # volume steps: the frames less the start's
+        steps = max(1, r.volume_steps)
         rows[name] = {"options": opts, "wall_s": wall, "steps": steps,
                       "s_per_step": wall / steps, "status": r.status,
                       "end": r.end_reason, "M_final": r.second_moment,

@@ -49,7 +49,7 @@ def run_case(n, angle, seed, out, options, progress=False):
                                          progress=progress))
     w2 = time.time() - t
     ex = getattr(r2, "evolver", {})
-    n1, n2 = max(1, len(r1.frames) - 1), max(1, len(r2.frames) - 1)   # volume steps
+    n1, n2 = max(1, r1.volume_steps), max(1, r2.volume_steps)
     pct = lambda m, ref: 100.0 * (m - ref) / ref  # noqa: E731
     crit = lambda r, k: None if r.critical is None else r.critical[k]  # noqa: E731
     return {"n": n, "angle": angle, "seed": seed, "M_min_ref": m2,
