@@ -288,6 +288,8 @@ def run_job(job):
         raise ValueError(f"unknown job kind {job['kind']!r}")
     res.setdefault("wall_s", time.time() - t0)
     res["job_wall_s"] = time.time() - t0
+    if signal_seen():   # its drying met a stop signal (kept; it may have completed)
+        res["stopped_by"] = signal_seen()
     return res
 
 
@@ -333,19 +335,21 @@ def run_jobs(jobs, workers=None, progress=True):
 
     from .protocol import signal_seen
     signal_seen(reset=True)   # a signal an earlier drying of this process met is not ours
-    if workers == 1 or len(todo) <= 1:
-        for i, job in enumerate(todo, 1):
-            out[job["key"]] = run_job(job)
-            report(i, job, out[job["key"]])
-            if signal_seen():   # the run a signal stopped (kept, resumable) ends the pool,
-                raise KeyboardInterrupt(signal_seen())   # the last one too: exit 128 + it
-        return out
+    serial = workers == 1 or len(todo) <= 1
 
     def done(i, job, res):
         out[job["key"]] = res
         report(i, job, res)
+        if res.get("stopped_by"):   # the run a signal stopped (kept, resumable) ends the
+            # pool, the last one too: exit 128 + it (a worker signalled alone says so)
+            raise (KeyboardInterrupt(res["stopped_by"]) if serial
+                   else _worker_stopped(res["stopped_by"]))
 
-    pool_map(run_job, todo, workers, done)
+    if serial:
+        for i, job in enumerate(todo, 1):
+            done(i, job, run_job(job))
+    else:
+        pool_map(run_job, todo, workers, done)
     return out
 
 
@@ -383,14 +387,14 @@ def pool_map(func, items, workers, on_result):
                         raise
                     raise _worker_stopped(code - 128) from None
                 except BrokenProcessPool:
-                    # an idle worker that SIGTERM reached alone ends the pool too: say so
+                    # an idle worker that a signal reached alone ends the pool too: say so
                     procs = list(getattr(ex, "_processes", {}).values())
                     ready = wait([p.sentinel for p in procs], 0)
                     dead = [p for p in procs if p.sentinel in ready]
                     stop_workers(ex)   # (joins the pool's thread, which reaps them)
-                    if dead and all(p.exitcode in (-signal.SIGTERM, 128 + signal.SIGTERM)
-                                    for p in dead):
-                        raise _worker_stopped(signal.SIGTERM) from None
+                    stops = {_stop_signal(p.exitcode) for p in dead}
+                    if dead and None not in stops:   # SIGTERM, SIGINT: not a lost worker
+                        raise _worker_stopped(min(stops)) from None
                     raise WorkerLost("a worker process died (killed, or out of memory): the "
                                      "pool stops") from None
                 on_result(i, futs[f], res)
@@ -398,6 +402,17 @@ def pool_map(func, items, workers, on_result):
             stop_workers(ex)    # no worker goes on (exit would wait for every queued job)
             raise
     ex.shutdown()
+
+
+def _stop_signal(exitcode):
+    """SIGINT or SIGTERM when a worker's exit code says that one ended it (killed by it:
+    -signal; left on the SystemExit of :func:`~omm_colloid.signals.default_handlers`:
+    128 + signal), else None."""
+    import signal
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if exitcode in (-sig, 128 + sig):
+            return sig
+    return None
 
 
 def _worker_stopped(signum):

@@ -78,15 +78,18 @@ def _exit_on_signal(signum, frame):
 
 
 def default_handlers():
-    """Python's own SIGINT (KeyboardInterrupt) handler and, for SIGTERM, SystemExit(128 +
-    SIGTERM): the initializer of pool workers, which a fork would hand the parent's
-    :class:`InterruptOnce` (an idle worker stopped by SIGTERM would print a KeyboardInterrupt
-    traceback). Not SIG_DFL: an idle worker waits in the call queue's get() holding the
-    queue's shared read lock; killed there outright it never releases it, and a worker that
-    ends its drying after the stop then blocks on that lock until stop_workers kills it
-    (STOP_GRACE_S). SystemExit unwinds the get() and releases the lock, without a traceback."""
+    """SIGINT and SIGTERM raise SystemExit(128 + signal): the initializer of pool workers,
+    which a fork would hand the parent's :class:`InterruptOnce`. A drying sets its own
+    handlers while it runs (it ends after its step); these act in a worker between jobs.
+    Not SIG_DFL: an idle worker waits in the call queue's get() holding the queue's shared
+    read lock; killed there outright it never releases it, and a worker that ends its drying
+    after the stop then blocks on that lock until stop_workers kills it (STOP_GRACE_S).
+    Not KeyboardInterrupt: raised there, out of the pool's worker loop, it prints a
+    traceback (Ctrl-C to a pool with an idle worker). SystemExit unwinds the get(), releases
+    the lock, and ends the worker without a word, its exit code 128 + signal
+    (``paper.pool_map`` reads it)."""
     import signal
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGINT, _exit_on_signal)
     signal.signal(signal.SIGTERM, _exit_on_signal)
 
 

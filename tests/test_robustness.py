@@ -497,6 +497,73 @@ def test_a_job_pool_stops_its_workers_on_a_signal(tmp_path, sig):
     assert again.returncode == 0 and "read back" in again.stderr
 
 
+_IDLE_WORKER = """
+import os, signal, sys, threading, time
+from omm_colloid import paper, protocol
+from omm_colloid.cli import quiet_pipe
+
+import multiprocessing
+
+def job(item):
+    if item == "long":   # as dry(): note the signal, finish the step, end
+        with protocol._Interrupt() as stop:
+            open(sys.argv[2], "w").write(str(os.getpid()))
+            while stop.signum is None:
+                time.sleep(0.05)
+    return item
+
+def signal_them():
+    busy = int(open(sys.argv[2]).read())
+    kids = [p.pid for p in multiprocessing.active_children()]
+    if sys.argv[1] == "group":   # Ctrl-C: the parent and its workers at once
+        os.killpg(os.getpgrp(), signal.SIGINT)
+    for pid in set(kids) - {busy} if sys.argv[1] != "group" else ():
+        os.kill(pid, signal.SIGINT)
+threading.Timer(1.5, signal_them).start()
+sys.exit(quiet_pipe(paper.pool_map, job, ["long", "short"], 2, lambda i, it, r: None))
+"""
+
+
+@pytest.mark.parametrize("who", ["group", "idle worker"])
+def test_ctrl_c_to_a_pool_with_an_idle_worker_is_one_line(tmp_path, who):
+    """SIGINT to a pool (its parent and workers, as Ctrl-C does) while one worker waits for
+    work: that worker printed a KeyboardInterrupt traceback from the pool's queue; it now
+    leaves on SystemExit without a word (in about 1 run of 2, the parent stopping its
+    workers first). SIGINT to the idle worker alone stops the pool with a line naming
+    SIGINT, not as a lost worker, and no traceback (that always failed). Exit 130."""
+    script = tmp_path / "idle.py"
+    script.write_text(_IDLE_WORKER)
+    p = subprocess.run([sys.executable, str(script), "group" if who == "group" else "one",
+                        str(tmp_path / "busy")], capture_output=True, text=True, timeout=120,
+                       start_new_session=True)
+    assert p.returncode == 128 + signal.SIGINT, p.stderr
+    assert "Traceback" not in p.stderr, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert lines[-1].endswith("interrupted (SIGINT)"), p.stderr
+    if who != "group":
+        assert "a worker was stopped by SIGINT: the pool stops" in p.stderr, p.stderr
+
+
+def test_a_worker_signalled_in_its_last_job_stops_the_pool(tmp_path, monkeypatch):
+    """SIGTERM to a pool's worker alone, landing in its drying's last step (here: each
+    worker's only job): the drying completes, and the pool had then ended with exit 0 as if
+    nothing had asked it to stop; it now stops with a line and KeyboardInterrupt(SIGTERM),
+    the results of the runs kept."""
+    from omm_colloid import paper, protocol
+    real = protocol.final_stability
+
+    def signalled(*a, **k):   # in the forked workers: each signals itself
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real(*a, **k)
+
+    monkeypatch.setattr(protocol, "final_stability", signalled)
+    jobs = [paper.dry_job(str(tmp_path), n, [90.0] * n, 0) for n in (4, 5)]
+    with pytest.raises(KeyboardInterrupt) as exc:
+        paper.run_jobs(jobs, workers=2, progress=False)
+    assert exc.value.args == (signal.SIGTERM,)
+    assert list(tmp_path.rglob("final.json"))
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_serial_pool_ends_on_the_run_a_signal_stopped(tmp_path, sig):
     """``run_jobs`` in this process (one job, or ``--workers 1``): a signal stops the
