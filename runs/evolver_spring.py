@@ -30,7 +30,9 @@ Writes ``OUT/spring_<cluster>_<theta>_<R>_<points>.csv`` per case (``_s<spacing>
 delta>`` added when those are not the defaults; resumable: a finished case is read back), and ``OUT/spring_<cluster>_<R>.md``, ``.json`` and ``.png``.
 
 Usage: python runs/evolver_spring.py [--cluster octahedron|pair] [--angles 90,150] [--R 2]
-       [--line-points 12,16] [--max-delta D] [--out runs/out/evolver_spring]
+       [--line-points 12,16] [--max-delta D] [--out runs/out/evolver_spring] [--quiet]
+
+The table goes to stdout; one line per pull step goes to stderr (``--quiet``: none).
 """
 from __future__ import annotations
 
@@ -120,8 +122,10 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
                     # surface (nan) records where, and the pull ends
                     e = force = radius = math.nan
                     nv = rows[-1]["vertices"] if rows else 0
-                    print(f"  theta {theta:g} R {R:g} points {points}: delta {delta:.3f}: "
-                          f"the surface failed ({str(exc).splitlines()[0]})", flush=True)
+                    if progress:
+                        print(f"  theta {theta:g} R {R:g} points {points}: delta {delta:.3f}:"
+                              f" the surface failed ({str(exc).splitlines()[0]})",
+                              file=sys.stderr, flush=True)
                 row = {"delta": delta, "u": delta / 2, "energy": e, "force": force,
                        "line_radius": radius, "vertices": nv,
                        "wall_s": round(time.time() - t0, 1)}
@@ -133,7 +137,7 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
                 if progress:
                     print(f"  theta {theta:g} R {R:g} points {points}: delta {delta:.3f} "
                           f"G {force:+.5f} line {radius:.4f} ({row['wall_s']:.0f} s)",
-                          flush=True)
+                          file=sys.stderr, flush=True)
                 if radius < detach:
                     break
                 step = np.zeros((n, 3))
@@ -226,6 +230,7 @@ def main(argv=None):
     ap.add_argument("--max-delta", type=number(), default=None,
                     help="largest pull delta (a); default 40 steps")
     ap.add_argument("--out", default=os.path.join(HERE, "out", "evolver_spring"))
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     a = ap.parse_args(argv)
     angles, points = a.angles, a.line_points
     for t in angles:
@@ -274,7 +279,7 @@ def main(argv=None):
             else:
                 h = STEP[th]
                 rows = pull(th, a.R, p, a.spacing, h, a.max_delta or 40 * h, path,
-                            cluster=a.cluster)
+                            progress=not a.quiet, cluster=a.cluster)
             s = summary(rows, laws, EVOLVER_DEFAULTS["detach_radius"])
             cases.append({"cluster": a.cluster, "theta": th, "R": a.R, "points": p,
                           "summary": s, "rows": rows})

@@ -7,8 +7,8 @@ clusters (scale-free RMSD, labels kept: same seed, same start) and the wall time
 engine, total and per volume step (the start's relaxation, frame 0, is in the time, not in
 the steps). Results are appended case by case to
 ``evolver_table.csv`` / ``.json`` in ``--out``; cases already there are skipped, so a killed
-campaign resumes where it stopped. One process, one case at a time; each drying's progress
-bar goes to stderr (``--quiet``: none).
+campaign resumes where it stopped. One process, one case at a time; a line at the start and
+the end of each case and each drying's progress bar go to stderr (``--quiet``: none).
 
     python runs/evolver_table.py --n 4-9 --angles 90,30,150 --out runs/out/evolver_table
 """
@@ -100,7 +100,9 @@ def main():
         for n in a.n:
             if (n, angle, a.seed) in done:
                 continue
-            print(f"{time.strftime('%H:%M:%S')} start N={n} angle={angle:g}", flush=True)
+            if not a.quiet:
+                print(f"{time.strftime('%H:%M:%S')} start N={n} angle={angle:g}",
+                      file=sys.stderr, flush=True)
             row = run_case(n, angle, a.seed, os.path.join(a.out, f"N{n}-{angle:g}-s{a.seed}"),
                            options, progress=not a.quiet)
             row["options"] = options
@@ -111,10 +113,12 @@ def main():
                 w = csv.DictWriter(fh, FIELDS, extrasaction="ignore")
                 w.writeheader()
                 w.writerows(rows)
-            print(f"{time.strftime('%H:%M:%S')} N={n} angle={angle:g} M_ev={row['M_evolver']:.4f}"
-                  f" M_omm={row['M_openmm']:.4f} M_2={row['M_min_ref']} "
-                  f"({row['dev_evolver_pct']:+.3f} %) {row['evolver_end']} "
-                  f"{row['wall_evolver_s']:.0f} s", flush=True)
+            if not a.quiet:
+                print(f"{time.strftime('%H:%M:%S')} N={n} angle={angle:g} "
+                      f"M_ev={row['M_evolver']:.4f} M_omm={row['M_openmm']:.4f} "
+                      f"M_2={row['M_min_ref']} ({row['dev_evolver_pct']:+.3f} %) "
+                      f"{row['evolver_end']} {row['wall_evolver_s']:.0f} s",
+                      file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":
