@@ -11,6 +11,7 @@ import io
 import json
 import math
 import os
+import platform
 import struct
 import tempfile
 import time
@@ -85,18 +86,42 @@ def write_json(path, obj):
 def out_dir_problem(path, overwrite=True):
     """What is wrong with ``path`` as an output folder, as a one-line message naming
     ``--out``, or None. Creates nothing, so a command can check before any work or file:
-    a path that is (or lies under) a file, a folder that cannot be made or written, and,
-    unless ``overwrite``, an existing folder that is not empty."""
+    a path that is (or lies under) a file, a folder that cannot be made or written, a
+    folder in which a run is still going (:func:`still_running`; even with ``overwrite``),
+    and, unless ``overwrite``, an existing folder that is not empty."""
     if os.path.exists(path) and not os.path.isdir(path):
         return f"--out {path}: exists and is not a folder"
     if not overwrite and os.path.isdir(path) and os.listdir(path):
         return f"--out {path}: folder exists and is not empty (use --overwrite)"
+    fin = read_final(path) if os.path.isdir(path) else None
+    if fin is not None and still_running(fin):   # --overwrite would write into a live run
+        return (f"--out {path}: a run is still going there (pid {fin['running']['pid']} on "
+                "this machine): stop it, or give another --out")
     nearest = os.path.abspath(path)
     while not os.path.exists(nearest):
         nearest = os.path.dirname(nearest)
     if not os.path.isdir(nearest) or not os.access(nearest, os.W_OK):
         return f"--out {path}: cannot create it ({nearest} is not a writable folder)"
     return None
+
+
+def still_running(fin):
+    """Whether the run a final.json with status "running" records is still going: its
+    process is alive on this machine. One recorded on another machine, or with this process's
+    own pid (a reused pid, e.g. in a restarted container), is taken to be gone; so is every
+    one on Windows, where ``os.kill(pid, 0)`` would end the process."""
+    run = fin.get("running") or {}
+    pid = run.get("pid")
+    if (fin.get("status") != "running" or run.get("host") != platform.node()
+            or os.name == "nt" or not isinstance(pid, int) or pid == os.getpid()):
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
 
 
 def check_out_dir(path, overwrite):

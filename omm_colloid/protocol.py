@@ -59,7 +59,7 @@ from . import __version__
 from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
                      check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
-from .output import RunWriter, read_final
+from .output import RunWriter, read_final, still_running
 from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
@@ -835,25 +835,6 @@ def resume_mismatch(fin, colloids, settings, strict=False):
     return None
 
 
-def still_running(fin):
-    """Whether the run a final.json with status "running" records is still going: its
-    process is alive on this machine. One recorded on another machine, or with this process's
-    own pid (a reused pid, e.g. in a restarted container), is taken to be gone; so is every
-    one on Windows, where ``os.kill(pid, 0)`` would end the process."""
-    run = fin.get("running") or {}
-    pid = run.get("pid")
-    if (fin.get("status") != "running" or run.get("host") != _platform.node()
-            or os.name == "nt" or not isinstance(pid, int) or pid == os.getpid()):
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError):
-        return True
-    return True
-
-
 #: why a run cannot resume that left frames but no checkpoint, and what can be done
 KILLED_BEFORE_CHECKPOINT = ("killed (SIGKILL, a crash) before its first checkpoint; its frames "
                             "are readable (analyze), and --overwrite starts it again")
@@ -1005,14 +986,23 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     linear_law = hook("linear_law", True)
     rng = np.random.default_rng(s.seed)
     if resume:
-        ck, frames = _load_checkpoint(out_dir, backend)
-        rng.bit_generator.state = ck["rng"]
-        step0, V, R, V_next = ck["step"] + 1, ck["volume"], ck["droplet_radius"], ck["next_volume"]
-        schedule.set_state(ck["schedule"])
-        critical = ck["critical"]
-        anchor = ck["anchor"] and (np.asarray(ck["anchor"][0]), ck["anchor"][1], ck["anchor"][2])
-        pos = good = prev = np.asarray(ck["positions"])
-        state = DropletState(R, a, th)
+        try:   # a damaged checkpoint: one line, and nothing in the folder changed
+            ck, frames = _load_checkpoint(out_dir, backend, colloids.n)
+            rng.bit_generator.state = ck["rng"]
+            step0, V, R, V_next = (ck["step"] + 1, ck["volume"], ck["droplet_radius"],
+                                   ck["next_volume"])
+            schedule.set_state(ck["schedule"])
+            critical = ck["critical"]
+            anchor = ck["anchor"] and (np.asarray(ck["anchor"][0]), ck["anchor"][1],
+                                       ck["anchor"][2])
+            pos = good = prev = np.asarray(ck["positions"])
+            state = DropletState(R, a, th)
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError,
+                mm.OpenMMException) as e:
+            why = f"no {e}" if isinstance(e, KeyError) else str(e).splitlines()[0]
+            raise ValueError(f"cannot resume: {CHECKPOINT_JSON} or frames.csv is damaged or "
+                             f"not this run's ({why}); the frames are readable (analyze), and "
+                             "--overwrite starts the run again") from None
         t0 -= ck.get("wall_s", 0.0)
         start_record = ck.get("start")   # a run begun with start= keeps the record
         writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
@@ -1399,7 +1389,30 @@ def off_droplet_summary(frames):
             "max": max(v for _, v in off) if off else None}
 
 
-def _load_checkpoint(out_dir, backend):
+def _check_checkpoint(ck, n):
+    """Raise ValueError (one line) unless ``ck`` (checkpoint.json) has the fields a resume
+    reads, of the right kinds: a step, a shrinking finite volume, ``n`` finite positions."""
+    if not isinstance(ck, dict):
+        raise ValueError(f"a JSON {type(ck).__name__}, not a checkpoint's object")
+    step = ck.get("step")
+    if not isinstance(step, int) or isinstance(step, bool) or step < 0:
+        raise ValueError(f"step {step!r}")
+    for key in ("volume", "droplet_radius", "next_volume"):
+        v = ck.get(key)
+        if not (isinstance(v, (int, float)) and math.isfinite(v)
+                and (v > 0 or key == "next_volume")):   # (below 0: the liquid runs out)
+            raise ValueError(f"{key} {v!r}")
+    if not ck["next_volume"] < ck["volume"]:
+        raise ValueError(f"next_volume {ck['next_volume']!r} is not below volume "
+                         f"{ck['volume']!r}")
+    pos = np.asarray(ck.get("positions"), dtype=float)
+    if pos.shape != (n, 3) or not np.all(np.isfinite(pos)):
+        raise ValueError(f"positions of shape {pos.shape}, need finite ({n}, 3)")
+    if not isinstance(ck.get("files", {}), dict):
+        raise ValueError(f"files {ck['files']!r}")
+
+
+def _load_checkpoint(out_dir, backend, n):
     """Read a checkpoint: protocol state, frames.csv rows (truncated to it), backend state."""
     import json
     path = os.path.join(out_dir, CHECKPOINT_JSON)
@@ -1407,10 +1420,15 @@ def _load_checkpoint(out_dir, backend):
         raise FileNotFoundError(f"--resume {out_dir}: no checkpoint ({CHECKPOINT_JSON}) there")
     with open(path) as fh:
         ck = json.load(fh)
+    _check_checkpoint(ck, n)
     frames = read_frames(out_dir)
     # frames written after the checkpoint (a resumed run killed without a checkpoint of its
     # own) are dropped here and by RunWriter(keep_frames=), so the run is redone from it
     frames = [f for f in frames if f["frame"] <= ck["step"]]
+    if [f["frame"] for f in frames] != list(range(ck["step"] + 1)):
+        # cut short or edited: appending would glue rows and cut the DCD to match
+        raise ValueError(f"frames.csv holds {len(frames)} frames up to the checkpoint's step "
+                         f"{ck['step']}, not frames 0..{ck['step']}")
 
     def intact(name):   # written with this checkpoint.json (older ones record no files)
         path = os.path.join(out_dir, name)

@@ -284,7 +284,7 @@ def test_the_api_functions_refuse_bad_input_in_one_line():
         (lambda: Colloids.uniform(2.7, 90.0), "number of spheres n: not an integer: 2.7"),
         (lambda: Colloids.uniform(True, 90.0), "n: not an integer: True"),
         (lambda: Colloids.uniform(-3, 90.0), "n: must be at least 2, got -3"),
-        (lambda: Colloids((1.0, -1.0), (90.0, 90.0)), "got [1.0, -1.0]"),
+        (lambda: Colloids((1.0, -1.0), (90.0, 90.0)), "got -1 (sphere 1)"),
         (lambda: oc.build(c, repulsion={"eps": -1}), "repulsion.eps: must be above 0, got -1"),
         (lambda: oc.build(c, repulsion={"epsilon": 5}), "repulsion.epsilon: unknown"),
         (lambda: oc.build(c, start_coverage=-0.1), "start_coverage: must lie in (0, 1)"),
@@ -354,7 +354,7 @@ def test_a_resume_without_the_engine_state_says_it_starts_afresh(tmp_path, capsy
 
         def load_state(self, out_dir):
             Engine.loaded = True
-    _load_checkpoint(out, Engine())
+    _load_checkpoint(out, Engine(), 4)
     assert not Engine.loaded
     assert "resumes on a fresh one around the checkpoint's spheres, which is not the " \
         "uninterrupted run" in capsys.readouterr().err
@@ -393,3 +393,58 @@ def test_a_final_json_that_is_no_object_is_no_run(tmp_path):
     assert read_final(str(tmp_path)) is None
     with pytest.raises(ValueError, match="a JSON list, not a run's object"):
         read_final(str(tmp_path), strict=True)
+
+
+def _damage_frames_midrow(out):   # frames.csv cut inside a row, as a full disk leaves it
+    text = (out / "frames.csv").read_bytes()
+    (out / "frames.csv").write_bytes(text[:len(text) * 2 // 3])
+
+
+def _damage_frames_rows(out):   # whole rows lost
+    lines = (out / "frames.csv").read_bytes().splitlines(keepends=True)
+    (out / "frames.csv").write_bytes(b"".join(lines[:41]))
+
+
+def _damage_frames_empty(out):
+    (out / "frames.csv").write_text("")
+
+
+def _damage_checkpoint(**change):
+    def damage(out):
+        ck = json.loads((out / "checkpoint.json").read_text())
+        ck.update(change)
+        (out / "checkpoint.json").write_text(json.dumps(ck))
+    return damage
+
+
+def _damage_checkpoint_list(out):
+    (out / "checkpoint.json").write_text("[1]")
+
+
+@pytest.mark.parametrize("damage,needle", [
+    (_damage_frames_midrow, "could not convert string to float"),
+    (_damage_frames_rows, "frames.csv holds 40 frames up to the checkpoint's step 59"),
+    (_damage_frames_empty, "frames.csv holds 0 frames"),
+    (_damage_checkpoint(next_volume="x"), "next_volume 'x'"),
+    (_damage_checkpoint(next_volume=2.0, volume=1.0), "next_volume 2.0 is not below"),
+    (_damage_checkpoint(step=999999), "not frames 0..999999"),
+    (_damage_checkpoint(files="x"), "files 'x'"),
+    (_damage_checkpoint(positions=[[0, 0, 0]]), "positions of shape (1, 3)"),
+    (_damage_checkpoint(rng={"bit_generator": "MT19937"}), "PCG64"),
+    (_damage_checkpoint_list, "a JSON list"),
+])
+def test_a_damaged_checkpoint_or_frame_table_is_refused_and_kept(tmp_path, damage, needle):
+    """A resume from a checkpoint.json or frames.csv that does not match its run: one line,
+    and every file of the folder as it was. Before: a frames.csv cut short was appended to
+    (rows glued, frame numbers skipped) and the DCD cut to match it; a bad next_volume or
+    step ended the run "failed" and deleted its checkpoint; the others were tracebacks."""
+    c, s = Colloids.uniform(4, 90.0), DryingSettings(seed=0)
+    out = tmp_path / "r"
+    assert dry(c, s, out_dir=str(out), should_stop=_stop_after(60)).status == "interrupted"
+    damage(out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(ValueError) as e:
+        dry(c, s, out_dir=str(out), resume=True)
+    msg = str(e.value)
+    assert needle in msg and "\n" not in msg and "checkpoint.json or frames.csv is damaged or not this run's" in msg
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
