@@ -143,7 +143,7 @@ def _load_config(path, fail):
             cfg = tomllib.load(fh)
     except OSError as e:
         fail(f"--config: cannot read {path}: {e.strerror}")
-    except tomllib.TOMLDecodeError as e:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:   # (TOML is UTF-8)
         fail(f"--config: {path} is not valid TOML: {e}")
     out = {}
     for k, v in cfg.items():
@@ -195,6 +195,9 @@ def _parse_dry(args, parser):
     n = number("n", int, "-n")
     if n < 2:
         fail(f"-n: need at least 2 spheres, got {n}")
+    from .system import MAX_SPHERES
+    if n > MAX_SPHERES:
+        fail(f"-n: need at most {MAX_SPHERES} spheres, got {n}")
     seed = number("seed", int, "--seed")
     threads = number("threads", int, "--threads")
     dv = number("dv", float, "--dv")
@@ -257,7 +260,10 @@ def _parse_dry(args, parser):
     problem = out_dir_problem(out, args.overwrite)
     if problem:
         fail(problem)
-    colloids = Colloids(tuple(radii), tuple(angles))
+    try:
+        colloids = Colloids(tuple(radii), tuple(angles))
+    except ValueError as e:   # (angles are checked above) radii out of range
+        fail(f"--radii: {e}")
     settings = DryingSettings(dv=dv, potential=opts["potential"], law=opts["law"],
                               regularization=reg, platform=opts["platform"], seed=seed,
                               engine=opts["engine"], repulsion=dict(rep), shake=shake,
@@ -272,10 +278,8 @@ def _parse_dry(args, parser):
 
 def _parse_resume(args, parser):
     """Colloids and settings of the interrupted (or killed) run in ``args.resume`` (from its final.json)."""
-    from dataclasses import fields
     from .output import read_final
-    from .protocol import KILLED_BEFORE_CHECKPOINT, DryingSettings, resume_problem
-    from .system import Colloids
+    from .protocol import KILLED_BEFORE_CHECKPOINT, resume_problem
     out = args.resume
     fin = read_final(out)
     if fin is None:
@@ -286,6 +290,18 @@ def _parse_resume(args, parser):
     problem = resume_problem(out, fin)
     if problem:
         parser.error(f"--resume: {problem}")
+    try:
+        return _settings_of_run(fin) + (out,)
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        why = f"no {e}" if isinstance(e, KeyError) else str(e).splitlines()[0]
+        parser.error(f"--resume: {os.path.join(out, 'final.json')} is damaged ({why})")
+
+
+def _settings_of_run(fin):
+    """(colloids, settings) of the run whose final.json is ``fin`` (for ``--resume``)."""
+    from dataclasses import fields
+    from .protocol import DryingSettings
+    from .system import Colloids
     names = {f.name for f in fields(DryingSettings)}
     params = {k: v for k, v in fin["parameters"].items() if k in names}
     if params.get("engine") == "evolver":
@@ -299,7 +315,7 @@ def _parse_resume(args, parser):
                                        if k in EVOLVER_DEFAULTS and v != EVOLVER_DEFAULTS[k]},
                                     **(params.get("engine_options") or {})}
     settings = DryingSettings(**params)
-    return Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"])), settings, out
+    return Colloids(tuple(fin["radii"]), tuple(fin["contact_angles_deg"])), settings
 
 
 def _parse_start(args, colloids, settings, parser):

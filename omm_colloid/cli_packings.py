@@ -58,13 +58,15 @@ def register(sub):
     m.set_defaults(handler=_cmd_min_moment, parser=m)
 
 
-def _int(text, what, parser, lo=None):
+def _int(text, what, parser, lo=None, hi=None):
     try:
         v = int(text)
     except (TypeError, ValueError):
         parser.error(f"{what}: not an integer: {text!r}")
     if lo is not None and v < lo:
         parser.error(f"{what}: must be at least {lo}, got {v}")
+    if hi is not None and v > hi:
+        parser.error(f"{what}: must be at most {hi}, got {v}")
     return v
 
 
@@ -72,7 +74,8 @@ def _parse_critical(args, parser):
     from .critical import CriticalSettings
     from .system import Colloids
 
-    n = _int(args.n, "-n", parser, lo=3)   # two spheres never jam: no critical volume
+    from .system import MAX_SPHERES
+    n = _int(args.n, "-n", parser, lo=3, hi=MAX_SPHERES)   # two never jam: no critical volume
     seed = _int(args.seed, "--seed", parser, lo=0)
     try:
         if args.contact_angles is not None:
@@ -112,7 +115,11 @@ def _parse_critical(args, parser):
     if args.max_seeds is not None:
         cs.max_seeds = _int(args.max_seeds, "--max-seeds", parser, lo=1)
         cs.min_seeds = min(cs.min_seeds, cs.max_seeds)
-    return Colloids(tuple(radii), tuple(angles)), cs, seed
+    try:
+        colloids = Colloids(tuple(radii), tuple(angles))
+    except ValueError as e:   # (angles are checked above) radii out of range
+        parser.error(f"--radii: {e}")
+    return colloids, cs, seed
 
 
 def _cmd_critical(args, parser):

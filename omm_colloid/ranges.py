@@ -4,7 +4,10 @@ split (each command wraps the ``ValueError`` in its own error line); and :func:`
 the one check of a number and its range (settings, API arguments, repulsion parameters)."""
 from __future__ import annotations
 
-__all__ = ["parse_range", "parse_list", "number_in"]
+__all__ = ["parse_range", "parse_list", "number_in", "MAX_RANGE_VALUES"]
+
+#: the most values one range gives (``"0-3000000000"`` would fill the memory first)
+MAX_RANGE_VALUES = 1_000_000
 
 
 def _range_text(lo, lo_in, hi, hi_in):
@@ -80,7 +83,8 @@ def parse_range(text, lo=None, hi=None):
     ------
     ValueError
         With a one-line message naming the bad part: not integers, an empty item, a range whose
-        first value is above its last, or a value outside ``lo..hi``.
+        first value is above its last, a value outside ``lo..hi``, or more than
+        :data:`MAX_RANGE_VALUES` values.
     """
     usage = f"not a range of integers: {text!r} (use e.g. 3-14, 5 or 3,5,10-12)"
     out = set()
@@ -96,5 +100,7 @@ def parse_range(text, lo=None, hi=None):
             raise ValueError(f"empty range {part!r} (first value above the last)")
         if (lo is not None and a < lo) or (hi is not None and b > hi):
             raise ValueError(f"{part!r} is outside {lo}..{hi}")
+        if b - a + 1 + len(out) > MAX_RANGE_VALUES:
+            raise ValueError(f"{part!r}: more than {MAX_RANGE_VALUES} values in {text!r}")
         out.update(range(a, b + 1))
     return sorted(out)

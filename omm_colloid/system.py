@@ -17,6 +17,13 @@ RESIDUE = "COL"
 ATOM = "QC"
 
 
+#: the most spheres one run takes (a drying's memory is linear in N: ~150 MB at N = 1e4)
+MAX_SPHERES = 1_000_000
+#: the radii a run takes (a): the settings scale with the smallest radius L, its energies
+#: with L^2 (``protocol.scaled_settings``), which must stay a normal float
+RADIUS_RANGE = (1e-12, 1e12)
+
+
 @dataclass(frozen=True)
 class Colloids:
     """N spheres: radii (units of a) and contact angles (degrees, through the liquid).
@@ -34,8 +41,13 @@ class Colloids:
             raise ValueError("radii and contact angles must be two lists of the same length")
         if len(r) < 2:
             raise ValueError(f"need at least 2 particles, got {len(r)}")
-        if not np.all(np.isfinite(r)) or np.any(r <= 0):
-            raise ValueError(f"radii must be positive and finite, got {r.tolist()}")
+        if len(r) > MAX_SPHERES:
+            raise ValueError(f"need at most {MAX_SPHERES} particles, got {len(r)}")
+        lo, hi = RADIUS_RANGE
+        bad = np.nonzero(~((r >= lo) & (r <= hi)))[0]   # (NaN too)
+        if len(bad):
+            raise ValueError(f"radii must lie in [{lo:g}, {hi:g}] a, got {r[bad[0]]:g} "
+                             f"(sphere {bad[0]})")
         if not np.all(np.isfinite(t)) or np.any((t <= 0) | (t >= 180)):
             raise ValueError(f"contact angles must lie in (0, 180) degrees, got {t.tolist()}")
         object.__setattr__(self, "radii", tuple(float(x) for x in r))

@@ -123,6 +123,11 @@ def _cli(*args, cwd):
     (["--seed", "-1"], "--seed: must be at least 0, got -1"),
     (["--seed", "x"], "--seed"),
     (["--bogus"], "omm-colloid dry: error: unrecognized arguments: --bogus"),
+    # (these three had been tracebacks: OverflowError, ZeroDivisionError, a NaN eps)
+    (["-n", "99999999999999999999999"], "-n: need at most 1000000 spheres"),
+    (["-n", "4", "--radii", "1e-300,1,1,1"], "--radii: radii must lie in [1e-12, 1e+12] a, "
+                                            "got 1e-300 (sphere 0)"),
+    (["-n", "4", "--radii", "1,1,1,1e300"], "got 1e+300 (sphere 3)"),
 ])
 def test_cli_bad_input(tmp_path, args, needle):
     p = _cli("dry", *args, "--out", "o", cwd=tmp_path)
@@ -185,16 +190,18 @@ def test_spheres_too_large_for_the_topology_are_refused(tmp_path):
     1e5 a still dries (test above)."""
     import subprocess
     import sys
-    for sub_args in (["dry", "-n", "4", "--radii", "1e6,1e6,1e6,1e6"],
-                     # (the start's coverage search had ended in SciPy's "function value
-                     # is NaN" and RuntimeWarnings)
-                     ["dry", "-n", "4", "--radii", "1,1,1,1e300"],
-                     ["sweep", "-n", "4", "--radii-ratio", "1,1e6", "--workers", "1"]):
+    pdb = ("1e+06 a", "PDB topology")
+    for sub_args, needles in [
+            (["dry", "-n", "4", "--radii", "1e6,1e6,1e6,1e6"], pdb),
+            # (the start's coverage search had ended in SciPy's "function value is NaN" and
+            # RuntimeWarnings; now beyond the radii any run takes)
+            (["dry", "-n", "4", "--radii", "1,1,1,1e300"], ("radii must lie in", "1e+300")),
+            (["sweep", "-n", "4", "--radii-ratio", "1,1e6", "--workers", "1"], pdb)]:
         p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", *sub_args, "--out", "o"],
                            capture_output=True, text=True, cwd=tmp_path)
         lines = p.stderr.strip().splitlines()
         assert p.returncode == 2 and len(lines) == 1, p.stderr
-        assert "--radii" in lines[0] and "1e+06 a" in lines[0] and "PDB topology" in lines[0]
+        assert "--radii" in lines[0] and all(w in lines[0] for w in needles), lines[0]
         assert not (tmp_path / "o").exists()
 
 

@@ -276,6 +276,33 @@ def test_bad_config(tmp_path, text, needle):
     assert p.returncode == 2 and "cannot read" in p.stderr
 
 
+def test_a_config_that_is_not_utf8_and_a_damaged_final_json_are_one_line(tmp_path):
+    """A config file that is not UTF-8 (TOML's encoding) and a resume whose final.json lacks
+    its parameters or has radii that are not numbers: one line naming the file, exit 2; they
+    had been tracebacks (UnicodeDecodeError, KeyError, ValueError)."""
+    (tmp_path / "bad.toml").write_bytes(b"n = 4\n# \xff\xfe\n")
+    p = _cli("dry", "--config", "bad.toml", "--out", "o", cwd=tmp_path)
+    assert p.returncode == 2 and "--config: bad.toml is not valid TOML" in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 30
+    dry(Colloids.uniform(4, 90.0), DryingSettings(), out_dir=str(tmp_path / "r"),
+        should_stop=stop)
+    fin = json.loads((tmp_path / "r" / "final.json").read_text())
+    for change, needle in [({"parameters": None}, "is damaged ("),
+                           ({"radii": "abcd"}, "could not convert string to float")]:
+        (tmp_path / "r" / "final.json").write_text(json.dumps({**fin, **change}))
+        p = _cli("dry", "--resume", "r", "--quiet", cwd=tmp_path)
+        assert p.returncode == 2, p.stderr
+        (line,) = p.stderr.strip().splitlines()
+        assert f"--resume: {os.path.join('r', 'final.json')} is damaged" in line and needle in line
+
+
 def test_a_config_whose_out_is_no_string_is_refused(tmp_path):
     # out = 5 had ended in a TypeError traceback from the folder check
     (tmp_path / "c.toml").write_text("n = 4\nout = 5\n")
@@ -759,3 +786,27 @@ def test_a_pool_with_an_idle_worker_stops_at_once(tmp_path):
     assert p.returncode == 128 + signal.SIGTERM, p.stderr
     assert p.stderr.strip().splitlines()[-1].endswith("interrupted (SIGTERM)")
     assert took < 20.0, f"the stop took {took:.1f} s (STOP_GRACE_S is 30 s)"
+
+
+def test_overwrite_refuses_a_folder_whose_run_is_still_going(tmp_path):
+    """``dry --overwrite`` into the folder of a run still going on this machine (final.json
+    "running", its process alive): refused in one line, the folder untouched. Before, both
+    processes wrote into it (frames.csv with NUL bytes, a DCD no reader opens) and the first
+    run's frames were lost."""
+    import platform
+    live = tmp_path / "live"
+    live.mkdir()
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        fin = {"status": "running", "running": {"pid": other.pid, "host": platform.node()}}
+        (live / "final.json").write_text(json.dumps(fin))
+        p = _cli("dry", "-n", "4", "--out", "live", "--overwrite", "--quiet", cwd=tmp_path)
+        assert p.returncode == 2, p.stderr
+        (line,) = p.stderr.strip().splitlines()
+        assert f"--out live: a run is still going there (pid {other.pid}" in line
+        assert sorted(q.name for q in live.iterdir()) == ["final.json"]
+    finally:
+        other.kill()
+        other.wait()
+    p = _cli("dry", "-n", "4", "--out", "live", "--overwrite", "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr   # once it is gone, --overwrite starts afresh
