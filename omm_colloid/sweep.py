@@ -58,20 +58,28 @@ def parse_range(text, what="range"):
         raise ValueError(f"{what}: {e}") from None
 
 
+def _num(x):
+    """``x`` in a key: ``:g`` where that is exact (90, 37.5: the names of earlier sweeps), else
+    the shortest exact form (``repr``), so that two different floats never share a key."""
+    s = f"{float(x):g}"
+    return s if float(s) == float(x) else repr(float(x))
+
+
 def job_key(job):
     """Folder name of a run: ``n<N>-theta<deg>-ratio<r>-seed<s>``."""
-    return (f"n{job['n']}-theta{job['contact_angle']:g}-ratio{job['radii_ratio']:g}"
+    return (f"n{job['n']}-theta{_num(job['contact_angle'])}-ratio{_num(job['radii_ratio'])}"
             f"-seed{job['seed']}")
 
 
 def make_jobs(ns, contact_angles, seeds, radii_ratios=(1.0,)):
-    """Every combination as a job dict ``{n, contact_angle, radii_ratio, seed, key}``."""
-    jobs = []
+    """Every combination as a job dict ``{n, contact_angle, radii_ratio, seed, key}``, each
+    once (a value given twice, ``90,90`` or ``1,1.0``, is one job: no two share a folder)."""
+    jobs = {}
     for n, th, r, s in itertools.product(ns, contact_angles, radii_ratios, seeds):
         j = {"n": int(n), "contact_angle": float(th), "radii_ratio": float(r), "seed": int(s)}
         j["key"] = job_key(j)
-        jobs.append(j)
-    return jobs
+        jobs.setdefault(j["key"], j)
+    return list(jobs.values())
 
 
 def job_colloids(job):
@@ -481,7 +489,7 @@ def _parse_sweep(args, parser):
         try:   # a start the topology cannot hold: refused before any run, not failed in each
             check_start_size(job_colloids(job), coverage)
         except ValueError as e:
-            parser.error(f"--radii-ratio {job['radii_ratio']:g} (N = {job['n']}): {e}")
+            parser.error(f"--radii-ratio {_num(job['radii_ratio'])} (N = {job['n']}): {e}")
     return jobs, settings, workers
 
 

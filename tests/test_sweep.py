@@ -37,6 +37,17 @@ def test_parse_range_and_jobs():
     assert c.radii == (1.0, 1.0, 1.0, 1.5, 1.5) and c.contact_angles_deg == (30.0,) * 5
 
 
+def test_jobs_of_close_or_repeated_values_have_their_own_keys():
+    """Values that ``:g`` rounds alike get their own folders; a value given twice is one job;
+    the names of earlier sweeps (90, 37.5, 1.5) are kept, so they resume."""
+    jobs = make_jobs([3, 3], [90, 90.000001, 90.0, 37.5, 90 + 1e-13], [0, 0],
+                     [1, 1.0, 1 + 2**-52, 1.5])
+    keys = [j["key"] for j in jobs]
+    assert len(keys) == len(set(keys)) == 4 * 3
+    assert len({(j["contact_angle"], j["radii_ratio"]) for j in jobs}) == 12
+    assert {"n3-theta90-ratio1-seed0", "n3-theta37.5-ratio1.5-seed0",
+            "n3-theta90.000001-ratio1-seed0"} <= set(keys)
+
 def test_sweep_cli_runs_and_resumes(tmp_path):
     args = ["-n", "3-4", "--seeds", "0-1", "--contact-angle", "90", "--workers", "2",
             "--out", "s", "--quiet"]
