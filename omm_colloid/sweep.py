@@ -170,20 +170,41 @@ def _cell(v):
 
 
 def read_results(path):
-    """Rows of a results.csv as dicts of strings, keyed by ``key`` (incomplete lines dropped)."""
+    """Rows of a results.csv as dicts of strings, keyed by ``key`` (incomplete lines dropped).
+
+    A file that is not readable UTF-8 CSV, or a row whose n, contact_angle, radii_ratio or
+    seed is not a number, raises ValueError (one line naming the file)."""
     rows = {}
     if not os.path.exists(path):
         return rows
-    with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
-            if row.get("key") and row.get("status") and row.get("wall_s") not in (None, ""):
-                rows[row["key"]] = row
+    try:
+        with open(path, newline="") as fh:
+            for row in csv.DictReader(fh):
+                if row.get("key") and row.get("status") and row.get("wall_s") not in (None, ""):
+                    for k, kind in _NUMBERS:
+                        if not _is(kind, row.get(k)):
+                            raise ValueError(f"row {row['key']!r}: {k} {row.get(k)!r} is not "
+                                             f"{'an integer' if kind is int else 'a number'}")
+                    rows[row["key"]] = row
+    except (OSError, ValueError, csv.Error) as e:   # UnicodeDecodeError is a ValueError
+        raise ValueError(f"{path} is not readable ({e})") from None
     return rows
 
 
+#: the numeric columns of a results.csv row (:func:`_sort_key`) and their kinds
+_NUMBERS = (("n", int), ("contact_angle", float), ("radii_ratio", float), ("seed", int))
+
+
+def _is(kind, text):
+    try:
+        kind(text)
+        return True
+    except (TypeError, ValueError):
+        return False
+
+
 def _sort_key(row):
-    return (int(row["n"]), float(row["contact_angle"]), float(row["radii_ratio"]),
-            int(row["seed"]))
+    return tuple(kind(row[k]) for k, kind in _NUMBERS)
 
 
 def _write_results(path, rows):
@@ -345,6 +366,21 @@ def _record(fut, job, rows, w, fh, bar):
         bar.update(1)
 
 
+def _read_settings(path):
+    """The protocol settings in a sweep.json; ValueError naming the file where it is not
+    readable JSON or not ``{"settings": {...}}``."""
+    try:
+        with open(path) as fh:
+            meta = json.load(fh)
+        if not isinstance(meta, dict):
+            raise ValueError(f"a JSON {type(meta).__name__}, not a sweep's object")
+        if not isinstance(meta.get("settings", {}), dict):
+            raise ValueError(f"\"settings\": {meta['settings']!r}, not an object")
+    except (OSError, ValueError) as e:   # UnicodeDecodeError and JSON errors are ValueErrors
+        raise ValueError(f"{path} is not readable ({e})") from None
+    return meta.get("settings", {})
+
+
 def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=False, client=None):
     """Run ``jobs`` (from :func:`make_jobs`) on Dask; return all rows of results.csv.
 
@@ -355,8 +391,7 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
     settings = dict(settings or {})
     meta_path = os.path.join(out, "sweep.json")
     if os.path.exists(meta_path):
-        with open(meta_path) as fh:
-            old = json.load(fh).get("settings", {})
+        old = _read_settings(meta_path)
         new = json.loads(json.dumps(settings))
         if old != new:
             diff = ", ".join(f"{k} {old.get(k)!r} there, {new.get(k)!r} here"
@@ -496,9 +531,9 @@ def _parse_sweep(args, parser):
 def _cmd_sweep(args, parser):
     jobs, settings, workers = _parse_sweep(args, parser)
     keys = {j["key"] for j in jobs}
-    before = len(keys & set(read_results(os.path.join(args.out, "results.csv"))))
     t0 = time.time()
     try:
+        before = len(keys & set(read_results(os.path.join(args.out, "results.csv"))))
         rows = run_sweep(jobs, args.out, settings, workers=workers, scheduler=args.scheduler,
                          progress=not args.quiet)
     except ValueError as e:

@@ -255,6 +255,24 @@ def test_sweep_cli_bad_input(tmp_path):
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("name, text, needle", [
+    ("sweep.json", b"[1]", "a JSON list"),
+    ("sweep.json", b'{"settings": 5}', '"settings": 5'),
+    ("results.csv", b"key,n\n\xff\xfe\n", "codec can't decode"),
+    ("results.csv", ",".join(RESULT_COLUMNS).encode() + b"\nn3-theta90-ratio1-seed0,x,90.0,"
+     b"1.0,0,completed,,,,,,,,,0.5,\n", "n 'x' is not an integer")],
+    ids=["json-list", "settings-5", "not-utf8", "n-x"])
+def test_sweep_cli_damaged_folder(tmp_path, name, text, needle):
+    """A damaged sweep.json or results.csv in --out: one line naming the file, exit 2, no run
+    and the file left as it was."""
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / name).write_bytes(text)
+    p = _cli("-n", "3", "--workers", "1", "--out", "s", "--quiet", cwd=tmp_path)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert f"s/{name} is not readable" in lines[0] and needle in lines[0], p.stderr
+    assert os.listdir(tmp_path / "s") == [name] and (tmp_path / "s" / name).read_bytes() == text
+
 def test_sweep_unreachable_scheduler_writes_nothing(tmp_path):
     """No scheduler at ``--scheduler``: one line, exit 2, and no --out folder."""
     p = _cli("-n", "3", "--scheduler", "tcp://127.0.0.1:1", "--out", "S", "--quiet",
