@@ -13,7 +13,7 @@ import numpy as np
 
 import omm_colloid as oc
 from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
-from omm_colloid.script_options import angle, integer   # one-line errors
+from omm_colloid.script_options import angle, check_out_dir, integer   # one-line errors
 
 
 def main(argv=None):
@@ -23,6 +23,7 @@ def main(argv=None):
     p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--out", default="dry_droplet", help="output folder (default dry_droplet)")
     args = p.parse_args(argv)
+    check_out_dir(p, args.out)   # a file given as --out: one line, exit 2
 
     colloids = oc.Colloids.uniform(args.n, args.contact_angle)
     run_dir = os.path.join(args.out, "run")

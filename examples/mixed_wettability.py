@@ -18,7 +18,7 @@ import numpy as np
 
 import omm_colloid as oc
 from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
-from omm_colloid.script_options import angle, integer   # one-line errors
+from omm_colloid.script_options import angle, check_out_dir, integer   # one-line errors
 #: Lauga & Brenner (2004) Fig. 5 (reference): {"n1,n2": final M of their full simulation}
 from omm_colloid.reference import PAPER_FIG5
 
@@ -34,6 +34,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     if not 0 <= args.n1 <= args.n:
         p.error("--n1 must lie in [0, n]")
+    check_out_dir(p, args.out)   # a file given as --out: one line, exit 2
 
     angles = (args.angle1,) * args.n1 + (args.angle2,) * (args.n - args.n1)
     colloids = oc.Colloids((1.0,) * args.n, angles)

@@ -20,7 +20,7 @@ from openmm import app, unit
 
 import omm_colloid as oc
 from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
-from omm_colloid.script_options import integer, number   # one-line errors
+from omm_colloid.script_options import check_out_dir, integer, number   # one-line errors
 from omm_colloid.geometry import liquid_volume
 from omm_colloid.packing import contact_pairs, second_moment
 
@@ -62,7 +62,7 @@ def main(argv=None):
     p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--out", default="own_simulation")
     args = p.parse_args(argv)
-    os.makedirs(args.out, exist_ok=True)
+    check_out_dir(p, args.out)   # made; a file given as --out: one line, exit 2
 
     colloids = oc.Colloids.uniform(args.n, 90.0)
     system = mm.System()

@@ -14,7 +14,7 @@ import os
 
 import omm_colloid as oc
 from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
-from omm_colloid.script_options import angle, integer   # one-line errors
+from omm_colloid.script_options import angle, check_out_dir, integer   # one-line errors
 
 
 def main(argv=None):
@@ -24,7 +24,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=integer(1), default=5, help="seeds 0 .. SEEDS-1 (default 5)")
     p.add_argument("--out", default="sweep_seeds")
     args = p.parse_args(argv)
-    os.makedirs(args.out, exist_ok=True)
+    check_out_dir(p, args.out)   # made; a file given as --out: one line, exit 2
 
     colloids = oc.Colloids.uniform(args.n, args.contact_angle)
     rows, first = [], None

@@ -88,3 +88,16 @@ def test_sweep_seeds(tmp_path):
     for r in rows:
         assert r["status"] == "completed"
         assert float(r["final_second_moment"]) == pytest.approx(9.333, abs=0.01)  # Table 2
+
+
+@pytest.mark.parametrize("script", ["dry_droplet.py", "own_simulation.py",
+                                    "mixed_wettability.py", "sweep_seeds.py"])
+def test_example_refuses_a_file_as_out(tmp_path, script):
+    """--out naming a file: one line naming it, exit 2, the file left as it was."""
+    (tmp_path / "f").write_text("mine\n")
+    proc = subprocess.run([sys.executable, str(EXAMPLES / script), "-n", "3", "--out", "f"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "--out f: exists and is not a folder" in lines[0]
+    assert (tmp_path / "f").read_text() == "mine\n" and os.listdir(tmp_path) == ["f"]
