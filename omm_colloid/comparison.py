@@ -26,6 +26,7 @@ packing when ``rmsd <= tol``, default :data:`SAME_PACKING_TOL` = 0.02 (RMS radii
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -224,17 +225,20 @@ def compare_run(run_dir, min_moment=None):
     is None, with the reason in ``note``. ``min_moment``: a callable ``n -> min_moment_cluster dict`` (tests, caching).
 
     Returns a dict with the keys :data:`RUN_COMPARISON_KEYS` (lengths in a, angles in degrees).
-    Raises ValueError (one line) for a folder without a readable final.json.
+    Raises ValueError (one line) for a folder without a readable final.json, or one whose
+    fields are damaged (:func:`_final_problem`: wrong types, positions of the wrong shape).
     """
     from .packing import load_reference_packing, min_angle_deg, reference_angle_deg
     from .output import read_final
 
     fin = read_final(run_dir)
-    try:
-        n, pos = int(fin["n_particles"]), np.asarray(fin["positions"], dtype=float)
-        radii, angles = fin["radii"], fin["contact_angles_deg"]
-    except (OSError, ValueError, KeyError, TypeError):
-        raise ValueError(f"{run_dir}: not a drying run (no readable final.json)") from None
+    if not fin:
+        raise ValueError(f"{run_dir}: not a drying run (no readable final.json)")
+    problem = _final_problem(fin)
+    if problem:
+        raise ValueError(f"{os.path.join(run_dir, 'final.json')} is damaged: {problem}")
+    n, pos = fin["n_particles"], np.asarray(fin["positions"], dtype=float)
+    radii, angles = fin["radii"], fin["contact_angles_deg"]
     out = dict.fromkeys(RUN_COMPARISON_KEYS)
     out.update(run=run_dir, n=n, status=fin.get("status"), second_moment=fin.get("second_moment"),
                second_moment_at_contact=fin.get("second_moment_at_contact"))
@@ -279,3 +283,49 @@ def compare_run(run_dir, min_moment=None):
                    rmsd_to_tammes=c.rmsd)
     out["note"] = "; ".join(notes) or None
     return out
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _is_positions(v, n):
+    """``v`` is ``n`` x 3 coordinates (null for a NaN, as :func:`~omm_colloid.output.json_text`
+    writes it)."""
+    try:
+        return np.asarray(v, dtype=float).shape == (n, 3)
+    except (TypeError, ValueError):
+        return False
+
+
+def _final_problem(fin):
+    """What makes a final.json (read as ``fin``) unusable by :func:`compare_run`, in a few
+    words, or None: a field missing (n_particles, radii, contact_angles_deg, positions), a
+    sphere count that is not a positive integer, radii or contact angles that are not that
+    many numbers, positions (final or critical) that are not N x 3 numbers (the final ones
+    may be null), a critical that is not an object or null, a status that is not a string, a
+    second moment that is not a number or null."""
+    missing = [k for k in ("n_particles", "radii", "contact_angles_deg", "positions")
+               if k not in fin]
+    if missing:
+        return f"no {', '.join(missing)}"
+    n = fin["n_particles"]
+    if not (isinstance(n, int) and not isinstance(n, bool) and n > 0):
+        return f"n_particles: not a positive integer: {n!r}"
+    for key in ("radii", "contact_angles_deg"):
+        v = fin[key]
+        if not (isinstance(v, list) and len(v) == n and all(_is_number(x) for x in v)):
+            return f"{key}: not a list of {n} numbers"
+    if fin["positions"] is not None and not _is_positions(fin["positions"], n):
+        return f"positions: not {n} x 3 numbers"
+    if not isinstance(fin.get("status"), (str, type(None))):
+        return f"status: not a string: {fin['status']!r}"
+    for key in ("second_moment", "second_moment_at_contact"):
+        if fin.get(key) is not None and not _is_number(fin[key]):
+            return f"{key}: not a number: {fin[key]!r}"
+    crit = fin.get("critical")
+    if crit is not None and not isinstance(crit, dict):
+        return f"critical: not an object or null: {crit!r}"
+    if crit is not None and not _is_positions(crit.get("positions"), n):
+        return f"critical positions: not {n} x 3 numbers"
+    return None

@@ -384,3 +384,28 @@ def test_cli_compare(n4_run, tmp_path, monkeypatch):
                         str(tmp_path)], capture_output=True, text=True, env=env)
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and "is not a drying run" in lines[0]
+
+
+@pytest.mark.parametrize("key, value, needle", [
+    ("critical", "yes", "critical: not an object or null: 'yes'"),
+    ("positions", [[0.0, 0.0, 1.0]], "positions: not 4 x 3 numbers"),
+    ("radii", ["x", 1, 1, 1], "radii: not a list of 4 numbers"),
+    ("second_moment", "6", "second_moment: not a number: '6'"),
+    ("contact_angles_deg", None, "no contact_angles_deg")])
+def test_cli_compare_damaged_final_json(n4_run, tmp_path, capsys, key, value, needle):
+    """A final.json of wrong types, missing fields or positions of the wrong shape: compare
+    refuses it in one line naming the file, exit 2 (it was a TypeError for critical "yes")."""
+    _, out = n4_run
+    fin = json.loads((out / "final.json").read_text())
+    if value is None:
+        del fin[key]
+    else:
+        fin[key] = value
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "final.json").write_text(json.dumps(fin))
+    with pytest.raises(SystemExit) as e:
+        main(["compare", str(d)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1, err
+    assert f"{d / 'final.json'} is damaged: {needle}" in err[0]
