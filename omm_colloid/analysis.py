@@ -32,7 +32,10 @@ Example
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
+import sys
 import warnings
 
 import numpy as np
@@ -191,11 +194,20 @@ def load_run(run_dir, final=None):
 def load_run_frames(run_dir, final=None):
     """``(rows, universe)`` of a run folder: frames.csv as a list of dicts of strings and
     :func:`load_run`'s Universe (positions in a: ``u.atoms.positions / 10``)."""
+    return _read_frames(run_dir), load_run(run_dir, final)
+
+
+def _read_frames(run_dir):
+    """frames.csv of a run folder as a list of dicts of strings; ValueError naming the file
+    where it is not UTF-8 CSV."""
     import csv
 
-    with open(os.path.join(run_dir, "frames.csv")) as fh:
-        rows = list(csv.DictReader(fh))
-    return rows, load_run(run_dir, final)
+    path = os.path.join(run_dir, "frames.csv")
+    try:
+        with open(path, newline="") as fh:
+            return list(csv.DictReader(fh))
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise ValueError(f"{path} is not readable ({e})") from None
 
 
 class StartError(ValueError):
@@ -217,24 +229,48 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     its frames would overlap or float apart. ``info`` = {"from" (absolute folder), "frame",
     "volume"}. Raises :class:`StartError` (one line) for a folder without frames, a wrong
     sphere count or other radii, a frame out of range, X not positive, no critical volume or
-    no frame above X V_c, or both ``frame`` and X.
+    no frame above X V_c, or both ``frame`` and X, and for damaged files (final.json,
+    frames.csv, topology.pdb, trajectory.dcd: not readable, wrong types), naming the file.
     """
     import math
 
     if frame is not None and above_critical is not None:
         raise StartError("start-above-critical", "give it or a FRAME in --start-from, not both")
-    try:
-        fin = _read_final(run_dir)
-        rows, u = load_run_frames(run_dir, fin)
-    except (OSError, ValueError) as e:
-        raise StartError("start-from", f"{run_dir} is not a run folder with frames ({e})") from None
+    error = None
+    with _quiet_failed_readers():   # a reader that failed is freed here, without a traceback
+        try:
+            fin = _read_final(run_dir)
+            rows = _read_frames(run_dir)
+        except (OSError, ValueError) as e:
+            error = str(e)
+        else:
+            try:
+                u = load_run(run_dir, fin)
+            except FileNotFoundError as e:
+                error = str(e)
+            except Exception as e:   # a PDB or DCD that MDAnalysis cannot read, or cut short
+                error = f"topology.pdb, trajectory.dcd: {type(e).__name__}: {e}"
+    if error is not None:
+        raise StartError("start-from", " ".join(
+            f"{run_dir} is not a run folder with frames ({error})".split()))
     n_frames = min(len(rows), len(u.trajectory))
     if u.atoms.n_atoms != n:
         raise StartError("start-from", f"{run_dir} has {u.atoms.n_atoms} spheres, this run {n}")
     if n_frames == 0:
         raise StartError("start-from", f"{run_dir} has no frames")
+    for k in range(n_frames):   # the columns read below: a damaged or cut line is refused
+        for col in ("volume", "droplet_radius"):
+            v = rows[k].get(col)
+            if not _is_finite(v):
+                raise StartError("start-from", f"{os.path.join(run_dir, 'frames.csv')}: frame "
+                                 f"{k}: " + (f"no {col}" if v is None else
+                                             f"{col} {v!r} is not a number"))
     if radii is not None:
-        theirs = _run_radii(fin, u)[0]
+        try:
+            theirs = _run_radii(fin, u)[0]
+        except (TypeError, ValueError) as e:
+            raise StartError("start-from",
+                             f"{os.path.join(run_dir, 'final.json')}: radii: {e}") from None
         if not np.allclose(theirs, radii, rtol=1e-9, atol=0.0):
             k = int(np.argmax(np.abs(theirs - np.asarray(radii, dtype=float))))
             raise StartError("start-from", f"{run_dir}'s sphere {k} has radius {theirs[k]:g} a, "
@@ -249,6 +285,11 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
         crit = fin.get("critical")
         if not crit:
             raise StartError("start-above-critical", f"the run in {run_dir} has no critical volume")
+        vc = crit.get("volume") if isinstance(crit, dict) else None
+        if not (isinstance(vc, (int, float)) and not isinstance(vc, bool) and _is_finite(vc)):
+            raise StartError("start-from", f"{os.path.join(run_dir, 'final.json')}: critical "
+                             + (f"volume {vc!r} is not a number" if isinstance(crit, dict)
+                                else f"{crit!r} is not an object"))
         ks = [k for k in range(n_frames) if float(rows[k]["volume"]) >= x * crit["volume"]]
         if not ks:
             raise StartError("start-above-critical", f"no frame of {run_dir} has a volume of at "
@@ -262,6 +303,35 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     info = {"from": os.path.abspath(run_dir), "frame": frame,
             "volume": float(rows[frame]["volume"])}
     return _positions_a(u.atoms).copy(), float(rows[frame]["droplet_radius"]), info
+
+
+def _is_finite(text):
+    """``float(text)`` is a finite number."""
+    import math
+    try:
+        return math.isfinite(float(text))
+    except (TypeError, ValueError):
+        return False
+
+
+@contextlib.contextmanager
+def _quiet_failed_readers():
+    """Silence Python's "Exception ignored in __del__" report while a run is read: a
+    ``MDAnalysis.Universe`` that fails on a corrupt DCD leaves its reader half built, and that
+    reader's ``close()`` fails on the file it never opened when it is freed, which would print
+    a traceback beside the one-line error. Reports from anything else still go through."""
+    hook = sys.unraisablehook
+
+    def quiet(unraisable):
+        if not (getattr(unraisable.object, "__module__", None) or "").startswith("MDAnalysis."):
+            hook(unraisable)
+
+    sys.unraisablehook = quiet
+    try:
+        yield
+    finally:
+        gc.collect()
+        sys.unraisablehook = hook
 
 
 #: where :func:`_run_radii` found the radii (``analyze_run``'s ``radii_source``)

@@ -17,9 +17,7 @@ frame of a drying run (``DryingSettings(stop_at_critical=True)``), contacts by
 """
 from __future__ import annotations
 
-import contextlib
 import csv
-import gc
 import io
 import os
 import sys
@@ -64,28 +62,8 @@ def register(sub):
     r.set_defaults(handler=_cmd_rigidity, parser=r)
 
 
-@contextlib.contextmanager
-def _quiet_failed_readers():
-    """Silence Python's "Exception ignored in __del__" report while a run is read: a
-    ``MDAnalysis.Universe`` that fails on a corrupt DCD leaves its reader half built, and that
-    reader's ``close()`` fails on the file it never opened when it is freed, which would print
-    a traceback beside the one-line error. Reports from anything else still go through."""
-    hook = sys.unraisablehook
-
-    def quiet(unraisable):
-        if not (getattr(unraisable.object, "__module__", None) or "").startswith("MDAnalysis."):
-            hook(unraisable)
-
-    sys.unraisablehook = quiet
-    try:
-        yield
-    finally:
-        gc.collect()
-        sys.unraisablehook = hook
-
-
 def _cmd_analyze(args, parser):
-    from .analysis import ANALYSIS_COLUMNS, analyze_run
+    from .analysis import ANALYSIS_COLUMNS, _quiet_failed_readers, analyze_run
     from .output import atomic_write_text
 
     d = args.dir

@@ -409,3 +409,62 @@ def test_cli_compare_damaged_final_json(n4_run, tmp_path, capsys, key, value, ne
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1, err
     assert f"{d / 'final.json'} is damaged: {needle}" in err[0]
+
+
+def _damage(d, damage):
+    """Damage one file of the run folder ``d`` (test_start_from_a_damaged_run)."""
+    if damage in ("radii", "critical"):
+        fin = json.loads((d / "final.json").read_text())
+        fin.update(radii=["x", 1, 1, 1]) if damage == "radii" else fin.update(critical="yes")
+        (d / "final.json").write_text(json.dumps(fin))
+    elif damage == "frames-garbage":
+        (d / "frames.csv").write_text("garbage\nmore,garbage\n")
+    elif damage == "frames-cut":     # the last line cut after its frame number
+        text = (d / "frames.csv").read_text()
+        (d / "frames.csv").write_text(text[:text.rindex("\n", 0, len(text) - 1) + 4])
+    elif damage == "pdb":
+        (d / "topology.pdb").write_text("CONECT    1    2\n")
+    elif damage == "dcd":
+        dcd = bytearray((d / "trajectory.dcd").read_bytes())
+        dcd[4:12] = b"garbage!"
+        (d / "trajectory.dcd").write_bytes(bytes(dcd))
+
+
+@pytest.mark.parametrize("damage, needle", [
+    ("frames-garbage", "frames.csv: frame 0: no volume"),
+    ("frames-cut", "frames.csv: frame "),
+    ("pdb", "topology.pdb, trajectory.dcd: IndexError"),
+    ("radii", "final.json: radii: could not convert string to float: 'x'"),
+    ("critical", "final.json: critical 'yes' is not an object")])
+def test_start_from_a_damaged_run(n4_run, tmp_path, damage, needle):
+    """--start-from a run folder with one damaged file: StartError naming the file (they were
+    KeyError, TypeError, IndexError, ValueError tracebacks)."""
+    import shutil
+    from omm_colloid.analysis import StartError, start_from_run
+    _, out = n4_run
+    d = tmp_path / "run"
+    shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
+    _damage(d, damage)
+    with pytest.raises(StartError, match="start-from") as e:
+        start_from_run(str(d), 4, above_critical=2.0 if damage == "critical" else None,
+                       radii=(1.0,) * 4)
+    assert needle in str(e.value) and str(d) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_cli_start_from_a_corrupt_dcd_is_one_line(n4_run, tmp_path):
+    """dry --start-from a run whose DCD header is damaged: exit 2 and the one error line,
+    without MDAnalysis' "Exception ignored in ReaderBase.__del__" traceback; no --out."""
+    import shutil
+    import subprocess
+    import sys
+    _, out = n4_run
+    d = tmp_path / "run"
+    shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
+    _damage(d, "dcd")
+    p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "4",
+                        "--start-from", str(d), "--out", str(tmp_path / "o"), "--quiet"],
+                       capture_output=True, text=True)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert "--start-from" in lines[0] and "Reading DCD header failed" in lines[0]
+    assert not (tmp_path / "o").exists()
