@@ -37,6 +37,17 @@ def test_parse_range_and_jobs():
     assert c.radii == (1.0, 1.0, 1.0, 1.5, 1.5) and c.contact_angles_deg == (30.0,) * 5
 
 
+def test_jobs_of_close_or_repeated_values_have_their_own_keys():
+    """Values that ``:g`` rounds alike get their own folders; a value given twice is one job;
+    the names of earlier sweeps (90, 37.5, 1.5) are kept, so they resume."""
+    jobs = make_jobs([3, 3], [90, 90.000001, 90.0, 37.5, 90 + 1e-13], [0, 0],
+                     [1, 1.0, 1 + 2**-52, 1.5])
+    keys = [j["key"] for j in jobs]
+    assert len(keys) == len(set(keys)) == 4 * 3
+    assert len({(j["contact_angle"], j["radii_ratio"]) for j in jobs}) == 12
+    assert {"n3-theta90-ratio1-seed0", "n3-theta37.5-ratio1.5-seed0",
+            "n3-theta90.000001-ratio1-seed0"} <= set(keys)
+
 def test_sweep_cli_runs_and_resumes(tmp_path):
     args = ["-n", "3-4", "--seeds", "0-1", "--contact-angle", "90", "--workers", "2",
             "--out", "s", "--quiet"]
@@ -243,6 +254,24 @@ def test_sweep_cli_bad_input(tmp_path):
     assert p.returncode == 2 and "OMM_COLLOID_START_METHOD=bogus" in p.stderr.splitlines()[-1]
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
 
+
+@pytest.mark.parametrize("name, text, needle", [
+    ("sweep.json", b"[1]", "a JSON list"),
+    ("sweep.json", b'{"settings": 5}', '"settings": 5'),
+    ("results.csv", b"key,n\n\xff\xfe\n", "codec can't decode"),
+    ("results.csv", ",".join(RESULT_COLUMNS).encode() + b"\nn3-theta90-ratio1-seed0,x,90.0,"
+     b"1.0,0,completed,,,,,,,,,0.5,\n", "n 'x' is not an integer")],
+    ids=["json-list", "settings-5", "not-utf8", "n-x"])
+def test_sweep_cli_damaged_folder(tmp_path, name, text, needle):
+    """A damaged sweep.json or results.csv in --out: one line naming the file, exit 2, no run
+    and the file left as it was."""
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / name).write_bytes(text)
+    p = _cli("-n", "3", "--workers", "1", "--out", "s", "--quiet", cwd=tmp_path)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert f"s/{name} is not readable" in lines[0] and needle in lines[0], p.stderr
+    assert os.listdir(tmp_path / "s") == [name] and (tmp_path / "s" / name).read_bytes() == text
 
 def test_sweep_unreachable_scheduler_writes_nothing(tmp_path):
     """No scheduler at ``--scheduler``: one line, exit 2, and no --out folder."""
