@@ -163,6 +163,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.after == 0 and a.before == 0:
         ap.error("--after 0 with --before 0: no step to compare")
+    if a.dtmax < a.dt0:
+        ap.error(f"--dtmax {a.dtmax:g}: below --dt0 {a.dt0:g}")
     colloids = Colloids.uniform(a.n, 90.0)
     s = DryingSettings()
     b = CompareBackend(colloids, s, a)

@@ -366,9 +366,14 @@ def _cmd_dry(args, parser):
     from .protocol import dry, off_droplet_summary
 
     start = None
+    for flag in ("resume", "config", "start_from"):   # --resume= had started a new run
+        v = getattr(args, flag)
+        if v is not None and not v.strip():
+            parser.error(f"--{flag.replace('_', '-')}: {v!r} is no path")
     if args.resume:
         if args.start_from or args.start_above_critical is not None:
-            parser.error("--start-from: a resumed run goes on from its checkpoint, not a start")
+            given = "--start-from" if args.start_from else "--start-above-critical"
+            parser.error(f"{given}: a resumed run goes on from its checkpoint, not a start")
         colloids, settings, out = _parse_resume(args, parser)
     else:
         colloids, settings, out = _parse_dry(args, parser)

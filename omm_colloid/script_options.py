@@ -51,13 +51,14 @@ def integer(lo=None, hi=None):
 def _interval(gt, ge, lt, le):
     left = f"> {gt:g}" if gt is not None else f">= {ge:g}" if ge is not None else ""
     right = f"< {lt:g}" if lt is not None else f"<= {le:g}" if le is not None else ""
-    return " and ".join(x for x in (left, right) if x) or "finite"
+    return " and ".join(x for x in (left, right) if x)
 
 
 def _check_number(v, text, gt, ge, lt, le):
     if not math.isfinite(v) or (gt is not None and not v > gt) or (ge is not None and v < ge) \
             or (lt is not None and not v < lt) or (le is not None and v > le):
-        _bad(f"need a number {_interval(gt, ge, lt, le)}, got {text!r}")
+        bounds = _interval(gt, ge, lt, le)
+        _bad(f"need a finite number{' ' + bounds if bounds else ''}, got {text!r}")
     return v
 
 
@@ -120,7 +121,9 @@ def float_list(gt=None, ge=None, lt=None, le=None):
             try:
                 _check_number(v, text, gt, ge, lt, le)
             except argparse.ArgumentTypeError:
-                _bad(f"need numbers {_interval(gt, ge, lt, le)}, got {v:g} in {text!r}")
+                bounds = _interval(gt, ge, lt, le)
+                _bad(f"need finite numbers{' ' + bounds if bounds else ''}, got {v:g} in "
+                     f"{text!r}")
         return vals
     conv.__name__ = "list"
     return conv

@@ -406,7 +406,10 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
     if own:   # before any file is written: an unreachable scheduler leaves no folder behind
         from distributed import Client
         if scheduler:
-            client = Client(scheduler)
+            try:
+                client = Client(scheduler)
+            except ValueError as e:   # not an address, e.g. no port
+                raise ValueError(f"--scheduler {scheduler}: {e}") from None
         else:
             cluster = local_cluster(workers, settings.get("platform", "auto"))
             client = Client(cluster)

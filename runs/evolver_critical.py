@@ -104,6 +104,10 @@ def main():
             recs.append(r)
             print(f"{r['engine']:8s} N={r['n']} {r['angle']:g} deg  jam {r['jam']}  "
                   f"force {r['force']}  ({d})", file=sys.stderr)
+        else:
+            print(f"skipped {d}: its contact angles differ (the theoretical V_c is for one)", file=sys.stderr)
+    if not recs:   # no table of nothing
+        p.error(f"no run to replay in {', '.join(a.folders)}")
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     keys = list(recs[0]) if recs else ["run"]
     with open(a.out + ".csv", "w", newline="") as fh:

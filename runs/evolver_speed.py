@@ -75,6 +75,9 @@ def main():
     bad = [name for name in names if name not in SETTINGS]
     if bad:
         p.error(f"--settings: {bad[0]!r} is not one of {', '.join(SETTINGS)}")
+    twice = [name for k, name in enumerate(names) if name in names[:k]]
+    if twice:   # each setting's drying has one folder
+        p.error(f"--settings: {twice[0]!r} given twice in {a.settings!r}")
     need_evolver(p)
     check_out_dir(p, a.out)
     col = Colloids.uniform(a.n, a.angle)

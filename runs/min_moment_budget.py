@@ -21,7 +21,7 @@ import time
 
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.paper import pool_map
-from omm_colloid.script_options import int_list, int_range, integer
+from omm_colloid.script_options import check_out_dir, int_list, int_range, integer
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "out", "min_moment_budget")
@@ -47,6 +47,7 @@ def main(argv=None):
     p.add_argument("--workers", type=integer(1), default=2,
                    help="worker processes, at least 1 (default 2)")
     a = p.parse_args(argv)
+    check_out_dir(p, OUT)   # before the search: a folder it cannot write loses no table
     cases = sorted(((n, k, sd) for n in a.ns for k in a.starts for sd in a.seeds),
                    key=lambda c: -c[0] * c[1])   # the longest first
     t0 = time.time()
@@ -61,7 +62,6 @@ def main(argv=None):
 
     pool_map(run_one, cases, min(a.workers, len(cases)), done)
     rows.sort(key=lambda r: (r["n"], r["starts"], r["seed"]))
-    os.makedirs(OUT, exist_ok=True)
     with open(os.path.join(OUT, "budget.csv"), "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()

@@ -128,6 +128,12 @@ def _cli(*args, cwd):
     (["-n", "4", "--radii", "1e-300,1,1,1"], "--radii: radii must lie in [1e-12, 1e+12] a, "
                                             "got 1e-300 (sphere 0)"),
     (["-n", "4", "--radii", "1,1,1,1e300"], "got 1e+300 (sphere 3)"),
+    (["--resume="], "--resume: '' is no path"),   # (it had started a new run)
+    (["--config="], "--config: '' is no path"),
+    (["--resume", "x", "--start-above-critical", "2"],
+     "--start-above-critical: a resumed run goes on from its checkpoint"),
+    (["--engine", "evolver", "--engine-option", "line_points=100000000"],
+     "Evolver option line_points: must lie in [3, 256]"),   # (a mesh that hung for hours)
 ])
 def test_cli_bad_input(tmp_path, args, needle):
     p = _cli("dry", *args, "--out", "o", cwd=tmp_path)

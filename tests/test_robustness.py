@@ -358,7 +358,7 @@ def test_run_scripts_end_quietly_on_a_closed_pipe(tmp_path):
     ``cli.quiet_pipe``, which turns the reader's going away into exit 141 without a
     traceback (checked on a function that prints more than a pipe buffer holds). Every
     script parses with ``cli.OneLineParser``: an unknown option or a bad value (checked on
-    five of them) is one line on stderr naming it, exit 2, before any file is written."""
+    seven of them) is one line on stderr naming it, exit 2, before any file is written."""
     import glob
     root = _ROOT
     scripts = sorted(glob.glob(os.path.join(root, "runs", "*.py"))
@@ -374,7 +374,12 @@ def test_run_scripts_end_quietly_on_a_closed_pipe(tmp_path):
            "runs/fig5_wetting.py": [["--seeds", "-1"], "--seeds", "got -1"],
            "runs/critical_table.py": [["--ns", "5-3"], "--ns", "'5-3'"],
            "runs/saddles.py": [["--n", "7,,8"], "--n", "an empty item in '7,,8'"],
-           "benchmarks/bench_drying.py": [["--steps", "0"], "--steps", "got 0"]}
+           "benchmarks/bench_drying.py": [["--steps", "0"], "--steps", "got 0"],
+           # (these two had started their runs: an N = 1000 drying, one folder run twice)
+           "benchmarks/fire_vs_lbfgs.py": [["--dt0", "1", "--dtmax", "0.5"], "--dtmax 0.5",
+                                           "below --dt0 1"],
+           "runs/evolver_speed.py": [["--settings", "joint,joint"], "--settings",
+                                     "'joint' given twice"]}
     procs = []
     for script, (args, flag, value) in bad.items():
         common = (["--json", str(tmp_path / "b.json")] if "bench" in script else

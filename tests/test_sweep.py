@@ -280,3 +280,9 @@ def test_sweep_unreachable_scheduler_writes_nothing(tmp_path):
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and "127.0.0.1:1" in lines[0], p.stderr
     assert not (tmp_path / "S").exists()
+    # not an address: the line names the option (it had been Dask's message alone)
+    p = _cli("-n", "3", "--scheduler", "bogus", "--out", "S", "--quiet", cwd=tmp_path)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert "--scheduler bogus: missing port number" in lines[0]
+    assert not (tmp_path / "S").exists()
