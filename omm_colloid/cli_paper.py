@@ -31,6 +31,12 @@ def _floats(text, flag, parser):
         parser.error(f"{flag}: {e}")
     if not all(0.0 < v < 180.0 for v in vals):
         parser.error(f"{flag}: need contact angles in (0, 180) degrees, got {text!r}")
+    vals = tuple(dict.fromkeys(vals))   # an angle given twice is one column
+    seen = {}
+    for v in vals + (90.0,):   # (90 is always in the grid) the tables name angles by %g
+        if seen.setdefault(f"{v:g}", v) != v:
+            parser.error(f"{flag}: {seen[f'{v:g}']!r} and {v!r} are the same angle to 6 "
+                         "digits, which the tables print")
     return vals
 
 

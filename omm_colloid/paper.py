@@ -48,6 +48,7 @@ import numpy as np
 
 from .comparison import SAME_PACKING_TOL, compare_packings
 from .output import atomic_write_text, write_json
+from .ranges import number_tag
 from .reference import PAPER_FIG3, PAPER_TABLE2, paper_model_mean_error
 
 __all__ = ["NS_TABLE2", "PAPER_TABLE1", "PAPER_FIG5", "FIG5_MIXTURES", "TABLE2_VARIANTS", "SAME_M",
@@ -97,12 +98,12 @@ def _log(msg):
 
 def _run_name(n, angles, seed, variant, critical=False):
     angles = tuple(float(a) for a in angles)
-    if len(set(angles)) == 1:
-        tag = f"theta{angles[0]:g}"
+    if len(set(angles)) == 1:   # (number_tag: 90 and 90.000001 are two folders)
+        tag = f"theta{number_tag(angles[0])}"
     else:
         groups = []
         for a in dict.fromkeys(angles):
-            groups.append(f"{angles.count(a)}x{a:g}")
+            groups.append(f"{angles.count(a)}x{number_tag(a)}")
         tag = "mixed_" + "_".join(groups)
     name = f"N{n:02d}_{tag}_seed{seed}_{variant}"
     return name + "_critical" if critical else name

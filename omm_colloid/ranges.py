@@ -4,7 +4,7 @@ split (each command wraps the ``ValueError`` in its own error line); and :func:`
 the one check of a number and its range (settings, API arguments, repulsion parameters)."""
 from __future__ import annotations
 
-__all__ = ["parse_range", "parse_list", "number_in", "MAX_RANGE_VALUES"]
+__all__ = ["parse_range", "parse_list", "number_in", "number_tag", "MAX_RANGE_VALUES"]
 
 #: the most values one range gives (``"0-3000000000"`` would fill the memory first)
 MAX_RANGE_VALUES = 1_000_000
@@ -104,3 +104,11 @@ def parse_range(text, lo=None, hi=None):
             raise ValueError(f"{part!r}: more than {MAX_RANGE_VALUES} values in {text!r}")
         out.update(range(a, b + 1))
     return sorted(out)
+
+
+def number_tag(x):
+    """``x`` in a file or folder name: ``%g`` where that is exact (90, 37.5: the names of
+    earlier runs), else the shortest exact form (``repr``), so that two different numbers
+    never share a name (``%g`` gives 90 for 90.000001)."""
+    s = f"{float(x):g}"
+    return s if float(s) == float(x) else repr(float(x))

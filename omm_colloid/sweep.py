@@ -36,7 +36,7 @@ import threading
 import time
 
 from .output import atomic_write_text, out_dir_problem, read_final, write_json
-from .ranges import parse_list, parse_range as _parse_range
+from .ranges import number_tag, parse_list, parse_range as _parse_range
 
 __all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", "run_sweep",
            "read_results", "parse_range", "register", "local_cluster", "start_method",
@@ -58,16 +58,10 @@ def parse_range(text, what="range"):
         raise ValueError(f"{what}: {e}") from None
 
 
-def _num(x):
-    """``x`` in a key: ``:g`` where that is exact (90, 37.5: the names of earlier sweeps), else
-    the shortest exact form (``repr``), so that two different floats never share a key."""
-    s = f"{float(x):g}"
-    return s if float(s) == float(x) else repr(float(x))
-
-
 def job_key(job):
     """Folder name of a run: ``n<N>-theta<deg>-ratio<r>-seed<s>``."""
-    return (f"n{job['n']}-theta{_num(job['contact_angle'])}-ratio{_num(job['radii_ratio'])}"
+    return (f"n{job['n']}-theta{number_tag(job['contact_angle'])}"
+            f"-ratio{number_tag(job['radii_ratio'])}"
             f"-seed{job['seed']}")
 
 
@@ -527,7 +521,8 @@ def _parse_sweep(args, parser):
         try:   # a start the topology cannot hold: refused before any run, not failed in each
             check_start_size(job_colloids(job), coverage)
         except ValueError as e:
-            parser.error(f"--radii-ratio {_num(job['radii_ratio'])} (N = {job['n']}): {e}")
+            parser.error(f"--radii-ratio {number_tag(job['radii_ratio'])} (N = {job['n']}): "
+                         f"{e}")
     return jobs, settings, workers
 
 

@@ -123,6 +123,8 @@ def test_paper_rejects_bad_options(tmp_path, capsys):
     for argv, msg in ((["--fig5-engine", "nope"], "--fig5-engine"),
                       (["--angles", "0,90"], "--angles"), (["--table1-ns", "2-5"], "--table1-ns"),
                       (["--angles", "90,"], "--angles: an empty item in '90,'"),
+                      # (one had silently stood for both: one folder, one table column)
+                      (["--angles", "30,30.0000001"], "30.0 and 30.0000001 are the same angle"),
                       (["--workers", "0"], "--workers")):
         with pytest.raises(SystemExit) as e:
             main(["paper", "--out", str(tmp_path / "o"), *argv])
@@ -135,6 +137,19 @@ def test_paper_rejects_bad_options(tmp_path, capsys):
             main(["paper", "--out", str(tmp_path / out), "--quick"])
         err = capsys.readouterr().err.strip().splitlines()
         assert e.value.code == 2 and len(err) == 1 and msg in err[0]
+
+
+def test_run_folders_tell_every_two_angles_apart():
+    """A run's folder name holds its angles as %g where that is exact (the names of earlier
+    runs, which are read back) and in full otherwise: 90 and 90.000001 had shared a folder."""
+    from omm_colloid.paper import _run_name
+    from omm_colloid.ranges import number_tag
+    assert _run_name(9, [90.0] * 9, 0, "default") == "N09_theta90_seed0_default"
+    assert _run_name(9, [160.0] * 2 + [20.0] * 7, 1, "v") == "N09_mixed_2x160_7x20_seed1_v"
+    assert _run_name(4, [90.000001] * 4, 0, "default") == "N04_theta90.000001_seed0_default"
+    assert number_tag(37.5) == "37.5" and number_tag(1e-7) == "1e-07"
+    for x in (90.0, 37.5, 0.1, 1 / 3, 90.0000001, 1e-300, 123456789.0):
+        assert float(number_tag(x)) == x
 
 
 def test_packing_classes_and_modal():
