@@ -25,6 +25,7 @@ radius 1 (a) and the other ``floor(N/2)`` of radius ``r``; ``r = 1`` is identica
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import itertools
 import json
@@ -115,7 +116,9 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     interrupted after a step), else starts afresh in the emptied folder. It ends after its
     current step, status "interrupted" (no row is recorded for it; the next sweep resumes
     it), once ``stop_path`` exists or the worker got SIGTERM; it does not start then. Never
-    raises for a failing run: an exception becomes status ``failed``.
+    raises for a failing run: an exception becomes status ``failed``, except a full disk
+    (ENOSPC, EDQUOT), which the run did not cause: "interrupted", so that the next sweep,
+    with space freed, resumes it instead of keeping it as failed.
     """
     from .protocol import DryingSettings, dry, still_running
     t0 = time.time()
@@ -149,6 +152,11 @@ def run_one(job, run_dir, settings=None, stop_path=None):
                    critical_min_angle_deg=c.get("min_angle_deg"), n_frames=len(r.frames),
                    message=r.message)
     except Exception as e:  # recorded, the sweep goes on
+        if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
+            # a full disk is not the run's result: not recorded, the next sweep resumes it
+            row.update(status="interrupted", end_reason="its files could not be written "
+                       f"({e.strerror})", wall_s=time.time() - t0)
+            return row
         row.update(status="failed", end_reason=f"exception {type(e).__name__}",
                    message=str(e).splitlines()[0] if str(e) else "")
     row["wall_s"] = time.time() - t0
@@ -556,6 +564,7 @@ def _cmd_sweep(args, parser):
         print(f"failed: {r['key']}: {r['end_reason']} {r['message']}", file=sys.stderr)
     if len(mine) < len(keys):   # stopped on their worker (SIGTERM there): not recorded
         print(f"omm-colloid sweep: {len(keys) - len(mine)} runs not finished (stopped on "
-              "their worker); the same command resumes them", file=sys.stderr)
+              "their worker, or the disk was full); the same command resumes them",
+              file=sys.stderr)
         return 1
     return 1 if failed else 0

@@ -158,6 +158,25 @@ def test_a_sweep_leaves_a_run_that_another_process_dries(tmp_path):
     assert sorted(os.listdir(run_dir)) == ["final.json"]
 
 
+def test_a_full_disk_is_not_recorded_as_the_run_s_failure(tmp_path, monkeypatch):
+    """A run whose files cannot be written for a full disk (ENOSPC) is left unrecorded
+    ("interrupted"), so that the same sweep with space freed resumes it; it had been kept as
+    failed for good. Another OSError is still the run's failure."""
+    import errno
+    from omm_colloid import protocol
+    from omm_colloid.sweep import run_one
+    job = make_jobs([4], [90.0], [0])[0]
+    for code, status in ((errno.ENOSPC, "interrupted"), (errno.EACCES, "failed")):
+        def full(*a, **k):
+            raise OSError(code, os.strerror(code))
+        monkeypatch.setattr(protocol, "dry", full)
+        row = run_one(job, str(tmp_path / f"r{code}"))
+        assert row["status"] == status, row
+        if code == errno.ENOSPC:
+            assert row["end_reason"] == ("its files could not be written (No space left on "
+                                         "device)")
+
+
 def test_sweep_records_a_failing_run(tmp_path):
     from distributed import Client, LocalCluster
     jobs = make_jobs([3], [90.0], [0, 1])
