@@ -253,9 +253,11 @@ def compare_run(run_dir, min_moment=None):
     m = out["second_moment"]
     ended = out["status"] == "completed"     # failed, interrupted, running: no final cluster
     if not ended:
+        from .protocol import resume_problem
         notes.append(f"run {out['status']}: no final cluster to compare"
-                     + (" (dry --resume DIR finishes it)"
-                        if out["status"] in ("interrupted", "running") else ""))
+                     + (" (dry --resume DIR finishes it)"   # (only where it can)
+                        if out["status"] in ("interrupted", "running")
+                        and resume_problem(run_dir, fin) is None else ""))
     elif 2 <= n <= MAX_N and m is not None and np.all(np.isfinite(pos)):
         ref = min_moment(n)
         m2 = ref["second_moment"] * radii[0] ** 2    # computed for unit spheres

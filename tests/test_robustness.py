@@ -301,6 +301,20 @@ def test_a_config_that_is_not_utf8_and_a_damaged_final_json_are_one_line(tmp_pat
         assert p.returncode == 2, p.stderr
         (line,) = p.stderr.strip().splitlines()
         assert f"--resume: {os.path.join('r', 'final.json')} is damaged" in line and needle in line
+    # cut short beside an intact checkpoint: not "killed before its first checkpoint" (whose
+    # advice, --overwrite, would discard the frames) but what is wrong
+    (tmp_path / "r" / "final.json").write_text(json.dumps(fin)[:100])
+    p = _cli("dry", "--resume", "r", "--quiet", cwd=tmp_path)
+    (line,) = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and "final.json is not readable (" in line, p.stderr
+    assert "it holds the run's settings, which the checkpoint does not" in line
+    # compare offers --resume only where it works (here: no checkpoint)
+    from omm_colloid.comparison import compare_run
+    (tmp_path / "r" / "final.json").write_text(json.dumps(fin))
+    assert "dry --resume DIR finishes it" in compare_run(str(tmp_path / "r"))["note"]
+    os.unlink(tmp_path / "r" / "checkpoint.json")
+    note = compare_run(str(tmp_path / "r"))["note"]
+    assert "run interrupted: no final cluster" in note and "--resume" not in note
 
 
 def test_a_config_whose_out_is_no_string_is_refused(tmp_path):
