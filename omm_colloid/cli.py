@@ -413,7 +413,10 @@ def _cmd_dry(args, parser):
               f"kept in {out}; {_how_to_go_on(out)}", file=sys.stderr)
         return 128 + signum
     except ValueError as e:   # e.g. a resumed folder whose trajectory.dcd lost frames
-        print(f"omm-colloid: {out}: {e}", file=sys.stderr)
+        from .protocol import CheckpointDamaged
+        advice = ("; the frames are readable (analyze), and --overwrite starts the run again"
+                  if isinstance(e, CheckpointDamaged) else "")
+        print(f"omm-colloid: {out}: {e}{advice}", file=sys.stderr)
         return 1
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "

@@ -219,10 +219,10 @@ SCHEMES = ("newton", "reduced", "split", "joint")
 #: the range of each number among :data:`EVOLVER_DEFAULTS` (lowest, lowest included, highest,
 #: highest included; None: unbounded): beyond it a run fails far from its cause or runs
 #: nonsense (a negative start gap, a shell as thick as the sphere, a 1-point contact line;
-#: contact lines of more than 256 points or a spacing below 0.01 a: meshes of millions of
-#: vertices, which Surface Evolver builds for hours without answering a signal)
+#: contact lines of more than 256 points: meshes of millions of vertices, which Surface
+#: Evolver builds for hours without answering a signal)
 EVOLVER_RANGES = {
-    "line_points": (3, True, 256, True), "spacing": (0.01, True, None, False),
+    "line_points": (3, True, 256, True), "spacing": (0.0, False, None, False),
     "steric_shell": (0.0, True, 0.5, False), "eps": (0.0, False, None, False),
     "p": (0.0, False, None, False), "etol": (0.0, False, None, False),
     "block": (1, True, None, False), "max_blocks": (1, True, None, False),

@@ -95,8 +95,10 @@ def out_dir_problem(path, overwrite=True):
         return f"--out {path}: folder exists and is not empty (use --overwrite)"
     fin = read_final(path) if os.path.isdir(path) else None
     if fin is not None and still_running(fin):   # --overwrite would write into a live run
-        return (f"--out {path}: a run is still going there (pid {fin['running']['pid']} on "
-                "this machine): stop it, or give another --out")
+        pid = fin["running"]["pid"]
+        return (f"--out {path}: a run is still going there (pid {pid} on this machine): stop "
+                f"it, or give another --out (if pid {pid} is no drying, delete "
+                f"{os.path.join(path, 'final.json')})")
     nearest = os.path.abspath(path)
     while not os.path.exists(nearest):
         nearest = os.path.dirname(nearest)

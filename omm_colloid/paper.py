@@ -180,7 +180,7 @@ def _dry_from_job(job):
                                above_critical=job["start"]["above_critical"])
     from . import __version__
     from .output import read_final
-    from .protocol import resume_problem, same_run, source_digest
+    from .protocol import CheckpointDamaged, resume_problem, same_run, source_digest
     colloids = Colloids((1.0,) * job["n"], job["angles"])
     fin = read_final(job["out"])
     versions = (fin or {}).get("versions", {})
@@ -193,8 +193,12 @@ def _dry_from_job(job):
             return _FinishedRun(job["out"], fin)
         fin = None    # finished by other code: run afresh (an interrupted run still resumes)
     os.makedirs(job["out"], exist_ok=True)
-    resume = fin is not None and resume_problem(job["out"], fin) is None
-    return dry(colloids, s, out_dir=job["out"], start=None if resume else start, resume=resume)
+    if fin is not None and resume_problem(job["out"], fin) is None:
+        try:
+            return dry(colloids, s, out_dir=job["out"], resume=True)
+        except CheckpointDamaged as e:   # our own folder: the run starts afresh over it
+            _log(f"{job['out']}: {e}: the run starts afresh")
+    return dry(colloids, s, out_dir=job["out"], start=start)
 
 
 def _start_key(start):

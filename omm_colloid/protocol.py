@@ -113,6 +113,12 @@ class EngineStop(RuntimeError):
     three steps before the stop; counting that run "completed" reported a wrong cluster)."""
 
 
+class CheckpointDamaged(ValueError):
+    """``dry(resume=True)`` on a folder whose checkpoint.json or frames.csv is damaged or
+    not the run's (one line; every file left as it was). ``omm-colloid dry --resume`` reports
+    it; a sweep or ``paper``, which own their run folders, start such a run afresh."""
+
+
 class EngineEnd(RuntimeError):
     """Raised by a backend's ``relax()`` when the drying it models has physically ended in that
     step, not because the numerics failed: in the Surface Evolver engine, the liquid let go of
@@ -846,8 +852,10 @@ def resume_problem(out_dir, fin):
     process that ran it gone (:func:`still_running`: a run killed without warning)."""
     status = fin.get("status")
     if still_running(fin):
-        return (f"the run in {out_dir} is still running (pid {fin['running']['pid']} on this "
-                "machine)")
+        pid = fin["running"]["pid"]
+        return (f"the run in {out_dir} is still running (pid {pid} on this machine; if pid "
+                f"{pid} is no drying, the run was killed: set final.json's status to "
+                "\"interrupted\" to resume it)")
     has_checkpoint = os.path.exists(os.path.join(out_dir, CHECKPOINT_JSON))
     if status == "running" and not has_checkpoint:
         return f"the run in {out_dir} was {KILLED_BEFORE_CHECKPOINT}"
@@ -1000,9 +1008,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         except (KeyError, TypeError, ValueError, AttributeError, IndexError,
                 mm.OpenMMException) as e:
             why = f"no {e}" if isinstance(e, KeyError) else str(e).splitlines()[0]
-            raise ValueError(f"cannot resume: {CHECKPOINT_JSON} or frames.csv is damaged or "
-                             f"not this run's ({why}); the frames are readable (analyze), and "
-                             "--overwrite starts the run again") from None
+            raise CheckpointDamaged(f"cannot resume: {CHECKPOINT_JSON} or frames.csv is "
+                                    f"damaged or not this run's ({why})") from None
         t0 -= ck.get("wall_s", 0.0)
         start_record = ck.get("start")   # a run begun with start= keeps the record
         writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
@@ -1363,13 +1370,16 @@ def _sha1(path):
         return hashlib.sha1(fh.read()).hexdigest()
 
 
-def read_frames(out_dir):
+def read_frames(out_dir, first=None):
     """The rows of a run's frames.csv as dicts of numbers (``frame``, ``n_contacts`` int; an
-    empty field, a column added after the row was written, is nan)."""
+    empty field, a column added after the row was written, is nan); ``first``: only the
+    first that many rows (the rows after them, e.g. one a crash left half written, are not
+    read)."""
     import csv
+    import itertools
     with open(os.path.join(out_dir, "frames.csv")) as fh:
         return [{k: (int(v) if k in ("frame", "n_contacts") else float(v) if v else math.nan)
-                 for k, v in r.items()} for r in csv.DictReader(fh)]
+                 for k, v in r.items()} for r in itertools.islice(csv.DictReader(fh), first)]
 
 
 def off_droplet_summary(frames):
@@ -1421,10 +1431,14 @@ def _load_checkpoint(out_dir, backend, n):
     with open(path) as fh:
         ck = json.load(fh)
     _check_checkpoint(ck, n)
-    frames = read_frames(out_dir)
     # frames written after the checkpoint (a resumed run killed without a checkpoint of its
-    # own) are dropped here and by RunWriter(keep_frames=), so the run is redone from it
-    frames = [f for f in frames if f["frame"] <= ck["step"]]
+    # own, a row a crash left half written) are not read here and are dropped by
+    # RunWriter(keep_frames=), so the run is redone from it
+    try:
+        frames = read_frames(out_dir, first=ck["step"] + 1)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"frames.csv: a row up to the checkpoint's step {ck['step']} is not "
+                         f"numbers ({e})") from None
     if [f["frame"] for f in frames] != list(range(ck["step"] + 1)):
         # cut short or edited: appending would glue rows and cut the DCD to match
         raise ValueError(f"frames.csv holds {len(frames)} frames up to the checkpoint's step "

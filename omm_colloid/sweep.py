@@ -120,7 +120,7 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     (ENOSPC, EDQUOT), which the run did not cause: "interrupted", so that the next sweep,
     with space freed, resumes it instead of keeping it as failed.
     """
-    from .protocol import DryingSettings, dry, still_running
+    from .protocol import CheckpointDamaged, DryingSettings, dry, still_running
     t0 = time.time()
     row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
 
@@ -144,7 +144,12 @@ def run_one(job, run_dir, settings=None, stop_path=None):
             if os.path.isdir(run_dir):
                 shutil.rmtree(run_dir)  # another run, or one stopped inside a step
             os.makedirs(run_dir)
-        r = dry(colloids, s, out_dir=run_dir, resume=resume, should_stop=stop)
+        try:
+            r = dry(colloids, s, out_dir=run_dir, resume=resume, should_stop=stop)
+        except CheckpointDamaged:   # (resume only) the folder is the sweep's: start afresh
+            shutil.rmtree(run_dir)
+            os.makedirs(run_dir)
+            r = dry(colloids, s, out_dir=run_dir, should_stop=stop)
         c = r.critical or {}
         row.update(status=r.status, end_reason=r.end_reason, second_moment=r.second_moment,
                    n_contacts=r.n_contacts, max_overlap=r.max_overlap,
@@ -486,6 +491,9 @@ def _parse_sweep(args, parser):
         parser.error(str(e))
     if min(ns) < 2:
         parser.error(f"-n: need at least 2 spheres, got {min(ns)}")
+    from .system import MAX_SPHERES
+    if max(ns) > MAX_SPHERES:
+        parser.error(f"-n: need at most {MAX_SPHERES} spheres, got {max(ns)}")
     angles = floats(args.contact_angle, "--contact-angle")
     for t in angles:
         if not (math.isfinite(t) and 0.0 < t < 180.0):

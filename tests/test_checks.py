@@ -331,7 +331,7 @@ def test_engine_settings_that_no_engine_would_use_are_refused():
     check_settings(DryingSettings(engine="numpy", potential="power", regularization=0.1))
     for opts, needle in [({"steric_shell": 0.6}, "steric_shell: must lie in [0, 0.5), got 0.6"),
                          ({"max_dv": 0}, "max_dv: must lie in (0, 0.1], got 0"),
-                         ({"line_points": 2}, "line_points: must be at least 3, got 2"),
+                         ({"line_points": 2}, "line_points: must lie in [3, 256], got 2"),
                          ({"start_gap": -1}, "start_gap: must be above 0, got -1"),
                          ({"max_steps": 0}, "max_steps: must be at least 1, got 0"),
                          ({"snap_fraction": 2}, "snap_fraction: must lie in [0, 1), got 2")]:
@@ -395,7 +395,7 @@ def test_a_final_json_that_is_no_object_is_no_run(tmp_path):
         read_final(str(tmp_path), strict=True)
 
 
-def _damage_frames_midrow(out):   # frames.csv cut inside a row, as a full disk leaves it
+def _damage_frames_midrow(out):   # frames.csv cut inside a row before the checkpoint's
     text = (out / "frames.csv").read_bytes()
     (out / "frames.csv").write_bytes(text[:len(text) * 2 // 3])
 
@@ -422,7 +422,7 @@ def _damage_checkpoint_list(out):
 
 
 @pytest.mark.parametrize("damage,needle", [
-    (_damage_frames_midrow, "could not convert string to float"),
+    (_damage_frames_midrow, "frames.csv"),
     (_damage_frames_rows, "frames.csv holds 40 frames up to the checkpoint's step 59"),
     (_damage_frames_empty, "frames.csv holds 0 frames"),
     (_damage_checkpoint(next_volume="x"), "next_volume 'x'"),
@@ -448,3 +448,22 @@ def test_a_damaged_checkpoint_or_frame_table_is_refused_and_kept(tmp_path, damag
     msg = str(e.value)
     assert needle in msg and "\n" not in msg and "checkpoint.json or frames.csv is damaged or not this run's" in msg
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.parametrize("torn", ["60,1.2", "6", "60,1.2e"])
+def test_a_row_half_written_after_the_checkpoint_does_not_stop_a_resume(tmp_path, torn):
+    """What a crash or a full disk leaves: a last row cut short, after the checkpoint's step.
+    It is not read, and the resume drops it and goes on to the straight run's end (the
+    review of session 38: the check of the frames had refused such a folder)."""
+    import csv
+    c, s = Colloids.uniform(4, 90.0), DryingSettings(seed=0)
+    out = tmp_path / "r"
+    assert dry(c, s, out_dir=str(out), should_stop=_stop_after(60)).status == "interrupted"
+    with open(out / "frames.csv", "ab") as fh:
+        fh.write(torn.encode())
+    r = dry(c, s, out_dir=str(out), resume=True)
+    assert r.status == "completed"
+    with open(out / "frames.csv", newline="") as fh:
+        frames = [int(row["frame"]) for row in csv.DictReader(fh)]
+    assert frames == list(range(len(r.frames)))
+    np.testing.assert_array_equal(r.positions, dry(c, s).positions)

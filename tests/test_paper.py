@@ -152,6 +152,33 @@ def test_run_folders_tell_every_two_angles_apart():
         assert float(number_tag(x)) == x
 
 
+def test_a_damaged_checkpoint_in_a_paper_run_folder_starts_it_afresh(tmp_path, capsys):
+    """``paper`` owns its run folders: an interrupted run whose checkpoint is damaged is dried
+    again from the start, with a line saying so (the pool had stopped on the error)."""
+    import json
+    from omm_colloid import paper
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    job = paper.dry_job(str(tmp_path), 4, [90.0] * 4, 0)
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 40
+    col = Colloids.uniform(4, 90.0)
+    assert dry(col, DryingSettings(seed=0), out_dir=job["out"], should_stop=stop).status == \
+        "interrupted"
+    ck_path = os.path.join(job["out"], "checkpoint.json")
+    ck = json.load(open(ck_path))
+    with open(ck_path, "w") as fh:
+        json.dump({**ck, "step": "x"}, fh)
+    res = paper.run_jobs([job], workers=1, progress=False)[job["key"]]
+    assert res["status"] == "completed"
+    assert res["second_moment"] == dry(col, DryingSettings(seed=0)).second_moment
+    assert "checkpoint.json or frames.csv is damaged or not this run's (step 'x'): the run " \
+        "starts afresh" in capsys.readouterr().err
+
+
 def test_packing_classes_and_modal():
     rot = Rotation.from_euler("xyz", [0.3, -1.1, 2.0]).as_matrix()
     mirrored = (OCTA @ rot.T)[::-1] * [1, 1, -1] * 1.003 + 4.0  # rotated, reflected, relabelled

@@ -598,16 +598,22 @@ def test_a_worker_signalled_in_its_last_job_stops_the_pool(tmp_path, monkeypatch
     from omm_colloid import paper, protocol
     real = protocol.final_stability
 
-    def signalled(*a, **k):   # in the forked workers: each signals itself
-        os.kill(os.getpid(), signal.SIGTERM)
-        return real(*a, **k)
+    def signalled(backend, pos, colloids):   # in a forked worker: N = 4's signals itself
+        if colloids.n == 4:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(backend, pos, colloids)
 
     monkeypatch.setattr(protocol, "final_stability", signalled)
+    # N = 4 is the cheaper, so the last job submitted: the last of its worker whether the
+    # two jobs share a worker or not (a signal in an earlier job stopped the pool before)
     jobs = [paper.dry_job(str(tmp_path), n, [90.0] * n, 0) for n in (4, 5)]
     with pytest.raises(KeyboardInterrupt) as exc:
         paper.run_jobs(jobs, workers=2, progress=False)
     assert exc.value.args == (signal.SIGTERM,)
-    assert list(tmp_path.rglob("final.json"))
+    fins = {f["n_particles"]: f["status"] for f in
+            (json.loads(p.read_text()) for p in tmp_path.rglob("final.json"))}
+    # N = 4 completed; N = 5 completed before, or was stopped with the pool (kept)
+    assert fins[4] == "completed" and fins[5] in ("completed", "interrupted"), fins
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

@@ -175,6 +175,31 @@ def test_a_full_disk_is_not_recorded_as_the_run_s_failure(tmp_path, monkeypatch)
         if code == errno.ENOSPC:
             assert row["end_reason"] == ("its files could not be written (No space left on "
                                          "device)")
+    monkeypatch.undo()   # space freed: the same run now dries in its folder
+    assert run_one(job, str(tmp_path / f"r{errno.ENOSPC}"))["status"] == "completed"
+
+
+def test_a_damaged_checkpoint_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path):
+    """The sweep owns its run folders: a stopped run whose checkpoint is damaged is dried
+    again from the start (it had been recorded as failed, for good, with advice to use an
+    option the sweep does not have), to the straight run's result."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.sweep import job_colloids, run_one
+    job = make_jobs([4], [90.0], [0])[0]
+    run_dir = tmp_path / job["key"]
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 40
+    col = job_colloids(job)
+    assert dry(col, DryingSettings(seed=0), out_dir=str(run_dir),
+               should_stop=stop).status == "interrupted"
+    ck = json.loads((run_dir / "checkpoint.json").read_text())
+    (run_dir / "checkpoint.json").write_text(json.dumps({**ck, "positions": [[0, 0, 0]]}))
+    row = run_one(job, str(run_dir))
+    assert row["status"] == "completed", row
+    assert float(row["second_moment"]) == dry(col, DryingSettings(seed=0)).second_moment
 
 
 def test_sweep_records_a_failing_run(tmp_path):
