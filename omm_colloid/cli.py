@@ -279,18 +279,16 @@ def _parse_dry(args, parser):
 def _parse_resume(args, parser):
     """Colloids and settings of the interrupted (or killed) run in ``args.resume`` (from its final.json)."""
     from .output import read_final
-    from .protocol import KILLED_BEFORE_CHECKPOINT, resume_problem
+    from .protocol import CHECKPOINT_JSON, KILLED_BEFORE_CHECKPOINT, resume_problem
     out = args.resume
-    fin = read_final(out)
+    try:
+        fin = read_final(out, strict=True)
+    except ValueError as e:   # there, but not readable
+        if os.path.isfile(os.path.join(out, CHECKPOINT_JSON)):   # not a run killed before it
+            parser.error(f"--resume: {e}: it holds the run's settings, which the "
+                         f"checkpoint does not; the frames are readable (analyze)")
+        fin = None
     if fin is None:
-        from .protocol import CHECKPOINT_JSON
-        if os.path.isfile(os.path.join(out, "final.json")) and \
-                os.path.isfile(os.path.join(out, CHECKPOINT_JSON)):
-            try:   # damaged, beside a checkpoint: not a run killed before its first one
-                read_final(out, strict=True)
-            except ValueError as e:
-                parser.error(f"--resume: {e}: it holds the run's settings, which the "
-                             f"checkpoint does not; the frames are readable (analyze)")
         if os.path.isfile(os.path.join(out, "frames.csv")):
             parser.error(f"--resume: {out} has frames but no readable final.json: the run is "
                          f"still going, or was {KILLED_BEFORE_CHECKPOINT}")

@@ -72,9 +72,8 @@ def _int(text, what, parser, lo=None, hi=None):
 
 def _parse_critical(args, parser):
     from .critical import CriticalSettings
-    from .system import Colloids
+    from .system import MAX_SPHERES, Colloids
 
-    from .system import MAX_SPHERES
     n = _int(args.n, "-n", parser, lo=3, hi=MAX_SPHERES)   # two never jam: no critical volume
     seed = _int(args.seed, "--seed", parser, lo=0)
     try:

@@ -293,8 +293,9 @@ def run_job(job):
         raise ValueError(f"unknown job kind {job['kind']!r}")
     res.setdefault("wall_s", time.time() - t0)
     res["job_wall_s"] = time.time() - t0
-    if signal_seen():   # its drying met a stop signal (kept; it may have completed)
-        res["stopped_by"] = signal_seen()
+    signum = signal_seen()
+    if signum:   # its drying met a stop signal (kept; it may have completed)
+        res["stopped_by"] = signum
     return res
 
 
@@ -370,7 +371,6 @@ def pool_map(func, items, workers, on_result):
     out of memory: the pool is broken) stops the others and raises
     :class:`~omm_colloid.signals.WorkerLost`, one line and exit 1, not a traceback. An error
     raised by a job or by ``on_result`` stops the workers too, then goes on up."""
-    import signal
     from concurrent.futures.process import BrokenProcessPool
     from multiprocessing.connection import wait
     from .signals import WorkerLost, default_handlers, interrupt_once, interrupt_signal
@@ -386,11 +386,10 @@ def pool_map(func, items, workers, on_result):
                 except SystemExit as e:   # a worker's dry_or_stop / SIGTERM: 128 + signal
                     # (from args: once distributed is imported, tblib unpickles it without
                     # calling __init__, so e.code is None)
-                    code = e.args[0] if e.args else e.code
-                    if not (isinstance(code, int) and code - 128 in
-                            (signal.SIGINT, signal.SIGTERM)):
+                    sig = _stop_signal(e.args[0] if e.args else e.code)
+                    if sig is None:
                         raise
-                    raise _worker_stopped(code - 128) from None
+                    raise _worker_stopped(sig) from None
                 except BrokenProcessPool:
                     # an idle worker that a signal reached alone ends the pool too: say so
                     procs = list(getattr(ex, "_processes", {}).values())

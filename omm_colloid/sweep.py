@@ -139,16 +139,17 @@ def run_one(job, run_dir, settings=None, stop_path=None):
             row.update(status="interrupted", end_reason="still running in another process "
                        f"(pid {fin['running']['pid']})", wall_s=time.time() - t0)
             return row
+        def afresh():   # another run, or one stopped inside a step: the folder emptied
+            if os.path.isdir(run_dir):
+                shutil.rmtree(run_dir)
+            os.makedirs(run_dir)
         resume = _resumable(run_dir, fin, colloids, s)
         if not resume:
-            if os.path.isdir(run_dir):
-                shutil.rmtree(run_dir)  # another run, or one stopped inside a step
-            os.makedirs(run_dir)
+            afresh()
         try:
             r = dry(colloids, s, out_dir=run_dir, resume=resume, should_stop=stop)
         except CheckpointDamaged:   # (resume only) the folder is the sweep's: start afresh
-            shutil.rmtree(run_dir)
-            os.makedirs(run_dir)
+            afresh()
             r = dry(colloids, s, out_dir=run_dir, should_stop=stop)
         c = r.critical or {}
         row.update(status=r.status, end_reason=r.end_reason, second_moment=r.second_moment,

@@ -105,11 +105,12 @@ def main():
             print(f"{r['engine']:8s} N={r['n']} {r['angle']:g} deg  jam {r['jam']}  "
                   f"force {r['force']}  ({d})", file=sys.stderr)
         else:
-            print(f"skipped {d}: its contact angles differ (the theoretical V_c is for one)", file=sys.stderr)
+            print(f"skipped {d}: its contact angles differ (the theoretical V_c is for one)",
+                  file=sys.stderr)
     if not recs:   # no table of nothing
         p.error(f"no run to replay in {', '.join(a.folders)}")
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    keys = list(recs[0]) if recs else ["run"]
+    keys = list(recs[0])
     with open(a.out + ".csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, keys)
         w.writeheader()
