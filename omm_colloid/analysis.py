@@ -41,7 +41,7 @@ import warnings
 import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 
-from .output import PDB_FIELD_ERROR, pdb_field_error, read_final
+from .output import PDB_FIELD_ERROR, pdb_field_error, read_final, read_frame_rows
 from .packing import CONTACT_TOLERANCE, contact_pairs, second_moment
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
@@ -170,9 +170,11 @@ def load_run(run_dir, final=None):
     """MDAnalysis Universe of a run folder (``topology.pdb`` + ``trajectory.dcd``).
 
     ``final``: the run's final.json, where the caller has read it already. Raises
-    ``FileNotFoundError`` when the folder does not hold a run, and ValueError when the DCD
-    holds fewer frames than the run's final.json records (a truncated file) or final.json
-    is not JSON.
+    ``FileNotFoundError`` when the folder does not hold a run, and ValueError (one line
+    naming the file) when topology.pdb or trajectory.dcd cannot be read, final.json is not
+    JSON, or the DCD does not hold the frames final.json records: fewer (a truncated file),
+    or more where the run has ended (the files of two runs; a run still going, or killed
+    before its last checkpoint, holds frames its final.json does not count yet).
     """
     import MDAnalysis as mda
 
@@ -183,31 +185,33 @@ def load_run(run_dir, final=None):
         raise FileNotFoundError(f"{run_dir}: not a drying run (missing {', '.join(missing)})")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # element-less atoms, no box: expected
-        u = mda.Universe(top, traj)
-    recorded = (_read_final(run_dir) if final is None else final).get("n_frames")
-    if isinstance(recorded, int) and u.trajectory.n_frames < recorded:
-        raise ValueError(f"trajectory.dcd holds {u.trajectory.n_frames} frames, final.json "
-                         f"records {recorded}: the file is truncated")
+        u = _read_with(top, lambda: mda.Universe(top))
+        _read_with(traj, lambda: u.load_new(traj, format="DCD"))
+    fin = _read_final(run_dir) if final is None else final
+    recorded, held = fin.get("n_frames"), u.trajectory.n_frames
+    if isinstance(recorded, int) and not isinstance(recorded, bool) and (
+            held < recorded or held > recorded
+            and fin.get("status") not in ("running", "interrupted")):
+        raise ValueError(f"{traj} holds {held} frames, final.json records {recorded}: " + (
+            "the file is truncated" if held < recorded else
+            f"they are not the files of one run (its status is {fin.get('status')!r})"))
     return u
+
+
+def _read_with(path, read):
+    """``read()``; any reader's error (ValueError, OSError, struct.error, ...) as a one-line
+    ValueError naming ``path``."""
+    try:
+        return read()
+    except Exception as e:
+        raise ValueError(" ".join(f"{path} is not readable ({type(e).__name__}: {e})"
+                                  .split())) from None
 
 
 def load_run_frames(run_dir, final=None):
     """``(rows, universe)`` of a run folder: frames.csv as a list of dicts of strings and
     :func:`load_run`'s Universe (positions in a: ``u.atoms.positions / 10``)."""
-    return _read_frames(run_dir), load_run(run_dir, final)
-
-
-def _read_frames(run_dir):
-    """frames.csv of a run folder as a list of dicts of strings; ValueError naming the file
-    where it is not UTF-8 CSV."""
-    import csv
-
-    path = os.path.join(run_dir, "frames.csv")
-    try:
-        with open(path, newline="") as fh:
-            return list(csv.DictReader(fh))
-    except (UnicodeDecodeError, csv.Error) as e:
-        raise ValueError(f"{path} is not readable ({e})") from None
+    return read_frame_rows(run_dir), load_run(run_dir, final)
 
 
 class StartError(ValueError):
@@ -240,16 +244,14 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
     with _quiet_failed_readers():   # a reader that failed is freed here, without a traceback
         try:
             fin = _read_final(run_dir)
-            rows = _read_frames(run_dir)
+            rows = read_frame_rows(run_dir)
         except (OSError, ValueError) as e:
             error = str(e)
         else:
             try:
                 u = load_run(run_dir, fin)
-            except FileNotFoundError as e:
+            except (FileNotFoundError, ValueError) as e:   # missing, unreadable, cut short
                 error = str(e)
-            except Exception as e:   # a PDB or DCD that MDAnalysis cannot read, or cut short
-                error = f"topology.pdb, trajectory.dcd: {type(e).__name__}: {e}"
     if error is not None:
         raise StartError("start-from", " ".join(
             f"{run_dir} is not a run folder with frames ({error})".split()))

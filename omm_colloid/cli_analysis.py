@@ -73,7 +73,7 @@ def _cmd_analyze(args, parser):
     with _quiet_failed_readers():
         try:
             res = analyze_run(d)
-        except FileNotFoundError as e:
+        except (FileNotFoundError, ValueError) as e:   # the files' errors name them
             error = str(e)
         except Exception as e:  # unreadable DCD/PDB: one line, exit 2
             error = " ".join(f"{d}: cannot read the run ({type(e).__name__}: {e})".split())

@@ -367,6 +367,12 @@ def _fibonacci(n):
     return np.column_stack([np.sqrt(1 - z * z) * np.cos(ph), np.sqrt(1 - z * z) * np.sin(ph), z])
 
 
+#: most free-surface vertices a start mesh may have (:func:`contact_mesh`); the engine's
+#: meshes have 1e3-2e3 (runs/EVOLVER_RECORD.md). A spacing of 1e-3 a on a droplet of radius
+#: 1.7 a asked for 4e7, and the mesh was built for more than 10 min in 5 GB without end.
+MAX_MESH_VERTICES = 1_000_000
+
+
 def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
     """Triangulation of a droplet sphere of radius ``R`` with one circular hole per sphere.
 
@@ -382,6 +388,8 @@ def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
         Vertices on each contact line.
     spacing : float, optional
         Target edge length on the free surface (a); default the mean contact-line spacing.
+        One that asks for more than :data:`MAX_MESH_VERTICES` free-surface vertices raises
+        :class:`~omm_colloid.protocol.EngineStop` naming it.
 
     Returns
     -------
@@ -403,7 +411,13 @@ def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
         pts.append(ring)
         lab += [i] * line_points
     h = spacing or float(np.mean(2.0 * np.pi * R * sb / line_points))
-    fib = _fibonacci(max(12, int(4.0 * np.pi * R * R / (0.5 * math.sqrt(3.0) * h * h))))
+    n_surface = 4.0 * np.pi * R * R / (0.5 * math.sqrt(3.0) * h * h)
+    if not n_surface <= MAX_MESH_VERTICES:
+        raise EngineStop(f"start mesh: an edge length of {h:.3g} a ("
+                         + ("spacing" if spacing else "the contact lines' spacing, line_points")
+                         + f") on the droplet of radius {R:.4g} a needs {n_surface:.3g} "
+                         f"vertices, more than {MAX_MESH_VERTICES:.0e}: give a larger spacing")
+    fib = _fibonacci(max(12, int(n_surface)))
     beta = np.arccos(np.clip(cb, -1, 1))
     ang = np.arccos(np.clip(fib @ dirs.T, -1.0, 1.0))
     keep = np.all(ang > beta[None, :] + 0.6 * h / R, axis=1)

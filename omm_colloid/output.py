@@ -6,6 +6,7 @@ frame is flushed as it is written, so an interrupted run keeps all the frames it
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -20,7 +21,7 @@ import numpy as np
 from openmm import app, unit
 
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
-           "json_text", "check_out_dir", "out_dir_problem", "read_final"]
+           "json_text", "check_out_dir", "out_dir_problem", "read_final", "read_frame_rows"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
@@ -276,6 +277,18 @@ def pdb_with_spheres(text, radii=None, contact_angles_deg=None):
     return "".join(lines)
 
 
+@contextlib.contextmanager
+def naming(path):
+    """An OSError that names no file (a write to an open file on a full disk) raised as one
+    naming ``path``, so that the message says which file could not be written."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename is not None:
+            raise
+        raise OSError(e.errno, e.strerror or str(e), path) from e
+
+
 class RunWriter:
     """Writes one run's topology, trajectory and frame table into a folder."""
 
@@ -334,18 +347,35 @@ class RunWriter:
         if self._topology_frame:
             self._write_topology(positions)
             self._topology_frame = False
-        self._dcd.write(positions)
-        self._csv.writerow({k: row[k] for k in FRAME_COLUMNS})
-        self._csv_fh.flush()
+        with naming(self.paths["trajectory"]):
+            self._dcd.write(positions)
+        with naming(self.paths["frames"]):
+            self._csv.writerow({k: row[k] for k in FRAME_COLUMNS})
+            self._csv_fh.flush()
         self.n_frames += 1
 
     def close(self):
-        for fh in (self._dcd_fh, self._csv_fh):
+        for fh, key in ((self._dcd_fh, "trajectory"), (self._csv_fh, "frames")):
             if not fh.closed:
-                fh.close()
+                with naming(self.paths[key]):
+                    fh.close()
 
     def write_final(self, data):
         write_json(self.paths["final"], data)
+
+
+def read_frame_rows(out_dir, first=None):
+    """The rows of a run's frames.csv as dicts of strings (a missing field: None);
+    ``first``: only the first that many (the rows after them, e.g. one a crash left half
+    written, are not read). ValueError (one line naming the file) where it is not UTF-8 CSV;
+    FileNotFoundError where there is none."""
+    import itertools
+    path = os.path.join(out_dir, "frames.csv")
+    try:
+        with open(path, newline="") as fh:
+            return list(itertools.islice(csv.DictReader(fh), first))
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise ValueError(f"{path} is not readable ({e})") from None
 
 
 def read_final(out_dir, strict=False):

@@ -1160,9 +1160,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                        # Evolver's, has no such reach: nan)
                        "off_droplet": (float(np.max(np.abs(dist - R) - a)) if linear_law
                                        else math.nan)}
-                frames.append(row)
-                if writer:
+                if writer:   # first: a frame that could not be written is no frame
                     writer.write_frame(pos, row)
+                frames.append(row)
                 if ov > OVERLAP_LIMIT:
                     status, reason = "failed", "overlap beyond 1 % of d0"
                     message = (f"overlap {ov:.4f} of d0 at volume {V:.6g} (frame {row['frame']})"
@@ -1373,13 +1373,18 @@ def _sha1(path):
 def read_frames(out_dir, first=None):
     """The rows of a run's frames.csv as dicts of numbers (``frame``, ``n_contacts`` int; an
     empty field, a column added after the row was written, is nan); ``first``: only the
-    first that many rows (the rows after them, e.g. one a crash left half written, are not
-    read)."""
-    import csv
-    import itertools
-    with open(os.path.join(out_dir, "frames.csv")) as fh:
-        return [{k: (int(v) if k in ("frame", "n_contacts") else float(v) if v else math.nan)
-                 for k, v in r.items()} for r in itertools.islice(csv.DictReader(fh), first)]
+    first that many rows (:func:`omm_colloid.output.read_frame_rows`). ValueError naming
+    the file and line where a field is not a number."""
+    from .output import read_frame_rows
+    frames = []
+    for i, r in enumerate(read_frame_rows(out_dir, first)):
+        try:
+            frames.append({k: (int(v) if k in ("frame", "n_contacts") else
+                               float(v) if v else math.nan) for k, v in r.items()})
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{os.path.join(out_dir, 'frames.csv')}: line {i + 2} is not "
+                             f"numbers ({e})") from None
+    return frames
 
 
 def off_droplet_summary(frames):
@@ -1434,11 +1439,7 @@ def _load_checkpoint(out_dir, backend, n):
     # frames written after the checkpoint (a resumed run killed without a checkpoint of its
     # own, a row a crash left half written) are not read here and are dropped by
     # RunWriter(keep_frames=), so the run is redone from it
-    try:
-        frames = read_frames(out_dir, first=ck["step"] + 1)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"frames.csv: a row up to the checkpoint's step {ck['step']} is not "
-                         f"numbers ({e})") from None
+    frames = read_frames(out_dir, first=ck["step"] + 1)
     if [f["frame"] for f in frames] != list(range(ck["step"] + 1)):
         # cut short or edited: appending would glue rows and cut the DCD to match
         raise ValueError(f"frames.csv holds {len(frames)} frames up to the checkpoint's step "

@@ -22,15 +22,19 @@ import sys
 
 import numpy as np
 
-from omm_colloid.analysis import load_run_frames
+from omm_colloid.analysis import _quiet_failed_readers, load_run
 from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.protocol import replay_end_test
+from omm_colloid.output import read_final
+from omm_colloid.protocol import read_frames, replay_end_test
 from omm_colloid.script_options import existing_dir, integer, number, out_file
 
 
 def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):
-    with open(os.path.join(run_dir, "final.json")) as fh:
-        fin = json.load(fh)
+    """The replay of one run folder as a dict; ValueError (one line, naming the file) for a
+    folder that is not a run, a damaged file, or frames that stop before the critical one."""
+    fin = read_final(run_dir, strict=True)
+    if fin is None:
+        raise ValueError(f"{run_dir}: not a run folder (no final.json)")
     if not fin.get("critical"):   # a run, but one the end test never applied to
         return {"run": run_dir, "status": fin.get("status"), "end_reason": fin.get("end_reason"),
                 "note": "no critical volume: the end test never applied"}
@@ -40,17 +44,21 @@ def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):
     ratio = (ev_opt.get("end_volume_ratio") or par["end_volume_ratio"]) if ratio is None else ratio
     closed = bool(ev_opt.get("end_closed_contacts", False)) if closed is None else closed
     rigid = bool(ev_opt.get("end_rigid", False)) if rigid is None else rigid
-    rows, u = load_run_frames(run_dir)
+    rows, u = read_frames(run_dir), load_run(run_dir, fin)
     n = min(len(rows), len(u.trajectory))
+    k_c = fin["critical"]["frame"]
+    if not n > k_c:
+        raise ValueError(f"{run_dir}: its frames.csv and trajectory.dcd hold {len(rows)} "
+                         f"and {len(u.trajectory)} frames, none after the critical frame {k_c}")
     pos = np.array([ts.positions / 10.0 for ts in u.trajectory[:n]])   # Angstrom -> a
-    vol = np.array([float(r["volume"]) for r in rows[:n]])
+    vol = np.array([r["volume"] for r in rows[:n]])
     radii = np.asarray(fin["radii"], float)
-    res = replay_end_test(pos, vol, fin["critical"]["frame"], tol, ratio,
+    res = replay_end_test(pos, vol, k_c, tol, ratio,
                           radii if closed else None, radii if rigid else None)
     return {"run": run_dir, "status": fin["status"], "end_reason": fin["end_reason"],
             "end_tol": tol, "end_volume_ratio": ratio, "closed_contacts": closed,
             "rigid_only": rigid,
-            "critical_frame": fin["critical"]["frame"],
+            "critical_frame": k_c,
             "frames": n, **res}
 
 
@@ -75,15 +83,17 @@ def main(argv=None):
     a = ap.parse_args(argv)
     out = []
     for d in a.runs:
-        try:
-            r = replay(d, a.tol, a.ratio, a.closed, a.rigid)
-        except OSError as e:
-            r = {"run": d, "error": f"not a run folder ({e.strerror}: {e.filename})"}
-        except (ValueError, KeyError) as e:
-            r = {"run": d, "error": f"not a readable run ({type(e).__name__}: {e})"}
+        with _quiet_failed_readers():   # no MDAnalysis __del__ traceback after a damaged DCD
+            try:
+                r = replay(d, a.tol, a.ratio, a.closed, a.rigid)
+            except (OSError, ValueError) as e:   # the readers' errors name the file
+                r = {"run": d, "error": str(e)}
+            except (KeyError, TypeError) as e:   # a final.json without a field a run has
+                r = {"run": d, "error": f"{os.path.join(d, 'final.json')}: not a run's "
+                                        f"({type(e).__name__}: {e})"}
         out.append(r)
         if "error" in r or "note" in r:
-            print(f"{d}: {r.get('error') or r['note']}")
+            print(r["error"] if "error" in r else f"{d}: {r['note']}")
             continue
         fired = ("never" if r["ended_at"] is None else
                  f"at frame {r['ended_at']} (V = {r['volume']:.5g})")

@@ -256,7 +256,53 @@ def test_cli_analyze_corrupt_dcd_is_one_line(n4_run, tmp_path):
                        capture_output=True, text=True)
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1, p.stderr
-    assert "cannot read the run" in lines[0] and not (d / "analysis.csv").exists()
+    assert f"{d / 'trajectory.dcd'} is not readable" in lines[0]
+    assert not (d / "analysis.csv").exists()
+
+
+@pytest.mark.parametrize("damage", ["pdb", "frames"])
+def test_cli_analyze_names_the_damaged_file(n4_run, tmp_path, damage):
+    """A damaged topology.pdb: exit 2, one line naming that file (it named only the folder).
+    analyze reads no frames.csv: a damaged one does not stop it."""
+    import shutil
+    import subprocess
+    import sys
+    _, out = n4_run
+    d = tmp_path / "run"
+    shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
+    _damage(d, "pdb" if damage == "pdb" else "frames-garbage")
+    p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "analyze", str(d)],
+                       capture_output=True, text=True)
+    if damage == "frames":
+        assert p.returncode == 0 and (d / "analysis.csv").exists(), p.stderr
+        return
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert f"{d / 'topology.pdb'} is not readable" in lines[0]
+    assert not (d / "analysis.csv").exists()
+
+
+@pytest.mark.parametrize("status", ["completed", "running"])
+def test_a_dcd_with_more_frames_than_final_json_records(n4_run, tmp_path, status):
+    """A DCD holding frames beyond final.json's n_frames: refused for a run that has ended
+    (its files are not of one run; it had been analysed as is), read whole for a run still
+    going or killed before its last checkpoint, whose final.json counts only the frames up
+    to that checkpoint."""
+    import shutil
+    from omm_colloid.analysis import analyze_run, load_run
+    _, out = n4_run
+    d = tmp_path / "run"
+    shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
+    fin = json.loads((d / "final.json").read_text())
+    held = fin["n_frames"]
+    fin.update(n_frames=held - 3, status=status)
+    (d / "final.json").write_text(json.dumps(fin))
+    if status == "completed":
+        with pytest.raises(ValueError, match=f"holds {held} frames, final.json records "
+                           f"{held - 3}: they are not the files of one run"):
+            load_run(str(d))
+    else:
+        assert len(analyze_run(str(d))["frame"]) == held
 
 
 def test_cli_analyze_truncated_dcd_is_refused(n4_run, tmp_path):
@@ -433,7 +479,7 @@ def _damage(d, damage):
 @pytest.mark.parametrize("damage, needle", [
     ("frames-garbage", "frames.csv: frame 0: no volume"),
     ("frames-cut", "frames.csv: frame "),
-    ("pdb", "topology.pdb, trajectory.dcd: IndexError"),
+    ("pdb", "topology.pdb is not readable (IndexError"),
     ("radii", "final.json: radii: could not convert string to float: 'x'"),
     ("critical", "final.json: critical 'yes' is not an object")])
 def test_start_from_a_damaged_run(n4_run, tmp_path, damage, needle):

@@ -405,6 +405,12 @@ def _damage_frames_rows(out):   # whole rows lost
     (out / "frames.csv").write_bytes(b"".join(lines[:41]))
 
 
+def _damage_frames_field(out):   # a field of frame 9 (line 11) edited
+    lines = (out / "frames.csv").read_text().splitlines(keepends=True)
+    lines[10] = "9,oops" + lines[10][lines[10].index(",", 2):]
+    (out / "frames.csv").write_text("".join(lines))
+
+
 def _damage_frames_empty(out):
     (out / "frames.csv").write_text("")
 
@@ -425,6 +431,8 @@ def _damage_checkpoint_list(out):
     (_damage_frames_midrow, "frames.csv"),
     (_damage_frames_rows, "frames.csv holds 40 frames up to the checkpoint's step 59"),
     (_damage_frames_empty, "frames.csv holds 0 frames"),
+    (_damage_frames_field, "frames.csv: line 11 is not numbers (could not convert string to "
+                           "float: 'oops')"),
     (_damage_checkpoint(next_volume="x"), "next_volume 'x'"),
     (_damage_checkpoint(next_volume=2.0, volume=1.0), "next_volume 2.0 is not below"),
     (_damage_checkpoint(step=999999), "not frames 0..999999"),

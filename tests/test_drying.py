@@ -509,6 +509,28 @@ def test_the_end_test_replayed_on_the_stored_frames_fires_where_the_run_ended(te
     assert twice["ended_at"] is None and twice["factor"] == pytest.approx(rep["factor"])
 
 
+def test_end_test_replay_on_damaged_runs_names_the_file(tetrahedron_run, tmp_path):
+    """runs/end_test_replay.py: a run whose frames.csv was emptied, or whose DCD is garbage:
+    one line each naming what is wrong, exit 2, no traceback (they had been "0 frames" with
+    exit 0, and "not a run folder (None: None)"); the intact run beside them is replayed."""
+    import shutil
+    r, out = tetrahedron_run
+    script = os.path.join(os.path.dirname(__file__), "..", "runs", "end_test_replay.py")
+    for name in ("empty", "garbage"):
+        shutil.copytree(out, tmp_path / name)
+    (tmp_path / "empty" / "frames.csv").write_text("")
+    (tmp_path / "garbage" / "trajectory.dcd").write_bytes(b"garbage")
+    p = subprocess.run([sys.executable, script, str(out), str(tmp_path / "empty"),
+                        str(tmp_path / "garbage")], capture_output=True, text=True)
+    assert p.returncode == 2 and "Traceback" not in p.stderr and not p.stderr, p.stderr
+    lines = p.stdout.splitlines()
+    assert "the test fires at frame" in lines[1]
+    assert lines[-2] == (f"{tmp_path / 'empty'}: its frames.csv and trajectory.dcd hold 0 "
+                         f"and {len(r.frames)} frames, none after the critical frame "
+                         f"{r.critical['frame']}")
+    assert lines[-1].startswith(f"{tmp_path / 'garbage' / 'trajectory.dcd'} is not readable")
+
+
 def test_the_end_test_with_closed_contacts_ignores_uneven_squeezing_but_not_a_rearrangement():
     """Synthetic frames of the Evolver engine's case (sessions 16-18): a rigid octahedron whose
     six spheres are pulled in unevenly, more each 1 % volume step (overlaps growing to ~6e-3

@@ -83,6 +83,23 @@ def test_mesh_has_one_hole_per_sphere():
     assert len(verts) - len(edges) + len(tris) == -2
 
 
+def test_a_mesh_finer_than_its_bound_is_refused_before_it_is_built():
+    """A spacing of 1e-3 a on a droplet of radius 3 a asks for 1.3e8 vertices (it was built
+    for more than 10 minutes in 5 GB): EngineStop naming the spacing, before any point is
+    made; one just finer than the bound too; a coarser one is built."""
+    from omm_colloid.protocol import EngineStop
+    R, th = 3.0, np.full(4, 90.0)
+    dirs = np.array([[0, 0, 1.0], [1, 0, 0], [0, 1, 0], [0, -0.6, -0.8]])
+    cb = cos_beta(R, np.ones(4), th)
+    with pytest.raises(EngineStop, match=r"edge length of 0.001 a \(spacing\) on the droplet "
+                       r"of radius 3 a needs 1.31e\+08 vertices, more than 1e\+06"):
+        ev.contact_mesh(R, dirs, cb, 10, spacing=1e-3)
+    h = (4.0 * np.pi * R * R / (0.5 * np.sqrt(3.0) * ev.MAX_MESH_VERTICES)) ** 0.5
+    with pytest.raises(EngineStop):
+        ev.contact_mesh(R, dirs, cb, 10, spacing=0.999 * h)
+    assert ev.contact_mesh(R, dirs, cb, 10, spacing=30 * h)[0].shape[1] == 3
+
+
 def test_start_circles_of_spheres_on_the_interface_are_young_s():
     """Geometry limit: spheres at their interface distances d_i(R) meet the droplet sphere in
     the contact circles of Young's angle (the spherical state's cos beta), mixed angles too,

@@ -101,3 +101,22 @@ def test_example_refuses_a_file_as_out(tmp_path, script):
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert "--out f: exists and is not a folder" in lines[0]
     assert (tmp_path / "f").read_text() == "mine\n" and os.listdir(tmp_path) == ["f"]
+
+
+@pytest.mark.parametrize("script", ["dry_droplet.py", "own_simulation.py",
+                                    "mixed_wettability.py", "sweep_seeds.py"])
+@pytest.mark.parametrize("out", ["", "run"])
+def test_example_refuses_an_empty_out_or_a_run_folder(tmp_path, script, out):
+    """--out "" (it had written into the working folder) or the folder of a drying run (the
+    example's files had been mixed with that run's): one line, exit 2, nothing written."""
+    run = tmp_path / "run"
+    run.mkdir()
+    for f in ("final.json", "trajectory.dcd"):
+        (run / f).write_text("theirs\n")
+    proc = subprocess.run([sys.executable, str(EXAMPLES / script), "-n", "3", "--out", out],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert ("--out: give a folder" if not out else "--out run: holds a drying run") in lines[0]
+    assert sorted(os.listdir(tmp_path)) == ["run"]
+    assert sorted(os.listdir(run)) == ["final.json", "trajectory.dcd"]

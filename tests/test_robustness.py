@@ -352,6 +352,48 @@ def test_forced_fault_keeps_frames(tmp_path):
     assert float(rows[-1]["max_overlap"]) > 0.01 > float(rows[-2]["max_overlap"])
 
 
+@pytest.mark.parametrize("full", ["trajectory.dcd", "frames.csv"])
+def test_a_full_disk_in_a_drying_names_the_file_and_keeps_the_frames(tmp_path, monkeypatch,
+                                                                      capsys, full):
+    """The disk fills up at frame 50 of ``omm-colloid dry``, in the DCD or in frames.csv:
+    one line naming the file it could not write (it had said only "No space left on
+    device"), exit 1, final.json "interrupted" with the 50 frames written whole (it had
+    counted the one that failed too, so the resume was refused), a checkpoint; with space
+    freed, ``--resume`` ends in the straight run's cluster."""
+    import csv
+    import errno
+    from omm_colloid.cli import main
+    from omm_colloid.output import DCDWriter
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+
+    def no_space():
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    if full == "trajectory.dcd":
+        write = DCDWriter.write
+        monkeypatch.setattr(DCDWriter, "write", lambda self, positions: (
+            no_space() if self.n_frames == 50 else write(self, positions)))
+    else:
+        writerow = csv.DictWriter.writerow
+        monkeypatch.setattr(csv.DictWriter, "writerow", lambda self, row: (
+            no_space() if row.get("frame") == 50 else writerow(self, row)))
+    out = tmp_path / "o"
+    assert main(["dry", "-n", "5", "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith(
+        f": cannot go on: No space left on device ({out / full})"), err
+    fin = json.loads((out / "final.json").read_text())
+    assert fin["status"] == "interrupted" and (out / "checkpoint.json").exists()
+    assert len(_rows(out / "frames.csv")) == fin["n_frames"] == 50
+    assert _dcd_frames(out) == 50 + (full == "frames.csv")   # dropped by the resume
+    monkeypatch.undo()
+    assert main(["dry", "--resume", str(out), "--quiet"]) == 0
+    fin = json.loads((out / "final.json").read_text())
+    assert fin["second_moment"] == dry(Colloids.uniform(5, 90.0),
+                                       DryingSettings(seed=0)).second_moment
+    assert len(_rows(out / "frames.csv")) == fin["n_frames"] == _dcd_frames(out)
+
+
 def test_closed_stdout_pipe_ends_quietly(tmp_path):
     """``omm-colloid dry ... | true``: the reader is gone before the summary is printed; the
     command ends with 141 (as Unix tools do), no traceback, and the run's files are all there."""
