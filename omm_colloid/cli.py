@@ -118,7 +118,8 @@ def register(sub):
                         "a config's [engine_options] table sets them too)")
     d.add_argument("--config", default=None, help="TOML file with any of these options")
     d.add_argument("--resume", default=None, metavar="DIR",
-                   help="continue the interrupted run in DIR (other options are ignored)")
+                   help="continue the interrupted run in DIR, with its own settings (no other "
+                        "run option may be given)")
     d.add_argument("--start-from", dest="start_from", default=None, metavar="DIR[:FRAME]",
                    help="begin at frame FRAME (default: the last; negative: from the end) of "
                         "the run in DIR, its sphere centres and droplet radius, instead of the "
@@ -279,7 +280,8 @@ def _parse_dry(args, parser):
 def _parse_resume(args, parser):
     """Colloids and settings of the interrupted (or killed) run in ``args.resume`` (from its final.json)."""
     from .output import read_final
-    from .protocol import CHECKPOINT_JSON, KILLED_BEFORE_CHECKPOINT, resume_problem
+    from .protocol import (CHECKPOINT_JSON, KILLED_BEFORE_CHECKPOINT, damage_reason,
+                           resume_problem)
     out = args.resume
     try:
         fin = read_final(out, strict=True)
@@ -299,8 +301,8 @@ def _parse_resume(args, parser):
     try:
         return _settings_of_run(fin) + (out,)
     except (KeyError, TypeError, ValueError, AttributeError) as e:
-        why = f"no {e}" if isinstance(e, KeyError) else str(e).splitlines()[0]
-        parser.error(f"--resume: {os.path.join(out, 'final.json')} is damaged ({why})")
+        parser.error(f"--resume: {os.path.join(out, 'final.json')} is damaged "
+                     f"({damage_reason(e)})")
 
 
 def _settings_of_run(fin):
@@ -367,6 +369,18 @@ def _how_to_go_on(out):
             "--overwrite starts it again")
 
 
+#: the options of ``dry`` that a resume takes (the rest are the run's, from its final.json)
+RESUME_OPTIONS = ("resume", "quiet", "json", "start_from", "start_above_critical")
+
+
+def _run_options_given(args, parser):
+    """The run options of ``dry`` (``--dv``, ``-n``, ...) given other than at their defaults,
+    by their first flags."""
+    return [a.option_strings[0] for a in parser._actions
+            if a.option_strings and a.dest not in RESUME_OPTIONS and a.dest != "help"
+            and getattr(args, a.dest, a.default) != a.default]
+
+
 def _cmd_dry(args, parser):
     import signal
     from .protocol import dry, off_droplet_summary
@@ -380,6 +394,11 @@ def _cmd_dry(args, parser):
         if args.start_from or args.start_above_critical is not None:
             given = "--start-from" if args.start_from else "--start-above-critical"
             parser.error(f"{given}: a resumed run goes on from its checkpoint, not a start")
+        given = _run_options_given(args, parser)
+        if given:   # they had been ignored without a word
+            parser.error(f"--resume: {', '.join(given)} given: a resumed run goes on with "
+                         f"its own settings ({os.path.join(args.resume, 'final.json')}); give "
+                         "--resume DIR alone (with --quiet, --json)")
         colloids, settings, out = _parse_resume(args, parser)
     else:
         colloids, settings, out = _parse_dry(args, parser)

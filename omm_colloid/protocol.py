@@ -949,6 +949,18 @@ def default_schedule(s: DryingSettings, max_dv=None):
     return Geometric(dv)
 
 
+def steps_to_end(schedule, end_ratio, s):
+    """Fewest volume steps after the critical volume before a drying on the fixed steps of a
+    :class:`Geometric` schedule can end, or None (another schedule; a run that ends at the
+    critical volume): the end test needs the volume to fall by ``end_ratio`` after V_c, and
+    the liquid is gone after a fall by ``1 / liquid_gone_fraction`` (an engine's own end,
+    e.g. the liquid letting go of a sphere, can come sooner)."""
+    if type(schedule) is not Geometric or s.stop_at_critical:
+        return None
+    factor = min(end_ratio, 1.0 / s.liquid_gone_fraction)
+    return math.ceil(math.log(factor) / -math.log1p(-schedule.dv))
+
+
 def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None,
         progress=False, resume=False, schedule: VolumeSchedule | None = None, backend=None,
         start=None, should_stop=None):
@@ -1007,9 +1019,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             state = DropletState(R, a, th)
         except (KeyError, TypeError, ValueError, AttributeError, IndexError,
                 mm.OpenMMException) as e:
-            why = f"no {e}" if isinstance(e, KeyError) else str(e).splitlines()[0]
             raise CheckpointDamaged(f"cannot resume: {CHECKPOINT_JSON} or frames.csv is "
-                                    f"damaged or not this run's ({why})") from None
+                                    f"damaged or not this run's ({damage_reason(e)})") from None
         t0 -= ck.get("wall_s", 0.0)
         start_record = ck.get("start")   # a run begun with start= keeps the record
         writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
@@ -1051,6 +1062,13 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     droplet_loaded = False   # a resumed run ended before its first step has not loaded it
     bar = None
     if progress:
+        need = steps_to_end(schedule, end_ratio, s)
+        if need is not None and need > max_steps:
+            print(f"omm-colloid: note: a volume step of {schedule.dv:g} takes at least {need} "
+                  f"steps after the critical volume to end (the volume falling by a factor "
+                  f"{min(end_ratio, 1.0 / s.liquid_gone_fraction):g}), more than max_steps "
+                  f"{max_steps}: the run will stop at the cap, with no final cluster",
+                  file=sys.stderr)
         from tqdm import tqdm
         bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}",
                    initial=len(frames))
@@ -1402,6 +1420,12 @@ def off_droplet_summary(frames):
     off = [(i, v) for i, v in vals if v > 0.0]
     return {"frames": len(off), "first_frame": off[0][0] if off else None,
             "max": max(v for _, v in off) if off else None}
+
+
+def damage_reason(e):
+    """What a reader of a damaged record raised, as a few words: ``no 'key'`` for a missing
+    field (KeyError), else the error's first line."""
+    return f"no {e}" if isinstance(e, KeyError) else (str(e).splitlines() or [""])[0]
 
 
 def _check_checkpoint(ck, n):

@@ -238,6 +238,66 @@ def test_resume_refuses_a_completed_or_missing_run(tmp_path):
     assert p.returncode == 2 and "not an interrupted run" in p.stderr
 
 
+def test_a_volume_step_too_small_to_end_within_max_steps_is_said_up_front(tmp_path, capsys):
+    """A drying with dv 0.01 and max_steps 300: the end test needs the volume to fall 100-fold
+    after V_c, at least ceil(ln 100 / -ln 0.99) = 459 steps, so the run is bound to stop at
+    the cap; a note says so before the first step (it was said only at the end), as for
+    ``dry --dv 1e-4`` (46050 > 20000). The defaults: no note; an adaptive schedule or a stop
+    at V_c: no bound."""
+    import math
+    from omm_colloid.protocol import DryingSettings, steps_to_end
+    from omm_colloid.schedules import Adaptive, Geometric
+    s = DryingSettings()
+    assert steps_to_end(Geometric(0.01), 100.0, s) == 459 == math.ceil(
+        math.log(100) / -math.log(0.99))
+    assert steps_to_end(Geometric(0.01), 1e4, s) == steps_to_end(Geometric(0.01), 1e3, s)
+    assert steps_to_end(Adaptive(0.01), 100.0, s) is None
+    assert steps_to_end(Geometric(0.01), 100.0, DryingSettings(stop_at_critical=True)) is None
+    from omm_colloid.protocol import dry
+    from omm_colloid.system import Colloids
+    r = dry(Colloids.uniform(4, 90.0), DryingSettings(max_steps=300), progress=True)
+    note = [ln for ln in capsys.readouterr().err.splitlines() if "note:" in ln]
+    assert note and note[0].startswith("omm-colloid: note: a volume step of 0.01 takes at "
+                                       "least 459 steps after the critical volume to end")
+    assert "more than max_steps 300: the run will stop at the cap" in note[0]
+    assert r.end_reason.startswith("max_steps reached")
+    p = _cli("dry", "-n", "4", "--out", "d", cwd=tmp_path)
+    assert p.returncode == 0 and "note:" not in p.stderr
+    p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "4", "--dv",
+                          "1e-4", "--out", "e"], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    first = p.stderr.readline()   # then stopped: the run would take its 20000 steps
+    p.terminate()
+    p.communicate()
+    assert "a volume step of 0.0001 takes at least 46050 steps" in first
+
+
+def test_resume_refuses_the_options_it_would_ignore(tmp_path, capsys):
+    """``dry --resume DIR -n 9 --dv 0.02``: the run goes on with its own settings, so the
+    options given beside --resume are refused, named in one line (they had been ignored
+    without a word); the folder is left as it was; --resume DIR --quiet resumes it."""
+    from omm_colloid.cli import main
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 30
+    out = tmp_path / "cut"
+    dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out), should_stop=stop)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    for extra, named in ((["-n", "9", "--dv", "0.02"], "-n, --dv"),
+                         (["--engine-option", "p=3000"], "--engine-option"),
+                         (["--out", "elsewhere", "--overwrite"], "--out, --overwrite")):
+        with pytest.raises(SystemExit) as e:
+            main(["dry", "--resume", str(out), *extra, "--quiet"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1, err
+        assert f"--resume: {named} given: a resumed run goes on with its own settings" in err[0]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert main(["dry", "--resume", str(out), "--quiet"]) == 0
+
+
 @pytest.mark.parametrize("args", [["dry", "-n", "3", "--out", "o"],
                                   ["rigidity", "-n", "4", "--source", "simulated"],
                                   ["critical", "-n", "4"]])
