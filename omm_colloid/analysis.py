@@ -45,7 +45,8 @@ from .output import PDB_FIELD_ERROR, pdb_field_error, read_final, read_frame_row
 from .packing import CONTACT_TOLERANCE, contact_pairs, second_moment
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
-           "analyze_run", "ANALYSIS_COLUMNS", "load_run_frames", "start_from_run", "StartError"]
+           "analyze_run", "ANALYSIS_COLUMNS", "load_run_frames", "start_from_run", "StartError",
+           "NoFrames"]
 
 #: DCD/PDB length unit per unit of a (OpenMM nm = a, written as Angstrom).
 ANGSTROM_PER_A = 10.0
@@ -166,15 +167,22 @@ def _read_final(run_dir):
     return read_final(run_dir, strict=True) or {}
 
 
+class NoFrames(ValueError):
+    """A run folder whose run wrote no frame (it failed or was stopped before its first):
+    :func:`load_run` says so rather than that its empty DCD cannot be read."""
+
+
 def load_run(run_dir, final=None):
     """MDAnalysis Universe of a run folder (``topology.pdb`` + ``trajectory.dcd``).
 
     ``final``: the run's final.json, where the caller has read it already. Raises
-    ``FileNotFoundError`` when the folder does not hold a run, and ValueError (one line
-    naming the file) when topology.pdb or trajectory.dcd cannot be read, final.json is not
-    JSON, or the DCD does not hold the frames final.json records: fewer (a truncated file),
-    or more where the run has ended (the files of two runs; a run still going, or killed
-    before its last checkpoint, holds frames its final.json does not count yet).
+    ``FileNotFoundError`` when the folder does not hold a run, :class:`NoFrames` for a run
+    without frames, and ValueError (one line naming the file) when topology.pdb or
+    trajectory.dcd cannot be read, topology.pdb does not hold final.json's spheres,
+    final.json is not JSON, or the DCD does not hold the frames final.json records: fewer
+    (a truncated file), or more where the run has ended (the files of two runs). A run still
+    going, or killed after a checkpoint (status "running"), or stopped when its frames.csv
+    could not be written ("interrupted"), may hold frames its final.json does not count.
     """
     import MDAnalysis as mda
 
@@ -183,15 +191,26 @@ def load_run(run_dir, final=None):
     missing = [os.path.basename(p) for p in (top, traj) if not os.path.isfile(p)]
     if missing:
         raise FileNotFoundError(f"{run_dir}: not a drying run (missing {', '.join(missing)})")
+    fin = _read_final(run_dir) if final is None else final
+    recorded = fin.get("n_frames")
+    if not (isinstance(recorded, int) and not isinstance(recorded, bool)):
+        recorded = None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # element-less atoms, no box: expected
         u = _read_with(top, lambda: mda.Universe(top))
-        _read_with(traj, lambda: u.load_new(traj, format="DCD"))
-    fin = _read_final(run_dir) if final is None else final
-    recorded, held = fin.get("n_frames"), u.trajectory.n_frames
-    if isinstance(recorded, int) and not isinstance(recorded, bool) and (
-            held < recorded or held > recorded
-            and fin.get("status") not in ("running", "interrupted")):
+        n = fin.get("n_particles")
+        if isinstance(n, int) and u.atoms.n_atoms != n:
+            raise ValueError(f"{top} holds {u.atoms.n_atoms} spheres, final.json {n}")
+        try:
+            _read_with(traj, lambda: u.load_new(traj, format="DCD"))
+        except ValueError:
+            if recorded == 0:   # (MDAnalysis cannot open a DCD without frames)
+                raise NoFrames(f"{run_dir}: the run has no frames (final.json: status "
+                               f"{fin.get('status')!r}, 0 frames)") from None
+            raise
+    held = u.trajectory.n_frames
+    if recorded is not None and (held < recorded or held > recorded
+                                 and fin.get("status") not in ("running", "interrupted")):
         raise ValueError(f"{traj} holds {held} frames, final.json records {recorded}: " + (
             "the file is truncated" if held < recorded else
             f"they are not the files of one run (its status is {fin.get('status')!r})"))

@@ -1061,13 +1061,13 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     engine_end = False   # an EngineEnd: the backend no longer holds the last frame's droplet
     droplet_loaded = False   # a resumed run ended before its first step has not loaded it
     bar = None
+    need = steps_to_end(schedule, end_ratio, s)   # (None: no bound)
     if progress:
-        need = steps_to_end(schedule, end_ratio, s)
         if need is not None and need > max_steps:
             print(f"omm-colloid: note: a volume step of {schedule.dv:g} takes at least {need} "
-                  f"steps after the critical volume to end (the volume falling by a factor "
-                  f"{min(end_ratio, 1.0 / s.liquid_gone_fraction):g}), more than max_steps "
-                  f"{max_steps}: the run will stop at the cap, with no final cluster",
+                  "steps after the critical volume before the end test can fire (the volume "
+                  f"falling by a factor {min(end_ratio, 1.0 / s.liquid_gone_fraction):g}), "
+                  f"more than max_steps {max_steps}: the run will stop at the cap",
                   file=sys.stderr)
         from tqdm import tqdm
         bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}",
@@ -1192,6 +1192,13 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
                                 "second_moment": row["second_moment"],
                                 "min_angle_deg": row["min_angle_deg"], "positions": pos.tolist()}
+                    if bar is not None and need is not None and need <= max_steps < step + need:
+                        bar.write(f"omm-colloid: note: the critical volume came at step {step}; "
+                                  f"the end test needs at least {need} more steps, and "
+                                  f"{max_steps - step} are left of max_steps: the run will "
+                                  "stop at the cap unless another end (liquid gone, linear "
+                                  "law invalid) comes first",
+                                  file=sys.stderr)
                     if row["frame"] == 0 and start_record is not None:
                         # a given start already jammed: V_c lies at or above it, not in this
                         # run; the ramp goes on as below V_c, but no critical volume is reported

@@ -47,9 +47,13 @@ def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):
     rows, u = read_frames(run_dir), load_run(run_dir, fin)
     n = min(len(rows), len(u.trajectory))
     k_c = fin["critical"]["frame"]
+    if fin.get("status") not in ("running", "interrupted") and len(rows) != fin.get("n_frames"):
+        raise ValueError(f"{os.path.join(run_dir, 'frames.csv')} holds {len(rows)} frames, "
+                         f"final.json records {fin.get('n_frames')}")   # (the DCD: load_run)
     if not n > k_c:
         raise ValueError(f"{run_dir}: its frames.csv and trajectory.dcd hold {len(rows)} "
-                         f"and {len(u.trajectory)} frames, none after the critical frame {k_c}")
+                         f"and {len(u.trajectory)} frames, which stop before the critical "
+                         f"frame {k_c}")
     pos = np.array([ts.positions / 10.0 for ts in u.trajectory[:n]])   # Angstrom -> a
     vol = np.array([r["volume"] for r in rows[:n]])
     radii = np.asarray(fin["radii"], float)

@@ -20,7 +20,7 @@ import warnings
 import numpy as np
 
 from omm_colloid import evolver as ev
-from omm_colloid.analysis import load_run_frames
+from omm_colloid.analysis import NoFrames, load_run_frames
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.script_options import existing_dir
 
@@ -41,7 +41,7 @@ def check_run(run_dir):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             rows, u = load_run_frames(run_dir)
-    except OSError:        # a run that failed before its first frame
+    except NoFrames:        # a run that failed before its first frame
         return None
     a = np.asarray(fin["radii"], float)
     cth = np.cos(np.deg2rad(np.asarray(fin["contact_angles_deg"], float)))

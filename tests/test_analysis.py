@@ -282,6 +282,41 @@ def test_cli_analyze_names_the_damaged_file(n4_run, tmp_path, damage):
     assert not (d / "analysis.csv").exists()
 
 
+def test_a_run_without_frames_and_a_cut_topology_are_named(n4_run, tmp_path):
+    """A run that failed before its first frame (a DCD header alone, which MDAnalysis cannot
+    open): NoFrames, "the run has no frames" (it had been "trajectory.dcd is not readable",
+    which reads as damage; runs/evolver_fold_check.py, which skips such a run, had ended in
+    a traceback, the review). A topology.pdb cut to 3 of the 4 spheres is named as the file
+    at fault (the DCD had been blamed)."""
+    import shutil
+    import subprocess
+    import sys
+    from omm_colloid.analysis import NoFrames, load_run
+    from omm_colloid.output import DCDWriter
+    _, out = n4_run
+    d = tmp_path / "none"
+    shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
+    with open(d / "trajectory.dcd", "wb") as fh:
+        DCDWriter(fh, 4)
+    fin = json.loads((d / "final.json").read_text())
+    fin.update(n_frames=0, status="failed",
+               parameters={**fin["parameters"], "engine": "evolver"})
+    (d / "final.json").write_text(json.dumps(fin))
+    with pytest.raises(NoFrames, match="the run has no frames"):
+        load_run(str(d))
+    script = os.path.join(os.path.dirname(__file__), "..", "runs", "evolver_fold_check.py")
+    p = subprocess.run([sys.executable, script, str(d)], capture_output=True, text=True)
+    assert p.returncode == 1 and p.stderr.strip() == (
+        f"skipped {d}: not a Surface Evolver engine run with frames"), p.stderr
+    c = tmp_path / "cut"
+    shutil.copytree(out, c, ignore=shutil.ignore_patterns("analysis.csv"))
+    lines = (c / "topology.pdb").read_text().splitlines(keepends=True)
+    atoms = [k for k, ln in enumerate(lines) if ln.startswith(("ATOM", "HETATM"))]
+    (c / "topology.pdb").write_text("".join(lines[:atoms[2] + 1]))
+    with pytest.raises(ValueError, match=f"{c / 'topology.pdb'} holds 3 spheres, final.json 4"):
+        load_run(str(c))
+
+
 @pytest.mark.parametrize("status", ["completed", "running"])
 def test_a_dcd_with_more_frames_than_final_json_records(n4_run, tmp_path, status):
     """A DCD holding frames beyond final.json's n_frames: refused for a run that has ended

@@ -510,24 +510,29 @@ def test_the_end_test_replayed_on_the_stored_frames_fires_where_the_run_ended(te
 
 
 def test_end_test_replay_on_damaged_runs_names_the_file(tetrahedron_run, tmp_path):
-    """runs/end_test_replay.py: a run whose frames.csv was emptied, or whose DCD is garbage:
-    one line each naming what is wrong, exit 2, no traceback (they had been "0 frames" with
-    exit 0, and "not a run folder (None: None)"); the intact run beside them is replayed."""
+    """runs/end_test_replay.py: a run whose frames.csv was emptied or cut after V_c, or whose
+    DCD is garbage: one line each naming what is wrong, exit 2, no traceback (they had been
+    "0 frames" with exit 0, a replay of the frames left with exit 0, and "not a run folder
+    (None: None)"); the intact run beside them is replayed."""
     import shutil
     r, out = tetrahedron_run
     script = os.path.join(os.path.dirname(__file__), "..", "runs", "end_test_replay.py")
-    for name in ("empty", "garbage"):
+    for name in ("empty", "cut", "garbage"):
         shutil.copytree(out, tmp_path / name)
     (tmp_path / "empty" / "frames.csv").write_text("")
+    rows = (out / "frames.csv").read_text().splitlines(keepends=True)
+    (tmp_path / "cut" / "frames.csv").write_text("".join(rows[:-5]))   # after V_c: was replayed
     (tmp_path / "garbage" / "trajectory.dcd").write_bytes(b"garbage")
     p = subprocess.run([sys.executable, script, str(out), str(tmp_path / "empty"),
-                        str(tmp_path / "garbage")], capture_output=True, text=True)
+                        str(tmp_path / "cut"), str(tmp_path / "garbage")],
+                       capture_output=True, text=True)
     assert p.returncode == 2 and "Traceback" not in p.stderr and not p.stderr, p.stderr
     lines = p.stdout.splitlines()
     assert "the test fires at frame" in lines[1]
-    assert lines[-2] == (f"{tmp_path / 'empty'}: its frames.csv and trajectory.dcd hold 0 "
-                         f"and {len(r.frames)} frames, none after the critical frame "
-                         f"{r.critical['frame']}")
+    assert lines[-3] == (f"{tmp_path / 'empty' / 'frames.csv'} holds 0 frames, final.json "
+                         f"records {len(r.frames)}")
+    assert lines[-2] == (f"{tmp_path / 'cut' / 'frames.csv'} holds {len(r.frames) - 5} frames, "
+                         f"final.json records {len(r.frames)}")
     assert lines[-1].startswith(f"{tmp_path / 'garbage' / 'trajectory.dcd'} is not readable")
 
 

@@ -242,8 +242,9 @@ def test_a_volume_step_too_small_to_end_within_max_steps_is_said_up_front(tmp_pa
     """A drying with dv 0.01 and max_steps 300: the end test needs the volume to fall 100-fold
     after V_c, at least ceil(ln 100 / -ln 0.99) = 459 steps, so the run is bound to stop at
     the cap; a note says so before the first step (it was said only at the end), as for
-    ``dry --dv 1e-4`` (46050 > 20000). The defaults: no note; an adaptive schedule or a stop
-    at V_c: no bound."""
+    ``dry --dv 1e-4`` (46050 > 20000); with max_steps 600, a note at V_c (step 355), from
+    which 459 steps overrun the cap (the review). The defaults: no note; an adaptive schedule
+    or a stop at V_c: no bound."""
     import math
     from omm_colloid.protocol import DryingSettings, steps_to_end
     from omm_colloid.schedules import Adaptive, Geometric
@@ -257,10 +258,20 @@ def test_a_volume_step_too_small_to_end_within_max_steps_is_said_up_front(tmp_pa
     from omm_colloid.system import Colloids
     r = dry(Colloids.uniform(4, 90.0), DryingSettings(max_steps=300), progress=True)
     note = [ln for ln in capsys.readouterr().err.splitlines() if "note:" in ln]
-    assert note and note[0].startswith("omm-colloid: note: a volume step of 0.01 takes at "
-                                       "least 459 steps after the critical volume to end")
+    assert len(note) == 1 and note[0].startswith(
+        "omm-colloid: note: a volume step of 0.01 takes at least 459 steps after the critical "
+        "volume before the end test can fire")
     assert "more than max_steps 300: the run will stop at the cap" in note[0]
     assert r.end_reason.startswith("max_steps reached")
+    # 459 steps are fewer than the cap, but V_c comes at step 355 of 600
+    r = dry(Colloids.uniform(4, 90.0), DryingSettings(max_steps=600), progress=True)
+    k = r.critical["frame"]
+    note = [ln for ln in capsys.readouterr().err.splitlines() if "note:" in ln]
+    assert note == [f"omm-colloid: note: the critical volume came at step {k}; the end test "
+                    f"needs at least 459 more steps, and {600 - k} are left of max_steps: the "
+                    "run will stop at the cap unless another end (liquid gone, linear law "
+                    "invalid) comes first"], note
+    assert k + 459 > 600 and r.end_reason == "max_steps reached"
     p = _cli("dry", "-n", "4", "--out", "d", cwd=tmp_path)
     assert p.returncode == 0 and "note:" not in p.stderr
     p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "4", "--dv",
