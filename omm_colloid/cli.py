@@ -86,7 +86,7 @@ def register(sub):
     add_sphere_options(d)
     d.add_argument("--seed", default=None, help="random seed of the start (default 0)")
     d.add_argument("--dv", default=None,
-                   help="relative volume step where the packing changes, in [1e-9, 0.1] "
+                   help="relative volume step: V -> V (1 - DV) each step, in [1e-9, 0.1] "
                         "(default 0.01)")
     d.add_argument("--potential", choices=["exp", "power"], default=None,
                    help="excluded-volume form (default exp)")
@@ -381,6 +381,12 @@ def _run_options_given(args, parser):
             and getattr(args, a.dest, a.default) != a.default]
 
 
+def moment_text(x):
+    """A second moment (or length) for a table: 4 decimals, or 6 significant digits for
+    spheres far from 1 a, whose M scales as the radius squared."""
+    return f"{x:.4f}" if 1e-2 <= abs(x) < 1e7 else f"{x:.6g}"
+
+
 def _cmd_dry(args, parser):
     import signal
     from .protocol import dry, off_droplet_summary
@@ -429,12 +435,11 @@ def _cmd_dry(args, parser):
         print(f"omm-colloid: interrupted ({signal.Signals(signum).name}); the frames so far are "
               f"kept in {out}; {_how_to_go_on(out)}", file=sys.stderr)
         return 128 + signum
-    except ValueError as e:   # e.g. a resumed folder whose trajectory.dcd lost frames
+    except ValueError as e:   # a resumed folder whose checkpoint or DCD is damaged: bad input
         from .protocol import CheckpointDamaged
         advice = ("; the frames are readable (analyze), and --overwrite starts the run again"
                   if isinstance(e, CheckpointDamaged) else "")
-        print(f"omm-colloid: {out}: {e}{advice}", file=sys.stderr)
-        return 1
+        parser.error(f"{'--resume: ' if args.resume else ''}{out}: {e}{advice}")
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "
               f"{_how_to_go_on(out)}", file=sys.stderr)
@@ -443,19 +448,19 @@ def _cmd_dry(args, parser):
         with open(result.paths["final"]) as fh:
             sys.stdout.write(fh.read())
     else:
-        def num(x):   # 4 decimals, or 6 significant digits for spheres far from 1 a
-            return f"{x:.4f}" if 1e-2 <= abs(x) < 1e7 else f"{x:.6g}"
-
         c = result.critical
         crit = (f"critical volume {c['volume']:.4g} a^3 (frame {c['frame']}, "
-                f"M = {num(c['second_moment'])}, min angle {c['min_angle_deg']:.3f} deg)"
+                f"M = {moment_text(c['second_moment'])}, min angle {c['min_angle_deg']:.3f} deg)"
                 if c else "critical volume not in this run: its start is already jammed, below "
                 "it (the run it came from has it)" if getattr(result, "start_below_critical", False)
                 else "critical volume not reached")
         st = result.stability
         if st is not None:
+            from .protocol import NEGATIVE_CURVATURE
+            zero = (f", zero within the Hessian's error: a saddle has one below "
+                    f"-{NEGATIVE_CURVATURE:g}" if st["lowest_eigenvalue"] < 0 else "")
             crit += (f"\nfinal packing: a minimum (lowest Hessian eigenvalue "
-                     f"{st['lowest_eigenvalue']:.3g} gamma_D)" if st["minimum"] else
+                     f"{st['lowest_eigenvalue']:.3g} gamma_D{zero})" if st["minimum"] else
                      f"\nfinal packing: a SADDLE ({st['n_negative']} negative Hessian "
                      f"eigenvalues, lowest {st['lowest_eigenvalue']:.3g} gamma_D)")
         ev = getattr(result, "evolver", None) or {}
@@ -475,7 +480,7 @@ def _cmd_dry(args, parser):
                      f"tolerance {rx['tolerance']:.3g} (frames.csv max_force)")
         print(f"N = {colloids.n}: {result.status} ({result.end_reason}) after "
               f"{len(result.frames)} frames, {result.wall_s:.1f} s\n"
-              f"final second moment M = {num(result.second_moment)} a^2, "
+              f"final second moment M = {moment_text(result.second_moment)} a^2, "
               f"{result.n_contacts} contact{'' if result.n_contacts == 1 else 's'}, max overlap {100 * result.max_overlap:.3f} % of d0\n"
               f"{crit}\nfiles in {out}: topology.pdb trajectory.dcd frames.csv final.json")
     if result.status == "failed":

@@ -150,8 +150,11 @@ def _cmd_compare(args, parser):
         print(json_text(rows))
         return 0
 
+    from .cli import moment_text
+
     def cell(v, fmt):
-        return "-" if v is None else ("yes" if v else "no") if isinstance(v, bool) else fmt % v
+        return ("-" if v is None else ("yes" if v else "no") if isinstance(v, bool) else
+                moment_text(v) if fmt == "M" else fmt % v)
 
     def pct(v, fmt):
         return cell(None if v is None else 100 * v, fmt)
@@ -162,9 +165,9 @@ def _cmd_compare(args, parser):
           f"{'deficit':>8} {'same':>4}")
     for r in rows:
         print(f"{r['run']:<{width}} {r['n']:>4} {str(r['status']):<11} "
-              f"{cell(r['second_moment'], '%.4f'):>10} "
-              f"{cell(r['second_moment_at_contact'], '%.4f'):>10} "
-              f"{cell(r['min_moment'], '%.4f'):>10} "
+              f"{cell(r['second_moment'], 'M'):>10} "
+              f"{cell(r['second_moment_at_contact'], 'M'):>10} "
+              f"{cell(r['min_moment'], 'M'):>10} "
               f"{pct(r['moment_excess'], '%+.3f%%'):>9} "
               f"{pct(r['moment_excess_at_contact'], '%+.3f%%'):>9} "
               f"{cell(r['same_as_min_moment'], '%s'):>4}  "

@@ -116,7 +116,8 @@ class Backend:
     component, at most ``max_iterations`` iterations per call, at most ``max_relax_rounds``
     calls) until the largest per-particle force ``max_i |dU/dr_i|`` is below
     ``settings.force_tol`` (gamma_D a), and returns ``(positions (N, 3) in a, energy in
-    gamma_D a^2, largest force in gamma_D a)``. Everything is double precision.
+    gamma_D a^2, largest force in gamma_D a)``. Everything is double precision, on one
+    thread (the BLAS and OpenMP pools limited to ``settings.threads``, which is 1).
     """
 
     def __init__(self, colloids, settings):
@@ -128,6 +129,11 @@ class Backend:
         self.state = None
         self.positions = None
         self.n_evaluations = 0
+        from threadpoolctl import ThreadpoolController
+        # one thread (settings.threads: this engine runs one): the BLAS and OpenMP pools that
+        # NumPy and SciPy's L-BFGS-B call into, whose threads, one per core by default, made a
+        # drying of N = 4 8-12 times slower on a 2-core machine with other work beside it
+        self._threads = ThreadpoolController()
 
     def set_positions(self, pos):
         self.positions = np.array(pos, dtype=float).reshape(self.colloids.n, 3)
@@ -154,6 +160,11 @@ class Backend:
         s = self.settings
         if self.state is None or self.positions is None:
             raise RuntimeError("set_positions and set_droplet before relax")
+        with self._threads.limit(limits=s.threads):
+            return self._relax()
+
+    def _relax(self):
+        s = self.settings
         x = self.positions.ravel()
         for _ in range(s.max_relax_rounds):
             res = minimize(self._fun, x, jac=True, method="L-BFGS-B",

@@ -1062,13 +1062,15 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     droplet_loaded = False   # a resumed run ended before its first step has not loaded it
     bar = None
     need = steps_to_end(schedule, end_ratio, s)   # (None: no bound)
+    # the notes that the run will reach max_steps: for a run kept in a folder or shown
+    notes = bool(out_dir) or bool(progress)
+    if notes and need is not None and need > max_steps:
+        print(f"omm-colloid: note: a volume step of {schedule.dv:g} takes at least {need} "
+              "steps after the critical volume before the end test can fire (the volume "
+              f"falling by a factor {min(end_ratio, 1.0 / s.liquid_gone_fraction):g}), "
+              f"more than max_steps {max_steps}: the run will stop at the cap",
+              file=sys.stderr)
     if progress:
-        if need is not None and need > max_steps:
-            print(f"omm-colloid: note: a volume step of {schedule.dv:g} takes at least {need} "
-                  "steps after the critical volume before the end test can fire (the volume "
-                  f"falling by a factor {min(end_ratio, 1.0 / s.liquid_gone_fraction):g}), "
-                  f"more than max_steps {max_steps}: the run will stop at the cap",
-                  file=sys.stderr)
         from tqdm import tqdm
         bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}",
                    initial=len(frames))
@@ -1192,13 +1194,13 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     critical = {"frame": row["frame"], "volume": V, "droplet_radius": R,
                                 "second_moment": row["second_moment"],
                                 "min_angle_deg": row["min_angle_deg"], "positions": pos.tolist()}
-                    if bar is not None and need is not None and need <= max_steps < step + need:
-                        bar.write(f"omm-colloid: note: the critical volume came at step {step}; "
-                                  f"the end test needs at least {need} more steps, and "
-                                  f"{max_steps - step} are left of max_steps: the run will "
-                                  "stop at the cap unless another end (liquid gone, linear "
-                                  "law invalid) comes first",
-                                  file=sys.stderr)
+                    if notes and need is not None and need <= max_steps < step + need:
+                        (bar.write if bar is not None else print)(
+                            f"omm-colloid: note: the critical volume came at step {step}; the "
+                            f"end test needs at least {need} more steps, and "
+                            f"{max_steps - step} are left of max_steps: the run will stop at "
+                            "the cap unless another end (liquid gone, linear law invalid) "
+                            "comes first", file=sys.stderr)
                     if row["frame"] == 0 and start_record is not None:
                         # a given start already jammed: V_c lies at or above it, not in this
                         # run; the ramp goes on as below V_c, but no critical volume is reported
@@ -1246,11 +1248,17 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                                     crit="yes" if critical else "no", refresh=False)
             else:
                 reason = "max_steps reached"
-                if critical is None:   # still floating: not a final cluster
-                    status = "failed"
+                status = "failed"   # the end test has not fired: not a final cluster
+                if critical is None:   # still floating
                     reason += " before the critical volume"
                     message = (f"the cap of {max_steps} volume steps (max_steps) was reached "
                                f"before the critical volume, at volume {V:.6g}")
+                else:
+                    reason += " before the end test"
+                    message = (f"the cap of {max_steps} volume steps (max_steps) was reached "
+                               f"after the critical volume, at volume {V:.6g}, before the "
+                               f"packing stayed unchanged while the volume fell by "
+                               f"{end_ratio:g}: the last packing is not a final cluster")
             body_done = True
         finally:
             if bar is not None:

@@ -115,6 +115,32 @@ def test_backend_relaxes_below_force_tol():
     assert b.topology.getNumAtoms() == 5
 
 
+def test_backend_relaxes_on_one_thread(monkeypatch):
+    """The BLAS and OpenMP pools run one thread in relax() (settings.threads, 1 for this
+    engine), whatever the process had, and the process's own settings come back after it.
+    Their default, a thread per core, had made a drying of N = 4 six times slower with two
+    of them side by side on a 2-core machine (49 s against 8 s)."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+    seen = []
+    minimize = ne.minimize
+
+    def recording(*args, **kwargs):
+        seen.append({p["internal_api"]: p["num_threads"] for p in threadpool_info()})
+        return minimize(*args, **kwargs)
+    monkeypatch.setattr(ne, "minimize", recording)
+    c = Colloids.uniform(4, 90.0)
+    b = ne.Backend(c, DryingSettings(engine="numpy"))
+    state = DropletState(2.0, c.a, c.theta_deg)
+    b.set_droplet(state)
+    b.set_positions(np.eye(4, 3) * 3.0 + np.array([0.0, 0.0, 0.1]))
+    with threadpool_limits(limits=2):   # as on a machine of two cores or more
+        before = {p["internal_api"]: p["num_threads"] for p in threadpool_info()}
+        b.relax()
+        after = {p["internal_api"]: p["num_threads"] for p in threadpool_info()}
+    assert before and set(before.values()) == {2} and after == before
+    assert seen and all(set(pools.values()) == {1} for pools in seen), seen
+
+
 @pytest.mark.parametrize("n", [4, 5, 6, 7, 8, 9])
 def test_engines_give_the_same_packing(n):
     from omm_colloid.comparison import same_packing

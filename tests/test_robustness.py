@@ -243,8 +243,10 @@ def test_a_volume_step_too_small_to_end_within_max_steps_is_said_up_front(tmp_pa
     after V_c, at least ceil(ln 100 / -ln 0.99) = 459 steps, so the run is bound to stop at
     the cap; a note says so before the first step (it was said only at the end), as for
     ``dry --dv 1e-4`` (46050 > 20000); with max_steps 600, a note at V_c (step 355), from
-    which 459 steps overrun the cap (the review). The defaults: no note; an adaptive schedule
-    or a stop at V_c: no bound."""
+    which 459 steps overrun the cap (the review), and the run is "failed": the end test has
+    not fired, so its last packing is no final cluster (it had been "completed"). The notes
+    come for a run kept in a folder or shown with a progress bar, --quiet too. The defaults:
+    no note; an adaptive schedule or a stop at V_c: no bound."""
     import math
     from omm_colloid.protocol import DryingSettings, steps_to_end
     from omm_colloid.schedules import Adaptive, Geometric
@@ -264,22 +266,52 @@ def test_a_volume_step_too_small_to_end_within_max_steps_is_said_up_front(tmp_pa
     assert "more than max_steps 300: the run will stop at the cap" in note[0]
     assert r.end_reason.startswith("max_steps reached")
     # 459 steps are fewer than the cap, but V_c comes at step 355 of 600
-    r = dry(Colloids.uniform(4, 90.0), DryingSettings(max_steps=600), progress=True)
+    r = dry(Colloids.uniform(4, 90.0), DryingSettings(max_steps=600),
+            out_dir=str(tmp_path / "cap"))
     k = r.critical["frame"]
     note = [ln for ln in capsys.readouterr().err.splitlines() if "note:" in ln]
     assert note == [f"omm-colloid: note: the critical volume came at step {k}; the end test "
                     f"needs at least 459 more steps, and {600 - k} are left of max_steps: the "
                     "run will stop at the cap unless another end (liquid gone, linear law "
                     "invalid) comes first"], note
-    assert k + 459 > 600 and r.end_reason == "max_steps reached"
+    assert k + 459 > 600 and r.end_reason == "max_steps reached before the end test"
+    assert r.status == "failed" and r.stability is None   # (it had been "completed")
+    assert "after the critical volume" in r.message and "not a final cluster" in r.message
+    dry(Colloids.uniform(4, 90.0), DryingSettings(max_steps=600))   # kept nowhere: no note
+    assert "note:" not in capsys.readouterr().err
     p = _cli("dry", "-n", "4", "--out", "d", cwd=tmp_path)
     assert p.returncode == 0 and "note:" not in p.stderr
     p = subprocess.Popen([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "4", "--dv",
-                          "1e-4", "--out", "e"], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+                          "1e-4", "--out", "e", "--quiet"], cwd=tmp_path,
+                         stderr=subprocess.PIPE, text=True)   # (--quiet had hidden it)
     first = p.stderr.readline()   # then stopped: the run would take its 20000 steps
     p.terminate()
     p.communicate()
     assert "a volume step of 0.0001 takes at least 46050 steps" in first
+
+
+def test_resume_of_a_damaged_checkpoint_is_bad_input(tmp_path):
+    """``dry --resume DIR`` whose checkpoint.json is damaged: exit 2 and the command line's
+    one-line error, as for every other bad input (it had been exit 1, in another form, the
+    review); the folder is left as it was."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 30
+    out = tmp_path / "cut"
+    dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out), should_stop=stop)
+    (out / "checkpoint.json").write_text("{")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    p = _cli("dry", "--resume", "cut", cwd=tmp_path)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert lines[0].startswith("omm-colloid dry: error: --resume: cut: cannot resume: "
+                               "checkpoint.json or frames.csv is damaged")
+    assert "--overwrite starts the run again" in lines[0]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
 def test_resume_refuses_the_options_it_would_ignore(tmp_path, capsys):
