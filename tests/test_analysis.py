@@ -549,3 +549,26 @@ def test_cli_start_from_a_corrupt_dcd_is_one_line(n4_run, tmp_path):
     assert p.returncode == 2 and len(lines) == 1, p.stderr
     assert "--start-from" in lines[0] and "Reading DCD header failed" in lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_the_summaries_show_small_spheres_and_flat_modes(tmp_path, capsys):
+    """Spheres of radius 0.01 a: compare prints M, M contact and M_2 to 6 digits (their four
+    decimals had read 0.0009 for each); the mixed-wettability run of the README, whose
+    lowest Hessian eigenvalue is -5e-6 gamma_D, says that "a minimum" has it zero within the
+    Hessian's error (the review: a negative number beside "a minimum" read as a
+    contradiction)."""
+    from omm_colloid.cli import main
+    out = tmp_path / "tiny"
+    assert main(["dry", "-n", "5", "--radii", "0.01,0.01,0.01,0.01,0.01", "--out", str(out),
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(out)]) == 0
+    row = capsys.readouterr().out.splitlines()[1].split()
+    m, m_contact, m_2 = (float(x) for x in row[3:6])
+    assert 9e-4 < m_2 < 1e-3 and len(row[5]) >= 9   # 0.000933333, not 0.0009
+    assert m == pytest.approx(m_2, rel=1e-3) and m_contact == pytest.approx(m_2, rel=1e-4)
+    assert main(["dry", "-n", "9", "--contact-angles", "160,160,20,20,20,20,20,20,20",
+                 "--out", str(tmp_path / "mixed"), "--quiet"]) == 0
+    line = [ln for ln in capsys.readouterr().out.splitlines() if "final packing" in ln][0]
+    assert line.startswith("final packing: a minimum (lowest Hessian eigenvalue -")
+    assert "zero within the Hessian's error: a saddle has one below -0.01" in line
