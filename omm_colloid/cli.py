@@ -54,14 +54,14 @@ DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": 
                 "dv": 0.01, "potential": "exp", "law": "fd", "regularization": 0.05,
                 "platform": "auto", "engine": "openmm", "out": None, "repulsion": None,
                 "shake": 0.0, "saddle_kick": 3e-4, "engine_options": None, "minimizer": "lbfgs",
-                "threads": 1}
+                "threads": 1, "max_steps": 20000}
 
 
 #: the flag (or --config key) of each DryingSettings field that ``dry`` takes
 DRY_FLAGS = {"dv": "--dv", "regularization": "--regularization", "saddle_kick": "--saddle-kick",
              "seed": "--seed", "threads": "--threads", "potential": "--potential",
              "law": "--law", "engine": "--engine", "platform": "--platform",
-             "minimizer": "--minimizer", "shake": "shake"}
+             "minimizer": "--minimizer", "shake": "shake", "max_steps": "--max-steps"}
 
 
 def add_sphere_options(parser):
@@ -94,6 +94,9 @@ def register(sub):
                    help="capillary law: fd = paper eq. (fd), volume = MODEL.md energy (default fd)")
     d.add_argument("--regularization", default=None,
                    help="floor of the free area D as a fraction of 4 pi R^2 (default 0.05)")
+    d.add_argument("--max-steps", dest="max_steps", default=None, metavar="K",
+                   help="cap on the volume steps (default 20000); a run that reaches it before "
+                        "its end test fired is \"failed\"")
     d.add_argument("--saddle-kick", dest="saddle_kick", default=None, metavar="A",
                    help="RMS random tangential displacement (a) every 10th step that lets the "
                         "minimiser leave symmetric saddles; 0 switches it off (default 3e-4)")
@@ -205,6 +208,7 @@ def _parse_dry(args, parser):
     reg = number("regularization", float, "--regularization")
     shake = number("shake", float, "shake")
     kick = number("saddle_kick", float, "--saddle-kick")
+    max_steps = number("max_steps", int, "--max-steps")
     try:
         if opts["contact_angles"] is not None:
             angles = _float_list(str(opts["contact_angles"]), "--contact-angles")
@@ -269,7 +273,8 @@ def _parse_dry(args, parser):
                               regularization=reg, platform=opts["platform"], seed=seed,
                               engine=opts["engine"], repulsion=dict(rep), shake=shake,
                               saddle_kick=kick, engine_options=eopts,
-                              minimizer=opts["minimizer"], threads=threads)
+                              minimizer=opts["minimizer"], threads=threads,
+                              max_steps=max_steps)
     try:   # ranges and choices: dv, seed, engine, platform, minimizer, threads, ...
         check_settings(settings, colloids, names=DRY_FLAGS)
     except ValueError as e:

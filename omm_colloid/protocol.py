@@ -1068,7 +1068,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         print(f"omm-colloid: note: a volume step of {schedule.dv:g} takes at least {need} "
               "steps after the critical volume before the end test can fire (the volume "
               f"falling by a factor {min(end_ratio, 1.0 / s.liquid_gone_fraction):g}), "
-              f"more than max_steps {max_steps}: the run will stop at the cap",
+              f"more than max_steps {max_steps}: the run will stop at the cap (dry "
+              "--max-steps raises it)",
               file=sys.stderr)
     if progress:
         from tqdm import tqdm
@@ -1200,7 +1201,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             f"end test needs at least {need} more steps, and "
                             f"{max_steps - step} are left of max_steps: the run will stop at "
                             "the cap unless another end (liquid gone, linear law invalid) "
-                            "comes first", file=sys.stderr)
+                            "comes first (dry --max-steps raises it)", file=sys.stderr)
                     if row["frame"] == 0 and start_record is not None:
                         # a given start already jammed: V_c lies at or above it, not in this
                         # run; the ramp goes on as below V_c, but no critical volume is reported

@@ -273,7 +273,7 @@ def test_a_volume_step_too_small_to_end_within_max_steps_is_said_up_front(tmp_pa
     assert note == [f"omm-colloid: note: the critical volume came at step {k}; the end test "
                     f"needs at least 459 more steps, and {600 - k} are left of max_steps: the "
                     "run will stop at the cap unless another end (liquid gone, linear law "
-                    "invalid) comes first"], note
+                    "invalid) comes first (dry --max-steps raises it)"], note
     assert k + 459 > 600 and r.end_reason == "max_steps reached before the end test"
     assert r.status == "failed" and r.stability is None   # (it had been "completed")
     assert "after the critical volume" in r.message and "not a final cluster" in r.message
@@ -288,6 +288,25 @@ def test_a_volume_step_too_small_to_end_within_max_steps_is_said_up_front(tmp_pa
     p.terminate()
     p.communicate()
     assert "a volume step of 0.0001 takes at least 46050 steps" in first
+
+
+def test_the_step_cap_is_an_option_and_a_config_key(tmp_path):
+    """``dry --max-steps K`` (and ``max_steps`` in a --config): the cap on volume steps, which
+    a small --dv needs raised (the notes name it); it had been the API's alone. 0 and 2.5 are
+    refused in one line; a run that reaches it before V_c is "failed", exit 1."""
+    p = _cli("dry", "-n", "4", "--max-steps", "50", "--out", "o", "--quiet", cwd=tmp_path)
+    fin = json.loads((tmp_path / "o" / "final.json").read_text())
+    assert p.returncode == 1 and fin["status"] == "failed" and fin["n_frames"] == 51
+    assert fin["parameters"]["max_steps"] == 50 and "dry --max-steps raises it" in p.stderr
+    (tmp_path / "cap.toml").write_text("n = 4\nmax_steps = 40\n")
+    p = _cli("dry", "--config", "cap.toml", "--out", "c", "--quiet", cwd=tmp_path)
+    assert json.loads((tmp_path / "c" / "final.json").read_text())["n_frames"] == 41
+    for bad, needle in (("0", "--max-steps: must be at least 1, got 0"),
+                        ("2.5", "--max-steps: not an integer: '2.5'")):
+        p = _cli("dry", "-n", "4", "--max-steps", bad, "--out", "x", cwd=tmp_path)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_resume_of_a_damaged_checkpoint_is_bad_input(tmp_path):
