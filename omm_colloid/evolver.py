@@ -368,8 +368,8 @@ def _fibonacci(n):
 
 
 #: most free-surface vertices a start mesh may have (:func:`contact_mesh`); the engine's
-#: meshes have 1e3-2e3 (runs/EVOLVER_RECORD.md). A spacing of 1e-3 a on a droplet of radius
-#: 1.7 a asked for 4e7, and the mesh was built for more than 10 min in 5 GB without end.
+#: meshes have 1e3-2e3 (runs/EVOLVER_RECORD.md). A spacing of 1e-3 a on the start droplet of
+#: N = 4 (radius 1.2 a) asked for 2.1e7, and the mesh was built for more than 10 min in 5 GB.
 MAX_MESH_VERTICES = 1_000_000
 
 
