@@ -41,7 +41,7 @@ import warnings
 import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 
-from .output import PDB_FIELD_ERROR, pdb_field_error, read_final, read_frame_rows
+from .output import PDB_FIELD_ERROR, UNENDED, pdb_field_error, read_final, read_frame_rows
 from .packing import CONTACT_TOLERANCE, contact_pairs, second_moment
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
@@ -210,7 +210,7 @@ def load_run(run_dir, final=None):
             raise
     held = u.trajectory.n_frames
     if recorded is not None and (held < recorded or held > recorded
-                                 and fin.get("status") not in ("running", "interrupted")):
+                                 and fin.get("status") not in UNENDED):
         raise ValueError(f"{traj} holds {held} frames, final.json records {recorded}: " + (
             "the file is truncated" if held < recorded else
             f"they are not the files of one run (its status is {fin.get('status')!r})"))

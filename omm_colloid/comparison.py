@@ -229,7 +229,7 @@ def compare_run(run_dir, min_moment=None):
     fields are damaged (:func:`_final_problem`: wrong types, positions of the wrong shape).
     """
     from .packing import load_reference_packing, min_angle_deg, reference_angle_deg
-    from .output import read_final
+    from .output import UNENDED, read_final
 
     fin = read_final(run_dir)
     if not fin:
@@ -256,7 +256,7 @@ def compare_run(run_dir, min_moment=None):
         from .protocol import resume_problem
         notes.append(f"run {out['status']}: no final cluster to compare"
                      + (" (dry --resume DIR finishes it)"   # (only where it can)
-                        if out["status"] in ("interrupted", "running")
+                        if out["status"] in UNENDED
                         and resume_problem(run_dir, fin) is None else ""))
     elif 2 <= n <= MAX_N and m is not None and np.all(np.isfinite(pos)):
         ref = min_moment(n)

@@ -21,7 +21,7 @@ import numpy as np
 from openmm import app, unit
 
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
-           "json_text", "check_out_dir", "out_dir_problem", "read_final", "read_frame_rows"]
+           "json_text", "check_out_dir", "out_dir_problem", "read_final", "read_frame_rows", "UNENDED"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
@@ -362,6 +362,11 @@ class RunWriter:
 
     def write_final(self, data):
         write_json(self.paths["final"], data)
+
+
+#: the statuses of a run that has not ended (final.json): still going, or killed after a
+#: checkpoint ("running"), or stopped with its frames kept ("interrupted")
+UNENDED = ("running", "interrupted")
 
 
 def read_frame_rows(out_dir, first=None):

@@ -59,7 +59,7 @@ from . import __version__
 from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
                      check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
-from .output import RunWriter, read_final, still_running
+from .output import UNENDED, RunWriter, read_final, read_frame_rows, still_running
 from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
@@ -862,7 +862,7 @@ def resume_problem(out_dir, fin):
     if status == "interrupted" and not has_checkpoint:
         return (f"the run in {out_dir} was interrupted before its first step: there is nothing "
                 "to resume, and --overwrite starts it again")
-    if not has_checkpoint or status not in ("interrupted", "running"):
+    if not has_checkpoint or status not in UNENDED:
         return f"the run in {out_dir} has status {status!r}, not an interrupted run with a checkpoint"
     return None
 
@@ -1409,7 +1409,6 @@ def read_frames(out_dir, first=None):
     empty field, a column added after the row was written, is nan); ``first``: only the
     first that many rows (:func:`omm_colloid.output.read_frame_rows`). ValueError naming
     the file and line where a field is not a number."""
-    from .output import read_frame_rows
     frames = []
     for i, r in enumerate(read_frame_rows(out_dir, first)):
         try:

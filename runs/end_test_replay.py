@@ -24,7 +24,7 @@ import numpy as np
 
 from omm_colloid.analysis import _quiet_failed_readers, load_run
 from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.output import read_final
+from omm_colloid.output import UNENDED, read_final
 from omm_colloid.protocol import read_frames, replay_end_test
 from omm_colloid.script_options import existing_dir, integer, number, out_file
 
@@ -47,7 +47,7 @@ def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):
     rows, u = read_frames(run_dir), load_run(run_dir, fin)
     n = min(len(rows), len(u.trajectory))
     k_c = fin["critical"]["frame"]
-    if fin.get("status") not in ("running", "interrupted") and len(rows) != fin.get("n_frames"):
+    if fin.get("status") not in UNENDED and len(rows) != fin.get("n_frames"):
         raise ValueError(f"{os.path.join(run_dir, 'frames.csv')} holds {len(rows)} frames, "
                          f"final.json records {fin.get('n_frames')}")   # (the DCD: load_run)
     if not n > k_c:

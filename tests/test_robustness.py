@@ -25,6 +25,20 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
+def _interrupted_n4(out):
+    """``out``: a drying of N = 4 (seed 0) stopped cleanly after 30 steps, with a checkpoint."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 30
+    assert dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out),
+               should_stop=stop).status == "interrupted"
+    return out
+
+
 def _dcd_frames(out):
     import MDAnalysis as mda
     with warnings.catch_warnings():
@@ -313,15 +327,7 @@ def test_resume_of_a_damaged_checkpoint_is_bad_input(tmp_path):
     """``dry --resume DIR`` whose checkpoint.json is damaged: exit 2 and the command line's
     one-line error, as for every other bad input (it had been exit 1, in another form, the
     review); the folder is left as it was."""
-    from omm_colloid.protocol import DryingSettings, dry
-    from omm_colloid.system import Colloids
-    calls = [0]
-
-    def stop():
-        calls[0] += 1
-        return calls[0] > 30
-    out = tmp_path / "cut"
-    dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out), should_stop=stop)
+    out = _interrupted_n4(tmp_path / "cut")
     (out / "checkpoint.json").write_text("{")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     p = _cli("dry", "--resume", "cut", cwd=tmp_path)
@@ -338,15 +344,7 @@ def test_resume_refuses_the_options_it_would_ignore(tmp_path, capsys):
     options given beside --resume are refused, named in one line (they had been ignored
     without a word); the folder is left as it was; --resume DIR --quiet resumes it."""
     from omm_colloid.cli import main
-    from omm_colloid.protocol import DryingSettings, dry
-    from omm_colloid.system import Colloids
-    calls = [0]
-
-    def stop():
-        calls[0] += 1
-        return calls[0] > 30
-    out = tmp_path / "cut"
-    dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out), should_stop=stop)
+    out = _interrupted_n4(tmp_path / "cut")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     for extra, named in ((["-n", "9", "--dv", "0.02"], "-n, --dv"),
                          (["--engine-option", "p=3000"], "--engine-option"),
