@@ -272,7 +272,29 @@ def check_options(options):
             raise ValueError(f"Evolver option {key}: {v!r} is not {kind}")
         if key in EVOLVER_RANGES:
             number_in(v, f"Evolver option {key}", int if whole else float, *EVOLVER_RANGES[key])
+        if key == "mesh_upkeep":
+            _check_upkeep(v)
     return options
+
+
+def _check_upkeep(commands):
+    """ValueError (one line) unless ``commands`` (the ``mesh_upkeep`` option) can go inside
+    a round's command line: one line, its braces and double quotes closed, no quit command
+    (Evolver had exited on a stray brace at the first step, naming only the round's line)."""
+    depth, quoted = 0, False
+    for ch in commands:
+        quoted ^= ch == '"'
+        depth += 0 if quoted else (ch == "{") - (ch == "}")
+        if depth < 0:
+            break
+    tokens = {t.strip() for t in commands.replace("{", ";").replace("}", ";").split(";")}
+    why = ("is more than one line" if "\n" in commands or "\r" in commands else
+           "has an unclosed double quote" if quoted else
+           "has unbalanced braces" if depth else
+           "quits Surface Evolver" if tokens & {"q", "quit", "bye"} else None)
+    if why:
+        raise ValueError(f"Evolver option mesh_upkeep: {commands!r} {why} (it is Evolver "
+                         "commands run inside each round, e.g. 'u; V')")
 
 
 _MARK = "@@OMMC_DONE@@"
