@@ -65,7 +65,7 @@ from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule, check_schedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
                       second_moment, second_moment_at_contact, shape_distance)
-from .signals import REPEAT_GRACE_S, install_signal_handlers, restore_signal_handlers
+from .signals import StopRequest, install_signal_handlers, restore_signal_handlers
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
@@ -763,15 +763,18 @@ def stop_if_interrupted(result):
 class _Interrupt:
     """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly.
 
-    The same signal again more than :data:`REPEAT_GRACE_S` later (Ctrl-C pressed twice)
-    stops at once, with KeyboardInterrupt(signal number); within that second it is the same
+    The same signal again more than :data:`~omm_colloid.signals.REPEAT_GRACE_S` later
+    (Ctrl-C pressed twice; :class:`~omm_colloid.signals.StopRequest`) stops at once, with KeyboardInterrupt(signal number); within that second it is the same
     request, sent twice (``timeout`` and ``kill -- -PGID`` signal the process and its group).
     """
 
     def __init__(self):
-        self.signum = None
-        self._first = None
+        self._request = StopRequest()
         self._old = {}
+
+    @property
+    def signum(self):
+        return self._request.signum
 
     def __enter__(self):
         import signal
@@ -782,9 +785,7 @@ class _Interrupt:
         import signal
         global _SIGNAL_SEEN
         _SIGNAL_SEEN = _SIGNAL_SEEN or signum
-        if self.signum is None:
-            self.signum, self._first = signum, time.monotonic()
-        elif signum == self.signum and time.monotonic() - self._first > REPEAT_GRACE_S:
+        if self._request.note(signum):
             signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
             raise KeyboardInterrupt(signum)
         # a signal of the other kind (Ctrl-C reaches a pool's workers, then their parent

@@ -6,10 +6,9 @@ line and 128 + 15 as Ctrl-C does, instead of killing it without a word.
 """
 from __future__ import annotations
 
-import math
 import time
 
-__all__ = ["REPEAT_GRACE_S", "InterruptOnce", "interrupt_once", "install_signal_handlers",
+__all__ = ["REPEAT_GRACE_S", "StopRequest", "InterruptOnce", "interrupt_once", "install_signal_handlers",
            "restore_signal_handlers", "default_handlers", "interrupt_signal", "WorkerLost",
            "in_job", "leave_signal", "deferred_signals"]
 
@@ -41,6 +40,30 @@ def restore_signal_handlers(old):
 REPEAT_GRACE_S = 1.0
 
 
+class StopRequest:
+    """The repeat-grace rule of stop signals, in one place: the first signal noted is the
+    request (``signum``, None before); the same signal again within :data:`REPEAT_GRACE_S`
+    of it is the same request, sent twice (``timeout`` and ``kill -- -PGID`` signal a
+    process and its group); later, it is pressed again (Ctrl-C twice: stop at once).
+    ``StopRequest(signum)`` notes ``signum`` at once. :class:`InterruptOnce`,
+    :class:`deferred_signals` and the drying loop's handler (``protocol._Interrupt``) use it."""
+
+    def __init__(self, signum=None):
+        self.signum, self._at = None, None
+        if signum is not None:
+            self.note(signum)
+
+    def note(self, signum):
+        """Note ``signum``: True when it is this request's signal pressed again (more than
+        :data:`REPEAT_GRACE_S` after the request), else False (the request itself, the same
+        again within the grace, or a signal of the other kind)."""
+        now = time.monotonic()
+        if self.signum is None:
+            self.signum, self._at = signum, now
+            return False
+        return signum == self.signum and now - self._at > REPEAT_GRACE_S
+
+
 class InterruptOnce:
     """A signal handler that raises KeyboardInterrupt(signal number) in the main thread, once
     per request: the same signal again within :data:`REPEAT_GRACE_S` of the first (``timeout``
@@ -48,13 +71,13 @@ class InterruptOnce:
     again (Ctrl-C pressed twice: stop at once). For the parents of job pools and sweeps."""
 
     def __init__(self):
-        self._first = {}
+        self._requests = {}   # signal: its last request (:class:`StopRequest`)
 
     def __call__(self, signum, frame):
-        now = time.monotonic()
-        if now - self._first.get(signum, -math.inf) <= REPEAT_GRACE_S:
+        request = self._requests.get(signum)
+        if request is not None and not request.note(signum):
             return
-        self._first[signum] = now
+        self._requests[signum] = StopRequest(signum)
         raise KeyboardInterrupt(signum)
 
 
@@ -85,15 +108,17 @@ class deferred_signals:
 
     def __enter__(self):
         import signal
-        self.signum, first = None, [0.0]
+        self._request = StopRequest()
 
         def note(signum, frame):
-            if self.signum is None:
-                self.signum, first[0] = signum, time.monotonic()
-            elif signum == self.signum and time.monotonic() - first[0] > REPEAT_GRACE_S:
+            if self._request.note(signum):
                 raise KeyboardInterrupt(signum)   # pressed again: stop at once (the review)
         self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), note)
         return self
+
+    @property
+    def signum(self):
+        return self._request.signum
 
     def __exit__(self, *exc):
         restore_signal_handlers(self._old)

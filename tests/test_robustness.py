@@ -52,8 +52,8 @@ def test_a_repeated_stop_signal_within_the_grace_is_one_request(monkeypatch):
     """``timeout`` and ``kill -- -PGID`` deliver SIGTERM twice (to the process and to its
     group): within ``REPEAT_GRACE_S`` the second is the same request, and the step is still
     finished; the same signal later (Ctrl-C pressed again) stops at once, naming it."""
-    from omm_colloid import protocol
-    monkeypatch.setattr(protocol, "REPEAT_GRACE_S", 0.2)
+    from omm_colloid import protocol, signals
+    monkeypatch.setattr(signals, "REPEAT_GRACE_S", 0.2)   # the rule's one place: StopRequest
     before = signal.getsignal(signal.SIGTERM)
     with protocol._Interrupt() as stop:
         os.kill(os.getpid(), signal.SIGTERM)
@@ -212,6 +212,22 @@ def test_a_pool_parent_takes_a_repeated_signal_as_one(monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         h(signal.SIGTERM, None)
 
+
+
+def test_the_repeat_grace_rule_is_one_stop_request(monkeypatch):
+    """StopRequest, the rule InterruptOnce, deferred_signals and the drying's handler share:
+    the first signal is the request; it again within the grace, or a signal of the other
+    kind, is not pressed again; the same signal after the grace is."""
+    from omm_colloid import signals
+    monkeypatch.setattr(signals, "REPEAT_GRACE_S", 0.2)
+    request = signals.StopRequest()
+    assert request.signum is None
+    assert not request.note(signal.SIGINT) and request.signum == signal.SIGINT
+    assert not request.note(signal.SIGINT)        # the copy
+    time.sleep(0.3)
+    assert not request.note(signal.SIGTERM)       # the other kind: never
+    assert request.note(signal.SIGINT) and request.signum == signal.SIGINT
+    assert signals.StopRequest(signal.SIGTERM).signum == signal.SIGTERM
 
 def test_a_resumed_run_killed_hard_resumes_again_from_its_checkpoint(tmp_path):
     """A resumed run killed without a checkpoint of its own (SIGKILL) has appended frames after
