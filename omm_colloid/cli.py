@@ -179,7 +179,8 @@ def _load_config(path, fail):
 
 def _parse_dry(args, parser):
     """Merge defaults < config < command line; validate everything before any work (exit 2)."""
-    from .protocol import DryingSettings, check_engine_options, check_settings
+    from .protocol import (DryingSettings, check_dv_max_needs_adaptive, check_engine_options,
+                           check_settings)
     from .forces import check_repulsion
     from .output import out_dir_problem
     from .system import Colloids
@@ -295,10 +296,13 @@ def _parse_dry(args, parser):
                               saddle_kick=kick, engine_options=eopts,
                               minimizer=opts["minimizer"], threads=threads,
                               max_steps=max_steps, adaptive=opts["adaptive"], dv_max=dv_max)
-    if (args.dv_max is not None or "dv_max" in config) and opts["adaptive"] is False:
+    if args.dv_max is not None or "dv_max" in config:
         # (check_settings sees a value only where it is not the default; given, it is refused)
-        fail(f"{src('dv_max', '--dv-max')}: {opts['dv_max']} is given, but only the adaptive "
-             "schedule (--adaptive) takes larger steps")
+        try:
+            check_dv_max_needs_adaptive(opts["dv_max"], opts["adaptive"],
+                                        src("dv_max", "--dv-max"), "--adaptive")
+        except ValueError as e:
+            fail(str(e))
     try:   # ranges and choices: dv, seed, engine, platform, minimizer, threads, ...
         check_settings(settings, colloids, names={k: src(k, f) for k, f in DRY_FLAGS.items()})
     except ValueError as e:

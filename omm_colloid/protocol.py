@@ -237,9 +237,9 @@ def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=
     for key in ("adaptive", "stop_at_critical"):
         if not isinstance(getattr(s, key), bool):
             raise ValueError(f"{name(key)}: need True or False, got {getattr(s, key)!r}")
-    if new_run and not s.adaptive and s.dv_max != DryingSettings.dv_max:
-        raise ValueError(f"{name('dv_max')}: {s.dv_max:g} is given, but only the adaptive "
-                         f"schedule ({name('adaptive')}) takes larger steps")
+    if new_run and s.dv_max != DryingSettings.dv_max:   # (the default: given or not, unknown)
+        check_dv_max_needs_adaptive(f"{s.dv_max:g}", s.adaptive, name("dv_max"),
+                                    name("adaptive"))
     engines = ["openmm", *ENGINES]
     if s.engine not in engines:
         raise ValueError(f"{name('engine')}: {s.engine!r} is not available (available: "
@@ -266,6 +266,18 @@ def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=
             raise ValueError(f"{name(key)}: need a dict, got {getattr(s, key)!r}")
     check_repulsion(s.repulsion)
     check_engine_options(s.engine, s.engine_options)
+
+
+def check_dv_max_needs_adaptive(dv_max, adaptive, name="settings.dv_max",
+                                adaptive_name="settings.adaptive"):
+    """Raise ValueError (one line) for a largest step ``dv_max`` given (as the message shows
+    it; None: not given) while ``adaptive`` is False: only the adaptive schedule takes steps
+    larger than dv. :func:`check_settings` (a value other than the default) and
+    ``omm-colloid dry`` (any value given, with ``name`` its option or config key) refuse it
+    here, in one line."""
+    if dv_max is not None and adaptive is False:
+        raise ValueError(f"{name}: {dv_max} is given, but only the adaptive schedule "
+                         f"({adaptive_name}) takes larger steps")
 
 
 @dataclass
