@@ -18,7 +18,7 @@ import math
 import sys
 
 from .cli import _float_list, add_sphere_options
-from .ranges import parse_float, parse_range
+from .ranges import parse_float, parse_int, parse_range
 
 __all__ = ["register", "parse_range"]
 
@@ -61,7 +61,6 @@ def register(sub):
 def _int(text, what, parser, lo=None, hi=None):
     """``text`` as an int within ``lo..hi`` (:func:`~omm_colloid.ranges.parse_int`), else
     ``parser.error`` naming the option ``what``."""
-    from .ranges import parse_int
     try:
         v = parse_int(text)
     except (TypeError, ValueError):
