@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 import sys
 
-from omm_colloid.paper import PAPER_TABLE1, table1  # noqa: F401  (PAPER_TABLE1 re-exported)
+from omm_colloid.paper import table1
 from omm_colloid.cli import OneLineParser, quiet_pipe
 from omm_colloid.script_options import check_out_dir, integer, spheres
 
