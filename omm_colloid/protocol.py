@@ -776,8 +776,9 @@ class _Interrupt:
     """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly.
 
     The same signal again more than :data:`~omm_colloid.signals.REPEAT_GRACE_S` later
-    (Ctrl-C pressed twice; :class:`~omm_colloid.signals.StopRequest`) stops at once, with KeyboardInterrupt(signal number); within that second it is the same
-    request, sent twice (``timeout`` and ``kill -- -PGID`` signal the process and its group).
+    (Ctrl-C pressed twice; :class:`~omm_colloid.signals.StopRequest`) stops at once, with
+    KeyboardInterrupt(signal number); within that second it is the same request, sent twice
+    (``timeout`` and ``kill -- -PGID`` signal the process and its group).
     """
 
     def __init__(self):

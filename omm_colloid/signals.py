@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import time
 
-__all__ = ["REPEAT_GRACE_S", "StopRequest", "InterruptOnce", "interrupt_once", "install_signal_handlers",
-           "restore_signal_handlers", "default_handlers", "interrupt_signal", "WorkerLost",
-           "in_job", "leave_signal", "deferred_signals"]
+__all__ = ["REPEAT_GRACE_S", "StopRequest", "InterruptOnce", "interrupt_once",
+           "install_signal_handlers", "restore_signal_handlers", "default_handlers",
+           "interrupt_signal", "WorkerLost", "in_job", "leave_signal", "deferred_signals"]
 
 
 class WorkerLost(RuntimeError):
