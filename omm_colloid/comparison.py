@@ -78,6 +78,29 @@ class PackingComparison:
                 "reflection": bool(np.linalg.det(self.rotation) < 0)}
 
 
+def _checked_positions(p, name, center, scale_free):
+    """:func:`_prepare` of the argument ``name``, or ValueError (one line) where it is not the
+    positions of at least 2 spheres, shape (N, 3) or (3 N,) (a (3, N) array had been read as
+    other points), or they are not finite numbers (NaN had been a LinAlgError), or, scaled,
+    all at one point (nothing to scale: NaN)."""
+    try:
+        a = np.asarray(p, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: not an array of numbers: {p!r:.60}") from None
+    if not (a.ndim == 1 and a.size % 3 == 0 or a.ndim == 2 and a.shape[1] == 3) or a.size < 6:
+        raise ValueError(f"{name}: need the positions of at least 2 spheres, shape (N, 3) "
+                         f"or (3 N,), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        k = int(np.nonzero(~np.all(np.isfinite(a.reshape(-1, 3)), axis=1))[0][0])
+        raise ValueError(f"{name}: point {k} is not finite: {a.reshape(-1, 3)[k].tolist()}")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x = _prepare(a, center, scale_free)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name}: all {len(x)} points at one point: no size to scale "
+                         "(scale_free=True)")
+    return x
+
+
 def _prepare(p, center, scale_free):
     x = np.asarray(p, dtype=float).reshape(-1, 3)
     if center:
@@ -135,18 +158,35 @@ def compare_packings(pos_a, pos_b, center=True, scale_free=True, tol=SAME_PACKIN
     Returns
     -------
     PackingComparison
+
+    Raises
+    ------
+    ValueError
+        In one line naming the argument: positions that are not those of at least 2 spheres,
+        shape (N, 3) or (3 N,) (a (3, N) array is refused, not read as other points), not
+        finite, or with ``scale_free`` all at one point; a ``tol`` or ``seed_tol`` below 0,
+        an ``n_seeds`` or ``max_seeds`` below 1; ``exclude_a`` items that are not distinct
+        indices 0..N-1 of X, or all of them.
     """
-    for name, p in (("pos_a", pos_a), ("pos_b", pos_b)):
-        size = np.size(p)
-        if size % 3 or size < 6:
-            raise ValueError(f"{name}: need the positions of at least 2 spheres, shape (N, 3) "
-                             f"or (3 N,), got shape {np.shape(p)}")
-    x, y = _prepare(pos_a, center, scale_free), _prepare(pos_b, center, scale_free)
+    from .ranges import number_in
+    x, y = (_checked_positions(p, name, center, scale_free)
+            for name, p in (("pos_a", pos_a), ("pos_b", pos_b)))
+    tol = number_in(tol, "tol", lo=0.0, lo_in=True)
+    n_seeds = number_in(n_seeds, "n_seeds", int, 1, True)
+    seed_tol = number_in(seed_tol, "seed_tol", lo=0.0, lo_in=True)
+    max_seeds = number_in(max_seeds, "max_seeds", int, 1, True)   # (0 had been a TypeError)
+    # each an index of X, once (9 of 5 points had been an IndexError, 0.5 taken as 0)
+    excluded = [number_in(k, f"exclude_a[{i}]", int, 0, True, len(x) - 1, True)
+                for i, k in enumerate(exclude_a)]
+    if len(set(excluded)) < len(excluded):
+        raise ValueError(f"exclude_a: a point given twice: {list(exclude_a)!r}")
     if len(y) != len(x):
         return PackingComparison(np.inf, np.inf, np.inf, np.zeros(0, int), np.eye(3), False, tol)
     fp = float(np.max(np.abs(np.sort(pdist(x)) - np.sort(pdist(y))))) if len(x) > 1 else 0.0
-    if len(exclude_a):
-        x = np.delete(x, np.asarray(exclude_a, dtype=int), axis=0)
+    if excluded:
+        if len(excluded) == len(x):
+            raise ValueError(f"exclude_a: leaves none of the {len(x)} points of pos_a")
+        x = np.delete(x, excluded, axis=0)
         fp = float("nan")
     n = len(x)
     if n < 3:
@@ -182,9 +222,12 @@ def compare_packings(pos_a, pos_b, center=True, scale_free=True, tol=SAME_PACKIN
 
 
 def _small(x, y, fp, tol):
+    """The best of every way to match the 1 or 2 points of X to distinct points of Y (more
+    than 2 where ``exclude_a`` left X fewer: only Y's first two had been tried)."""
+    import itertools
     best = None
-    for perm in ([0, 1], [1, 0])[: len(x)]:
-        perm = np.array(perm[: len(x)])
+    for perm in itertools.permutations(range(len(y)), len(x)):
+        perm = np.array(perm)
         q = _procrustes(x, y[perm])
         dev = np.linalg.norm(x @ q.T - y[perm], axis=1)
         r = float(np.sqrt(np.mean(dev ** 2)))

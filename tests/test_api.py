@@ -162,3 +162,38 @@ def test_api_doctest():
     import omm_colloid.api
     res = doctest.testmod(omm_colloid.api, verbose=False)
     assert res.attempted >= 8 and res.failed == 0
+
+
+def test_compare_packings_refuses_bad_input_in_one_line():
+    """NaN positions had been a LinAlgError, max_seeds=0 a TypeError, exclude_a=[9] an
+    IndexError; a (3, N) array had been reshaped into other points and compared, and
+    exclude_a=[0.5] taken as [0]."""
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(5, 3))
+    nan = x.copy()
+    nan[2, 1] = np.nan
+    cases = [
+        (lambda: compare_packings(nan, x), "pos_a: point 2 is not finite"),
+        (lambda: compare_packings(x, np.inf * x), "pos_b: point 0 is not finite"),
+        (lambda: compare_packings(rng.normal(size=(6, 3)), rng.normal(size=(6, 3)).T),
+         "pos_b: need the positions of at least 2 spheres, shape (N, 3) or (3 N,), "
+         "got shape (3, 6)"),
+        (lambda: compare_packings(np.ones((4, 3)), x[:4]), "pos_a: all 4 points at one point"),
+        (lambda: compare_packings(x, x, max_seeds=0), "max_seeds: must be at least 1, got 0"),
+        (lambda: compare_packings(x, x, n_seeds=-1), "n_seeds: must be at least 1, got -1"),
+        (lambda: compare_packings(x, x, tol=float("nan")), "tol: not a finite number: nan"),
+        (lambda: compare_packings(x, x, exclude_a=[9]), "exclude_a[0]: must lie in [0, 4], got 9"),
+        (lambda: compare_packings(x, x, exclude_a=[1, 0.5]), "exclude_a[1]: not an integer: 0.5"),
+        (lambda: compare_packings(x, x, exclude_a=[True]), "exclude_a[0]: not an integer: True"),
+        (lambda: compare_packings(x, x, exclude_a=[1, 1]), "exclude_a: a point given twice"),
+        (lambda: compare_packings(x, x, exclude_a=range(5)), "exclude_a: leaves none of the 5"),
+    ]
+    for call, needle in cases:
+        with pytest.raises(ValueError) as e:
+            call()
+        assert needle in str(e.value) and "\n" not in str(e.value), needle
+    # what is good still goes through: a flat (3 N,) array, and X left with one point, which
+    # had been matched to Y's first point only
+    assert compare_packings(x.ravel(), x[::-1]).same
+    c = compare_packings(x, x, center=False, scale_free=False, exclude_a=[0, 1, 2, 3])
+    assert c.same and c.permutation.tolist() == [4]
