@@ -44,7 +44,8 @@ from MDAnalysis.analysis.base import AnalysisBase
 from .output import (PDB_FIELD_ERROR, UNENDED, final_spheres_problem, pdb_field_error,
                      read_final, read_frame_rows)
 from .packing import CONTACT_TOLERANCE, contact_pairs, second_moment
-from .ranges import parse_float
+from .ranges import number_in, parse_float
+from .system import check_radii
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
            "analyze_run", "ANALYSIS_COLUMNS", "load_run_frames", "start_from_run", "StartError",
@@ -101,9 +102,11 @@ class Contacts(AnalysisBase):
     ----------
     atomgroup : AtomGroup
     radii : float or (N,) array
-        Sphere radii in units of a (default 1).
+        Sphere radii in units of a (default 1): one for every sphere, or N of them, each a
+        number within ``system.RADIUS_RANGE`` (else ValueError in one line,
+        :func:`~omm_colloid.system.check_radii`; NaN or -1 had found 0 contacts).
     tol : float
-        Relative gap counted as contact (default ``CONTACT_TOLERANCE`` = 0.01).
+        Relative gap counted as contact (default ``CONTACT_TOLERANCE`` = 0.01), at least 0.
 
     Results: ``results.pairs`` (list of ``(n_c, 2)`` int arrays), ``results.n_contacts``.
     """
@@ -111,8 +114,8 @@ class Contacts(AnalysisBase):
     def __init__(self, atomgroup, radii=1.0, tol=CONTACT_TOLERANCE, **kwargs):
         super().__init__(atomgroup.universe.trajectory, **kwargs)
         self._ag = atomgroup
-        self.radii = np.broadcast_to(np.asarray(radii, dtype=float), (atomgroup.n_atoms,))
-        self.tol = tol
+        self.radii = check_radii(radii, atomgroup.n_atoms)
+        self.tol = number_in(tol, "tol", lo=0.0, lo_in=True)
 
     def _prepare(self):
         self.results.pairs = []
@@ -130,13 +133,14 @@ class AngularPacking(AnalysisBase):
     Results (arrays over frames): ``min_angle_deg`` (smallest angle between two directions),
     ``min_circle_gap_deg`` (``min theta_ij - psi_i - psi_j``), ``coverage``
     (``sum (1 - cos psi_i) / 2``); ``directions`` (``(n_frames, N, 3)`` unit vectors) and
-    ``psi_deg`` (``(n_frames, N)``, circle half-angles ``asin(a_i / |r_i|)``).
+    ``psi_deg`` (``(n_frames, N)``, circle half-angles ``asin(a_i / |r_i|)``). ``radii``
+    (a): as for :class:`Contacts`.
     """
 
     def __init__(self, atomgroup, radii=1.0, **kwargs):
         super().__init__(atomgroup.universe.trajectory, **kwargs)
         self._ag = atomgroup
-        self.radii = np.broadcast_to(np.asarray(radii, dtype=float), (atomgroup.n_atoms,))
+        self.radii = check_radii(radii, atomgroup.n_atoms)
 
     def _prepare(self):
         n, f = self._ag.n_atoms, self.n_frames

@@ -11,7 +11,7 @@ from openmm import app
 from .forcefield import load_forcefield
 from .forces import check_repulsion, configure_repulsion_cutoff
 
-__all__ = ["Colloids", "make_topology", "build_system", "random_start"]
+__all__ = ["Colloids", "check_radii", "make_topology", "build_system", "random_start"]
 
 RESIDUE = "COL"
 ATOM = "QC"
@@ -22,6 +22,41 @@ MAX_SPHERES = 1_000_000
 #: the radii a run takes (a): the settings scale with the smallest radius L, its energies
 #: with L^2 (``protocol.scaled_settings``), which must stay a normal float
 RADIUS_RANGE = (1e-12, 1e12)
+
+
+def _numbers(values, what):
+    """``values`` as a float array; ValueError (one line naming ``what``) where an item is a
+    bool (True had been radius 1 a, or a contact angle of 1 degree) or no number."""
+    if isinstance(values, np.ndarray) and values.dtype == bool and values.size:
+        raise ValueError(f"{what}: not a number: {bool(values.flat[0])!r} (sphere 0)")
+    if isinstance(values, (list, tuple)):
+        for k, x in enumerate(values):
+            if isinstance(x, (bool, np.bool_, str, bytes)):
+                raise ValueError(f"{what}: not a number: {x!r:.40} (sphere {k})")
+    try:
+        if isinstance(values, (str, bytes)):
+            raise TypeError
+        return np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: not a list of numbers: {values!r:.60}") from None
+
+
+def check_radii(radii, n=None, name="radii"):
+    """``radii`` (a) as a float array; ValueError (one line naming ``name``, the value and
+    the sphere) unless each is a number (no bool) within :data:`RADIUS_RANGE` (NaN, 0 and
+    -1 are refused) and, where ``n`` is given, there is one radius or ``n`` of them (one is
+    every sphere's). The one check of radii: :class:`Colloids`, the analysis classes."""
+    r = _numbers(radii, name)
+    if n is not None:
+        if r.ndim > 1 or r.ndim == 1 and len(r) != n:
+            raise ValueError(f"{name}: {r.size if r.ndim else 1} values for {n} spheres")
+        r = np.broadcast_to(r, (n,))
+    lo, hi = RADIUS_RANGE
+    bad = np.nonzero(~((np.atleast_1d(r) >= lo) & (np.atleast_1d(r) <= hi)))[0]   # (NaN too)
+    if len(bad):
+        raise ValueError(f"{name} must lie in [{lo:g}, {hi:g}] a, got "
+                         f"{np.atleast_1d(r)[bad[0]]:g} (sphere {bad[0]})")
+    return r
 
 
 @dataclass(frozen=True)
@@ -35,19 +70,15 @@ class Colloids:
     contact_angles_deg: tuple
 
     def __post_init__(self):
-        r = np.asarray(self.radii, dtype=float)
-        t = np.asarray(self.contact_angles_deg, dtype=float)
+        r = _numbers(self.radii, "radii")
+        t = _numbers(self.contact_angles_deg, "contact angles")
         if r.ndim != 1 or r.shape != t.shape:
             raise ValueError("radii and contact angles must be two lists of the same length")
         if len(r) < 2:
             raise ValueError(f"need at least 2 particles, got {len(r)}")
         if len(r) > MAX_SPHERES:
             raise ValueError(f"need at most {MAX_SPHERES} particles, got {len(r)}")
-        lo, hi = RADIUS_RANGE
-        bad = np.nonzero(~((r >= lo) & (r <= hi)))[0]   # (NaN too)
-        if len(bad):
-            raise ValueError(f"radii must lie in [{lo:g}, {hi:g}] a, got {r[bad[0]]:g} "
-                             f"(sphere {bad[0]})")
+        check_radii(r)
         bad = np.nonzero(~((t > 0) & (t < 180)))[0]     # (NaN too)
         if len(bad):
             raise ValueError(f"contact angles must lie in (0, 180) degrees, got "
@@ -59,7 +90,7 @@ class Colloids:
     def uniform(cls, n, contact_angle_deg=90.0, radius=1.0):
         from .ranges import number_in
         n = number_in(n, "number of spheres n", int, 2, True)
-        return cls((radius,) * n, (float(contact_angle_deg),) * n)
+        return cls((radius,) * n, (contact_angle_deg,) * n)   # (float(True) had been 1 deg)
 
     @property
     def n(self):

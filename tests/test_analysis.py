@@ -130,6 +130,27 @@ def test_second_moment_and_contacts_of_known_clusters(cluster, m, nc):
     assert list(c.results.n_contacts) == [nc, nc, 0]
 
 
+
+def test_analysis_classes_refuse_radii_they_cannot_use():
+    """Radii of the wrong length had been a NumPy broadcast error; NaN, 0 or -1 found 0
+    contacts, True passed as radius 1: each is now one line (system.check_radii)."""
+    u = universe([TETRA])
+    for radii, needle in [((1.0, 1.0, 1.0), "radii: 3 values for 4 spheres"),
+                          (np.ones((2, 2)), "radii: 4 values for 4 spheres"),
+                          (float("nan"), "radii must lie in [1e-12, 1e+12] a, got nan (sphere 0)"),
+                          ((1.0, 1.0, -1.0, 1.0), "got -1 (sphere 2)"),
+                          (0.0, "got 0 (sphere 0)"),
+                          ((1.0, True, 1.0, 1.0), "radii: not a number: True (sphere 1)"),
+                          ("1", "radii: not a list of numbers: '1'")]:
+        for cls in (Contacts, AngularPacking):
+            with pytest.raises(ValueError) as e:
+                cls(u.atoms, radii)
+            assert needle in str(e.value) and "\n" not in str(e.value), (cls, needle)
+    with pytest.raises(ValueError, match="tol: must be at least 0, got -0.5"):
+        Contacts(u.atoms, 1.0, tol=-0.5)
+    assert list(Contacts(u.atoms, [1.0] * 4).run().results.n_contacts) == [6]
+    assert AngularPacking(u.atoms, 1.0).run().results.coverage[0] > 0
+
 def test_angular_packing_of_octahedron():
     """Six spheres at |r| = d on the axes: min angle 90 deg, psi = asin(1/d)."""
     d = 1.0 / np.sin(np.pi / 4)  # circles of 45 deg touch at 90 deg: gap 0

@@ -197,3 +197,24 @@ def test_compare_packings_refuses_bad_input_in_one_line():
     assert compare_packings(x.ravel(), x[::-1]).same
     c = compare_packings(x, x, center=False, scale_free=False, exclude_a=[0, 1, 2, 3])
     assert c.same and c.permutation.tolist() == [4]
+
+
+
+def test_colloids_refuse_booleans_as_radii_or_contact_angles():
+    """True had passed as radius 1 a and as a contact angle of 1 degree."""
+    for call, needle in [(lambda: Colloids((True, 1.0), (90.0, 90.0)),
+                          "radii: not a number: True (sphere 0)"),
+                         (lambda: Colloids((1.0, 1.0), (90.0, False)),
+                          "contact angles: not a number: False (sphere 1)"),
+                         (lambda: Colloids(np.ones(3, bool), (90.0,) * 3),
+                          "radii: not a number: True (sphere 0)"),
+                         (lambda: Colloids.uniform(3, True), "contact angles: not a number: True"),
+                         (lambda: Colloids.uniform(3, 90.0, radius=True),
+                          "radii: not a number: True"),
+                         (lambda: Colloids((1.0, "2"), (90.0, 90.0)),
+                          "radii: not a number: '2' (sphere 1)")]:
+        with pytest.raises(ValueError) as e:
+            call()
+        assert needle in str(e.value) and "\n" not in str(e.value), needle
+    c = Colloids(np.array([1, 2]), [90, 45.5])   # integers and arrays are numbers
+    assert c.radii == (1.0, 2.0) and c.contact_angles_deg == (90.0, 45.5)
