@@ -204,7 +204,7 @@ def add_colloid_forces(system: mm.System, colloids: Colloids, potential="exp", l
     repulsion : dict, optional
         Overrides of ``eps``, ``p``, ``cut`` (defaults :data:`omm_colloid.forces.REPULSION_DEFAULTS`).
     repulsion_group, capillary_group : int
-        Force groups of the two forces.
+        Force groups of the two forces (OpenMM's 0..31).
 
     Returns
     -------
@@ -215,17 +215,21 @@ def add_colloid_forces(system: mm.System, colloids: Colloids, potential="exp", l
     Raises
     ------
     ValueError
-        If the System does not have ``colloids.n`` particles.
+        If the System does not have ``colloids.n`` particles, or a force group is not an
+        integer 0..31.
     """
     if system.getNumParticles() != colloids.n:
         raise ValueError(f"the System has {system.getNumParticles()} particles; the colloids are "
                          f"{colloids.n} (they must be all its particles, in order)")
+    # OpenMM's force groups are 0..31 (32 had been an OpenMMException, 1.5 taken as 1)
+    repulsion_group = number_in(repulsion_group, "repulsion_group", int, 0, True, 31, True)
+    capillary_group = number_in(capillary_group, "capillary_group", int, 0, True, 31, True)
     rep = check_repulsion(repulsion or {})
     repulsion_force = make_repulsion_force(colloids.a, potential, rep.get("eps"), rep.get("p"),
                                            rep.get("cut"))
-    repulsion_force.setForceGroup(int(repulsion_group))
+    repulsion_force.setForceGroup(repulsion_group)
     capillary_force = make_capillary_force(colloids.n, law)
-    capillary_force.setForceGroup(int(capillary_group))
+    capillary_force.setForceGroup(capillary_group)
     system.addForce(repulsion_force)
     system.addForce(capillary_force)
     return repulsion_force, capillary_force

@@ -113,6 +113,24 @@ def test_add_colloid_forces_checks_particle_count():
         add_colloid_forces(system, Colloids.uniform(4, 90.0))
 
 
+def test_add_colloid_forces_takes_openmm_s_force_groups_only():
+    """Group 32 or -1 had been an OpenMMException from setForceGroup, 1.5 was taken as 1."""
+    col = Colloids.uniform(3, 90.0)
+    system = mm.System()
+    for _ in range(col.n):
+        system.addParticle(1.0)
+    for kw, needle in [({"repulsion_group": 32}, "repulsion_group: must lie in [0, 31], got 32"),
+                       ({"capillary_group": -1}, "capillary_group: must lie in [0, 31], got -1"),
+                       ({"repulsion_group": 1.5}, "repulsion_group: not an integer: 1.5"),
+                       ({"capillary_group": True}, "capillary_group: not an integer: True")]:
+        with pytest.raises(ValueError) as e:
+            add_colloid_forces(system, col, **kw)
+        assert needle in str(e.value) and "\n" not in str(e.value), needle
+    assert system.getNumForces() == 0   # nothing added by a refused call
+    rep, cap = add_colloid_forces(system, col, repulsion_group=31, capillary_group=2)
+    assert (rep.getForceGroup(), cap.getForceGroup()) == (31, 2)
+
+
 def test_set_droplet_volume_inverts_volume():
     col = Colloids((1.0, 1.2, 0.8, 1.0), (90.0, 60.0, 120.0, 150.0))
     system = mm.System()
