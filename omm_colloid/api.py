@@ -297,7 +297,7 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
         Floor :math:`\\delta` of the free area.
     previous_radius : float, optional
         Upper bound of the radius (a). Default: a radius whose volume surely exceeds ``V``,
-        :math:`(3V/4\\pi + \\sum_i a_i^3)^{1/3}`.
+        :math:`(3V/4\\pi + \\sum_i a_i^3)^{1/3}`, times :math:`1 + 10^{-9}` (against rounding).
 
     Returns
     -------
@@ -314,7 +314,12 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
         raise ValueError(f"{e} (at 0 the liquid is gone)") from None
     a, th = colloids.a, colloids.theta_deg
     if previous_radius is None:
-        previous_radius = (3.0 * V / (4.0 * math.pi) + float(np.sum(a ** 3))) ** (1.0 / 3.0)
+        # V(R) = 4 pi R^3 / 3 - (the lenses, at most the spheres' volume) exceeds V at this R
+        # by at most 4 pi sum a^3 / 3, which rounding loses beside V for small spheres (radius
+        # 1e-6 a, V = 10 had been refused, "volume above V(r_hi)"): 1e-9 more keeps it above
+        # V, far beyond the rounding of V(R) (~1e-15 of the ball)
+        previous_radius = (1.0 + 1e-9) * (3.0 * V / (4.0 * math.pi)
+                                          + float(np.sum(a ** 3))) ** (1.0 / 3.0)
     R = radius_from_volume(float(V), a, th, previous_radius)
     if R is None:
         raise ValueError(f"no spherical droplet state of volume {V} (the liquid is gone)")

@@ -152,6 +152,23 @@ def test_set_droplet_volume_inverts_volume():
         set_droplet_volume(ctx, cap, col, -1.0)
 
 
+@pytest.mark.parametrize("radius", [1e-6, 1.0, 1e3])
+def test_set_droplet_volume_takes_small_spheres_in_a_large_droplet(radius):
+    """Spheres of radius 1e-6 a in V = 10 had been refused ("volume 10.0 is above
+    V(r_hi=1.33...)"): the default bound's margin, the spheres' volume, was below the
+    rounding of V."""
+    col = Colloids.uniform(4, 90.0, radius=radius)
+    system = mm.System()
+    for _ in range(col.n):
+        system.addParticle(1.0)
+    _, cap = add_colloid_forces(system, col)
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName("Reference"))
+    # (V = 10 with spheres of 1e3 a is the rounding of a ball of 4e9: no test of the bound)
+    for V in (10.0 * radius ** 3, 1e4 * radius ** 3, 3.7e12) + ((10.0,) if radius < 1 else ()):
+        st = set_droplet_volume(ctx, cap, col, V)
+        assert liquid_volume(st.R, col.a, col.theta_deg) == pytest.approx(V, rel=1e-9), V
+
+
 def test_set_droplet_radius_refuses_other_spheres_or_another_system_s_force():
     """Colloids other than those the capillary force was made for: with fewer, the last
     particle had silently felt no capillary force; with more, an OpenMM assertion; the force
