@@ -145,7 +145,8 @@ def build(colloids: Colloids, potential="exp", law="fd", regularization=0.05, se
     system, topology = build_system(colloids, potential, law, regularization, repulsion)
     a, th = colloids.a, colloids.theta_deg
     state = DropletState(radius_for_coverage(start_coverage, a, th), a, th)
-    pos = random_start(colloids, state.d, state.psi, np.random.default_rng(seed))
+    pos = random_start(colloids, state.d, state.psi, np.random.default_rng(seed),
+                       crowded_by=f"start_coverage {float(start_coverage):g}")
     return BuiltSystem(system=system, topology=topology, positions=pos * unit.nanometer,
                        droplet=state, colloids=colloids, regularization=float(regularization))
 

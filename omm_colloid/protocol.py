@@ -1101,10 +1101,13 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             **(start[2] if len(start) > 2 else {})}
         else:
             start_record = None
-            R = check_start_size(colloids, hook("start_coverage") or s.start_coverage)
+            coverage = hook("start_coverage") or s.start_coverage
+            R = check_start_size(colloids, coverage)
             V = liquid_volume(R, a, th)
             state = DropletState(R, a, th)
-            pos = random_start(colloids, state.d, state.psi, rng)
+            pos = random_start(colloids, state.d, state.psi, rng, crowded_by=(
+                f"settings.engine_options['start_coverage'] {coverage:g}"
+                if hook("start_coverage") else f"settings.start_coverage {coverage:g}"))
             if hook("start_radius"):
                 R_start = backend.start_radius(pos, R)
                 if R_start < R:   # same directions, radial heights of the smaller droplet

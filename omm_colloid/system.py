@@ -144,7 +144,7 @@ def build_system(colloids: Colloids, potential="exp", law="fd", regularization=0
     return system, top
 
 
-def random_start(colloids: Colloids, d, psi, rng, max_tries=None):
+def random_start(colloids: Colloids, d, psi, rng, max_tries=None, crowded_by=None):
     """Random non-overlapping directions, particle i at distance ``d[i]`` from the origin.
 
     Random sequential addition of the circles of influence (half-angles ``psi``, radians):
@@ -158,7 +158,8 @@ def random_start(colloids: Colloids, d, psi, rng, max_tries=None):
     instead of comparing each candidate with all placed particles. The candidates and the
     acceptance test are those of the plain rejection loop, so a seed gives the same start as
     before. ``max_tries`` (default ``200000 + 100 N``) bounds the candidates drawn; raises
-    ``RuntimeError`` if the droplet is too crowded.
+    ``RuntimeError`` if the droplet is too crowded, or, where ``crowded_by`` names the input
+    that made it so (``"settings.start_coverage 0.6"``), ValueError (one line) naming it.
     """
     n = colloids.n
     psi = np.asarray(psi, dtype=float)
@@ -173,6 +174,10 @@ def random_start(colloids: Colloids, d, psi, rng, max_tries=None):
     while placed < n:
         tries += 1
         if tries > max_tries:
+            if crowded_by is not None:   # (bad input: the caller's, named)
+                raise ValueError(f"{crowded_by}: could not place the {n} spheres without "
+                                 f"overlap on the start droplet ({max_tries} random tries): "
+                                 "the circles cover too much of it; give a smaller coverage")
             raise RuntimeError("could not place the particles without overlap")
         v = rng.normal(size=3)
         v /= np.linalg.norm(v)

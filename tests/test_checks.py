@@ -49,6 +49,29 @@ def test_dry_refuses_bad_settings_before_any_work(tmp_path, field, value, needle
     assert not out.exists()
 
 
+def test_a_start_coverage_too_crowded_to_place_the_spheres_names_the_field(tmp_path, monkeypatch):
+    """start_coverage 0.6 lies in its range (0, 1), but at N = 9 the random start cannot
+    place the spheres: the RuntimeError had said "could not place the particles" without
+    the field or its value (the tries are cut to 2000 here to keep the test fast)."""
+    from omm_colloid import api, protocol, system
+    for module in (protocol, api):
+        monkeypatch.setattr(module, "random_start",
+                            lambda *a, **k: system.random_start(*a, max_tries=2000, **k))
+    out = tmp_path / "o"
+    for call, name in [(lambda: dry(Colloids.uniform(9, 90.0), DryingSettings(start_coverage=0.6),
+                                    out_dir=str(out)), "settings.start_coverage 0.6"),
+                       (lambda: oc.build(Colloids.uniform(9, 90.0), start_coverage=0.6),
+                        "start_coverage 0.6")]:
+        with pytest.raises(ValueError) as e:
+            call()
+        assert str(e.value).startswith(f"{name}: could not place the 9 spheres without overlap")
+        assert "\n" not in str(e.value)
+    assert not out.exists()
+    with pytest.raises(RuntimeError, match="could not place"):   # no input to name
+        c = Colloids.uniform(9, 90.0)
+        system.random_start(c, np.full(9, 2.0), np.full(9, 1.0), np.random.default_rng(0),
+                            max_tries=100)
+
 def _stop_after(k):
     calls = [0]
 
