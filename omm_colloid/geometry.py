@@ -215,13 +215,25 @@ def spherical_hessian(R, radii, contact_angles_deg):
             + L_RR * np.outer(t, t))
 
 
+def _volume_resolution(R, a_min):
+    """How far V(R) (a^3) near the radius ``R`` may lie off, computed: the rounding of the
+    ball 4 pi R^3 / 3 less the lenses (a few units of 1e-16 of it) and the tolerance of
+    :func:`radius_from_volume`'s root (1e-13 a_min + 1e-14 R in R) times dV/dR <= 4 pi R^2."""
+    return 4.0 * np.pi * R * R * (1e-13 * a_min + 1e-14 * R) + 1e-15 * 4.0 / 3.0 * np.pi * R ** 3
+
+
 def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     """Invert ``V(R) = V`` for the largest root below ``r_hi``.
 
     The drying goes from large to small R, so the physically continued branch is the largest
     root under the previous radius ``r_hi``. Returns ``None`` when no root exists down to
     ``r_lo`` (default ``1e-6`` times the smallest radius): the liquid volume cannot be that
-    small in the spherical state.
+    small in the spherical state; and when ``|V|`` is below 1000 times the resolution of V(R)
+    near ``r_hi`` (:func:`_volume_resolution`), where no radius can be told to hold it (a
+    drying whose critical volume never came had gone on to such a volume and failed there,
+    "volume ... is above V(r_hi)"). A ``V`` above V(r_hi) by no more than that resolution
+    (the rounding of the root found for a previous volume) gives ``r_hi``; further above,
+    ValueError.
     """
     a, th = _arrays(radii, contact_angles_deg)
     cth = np.cos(th)
@@ -229,10 +241,15 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     def f(r):
         return _volume(r, a, cth) - V
     hi = float(r_hi)
+    a_min = float(np.min(a))
+    resolution = _volume_resolution(hi, a_min)
+    if abs(V) <= 1e3 * resolution:   # (a negative V(R), of lenses beyond the ball, is
+        return None                   # still inverted as before)
     f_hi = f(hi)
     if f_hi < 0:
+        if -f_hi <= resolution:
+            return hi
         raise ValueError(f"volume {V} is above V(r_hi={hi})")
-    a_min = float(np.min(a))
     lo_limit = 1e-6 * a_min if r_lo is None else float(r_lo)
     # a small volume step: secant iterations from hi and the bare-sphere estimate
     # (dV/dR = 4 pi R^2) converge in ~3 evaluations; accepted only if the root lies within

@@ -1197,7 +1197,11 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                             reason += " before the critical volume"
                             message = (f"the next volume {V_new:.6g} a^3 ({type(schedule).__name__}"
                                        f", after {V:.6g}) leaves no droplet, before any packing "
-                                       "jammed: no final cluster")
+                                       "jammed" + ("" if hook("is_critical") else
+                                                   " (no sphere had left the undeformed "
+                                                   "droplet by settings.critical_tol "
+                                                   f"{given.critical_tol:g})")
+                                       + ": no final cluster")
                         break
                     state_new = DropletState(R_new, a, th)
                     if linear_law and np.min(state_new.cos_beta) < s.min_cos_beta:

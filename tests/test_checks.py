@@ -72,6 +72,17 @@ def test_a_start_coverage_too_crowded_to_place_the_spheres_names_the_field(tmp_p
         system.random_start(c, np.full(9, 2.0), np.full(9, 1.0), np.random.default_rng(0),
                             max_tries=100)
 
+def test_a_critical_tol_no_sphere_reaches_ends_the_run_when_the_liquid_is_gone():
+    """critical_tol 0.5 lies in its range, but no sphere of the tetrahedron leaves the
+    undeformed droplet by 0.5 a (|u| stays near 0.1 a): the drying had gone on to a volume
+    of 6e-13 a^3, lost to rounding, and raised "volume ... is above V(r_hi)" out of dry. It
+    is now a failed run, its frames kept, whose message names the setting."""
+    r = dry(Colloids.uniform(4, 90.0), DryingSettings(critical_tol=0.5, dv=0.1))
+    assert (r.status, r.end_reason, r.critical) == (
+        "failed", "liquid gone before the critical volume", None)
+    assert "by settings.critical_tol 0.5): no final cluster" in r.message
+    assert len(r.frames) > 100 and r.frames[-1]["n_contacts"] == 6   # jammed all the same
+
 def _stop_after(k):
     calls = [0]
 

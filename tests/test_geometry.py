@@ -83,6 +83,20 @@ def test_radius_from_volume_round_trip():
         assert g.radius_from_volume(V, radii, angles, 10.0) == pytest.approx(R, rel=1e-10)
 
 
+
+def test_radius_from_volume_at_a_volume_lost_to_rounding():
+    """Four spheres at 90 deg hold no liquid below R ~ 0.5038 a, where V(R) is the difference
+    of two volumes ~0.5 a^3: a volume of 5.7e-13 a^3 lies within the root's tolerance of it
+    and had been refused as "above V(r_hi)" for the radius found one step before; now such a
+    volume is the liquid gone (None), and one above V(r_hi) by its rounding gives r_hi."""
+    radii, angles = np.ones(4), np.full(4, 90.0)
+    r_hi = 0.5038091909436319     # the last radius of that drying
+    assert g.radius_from_volume(5.670186778385274e-13, radii, angles, r_hi) is None
+    V_hi = g.liquid_volume(0.55, radii, angles)
+    assert g.radius_from_volume(V_hi * (1 + 1e-15), radii, angles, 0.55) == 0.55
+    with pytest.raises(ValueError, match="is above V"):   # a real error of the caller
+        g.radius_from_volume(V_hi * 1.01, radii, angles, 0.55)
+
 @pytest.mark.parametrize("theta", [30.0, 90.0, 150.0])
 def test_critical_radius(theta):
     ang = reference_angle_deg(9)
