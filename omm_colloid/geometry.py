@@ -229,9 +229,10 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     root under the previous radius ``r_hi``. Returns ``None`` when no root exists down to
     ``r_lo`` (default ``1e-6`` times the smallest radius): the liquid volume cannot be that
     small in the spherical state; and when ``|V|`` is below 1000 times the resolution of V(R)
-    near ``r_hi`` (:func:`_volume_resolution`), where no radius can be told to hold it (a
-    drying whose critical volume never came had gone on to such a volume and failed there,
-    "volume ... is above V(r_hi)"). A ``V`` above V(r_hi) by no more than that resolution
+    near the root (:func:`_volume_resolution` at ``r_hi`` or, below it, at the radius
+    :math:`(3|V|/4\pi + \sum a^3)^{1/3}` that bounds the root), where no radius can be told
+    to hold it (a drying whose critical volume never came had gone on to such a volume and
+    failed there, "volume ... is above V(r_hi)"). A ``V`` above V(r_hi) by no more than that resolution
     (the rounding of the root found for a previous volume) gives ``r_hi``; further above,
     ValueError.
     """
@@ -242,9 +243,13 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
         return _volume(r, a, cth) - V
     hi = float(r_hi)
     a_min = float(np.min(a))
+    # the root lies below (3 |V| / 4 pi + sum a^3)^(1/3), the lenses being at most the
+    # spheres: V's resolution is that of this radius where r_hi is a looser bound (at
+    # r_hi = 1e4 a, V = 1 a^3 had been taken for the liquid gone)
+    R_root = min(hi, (3.0 * abs(V) / (4.0 * np.pi) + float(np.sum(a ** 3))) ** (1.0 / 3.0))
+    if abs(V) <= 1e3 * _volume_resolution(R_root, a_min):   # (a negative V(R), of lenses
+        return None                                            # beyond the ball: as before)
     resolution = _volume_resolution(hi, a_min)
-    if abs(V) <= 1e3 * resolution:   # (a negative V(R), of lenses beyond the ball, is
-        return None                   # still inverted as before)
     f_hi = f(hi)
     if f_hi < 0:
         if -f_hi <= resolution:

@@ -96,6 +96,11 @@ def test_radius_from_volume_at_a_volume_lost_to_rounding():
     assert g.radius_from_volume(V_hi * (1 + 1e-15), radii, angles, 0.55) == 0.55
     with pytest.raises(ValueError, match="is above V"):   # a real error of the caller
         g.radius_from_volume(V_hi * 1.01, radii, angles, 0.55)
+    # a loose upper bound changes neither the root nor what counts as no liquid
+    R1 = g.radius_from_volume(1.0, radii, angles, 3.0)
+    for r_hi in (1e2, 1e4, 1e6):
+        assert g.radius_from_volume(1.0, radii, angles, r_hi) == pytest.approx(R1, rel=1e-12)
+    assert g.radius_from_volume(5.670186778385274e-13, radii, angles, 1e4) is None
 
 @pytest.mark.parametrize("theta", [30.0, 90.0, 150.0])
 def test_critical_radius(theta):
