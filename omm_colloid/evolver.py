@@ -1187,6 +1187,9 @@ class Backend:
         if np.any(self.a_wet != self.a):
             # the same liquid volume about the wetted cores: a slightly smaller droplet
             R = radius_from_volume(self.volume, self.a_wet, self.th, state.R)
+            if R is None:   # (a volume too small to tell from none: geometry)
+                raise EngineStop(f"no droplet of volume {self.volume:.3g} a^3 about the "
+                                 "wetted cores (the liquid is gone)")
             state = DropletState(R, self.a_wet, self.th)
         self.clearance = float(np.min(contact_line_clearance(state.R, self.a_wet, self.th,
                                                              self.a)))

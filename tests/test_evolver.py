@@ -1626,3 +1626,15 @@ def test_reduced_scheme_follows_the_newton_scheme():
     assert b.frames[-1]["energy"] == pytest.approx(a.frames[-1]["energy"], abs=1e-4)
     ra, rb = (np.linalg.norm(r.positions, axis=1) for r in (a, b))
     np.testing.assert_allclose(rb, ra, atol=1e-3)
+
+
+def test_no_droplet_about_the_wetted_cores_is_an_engine_stop():
+    """With a steric shell the liquid volume is re-inverted about the smaller wetted cores; a
+    volume too small to tell from none there (geometry.radius_from_volume: None) ends the
+    engine with a line, not a TypeError from DropletState(None, ...)."""
+    from omm_colloid.protocol import EngineStop
+    col = Colloids.uniform(4, 90.0)
+    b = ev.Backend(col, DryingSettings(engine="evolver", engine_options={"steric_shell": 0.05}))
+    R = 0.50380919094363     # V(R) ~ 5.6e-13 a^3: the liquid of four spheres gone
+    with pytest.raises(EngineStop, match="about the wetted cores"):
+        b._set_droplet(DropletState(R, col.a, col.theta_deg))
