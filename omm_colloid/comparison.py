@@ -50,11 +50,14 @@ class PackingComparison:
     Attributes
     ----------
     rmsd : float
-        Minimal RMS deviation after the best orthogonal map and relabelling.
+        Minimal RMS deviation after the best orthogonal map and relabelling. Lengths here are
+        those of the prepared clusters: with ``scale_free`` (the default) in units of each
+        cluster's RMS radius about its centroid (dimensionless), else in the unit of the
+        positions given (a for a run's).
     max_deviation : float
-        Largest ``|Q x_i - y_pi(i)|`` at that alignment.
+        Largest ``|Q x_i - y_pi(i)|`` at that alignment (same unit as ``rmsd``).
     fingerprint_distance : float
-        Largest difference of the sorted pair distances.
+        Largest difference of the sorted pair distances (same unit as ``rmsd``).
     permutation : ndarray of int
         ``permutation[i]`` is the point of Y matched to point i of X.
     rotation : (3, 3) ndarray
@@ -111,7 +114,8 @@ def _prepare(p, center, scale_free):
 
 
 def pair_distance_fingerprint(pos, center=True, scale_free=True):
-    """Sorted pair distances of the prepared set (invariant under O(3) and relabelling)."""
+    """Sorted pair distances of the prepared set (invariant under O(3) and relabelling): in
+    units of the RMS radius about the centroid with ``scale_free``, else of ``pos``."""
     return np.sort(pdist(_prepare(pos, center, scale_free)))
 
 

@@ -107,7 +107,8 @@ def free_area(R, radii, contact_angles_deg):
 
 
 def lens_volume(R, a, d):
-    """Volume of the intersection of balls of radii ``R`` and ``a`` whose centres are ``d`` apart.
+    """Volume of the intersection of balls of radii ``R`` and ``a`` whose centres are ``d`` apart
+    (a^3 for ``R``, ``a``, ``d`` in a).
 
     Exact for all ``d >= 0`` (disjoint, intersecting or nested balls); vectorised over ``a, d``.
     """
@@ -223,7 +224,8 @@ def _volume_resolution(R, a_min):
 
 
 def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
-    """Invert ``V(R) = V`` for the largest root below ``r_hi``.
+    """Invert ``V(R) = V`` for the largest root below ``r_hi``: the droplet radius (a) of the
+    liquid volume ``V`` (a^3); ``r_hi``, ``r_lo`` and the radii in a.
 
     The drying goes from large to small R, so the physically continued branch is the largest
     root under the previous radius ``r_hi``. Returns ``None`` when no root exists down to
@@ -313,7 +315,9 @@ def contact_line_clearance(R, radii, contact_angles_deg, touch_radii=None):
 
 
 def critical_radius(packing_angle_deg, radius=1.0, contact_angle_deg=90.0):
-    """Droplet radius at which identical circles of influence reach a packing angle.
+    """Droplet radius ``R_c`` (in the unit of ``radius``: a by default) at which identical
+    circles of influence reach the packing angle ``packing_angle_deg`` (degrees; the
+    contact angle in degrees through the liquid).
 
     Two neighbours at angle ``t`` touch when ``d(R) = a / sin(t / 2)``; solving
     ``R^2 - 2 R a cos(theta) + a^2 = d^2`` for its positive root gives
@@ -331,7 +335,8 @@ def critical_volume(packing_angle_deg, n, radius=1.0, contact_angle_deg=90.0):
 
 
 def radius_for_coverage(fraction, radii, contact_angles_deg):
-    """Droplet radius at which the circles of influence cover ``fraction`` of the sphere.
+    """Droplet radius (a) at which the circles of influence cover ``fraction`` of the sphere
+    (a fraction of its area, dimensionless).
 
     Coverage is ``sum_i (1 - cos psi_i) / 2``; it decreases with R. Used to start the drying
     well above the critical volume for any mixture of sizes and contact angles. Every bound
@@ -391,9 +396,18 @@ def radius_for_gap(directions, gap, radii, contact_angles_deg, r_hi):
 class DropletState:
     """All per-particle coefficients of the linear capillary law at droplet radius ``R``.
 
-    Attributes (arrays over particles unless noted): ``R`` (scalar), ``d``, ``cos_beta``,
-    ``area`` (A_i), ``stiffness`` (k_i = 2 pi gamma_D cos beta_i, gamma_D = 1), ``free_area``
-    (D, scalar), ``psi``.
+    Attributes (arrays over particles unless noted; lengths in a, the sphere radius unit):
+
+    - ``R``: the droplet radius (a, scalar);
+    - ``d``: d_i, the equilibrium distance of sphere i's centre from the droplet centre (a);
+    - ``cos_beta``: cos(beta_i), beta_i the angle between a centre and its contact line seen
+      from the droplet centre (dimensionless);
+    - ``area``: A_i, the cap of the droplet sphere that sphere i replaces (a^2);
+    - ``stiffness``: k_i = 2 pi gamma_D cos(beta_i), gamma_D = 1 (gamma_D, i.e. energy
+      gamma_D a^2 per a^2 of displacement);
+    - ``free_area``: D = 4 pi R^2 - sum_i A_i (a^2, scalar; not floored: the regularisation
+      is applied where the force is set, :func:`omm_colloid.forces.set_capillary_state`);
+    - ``psi``: psi_i = asin(a_i / d_i), the half-angle of the circle of influence (radians).
     """
 
     __slots__ = ("R", "d", "cos_beta", "area", "stiffness", "free_area", "psi")

@@ -282,7 +282,37 @@ def check_dv_max_needs_adaptive(dv_max, adaptive, name="settings.dv_max",
 
 @dataclass
 class DryingResult:
-    """What a run produced. ``frames`` is the table of frames.csv as a list of dicts."""
+    """What a run produced (:func:`dry`); :meth:`to_json` is its final.json.
+
+    Units as in final.json's ``units``: lengths in a (the sphere radius unit; OpenMM's nm),
+    second moments in a^2, volumes in a^3, energies in gamma_D a^2, forces in gamma_D a.
+
+    - ``colloids``, ``settings``: what was run (the settings as given, unscaled).
+    - ``status``: "completed", "failed", "interrupted" (or "running" in a final.json written
+      while the run goes on); ``end_reason``: why the ramp stopped, one line (e.g. "packing
+      unchanged since frame 412"); ``message``: detail for a failure or interruption, or "".
+    - ``positions``: (N, 3) sphere centres (a), droplet centre at the origin, of the last
+      frame with finite positions.
+    - ``second_moment``: ``M = sum_i |r_i - r_0|^2`` of the last frame (a^2; summed, not
+      averaged); ``max_overlap``: its largest overlap ``1 - r_ij / (a_i + a_j)`` (a fraction
+      of d0, dimensionless, 0 without overlap); ``n_contacts``: its pairs closer than
+      ``(1 + packing.CONTACT_TOLERANCE) d0`` (a count). nan, nan, 0 without a frame.
+    - ``critical``: the first frame displaced off the interface
+      (``max_i |u_i| > critical_tol``): ``frame``, ``volume`` (a^3), ``droplet_radius`` (a),
+      ``second_moment`` (a^2), ``min_angle_deg`` (deg, the smallest angle between two
+      centres seen from the droplet centre), ``positions`` (a); None before it (or where a
+      given start was already below it).
+    - ``frames``: the rows of frames.csv as dicts (:data:`~omm_colloid.output.FRAME_COLUMNS`,
+      units listed there); :attr:`volume_steps` counts them less frame 0.
+    - ``paths``: ``{"topology", "trajectory", "frames", "final"}`` -> file paths (empty when
+      nothing was written); ``wall_s``: the run's wall time (s).
+    - ``signal``: the number of the signal (SIGINT/SIGTERM) that stopped it, or None.
+    - ``schedule``: the volume schedule's description (``VolumeSchedule.describe``).
+    - ``stability``: :func:`final_stability` (``lowest_eigenvalue`` in gamma_D, i.e. gamma_D
+      a^2 / a^2; ``n_negative`` a count; ``minimum``), or None where unchecked.
+    - ``relaxation``: :func:`final_relaxation` (``max_force`` and ``tolerance`` in gamma_D a),
+      or None.
+    """
 
     colloids: Colloids
     settings: DryingSettings

@@ -14,8 +14,9 @@ PAPER_TABLE2 = {
     13: (51.316, 52.690, 47.701), 14: (59.225, 60.279, 54.878),
 }
 
-#: The paper's own mean |M_m - M_exp| / M_exp over N = 3..14 (computed from the table: 0.80 %).
 def paper_model_mean_error():
+    """The paper's own mean relative error ``|M_m - M_exp| / M_exp`` over N = 3..14 of
+    :data:`PAPER_TABLE2`, as a fraction (dimensionless; 0.0080, i.e. 0.80 %)."""
     errs = [abs(m - e) / e for e, m, _ in PAPER_TABLE2.values()]
     return sum(errs) / len(errs)
 

@@ -88,6 +88,9 @@ class Colloids:
 
     @classmethod
     def uniform(cls, n, contact_angle_deg=90.0, radius=1.0):
+        """``n`` identical spheres (n >= 2, a whole number): radius ``radius`` (a, default 1)
+        and contact angle ``contact_angle_deg`` (degrees through the liquid, in (0, 180),
+        default 90). ValueError (one line) for another ``n``, radius or angle."""
         from .ranges import number_in
         n = number_in(n, "number of spheres n", int, 2, True)
         return cls((radius,) * n, (contact_angle_deg,) * n)   # (float(True) had been 1 deg)

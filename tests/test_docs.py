@@ -20,3 +20,22 @@ def test_docs_build_without_warnings(tmp_path):
     assert "omm-colloid dry" in cli and "--contact-angle" in cli   # generated from the parser
     api = (html / "api.html").read_text()
     assert "add_colloid_forces" in api and "set_droplet_volume" in api
+
+
+def test_result_and_state_docstrings_name_every_field_with_its_unit():
+    """DryingResult's and DropletState's docstrings name each field (with its unit);
+    Colloids.uniform has one."""
+    import dataclasses
+    import re
+
+    from omm_colloid.geometry import DropletState
+    from omm_colloid.protocol import DryingResult
+    from omm_colloid.system import Colloids
+    for cls, names in ((DryingResult, [f.name for f in dataclasses.fields(DryingResult)]),
+                       (DropletState, list(DropletState.__slots__))):
+        doc = cls.__doc__
+        for name in names:
+            assert f"``{name}``" in doc, (cls.__name__, name)
+        assert re.search(r"\ba\^2\b", doc) and "(a" in doc, cls.__name__
+    doc = Colloids.uniform.__doc__ or ""
+    assert "(a" in doc and "degrees" in doc
