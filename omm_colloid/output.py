@@ -21,7 +21,7 @@ import numpy as np
 from openmm import app, unit
 
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
-           "json_text", "check_out_dir", "out_dir_problem", "read_final", "final_spheres_problem",
+           "json_text", "json_object", "check_out_dir", "out_dir_problem", "read_final", "final_spheres_problem",
            "read_frame_rows", "UNENDED"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
@@ -425,6 +425,22 @@ def final_spheres_problem(fin, n):
     return None
 
 
+#: the JSON name of a parsed value's Python type, for :func:`json_object`'s message
+_JSON_KINDS = {list: "list", str: "string", int: "number", float: "number", bool: "boolean",
+               type(None): "null"}
+
+
+def json_object(value, whose):
+    """``value`` (a parsed JSON document) when it is an object (a dict); else ValueError
+    ``a JSON <kind>, not <whose> object`` (``whose``: "a run's", "a checkpoint's", ...;
+    ``<kind>`` as JSON names it: list, string, number, boolean, null). The one check of
+    final.json's, checkpoint.json's and sweep.json's readers."""
+    if isinstance(value, dict):
+        return value
+    kind = _JSON_KINDS.get(type(value), type(value).__name__)
+    raise ValueError(f"a JSON {kind}, not {whose} object")
+
+
 def read_final(out_dir, strict=False):
     """The run's final.json in ``out_dir`` as a dict, or None where there is none readable.
     ``strict``: None only where there is none; one that cannot be read or is not JSON raises
@@ -432,10 +448,7 @@ def read_final(out_dir, strict=False):
     path = os.path.join(out_dir, "final.json")
     try:
         with open(path) as fh:
-            fin = json.load(fh)
-        if not isinstance(fin, dict):
-            raise ValueError(f"a JSON {type(fin).__name__}, not a run's object")
-        return fin
+            return json_object(json.load(fh), "a run's")
     except FileNotFoundError:
         return None
     except (OSError, ValueError) as e:

@@ -59,7 +59,7 @@ from . import __version__
 from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
                      check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
-from .output import (UNENDED, RunWriter, json_text, out_dir_problem, read_final,
+from .output import (UNENDED, RunWriter, json_object, json_text, out_dir_problem, read_final,
                      read_frame_rows, still_running)
 from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule, check_schedule
@@ -1552,8 +1552,7 @@ def damage_reason(e):
 def _check_checkpoint(ck, n):
     """Raise ValueError (one line) unless ``ck`` (checkpoint.json) has the fields a resume
     reads, of the right kinds: a step, a shrinking finite volume, ``n`` finite positions."""
-    if not isinstance(ck, dict):
-        raise ValueError(f"a JSON {type(ck).__name__}, not a checkpoint's object")
+    json_object(ck, "a checkpoint's")
     step = ck.get("step")
     if not isinstance(step, int) or isinstance(step, bool) or step < 0:
         raise ValueError(f"step {step!r}")

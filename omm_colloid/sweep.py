@@ -36,8 +36,8 @@ import sys
 import threading
 import time
 
-from .output import (atomic_write_text, out_dir_problem, own_folder_problem, read_final,
-                     write_json)
+from .output import (atomic_write_text, json_object, out_dir_problem, own_folder_problem,
+                     read_final, write_json)
 from .ranges import number_tag, parse_float, parse_int, parse_list, parse_range as _parse_range
 from .signals import deferred_signals
 
@@ -388,9 +388,7 @@ def _read_settings(path):
     readable JSON or not ``{"settings": {...}}``."""
     try:
         with open(path) as fh:
-            meta = json.load(fh)
-        if not isinstance(meta, dict):
-            raise ValueError(f"a JSON {type(meta).__name__}, not a sweep's object")
+            meta = json_object(json.load(fh), "a sweep's")
         if not isinstance(meta.get("settings", {}), dict):
             raise ValueError(f"\"settings\": {meta['settings']!r}, not an object")
     except (OSError, ValueError) as e:   # UnicodeDecodeError and JSON errors are ValueErrors

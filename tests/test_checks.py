@@ -513,6 +513,28 @@ def test_a_final_json_that_is_no_object_is_no_run(tmp_path):
         read_final(str(tmp_path), strict=True)
 
 
+@pytest.mark.parametrize("text, kind", [("null", "null"), ('"x"', "string"), ("3", "number"),
+                                        ("2.5", "number"), ("true", "boolean"), ("[]", "list")])
+def test_one_check_names_the_json_kind_for_every_reader(tmp_path, text, kind):
+    """final.json, checkpoint.json and sweep.json readers share output.json_object: the
+    same words for every kind of JSON value that is no object (before: Python's type names,
+    'a JSON NoneType', 'a JSON str')."""
+    import json
+
+    from omm_colloid.output import json_object, read_final
+    from omm_colloid.protocol import _check_checkpoint
+    from omm_colloid.sweep import _read_settings
+    assert json_object({"a": 1}, "a run's") == {"a": 1}
+    (tmp_path / "final.json").write_text(text)
+    with pytest.raises(ValueError, match=f"a JSON {kind}, not a run's object"):
+        read_final(str(tmp_path), strict=True)
+    with pytest.raises(ValueError, match=f"^a JSON {kind}, not a checkpoint's object$"):
+        _check_checkpoint(json.loads(text), 3)
+    (tmp_path / "sweep.json").write_text(text)
+    with pytest.raises(ValueError, match=f"a JSON {kind}, not a sweep's object"):
+        _read_settings(str(tmp_path / "sweep.json"))
+
+
 def _damage_frames_midrow(out):   # frames.csv cut inside a row before the checkpoint's
     text = (out / "frames.csv").read_bytes()
     (out / "frames.csv").write_bytes(text[:len(text) * 2 // 3])
