@@ -40,9 +40,11 @@ What :func:`critical_packing` does, with one parameter set for every N, size and
    (``refinement.rms_shift_deg``); the drying's own numbers are kept in ``drying``.
    ``V_c = V(R_c)`` (geometry, exact), the positions are ``d_i(R_c) e_i`` (a), and the minimal
    angular separation is ``min_{i<j} acos(e_i . e_j)`` (degrees). Where the refinement fails
-   (:func:`_refinement_failure`: no radius fits, SLSQP finds none below the start, or it stops
-   at the geometry's smallest radius ``2 a_i cos(theta_i)``, below which a drying at a small
-   contact angle can jam) the seed's result is the drying's own critical frame (``refined``
+   (:func:`_refinement_failure`: no radius fits, SLSQP finds none below the start while the
+   start's spheres, fitted exactly, do not jam (a start already jammed, e.g. a frame whose
+   contacts all close at once, is kept: ``refinement.success`` false, ``failed`` None), or
+   it stops at the geometry's smallest radius ``2 a_i cos(theta_i)``, below which a drying
+   at a small contact angle can jam) the seed's result is the drying's own critical frame (``refined``
    false, ``refinement.failed`` says why; contacts within 1 % of d0, no annealing); seeds
    are compared at their refined ``R_c``, or at the drying frame's raised by dv/3 (the
    compression of its soft contacts).
@@ -67,7 +69,7 @@ from scipy.optimize import brentq, minimize
 from .geometry import center_distance, cos_beta, liquid_volume
 from .packing import contact_pairs, max_overlap, min_angle_deg
 from .protocol import DryingSettings, dry_or_stop
-from .rigidity import unit_directions as _unit
+from .rigidity import JAM_TOLERANCE, jam_residual, unit_directions as _unit
 from .system import Colloids
 
 __all__ = ["CONTACT_TOL", "CriticalSettings", "critical_packing", "refine_jammed",
@@ -164,10 +166,14 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
     from the directions of ``positions`` (units of a) and the smallest radius at which they fit.
 
     Returns ``(e, R_c, info)``: unit directions ``(N, 3)``, the critical droplet radius (a) and
-    ``{"success", "message", "iterations", "rms_shift_deg", "max_overlap"}`` (largest
-    ``1 - |r_i - r_j| / (a_i + a_j)`` at ``R_c``, >= 0). ``R_c`` is always the radius at which
-    the returned directions fit exactly (root of the tightest pair), never the optimiser's
-    unchecked value; if SLSQP does not improve it, the start is returned (``success = False``).
+    ``{"success", "message", "iterations", "rms_shift_deg", "max_overlap", "jam_residual"}``
+    (``max_overlap``: largest ``1 - |r_i - r_j| / (a_i + a_j)`` at ``R_c``, >= 0;
+    ``jam_residual``: :func:`omm_colloid.rigidity.jam_residual` of the returned spheres, its
+    contacts within :data:`CONTACT_TOL`, pulled toward the droplet centre: below
+    ``rigidity.JAM_TOLERANCE`` where they jam, i.e. no smaller droplet takes them; 1.0 where
+    no radius fits). ``R_c`` is always the radius at which the returned directions fit exactly
+    (root of the tightest pair), never the optimiser's unchecked value; if SLSQP does not
+    improve it, the start is returned (``success = False``; ``message`` is SLSQP's own).
     """
     a, th = colloids.a, colloids.theta_deg
     n = colloids.n
@@ -177,7 +183,7 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
     R0 = _fit_radius(e0, a, th, all_pairs, R_start)
     if not np.isfinite(R0):
         return e0, R0, {"success": False, "message": "directions coincide", "iterations": 0,
-                        "rms_shift_deg": 0.0, "max_overlap": 1.0}
+                        "rms_shift_deg": 0.0, "max_overlap": 1.0, "jam_residual": 1.0}
     # pairs that can come into contact: near at the smaller of R0 and R_start (a kicked or
     # loose start has R0 >> R_c, where every contact angle is too small to select them)
     sel = _near_pairs(e0, a, th, min(R0, float(R_start)), all_pairs)
@@ -244,7 +250,9 @@ def refine_jammed(positions, colloids: Colloids, R_start, max_rounds=4, ftol=1e-
     e, R = best
     dots = np.clip(np.einsum("ij,ij->i", e, e0), -1.0, 1.0)
     info["rms_shift_deg"] = float(np.rad2deg(np.sqrt(np.mean(np.arccos(dots) ** 2))))
-    info["max_overlap"] = max_overlap(e * center_distance(R, a, th)[:, None], a)
+    p = e * center_distance(R, a, th)[:, None]
+    info["max_overlap"] = max_overlap(p, a)
+    info["jam_residual"] = jam_residual(p, a, tol=CONTACT_TOL, centre=np.zeros(3))
     return e, float(R), info
 
 
@@ -346,9 +354,13 @@ def _jam_radius(rec, cs):
 
 def _refinement_failure(info, R, colloids, R_drying):
     """Why :func:`refine_jammed`'s result is no critical packing, in a few words, or None:
-    no radius fits, SLSQP found none below the start, or the packing fits down to the
-    geometry's smallest radius ``2 a_i cos(theta_i)`` (:func:`_r_min`: nothing jams there;
-    the drying's frame can lie below it, which the refinement cannot reach)."""
+    no radius fits, SLSQP found none below the start and the start's spheres, fitted
+    exactly, do not jam, or the packing fits down to the geometry's smallest radius
+    ``2 a_i cos(theta_i)`` (:func:`_r_min`: nothing jams there; the drying's frame can lie
+    below it, which the refinement cannot reach). A start that SLSQP could not improve but
+    that is already jammed (``info["jam_residual"]`` below ``rigidity.JAM_TOLERANCE``: its
+    exact contacts hold it against the pull toward the droplet centre, so no smaller radius
+    takes it) is a critical packing: None (``info["success"]`` stays False)."""
     lo = _r_min(colloids.a, colloids.theta_deg)
     if not np.isfinite(R):
         return f"no droplet radius fits the frame's directions ({info['message']})"
@@ -356,8 +368,9 @@ def _refinement_failure(info, R, colloids, R_drying):
         return (f"it stopped at R = {R:.6g} a, the smallest radius its geometry takes "
                 f"(2 a cos theta), where nothing jams; the drying's frame is at "
                 f"R = {R_drying:.6g} a")
-    if not info["success"]:
-        return f"SLSQP found no smaller radius than the start's ({info['message']})"
+    if not info["success"] and not info["jam_residual"] < JAM_TOLERANCE:
+        return (f"SLSQP found no smaller radius than the start's ({info['message']}), and the "
+                f"start's spheres do not jam there (jam residual {info['jam_residual']:.3g})")
     return None
 
 
@@ -387,7 +400,9 @@ def critical_packing(colloids: Colloids, settings: CriticalSettings | None = Non
         ``positions`` (``d_i(R_c) e_i``, a), ``n_c``, ``n_f``, ``n_m``, ``best_seed``,
         ``seeds_run``, ``times_found`` (seeds that reached the best jam), ``refined`` (False:
         the refinement failed and the result is the best seed's drying frame), ``drying`` and
-        ``refinement`` of the best seed (``refinement.failed``: why, or None), ``restarts``
+        ``refinement`` of the best seed (``refinement.failed``: why, or None; ``success``
+        False with ``failed`` None: SLSQP found no smaller radius, and the start, already
+        jammed by ``refinement.jam_residual``, is the result), ``restarts``
         (one record per seed), ``settings``, ``wall_s``.
     """
     from .packing import reference_angle_deg

@@ -8,7 +8,8 @@ import pytest
 from omm_colloid.cli import main
 from omm_colloid.critical import (CriticalSettings, critical_packing, refine_jammed,
                                   touching_pairs)
-from omm_colloid.geometry import center_distance, critical_volume, influence_angle
+from omm_colloid.geometry import (center_distance, critical_radius, critical_volume,
+                                  influence_angle)
 from omm_colloid.packing import load_reference_packing, reference_angle_deg
 from omm_colloid.system import Colloids
 
@@ -95,6 +96,52 @@ def test_refinement_recovers_a_compressed_packing():
     assert R == pytest.approx(R_exact, rel=1e-7)
     assert info["max_overlap"] < 1e-12 and info["success"]
     assert len(touching_pairs(e2 * center_distance(R, 1.0, 90.0), c)) == 30
+
+
+@pytest.mark.parametrize("theta", [30.0, 90.0, 150.0])
+def test_an_unimproved_start_that_already_jams_is_the_critical_packing(monkeypatch, theta):
+    """A critical frame whose contacts all close at once (the exact tetrahedron): SLSQP finds
+    no smaller radius (success false), but the start's spheres, fitted exactly, touch in all
+    6 pairs, overlap nowhere and jam (their contacts hold them against the pull toward the
+    droplet centre). That had counted as a failed refinement, and the drying frame (with
+    its soft contacts, compared at R (1 + dv/3)) had been the result; now it is the refined
+    packing, ``refinement.success`` false and ``failed`` None."""
+    from omm_colloid import critical
+    from omm_colloid.critical import _one_seed, _refinement_failure
+    c = Colloids.uniform(4, theta)
+    e = _unit(load_reference_packing(4))
+    R_exact = critical_radius(np.degrees(np.arccos(-1.0 / 3.0)), 1.0, theta)
+    pos = e * center_distance(8.0, 1.0, theta)   # (a frame's spheres, fitted exactly first)
+    e2, R, info = refine_jammed(pos, c, 8.0)
+    assert not info["success"] and R == pytest.approx(R_exact, rel=1e-12)
+    assert info["jam_residual"] < 1e-10 and info["max_overlap"] < 1e-12
+    assert len(touching_pairs(e2 * center_distance(R, 1.0, theta), c)) == 6
+    assert _refinement_failure(info, R, c, 8.0) is None
+
+    class Dried:   # the drying's critical frame: this exact packing
+        status, end_reason, frames = "completed", "critical volume reached", [{}]
+        critical = {"frame": 1, "volume": 1.0, "droplet_radius": 8.0,
+                    "min_angle_deg": 109.47, "positions": pos.tolist()}
+    monkeypatch.setattr(critical, "dry_or_stop", lambda *a, **k: Dried())
+    rec, e3 = _one_seed(c, CriticalSettings(), 0, "auto")
+    assert not rec["from_drying"] and rec["refinement"]["failed"] is None
+    assert not rec["refinement"]["success"] and rec["R_c"] == R
+
+
+def test_an_unimproved_start_that_does_not_jam_is_still_a_failure():
+    """No smaller radius from SLSQP and a start that its contacts do not hold (one pair
+    touching): no critical packing, and the reason says both."""
+    from omm_colloid.critical import _refinement_failure
+    c = Colloids.uniform(12, 90.0)
+    rng = np.random.default_rng(1)
+    e = _unit(load_reference_packing(12) + rng.normal(scale=0.05, size=(12, 3)))
+    pos = e * center_distance(1.7, 1.0, 90.0)
+    _, R, info = refine_jammed(pos, c, 1.7, maxiter=1)
+    assert info["jam_residual"] > 1e-2      # SLSQP stopped at its first iteration: loose
+    info["success"] = False                 # (as if it had not improved on the start)
+    why = _refinement_failure(info, R, c, 1.7)
+    assert why.startswith("SLSQP found no smaller radius than the start's")
+    assert "do not jam there (jam residual 0." in why
 
 
 @pytest.mark.parametrize("radii,angles", [
