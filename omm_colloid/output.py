@@ -21,8 +21,8 @@ import numpy as np
 from openmm import app, unit
 
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
-           "json_text", "json_object", "check_out_dir", "out_dir_problem", "read_final", "final_spheres_problem",
-           "read_frame_rows", "UNENDED"]
+           "json_text", "json_object", "check_out_dir", "out_dir_problem", "read_final",
+           "final_spheres_problem", "read_frame_rows", "UNENDED"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
