@@ -405,8 +405,14 @@ def final_spheres_problem(fin, n):
     few words, or None: its ``radii`` and ``contact_angles_deg``, where present, must each be
     a list of ``n`` numbers that :class:`~omm_colloid.system.Colloids` takes (radii within
     ``RADIUS_RANGE``, angles in (0, 180) degrees, at least 2 spheres). The one check of them
-    for the readers of a run (compare, analyze, --start-from)."""
+    for the readers of a run (compare, analyze, --start-from). Fewer than 2 spheres names
+    ``n_particles`` and its value (``n`` is the caller's count: final.json's, or topology.pdb's
+    where final.json records none)."""
     from .system import Colloids
+    if n < 2:
+        got = fin.get("n_particles")
+        return (f"n_particles {got!r}: need at least 2 spheres" if got == n else
+                f"{n} sphere{'s' * (n != 1)} (no n_particles): need at least 2")
     for key in ("radii", "contact_angles_deg"):
         if key not in fin:
             continue

@@ -505,7 +505,8 @@ def test_cli_compare(n4_run, tmp_path, monkeypatch):
     ("critical", {"positions": [[None] * 3] * 4},
      "critical positions: sphere 0 at [None, None, None], not a number"),
     ("positions", [[1.0, 2.0, 3.0]] * 4, "positions: all 4 spheres at one point [1.0, 2.0, 3.0]"),
-    ("n_particles", 1, "radii: 4 values for 1 spheres")])
+    ("n_particles", 1, "n_particles 1: need at least 2 spheres"),
+    ("n_particles", 3, "radii: 4 values for 3 spheres")])
 def test_cli_compare_damaged_final_json(n4_run, tmp_path, capsys, key, value, needle):
     """A final.json of wrong types, missing fields or positions of the wrong shape: compare
     refuses it in one line naming the file, exit 2 (it was a TypeError for critical "yes")."""
@@ -523,6 +524,34 @@ def test_cli_compare_damaged_final_json(n4_run, tmp_path, capsys, key, value, ne
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1, err
     assert f"{d / 'final.json'} is damaged: {needle}" in err[0]
+
+
+def test_a_one_sphere_final_json_names_its_file_and_n_particles(n4_run, tmp_path, capsys):
+    """compare and analyze a final.json of one sphere (its lists of one, topology.pdb of one
+    atom): the error names the file and its n_particles (it had been Colloids' bare 'need at
+    least 2 particles, got 1')."""
+    from openmm import app, unit
+
+    from omm_colloid.system import make_topology
+    _, out = n4_run
+    fin = json.loads((out / "final.json").read_text())
+    fin.update(n_particles=1, radii=[1.0], contact_angles_deg=[90.0],
+               positions=[[0.0, 0.0, 1.0]], critical=None)
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "final.json").write_text(json.dumps(fin))
+    with open(d / "topology.pdb", "w") as fh:
+        app.PDBFile.writeFile(make_topology(1), [[0.0, 0.0, 1.0]] * unit.nanometer, fh)
+    (d / "trajectory.dcd").write_bytes((out / "trajectory.dcd").read_bytes())
+    for cmd in ("compare", "analyze"):
+        with pytest.raises(SystemExit) as e:
+            main([cmd, str(d)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1, err
+        assert f"{d / 'final.json'} is damaged: n_particles 1: need at least 2 spheres" \
+            in err[0], err
+    from omm_colloid.output import final_spheres_problem
+    assert final_spheres_problem({}, 1) == "1 sphere (no n_particles): need at least 2"
 
 
 def test_compare_says_why_a_final_cluster_is_not_compared(n4_run, tmp_path):
