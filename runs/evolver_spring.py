@@ -32,7 +32,11 @@ delta>`` added when those are not the defaults; resumable: a finished case is re
 Usage: python runs/evolver_spring.py [--cluster octahedron|pair] [--angles 90,150] [--R 2]
        [--line-points 12,16] [--max-delta D] [--out runs/out/evolver_spring] [--quiet]
 
-The table goes to stdout; one line per pull step goes to stderr (``--quiet``: none).
+The table goes to stdout; one line per pull step goes to stderr (``--quiet``: none). Where
+Surface Evolver fails before a case's first pull (building or settling the start mesh) or at
+it: exit 1 with one line naming the case, no table, no file of that case (its ``.part`` is
+removed); the cases finished before it keep their files, and ``--out`` folders this run made
+are removed again where they are still empty.
 """
 from __future__ import annotations
 
@@ -77,7 +81,10 @@ def law_stiffness(R, theta, n):
 
 
 def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="octahedron"):
-    """Run one case, appending rows to ``path`` as they come; returns the rows."""
+    """Run one case, appending rows to ``path + ".part"`` as they come, renamed ``path`` at the
+    end; returns the rows. EngineStop where the case has no result: Evolver failed before
+    the first pull (building or settling the start mesh) or at it (delta 0, nothing to
+    summarise); then, as on any other exception, the ``.part`` file it wrote is removed."""
     from omm_colloid import evolver as ev
     from omm_colloid.geometry import DropletState
     from omm_colloid.protocol import DryingSettings, EngineStop
@@ -99,13 +106,14 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
                          "hessian_seek", 40, math.inf, tol=1e-9)[0]
 
     rows, t0 = [], time.time()
+    part, done = path + ".part", False
     try:
         st = DropletState(R, col.a, col.theta_deg)
         b.set_positions(dirs * st.d[:, None])
         b.set_droplet(st)
         # the engine's first-step settling of the fresh mesh (CG, centres fixed)
         b._settle(b.session.values(["total_energy"])[0])
-        with open(path + ".part", "w", newline="") as fh:
+        with open(part, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=FIELDS)
             w.writeheader()
             delta = 0.0
@@ -120,6 +128,9 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
                 except EngineStop as exc:
                     # the mesh failed (a shrinking contact line): a last row without a
                     # surface (nan) records where, and the pull ends
+                    if not rows:   # at the first pull: no curve, no result
+                        raise EngineStop("the surface failed at the first pull (delta 0): "
+                                         f"{str(exc).splitlines()[0]}") from None
                     e = force = radius = math.nan
                     nv = rows[-1]["vertices"] if rows else 0
                     if progress:
@@ -144,10 +155,36 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
                 step[1, 2] = h
                 b._move(step)
                 delta += h
+        done = True
     finally:
         b.close()
-    os.replace(path + ".part", path)
+        if not done and os.path.exists(part):   # (the file this call wrote)
+            os.unlink(part)
+    os.replace(part, path)
     return rows
+
+
+def folders_to_make(path):
+    """The folders that making ``path`` creates (os.makedirs), deepest first: ``path`` and its
+    missing parents; none where it exists."""
+    made, p = [], os.path.abspath(path)
+    while not os.path.exists(p):
+        made.append(p)
+        parent = os.path.dirname(p)
+        if parent == p:
+            break
+        p = parent
+    return made
+
+
+def remove_made(made):
+    """Remove the folders :func:`folders_to_make` listed, deepest first, while they are empty
+    (a folder holding anything, e.g. a finished case's file, is kept, and its parents)."""
+    for d in made:
+        try:
+            os.rmdir(d)
+        except OSError:
+            break
 
 
 def read_rows(path):
@@ -277,21 +314,40 @@ def main(argv=None):
             ev.find_evolver()
         except ev.EvolverNotFound as e:
             ap.error(f"Surface Evolver: {e}")
+    made = folders_to_make(a.out)   # removed again, where still empty, if a case fails
     check_out_dir(ap, a.out)
     cases = []
-    for th in angles:
-        laws = law_stiffness(a.R, th, n)
-        for p in points:
-            path = path_of(th, p)
-            if os.path.exists(path):
-                rows = read_rows(path)
-            else:
-                h = STEP[th]
-                rows = pull(th, a.R, p, a.spacing, h, a.max_delta or 40 * h, path,
-                            progress=not a.quiet, cluster=a.cluster)
-            s = summary(rows, laws, ev.EVOLVER_DEFAULTS["detach_radius"])
-            cases.append({"cluster": a.cluster, "theta": th, "R": a.R, "points": p,
-                          "summary": s, "rows": rows})
+    try:
+        for th in angles:
+            laws = law_stiffness(a.R, th, n)
+            for p in points:
+                path = path_of(th, p)
+                if os.path.exists(path):
+                    try:   # (one that an earlier version wrote with no curve, or damaged)
+                        rows = read_rows(path)
+                        s = summary(rows, laws, ev.EVOLVER_DEFAULTS["detach_radius"])
+                    except (OSError, ValueError, KeyError, IndexError) as e:
+                        print(f"evolver_spring.py: {path}: {e} (remove it to compute the "
+                              "case again)", file=sys.stderr)
+                        return 1
+                else:
+                    h = STEP[th]
+                    rows = pull(th, a.R, p, a.spacing, h, a.max_delta or 40 * h, path,
+                                progress=not a.quiet, cluster=a.cluster)
+                    s = summary(rows, laws, ev.EVOLVER_DEFAULTS["detach_radius"])
+                cases.append({"cluster": a.cluster, "theta": th, "R": a.R, "points": p,
+                              "summary": s, "rows": rows})
+    except EngineStop as e:   # no table: the finished cases' files stay, to be read back
+        remove_made(made)
+        kept = ("nothing written" if not os.path.isdir(a.out) else
+                f"no table written; the finished cases' files in {a.out} are kept and read "
+                "back by a rerun")
+        print(f"evolver_spring.py: theta {th:g}, {p}-point lines: Surface Evolver failed: "
+              f"{str(e).splitlines()[0]} ({kept})", file=sys.stderr)
+        return 1
+    except BaseException:
+        remove_made(made)
+        raise
     head = ("| theta | line points | vertices | mesh u0 (a) | full dG/du | fd | volume | rigid "
             "| full / fd | full / rigid | largest force (u) | let go at u | wall s |")
     lines = [head, "|" + "---|" * 13]

@@ -1606,6 +1606,49 @@ def test_spring_script_reads_its_cases_back_and_measures_them(tmp_path):
     assert failed["summary"]["k_rigid"] == pytest.approx(H[0, 0] + H[0, 1])
 
 
+def _spring_script():
+    import importlib.util
+    path = os.path.join(os.path.dirname(__file__), "..", "runs", "evolver_spring.py")
+    spec = importlib.util.spec_from_file_location("evolver_spring_under_test", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@needs_evolver
+@pytest.mark.parametrize("where, existing", [("_settle", False), ("_settle", True),
+                                             ("reduced_gradient", False)])
+def test_spring_script_failing_at_its_first_settle_leaves_no_result(tmp_path, capsys,
+                                                                    monkeypatch, where,
+                                                                    existing):
+    """runs/evolver_spring.py whose Surface Evolver fails (a fake EngineStop) in the first
+    settle of the start mesh, or at the first pull (delta 0: no curve): exit 1 and one line
+    naming the case; no .part or .csv; the --out folders it made (here two levels) removed
+    again, a folder that was there before kept with its files. It had left the folder it made
+    and a traceback (and at the first pull a one-row nan CSV that every rerun read back and
+    failed on)."""
+    from omm_colloid.protocol import EngineStop
+    spring = _spring_script()
+
+    def broken(self, *args, **kwargs):
+        raise EngineStop("Surface Evolver mesh failure: fake")
+    monkeypatch.setattr(ev.Backend, where, broken)
+    out = tmp_path / "new" / "spring"
+    if existing:
+        out.mkdir(parents=True)
+        (out / "other.txt").write_text("mine")
+    rc = spring.main(["--quiet", "--cluster", "pair", "--angles", "90", "--line-points", "6",
+                      "--spacing", "0.6", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1, err
+    assert "theta 90, 6-point lines: Surface Evolver failed: " in err[0]
+    assert "fake" in err[0] and ("first pull" in err[0]) == (where == "reduced_gradient")
+    if existing:
+        assert sorted(os.listdir(out)) == ["other.txt"] and "no table written" in err[0]
+    else:
+        assert not (tmp_path / "new").exists() and "nothing written" in err[0]
+
+
 @needs_evolver
 def test_reduced_scheme_follows_the_newton_scheme():
     """Three volume steps of N = 4 with the reduced scheme end within 1e-4 gamma_D a^2 of the
