@@ -1649,6 +1649,20 @@ def test_spring_script_failing_at_its_first_settle_leaves_no_result(tmp_path, ca
         assert not (tmp_path / "new").exists() and "nothing written" in err[0]
 
 
+def test_spring_script_names_a_finished_case_it_cannot_summarise(tmp_path, capsys):
+    """A case file with no curve (one nan row, as a failure at the first pull had left):
+    exit 1 and one line naming the file (it had been a ValueError traceback on every rerun)."""
+    spring = _spring_script()
+    path = tmp_path / "spring_pair_90_2_6_s0.6.csv"
+    path.write_text("delta,u,energy,force,line_radius,vertices,wall_s\n"
+                    "0.0,0.0,nan,nan,nan,0,1.0\n")
+    rc = spring.main(["--quiet", "--cluster", "pair", "--angles", "90", "--line-points", "6",
+                      "--spacing", "0.6", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1, err
+    assert f"{path}: the surface failed at the first pull" in err[0] and "remove it" in err[0]
+
+
 @needs_evolver
 def test_reduced_scheme_follows_the_newton_scheme():
     """Three volume steps of N = 4 with the reduced scheme end within 1e-4 gamma_D a^2 of the
