@@ -40,12 +40,12 @@ What :func:`critical_packing` does, with one parameter set for every N, size and
    (``refinement.rms_shift_deg``); the drying's own numbers are kept in ``drying``.
    ``V_c = V(R_c)`` (geometry, exact), the positions are ``d_i(R_c) e_i`` (a), and the minimal
    angular separation is ``min_{i<j} acos(e_i . e_j)`` (degrees). Where the refinement fails
-   (:func:`_refinement_failure`: no radius fits, SLSQP finds none below the start while the
-   start's spheres, fitted exactly, do not jam (a start already jammed, e.g. a frame whose
-   contacts all close at once, is kept: ``refinement.success`` false, ``failed`` None), or
-   it stops at the geometry's smallest radius ``2 a_i cos(theta_i)``, below which a drying
-   at a small contact angle can jam) the seed's result is the drying's own critical frame (``refined``
-   false, ``refinement.failed`` says why; contacts within 1 % of d0, no annealing); seeds
+   (:func:`_refinement_failure`: no radius fits, the spheres it returns do not jam
+   (``refinement.jam_residual``; a start SLSQP cannot improve that already jams, e.g. a
+   frame whose contacts all close at once, is kept: ``refinement.success`` false,
+   ``failed`` None), or it stops at the geometry's smallest radius ``2 a_i cos(theta_i)``,
+   below which a drying at a small contact angle can jam) the seed's result is the
+   drying's own critical frame (``refined`` false, ``refinement.failed`` says why; contacts within 1 % of d0, no annealing); seeds
    are compared at their refined ``R_c``, or at the drying frame's raised by dv/3 (the
    compression of its soft contacts).
 3. **Restarts.** Seeds ``seed, seed + 1, ...`` are dried in turn. The search stops when the
@@ -285,7 +285,8 @@ def anneal_jammed(e, colloids: Colloids, R, sigma=0.15, patience=15, budget_s=60
     (``t_min`` the smallest angle between two directions, radians), which opens overlaps; the
     exact compression :func:`refine_jammed` then finds the smallest droplet radius of the
     kicked packing. The result replaces the current one when its ``R_c`` is smaller by more
-    than the relative ``same_tol`` (a denser jam). It stops after ``patience`` kicks in a row
+    than the relative ``same_tol`` and its spheres jam there (``jam_residual`` below
+    ``rigidity.JAM_TOLERANCE``: a denser jam). It stops after ``patience`` kicks in a row
     without gain or when ``budget_s`` seconds are spent. This is the annealing of a jammed
     packing at ``V ~ V_c`` (noise plus a slow ramp, both done exactly), a monotonic basin
     hopping over jams; it never accepts a looser packing.
@@ -302,9 +303,9 @@ def anneal_jammed(e, colloids: Colloids, R, sigma=0.15, patience=15, budget_s=60
         k = rng.normal(scale=sigma * t_min / np.sqrt(2.0), size=e.shape)
         k -= np.einsum("ij,ij->i", k, e)[:, None] * e
         trial = _unit(e + k)
-        e2, R2, _ = refine_jammed(trial * center_distance(R, a, th)[:, None], colloids, R)
+        e2, R2, info = refine_jammed(trial * center_distance(R, a, th)[:, None], colloids, R)
         rec["kicks"] += 1
-        if R2 < R * (1.0 - same_tol):
+        if R2 < R * (1.0 - same_tol) and info["jam_residual"] < JAM_TOLERANCE:
             e, R = e2, R2
             rec["accepted"] += 1
             fails = 0
@@ -354,9 +355,10 @@ def _jam_radius(rec, cs):
 
 def _refinement_failure(info, R, colloids, R_drying):
     """Why :func:`refine_jammed`'s result is no critical packing, in a few words, or None:
-    no radius fits, SLSQP found none below the start and the start's spheres, fitted
-    exactly, do not jam, or the packing fits down to the geometry's smallest radius
-    ``2 a_i cos(theta_i)`` (:func:`_r_min`: nothing jams there; the drying's frame can lie
+    no radius fits, the spheres it returns do not jam (improved on the start or not: a
+    smaller radius would take them; every refinement of N = 5..13 at 30, 90 and 150 deg
+    jammed, residuals below 2e-12, session 41), or the packing fits down to the geometry's
+    smallest radius ``2 a_i cos(theta_i)`` (:func:`_r_min`: nothing jams there; the drying's frame can lie
     below it, which the refinement cannot reach). A start that SLSQP could not improve but
     that is already jammed (``info["jam_residual"]`` below ``rigidity.JAM_TOLERANCE``: its
     exact contacts hold it against the pull toward the droplet centre, so no smaller radius
@@ -368,9 +370,13 @@ def _refinement_failure(info, R, colloids, R_drying):
         return (f"it stopped at R = {R:.6g} a, the smallest radius its geometry takes "
                 f"(2 a cos theta), where nothing jams; the drying's frame is at "
                 f"R = {R_drying:.6g} a")
-    if not info["success"] and not info["jam_residual"] < JAM_TOLERANCE:
-        return (f"SLSQP found no smaller radius than the start's ({info['message']}), and the "
-                f"start's spheres do not jam there (jam residual {info['jam_residual']:.3g})")
+    if not info["jam_residual"] < JAM_TOLERANCE:   # (a smaller radius would take them)
+        if not info["success"]:
+            return (f"SLSQP found no smaller radius than the start's ({info['message']}), "
+                    f"and the start's spheres do not jam there (jam residual "
+                    f"{info['jam_residual']:.3g})")
+        return (f"SLSQP stopped at R = {R:.6g} a ({info['message']}), where its spheres do not "
+                f"jam (jam residual {info['jam_residual']:.3g})")
     return None
 
 

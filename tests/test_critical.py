@@ -142,6 +142,9 @@ def test_an_unimproved_start_that_does_not_jam_is_still_a_failure():
     why = _refinement_failure(info, R, c, 1.7)
     assert why.startswith("SLSQP found no smaller radius than the start's")
     assert "do not jam there (jam residual 0." in why
+    info["success"] = True                  # improved on the start, but still loose
+    why = _refinement_failure(info, R, c, 1.7)
+    assert why.startswith(f"SLSQP stopped at R = {R:.6g} a") and "do not jam" in why
 
 
 @pytest.mark.parametrize("radii,angles", [
