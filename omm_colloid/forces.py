@@ -354,8 +354,10 @@ def capillary_weights(state: DropletState):
     Returns ``k, w, q, A, K`` with ``k_i = 2 pi cos(beta_i)``, ``w_i = sqrt(k_i A_i cos(beta_i))``,
     ``q_i = k_i cos(beta_i)``, ``A_i`` and law "volume"'s ``K = sum_i k_i cos(beta_i)^2``
     (gamma_D, a float). Where ``cos(beta_i) <= 0`` (strongly wetting spheres on a
-    tiny droplet) the linear law means nothing; the coefficients are set to 0 there and the
-    protocol ends the drying before it happens (see protocol).
+    tiny droplet) the linear law means nothing; ``k_i``, ``w_i`` and ``q_i`` are set to 0
+    there (law "fd": no force on the sphere), while ``A_i`` is kept (law "volume": the
+    sphere's move still changes the droplet through ``S``), and the protocol ends the drying
+    before it happens (``settings.min_cos_beta``, see protocol).
     """
     cb = np.clip(state.cos_beta, 0.0, None)
     k = 2.0 * np.pi * cb
