@@ -491,7 +491,7 @@ def test_a_config_that_is_not_utf8_and_a_damaged_final_json_are_one_line(tmp_pat
         should_stop=stop)
     fin = json.loads((tmp_path / "r" / "final.json").read_text())
     for change, needle in [({"parameters": None}, "is damaged ("),
-                           ({"radii": "abcd"}, "could not convert string to float")]:
+                           ({"radii": "abcd"}, "radii: not a number: 'a' (sphere 0)")]:
         (tmp_path / "r" / "final.json").write_text(json.dumps({**fin, **change}))
         p = _cli("dry", "--resume", "r", "--quiet", cwd=tmp_path)
         assert p.returncode == 2, p.stderr
