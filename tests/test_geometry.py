@@ -349,3 +349,119 @@ def test_interface_energy_keeps_its_digits_near_0_and_180_degrees(R, a, theta):
     assert wet[0] == pytest.approx(wet_ref, rel=1e-12)
     # E = 4 pi R^2 - cap - cos(theta) wet cancels where it is ~0: good to the terms' rounding
     assert abs(g.interface_energy(R, a, theta) - e_ref) <= 1e-14 * 4.0 * np.pi * R * R
+
+
+# The flat-interface limit (R >> a): the droplet's surface is a plane through the sphere at
+# height a cos(theta) above its centre (the liquid below), and the sphere's part below it is
+# a spherical segment. Each quantity is checked against that limit with its 1/R correction
+# bounded, at several radii, for unequal spheres.
+_FLAT = (np.array([1.0, 0.6, 1.7, 1.0, 0.8]), np.array([30.0, 60.0, 90.0, 120.0, 150.0]))
+
+
+def _segment(a, th_deg):
+    """Volume of the ball of radius a below the plane a cos(theta) above its centre."""
+    h = a * np.cos(np.deg2rad(th_deg))
+    return np.pi * (a + h) ** 2 * (2.0 * a - h) / 3.0
+
+
+@pytest.mark.parametrize("R", [1e2, 1e3, 1e4])
+def test_flat_interface_limit_of_the_droplet_state(R):
+    """R -> infinity: d -> R - a cos(theta) (the plane a cos(theta) from the centre),
+    cos(beta) -> 1, the replaced cap -> the cut disc pi a^2 sin^2(theta), k -> 2 pi (a sphere
+    in a flat interface), the contact-line clearance R (psi - beta) -> a (1 - sin theta) (the
+    sphere's rim outside its contact circle); each off by O(a/R)."""
+    a, th = _FLAT
+    t = np.deg2rad(th)
+    st = g.DropletState(R, a, th)
+    tol = 5.0 * np.max(a) / R
+    np.testing.assert_allclose(st.d - (R - a * np.cos(t)), 0.0, atol=tol * np.max(a))
+    # the next order: d = R - a cos(theta) + a^2 sin^2(theta) / (2 R) + O(1/R^2)
+    np.testing.assert_allclose((st.d - (R - a * np.cos(t))) * 2 * R / (a * np.sin(t)) ** 2,
+                               1.0, rtol=tol)
+    np.testing.assert_allclose(st.cos_beta, 1.0, atol=tol ** 2)
+    np.testing.assert_allclose(st.area, np.pi * (a * np.sin(t)) ** 2, rtol=tol)
+    np.testing.assert_allclose(st.stiffness, 2 * np.pi, rtol=tol ** 2)
+    np.testing.assert_allclose(g.contact_line_clearance(R, a, th), a * (1 - np.sin(t)),
+                               atol=tol * np.max(a))
+
+
+@pytest.mark.parametrize("R", [1e2, 1e3, 1e4])
+def test_flat_interface_limit_of_the_lens_volume(R):
+    """The lens (the sphere's part inside the droplet) tends to the spherical segment below
+    the plane, pi (a + h)^2 (2a - h) / 3 with h = a cos(theta): at 90 deg the half sphere
+    2 pi a^3 / 3, so V(R) -> ball minus half-spheres only in this limit (two orthogonal
+    spheres R = a = 1 share 0.486, not 2.094). The first correction, from the droplet's
+    curvature (the surface falls rho^2 / 2R below the plane) and d's shift a^2 sin^2 / 2R,
+    is -(3/4) pi a^4 sin^4(theta) / R."""
+    a, th = _FLAT
+    t = np.deg2rad(th)
+    lens = g.lens_volume(R, a, g.center_distance(R, a, th))
+    seg = _segment(a, th)
+    np.testing.assert_allclose(lens, seg, rtol=3.0 * np.max(a) / R)
+    first = -0.75 * np.pi * a ** 4 * np.sin(t) ** 4
+    np.testing.assert_allclose((lens - seg) * R, first, rtol=10.0 * np.max(a) / R,
+                               atol=1e-9 * R)
+    if R <= 1e3:   # V(R) itself: 4/3 pi R^3 keeps 1e-16 of its 4e9 a^3 at R = 1e3
+        V = g.liquid_volume(R, a, th)
+        assert (4.0 / 3.0 * np.pi * R ** 3 - V - seg.sum()) * R == pytest.approx(
+            first.sum(), rel=10.0 * np.max(a) / R)
+
+
+@pytest.mark.parametrize("R", [0.7, 2.0, 5.0])
+def test_liquid_volume_of_spheres_just_inside_or_outside_the_droplet(R):
+    """theta -> 0: each sphere lies inside the droplet (d = R - a), V = ball - spheres;
+    theta -> 180: outside (d = R + a), V = ball; at any R where they fit."""
+    a = np.array([0.3, 0.5, 0.2])
+    ball = 4.0 / 3.0 * np.pi * R ** 3
+    inside = g.liquid_volume(R, a, np.full(3, 1e-9))
+    assert inside == pytest.approx(ball - 4.0 / 3.0 * np.pi * np.sum(a ** 3), rel=1e-12)
+    assert g.liquid_volume(R, a, np.full(3, 180.0 - 1e-9)) == pytest.approx(ball, rel=1e-12)
+    # in between V falls monotonically with the depth of immersion
+    vols = [g.liquid_volume(R, a, np.full(3, t)) for t in (10.0, 60.0, 90.0, 120.0, 170.0)]
+    assert np.all(np.diff(vols) > 0)
+
+
+def test_liquid_volume_derivatives_are_the_free_area_and_the_cut_discs():
+    """dV/dR at fixed centres is the free area D (the droplet sphere outside the particles),
+    dV/dd_i the cut disc pi rho_i^2 = pi R^2 sin^2(beta_i) (moving a sphere out frees that
+    cross-section), so along the spherical state d_i(R), d d_i/dR = cos(beta_i):
+    dV/dR = D + pi R^2 sum_i sin^2(beta_i) cos(beta_i). spherical_hessian's t_i = pi rho_i^2
+    / D rests on these."""
+    R, a, th = _MIXED
+    st = g.DropletState(R, a, th)
+    sin2 = 1.0 - st.cos_beta ** 2
+    h = 1e-5
+
+    def V(r, d=None):
+        return g.liquid_volume(r, a, th, d)
+    assert (V(R + h, st.d) - V(R - h, st.d)) / (2 * h) == pytest.approx(st.free_area, rel=1e-8)
+    for i in range(len(a)):
+        e = np.zeros(len(a))
+        e[i] = h
+        dv = (V(R, st.d + e) - V(R, st.d - e)) / (2 * h)
+        assert dv == pytest.approx(np.pi * R * R * sin2[i], rel=1e-7)
+    along = (V(R + h) - V(R - h)) / (2 * h)
+    assert along == pytest.approx(st.free_area + np.pi * R * R * np.sum(sin2 * st.cos_beta),
+                                  rel=1e-8)
+
+
+@pytest.mark.parametrize("theta", [20.0, 60.0, 90.0, 120.0, 160.0])
+def test_interface_energy_gives_pieranski_s_trapping_energy_on_a_flat_interface(theta):
+    """The energy to take a sphere off the interface (Pieranski 1980): into the liquid,
+    E_in - E = pi a^2 gamma (1 - cos theta)^2; out of it, E_out - E = pi a^2 gamma
+    (1 + cos theta)^2; the smaller of the two is pi a^2 (1 - |cos theta|)^2. E (the paper's
+    eq. (1) up to a constant) at Young's distance; E_in = 4 pi R^2 - cos(theta) 4 pi a^2 (the
+    sphere wetted all over), E_out = 4 pi R^2, written out here (interface_energy refuses a
+    sphere that does not cut the droplet); same droplet radius: moving a^3 of volume shifts
+    4 pi R^2 by ~a^3 / R. On the droplet the 1/R terms cancel: off by 3e-4 (a/R)^2 measured.
+    """
+    a = 1.3
+    c = np.cos(np.deg2rad(theta))
+    for R in (1e2, 1e3):
+        E = g.interface_energy(R, a, theta)
+        E_in = 4 * np.pi * R * R - c * 4 * np.pi * a * a
+        E_out = 4 * np.pi * R * R
+        tol = dict(rel=20.0 * (a / R) ** 2, abs=1e-13 * E_out)   # (E's rounding)
+        assert E_in - E == pytest.approx(np.pi * a * a * (1 - c) ** 2, **tol)
+        assert E_out - E == pytest.approx(np.pi * a * a * (1 + c) ** 2, **tol)
+        assert min(E_in, E_out) - E == pytest.approx(np.pi * a * a * (1 - abs(c)) ** 2, **tol)
