@@ -155,3 +155,123 @@ def test_engines_give_the_same_packing(n):
     assert r_np.n_contacts == r_omm.n_contacts
     assert r_np.critical["min_angle_deg"] == pytest.approx(r_omm.critical["min_angle_deg"],
                                                            abs=2e-3)
+
+
+def _backends(colloids, law, potential, reg):
+    """The two engines as a drying makes them (make_backend of the scaled settings, so the
+    OpenMM one holds the Context in units of the smallest radius and the all-pairs bond
+    form of the excluded volume)."""
+    from omm_colloid.protocol import make_backend, scaled_settings
+    out = []
+    for engine in ("openmm", "numpy"):
+        s = scaled_settings(DryingSettings(engine=engine, law=law, potential=potential,
+                                           regularization=reg), colloids)
+        out.append(make_backend(colloids, s))
+    return out
+
+
+def _energy(backend, pos):
+    if hasattr(backend, "energy_forces"):
+        return backend.energy_forces(pos)
+    e, g = backend.energy(pos)
+    return e, -g
+
+
+@pytest.mark.parametrize("reg", [0.05, 0.95])
+@pytest.mark.parametrize("law", ["fd", "volume"])
+@pytest.mark.parametrize("potential", ["exp", "power"])
+def test_both_engines_forces_are_minus_the_energy_gradient_and_equal(law, potential, reg):
+    """For each law and potential, unequal spheres (the smallest 0.7 a: the OpenMM engine
+    runs in its units) at mixed contact angles with pairs near contact, in the exponential
+    and in its Taylor continuation, and the free area above its floor (reg 0.05) or below
+    it (0.95): each engine's forces are minus the central differences of its own energy in
+    every coordinate, and the two engines' energies and forces are the same."""
+    rng = np.random.default_rng(21)
+    n = 8
+    c = Colloids(tuple(rng.uniform(0.7, 1.3, n - 1)) + (0.7,), tuple(rng.uniform(30.0, 150.0, n)))
+    state = DropletState(3.0, c.a, c.theta_deg)
+    floor = reg * 4 * np.pi * 9.0
+    assert (state.free_area < floor) == (reg == 0.95) and state.free_area > 0
+    pos = _random_config(rng, n, state, c.a)
+    omm, npy = _backends(c, law, potential, reg)
+    results = []
+    for b in (omm, npy):
+        b.set_droplet(state)
+        e0, F = _energy(b, pos)
+        h = 1e-7
+        fd = np.zeros_like(pos)
+        for i in range(n):
+            for k in range(3):
+                p1, p2 = pos.copy(), pos.copy()
+                p1[i, k] += h
+                p2[i, k] -= h
+                fd[i, k] = -(_energy(b, p1)[0] - _energy(b, p2)[0]) / (2 * h)
+        big = np.max(np.abs(F))
+        assert big > 1e3                      # the overlaps are in it
+        np.testing.assert_allclose(F, fd, rtol=1e-5, atol=1e-7 * big)
+        results.append((e0, F))
+    (e_omm, f_omm), (e_np, f_np) = results
+    assert e_np == pytest.approx(e_omm, rel=1e-9)
+    np.testing.assert_allclose(f_np, f_omm, rtol=1e-8, atol=1e-10 * np.max(np.abs(f_omm)))
+
+
+def test_engines_agree_where_cos_beta_is_negative_and_after_a_second_droplet_state():
+    """A strongly wetting large sphere on a small droplet (R < a cos theta: cos beta < 0):
+    its k, w, q are clamped to 0 (the linear law means nothing there; the protocol ends the
+    drying first). Both engines agree, and agree again after the droplet state is changed
+    (the Context's per-particle parameters are updated, not kept). Under law fd the sphere
+    feels no capillary force; under law volume its cap A_i (not clamped) still enters
+    S = sum A_j u_j, so it is pulled by -A_i (Q + K S / D) / D along e_i (written out)."""
+    c = Colloids((1.0, 0.3, 0.35, 0.3), (20.0, 90.0, 60.0, 120.0))
+    st = DropletState(0.8, c.a, c.theta_deg)
+    assert st.cos_beta[0] < 0 < st.cos_beta[1:].min()
+    rng = np.random.default_rng(4)
+    v = rng.normal(size=(4, 3))
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    pos = v * (st.d + 0.05)[:, None]
+    pos[0] = [0.0, 0.0, 5.0]                  # far from the others: no pair with sphere 0
+    for law in ("fd", "volume"):
+        omm, npy = _backends(c, law, "exp", 0.05)
+        for state in (DropletState(1.5, c.a, c.theta_deg), st):
+            omm.set_droplet(state)
+            npy.set_droplet(state)
+            e1, f1 = _energy(omm, pos)
+            e2, f2 = _energy(npy, pos)
+            assert e2 == pytest.approx(e1, rel=1e-10)
+            np.testing.assert_allclose(f2, f1, rtol=1e-9, atol=1e-12)
+        assert np.max(np.abs(f1[1:])) > 1e-2
+        if law == "fd":
+            assert np.all(f1[0] == 0.0) and np.all(f2[0] == 0.0)   # clamped: no pull
+        else:
+            from omm_colloid.forces import capillary_weights, effective_free_area
+            k, w, q, A, K = capillary_weights(st)
+            D = effective_free_area(st, 0.05)
+            u = np.linalg.norm(pos, axis=1) - st.d
+            Q, S = q @ u, A @ u
+            assert k[0] == q[0] == 0.0 and A[0] > 0
+            np.testing.assert_allclose(f1[0], -A[0] * (Q + K * S / D) / D * pos[0] / 5.0,
+                                       rtol=1e-9)
+
+
+@pytest.mark.parametrize("law", ["fd", "volume"])
+def test_numpy_energy_is_invariant_under_rotation_and_relabelling(law):
+    """U depends only on distances from the droplet centre and between spheres: rotating all
+    of them about the droplet centre (and reflecting) leaves U and turns the gradient with
+    them; relabelling (radii, angles and positions permuted together) permutes it."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(8)
+    n = 10
+    c = Colloids(tuple(rng.uniform(0.8, 1.2, n)), tuple(rng.uniform(30.0, 150.0, n)))
+    state = DropletState(3.0, c.a, c.theta_deg)
+    pos = _random_config(rng, n, state, c.a)
+    e0, g0 = ne.total_energy(pos, state, c.a, law)
+    assert ne.repulsion_energy(pos, c.a)[0] > 0
+    for q in (Rotation.random(random_state=3).as_matrix(), np.diag([1.0, -1.0, 1.0])):
+        e, g = ne.total_energy(pos @ q.T, state, c.a, law)
+        assert e == pytest.approx(e0, rel=1e-12)
+        np.testing.assert_allclose(g, g0 @ q.T, rtol=1e-9, atol=1e-9 * np.abs(g0).max())
+    perm = rng.permutation(n)
+    sp = DropletState(3.0, c.a[perm], c.theta_deg[perm])
+    e, g = ne.total_energy(pos[perm], sp, c.a[perm], law)
+    assert e == pytest.approx(e0, rel=1e-12)
+    np.testing.assert_allclose(g, g0[perm], rtol=1e-12, atol=1e-12 * np.abs(g0).max())
