@@ -271,3 +271,121 @@ def test_all_pairs_repulsion_equals_neighbour_listed(potential):
     assert e0 > 0
     assert e1 == pytest.approx(e0, rel=1e-12)
     np.testing.assert_allclose(f1, f0, rtol=1e-10, atol=1e-12 * np.abs(f0).max())
+
+
+def _force_field_context(col, state, law, potential, reg):
+    """The force field's System (forcefields/*.xml, CustomNonbondedForce) on Reference,
+    loaded with a droplet state."""
+    system, _ = build_system(col, potential, law, reg)
+    ctx = _context(system)
+    set_capillary_state(ctx, find_force(system, CAPILLARY_NAME)[1], state, reg)
+    return ctx
+
+
+def _near_contact(state, radii, rng):
+    """Directions at random, then three pairs put at 1.003, 0.9995 and 0.998 of contact."""
+    pos = _positions_near_interface(state, rng, scale=0.05)
+    for (i, j), gap in zip([(0, 1), (2, 3), (4, 5)], (1.003, 0.9995, 0.998)):
+        e = pos[j] - pos[i]
+        pos[j] = pos[i] + e / np.linalg.norm(e) * (radii[i] + radii[j]) * gap
+    return pos
+
+
+@pytest.mark.parametrize("potential", ["exp", "power"])
+def test_force_field_repulsion_is_the_gradient_for_unequal_spheres_in_3d(potential):
+    """The XML force field's excluded volume (the CustomNonbondedForce, neighbour-listed,
+    cutoff at cut * 2 max(a)) between unequal spheres, pairs off every axis: forces are
+    minus the central differences of its energy, and each pair's force lies along its
+    centre line with the magnitude -dU/dr of forces.repulsion_pair at x = r / (a_i + a_j)."""
+    from omm_colloid.forces import repulsion_pair
+    a = np.array([0.6, 1.4, 1.0, 0.8, 1.2, 0.7])
+    col = Colloids(tuple(a), (90.0,) * 6)
+    system, _ = build_system(col, potential)
+    system.removeForce(find_force(system, CAPILLARY_NAME)[0])
+    ctx = _context(system)
+    rng = np.random.default_rng(2)
+    pos = np.zeros((6, 3))
+    for i, (j, gap) in enumerate([(0, 1.0008), (1, 0.9996), (0, 1.004)], start=1):
+        v = rng.normal(size=3)
+        pos[i] = pos[j] + v / np.linalg.norm(v) * (a[i] + a[j]) * gap
+    n45 = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    pos[4] = [20.0, 0.0, 0.0]
+    pos[5] = pos[4] + n45 * (a[4] + a[5]) * 0.9993
+    e0, F = _energy_forces(ctx, pos)
+    h = 1e-7
+    for i in range(6):
+        for k in range(3):
+            p1, p2 = pos.copy(), pos.copy()
+            p1[i, k] += h
+            p2[i, k] -= h
+            fd = -(_energy_forces(ctx, p1)[0] - _energy_forces(ctx, p2)[0]) / (2 * h)
+            assert F[i, k] == pytest.approx(fd, rel=1e-5, abs=1e-6 * np.abs(F).max())
+    # the isolated pair (4, 5): a central force of magnitude -dU/dr
+    x = np.linalg.norm(pos[5] - pos[4]) / (a[4] + a[5])
+    _, d1 = repulsion_pair(x, potential)
+    np.testing.assert_allclose(F[5], -d1 / (a[4] + a[5]) * n45, rtol=1e-9)
+    np.testing.assert_allclose(F[4], -F[5], rtol=1e-12)
+
+
+@pytest.mark.parametrize("law", ["fd", "volume"])
+@pytest.mark.parametrize("potential", ["exp", "power"])
+def test_force_field_energy_is_invariant_under_rotation_and_relabelling(law, potential):
+    """The whole force field (capillary + excluded volume) on Reference: rotating or
+    reflecting all spheres about the droplet centre leaves the energy and turns the forces;
+    permuting the spheres (radii, angles, positions together) permutes the forces."""
+    from scipy.spatial.transform import Rotation
+    a = np.array([1.0, 0.7, 1.3, 1.0, 0.9, 1.1, 0.8])
+    th = np.array([20.0, 90.0, 160.0, 60.0, 120.0, 45.0, 135.0])
+    R = 3.0
+    st = DropletState(R, a, th)
+    pos = _near_contact(st, a, np.random.default_rng(9))
+    ctx = _force_field_context(Colloids(tuple(a), tuple(th)), st, law, potential, 0.05)
+    e0, f0 = _energy_forces(ctx, pos)
+    assert np.abs(f0).max() > 1e3
+    for q in (Rotation.random(random_state=5).as_matrix(), np.diag([-1.0, 1.0, 1.0])):
+        e, f = _energy_forces(ctx, pos @ q.T)
+        assert e == pytest.approx(e0, rel=1e-10)
+        np.testing.assert_allclose(f, f0 @ q.T, rtol=1e-7, atol=1e-9 * np.abs(f0).max())
+    perm = np.random.default_rng(1).permutation(len(a))
+    ctx_p = _force_field_context(Colloids(tuple(a[perm]), tuple(th[perm])),
+                                 DropletState(R, a[perm], th[perm]), law, potential, 0.05)
+    e, f = _energy_forces(ctx_p, pos[perm])
+    assert e == pytest.approx(e0, rel=1e-12)
+    np.testing.assert_allclose(f, f0[perm], rtol=1e-10, atol=1e-12 * np.abs(f0).max())
+
+
+@pytest.mark.parametrize("theta", [30.0, 150.0])
+def test_eq_fd_holds_with_the_regularised_free_area(theta):
+    """Below the floor (D < delta 4 pi R0^2) the law is still eq. (fd), with c = A cos(beta)
+    / D_eff, D_eff = delta 4 pi R0^2: the regularisation replaces D, nothing else."""
+    n, R = 9, 2.2
+    col = Colloids.uniform(n, theta)
+    bare = DropletState(R, col.a, col.theta_deg)
+    reg = 0.5 * (1.0 + bare.free_area / (4 * np.pi * R * R))   # a floor above D
+    ctx, st = _capillary_context(col, R, "fd", reg)
+    D = effective_free_area(st, reg)
+    assert st.free_area < D == pytest.approx(reg * 4 * np.pi * R * R)
+    pos = _positions_near_interface(st, np.random.default_rng(6))
+    _, F = _energy_forces(ctx, pos)
+    r = np.linalg.norm(pos, axis=1)
+    u = r - st.d
+    k, c = 2 * np.pi * st.cos_beta[0], st.area[0] * st.cos_beta[0] / D
+    np.testing.assert_allclose(F, -k * (u + c * u.sum())[:, None] * pos / r[:, None],
+                               rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("theta", [30.0, 90.0, 150.0])
+def test_capillary_hessian_spectrum_of_identical_spheres(theta):
+    """Identical spheres: the Hessian in the u_i is k 1 + k c 1 1^T (eq. fd) or
+    k 1 + k (2c + N c^2) 1 1^T (law volume): eigenvalue k on the N - 1 modes with
+    sum u = 0 (the free surface does not move) and k (1 + N c) or k (1 + N c)^2 on the
+    breathing mode (all u equal)."""
+    n, R = 8, 2.4
+    st = DropletState(R, np.ones(n), np.full(n, theta))
+    k = 2 * np.pi * st.cos_beta[0]
+    c = st.area[0] * st.cos_beta[0] / st.free_area
+    for law, breathing in (("fd", k * (1 + n * c)), ("volume", k * (1 + n * c) ** 2)):
+        w, v = np.linalg.eigh(capillary_hessian(st, law))
+        np.testing.assert_allclose(w[:-1], k, rtol=1e-12)
+        assert w[-1] == pytest.approx(breathing, rel=1e-12)
+        np.testing.assert_allclose(np.abs(v[:, -1]), 1 / np.sqrt(n), rtol=1e-10)
