@@ -44,7 +44,8 @@ def _cluster():
     return col, st, x
 
 
-@pytest.mark.parametrize("law,form", [("fd", "exp"), ("volume", "exp"), ("fd", "power")])
+@pytest.mark.parametrize("law,form", [("fd", "exp"), ("volume", "exp"), ("fd", "power"),
+                                      ("volume", "power")])
 def test_model_hessian_is_the_derivative_of_openmm_s_forces(law, form):
     """``S + U C U^T`` equals central differences of the OpenMM Reference forces, on unequal
     spheres with pairs in the exponential, in its Taylor continuation and near the cutoff."""
@@ -143,3 +144,24 @@ def test_newton_is_refused_where_it_cannot_run():
         dry(c, DryingSettings(platform="CPU", minimizer="newton"))
     with pytest.raises(ValueError, match="is not one of lbfgs, newton"):
         dry(c, DryingSettings(minimizer="cg"))
+
+
+@pytest.mark.parametrize("law,form", [("fd", "exp"), ("volume", "power")])
+@pytest.mark.parametrize("reg", [0.05, 0.95])
+def test_model_hessian_turns_a_rotation_into_the_rotated_gradient(law, form, reg):
+    """U is invariant under rotations about the droplet centre, G(Q r) = Q G(r) for its
+    gradient, so at any configuration (not only at a minimum) the exact Hessian maps the
+    infinitesimal rotation (omega x r_i)_i to (omega x g_i)_i; at a minimum that is zero (the
+    three zero modes). Checked for the three axes with the gradient from the OpenMM forces,
+    the free area above and below its floor."""
+    from omm_colloid.forces import effective_free_area
+    col, st, x = _cluster()
+    assert (effective_free_area(st, reg) > st.free_area) == (reg == 0.95)
+    ctx = _context(col, st, law, form, reg)
+    S, U, C = model_hessian(x, st, col.a, law, reg, form)
+    H = S.toarray() + U @ C @ U.T
+    g = -_energy_forces(ctx, x)[1]
+    assert np.abs(g).max() > 1e2                          # far from a minimum
+    for w in np.eye(3):
+        lhs = (H @ np.cross(w, x).ravel()).reshape(-1, 3)
+        np.testing.assert_allclose(lhs, np.cross(w, g), rtol=1e-8, atol=1e-9 * np.abs(g).max())
