@@ -704,3 +704,55 @@ def test_compare_columns_stay_aligned_with_long_cells(n4_run, tmp_path, capsys):
     assert len(rows[0].split()[3]) > 10, rows[0]   # the long cell: 6.00161e-08
     assert ends[0][3:] == ends[1][3:], "\n".join([head, *rows])
     assert ends[0][3] == head.index(" M ") + 2 and ends[0][-1] == len(head.rstrip())
+
+
+def _icosahedron(edge=2.0):
+    g = (1 + 5 ** 0.5) / 2
+    v = []
+    for s1 in (1, -1):
+        for s2 in (1, -1):
+            v += [[0, s1, s2 * g], [s1, s2 * g, 0], [s2 * g, 0, s1]]
+    return np.array(v, float) * edge / 2.0          # the cyclic vertices (0, +-1, +-g): edge 2
+
+
+def _triangular_bipyramid():
+    t = 2 / np.sqrt(3)
+    tri = [[t * np.cos(a), t * np.sin(a), 0] for a in (0, 2 * np.pi / 3, 4 * np.pi / 3)]
+    return np.array(tri + [[0, 0, np.sqrt(4 - t * t)], [0, 0, -np.sqrt(4 - t * t)]])
+
+
+def _square_antiprism():
+    """Two unit squares of touching spheres (circumradius sqrt 2), turned 45 deg, their
+    planes h apart with h^2 + 2 r^2 (1 - cos 45 deg) = 4 (the zigzag contacts)."""
+    r = np.sqrt(2.0)
+    h = np.sqrt(4.0 - 2.0 * r * r * (1.0 - np.cos(np.pi / 4)))
+    top = [[r * np.cos(k * np.pi / 2), r * np.sin(k * np.pi / 2), h / 2] for k in range(4)]
+    bot = [[r * np.cos(k * np.pi / 2 + np.pi / 4), r * np.sin(k * np.pi / 2 + np.pi / 4), -h / 2]
+           for k in range(4)]
+    return np.array(top + bot)
+
+
+@pytest.mark.parametrize("make, m, nc, n_table", [
+    (_triangular_bipyramid, 28.0 / 3.0, 9, 5),         # Table 2 N = 5: 9.333 (all columns)
+    (_bipyramid, 14.0 + 1.2 * np.sqrt(5.0), 15, 7),    # N = 7: M_exp = M_2 = 16.683
+    (_square_antiprism, 16.0 + 4.0 * np.sqrt(2.0), 16, 8),   # N = 8: M_m = 21.657
+    (_icosahedron, 6.0 * (5.0 + np.sqrt(5.0)), 30, 12),      # N = 12: M_exp = M_m = 43.416
+])
+def test_second_moment_of_regular_clusters_is_the_hand_value_and_table_2(make, m, nc, n_table):
+    """Clusters of touching unit spheres whose M has a closed form (N R^2 for a polyhedron of
+    circumradius R: the icosahedron of edge 2 has R^2 = (5 + sqrt 5)/2; the bipyramids and the
+    antiprism M = sum of ring radii^2 and heights^2): second_moment gives it, turned and
+    relabelled too, with the contact count of the polyhedron's edges; each is a value of the
+    paper's Table 2 to its 3 decimals; M = (1/N) sum_{i<j} |r_i - r_j|^2 (no centroid)."""
+    from omm_colloid.reference import PAPER_TABLE2
+    x = make()
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(len(x), 1)]
+    assert d.min() == pytest.approx(2.0, abs=1e-12)            # touching, no overlap
+    assert second_moment(x) == pytest.approx(m, rel=1e-13)
+    assert np.sum(d ** 2) / len(x) == pytest.approx(m, rel=1e-13)
+    assert len(contact_pairs(x, 1.0)) == nc
+    q = Rotation.random(random_state=4).as_matrix()
+    y = (x @ q.T + [1.0, -7.0, 2.5])[np.random.default_rng(0).permutation(len(x))]
+    assert second_moment(y) == pytest.approx(m, rel=1e-12)
+    assert len(contact_pairs(y, 1.0)) == nc
+    assert min(abs(m - t) for t in PAPER_TABLE2[n_table]) < 5e-4
