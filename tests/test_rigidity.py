@@ -258,3 +258,48 @@ def test_jam_test_finds_the_openmm_engines_critical_volume(tmp_path, n, angle):
             break
     assert first is not None
     assert first / r.critical["volume"] == pytest.approx(1.0, abs=0.05)
+
+
+@pytest.mark.parametrize("c", [0.5, 1.0, 3.0])
+def test_jam_residual_of_a_touching_pair_is_the_hand_value(c):
+    """Two touching spheres at (+-1, 0, 0): pulled toward their own centroid they are a
+    balanced strut (0); toward a centre (0, -c, 0) off their axis the contact balances only
+    the pulls' x components, equal pulls F = 1/2 minimise the rest: residual
+    |(0, c/2, 0) / sqrt(1 + c^2)| sqrt 2 = c / sqrt(2 (1 + c^2)) (0.5 at c = 1), the same
+    turned and shifted; apart (no contact), 1."""
+    pair = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    assert jam_residual(pair) < JAM_TOLERANCE
+    expected = c / np.sqrt(2.0 * (1.0 + c * c))
+    assert jam_residual(pair, centre=[0.0, -c, 0.0]) == pytest.approx(expected, rel=1e-9)
+    q = Rotation.random(random_state=7).as_matrix()
+    shift = np.array([2.0, 0.5, -1.0])
+    assert jam_residual(pair @ q.T + shift, centre=q @ [0.0, -c, 0.0] + shift) == \
+        pytest.approx(expected, rel=1e-9)
+    assert jam_residual(1.02 * pair) == 1.0
+
+
+@pytest.mark.parametrize("make", [tetrahedron, octahedron, icosahedron])
+def test_regular_polyhedra_of_touching_spheres_are_jammed_and_stretched_ones_are_not(make):
+    """The tetrahedron, octahedron and icosahedron of touching unit spheres hold a pull toward
+    their centre (residual 0, relabelled too); stretched by 2 % (no contacts), 1."""
+    x = _touching(make())
+    assert jam_residual(x) < JAM_TOLERANCE
+    assert jam_residual(x[np.random.default_rng(2).permutation(len(x))]) < JAM_TOLERANCE
+    assert jam_residual(1.02 * x) == 1.0
+
+
+def test_jam_residual_lets_a_sphere_out_of_contact_carry_no_pull():
+    """F_i >= 0, not > 0 (a rattler of a Tammes packing carries none): one sphere of the
+    octahedron lifted 5 % off its contacts leaves the equatorial square, a hoop around the
+    centre, balanced with F = 0 on the others, so the cluster counts as jammed; the same
+    lift in the tetrahedron leaves a triangle on one side of the centre, which is not."""
+    octa = _touching(octahedron())
+    lifted = octa.copy()
+    lifted[0] *= 1.05
+    assert len(contact_pairs(lifted, 1.0)) == 8
+    assert jam_residual(lifted, centre=np.zeros(3)) < JAM_TOLERANCE
+    tet = _touching(tetrahedron())
+    c = tet.mean(axis=0)
+    tet[0] = c + 1.05 * (tet[0] - c)
+    assert len(contact_pairs(tet, 1.0)) == 3
+    assert jam_residual(tet, centre=c) > 1e-3
