@@ -108,3 +108,20 @@ def test_cli_min_moment_cached(cache, capsys, monkeypatch):
 def test_bad_n():
     with pytest.raises(ValueError):
         min_moment_cluster(33)
+
+
+def test_polish_gives_the_closed_forms_of_the_tetrahedron_and_the_bipyramid():
+    """Distorted tetrahedron and triangular bipyramid (every centre moved 0.02 a, the cluster
+    opened 3 %) polish back to their exact M: 6 and 28/3 (Table 2, N = 4 and 5), every
+    contact at 2 a and no overlap."""
+    t = 2 / np.sqrt(3)
+    tbp = np.array([[t * np.cos(a), t * np.sin(a), 0] for a in (0, 2 * np.pi / 3, 4 * np.pi / 3)]
+                   + [[0, 0, np.sqrt(4 - t * t)], [0, 0, -np.sqrt(4 - t * t)]])
+    tet = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(2.0)
+    rng = np.random.default_rng(5)
+    for x, m, nc in ((tet, 6.0, 6), (tbp, 28.0 / 3.0, 9)):
+        y, got = polish(1.03 * x + rng.normal(scale=0.02, size=x.shape))
+        assert got == pytest.approx(m, abs=1e-7)
+        assert second_moment(y) == pytest.approx(got, abs=1e-12)
+        d = np.linalg.norm(y[:, None] - y[None], axis=-1)[np.triu_indices(len(y), 1)]
+        assert d.min() >= 2.0 - 1e-9 and np.sum(d < 2.0 + 1e-5) == nc
