@@ -106,3 +106,33 @@ def test_the_kick_is_tangential_with_the_rms_it_is_given():
     assert np.all(radial <= d2 / np.linalg.norm(pos, axis=1))   # second order: |d|^2 / (2 r)
     rms = np.sqrt(np.mean(d2))
     assert rms == pytest.approx(sigma, rel=5.0 / np.sqrt(n))
+
+
+@pytest.mark.parametrize("law", ["fd", "volume"])
+@pytest.mark.parametrize("u", [0.0, 0.04])
+def test_spectrum_of_identical_spheres_displaced_together_is_the_hand_value(law, u):
+    """Six identical spheres apart (the octahedron's directions, no contacts), each at
+    d(R0) + u. The Hessian splits into the radial block, the law's H_u (eigenvalues k on the
+    N - 1 modes with sum u = 0 and k (1 + N c) or k (1 + N c)^2 on the breathing mode), and
+    the tangential one, g / r per direction with g = dU/du_i the same for all, which leaves
+    2N - 3 modes once the rotations are removed: 0 at u = 0, a soft positive stiffness g / r
+    when the spheres sit outside (u > 0). The finite-difference spectrum of the OpenMM
+    engine's forces and the spectrum of its analytic Hessian both give it."""
+    from omm_colloid.geometry import DropletState
+    from omm_colloid.packing import load_reference_packing
+    from omm_colloid.protocol import make_backend
+    from omm_colloid.stability import spectrum
+    n, R, theta = 6, 2.4, 120.0
+    c = Colloids.uniform(n, theta)
+    st = DropletState(R, c.a, c.theta_deg)
+    b = make_backend(c, DryingSettings(law=law))
+    b.set_droplet(st)
+    r = st.d[0] + u
+    pos = load_reference_packing(n) * r
+    k = 2 * np.pi * st.cos_beta[0]
+    nc = n * st.area[0] * st.cos_beta[0] / st.free_area
+    breathing = k * (1 + nc) if law == "fd" else k * (1 + nc) ** 2
+    g = breathing * u
+    expected = np.sort(np.r_[np.full(n - 1, k), breathing, np.full(2 * n - 3, g / r)])
+    np.testing.assert_allclose(hessian_spectrum(b.forces, pos), expected, atol=1e-6)
+    np.testing.assert_allclose(spectrum(b.hessian(pos), pos), expected, rtol=1e-9, atol=1e-9)
