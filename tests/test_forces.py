@@ -389,3 +389,38 @@ def test_capillary_hessian_spectrum_of_identical_spheres(theta):
         np.testing.assert_allclose(w[:-1], k, rtol=1e-12)
         assert w[-1] == pytest.approx(breathing, rel=1e-12)
         np.testing.assert_allclose(np.abs(v[:, -1]), 1 / np.sqrt(n), rtol=1e-10)
+
+
+@pytest.mark.parametrize("form", ["exp", "power"])
+def test_repulsion_pair_is_the_shifted_wall_and_its_taylor_continuation_is_c2(form):
+    """forces.repulsion_pair (the one NumPy form of the wall, used by both the NumPy engine
+    and the Newton Hessian): below the Taylor exponent it is eps exp(p (1 - x)) or
+    eps x^-p less the linear shift that zeroes U and U' at the cutoff c; at z = Z (x = 1 - Z/p
+    or exp(-Z/p)) U, U' and U'' are continuous (the continuation is the second-order
+    Taylor polynomial of exp in z); everywhere its U' and U'' are the central differences of
+    U and U'."""
+    from omm_colloid.forces import REPULSION_TAYLOR_EXPONENT as Z, repulsion_pair
+    eps, p, c = (REPULSION_DEFAULTS[k] for k in ("eps", "p", "cut"))
+    if form == "exp":
+        bare, x_Z = (lambda x: eps * np.exp(p * (1 - x))), 1 - Z / p
+    else:
+        bare, x_Z = (lambda x: eps * x ** -p), np.exp(-Z / p)
+    db = (bare(c * (1 + 1e-7)) - bare(c * (1 - 1e-7))) / (2e-7 * c)
+    for x in (0.9995, 1.0, 1.004, 1.009):
+        assert x > x_Z
+        shift = bare(c) + db * (x - c)
+        assert repulsion_pair(x, form)[0] == pytest.approx(bare(x) - shift, rel=1e-6,
+                                                           abs=1e-9 * bare(x))
+    u_c, d1_c = repulsion_pair(c, form)
+    assert abs(u_c) < 1e-15 and abs(d1_c) < 1e-12 * eps * p
+    dx = 1e-9
+    below, above = (repulsion_pair(x_Z + s * dx, form, hessian=True) for s in (-1, 1))
+    for lo, hi in zip(below, above):
+        assert lo == pytest.approx(hi, rel=1e-4)        # C2: jumps only in U'''
+    for x in (x_Z - 3e-3, x_Z - 1e-4, x_Z + 1e-4, 1.0, 1.008):
+        h = 1e-8
+        (up, dp, ddp), (um, dm, ddm) = (repulsion_pair(x + s * h, form, hessian=True)
+                                        for s in (1, -1))
+        _, d1, d2 = repulsion_pair(x, form, hessian=True)
+        assert d1 == pytest.approx((up - um) / (2 * h), rel=1e-6)
+        assert d2 == pytest.approx((dp - dm) / (2 * h), rel=1e-6)
