@@ -13,7 +13,8 @@ Two ``(N, 3)`` point sets ``X`` and ``Y`` (units of a, or unit vectors) are comp
 
    found by seeding ``Q`` from every way of matching a reference triple of X (a point, its
    nearest neighbour and its second nearest, with the origin as a fourth point) onto a triple
-   of Y with similar distances, then alternating the optimal assignment
+   of Y with similar distances (from both handednesses where the two fit alike: a triple
+   coplanar with the origin), then alternating the optimal assignment
    (``scipy.optimize.linear_sum_assignment`` on squared distances) with the optimal orthogonal
    ``Q`` (Kabsch / orthogonal Procrustes without the determinant correction, so reflections
    are allowed) until the assignment is stable. The best over the seeds is kept.
@@ -125,6 +126,22 @@ def _procrustes(x, y):
     return u @ vt
 
 
+def _seed_maps(ref, tgt, seed_tol):
+    """The orthogonal maps to refine from for one seed (``ref`` onto ``tgt``, 4 points each,
+    the last the origin): the best fit (:func:`_procrustes`), and the best of the other
+    handedness where it fits within ``seed_tol`` too. A reference triple on a great circle
+    with the origin (collinear with the centroid for ``center=True``) is coplanar with it:
+    then both handednesses fit and the noise alone had chosen one, the mirror image for a
+    chiral packing (N = 59's Tammes packing with 1e-3 noise: rmsd 0.05 instead of 0.0016)."""
+    u, s, vt = np.linalg.svd(tgt.T @ ref)
+    best = u @ vt
+    # sum |Q x - y|^2 of the other handedness exceeds the best's by 4 s_3
+    e = max(float(np.sum(ref * ref) + np.sum(tgt * tgt) - 2.0 * (s[0] + s[1] - s[2])), 0.0)
+    if np.sqrt(e) > seed_tol:
+        return (best,)
+    return best, u @ np.diag([1.0, 1.0, -1.0]) @ vt
+
+
 def _refine(x, y, q, max_iter=20):
     perm = None
     for _ in range(max_iter):
@@ -215,12 +232,12 @@ def compare_packings(pos_a, pos_b, center=True, scale_free=True, tol=SAME_PACKIN
     best = None
     for f in flat:
         i, j, k = np.unravel_index(f, mis.shape)
-        q = _procrustes(ref, np.vstack([y[[i, j, k]], np.zeros(3)]))
-        res = _refine(x, y, q)
-        if best is None or res[0] < best[0]:
-            best = res
-            if best[0] <= 1e-3 * tol:
-                break
+        for q in _seed_maps(ref, np.vstack([y[[i, j, k]], np.zeros(3)]), seed_tol):
+            res = _refine(x, y, q)
+            if best is None or res[0] < best[0]:
+                best = res
+        if best[0] <= 1e-3 * tol:
+            break
     rmsd, dmax, perm, q = best
     return PackingComparison(rmsd, dmax, fp, perm, q, rmsd <= tol, tol)
 

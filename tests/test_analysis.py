@@ -185,6 +185,22 @@ def test_comparison_reflection_of_chiral_cluster():
     assert c.same and c.rmsd < 1e-7 and np.linalg.det(c.rotation) == pytest.approx(-1.0)
 
 
+
+def test_comparison_seeds_both_handednesses_of_a_triple_on_a_great_circle():
+    """Point 0 of N = 59's Tammes packing and its two nearest neighbours lie on a great
+    circle, coplanar with the droplet centre: the seed triple fits a rotation and its mirror
+    image equally, and the 1e-3 noise of a simulated packing had picked the mirror (the
+    packing is chiral): rmsd 0.05, "not the same", for a rotated copy. Rotated or
+    reflected, each copy is now the same packing at the noise's rmsd."""
+    x = load_reference_packing(59)
+    rng = np.random.default_rng(11)
+    for reflect in (False, True, False):
+        q = Rotation.random(random_state=rng).as_matrix() @ np.diag([1, 1, -1 if reflect else 1])
+        y = (x @ q.T)[rng.permutation(59)] + 1e-3 * rng.standard_normal((59, 3))
+        c = compare_packings(x, y, center=False)
+        assert c.same and c.rmsd < 2e-3, (reflect, c.rmsd)
+        assert (np.linalg.det(c.rotation) < 0) == reflect
+
 def test_comparison_rejects_different_packing_same_n():
     # N = 5: triangular bipyramid (reference) against the square pyramid family member
     bip = load_reference_packing(5)
