@@ -108,8 +108,8 @@ def _cmd_analyze(args, parser):
         print(json_text(res))
     else:
         print("frame second_moment(a^2)")
-        for k, m in zip(res["frame"], res["second_moment"]):
-            print(f"{k} {m:.6f}")
+        for k, m in zip(res["frame"], res["second_moment"]):   # 6 digits for small spheres too
+            print(f"{k} {m:.6f}" if abs(m) >= 1.0 else f"{k} {m:#.6g}")
         print(f"{len(res['frame'])} frames; written {out}")
     return 0
 

@@ -268,6 +268,50 @@ def test_cli_analyze(n4_run, capsys):
     assert text[0].startswith("frame") and len(text) == len(r.frames) + 2
 
 
+def write_run(d, frames, radii, angles, critical_frame=None):
+    """A completed run folder of the given frames (a), written as a drying writes it
+    (output.RunWriter: topology.pdb with the radii, trajectory.dcd in Angstrom, frames.csv),
+    with a final.json of its last frame."""
+    from omm_colloid.output import FRAME_COLUMNS, RunWriter, write_json
+    from omm_colloid.packing import min_angle_deg
+    from omm_colloid.system import make_topology
+    os.makedirs(d, exist_ok=True)
+    w = RunWriter(str(d), make_topology(len(frames[0])), frames[0], radii=radii,
+                  contact_angles_deg=angles)
+    for k, p in enumerate(frames):
+        row = dict.fromkeys(FRAME_COLUMNS, 0.0)
+        row.update(frame=k, second_moment=second_moment(p), min_angle_deg=min_angle_deg(p),
+                   n_contacts=len(contact_pairs(p, radii)), volume=100.0 - k,
+                   droplet_radius=float(np.linalg.norm(p, axis=1).max()))
+        w.write_frame(p, row)
+    w.close()
+    last = np.asarray(frames[-1], float)
+    crit = None if critical_frame is None else np.asarray(frames[critical_frame], float)
+    write_json(os.path.join(d, "final.json"), {
+        "status": "completed", "n_particles": len(last), "radii": list(radii),
+        "contact_angles_deg": list(angles), "positions": last, "n_frames": len(frames),
+        "second_moment": second_moment(last),
+        "second_moment_at_contact": second_moment_at_contact(last, radii),
+        "critical": None if crit is None else {
+            "frame": critical_frame, "volume": 100.0 - critical_frame,
+            "droplet_radius": float(np.linalg.norm(crit, axis=1).max()),
+            "second_moment": second_moment(crit), "min_angle_deg": min_angle_deg(crit),
+            "positions": crit}})
+    return d
+
+
+def test_cli_analyze_prints_six_digits_of_small_spheres(tmp_path, capsys):
+    """Tetrahedra of spheres of radius 0.001 a: M = 1.35e-5, 6e-6 and 5.7624e-6 a^2 (edge
+    2 a_i, scaled 1.5, 1, 0.98); six decimals had printed 0.000014, 0.000006, 0.000006."""
+    d = write_run(tmp_path / "tiny", [1e-3 * f * TETRA for f in (1.5, 1.0, 0.98)],
+                  [1e-3] * 4, [90.0] * 4)
+    assert main(["analyze", str(d)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1:4] == ["0 1.35000e-05", "1 6.00000e-06", "2 5.76240e-06"]
+    assert main(["analyze", str(write_run(tmp_path / "unit", [TETRA], [1.0] * 4, [90.0] * 4))]) == 0
+    assert capsys.readouterr().out.splitlines()[1] == "0 6.000000"
+
+
 @pytest.mark.parametrize("make", ["empty", "missing"])
 def test_cli_analyze_errors(tmp_path, capsys, make):
     d = tmp_path / "x" if make == "missing" else tmp_path
