@@ -312,6 +312,31 @@ def test_cli_analyze_prints_six_digits_of_small_spheres(tmp_path, capsys):
     assert capsys.readouterr().out.splitlines()[1] == "0 6.000000"
 
 
+def test_analyze_spheres_of_two_sizes_and_three_contact_angles(tmp_path):
+    """Radii 1, 1, 1.5 a touching (centres 2, 2.5, 2.5 a apart; 90, 30, 150 deg): M = 2 +
+    (2/3) 5.25 = 5.5 a^2 about the centroid, each sphere counted once (README: 4.046, not
+    3.125, about the centre of mass of a touching pair of radii 1 and 1.5), 3 contacts;
+    opened by 2 %: 5.5 x 1.02^2, none. The same from the PDB's B-factor radii without
+    final.json."""
+    h = np.sqrt(2.5 ** 2 - 1.0)
+    tri = np.array([[-1.0, 0, 4.0], [1.0, 0, 4.0], [0, h, 4.0]])
+    opened = tri.mean(axis=0) + 1.02 * (tri - tri.mean(axis=0))
+    d = write_run(tmp_path / "mixed", [tri, opened], [1.0, 1.0, 1.5], [90.0, 30.0, 150.0])
+    pair = np.array([[0, 0, 0], [2.5, 0, 0]])
+    assert second_moment(pair) == pytest.approx(3.125, rel=1e-12)
+    com = (pair * [[1.0], [1.5 ** 3]]).sum(axis=0) / (1 + 1.5 ** 3)
+    assert np.sum((pair - com) ** 2) == pytest.approx(4.046, abs=1e-3)
+    for source in ("final.json", "topology.pdb B-factors"):
+        res = analyze_run(str(d))
+        np.testing.assert_allclose(res["second_moment"], [5.5, 5.5 * 1.02 ** 2], rtol=1e-6)
+        np.testing.assert_allclose(res["radius_of_gyration"], np.sqrt(
+            np.array([5.5, 5.5 * 1.02 ** 2]) / 3), rtol=1e-6)
+        assert res["n_contacts"] == [3, 0] and res["radii_source"] == source
+        assert res["radii"] == [1.0, 1.0, 1.5]
+        if source == "final.json":
+            os.unlink(d / "final.json")
+
+
 @pytest.mark.parametrize("make", ["empty", "missing"])
 def test_cli_analyze_errors(tmp_path, capsys, make):
     d = tmp_path / "x" if make == "missing" else tmp_path
