@@ -286,7 +286,10 @@ def compare_run(run_dir, min_moment=None):
     apply (a run that did not complete: failed, interrupted or still running, whose
     positions are no final cluster; unequal radii; unequal contact angles for the critical
     packing, whose spheres then sit at different heights; N out of range; no critical volume)
-    is None, with the reason in ``note``. ``min_moment``: a callable ``n -> min_moment_cluster dict`` (tests, caching).
+    is None, with the reason in ``note``; ``note`` also says where a critical packing that is
+    not the Tammes one is it without the reference's mobile circles (N = 5's square pyramid,
+    rattlers: :func:`_mobile_note`). ``min_moment``: a callable
+    ``n -> min_moment_cluster dict`` (tests, caching).
 
     Returns a dict with the keys :data:`RUN_COMPARISON_KEYS` (lengths in a, angles in degrees).
     Raises ValueError (one line) for a folder without a readable final.json, or one whose
@@ -350,8 +353,32 @@ def compare_run(run_dir, min_moment=None):
         out.update(critical_min_angle_deg=theta, tammes_angle_deg=angle,
                    angle_deficit=1.0 - theta / angle, same_as_tammes=bool(c.same),
                    rmsd_to_tammes=c.rmsd)
+        if not c.same:
+            notes.extend(_mobile_note(n, cpos))
     out["note"] = "; ".join(notes) or None
     return out
+
+
+def _mobile_note(n, cpos):
+    """``[note]`` where the critical packing ``cpos`` is the best-known Tammes packing of its
+    N but for the reference's mobile circles (rattlers, N = 5's circles in slots: free to sit
+    elsewhere, so another packing as good; e.g. N = 5's square pyramid against the shipped
+    bipyramid, rmsd 0.32 with them, 0.003 without), else ``[]``."""
+    from .packing import load_reference_packing
+    try:
+        from .rigidity import rigidity
+    except ImportError:   # (an optional module)
+        return []
+    ref = load_reference_packing(n)
+    mobile = rigidity(ref).mobile
+    if not mobile:
+        return []
+    c = compare_packings(ref, cpos, center=False, exclude_a=mobile)
+    if not c.same:
+        return []
+    k = len(mobile)
+    return [f"critical packing: the Tammes packing but for its {k} mobile circle"
+            f"{'s' * (k != 1)}, which sit elsewhere (rmsd {c.rmsd:.4f} without them)"]
 
 
 def _is_number(v):

@@ -639,6 +639,25 @@ def test_a_one_sphere_final_json_names_its_file_and_n_particles(n4_run, tmp_path
     assert final_spheres_problem({}, 1) == "1 sphere (no n_particles): need at least 2"
 
 
+def test_compare_names_a_critical_packing_that_differs_only_in_mobile_circles(tmp_path):
+    """N = 5: the square pyramid on the droplet (a pole, four circles 90 deg apart on the
+    equator; a drying's critical packing) has the Tammes angle 90 deg but is not the shipped
+    bipyramid (rmsd 0.3): same_as_tammes stays False, and the note says it is that packing
+    but for its 2 mobile circles. The bipyramid itself: same, no note."""
+    from omm_colloid.comparison import compare_run
+    sq = np.array([[0, 0, 1], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], float) * 2 ** 0.5
+    bip = load_reference_packing(5) * 2 ** 0.5
+    rows = [compare_run(str(write_run(tmp_path / name, [p], [1.0] * 5, [90.0] * 5, 0)),
+                        min_moment=lambda n: {"second_moment": 28 / 3.0, "positions": bip})
+            for name, p in (("square", sq), ("bipyramid", bip))]
+    sq_row, bip_row = rows
+    assert sq_row["critical_min_angle_deg"] == pytest.approx(90.0) and sq_row["angle_deficit"] \
+        == pytest.approx(0.0, abs=1e-8)
+    assert not sq_row["same_as_tammes"] and sq_row["rmsd_to_tammes"] > 0.1
+    assert "the Tammes packing but for its 2 mobile circles" in sq_row["note"]
+    assert bip_row["same_as_tammes"] and bip_row["note"] is None
+
+
 def test_compare_says_why_a_final_cluster_is_not_compared(n4_run, tmp_path):
     """Final positions null (NaN) or no second moment in a completed run: '-' with the reason
     in the note (it had been '-' and no note)."""
