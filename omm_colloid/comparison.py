@@ -365,10 +365,7 @@ def _mobile_note(n, cpos):
     elsewhere, so another packing as good; e.g. N = 5's square pyramid against the shipped
     bipyramid, rmsd 0.32 with them, 0.003 without), else ``[]``."""
     from .packing import load_reference_packing
-    try:
-        from .rigidity import rigidity
-    except ImportError:   # (an optional module)
-        return []
+    from .rigidity import rigidity
     ref = load_reference_packing(n)
     mobile = rigidity(ref).mobile
     if not mobile:
