@@ -279,16 +279,28 @@ def check_options(options):
 
 def _check_upkeep(commands):
     """ValueError (one line) unless ``commands`` (the ``mesh_upkeep`` option) can go inside
-    a round's command line: one line, its braces and double quotes closed, no quit command
-    (Evolver had exited on a stray brace at the first step, naming only the round's line)."""
-    depth, quoted = 0, False
-    for ch in commands:
-        quoted ^= ch == '"'
-        depth += 0 if quoted else (ch == "{") - (ch == "}")
-        if depth < 0:
-            break
+    a round's command line: one line, its braces and double quotes closed, no comment
+    outside quotes that runs past its end, no quit command (Evolver had exited on a stray
+    brace at the first step, naming only the round's line; a ``//`` comment drops the rest of
+    the round's line, its ``g 5; hessian_seek; conj_grad off``, and an unclosed ``/*`` one
+    swallows the line after it too, the end mark the engine waits for: the run hung, deaf to
+    SIGTERM). A ``/* ... */`` closed within it is taken."""
+    depth, quoted, comment, i = 0, False, None, 0
+    while i < len(commands) and depth >= 0 and comment != "//":
+        pair = commands[i:i + 2]
+        if comment == "/*":
+            comment, i = (None, i + 2) if pair == "*/" else ("/*", i + 1)
+            continue
+        if not quoted and pair in ("//", "/*"):
+            comment, i = pair, i + 2
+            continue
+        quoted ^= commands[i] == '"'
+        depth += 0 if quoted else (commands[i] == "{") - (commands[i] == "}")
+        i += 1
     tokens = {t.strip() for t in commands.replace("{", ";").replace("}", ";").split(";")}
     why = ("is more than one line" if "\n" in commands or "\r" in commands else
+           f"has a comment ({comment}) that runs to the end of the line: it would cut the "
+           "round's line" if comment else
            "has an unclosed double quote" if quoted else
            "has unbalanced braces" if depth else
            "quits Surface Evolver" if tokens & {"q", "quit", "bye"} else None)

@@ -1238,7 +1238,8 @@ def test_interrupted_run_resumes_on_its_own_surface(tmp_path):
 def test_engine_options_are_checked_one_line_each(tmp_path):
     assert ev.check_options({"steric_shell": 0.05, "end_volume_ratio": 10, "kick": None,
                              "predict": False, "scheme": "split", "max_steps": 5}) is not None
-    for upkeep in ("", "u; V", "u; V; g 5; hessian_seek", 'u; {V; print "} q"}'):
+    for upkeep in ("", "u; V", "u; V; g 5; hessian_seek", 'u; {V; print "} q"}',
+                   "u /* tidy */; V", 'print "a // b /* c"; u', "V; g 5/2"):
         assert ev.check_options({"mesh_upkeep": upkeep}) is not None
     for bad, word in (({"steric_shel": 0.05}, "unknown Evolver option 'steric_shel'"),
                       ({"line_points": 2.5}, "non-negative integer"),
@@ -1250,7 +1251,12 @@ def test_engine_options_are_checked_one_line_each(tmp_path):
                       ({"mesh_upkeep": "u }; V {"}, "unbalanced braces"),
                       ({"mesh_upkeep": 'print "u'}, "unclosed double quote"),
                       ({"mesh_upkeep": "u\nV"}, "more than one line"),
-                      ({"mesh_upkeep": "u; q"}, "quits Surface Evolver")):
+                      ({"mesh_upkeep": "u; q"}, "quits Surface Evolver"),
+                      # the rest of the round's line commented out; an unclosed /* also
+                      # swallowed the end mark on the next line: the run hung (SIGTERM too)
+                      ({"mesh_upkeep": "u; V // tidy"}, r"has a comment \(//\) that runs to"),
+                      ({"mesh_upkeep": "u; V /* tidy"}, r"has a comment \(/\*\) that runs to"),
+                      ({"mesh_upkeep": "u; // {"}, r"comment \(//\)")):
         with pytest.raises(ValueError, match=word):
             ev.check_options(bad)
     for args, word in ((["--engine", "evolver", "--engine-option", "steric_shel=0.05"],
