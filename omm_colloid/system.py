@@ -48,8 +48,11 @@ def check_radii(radii, n=None, name="radii"):
     every sphere's). The one check of radii: :class:`Colloids`, the analysis classes."""
     r = _numbers(radii, name)
     if n is not None:
-        if r.ndim > 1 or r.ndim == 1 and len(r) != n:
-            raise ValueError(f"{name}: {r.size if r.ndim else 1} values for {n} spheres")
+        if r.ndim > 1:   # (a (2, 2) array had been "4 values for 4 spheres")
+            raise ValueError(f"{name}: an array of shape {r.shape}, not one radius or a list "
+                             f"of {n}")
+        if r.ndim == 1 and len(r) != n:
+            raise ValueError(f"{name}: {len(r)} value{'s' * (len(r) != 1)} for {n} spheres")
         r = np.broadcast_to(r, (n,))
     lo, hi = RADIUS_RANGE
     bad = np.nonzero(~((np.atleast_1d(r) >= lo) & (np.atleast_1d(r) <= hi)))[0]   # (NaN too)

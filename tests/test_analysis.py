@@ -136,7 +136,9 @@ def test_analysis_classes_refuse_radii_they_cannot_use():
     contacts, True passed as radius 1: each is now one line (system.check_radii)."""
     u = universe([TETRA])
     for radii, needle in [((1.0, 1.0, 1.0), "radii: 3 values for 4 spheres"),
-                          (np.ones((2, 2)), "radii: 4 values for 4 spheres"),
+                          (np.ones((2, 2)), "radii: an array of shape (2, 2), not one radius "
+                                            "or a list of 4"),
+                          ((1.0,), "radii: 1 value for 4 spheres"),
                           (float("nan"), "radii must lie in [1e-12, 1e+12] a, got nan (sphere 0)"),
                           ((1.0, 1.0, -1.0, 1.0), "got -1 (sphere 2)"),
                           (0.0, "got 0 (sphere 0)"),
