@@ -410,9 +410,12 @@ def final_spheres_problem(fin, n):
     where final.json records none)."""
     from .system import Colloids
     if n < 2:
-        got = fin.get("n_particles")
-        return (f"n_particles {got!r}: need at least 2 spheres" if got == n else
-                f"{n} sphere{'s' * (n != 1)} (no n_particles): need at least 2")
+        got, spheres = fin.get("n_particles"), f"{n} sphere{'s' * (n != 1)}"
+        if "n_particles" not in fin:
+            return f"{spheres} (no n_particles): need at least 2"
+        if got == n and type(got) is int:
+            return f"n_particles {got!r}: need at least 2 spheres"
+        return f"{spheres}, n_particles {got!r}: need at least 2"   # ("1", 1.0, True)
     for key in ("radii", "contact_angles_deg"):
         if key not in fin:
             continue

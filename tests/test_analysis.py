@@ -639,6 +639,10 @@ def test_a_one_sphere_final_json_names_its_file_and_n_particles(n4_run, tmp_path
             in err[0], err
     from omm_colloid.output import final_spheres_problem
     assert final_spheres_problem({}, 1) == "1 sphere (no n_particles): need at least 2"
+    # an n_particles that is there but no count: named as it is (it had read "no n_particles")
+    for got in ("1", 1.0, True, None):
+        assert final_spheres_problem({"n_particles": got}, 1) == (
+            f"1 sphere, n_particles {got!r}: need at least 2")
 
 
 def test_compare_names_a_critical_packing_that_differs_only_in_mobile_circles(tmp_path):
