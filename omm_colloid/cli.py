@@ -453,9 +453,11 @@ def _cmd_dry(args, parser):
         print(f"omm-colloid: note: --threads {settings.threads} is more than the {cpus} CPUs "
               f"this process may use; the run goes on, slower than --threads {cpus}",
               file=sys.stderr)
+    made = []   # the folders this command makes, removed again while empty if dry refuses
     if not args.resume:
         try:
-            from .output import check_out_dir
+            from .output import check_out_dir, folders_to_make
+            made = folders_to_make(out)
             check_out_dir(out, overwrite=True)   # checked in _parse_dry; made here
         except ValueError as e:
             parser.error(str(e))
@@ -469,7 +471,9 @@ def _cmd_dry(args, parser):
               f"kept in {out}; {_how_to_go_on(out)}", file=sys.stderr)
         return 128 + signum
     except ValueError as e:   # a resumed folder whose checkpoint or DCD is damaged: bad input
+        from .output import remove_made_folders
         from .protocol import CheckpointDamaged
+        remove_made_folders(made)   # (a random start too crowded had left the empty --out)
         advice = ("; the frames are readable (analyze), and --overwrite starts the run again"
                   if isinstance(e, CheckpointDamaged) else "")
         parser.error(f"{'--resume: ' if args.resume else ''}{out}: {e}{advice}")

@@ -21,8 +21,9 @@ import numpy as np
 from openmm import app, unit
 
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
-           "json_text", "json_object", "check_out_dir", "out_dir_problem", "read_final",
-           "final_spheres_problem", "read_frame_rows", "UNENDED"]
+           "json_text", "json_object", "check_out_dir", "out_dir_problem", "folders_to_make",
+           "remove_made_folders", "read_final", "final_spheres_problem", "read_frame_rows",
+           "UNENDED"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
@@ -154,6 +155,30 @@ def check_out_dir(path, overwrite):
         os.makedirs(path, exist_ok=True)
     except OSError as e:
         raise ValueError(f"--out {path}: cannot create it: {e.strerror}") from None
+
+
+def folders_to_make(path):
+    """The folders that making ``path`` creates (``os.makedirs``), deepest first: ``path`` and
+    its missing parents; none where it exists. With :func:`remove_made_folders`, a command
+    that fails after making its output folder removes it again while still empty."""
+    made, p = [], os.path.abspath(path)
+    while not os.path.exists(p):
+        made.append(p)
+        parent = os.path.dirname(p)
+        if parent == p:
+            break
+        p = parent
+    return made
+
+
+def remove_made_folders(made):
+    """Remove the folders :func:`folders_to_make` listed, deepest first, while they are empty
+    (a folder holding anything, e.g. a finished case's file, is kept, and its parents)."""
+    for d in made:
+        try:
+            os.rmdir(d)
+        except OSError:
+            break
 
 
 class DCDWriter:

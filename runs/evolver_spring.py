@@ -50,6 +50,7 @@ import time
 import numpy as np
 
 from omm_colloid.cli import OneLineParser, quiet_pipe
+from omm_colloid.output import folders_to_make, remove_made_folders
 from omm_colloid.script_options import check_out_dir, float_list, int_list, number
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -162,29 +163,6 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
             os.unlink(part)
     os.replace(part, path)
     return rows
-
-
-def folders_to_make(path):
-    """The folders that making ``path`` creates (os.makedirs), deepest first: ``path`` and its
-    missing parents; none where it exists."""
-    made, p = [], os.path.abspath(path)
-    while not os.path.exists(p):
-        made.append(p)
-        parent = os.path.dirname(p)
-        if parent == p:
-            break
-        p = parent
-    return made
-
-
-def remove_made(made):
-    """Remove the folders :func:`folders_to_make` listed, deepest first, while they are empty
-    (a folder holding anything, e.g. a finished case's file, is kept, and its parents)."""
-    for d in made:
-        try:
-            os.rmdir(d)
-        except OSError:
-            break
 
 
 def read_rows(path):
@@ -338,7 +316,7 @@ def main(argv=None):
                 cases.append({"cluster": a.cluster, "theta": th, "R": a.R, "points": p,
                               "summary": s, "rows": rows})
     except EngineStop as e:   # no table: the finished cases' files stay, to be read back
-        remove_made(made)
+        remove_made_folders(made)
         kept = ("nothing written" if not os.path.isdir(a.out) else
                 f"no table written; the finished cases' files in {a.out} are kept and read "
                 "back by a rerun")
@@ -346,7 +324,7 @@ def main(argv=None):
               f"{str(e).splitlines()[0]} ({kept})", file=sys.stderr)
         return 1
     except BaseException:
-        remove_made(made)
+        remove_made_folders(made)
         raise
     head = ("| theta | line points | vertices | mesh u0 (a) | full dG/du | fd | volume | rigid "
             "| full / fd | full / rigid | largest force (u) | let go at u | wall s |")

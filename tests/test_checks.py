@@ -72,6 +72,29 @@ def test_a_start_coverage_too_crowded_to_place_the_spheres_names_the_field(tmp_p
         system.random_start(c, np.full(9, 2.0), np.full(9, 1.0), np.random.default_rng(0),
                             max_tries=100)
 
+def test_dry_refusing_a_crowded_start_leaves_no_folder(tmp_path, monkeypatch, capsys):
+    """omm-colloid dry makes --out before the drying; a random start that cannot place the
+    spheres (as the engine option start_coverage 0.6 at N = 9: here no tries at all) is refused
+    by dry in one line, exit 2, and the folders the command made (two levels) are removed
+    again: the empty --out had stayed. A folder that was there before stays."""
+    from omm_colloid import protocol, system
+    from omm_colloid.cli import main
+    monkeypatch.setattr(protocol, "random_start",
+                        lambda *a, **k: system.random_start(*a, **{**k, "max_tries": 0}))
+    for out, existed in ((tmp_path / "new" / "run", False), (tmp_path / "old", True)):
+        if existed:
+            out.mkdir()
+        with pytest.raises(SystemExit) as e:
+            main(["dry", "-n", "9", "--quiet", "--out", str(out)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1, err
+        coverage = DryingSettings().start_coverage
+        assert f"settings.start_coverage {coverage:g}: could not place the 9 spheres" in err[0]
+        assert out.exists() == existed and not (tmp_path / "new").exists()
+        if existed:
+            assert os.listdir(out) == []
+
+
 def test_a_critical_tol_no_sphere_reaches_ends_the_run_when_the_liquid_is_gone():
     """critical_tol 0.5 lies in its range, but no sphere of the tetrahedron leaves the
     undeformed droplet by 0.5 a (|u| stays near 0.1 a): the drying had gone on to a volume
