@@ -45,9 +45,9 @@ What :func:`critical_packing` does, with one parameter set for every N, size and
    frame whose contacts all close at once, is kept: ``refinement.success`` false,
    ``failed`` None), or it stops at the geometry's smallest radius ``2 a_i cos(theta_i)``,
    below which a drying at a small contact angle can jam) the seed's result is the
-   drying's own critical frame (``refined`` false, ``refinement.failed`` says why; contacts within 1 % of d0, no annealing); seeds
-   are compared at their refined ``R_c``, or at the drying frame's raised by dv/3 (the
-   compression of its soft contacts).
+   drying's own critical frame (``refined`` false, ``refinement.failed`` says why; contacts
+   within 1 % of d0, no annealing); seeds are compared at their refined ``R_c``, or at the
+   drying frame's raised by dv/3 (the compression of its soft contacts).
 3. **Restarts.** Seeds ``seed, seed + 1, ...`` are dried in turn. The search stops when the
    smallest ``R_c`` found (the densest jam) has been found by ``confirm`` different seeds
    (``R_c`` equal to a relative ``same_tol``), or after ``max_seeds`` seeds, or once
@@ -358,11 +358,12 @@ def _refinement_failure(info, R, colloids, R_drying):
     no radius fits, the spheres it returns do not jam (improved on the start or not: a
     smaller radius would take them; every refinement of N = 5..13 at 30, 90 and 150 deg
     jammed, residuals below 2e-12, session 41), or the packing fits down to the geometry's
-    smallest radius ``2 a_i cos(theta_i)`` (:func:`_r_min`: nothing jams there; the drying's frame can lie
-    below it, which the refinement cannot reach). A start that SLSQP could not improve but
-    that is already jammed (``info["jam_residual"]`` below ``rigidity.JAM_TOLERANCE``: its
-    exact contacts hold it against the pull toward the droplet centre, so no smaller radius
-    takes it) is a critical packing: None (``info["success"]`` stays False)."""
+    smallest radius ``2 a_i cos(theta_i)`` (:func:`_r_min`: nothing jams there; the drying's
+    frame can lie below it, which the refinement cannot reach). A start that SLSQP could not
+    improve but that is already jammed (``info["jam_residual"]`` below
+    ``rigidity.JAM_TOLERANCE``: its exact contacts hold it against the pull toward the droplet
+    centre, so no smaller radius takes it) is a critical packing: None (``info["success"]``
+    stays False)."""
     lo = _r_min(colloids.a, colloids.theta_deg)
     if not np.isfinite(R):
         return f"no droplet radius fits the frame's directions ({info['message']})"
