@@ -232,11 +232,11 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     ``r_lo`` (default ``1e-6`` times the smallest radius): the liquid volume cannot be that
     small in the spherical state; and when ``|V|`` is below 1000 times the resolution of V(R)
     near the root (:func:`_volume_resolution` at ``r_hi`` or, below it, at the radius
-    :math:`(3|V|/4\\pi + \\sum a^3)^{1/3}` that bounds the root), where no radius can be told
-    to hold it (a drying whose critical volume never came had gone on to such a volume and
-    failed there, "volume ... is above V(r_hi)"). A ``V`` above V(r_hi) by no more than that resolution
-    (the rounding of the root found for a previous volume) gives ``r_hi``; further above,
-    ValueError.
+    :math:`(3|V|/4\\pi + \\sum a^3)^{1/3}` that bounds the root), where no radius can be
+    told to hold it (a drying whose critical volume never came had gone on to such a volume
+    and failed there, "volume ... is above V(r_hi)"). A ``V`` above V(r_hi) by no more than
+    that resolution (the rounding of the root found for a previous volume) gives ``r_hi``;
+    further above, ValueError.
     """
     a, th = _arrays(radii, contact_angles_deg)
     cth = np.cos(th)

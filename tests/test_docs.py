@@ -39,3 +39,23 @@ def test_result_and_state_docstrings_name_every_field_with_its_unit():
         assert re.search(r"\ba\^2\b", doc) and "(a" in doc, cls.__name__
     doc = Colloids.uniform.__doc__ or ""
     assert "(a" in doc and "degrees" in doc
+
+
+def test_sources_compile_without_warnings():
+    """No source has an invalid escape sequence (a DeprecationWarning in Python 3.11, a
+    SyntaxWarning from 3.12, an error later): radius_from_volume's docstring had ``\\pi`` and
+    ``\\sum`` in a plain string."""
+    import glob
+    import os
+    import warnings
+
+    root = os.path.join(os.path.dirname(__file__), "..")
+    files = [p for d in ("omm_colloid", "runs", "tests")
+             for p in sorted(glob.glob(os.path.join(root, d, "*.py")))]
+    assert len(files) > 20
+    for path in files:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            compile(text, path, "exec")
