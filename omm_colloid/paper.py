@@ -978,19 +978,24 @@ def fig3_jobs(root, seed=0, settings=None):
 
 
 def _snapshot_frames(trace, critical_frame):
-    """Frames shown along the way: where M first falls to the insert values of the paper's
-    Figure 3 above V_c (its first two, reference), the critical frame and the last."""
-    m = np.asarray(trace["second_moment"])
+    """Frames shown along the way, chosen from this run alone: the first frames at or below
+    the volumes one third and two thirds of the way (in log V) from the first frame to the
+    critical one (to the last frame when the run found no critical volume), the critical frame
+    and the last. No published number takes part (the paper's insert values are only printed
+    beside them, as the reference)."""
+    v = np.asarray(trace["volume"], float)
+    if len(v) == 0:
+        return []
+    end = int(critical_frame) if critical_frame is not None else len(v) - 1
     picks = []
-    for target in PAPER_FIG3_INSERTS[:2]:
-        idx = np.nonzero(m <= target)[0]
-        k = int(idx[0]) if len(idx) else 0
-        if critical_frame is not None and k >= critical_frame:
-            k = max(0, critical_frame // (3 if target > 40 else 2))
-        picks.append(k)
+    if end > 0 and v[0] > 0 and v[end] > 0:
+        for f in (1.0 / 3.0, 2.0 / 3.0):
+            target = v[0] * (v[end] / v[0]) ** f       # geometric: a third of the way in log V
+            idx = np.nonzero(v[:end + 1] <= target * (1.0 + 1e-12))[0]
+            picks.append(int(idx[0]) if len(idx) else 0)
     if critical_frame is not None:
         picks.append(int(critical_frame))
-    picks.append(len(m) - 1)
+    picks.append(len(v) - 1)
     out = []
     for k in picks:
         if k not in out:
@@ -1042,9 +1047,9 @@ def fig3_assemble(results, root, seed=0, settings=None, png=None):
         f"Snapshots (frames {', '.join(map(str, snaps))}) at M = "
         + ", ".join(f"{m:.3f}" for m in summary["snapshot_M"])
         + " (the paper's inserts: " + ", ".join(f"{m:g}" for m in PAPER_FIG3_INSERTS)
-        + ", reference). The frames before V_c are picked where our M first falls to the "
-        "paper's first two insert values, as its inserts are defined, so those two agree by "
-        "construction; the critical and the last frame are ours alone.",
+        + ", reference). The frames before V_c are this run's own: the first at or below one "
+        "third and two thirds of the way in log V from its first frame to its critical one; "
+        "no frame is picked by a value of the paper.",
     ]
     if png:
         _fig3_png(png, r, snaps, summary)

@@ -241,3 +241,20 @@ def test_a_job_started_from_another_engines_run_and_read_back(tmp_path):
     changed = dict(job, settings={"engine": "numpy", "dv": 0.02})
     r3 = run_job(changed)
     assert not r3["read_back"] and json.loads(open(fin).read())["parameters"]["dv"] == 0.02
+
+
+def test_fig3_snapshots_are_picked_by_the_run_alone(monkeypatch):
+    """Figure 3's frames before V_c are the first at or below one third and two thirds of the
+    way in log V from the first frame to the critical one, whatever the paper's insert values
+    (they had been the frames where M first fell to the paper's 45.058 and 35.014, so those
+    two panels agreed with the paper by construction); then the critical frame and the last."""
+    from omm_colloid import paper
+    v = 64.0 * 0.99 ** np.arange(301)                   # a geometric drying, 1 % per step
+    m = 20.0 + 0.7 * v                                  # M passes 45.058 at frame 66
+    trace = {"volume": v.tolist(), "second_moment": m.tolist()}
+    frames = paper._snapshot_frames(trace, 240)
+    assert frames == [80, 160, 240, 300]
+    monkeypatch.setattr(paper, "PAPER_FIG3_INSERTS", (60.0, 50.0, 40.0, 30.0), raising=False)
+    assert paper._snapshot_frames(trace, 240) == frames
+    assert paper._snapshot_frames(trace, None) == [100, 200, 300]   # no V_c: the whole run
+    assert paper._snapshot_frames({"volume": [], "second_moment": []}, None) == []
