@@ -65,19 +65,24 @@ def test_spectrum_of_spheres_on_one_line_through_the_centre():
 def test_n8_without_kick_ends_on_saddles_only():
     """Without the kick some seeds end on the square antiprism (M ~ 21.65): every such end
     state has negative Hessian eigenvalues; every 21.16 end state is a minimum. With the
-    default kick all seeds reach the minimum."""
+    default kick all seeds reach the minimum. At least one seed must end on the saddle
+    (seeds 2 and 3 do), or the test would not show what the kick does: with none, the saddle
+    checks below had not run and it passed all the same."""
+    saddles = []
     for seed in range(4):
         r = dry(Colloids.uniform(8), DryingSettings(seed=seed, saddle_kick=0.0))
         assert r.status == "completed"
         assert r.stability["minimum"] == (r.second_moment < 21.4), (seed, r.second_moment,
                                                                     r.stability)
         if not r.stability["minimum"]:
+            saddles.append(seed)
             assert r.stability["n_negative"] == 2 and r.stability["lowest_eigenvalue"] < -1.0
         k = dry(Colloids.uniform(8), DryingSettings(seed=seed))
         # the snub disphenoid: 18 contacts, Table 2's M_2 = 21.157 with the contacts closed
         assert k.stability["minimum"] and k.n_contacts == 18
         assert second_moment_at_contact(k.positions, k.colloids.a) == pytest.approx(21.157,
                                                                                     abs=6e-4)
+    assert saddles, "no seed ended on the saddle without the kick"
 
 
 def test_final_json_records_stability(tmp_path):
