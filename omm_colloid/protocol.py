@@ -27,7 +27,10 @@ One run (:func:`dry`):
    with a kick every step or every 10th step (runs 30 % faster).
    :func:`omm_colloid.stability.hessian_spectrum` checks a final state.
 3. Critical volume: the first step at which a particle is displaced off the interface,
-   ``max_i |u_i| > critical_tol``.
+   ``max_i |u_i| > critical_tol``. A detection threshold, not a free parameter: a larger one
+   marks a later volume (N = 4 at 90 deg: V_c 0.398 a^3 at the default 1e-3 a, 0.346 at
+   1e-2, 0.158 at 5e-2; one no sphere reaches, e.g. 0.5 a, none: "liquid gone before the
+   critical volume").
 4. End: the packing no longer changes: after the critical volume, its scale-free shape
    (:func:`omm_colloid.packing.shape_distance`, so the compression of soft contacts does not
    count) stayed within ``end_tol`` of an anchor frame while the volume fell a hundredfold
