@@ -46,7 +46,8 @@ __all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", 
            "dask_setup"]
 
 #: Columns of results.csv. Units: contact_angle deg, radii_ratio 1, second_moment a^2,
-#: max_overlap fraction of d0, critical_volume a^3, critical_min_angle_deg deg, wall_s s.
+#: max_overlap fraction of d0, critical_volume a^3, critical_min_angle_deg deg, wall_s s
+#: (final.json's: a resumed run's over all its parts).
 RESULT_COLUMNS = ["key", "n", "contact_angle", "radii_ratio", "seed", "status", "end_reason",
                   "second_moment", "n_contacts", "max_overlap", "critical_volume",
                   "critical_second_moment", "critical_min_angle_deg", "n_frames", "wall_s",
@@ -115,7 +116,9 @@ def run_one(job, run_dir, settings=None, stop_path=None):
 
     ``settings``: keyword arguments of :class:`~omm_colloid.protocol.DryingSettings` other
     than the seed. The run resumes what a stopped sweep left in ``run_dir`` (the same run,
-    interrupted after a step), else starts afresh in the emptied folder. It ends after its
+    interrupted after a step), else starts afresh in the emptied folder. The row's
+    ``wall_s`` is final.json's: the drying's wall time, a resumed run's over all its parts
+    (for a run that raised: the time this call took). It ends after its
     current step, status "interrupted" (no row is recorded for it; the next sweep resumes
     it), once ``stop_path`` exists or the worker got SIGTERM; it does not start then. Never
     raises for a failing run: an exception becomes status ``failed``, except a full disk
@@ -158,7 +161,7 @@ def run_one(job, run_dir, settings=None, stop_path=None):
                    n_contacts=r.n_contacts, max_overlap=r.max_overlap,
                    critical_volume=c.get("volume"), critical_second_moment=c.get("second_moment"),
                    critical_min_angle_deg=c.get("min_angle_deg"), n_frames=len(r.frames),
-                   message=r.message)
+                   message=r.message, wall_s=r.wall_s)
     except Exception as e:  # recorded, the sweep goes on
         if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
             # a full disk is not the run's result: not recorded, the next sweep resumes it
@@ -167,7 +170,9 @@ def run_one(job, run_dir, settings=None, stop_path=None):
             return row
         row.update(status="failed", end_reason=f"exception {type(e).__name__}",
                    message=str(e).splitlines()[0] if str(e) else "")
-    row["wall_s"] = time.time() - t0
+    # a drying's own wall time, final.json's (a resumed run's over all its parts, not only
+    # this sweep's share); else the time this task took
+    row.setdefault("wall_s", time.time() - t0)
     return row
 
 

@@ -203,6 +203,31 @@ def test_a_damaged_checkpoint_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path
     assert float(row["second_moment"]) == dry(col, DryingSettings(seed=0)).second_moment
 
 
+def test_a_resumed_run_s_row_has_its_whole_wall_time(tmp_path):
+    """results.csv's wall_s is final.json's: a run that a stopped sweep left and the next one
+    resumed gets the time of all its parts (it had been the resumed part's only, less than
+    final.json's and than the same run's straight)."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.sweep import run_one
+    job = make_jobs([4], [90.0], [0])[0]
+    run_dir = tmp_path / job["key"]
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 300
+    assert dry(job_colloids(job), DryingSettings(seed=0), out_dir=str(run_dir),
+               should_stop=stop).status == "interrupted"
+    before = json.loads((run_dir / "checkpoint.json").read_text())["wall_s"]
+    row = run_one(job, str(run_dir))
+    fin = json.loads((run_dir / "final.json").read_text())
+    assert row["status"] == "completed" and row["n_frames"] == fin["n_frames"], row
+    assert row["wall_s"] == fin["wall_s"] > before
+    straight = run_one(job, str(tmp_path / "straight"))
+    assert straight["wall_s"] == json.loads((tmp_path / "straight" / "final.json")
+                                            .read_text())["wall_s"]
+
+
 def test_sweep_records_a_failing_run(tmp_path):
     from distributed import Client, LocalCluster
     jobs = make_jobs([3], [90.0], [0, 1])
