@@ -13,12 +13,14 @@ import numpy as np
 
 import omm_colloid as oc
 from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
+from omm_colloid.system import MAX_SPHERES   # (more had been a traceback)
 from omm_colloid.script_options import angle, check_out_dir, integer   # one-line errors
 
 
 def main(argv=None):
     p = OneLineParser(description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=integer(2), default=9, help="number of spheres (default 9)")
+    p.add_argument("-n", type=integer(2, MAX_SPHERES), default=9,
+                   help="number of spheres (default 9)")
     p.add_argument("--contact-angle", type=angle, default=90.0, help="degrees (default 90)")
     p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--out", default="dry_droplet", help="output folder (default dry_droplet)")

@@ -18,6 +18,7 @@ import numpy as np
 
 import omm_colloid as oc
 from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
+from omm_colloid.system import MAX_SPHERES   # (more had been a traceback)
 from omm_colloid.script_options import angle, check_out_dir, integer   # one-line errors
 #: Lauga & Brenner (2004) Fig. 5 (reference): {"n1,n2": final M of their full simulation}
 from omm_colloid.reference import PAPER_FIG5
@@ -25,7 +26,7 @@ from omm_colloid.reference import PAPER_FIG5
 
 def main(argv=None):
     p = OneLineParser(description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=integer(2), default=9)
+    p.add_argument("-n", type=integer(2, MAX_SPHERES), default=9)
     p.add_argument("--n1", type=integer(0), default=2, help="spheres at --angle1 (default 2)")
     p.add_argument("--angle1", type=angle, default=160.0)
     p.add_argument("--angle2", type=angle, default=20.0)

@@ -20,6 +20,7 @@ from openmm import app, unit
 
 import omm_colloid as oc
 from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
+from omm_colloid.system import MAX_SPHERES   # (more had been a traceback)
 from omm_colloid.script_options import check_out_dir, integer, number   # one-line errors
 from omm_colloid.geometry import liquid_volume
 from omm_colloid.packing import contact_pairs, second_moment
@@ -54,7 +55,8 @@ class ClusterReporter:
 
 def main(argv=None):
     p = OneLineParser(description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=integer(2), default=6, help="number of spheres (default 6)")
+    p.add_argument("-n", type=integer(2, MAX_SPHERES), default=6,
+                   help="number of spheres (default 6)")
     p.add_argument("--dv", type=number(gt=0.0, lt=0.5), default=0.01,
                    help="relative volume step (default 0.01)")
     p.add_argument("--volume-ratio", type=number(gt=0.0, lt=1.0), default=1e-3,

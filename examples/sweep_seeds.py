@@ -14,12 +14,13 @@ import os
 
 import omm_colloid as oc
 from omm_colloid.cli import OneLineParser   # errors in one line, exit 2
+from omm_colloid.system import MAX_SPHERES   # (more had been a traceback)
 from omm_colloid.script_options import angle, check_out_dir, integer   # one-line errors
 
 
 def main(argv=None):
     p = OneLineParser(description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=integer(2), default=7)
+    p.add_argument("-n", type=integer(2, MAX_SPHERES), default=7)
     p.add_argument("--contact-angle", type=angle, default=90.0)
     p.add_argument("--seeds", type=integer(1), default=5, help="seeds 0 .. SEEDS-1 (default 5)")
     p.add_argument("--out", default="sweep_seeds")

@@ -120,3 +120,17 @@ def test_example_refuses_an_empty_out_or_a_run_folder(tmp_path, script, out):
     assert ("--out: give a folder" if not out else "--out run: holds a drying run") in lines[0]
     assert sorted(os.listdir(tmp_path)) == ["run"]
     assert sorted(os.listdir(run)) == ["final.json", "trajectory.dcd"]
+
+
+@pytest.mark.parametrize("script", ["dry_droplet.py", "own_simulation.py",
+                                    "mixed_wettability.py", "sweep_seeds.py"])
+def test_example_refuses_too_many_spheres(tmp_path, script):
+    """-n above system.MAX_SPHERES (it had been a ValueError traceback from Colloids, exit 1):
+    one line, exit 2, nothing written."""
+    proc = subprocess.run([sys.executable, str(EXAMPLES / script), "-n", "2000000",
+                           "--out", "o"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "argument -n: need an integer in 2..1000000, got 2000000" in lines[0]
+    assert os.listdir(tmp_path) == []
