@@ -243,7 +243,16 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
     Computes the :class:`~omm_colloid.geometry.DropletState` at ``R`` and writes its
     coefficients (:math:`d_i`, :math:`k_i`, the weights, the regularised free area
     :math:`\\max(D, \\delta 4\\pi R^2)`) into ``context``
-    (:func:`omm_colloid.forces.set_capillary_state`).
+    (:func:`omm_colloid.forces.set_capillary_state`), and into ``capillary_force`` itself, so
+    that the System carries the droplet state: ``XmlSerializer.serialize(system)`` and back, a
+    new Context of the System or ``context.reinitialize()`` give the same energies.
+
+    A Context's ``getState``/``setState``, ``Simulation.saveState``/``loadState`` and
+    ``createCheckpoint``/``loadCheckpoint`` restore ``Dfree`` (a Context parameter) but not the
+    per-sphere coefficients, which live in the capillary force's inner Context: after
+    restoring a state saved at another droplet radius the two disagree (no error, a force of
+    neither droplet). Call this again with the saved state's radius (keep the returned
+    :class:`~omm_colloid.geometry.DropletState`) after every restore.
 
     Parameters
     ----------
@@ -272,7 +281,7 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
                          f"{n_force} particles: give the colloids it was made for")
     state = DropletState(R, colloids.a, colloids.theta_deg)
     try:
-        set_capillary_state(context, capillary_force, state, regularization)
+        set_capillary_state(context, capillary_force, state, regularization, store=True)
     except mm.OpenMMException as e:   # e.g. the force of another System
         raise ValueError(f"capillary_force: not one of this context's forces "
                          f"({str(e).strip().splitlines()[-1]})") from None

@@ -392,8 +392,18 @@ def capillary_hessian(state: DropletState, law="fd", regularization=0.0):
     return np.diag(k) + L @ C @ L.T
 
 
-def set_capillary_state(context, force, state: DropletState, regularization: float):
+def set_capillary_state(context, force, state: DropletState, regularization: float,
+                        store=False):
     """Load the coefficients of droplet radius ``state.R`` into ``force`` inside ``context``.
+
+    The per-sphere coefficients go into the force's inner Context and ``Dfree`` (``Kcoll``)
+    into ``context``'s parameters, so ``force`` itself keeps the placeholders of
+    :func:`make_capillary_force` unless ``store``: then they are written into ``force`` too
+    (its collective variables' particle parameters and its global parameters' default
+    values), so that ``XmlSerializer.serialize(system)``, a new Context of the System and
+    ``context.reinitialize()`` carry this droplet state (:func:`omm_colloid.set_droplet_radius`
+    stores; the drying protocol, which never serializes, does not: one more SWIG call per
+    sphere and collective variable).
 
     Parameters
     ----------
@@ -405,6 +415,8 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
         Droplet state at the radius ``R0`` of the current volume.
     regularization : float
         Floor ``delta`` of the free area (:func:`effective_free_area`).
+    store : bool
+        Write the state into ``force`` (its System) as well (above).
     """
     k, w, q, A, K = capillary_weights(state)
     inner = force.getInnerContext(context)
@@ -421,10 +433,20 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
         for i, (di, vi) in enumerate(zip(d, weights[name].tolist())):
             setp(i, i, (di, vi))
         cvf.updateParametersInContext(inner)
+        if store:
+            setp = force.getCollectiveVariable(idx).setParticleParameters
+            for i, (di, vi) in enumerate(zip(d, weights[name].tolist())):
+                setp(i, i, (di, vi))
     D = effective_free_area(state, regularization)
     context.setParameter("Dfree", D)
     if "Q" in names:
         context.setParameter("Kcoll", K)
+    if store:
+        values = {"Dfree": D, "Kcoll": K}
+        for i in range(force.getNumGlobalParameters()):
+            name = force.getGlobalParameterName(i)
+            if name in values:
+                force.setGlobalParameterDefaultValue(i, values[name])
 
 
 def find_force(system, name):

@@ -253,3 +253,59 @@ def test_colloids_refuse_booleans_as_radii_or_contact_angles():
         assert needle in str(e.value) and "\n" not in str(e.value), needle
     c = Colloids(np.array([1, 2]), [90, 45.5])   # integers and arrays are numbers
     assert c.radii == (1.0, 2.0) and c.contact_angles_deg == (90.0, 45.5)
+
+
+def _energy(context):
+    return context.getState(getEnergy=True).getPotentialEnergy()._value
+
+
+@pytest.mark.parametrize("law", ["fd", "volume"])
+def test_serialized_system_keeps_the_droplet_state(law):
+    """XmlSerializer round trip (and a new Context, and reinitialize) of a System after
+    set_droplet_volume: the same energy to the last bit. The per-sphere coefficients and
+    Dfree (Kcoll) had lived only in the Context, so the copy had had a capillary energy of
+    0 (dd = 1, weights 0, Dfree = 1)."""
+    col = Colloids((1.0, 1.2, 0.8, 1.0, 1.1), (90.0, 120.0, 60.0, 90.0, 100.0))
+    b = build(col, seed=0)
+    system = mm.System()
+    for _ in range(col.n):
+        system.addParticle(1.0)
+    _, cap = add_colloid_forces(system, col, law=law)
+    ref = mm.Platform.getPlatformByName("Reference")
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), ref)
+    x = b.xyz * 1.02      # off the interface: a capillary energy of its own
+    ctx.setPositions(x)
+    st = set_droplet_radius(ctx, cap, col, b.droplet.R)
+    set_droplet_volume(ctx, cap, col, 0.7 * liquid_volume(st.R, col.a, col.theta_deg),
+                       previous_radius=st.R)
+    e0 = _energy(ctx)
+    assert e0 > 1e-3
+    copy = mm.XmlSerializer.deserialize(mm.XmlSerializer.serialize(system))
+    ctx2 = mm.Context(copy, mm.VerletIntegrator(1e-3), ref)
+    ctx2.setPositions(x)
+    assert _energy(ctx2) == e0
+    assert ctx2.getParameter("Dfree") == ctx.getParameter("Dfree")
+    ctx.reinitialize(preserveState=True)
+    assert _energy(ctx) == e0
+
+
+def test_restored_state_needs_the_droplet_reloaded():
+    """What set_droplet_radius's docstring says: loadCheckpoint (setState alike) after a
+    later set_droplet_volume restores Dfree, not the per-sphere coefficients (a mixed
+    energy); set_droplet_radius with the saved radius gives the saved energy again."""
+    col = Colloids.uniform(5, 90.0)
+    b = build(col, seed=1)
+    ctx = mm.Context(b.system, mm.VerletIntegrator(1e-3),
+                     mm.Platform.getPlatformByName("Reference"))
+    ctx.setPositions(b.xyz * 1.02)
+    cap = b.capillary_force
+    st = set_droplet_radius(ctx, cap, col, b.droplet.R)
+    e0, checkpoint = _energy(ctx), ctx.createCheckpoint()
+    set_droplet_volume(ctx, cap, col, 0.5 * liquid_volume(st.R, col.a, col.theta_deg),
+                       previous_radius=st.R)
+    e1 = _energy(ctx)
+    ctx.loadCheckpoint(checkpoint)
+    mixed = _energy(ctx)
+    assert abs(mixed - e0) > 1e-3 * e0 and abs(mixed - e1) > 1e-3 * e1
+    set_droplet_radius(ctx, cap, col, st.R)
+    assert _energy(ctx) == e0
