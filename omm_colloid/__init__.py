@@ -10,6 +10,9 @@ building a System         :func:`build` -> :class:`BuiltSystem`; :func:`add_coll
                           :func:`relax`, :class:`SecondMomentReporter`, :func:`report`
 forces                    :func:`make_repulsion_force`, :func:`make_capillary_force`,
                           :func:`set_capillary_state`
+force field XML           :func:`forcefield_path`, :func:`load_forcefield`
+                          (``openmm.app.ForceField``; importing either registers the
+                          ``<CapillaryForce>`` tag, without which OpenMM skips it silently)
 volume schedules          :class:`VolumeSchedule`, :class:`Geometric`, :class:`ConstantRate`,
                           :class:`Adaptive`, :class:`StepInfo`
 the drying protocol       :func:`dry` -> :class:`DryingResult`; :class:`DryingSettings`
@@ -24,6 +27,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "Colloids": "system", "make_topology": "system", "random_start": "system",
     "build_system": "system",
+    "forcefield_path": "forcefield", "load_forcefield": "forcefield",
     "DropletState": "geometry", "droplet_state": "geometry",
     "BuiltSystem": "api", "build": "api", "add_colloid_forces": "api",
     "set_droplet_radius": "api", "set_droplet_volume": "api", "relax": "api",

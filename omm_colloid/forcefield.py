@@ -5,9 +5,29 @@ type ``colloid``, a one-atom residue ``COL``, the excluded-volume ``CustomNonbon
 ``<CapillaryForce law=... regularization=.../>`` tag handled by :class:`CapillaryForceGenerator`,
 registered here with OpenMM's ForceField parser table.
 
-Extra ``createSystem`` keywords read by the generator: ``radii`` (N floats, a; default 1) and
-``contact_angles`` (N floats, degrees; default 90). The generator sets the per-particle radius
-of the excluded-volume force, names it, sets its cutoff, and adds the capillary force.
+Extra ``createSystem`` keywords read by the generator: ``radii`` (N floats, a; default 1),
+``contact_angles`` (N floats, degrees; default 90), ``capillary_law`` (``fd``, ``volume``) and
+``regularization``. The generator sets the per-particle radius of the excluded-volume force,
+names it, sets its cutoff (``nonbondedMethod`` and ``nonbondedCutoff`` are not used), and adds
+the capillary force. Any one-atom residue without element and bonds matches the ``COL``
+template (OpenMM matches templates by element and bonds, not names).
+
+The ``<CapillaryForce>`` tag is known to OpenMM only once this module is imported (by
+:func:`forcefield_path` or :func:`load_forcefield`, ``omm_colloid.forcefield_path`` too):
+``app.ForceField("colloids.xml")`` in a process that has not imported it skips the tag without
+a word and gives a System with the excluded volume only.
+
+Example (the capillary force is a placeholder until the droplet is loaded)::
+
+    import openmm, openmm.app as app
+    import omm_colloid as oc
+    col = oc.Colloids.uniform(6, 90.0)
+    ff = app.ForceField(oc.forcefield_path())          # or oc.load_forcefield("power")
+    system = ff.createSystem(oc.make_topology(col.n), radii=col.a,
+                             contact_angles=col.theta_deg, removeCMMotion=False)
+    context = openmm.Context(system, openmm.VerletIntegrator(1e-3))
+    capillary = next(f for f in system.getForces() if f.getName() == "Capillary")
+    oc.set_droplet_radius(context, capillary, col, 2.6)
 """
 from __future__ import annotations
 

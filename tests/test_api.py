@@ -309,3 +309,33 @@ def test_restored_state_needs_the_droplet_reloaded():
     assert abs(mixed - e0) > 1e-3 * e0 and abs(mixed - e1) > 1e-3 * e1
     set_droplet_radius(ctx, cap, col, st.R)
     assert _energy(ctx) == e0
+
+
+def test_forcefield_xml_on_your_own_topology_gives_add_colloid_forces_energy():
+    """README's force field route: oc.forcefield_path() (top-level since it was only
+    omm_colloid.forcefield's), createSystem on a topology of one's own (other residue and
+    atom names, element-less), the capillary force found by name and loaded: the energy of
+    add_colloid_forces' System at the same droplet."""
+    col = Colloids((1.0, 1.1, 0.9, 1.0), (90.0, 110.0, 70.0, 90.0))
+    b = build(col, seed=3)
+    top = app.Topology()
+    chain = top.addChain()
+    for _ in range(col.n):
+        top.addAtom("S", None, top.addResidue("SPH", chain))
+    ff = app.ForceField(oc.forcefield_path())
+    system = ff.createSystem(top, radii=col.a, contact_angles=col.theta_deg,
+                             removeCMMotion=False)
+    cap = next(f for f in system.getForces() if f.getName() == "Capillary")
+    mine = mm.System()
+    for _ in range(col.n):
+        mine.addParticle(1.0)
+    _, cap2 = add_colloid_forces(mine, col)
+    ref = mm.Platform.getPlatformByName("Reference")
+    energies = []
+    for s, c in ((system, cap), (mine, cap2)):
+        ctx = mm.Context(s, mm.VerletIntegrator(1e-3), ref)
+        ctx.setPositions(b.xyz * 1.03)
+        set_droplet_radius(ctx, c, col, b.droplet.R)
+        energies.append(_energy(ctx))
+    assert energies[0] > 1e-3 and energies[0] == pytest.approx(energies[1], rel=1e-12)
+    assert oc.load_forcefield is oc.forcefield.load_forcefield
