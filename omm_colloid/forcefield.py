@@ -85,15 +85,26 @@ class CapillaryForceGenerator:
         forcefield.registerGenerator(gen)
 
     def createForce(self, system, data, nonbondedMethod, nonbondedCutoff, args):
+        from .protocol import check_setting
+        from .system import _numbers, check_radii
         n = system.getNumParticles()
-        radii = np.asarray(args.get("radii", np.ones(n)), dtype=float)
-        angles = np.asarray(args.get("contact_angles", np.full(n, 90.0)), dtype=float)
-        if radii.shape != (n,) or angles.shape != (n,):
-            raise ValueError(f"radii and contact_angles must have {n} values each")
+        # one-line ValueErrors (a negative radius, a bool, an angle of 200 deg or a negative
+        # regularization had been accepted, and made a System of no meaning)
+        radii = check_radii(args.get("radii", 1.0), n, "radii")
+        angles = _numbers(args.get("contact_angles", 90.0), "contact_angles")
+        if angles.ndim > 1 or (angles.ndim == 1 and len(angles) != n):
+            raise ValueError(f"contact_angles: {angles.size} values for {n} spheres")
+        angles = np.broadcast_to(angles, (n,))
+        bad = np.nonzero(~((angles > 0) & (angles < 180)))[0]     # (NaN too)
+        if len(bad):
+            raise ValueError(f"contact_angles must lie in (0, 180) degrees, got "
+                             f"{angles[bad[0]]:g} (sphere {bad[0]})")
+        reg = check_setting("regularization", args.get("regularization", self.regularization),
+                            "regularization")
         law = args.get("capillary_law", self.law)
         force = make_capillary_force(n, law)
         # the regularisation and per-particle data travel with the System for the protocol
-        force.addGlobalParameter("delta_reg", float(args.get("regularization", self.regularization)))
+        force.addGlobalParameter("delta_reg", float(reg))
         system.addForce(force)
         self._params = radii
 

@@ -339,3 +339,18 @@ def test_forcefield_xml_on_your_own_topology_gives_add_colloid_forces_energy():
         energies.append(_energy(ctx))
     assert energies[0] > 1e-3 and energies[0] == pytest.approx(energies[1], rel=1e-12)
     assert oc.load_forcefield is oc.forcefield.load_forcefield
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"radii": [1.0, -1.0, 1.0]}, "radii must lie in [1e-12, 1e+12] a, got -1 (sphere 1)"),
+    ({"radii": [True, 1.0, 1.0]}, "radii: not a number: True (sphere 0)"),
+    ({"radii": [1.0, 1.0]}, "radii: 2 values for 3 spheres"),
+    ({"contact_angles": [90.0, 200.0, 90.0]}, "contact_angles must lie in (0, 180) degrees"),
+    ({"regularization": -1.0}, "regularization: must lie in"),
+])
+def test_forcefield_create_system_refuses_bad_keywords(kwargs, message):
+    """createSystem's radii, contact_angles and regularization are checked (a negative
+    radius, True, 200 deg or a negative regularization had made a System without a word)."""
+    with pytest.raises(ValueError) as err:
+        oc.load_forcefield().createSystem(make_topology(3), **kwargs)
+    assert message in str(err.value) and "\n" not in str(err.value)
