@@ -34,7 +34,6 @@ from __future__ import annotations
 import os
 from importlib import resources
 
-import numpy as np
 from openmm import app
 import openmm as mm
 
@@ -86,19 +85,13 @@ class CapillaryForceGenerator:
 
     def createForce(self, system, data, nonbondedMethod, nonbondedCutoff, args):
         from .protocol import check_setting
-        from .system import _numbers, check_radii
+        from .system import check_contact_angles, check_radii
         n = system.getNumParticles()
         # one-line ValueErrors (a negative radius, a bool, an angle of 200 deg or a negative
         # regularization had been accepted, and made a System of no meaning)
         radii = check_radii(args.get("radii", 1.0), n, "radii")
-        angles = _numbers(args.get("contact_angles", 90.0), "contact_angles")
-        if angles.ndim > 1 or (angles.ndim == 1 and len(angles) != n):
-            raise ValueError(f"contact_angles: {angles.size} values for {n} spheres")
-        angles = np.broadcast_to(angles, (n,))
-        bad = np.nonzero(~((angles > 0) & (angles < 180)))[0]     # (NaN too)
-        if len(bad):
-            raise ValueError(f"contact_angles must lie in (0, 180) degrees, got "
-                             f"{angles[bad[0]]:g} (sphere {bad[0]})")
+        # (the angles enter with the droplet state, set_droplet_radius: checked here only)
+        check_contact_angles(args.get("contact_angles", 90.0), n, "contact_angles")
         reg = check_setting("regularization", args.get("regularization", self.regularization),
                             "regularization")
         law = args.get("capillary_law", self.law)

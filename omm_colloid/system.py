@@ -11,7 +11,8 @@ from openmm import app
 from .forcefield import load_forcefield
 from .forces import check_repulsion, configure_repulsion_cutoff
 
-__all__ = ["Colloids", "check_radii", "make_topology", "build_system", "random_start"]
+__all__ = ["Colloids", "check_radii", "check_contact_angles", "make_topology", "build_system",
+           "random_start"]
 
 RESIDUE = "COL"
 ATOM = "QC"
@@ -41,25 +42,47 @@ def _numbers(values, what):
         raise ValueError(f"{what}: not a list of numbers: {values!r:.60}") from None
 
 
+def _per_sphere(values, n, name, what):
+    """``values`` as a float array, one value or, where ``n`` is given, ``n`` of them (one
+    is every sphere's; ValueError naming ``name`` otherwise); ``what`` names one value
+    ("radius")."""
+    v = _numbers(values, name)
+    if n is not None:
+        if v.ndim > 1:   # (a (2, 2) array had been "4 values for 4 spheres")
+            raise ValueError(f"{name}: an array of shape {v.shape}, not one {what} or a list "
+                             f"of {n}")
+        if v.ndim == 1 and len(v) != n:
+            raise ValueError(f"{name}: {len(v)} value{'s' * (len(v) != 1)} for {n} spheres")
+        v = np.broadcast_to(v, (n,))
+    return v
+
+
 def check_radii(radii, n=None, name="radii"):
     """``radii`` (a) as a float array; ValueError (one line naming ``name``, the value and
     the sphere) unless each is a number (no bool) within :data:`RADIUS_RANGE` (NaN, 0 and
     -1 are refused) and, where ``n`` is given, there is one radius or ``n`` of them (one is
-    every sphere's). The one check of radii: :class:`Colloids`, the analysis classes."""
-    r = _numbers(radii, name)
-    if n is not None:
-        if r.ndim > 1:   # (a (2, 2) array had been "4 values for 4 spheres")
-            raise ValueError(f"{name}: an array of shape {r.shape}, not one radius or a list "
-                             f"of {n}")
-        if r.ndim == 1 and len(r) != n:
-            raise ValueError(f"{name}: {len(r)} value{'s' * (len(r) != 1)} for {n} spheres")
-        r = np.broadcast_to(r, (n,))
+    every sphere's). The one check of radii: :class:`Colloids`, the analysis classes, the
+    force field's ``createSystem``."""
+    r = _per_sphere(radii, n, name, "radius")
     lo, hi = RADIUS_RANGE
     bad = np.nonzero(~((np.atleast_1d(r) >= lo) & (np.atleast_1d(r) <= hi)))[0]   # (NaN too)
     if len(bad):
         raise ValueError(f"{name} must lie in [{lo:g}, {hi:g}] a, got "
                          f"{np.atleast_1d(r)[bad[0]]:g} (sphere {bad[0]})")
     return r
+
+
+def check_contact_angles(angles, n=None, name="contact angles"):
+    """``angles`` (degrees, through the liquid) as a float array; ValueError (one line naming
+    ``name``, the value and the sphere) unless each is a number (no bool) in (0, 180) and,
+    where ``n`` is given, there is one angle or ``n`` of them. The one check of contact
+    angles: :class:`Colloids`, the force field's ``createSystem``."""
+    t = _per_sphere(angles, n, name, "angle")
+    bad = np.nonzero(~((np.atleast_1d(t) > 0) & (np.atleast_1d(t) < 180)))[0]   # (NaN too)
+    if len(bad):
+        raise ValueError(f"{name} must lie in (0, 180) degrees, got "
+                         f"{np.atleast_1d(t)[bad[0]]:g} (sphere {bad[0]})")
+    return t
 
 
 @dataclass(frozen=True)
@@ -82,10 +105,7 @@ class Colloids:
         if len(r) > MAX_SPHERES:
             raise ValueError(f"need at most {MAX_SPHERES} particles, got {len(r)}")
         check_radii(r)
-        bad = np.nonzero(~((t > 0) & (t < 180)))[0]     # (NaN too)
-        if len(bad):
-            raise ValueError(f"contact angles must lie in (0, 180) degrees, got "
-                             f"{t[bad[0]]:g} (sphere {bad[0]})")
+        check_contact_angles(t)
         object.__setattr__(self, "radii", tuple(float(x) for x in r))
         object.__setattr__(self, "contact_angles_deg", tuple(float(x) for x in t))
 
