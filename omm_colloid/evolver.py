@@ -284,8 +284,9 @@ def _check_upkeep(commands):
     brace at the first step, naming only the round's line; a ``//`` comment drops the rest of
     the round's line, its ``g 5; hessian_seek; conj_grad off``, and an unclosed ``/*`` one
     swallows the line after it too, the end mark the engine waits for: the run hung, deaf to
-    SIGTERM). A ``/* ... */`` closed within it is taken."""
-    depth, quoted, comment, i = 0, False, None, 0
+    SIGTERM). A ``/* ... */`` closed within it is taken, read as a space (a quit beside it
+    is one: ``u; /* tidy */ q``)."""
+    depth, quoted, comment, i, code = 0, False, None, 0, []
     while i < len(commands) and depth >= 0 and comment != "//":
         pair = commands[i:i + 2]
         if comment == "/*":
@@ -293,11 +294,15 @@ def _check_upkeep(commands):
             continue
         if not quoted and pair in ("//", "/*"):
             comment, i = pair, i + 2
+            code.append(" ")
             continue
         quoted ^= commands[i] == '"'
         depth += 0 if quoted else (commands[i] == "{") - (commands[i] == "}")
+        code.append(commands[i])
         i += 1
-    tokens = {t.strip() for t in commands.replace("{", ";").replace("}", ";").split(";")}
+    # the commands without their comments (a quit after a closed one had been taken)
+    code = "".join(code)
+    tokens = {t.strip() for t in code.replace("{", ";").replace("}", ";").split(";")}
     why = ("is more than one line" if "\n" in commands or "\r" in commands else
            f"has a comment ({comment}) that runs to the end of the line: it would cut the "
            "round's line" if comment else

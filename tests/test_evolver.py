@@ -1256,7 +1256,11 @@ def test_engine_options_are_checked_one_line_each(tmp_path):
                       # swallowed the end mark on the next line: the run hung (SIGTERM too)
                       ({"mesh_upkeep": "u; V // tidy"}, r"has a comment \(//\) that runs to"),
                       ({"mesh_upkeep": "u; V /* tidy"}, r"has a comment \(/\*\) that runs to"),
-                      ({"mesh_upkeep": "u; // {"}, r"comment \(//\)")):
+                      ({"mesh_upkeep": "u; // {"}, r"comment \(//\)"),
+                      # a quit beside a closed comment (it had been taken: the comment was
+                      # part of the quit's token)
+                      ({"mesh_upkeep": "u; /* tidy */ q"}, "quits Surface Evolver"),
+                      ({"mesh_upkeep": "u; quit /* done */"}, "quits Surface Evolver")):
         with pytest.raises(ValueError, match=word):
             ev.check_options(bad)
     for args, word in ((["--engine", "evolver", "--engine-option", "steric_shel=0.05"],
