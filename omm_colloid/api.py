@@ -236,8 +236,18 @@ def add_colloid_forces(system: mm.System, colloids: Colloids, potential="exp", l
     return repulsion_force, capillary_force
 
 
+def _system_regularization(capillary_force, default=0.05) -> float:
+    """The floor :math:`\\delta` the System of ``capillary_force`` was made with: its global
+    parameter ``delta_reg`` (:func:`build`, the force field's ``createSystem``), else
+    ``default`` (:func:`add_colloid_forces`, which records none)."""
+    for i in range(capillary_force.getNumGlobalParameters()):
+        if capillary_force.getGlobalParameterName(i) == "delta_reg":
+            return capillary_force.getGlobalParameterDefaultValue(i)
+    return default
+
+
 def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids, R,
-                       regularization=0.05) -> DropletState:
+                       regularization=None) -> DropletState:
     """Load the droplet of radius ``R`` (a) into the capillary force of a Context.
 
     Computes the :class:`~omm_colloid.geometry.DropletState` at ``R`` and writes its
@@ -262,8 +272,10 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
     colloids : Colloids
     R : float
         Droplet radius (a).
-    regularization : float
-        Floor :math:`\\delta` of the free area.
+    regularization : float, optional
+        Floor :math:`\\delta` of the free area. Default: the one the System was made with
+        (:func:`build`'s, the force field's ``createSystem(regularization=...)``, recorded in
+        the force as ``delta_reg``), else 0.05 (:func:`add_colloid_forces`' force).
 
     Returns
     -------
@@ -274,6 +286,8 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
                          f"returns (BuiltSystem.capillary_force), got "
                          f"{type(capillary_force).__name__}")
     R = number_in(R, "droplet radius R (a)", lo=0.0)
+    if regularization is None:   # (0.05 had been taken for a System built with another)
+        regularization = _system_regularization(capillary_force)
     check_setting("regularization", regularization, "regularization")
     n_force = capillary_force.getCollectiveVariable(0).getNumParticles()
     if n_force != colloids.n:   # (fewer had left the rest without a capillary force)
@@ -289,7 +303,7 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
 
 
 def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids, V,
-                       regularization=0.05, previous_radius=None) -> DropletState:
+                       regularization=None, previous_radius=None) -> DropletState:
     """Load the droplet of liquid volume ``V`` (a^3) into the capillary force of a Context.
 
     The radius is the largest root of :math:`V(R) = V` below ``previous_radius``
@@ -303,8 +317,8 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
     colloids : Colloids
     V : float
         Liquid volume (a^3).
-    regularization : float
-        Floor :math:`\\delta` of the free area.
+    regularization : float, optional
+        Floor :math:`\\delta` of the free area; default as :func:`set_droplet_radius`.
     previous_radius : float, optional
         Upper bound of the radius (a). Default: a radius whose volume surely exceeds ``V``,
         :math:`(3V/4\\pi + \\sum_i a_i^3)^{1/3}`, times :math:`1 + 10^{-9}` (against rounding).

@@ -7,7 +7,8 @@ registered here with OpenMM's ForceField parser table.
 
 Extra ``createSystem`` keywords read by the generator: ``radii`` (N floats, a; default 1),
 ``contact_angles`` (N floats, degrees; default 90), ``capillary_law`` (``fd``, ``volume``) and
-``regularization``. The generator sets the per-particle radius of the excluded-volume force,
+``regularization`` (recorded in the capillary force as ``delta_reg``, the default of
+:func:`omm_colloid.set_droplet_radius`). The generator sets the per-particle radius of the excluded-volume force,
 names it, sets its cutoff (``nonbondedMethod`` and ``nonbondedCutoff`` are not used), and adds
 the capillary force. Any one-atom residue without element and bonds matches the ``COL``
 template (OpenMM matches templates by element and bonds, not names).

@@ -354,3 +354,36 @@ def test_forcefield_create_system_refuses_bad_keywords(kwargs, message):
     with pytest.raises(ValueError) as err:
         oc.load_forcefield().createSystem(make_topology(3), **kwargs)
     assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_set_droplet_radius_defaults_to_the_systems_own_regularization():
+    """build(regularization=0.9) and createSystem(regularization=0.9) record the floor in the
+    force (delta_reg); set_droplet_radius/volume without one use it (they had used 0.05 for
+    every System, so the keyword changed nothing): the energy of regularization=0.9 given,
+    not 0.05's. add_colloid_forces' force records none: 0.05."""
+    col = Colloids.uniform(6, 90.0)
+    ref = mm.Platform.getPlatformByName("Reference")
+    b = build(col, seed=0, regularization=0.9)
+    ff_system = oc.load_forcefield().createSystem(make_topology(col.n), radii=col.a,
+                                                  regularization=0.9, removeCMMotion=False)
+    mine = mm.System()
+    for _ in range(col.n):
+        mine.addParticle(1.0)
+    _, own_cap = add_colloid_forces(mine, col)
+    for system, cap, reg in ((b.system, b.capillary_force, 0.9),
+                             (ff_system, next(f for f in ff_system.getForces()
+                                              if f.getName() == "Capillary"), 0.9),
+                             (mine, own_cap, 0.05)):
+        ctx = mm.Context(system, mm.VerletIntegrator(1e-3), ref)
+        ctx.setPositions(b.xyz * 1.05)
+        energies = {}
+        for given in (None, 0.05, 0.9):
+            set_droplet_radius(ctx, cap, col, b.droplet.R, regularization=given)
+            energies[given] = _energy(ctx)
+        assert energies[0.9] != pytest.approx(energies[0.05], rel=1e-3)
+        assert energies[None] == energies[reg]
+        V = 0.9 * liquid_volume(b.droplet.R, col.a, col.theta_deg)
+        set_droplet_volume(ctx, cap, col, V, regularization=reg)
+        e = _energy(ctx)
+        set_droplet_volume(ctx, cap, col, V)
+        assert _energy(ctx) == e
