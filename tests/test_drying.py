@@ -671,10 +671,13 @@ def test_cli_more_threads_than_cpus_is_a_note(tmp_path):
     another machine) but says so: 1000 threads on 2 cores had turned a 4-sphere drying of
     seconds into more than ten minutes, silently."""
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    # 20 steps: the run goes on (a complete one took ~1 min here, the threads oversubscribed)
     p = _cli("dry", "-n", "3", "--threads", str(cpus + 1), "--platform", "CPU", "--quiet",
-             "--out", "o", cwd=tmp_path)
-    assert p.returncode == 0, p.stderr
+             "--max-steps", "20", "--out", "o", cwd=tmp_path)
+    assert p.returncode == 1, p.stderr          # (the cap of 20 steps, before V_c)
     assert p.stderr.splitlines()[0] == (
         f"omm-colloid: note: --threads {cpus + 1} is more than the {cpus} CPUs this process "
         f"may use; the run goes on, slower than --threads {cpus}")
-    assert '"completed"' in (tmp_path / "o" / "final.json").read_text()
+    fin = json.loads((tmp_path / "o" / "final.json").read_text())
+    assert fin["end_reason"] == "max_steps reached before the critical volume"
+    assert fin["n_frames"] == 21
