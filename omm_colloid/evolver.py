@@ -298,9 +298,10 @@ def _check_upkeep(commands):
             continue
         quoted ^= commands[i] == '"'
         depth += 0 if quoted else (commands[i] == "{") - (commands[i] == "}")
-        code.append(commands[i])
+        code.append("x" if quoted and commands[i] != '"' else commands[i])   # (text: no quit)
         i += 1
-    # the commands without their comments (a quit after a closed one had been taken)
+    # the commands without their comments (a quit after a closed one had been taken) and
+    # with the text in quotes blanked ('print "a;q;b"' had been refused as a quit)
     code = "".join(code)
     tokens = {t.strip() for t in code.replace("{", ";").replace("}", ";").split(";")}
     why = ("is more than one line" if "\n" in commands or "\r" in commands else

@@ -1239,7 +1239,8 @@ def test_engine_options_are_checked_one_line_each(tmp_path):
     assert ev.check_options({"steric_shell": 0.05, "end_volume_ratio": 10, "kick": None,
                              "predict": False, "scheme": "split", "max_steps": 5}) is not None
     for upkeep in ("", "u; V", "u; V; g 5; hessian_seek", 'u; {V; print "} q"}',
-                   "u /* tidy */; V", 'print "a // b /* c"; u', "V; g 5/2"):
+                   "u /* tidy */; V", 'print "a // b /* c"; u', "V; g 5/2",
+                   'u; print "a;q;b"', 'print "quit"; V'):   # (quits in text: not quits)
         assert ev.check_options({"mesh_upkeep": upkeep}) is not None
     for bad, word in (({"steric_shel": 0.05}, "unknown Evolver option 'steric_shel'"),
                       ({"line_points": 2.5}, "non-negative integer"),
