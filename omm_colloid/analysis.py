@@ -40,16 +40,17 @@ import warnings
 
 import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
+from scipy.spatial import cKDTree
 
 from .output import (PDB_FIELD_ERROR, UNENDED, final_spheres_problem, pdb_field_error,
                      read_final, read_frame_rows)
-from .packing import CONTACT_TOLERANCE, contact_pairs, second_moment
+from .packing import CONTACT_TOLERANCE, DENSE_MAX, contact_pairs, second_moment
 from .ranges import number_in, parse_float
 from .system import check_radii
 
-__all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "load_run",
-           "analyze_run", "ANALYSIS_COLUMNS", "load_run_frames", "start_from_run", "StartError",
-           "NoFrames"]
+__all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "angle_and_circle_gap",
+           "load_run", "analyze_run", "ANALYSIS_COLUMNS", "load_run_frames", "start_from_run",
+           "StartError", "NoFrames"]
 
 #: DCD/PDB length unit per unit of a (OpenMM nm = a, written as Angstrom).
 ANGSTROM_PER_A = 10.0
@@ -149,21 +150,47 @@ class AngularPacking(AnalysisBase):
         self.results.min_angle_deg = np.zeros(f)
         self.results.min_circle_gap_deg = np.zeros(f)
         self.results.coverage = np.zeros(f)
-        self._iu = np.triu_indices(n, 1)
 
     def _single_frame(self):
         r = _positions_a(self._ag)
         dist = np.linalg.norm(r, axis=1)
         e = r / dist[:, None]
         psi = np.arcsin(np.clip(self.radii / dist, -1.0, 1.0))
-        th = np.arccos(np.clip(e @ e.T, -1.0, 1.0))[self._iu]
+        theta, gap = angle_and_circle_gap(e, psi)
         k = self._frame_index
         self.results.directions[k] = e
         self.results.psi_deg[k] = np.rad2deg(psi)
-        self.results.min_angle_deg[k] = np.rad2deg(th.min())
-        gap = th - psi[self._iu[0]] - psi[self._iu[1]]
-        self.results.min_circle_gap_deg[k] = np.rad2deg(gap.min())
+        self.results.min_angle_deg[k] = np.rad2deg(theta)
+        self.results.min_circle_gap_deg[k] = np.rad2deg(gap)
         self.results.coverage[k] = float(np.sum(1.0 - np.cos(psi)) / 2.0)
+
+
+def angle_and_circle_gap(e, psi):
+    """``(min theta_ij, min theta_ij - psi_i - psi_j)`` over the pairs i < j (radians) of the
+    unit directions ``e`` (N, 3) and circle half-angles ``psi`` (N,).
+
+    Up to ``packing.DENSE_MAX`` directions from all pairs; above, from a cKDTree (O(N) time and
+    memory): the nearest neighbour of every direction gives the smallest angle and a first gap
+    g0, and a pair with a smaller gap lies within ``g0 + 2 max(psi)`` of each other. The dense
+    matrix had cost 2.5 s and 2.4 GB per frame at N = 1e4 (``omm-colloid analyze``)."""
+    n = len(e)
+    if n <= DENSE_MAX:
+        i, j = np.triu_indices(n, 1)
+        th = np.arccos(np.clip(e @ e.T, -1.0, 1.0))[i, j]
+        return float(th.min()), float((th - psi[i] - psi[j]).min())
+    tree = cKDTree(e)
+    chord, nn = tree.query(e, k=2)
+    th_nn = 2.0 * np.arcsin(np.minimum(1.0, chord[:, 1] / 2.0))
+    gap = float(np.min(th_nn - psi - psi[nn[:, 1]]))
+    reach = gap + 2.0 * float(psi.max())
+    if reach > 0.0:
+        cand = tree.query_pairs(2.0 * np.sin(min(reach, np.pi) / 2.0) * (1.0 + 1e-9) + 1e-12,
+                                output_type="ndarray")
+        if len(cand):
+            i, j = cand[:, 0], cand[:, 1]
+            th = 2.0 * np.arcsin(np.minimum(1.0, np.linalg.norm(e[i] - e[j], axis=1) / 2.0))
+            gap = min(gap, float(np.min(th - psi[i] - psi[j])))
+    return float(th_nn.min()), gap
 
 
 def _read_final(run_dir):

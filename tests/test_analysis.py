@@ -866,3 +866,32 @@ def test_second_moment_of_regular_clusters_is_the_hand_value_and_table_2(make, m
     assert second_moment(y) == pytest.approx(m, rel=1e-12)
     assert len(contact_pairs(y, 1.0)) == nc
     assert min(abs(m - t) for t in PAPER_TABLE2[n_table]) < 5e-4
+
+
+@pytest.mark.parametrize("shape", ["random", "packed", "big circles"])
+def test_angle_and_circle_gap_tree_equals_all_pairs(shape):
+    """Above packing.DENSE_MAX the smallest angle and circle gap come from a cKDTree (the dense
+    N x N matrix had taken 2.5 s and 2.4 GB per frame at N = 1e4): the same values as all
+    pairs, also where the smallest gap is not at a nearest neighbour (circles of two sizes)."""
+    from omm_colloid.analysis import angle_and_circle_gap
+    rng = np.random.default_rng(3)
+    n = 300
+    e = rng.normal(size=(n, 3))
+    if shape == "packed":   # a Fibonacci lattice, nearly touching equal circles
+        k = np.arange(n) + 0.5
+        z, phi = 1 - 2 * k / n, np.pi * (1 + 5 ** 0.5) * k
+        e = np.stack([np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z], 1)
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    psi = np.full(n, 0.1 if shape == "packed" else 0.02)
+    if shape == "big circles":   # two of 0.5 rad 0.8 apart, small ones kept 0.35 from them
+        big = np.array([[1.0, 0.0, 0.0], [np.cos(0.8), np.sin(0.8), 0.0]])
+        e = np.vstack([big, e[np.all(e @ big.T < np.cos(0.35), axis=1)]])[:n]
+        n = len(e)
+        psi = np.r_[0.5, 0.5, np.full(n - 2, 0.001)]
+    i, j = np.triu_indices(n, 1)
+    th = np.arccos(np.clip(np.einsum("ij,ij->i", e[i], e[j]), -1, 1))
+    theta, gap = angle_and_circle_gap(e, psi)
+    if shape == "big circles":   # not at a nearest neighbour: the two big circles' -0.2 rad
+        assert gap == pytest.approx(-0.2) and n > 250
+    assert theta == pytest.approx(th.min(), abs=1e-9)
+    assert gap == pytest.approx((th - psi[i] - psi[j]).min(), abs=1e-9)
