@@ -1172,7 +1172,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
               file=sys.stderr)
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=None, unit="step", file=sys.stderr, desc=f"dry N={colloids.n}",
+        bar = tqdm(total=None, unit="frame", file=sys.stderr, desc=f"dry N={colloids.n}",
                    initial=len(frames))
 
     def make_result(status, reason, message):
@@ -1352,10 +1352,10 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                                      start_record)
                     write_running()
                     saved_at = time.time()
-                if bar is not None:
-                    bar.update(1)
+                if bar is not None:   # the postfix first: update() draws it, with this step's
                     bar.set_postfix(V=f"{V:.4g}", M=f"{row['second_moment']:.4f}",
                                     crit="yes" if critical else "no", refresh=False)
+                    bar.update(1)
             else:
                 reason = "max_steps reached"
                 status = "failed"   # the end test has not fired: not a final cluster

@@ -681,3 +681,26 @@ def test_cli_more_threads_than_cpus_is_a_note(tmp_path):
     fin = json.loads((tmp_path / "o" / "final.json").read_text())
     assert fin["end_reason"] == "max_steps reached before the critical volume"
     assert fin["n_frames"] == 21
+
+
+def test_progress_bar_counts_frames_and_shows_the_last_frames_values(tmp_path, capsys,
+                                                                       monkeypatch):
+    """The bar's M and V are those of the frame it counts (they had lagged one step behind:
+    update() drew the postfix before it was set, so a 10 s step of a large run showed the
+    step before), and its unit is the frame, as in 'after 4 frames'. Every update drawn here,
+    as a large run's slow steps are."""
+    import functools
+    import re
+
+    import tqdm
+    monkeypatch.setattr(tqdm, "tqdm", functools.partial(tqdm.tqdm, mininterval=0, miniters=1))
+    res = dry(Colloids((1.0,) * 4, (90.0,) * 4), DryingSettings(max_steps=3),
+              out_dir=str(tmp_path / "r"), progress=True)
+    err = capsys.readouterr().err
+    shown = re.findall(r"(\d+)frame \[[^\]]*, M=([0-9.]+), V=([0-9.e+]+)", err)
+    assert len(shown) >= 3 and len(res.frames) == 4
+    for count, m, v in shown:
+        row = res.frames[int(count) - 1]
+        assert float(m) == pytest.approx(row["second_moment"], abs=1e-4)
+        assert float(v) == pytest.approx(row["volume"], rel=1e-3)
+    assert shown[-1][0] == "4"
