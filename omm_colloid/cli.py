@@ -515,8 +515,18 @@ def _cmd_dry(args, parser):
         if rx is not None and not rx["met"]:
             crit += (f"\nfinal state NOT relaxed: largest force {rx['max_force']:.3g} gamma_D a, "
                      f"tolerance {rx['tolerance']:.3g} (frames.csv max_force)")
+        omm = getattr(result, "openmm", None)
+        where = ""
+        if omm:   # the platform auto picked, or the one named
+            from .protocol import AUTO_CPU_ABOVE
+            threads = omm["threads"]
+            where = (f", OpenMM {omm['platform']} platform ({omm['precision']} precision"
+                     + (f", {threads} thread{'' if threads == 1 else 's'}" if threads else "")
+                     + (f"; auto: N {'>' if omm['platform'] == 'CPU' else '<='}"
+                        f" {AUTO_CPU_ABOVE}" if settings.platform == "auto"
+                        and settings.minimizer == "lbfgs" else "") + ")")
         print(f"N = {colloids.n}: {result.status} ({result.end_reason}) after "
-              f"{len(result.frames)} frames, {result.wall_s:.1f} s\n"
+              f"{len(result.frames)} frames, {result.wall_s:.1f} s{where}\n"
               f"final second moment M = {moment_text(result.second_moment)} a^2, "
               f"{result.n_contacts} contact{'' if result.n_contacts == 1 else 's'}, max overlap {100 * result.max_overlap:.3f} % of d0\n"
               f"{crit}\nfiles in {out}: topology.pdb trajectory.dcd frames.csv final.json")

@@ -555,6 +555,7 @@ class OpenMMBackend:
         self.platform = plat.getName()
         self.single_precision = self.platform != "Reference" and props.get(
             "Precision", "single") != "double"
+        self._platform_props = props
         self.settings = s
         self.colloids = colloids
         self.state = None
@@ -564,6 +565,17 @@ class OpenMMBackend:
         #: calls of the last ``relax()``
         self.reporter = None
         self.rounds = 0
+
+    def final_extras(self):
+        """``{"openmm": {"platform", "precision", "threads"}}`` for final.json: the platform the
+        run used (``parameters.platform`` records "auto" as given), the precision of its pair
+        forces, and the CPU platform's threads (None elsewhere)."""
+        props = self._platform_props
+        precision = ("double" if self.platform == "Reference"
+                     else props.get("Precision", "single"))
+        threads = int(props["Threads"]) if "Threads" in props else None
+        return {"openmm": {"platform": self.platform, "precision": precision,
+                           "threads": threads}}
 
     def force_noise(self, pos):
         """Largest rounding error of the excluded-volume force on any particle (gamma_D a).

@@ -137,6 +137,27 @@ def test_platform_auto():
     assert _platform_for("CPU", 9, threads=2)[1] == {"Threads": "2"}
 
 
+@pytest.mark.parametrize("n, extra, shown, record", [
+    (4, [], "OpenMM Reference platform (double precision; auto: N <= 200)",
+     {"platform": "Reference", "precision": "double", "threads": None}),
+    (AUTO_CPU_ABOVE + 1, [], "OpenMM CPU platform (single precision, 1 thread; auto: N > 200)",
+     {"platform": "CPU", "precision": "single", "threads": 1}),
+    (4, ["--platform", "CPU", "--threads", "2"], "OpenMM CPU platform (single precision, "
+     "2 threads)\n", {"platform": "CPU", "precision": "single", "threads": 2})])
+def test_dry_names_the_platform_it_ran_on(tmp_path, capsys, n, extra, shown, record):
+    """final.json's parameters hold --platform as given ("auto"); which platform a run used,
+    its precision and threads had been written nowhere: final.json's openmm, and the
+    summary's first line."""
+    import json
+
+    from omm_colloid.cli import main
+    out = tmp_path / "r"
+    assert main(["dry", "-n", str(n), "--max-steps", "1", "--quiet", "--out", str(out),
+                 *extra]) == 1   # the cap: failed
+    assert shown in capsys.readouterr().out.splitlines()[0] + "\n"
+    assert json.loads((out / "final.json").read_text())["openmm"] == record
+
+
 def test_threads_reach_the_cpu_context_and_are_refused_elsewhere():
     from omm_colloid.protocol import make_backend
     col = Colloids.uniform(9)
