@@ -296,6 +296,10 @@ def _check_upkeep(commands):
             comment, i = pair, i + 2
             code.append(" ")
             continue
+        if quoted and pair == '\\"':   # an escaped quote is text: Evolver prints "a\"b" as
+            code.append("xx")          # a"b (it had closed the text: 'print "a\"b"' refused)
+            i += 2
+            continue
         quoted ^= commands[i] == '"'
         depth += 0 if quoted else (commands[i] == "{") - (commands[i] == "}")
         code.append("x" if quoted and commands[i] != '"' else commands[i])   # (text: no quit)
@@ -343,7 +347,7 @@ def _block_lines(commands, limit=LINE_LIMIT):
             continue
         depth, quoted, start, parts = 0, False, 0, []
         for i, ch in enumerate(line):
-            if ch == '"':
+            if ch == '"' and not (quoted and line[i - 1] == "\\"):   # (\" is text in text)
                 quoted = not quoted
             elif not quoted and ch in "{}":
                 depth += 1 if ch == "{" else -1

@@ -1235,6 +1235,36 @@ def test_interrupted_run_resumes_on_its_own_surface(tmp_path):
     assert not any((tmp_path / "b" / f).exists() for f in ev.Backend.checkpoint_files)
 
 
+@needs_evolver
+def test_mesh_upkeep_with_escaped_quotes_is_taken_and_runs(tmp_path):
+    """Evolver's text takes \" as a quote inside it ('print "a\"b"' prints a"b; a " right
+    after a backslash never closes it, so "a\\" stays open): mesh_upkeep with one had been
+    refused as an unclosed quote, or (with a quit behind it) as a quit, and a long line
+    with one was cut into a block inside its text. Each is taken, runs in Evolver with the
+    rest of the line after it, on one line and as a block; a real quit after it, or a text
+    left open by it, is refused."""
+    cube = tmp_path / "cube.fe"
+    cube.write_text(_CUBE)
+    s = ev.EvolverSession(str(cube))
+    try:
+        for upkeep, text in (('print "a\\"b"; u', 'a"b'), ('print "x\\"; q; \\"y"', 'x"; q; "y'),
+                             ('print "e\\\\\\""; V', 'e\\"')):
+            assert ev.check_options({"mesh_upkeep": upkeep}) is not None
+            for line in (f'{upkeep}; print "TAIL"',                       # one line
+                         f'{upkeep}; ' + "print 1; " * 120 + 'print "TAIL"'):   # a block
+                assert (len(line) > ev.LINE_LIMIT) == ("print 1" in line)
+                out = s.run(line)
+                assert text in out and out[-2:] == ["TAIL", f'print "{ev._MARK}"'], out
+        assert s.proc.poll() is None
+    finally:
+        s.close()
+    for bad, word in (('print "a\\"', "unclosed double quote"),
+                      ('print "a\\\\"; print "b"', "unclosed double quote"),
+                      ('print "a\\""; q', "quits Surface Evolver")):
+        with pytest.raises(ValueError, match=word):
+            ev.check_options({"mesh_upkeep": bad})
+
+
 def test_engine_options_are_checked_one_line_each(tmp_path):
     assert ev.check_options({"steric_shell": 0.05, "end_volume_ratio": 10, "kick": None,
                              "predict": False, "scheme": "split", "max_steps": 5}) is not None
