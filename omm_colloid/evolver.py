@@ -300,6 +300,10 @@ def _check_upkeep(commands):
             code.append("xx")          # a"b (it had closed the text: 'print "a\"b"' refused)
             i += 2
             continue
+        if not quoted and commands[i] == "'" and commands[i + 2:i + 3] == "'":
+            code.append("'x'")   # a character, '"' or '{' (34, 123): no quote, no brace
+            i += 3
+            continue
         quoted ^= commands[i] == '"'
         depth += 0 if quoted else (commands[i] == "{") - (commands[i] == "}")
         code.append("x" if quoted and commands[i] != '"' else commands[i])   # (text: no quit)
@@ -345,9 +349,13 @@ def _block_lines(commands, limit=LINE_LIMIT):
         if len(line) <= limit:
             out.append(line)
             continue
-        depth, quoted, start, parts = 0, False, 0, []
+        depth, quoted, start, parts, skip = 0, False, 0, [], 0
         for i, ch in enumerate(line):
-            if ch == '"' and not (quoted and line[i - 1] == "\\"):   # (\" is text in text)
+            if skip:
+                skip -= 1
+            elif not quoted and ch == "'" and line[i + 2:i + 3] == "'":   # '"', '{': a character
+                skip = 2
+            elif ch == '"' and not (quoted and line[i - 1] == "\\"):   # (\" is text in text)
                 quoted = not quoted
             elif not quoted and ch in "{}":
                 depth += 1 if ch == "{" else -1

@@ -1236,6 +1236,33 @@ def test_interrupted_run_resumes_on_its_own_surface(tmp_path):
 
 
 @needs_evolver
+def test_mesh_upkeep_with_character_constants_is_taken_and_runs(tmp_path):
+    """Evolver reads 'c' as the code of the one character c ('"' is 34, '{' 123): mesh_upkeep
+    with '"' had been refused as an unclosed quote, with '{' as unbalanced braces, and a long
+    line with '"' was cut into a block as if its text ran on. Each is taken and runs in
+    Evolver with the rest of the line after it, on one line and as a block."""
+    cube = tmp_path / "cube.fe"
+    cube.write_text(_CUBE)
+    s = ev.EvolverSession(str(cube))
+    try:
+        for upkeep, code in (("""print '"'; u""", "34"), ("print '{'; V", "123"),
+                             ("""print '}' + '"'; u""", "159"), ("print '/'; V", "47")):
+            assert ev.check_options({"mesh_upkeep": upkeep}) is not None
+            for line in (f'{upkeep}; print "TAIL"',
+                         f'{upkeep}; ' + 'print "a; b"; ' * 80 + 'print "TAIL"'):
+                assert (len(line) > ev.LINE_LIMIT) == ("a; b" in line)
+                out = s.run(line)
+                assert code in out and out[-2:] == ["TAIL", f'print "{ev._MARK}"'], out
+                assert out.count("a; b") == line.count("a; b")   # each text as it is
+        assert s.proc.poll() is None
+    finally:
+        s.close()
+    for bad, word in (("print '{' }", "unbalanced braces"), ("""print '"; q'""", "unclosed")):
+        with pytest.raises(ValueError, match=word):
+            ev.check_options({"mesh_upkeep": bad})
+
+
+@needs_evolver
 def test_mesh_upkeep_with_escaped_quotes_is_taken_and_runs(tmp_path):
     """Evolver's text takes \" as a quote inside it ('print "a\"b"' prints a"b; a " right
     after a backslash never closes it, so "a\\" stays open): mesh_upkeep with one had been
