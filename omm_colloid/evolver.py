@@ -76,6 +76,7 @@ import collections
 import functools
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -311,13 +312,15 @@ def _check_upkeep(commands):
     # the commands without their comments (a quit after a closed one had been taken) and
     # with the text in quotes blanked ('print "a;q;b"' had been refused as a quit)
     code = "".join(code)
-    tokens = {t.strip() for t in code.replace("{", ";").replace("}", ";").split(";")}
+    # a quit anywhere (Evolver's keywords are read in any case, q is one letter, and neither
+    # can name a variable): 'exit', 'QUIT', 'quit 1' and 'if 1 then q' had been taken
+    quits = re.search(r"(?<![\w.])(?:q|(?i:quit|bye|exit))(?!\w)", code)
     why = ("is more than one line" if "\n" in commands or "\r" in commands else
            f"has a comment ({comment}) that runs to the end of the line: it would cut the "
            "round's line" if comment else
            "has an unclosed double quote" if quoted else
            "has unbalanced braces" if depth else
-           "quits Surface Evolver" if tokens & {"q", "quit", "bye"} else None)
+           "quits Surface Evolver" if quits else None)
     if why:
         raise ValueError(f"Evolver option mesh_upkeep: {commands!r} {why} (it is Evolver "
                          "commands run inside each round, e.g. 'u; V')")

@@ -1297,7 +1297,8 @@ def test_engine_options_are_checked_one_line_each(tmp_path):
                              "predict": False, "scheme": "split", "max_steps": 5}) is not None
     for upkeep in ("", "u; V", "u; V; g 5; hessian_seek", 'u; {V; print "} q"}',
                    "u /* tidy */; V", 'print "a // b /* c"; u', "V; g 5/2",
-                   'u; print "a;q;b"', 'print "quit"; V'):   # (quits in text: not quits)
+                   'u; print "a;q;b"', 'print "quit"; V',   # (quits in text: not quits)
+                   "print 'q'; u", "qq := 1; u", "Q; V", "quitting := 2; V"):   # (nor these)
         assert ev.check_options({"mesh_upkeep": upkeep}) is not None
     for bad, word in (({"steric_shel": 0.05}, "unknown Evolver option 'steric_shel'"),
                       ({"line_points": 2.5}, "non-negative integer"),
@@ -1318,7 +1319,15 @@ def test_engine_options_are_checked_one_line_each(tmp_path):
                       # a quit beside a closed comment (it had been taken: the comment was
                       # part of the quit's token)
                       ({"mesh_upkeep": "u; /* tidy */ q"}, "quits Surface Evolver"),
-                      ({"mesh_upkeep": "u; quit /* done */"}, "quits Surface Evolver")):
+                      ({"mesh_upkeep": "u; quit /* done */"}, "quits Surface Evolver"),
+                      # quits Evolver takes that had been taken: exit, keywords in any case,
+                      # quit with an exit code, a quit inside an if (all checked in Evolver)
+                      ({"mesh_upkeep": "u; exit"}, "quits Surface Evolver"),
+                      ({"mesh_upkeep": "u; QUIT"}, "quits Surface Evolver"),
+                      ({"mesh_upkeep": "Bye"}, "quits Surface Evolver"),
+                      ({"mesh_upkeep": "u; quit 1"}, "quits Surface Evolver"),
+                      ({"mesh_upkeep": "V; if 1 then q"}, "quits Surface Evolver"),
+                      ({"mesh_upkeep": "{u; q}"}, "quits Surface Evolver")):
         with pytest.raises(ValueError, match=word):
             ev.check_options(bad)
     for args, word in ((["--engine", "evolver", "--engine-option", "steric_shel=0.05"],
