@@ -27,12 +27,15 @@ RADIUS_RANGE = (1e-12, 1e12)
 
 def _numbers(values, what):
     """``values`` as a float array; ValueError (one line naming ``what``) where an item is a
-    bool (True had been radius 1 a, or a contact angle of 1 degree) or no number."""
+    bool (True had been radius 1 a, or a contact angle of 1 degree) or no number (None
+    had been NaN: "got nan")."""
+    if values is None or isinstance(values, (bool, np.bool_)):   # one for every sphere
+        raise ValueError(f"{what}: not a number: {values!r}")   # (True had been taken as 1)
     if isinstance(values, np.ndarray) and values.dtype == bool and values.size:
         raise ValueError(f"{what}: not a number: {bool(values.flat[0])!r} (sphere 0)")
     if isinstance(values, (list, tuple)):
         for k, x in enumerate(values):
-            if isinstance(x, (bool, np.bool_, str, bytes)):
+            if x is None or isinstance(x, (bool, np.bool_, str, bytes)):
                 raise ValueError(f"{what}: not a number: {x!r:.40} (sphere {k})")
     try:
         if isinstance(values, (str, bytes)):

@@ -143,6 +143,8 @@ def test_analysis_classes_refuse_radii_they_cannot_use():
                           ((1.0, 1.0, -1.0, 1.0), "got -1 (sphere 2)"),
                           (0.0, "got 0 (sphere 0)"),
                           ((1.0, True, 1.0, 1.0), "radii: not a number: True (sphere 1)"),
+                          (True, "radii: not a number: True"),     # (had been radius 1)
+                          (np.True_, "radii: not a number: np.True_"),
                           ("1", "radii: not a list of numbers: '1'")]:
         for cls in (Contacts, AngularPacking):
             with pytest.raises(ValueError) as e:

@@ -347,6 +347,12 @@ def test_forcefield_xml_on_your_own_topology_gives_add_colloid_forces_energy():
     ({"radii": [1.0, 1.0]}, "radii: 2 values for 3 spheres"),
     ({"contact_angles": [90.0, 200.0, 90.0]}, "contact_angles must lie in (0, 180) degrees"),
     ({"regularization": -1.0}, "regularization: must lie in"),
+    # one bool or None for every sphere (True had been radius 1 a or an angle of 1 deg,
+    # taken without a word; None "got nan")
+    ({"radii": True}, "radii: not a number: True"),
+    ({"contact_angles": np.True_}, "contact_angles: not a number: np.True_"),
+    ({"contact_angles": None}, "contact_angles: not a number: None"),
+    ({"radii": [1.0, None, 1.0]}, "radii: not a number: None (sphere 1)"),
 ])
 def test_forcefield_create_system_refuses_bad_keywords(kwargs, message):
     """createSystem's radii, contact_angles and regularization are checked (a negative
