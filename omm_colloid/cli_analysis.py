@@ -54,7 +54,8 @@ def register(sub):
     r.add_argument("-n", "--n", dest="n", default="4-29",
                    help="numbers of spheres: a range 4-29 or a list 4,9,12 (default 4-29)")
     r.add_argument("--source", choices=["reference", "simulated"], default="reference",
-                   help="best-known Tammes packings, or the critical frame of a drying run")
+                   help="best-known Tammes packings (the default), or the critical frame of a "
+                        "drying run")
     r.add_argument("--seed", default=None,
                    help="seed of the simulated runs (default 0; --source simulated only)")
     r.add_argument("--contact-angle", dest="contact_angle", default=None,

@@ -32,7 +32,8 @@ def register(sub):
                                    "exact recompression) and report it with every restart.")
     c.add_argument("-n", "--n", dest="n", required=True, help="number of spheres, at least 3")
     add_sphere_options(c)
-    c.add_argument("--seed", default="0", help="first seed (seeds S, S+1, ... are tried)")
+    c.add_argument("--seed", default="0",
+                   help="first seed (seeds S, S+1, ... are tried; default 0)")
     c.add_argument("--budget", default=None,
                    help="seconds after which no new seed is started (default 120)")
     c.add_argument("--max-seeds", dest="max_seeds", default=None,

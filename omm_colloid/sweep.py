@@ -498,7 +498,8 @@ def register(sub):
     g.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     p.add_argument("--engine", choices=["openmm", "numpy"], default="openmm",
                    help="relaxation engine (default openmm)")
-    p.add_argument("--dv", default="0.01", help="relative volume step, in [1e-9, 0.1]")
+    p.add_argument("--dv", default="0.01",
+                   help="relative volume step, in [1e-9, 0.1] (default 0.01)")
     p.add_argument("--platform", default="auto", help="OpenMM platform (default auto)")
     p.add_argument("--minimizer", choices=["lbfgs", "newton"], default="lbfgs",
                    help="relaxation of each volume step (openmm engine; newton: Reference "

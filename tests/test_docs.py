@@ -59,3 +59,25 @@ def test_sources_compile_without_warnings():
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             compile(text, path, "exec")
+
+
+def test_every_option_with_a_default_names_it_in_its_help():
+    """--help gives each option's default (the README quotes them from there): critical's
+    --seed, sweep's --dv and rigidity's --source had had defaults (0, 0.01, reference) that
+    only the code and the README named."""
+    import argparse
+    from omm_colloid import cli
+
+    missing = []
+
+    def walk(parser, name):
+        for a in parser._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for sub, p in a.choices.items():
+                    walk(p, f"{name} {sub}")
+            elif (a.default not in (None, False, argparse.SUPPRESS) and not a.required
+                  and "default" not in (a.help or "")):
+                missing.append(f"{name} {'/'.join(a.option_strings)} (default {a.default!r})")
+
+    walk(cli.build_parser(), "omm-colloid")
+    assert not missing, missing
