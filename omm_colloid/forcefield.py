@@ -6,11 +6,13 @@ type ``colloid``, a one-atom residue ``COL``, the excluded-volume ``CustomNonbon
 registered here with OpenMM's ForceField parser table.
 
 Extra ``createSystem`` keywords read by the generator: ``radii`` (N floats, a; default 1),
-``contact_angles`` (N floats, degrees; default 90), ``capillary_law`` (``fd``, ``volume``) and
+``contact_angles`` (N floats, degrees; default 90: checked only, the System is the same for
+any; the angles that act are those of the Colloids given to
+:func:`omm_colloid.set_droplet_radius`), ``capillary_law`` (``fd``, ``volume``) and
 ``regularization`` (recorded in the capillary force as ``delta_reg``, the default of
-:func:`omm_colloid.set_droplet_radius`). The generator sets the per-particle radius of the excluded-volume force,
-names it, sets its cutoff (``nonbondedMethod`` and ``nonbondedCutoff`` are not used), and adds
-the capillary force. Any one-atom residue without element and bonds matches the ``COL``
+:func:`omm_colloid.set_droplet_radius`). The generator sets the per-particle radius of the
+excluded-volume force, names it, sets its cutoff (``nonbondedMethod`` and ``nonbondedCutoff``
+are not used), and adds the capillary force. Any one-atom residue without element and bonds matches the ``COL``
 template (OpenMM matches templates by element and bonds, not names).
 
 The ``<CapillaryForce>`` tag is known to OpenMM only once this module is imported (by

@@ -393,3 +393,18 @@ def test_set_droplet_radius_defaults_to_the_systems_own_regularization():
         e = _energy(ctx)
         set_droplet_volume(ctx, cap, col, V)
         assert _energy(ctx) == e
+
+
+def test_forcefield_contact_angles_are_checked_only():
+    """createSystem's contact_angles are checked, and change nothing in the System (as its
+    docstring and the README say: the angles that act are the Colloids' given to
+    set_droplet_radius); the docstring had listed them with the keywords the System is
+    made from."""
+    ff, top = oc.load_forcefield(), make_topology(4)
+    xml = {t: mm.XmlSerializer.serialize(ff.createSystem(top, contact_angles=[t] * 4,
+                                                         removeCMMotion=False))
+           for t in (30.0, 90.0)}
+    assert xml[30.0] == xml[90.0]
+    assert "checked only" in oc.forcefield.__doc__
+    with pytest.raises(ValueError, match="contact_angles must lie in"):
+        ff.createSystem(top, contact_angles=[200.0] * 4)
