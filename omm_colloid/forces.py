@@ -429,14 +429,12 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
         # one SWIG call per particle is the floor (~3 us each: ~60 ms per droplet state at
         # N = 1e4 for law fd, a few % of a volume step there); plain floats from tolist()
         # and a bound method save the rest of the Python overhead (~30 %)
-        setp = cvf.setParticleParameters
-        for i, (di, vi) in enumerate(zip(d, weights[name].tolist())):
-            setp(i, i, (di, vi))
+        params = list(zip(d, weights[name].tolist()))
+        for target in (cvf, force.getCollectiveVariable(idx)) if store else (cvf,):
+            setp = target.setParticleParameters
+            for i, p in enumerate(params):
+                setp(i, i, p)
         cvf.updateParametersInContext(inner)
-        if store:
-            setp = force.getCollectiveVariable(idx).setParticleParameters
-            for i, (di, vi) in enumerate(zip(d, weights[name].tolist())):
-                setp(i, i, (di, vi))
     D = effective_free_area(state, regularization)
     context.setParameter("Dfree", D)
     if "Q" in names:
