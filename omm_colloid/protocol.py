@@ -68,7 +68,7 @@ from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule, check_schedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
                       second_moment, second_moment_at_contact, shape_distance)
-from .signals import StopRequest, install_signal_handlers, restore_signal_handlers
+from .signals import deferred_signals
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
@@ -817,41 +817,24 @@ def stop_if_interrupted(result):
     return result
 
 
-class _Interrupt:
-    """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly.
+class _Interrupt(deferred_signals):
+    """SIGINT/SIGTERM while drying: note the signal, finish the step, stop cleanly
+    (:class:`~omm_colloid.signals.deferred_signals`, each signal also recorded for
+    :func:`signal_seen`).
 
     The same signal again more than :data:`~omm_colloid.signals.REPEAT_GRACE_S` later
     (Ctrl-C pressed twice; :class:`~omm_colloid.signals.StopRequest`) stops at once, with
-    KeyboardInterrupt(signal number); within that second it is the same request, sent twice
-    (``timeout`` and ``kill -- -PGID`` signal the process and its group).
+    KeyboardInterrupt(signal number), its old handler put back first; within that second it
+    is the same request, sent twice (``timeout`` and ``kill -- -PGID`` signal the process and
+    its group). A signal of the other kind (Ctrl-C reaches a pool's workers, then their
+    parent passes SIGTERM on: paper.run_jobs) changes nothing: the step is being finished.
     """
 
-    def __init__(self):
-        self._request = StopRequest()
-        self._old = {}
+    restore_on_repeat = True
 
-    @property
-    def signum(self):
-        return self._request.signum
-
-    def __enter__(self):
-        import signal
-        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), self._handle)
-        return self
-
-    def _handle(self, signum, frame):
-        import signal
+    def seen(self, signum):
         global _SIGNAL_SEEN
         _SIGNAL_SEEN = _SIGNAL_SEEN or signum
-        if self._request.note(signum):
-            signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
-            raise KeyboardInterrupt(signum)
-        # a signal of the other kind (Ctrl-C reaches a pool's workers, then their parent
-        # passes SIGTERM on: paper.run_jobs) changes nothing: the step is being finished
-
-    def __exit__(self, *exc):
-        restore_signal_handlers(self._old)
-        return False
 
 
 CHECKPOINT_JSON = "checkpoint.json"

@@ -46,7 +46,7 @@ class StopRequest:
     of it is the same request, sent twice (``timeout`` and ``kill -- -PGID`` signal a
     process and its group); later, it is pressed again (Ctrl-C twice: stop at once).
     ``StopRequest(signum)`` notes ``signum`` at once. :class:`InterruptOnce`,
-    :class:`deferred_signals` and the drying loop's handler (``protocol._Interrupt``) use it."""
+    :class:`deferred_signals` (and the drying loop's ``protocol._Interrupt``, one) use it."""
 
     def __init__(self, signum=None):
         self.signum, self._at = None, None
@@ -106,15 +106,25 @@ class deferred_signals:
     closing: interrupted there, Dask left the half-started cluster to its exit hook (a
     traceback, and at times a hang). The main thread only, as :func:`install_signal_handlers`."""
 
+    #: put the signal's old handler back before raising on a repeat (the drying loop's)
+    restore_on_repeat = False
+
     def __enter__(self):
         import signal
         self._request = StopRequest()
-
-        def note(signum, frame):
-            if self._request.note(signum):
-                raise KeyboardInterrupt(signum)   # pressed again: stop at once (the review)
-        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), note)
+        self._old = install_signal_handlers((signal.SIGINT, signal.SIGTERM), self._note)
         return self
+
+    def _note(self, signum, frame):
+        self.seen(signum)
+        if self._request.note(signum):   # pressed again: stop at once (the review)
+            if self.restore_on_repeat:
+                import signal
+                signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
+            raise KeyboardInterrupt(signum)
+
+    def seen(self, signum):
+        """Called with every signal noted (nothing here; the drying loop records it)."""
 
     @property
     def signum(self):
