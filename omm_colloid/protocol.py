@@ -523,6 +523,14 @@ class OpenMMBackend:
     that step becomes ``max(force_tol, NOISE_FACTOR noise)`` (kept in ``self.tolerance``).
     On Reference (double precision) nothing changes.
 
+    Rounds: OpenMM's minimiser stops when the RMS over the particles of ``|F_i|`` is below
+    its tolerance (first ``0.1 force_tol``; OpenMM 8.6's documentation says the RMS of the
+    force components, but its L-BFGS stops at ``|g| < tolerance sqrt(N)``, measured), which
+    bounds the largest force only up to N = 100 (``max <= sqrt(N) RMS``). A round that met its RMS target with the largest force still
+    above the tolerance lowers the target of the next round to ``0.5 RMS tol / max`` (half
+    the largest force's share); called again with the same target, the minimiser would not
+    move (:data:`TIGHTEN_RMS`).
+
     Units inside OpenMM: its nm is ``L`` a, L = :func:`length_scale` (the smallest radius),
     so the Context always holds spheres whose smallest radius is 1 and the settings for them
     (``force_tol / L``, ``eps / L^2``: the settings before :func:`scaled_settings`); every
@@ -537,6 +545,9 @@ class OpenMMBackend:
     REPULSION_GROUP = 1
     #: tolerance = max(force_tol, NOISE_FACTOR * measured rounding noise) on single precision
     NOISE_FACTOR = 4.0
+    #: lower the minimiser's RMS target when a round met it with the largest force above the
+    #: tolerance (:meth:`relax`); False: the rule before (benchmarks/relax_rounds.py compares)
+    TIGHTEN_RMS = True
 
     def __init__(self, colloids: Colloids, s: "DryingSettings"):
         L = self.length = length_scale(colloids)
@@ -562,9 +573,9 @@ class OpenMMBackend:
         self.tolerance = s.force_tol
         #: an ``openmm.MinimizationReporter`` passed to every minimiser call (None: none), e.g.
         #: to count L-BFGS iterations (benchmarks/profile_drying.py); ``rounds``: minimiser
-        #: calls of the last ``relax()``
+        #: calls of the last ``relax()``; ``tightened``: how many of them lowered the RMS target
         self.reporter = None
-        self.rounds = 0
+        self.rounds = self.tightened = 0
 
     def final_extras(self):
         """``{"openmm": {"platform", "precision", "threads"}}`` for final.json: the platform the
@@ -648,14 +659,16 @@ class OpenMMBackend:
         if s.minimizer == "newton":
             return self._relax_newton()
         tol, L = s.force_tol, self.length
+        target = 0.1 * tol / L   # for OpenMM's criterion, the RMS of |F_i| (nm units)
         extra = () if self.reporter is None else (self.reporter,)
+        self.tightened = 0
         for k in range(s.max_relax_rounds):
             self.rounds = k + 1
-            mm.LocalEnergyMinimizer.minimize(self.context, 0.1 * tol / L, s.max_iterations,
-                                             *extra)
+            mm.LocalEnergyMinimizer.minimize(self.context, target, s.max_iterations, *extra)
             st = self.context.getState(getPositions=True, getForces=True, getEnergy=True)
             f = st.getForces(asNumpy=True)._value
-            fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f)))) * L
+            f2 = np.einsum("ij,ij->i", f, f)
+            fmax = float(np.sqrt(np.max(f2))) * L
             if not math.isfinite(fmax) or fmax < tol:
                 break
             if k == 0 and self.single_precision:
@@ -663,6 +676,14 @@ class OpenMMBackend:
                 tol = max(tol, self.NOISE_FACTOR * noise)
                 if fmax < tol:
                     break
+            rms = math.sqrt(float(np.mean(f2)))
+            if self.TIGHTEN_RMS and rms <= target:
+                # the minimiser stopped on its RMS criterion with the largest force still
+                # above tol (possible from N = 101 on: max <= sqrt(N) RMS); called again with
+                # the same target it would not move, so aim the RMS at half the largest
+                # force's share of it
+                target = 0.5 * rms * tol / fmax
+                self.tightened += 1
         self.tolerance = tol
         pos = self._positions(st)
         energy = st.getPotentialEnergy()._value * L * L

@@ -214,3 +214,40 @@ def test_precision_aware_tolerance(name):
         # the rounding noise of the single-precision pair force is far above force_tol here
         assert noise > 100 * b.settings.force_tol
         assert noise < 0.1 * fscale
+
+
+@pytest.mark.parametrize("tighten", [False, True])
+def test_relax_meets_the_largest_force_where_the_rms_is_met(tighten):
+    """From N = 101 on OpenMM's criterion (the RMS of the particles' forces below 0.1
+    force_tol) can hold while one sphere's force is above force_tol: here the only force is
+    one sphere's, 1.15 force_tol, so the RMS is 1.15 force_tol / sqrt(150) < 0.1 force_tol.
+    The rule before (``TIGHTEN_RMS = False``) then called the minimiser 20 times without a
+    move; the shipped rule lowers the RMS target and meets force_tol."""
+    c = Colloids.uniform(150, 90.0)
+    s = DryingSettings(platform="Reference")
+    b = OpenMMBackend(c, s)
+    b.TIGHTEN_RMS = tighten
+    st = DropletState(radius_for_coverage(0.3, c.a, c.theta_deg), c.a, c.theta_deg)
+    b.set_droplet(st)
+    b.set_positions(random_start(c, st.d, st.psi, np.random.default_rng(0)))
+    pos, _, fmax = b.relax()
+    assert fmax < s.force_tol
+    f = b.forces(pos)
+    assert np.max(np.linalg.norm(f, axis=1)) < 1e-3 * s.force_tol   # free spheres: no force
+    e = pos[7] / np.linalg.norm(pos[7])
+    trial = pos.copy()
+    trial[7] += 1e-3 * e                      # off the interface: a linear restoring force
+    k = np.linalg.norm(b.forces(trial)[7]) / 1e-3
+    start = pos.copy()
+    start[7] += 1.15 * s.force_tol / k * e
+    f = b.forces(start)
+    fmax0 = np.max(np.linalg.norm(f, axis=1))
+    assert fmax0 == pytest.approx(1.15 * s.force_tol, rel=1e-3)
+    assert np.sqrt(np.mean(np.sum(f ** 2, axis=1))) < 0.1 * s.force_tol
+    pos, _, fmax = b.relax()
+    if tighten:
+        assert fmax < s.force_tol and b.tightened >= 1
+        assert np.linalg.norm(pos[7]) == pytest.approx(st.d, abs=1e-5)
+    else:   # the rule before: 20 calls, none of which moved
+        assert b.rounds == s.max_relax_rounds and b.tightened == 0
+        assert fmax == pytest.approx(fmax0, rel=1e-6)
