@@ -278,6 +278,45 @@ def check_options(options):
     return options
 
 
+def _scan(commands, comments=True):
+    """Surface Evolver command text in pieces ``(i, piece, kind)``, ``piece`` being
+    ``commands[i:i + len(piece)]``, in order and together the whole text. ``kind``:
+
+    - ``"code"``: one character outside texts, character constants and comments;
+    - ``"quote"``: a ``"`` that opens or closes a text;
+    - ``"text"``: one character inside a text, or an escaped quote ``\\"`` in it (Evolver
+      prints ``"a\\"b"`` as ``a"b``; a ``"`` right after a backslash never closes the text,
+      so ``"a\\\\"`` stays open);
+    - ``"char"``: a character constant ``'c'`` outside texts (``'"'`` is 34, ``'{'`` 123: no
+      quote, no brace);
+    - with ``comments``, outside texts: ``"comment"``, a ``/* ... */`` closed within
+      ``commands``; ``"//"`` or ``"/*"``, a comment that runs to the end (the last piece).
+
+    The one reading of quotes, escapes, character constants and comments for
+    :func:`_check_upkeep` and :func:`_block_lines` (each had its own)."""
+    i, quoted, n = 0, False, len(commands)
+    while i < n:
+        pair = commands[i:i + 2]
+        if comments and not quoted and pair in ("//", "/*"):
+            end = commands.find("*/", i + 2) if pair == "/*" else -1
+            if end < 0:
+                yield i, commands[i:], pair
+                return
+            yield i, commands[i:end + 2], "comment"
+            i = end + 2
+        elif quoted and pair == '\\"':
+            yield i, pair, "text"
+            i += 2
+        elif not quoted and commands[i] == "'" and commands[i + 2:i + 3] == "'":
+            yield i, commands[i:i + 3], "char"
+            i += 3
+        else:
+            ch = commands[i]
+            quoted ^= ch == '"'
+            yield i, ch, "quote" if ch == '"' else "text" if quoted else "code"
+            i += 1
+
+
 def _check_upkeep(commands):
     """ValueError (one line) unless ``commands`` (the ``mesh_upkeep`` option) can go inside
     a round's command line: one line, its braces and double quotes closed, no comment
@@ -287,28 +326,24 @@ def _check_upkeep(commands):
     swallows the line after it too, the end mark the engine waits for: the run hung, deaf to
     SIGTERM). A ``/* ... */`` closed within it is taken, read as a space (a quit beside it
     is one: ``u; /* tidy */ q``)."""
-    depth, quoted, comment, i, code = 0, False, None, 0, []
-    while i < len(commands) and depth >= 0 and comment != "//":
-        pair = commands[i:i + 2]
-        if comment == "/*":
-            comment, i = (None, i + 2) if pair == "*/" else ("/*", i + 1)
-            continue
-        if not quoted and pair in ("//", "/*"):
-            comment, i = pair, i + 2
-            code.append(" ")
-            continue
-        if quoted and pair == '\\"':   # an escaped quote is text: Evolver prints "a\"b" as
-            code.append("xx")          # a"b (it had closed the text: 'print "a\"b"' refused)
-            i += 2
-            continue
-        if not quoted and commands[i] == "'" and commands[i + 2:i + 3] == "'":
+    depth, quoted, comment, code = 0, False, None, []
+    for _, piece, kind in _scan(commands):
+        if kind == "code":
+            depth += (piece == "{") - (piece == "}")
+            code.append(piece)
+            if depth < 0:
+                break
+        elif kind == "quote":
+            quoted = not quoted
+            code.append(piece)
+        elif kind == "text":   # (text: no quit; an escaped quote, \" in it, had closed the
+            code.append("x" * len(piece))   # text: 'print "a\"b"' refused)
+        elif kind == "char":
             code.append("'x'")   # a character, '"' or '{' (34, 123): no quote, no brace
-            i += 3
-            continue
-        quoted ^= commands[i] == '"'
-        depth += 0 if quoted else (commands[i] == "{") - (commands[i] == "}")
-        code.append("x" if quoted and commands[i] != '"' else commands[i])   # (text: no quit)
-        i += 1
+        else:                    # a comment, read as a space
+            if kind != "comment":
+                comment = kind   # ("//" or "/*": it runs to the end)
+            code.append(" ")
     # the commands without their comments (a quit after a closed one had been taken) and
     # with the text in quotes blanked ('print "a;q;b"' had been refused as a quit)
     code = "".join(code)
@@ -352,17 +387,13 @@ def _block_lines(commands, limit=LINE_LIMIT):
         if len(line) <= limit:
             out.append(line)
             continue
-        depth, quoted, start, parts, skip = 0, False, 0, [], 0
-        for i, ch in enumerate(line):
-            if skip:
-                skip -= 1
-            elif not quoted and ch == "'" and line[i + 2:i + 3] == "'":   # '"', '{': a character
-                skip = 2
-            elif ch == '"' and not (quoted and line[i - 1] == "\\"):   # (\" is text in text)
-                quoted = not quoted
-            elif not quoted and ch in "{}":
+        depth, start, parts = 0, 0, []
+        for i, ch, kind in _scan(line, comments=False):
+            if kind != "code":
+                continue
+            if ch in "{}":
                 depth += 1 if ch == "{" else -1
-            elif not quoted and ch == ";" and depth == 0:
+            elif ch == ";" and depth == 0:
                 parts.append(line[start:i].strip())
                 start = i + 1
         parts.append(line[start:].strip())
