@@ -120,10 +120,12 @@ def pair_distance_fingerprint(pos, center=True, scale_free=True):
     return np.sort(pdist(_prepare(pos, center, scale_free)))
 
 
-def _procrustes(x, y):
-    """Orthogonal ``Q`` minimising ``sum |Q x_i - y_i|^2`` (reflections allowed)."""
-    u, _, vt = np.linalg.svd(y.T @ x)
-    return u @ vt
+def _procrustes(x, y, svd=False):
+    """Orthogonal ``Q`` minimising ``sum |Q x_i - y_i|^2`` (reflections allowed): ``u vt`` of
+    the SVD ``(u, s, vt)`` of ``y^T x``; with ``svd``, ``(Q, (u, s, vt))`` (:func:`_seed_maps`
+    also takes the other handedness from it)."""
+    u, s, vt = np.linalg.svd(y.T @ x)
+    return (u @ vt, (u, s, vt)) if svd else u @ vt
 
 
 def _seed_maps(ref, tgt, seed_tol):
@@ -133,8 +135,7 @@ def _seed_maps(ref, tgt, seed_tol):
     with the origin (collinear with the centroid for ``center=True``) is coplanar with it:
     then both handednesses fit and the noise alone had chosen one, the mirror image for a
     chiral packing (N = 59's Tammes packing with 1e-3 noise: rmsd 0.05 instead of 0.0016)."""
-    u, s, vt = np.linalg.svd(tgt.T @ ref)
-    best = u @ vt
+    best, (u, s, vt) = _procrustes(ref, tgt, svd=True)
     # sum |Q x - y|^2 of the other handedness exceeds the best's by 4 s_3
     e = max(float(np.sum(ref * ref) + np.sum(tgt * tgt) - 2.0 * (s[0] + s[1] - s[2])), 0.0)
     if np.sqrt(e) > seed_tol:
