@@ -111,7 +111,8 @@ def register(sub):
                    help="RMS random tangential displacement (a) every 10th step that lets the "
                         "minimiser leave symmetric saddles; 0 switches it off (default 3e-4)")
     d.add_argument("--platform", default=None,
-                   help="OpenMM platform: Reference, CPU, CUDA, OpenCL (default auto)")
+                   help="OpenMM platform: Reference, CPU, CUDA, OpenCL, in any case "
+                        "(default auto)")
     d.add_argument("--threads", default=None, metavar="K",
                    help="threads of the CPU platform (default 1): 2 made one N = 1000 run 1.5 "
                         "times faster, but a run with more than one thread does not give "

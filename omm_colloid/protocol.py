@@ -179,6 +179,11 @@ class DryingSettings:
     engine_options: dict = field(default_factory=dict)  #: options of a non-OpenMM engine
                                      #: (evolver: keys of evolver.EVOLVER_DEFAULTS)
 
+    def __post_init__(self):
+        # "cuda", "cpu", "AUTO": OpenMM's spelling (normalize_platform), which final.json
+        # records; a name that is none is left as given for check_settings to refuse
+        self.platform = normalize_platform(self.platform)
+
 
 #: the range of every number in :class:`DryingSettings` (:func:`check_settings`): field ->
 #: (kind, lowest, lowest included, highest, highest included); None: no bound
@@ -247,9 +252,10 @@ def check_settings(s: "DryingSettings", colloids: Colloids | None = None, names=
     if s.engine not in engines:
         raise ValueError(f"{name('engine')}: {s.engine!r} is not available (available: "
                          f"{', '.join(engines)})")
-    if s.platform != "auto" and s.platform not in available_platforms():
+    platform = normalize_platform(s.platform)
+    if platform != "auto" and platform not in available_platforms():
         raise ValueError(f"{name('platform')}: {s.platform!r} is not available (available: "
-                         f"{', '.join(available_platforms())})")
+                         f"{', '.join(['auto', *available_platforms()])}; any case)")
     check_minimizer(s.minimizer, s.engine, s.platform, name)
     if new_run and s.engine != "openmm":   # set to other than the default: no engine uses it
         unused = OPENMM_ONLY if s.engine == "evolver" else ("platform",)
@@ -415,6 +421,22 @@ def available_platforms():
     return [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
 
 
+#: OpenMM's platform names, as OpenMM spells them (those of this machine: available_platforms)
+PLATFORM_NAMES = ("Reference", "CPU", "CUDA", "OpenCL", "HIP")
+
+
+def normalize_platform(name):
+    """``name`` as OpenMM spells it where it is ``auto`` or a platform's name in any case
+    (``"cuda"`` -> ``"CUDA"``, ``"opencl"`` -> ``"OpenCL"``, ``"AUTO"`` -> ``"auto"``);
+    anything else (an unknown name, not a string) unchanged, for the checks to refuse."""
+    if not isinstance(name, str):
+        return name
+    for known in ("auto", *PLATFORM_NAMES, *available_platforms()):
+        if name.strip().lower() == known.lower():
+            return known
+    return name
+
+
 #: ``platform="auto"`` uses Reference (double precision) up to this many particles, CPU above.
 AUTO_CPU_ABOVE = 200
 #: relaxation of a volume step: OpenMM's L-BFGS, or damped Newton (:mod:`omm_colloid.newton`)
@@ -434,6 +456,7 @@ def check_threads(threads, engine, platform, n, minimizer="lbfgs", name=None):
     Called by :func:`make_backend` and by the ``dry`` command before any work. ``name``: what
     the message calls a setting (a function of the field), by default its flag."""
     t, p = _flag(name, "threads"), _flag(name, "platform")
+    platform = normalize_platform(platform)
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise ValueError(f"{t}: must be a positive integer, got {threads!r}")
     if threads == 1:
@@ -455,7 +478,9 @@ def check_threads(threads, engine, platform, n, minimizer="lbfgs", name=None):
 def resolve_platform(name, n, minimizer="lbfgs"):
     """The OpenMM platform name that ``--platform name`` means for ``n`` particles: ``auto`` is
     Reference (double precision) for ``n <= AUTO_CPU_ABOVE`` or with the ``newton``
-    minimizer, CPU above; any other name is itself."""
+    minimizer, CPU above; any other name is itself, in OpenMM's spelling
+    (:func:`normalize_platform`)."""
+    name = normalize_platform(name)
     if name == "auto":
         return "Reference" if n <= AUTO_CPU_ABOVE or minimizer == "newton" else "CPU"
     return name
@@ -468,6 +493,7 @@ def check_minimizer(minimizer, engine="openmm", platform="auto", name=None):
     ~1e-12, which single precision cannot. Called by :func:`make_backend` and by the
     ``dry`` and ``sweep`` commands before any work. ``name``: as :func:`check_threads`'."""
     m, p = _flag(name, "minimizer"), _flag(name, "platform")
+    platform = normalize_platform(platform)
     if minimizer not in MINIMIZERS:
         raise ValueError(f"{m}: {minimizer!r} is not one of {', '.join(MINIMIZERS)}")
     if minimizer == "newton" and engine != "openmm":
@@ -490,7 +516,7 @@ def _platform_for(name, n, minimizer="lbfgs", threads=1):
     name = resolve_platform(name, n, minimizer)
     if name not in available_platforms():
         raise ValueError(f"--platform {name}: not available (available: "
-                         f"{', '.join(available_platforms())})")
+                         f"{', '.join(['auto', *available_platforms()])}; any case)")
     plat = mm.Platform.getPlatformByName(name)
     props = {}
     if name == "CPU":

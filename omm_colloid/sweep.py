@@ -251,7 +251,8 @@ def start_method(platform="auto"):
     import multiprocessing
     method = os.environ.get("OMM_COLLOID_START_METHOD")
     if method is None:
-        gpu = str(platform) in ("CUDA", "OpenCL")
+        from .protocol import normalize_platform
+        gpu = str(normalize_platform(platform)) in ("CUDA", "OpenCL", "HIP")
         method = "fork" if sys.platform.startswith("linux") and not gpu else "spawn"
     if method not in multiprocessing.get_all_start_methods():
         raise ValueError(f"OMM_COLLOID_START_METHOD={method}: not a start method here "
@@ -409,6 +410,9 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
     Runs that already have a row in ``out/results.csv`` are skipped.
     """
     settings = dict(settings or {})
+    if "platform" in settings:   # OpenMM's spelling, as sweep.json and the runs record it
+        from .protocol import normalize_platform
+        settings["platform"] = normalize_platform(settings["platform"])
     meta_path = os.path.join(out, "sweep.json")
     if os.path.exists(meta_path):
         old = _read_settings(meta_path)
@@ -500,7 +504,9 @@ def register(sub):
                    help="relaxation engine (default openmm)")
     p.add_argument("--dv", default="0.01",
                    help="relative volume step, in [1e-9, 0.1] (default 0.01)")
-    p.add_argument("--platform", default="auto", help="OpenMM platform (default auto)")
+    p.add_argument("--platform", default="auto",
+                   help="OpenMM platform: auto, Reference, CPU, CUDA, OpenCL, in any case "
+                        "(default auto)")
     p.add_argument("--minimizer", choices=["lbfgs", "newton"], default="lbfgs",
                    help="relaxation of each volume step (openmm engine; newton: Reference "
                         "platform, faster than lbfgs from N ~ 30 to ~200-300; default lbfgs)")
@@ -546,10 +552,12 @@ def _parse_sweep(args, parser):
             parser.error(f"--workers: not an integer: {args.workers!r}")
         if workers < 1:
             parser.error(f"--workers: need at least 1, got {workers}")
-    settings = {"dv": dv, "engine": args.engine, "platform": args.platform}
+    from .protocol import DryingSettings, check_settings, check_start_size, normalize_platform
+    # OpenMM's spelling ("cuda" -> "CUDA"): sweep.json and every run's final.json record it,
+    # and a rerun with --platform CUDA goes on in the same folder
+    settings = {"dv": dv, "engine": args.engine, "platform": normalize_platform(args.platform)}
     if args.minimizer != "lbfgs":     # absent for lbfgs: the settings of earlier sweeps
         settings["minimizer"] = args.minimizer
-    from .protocol import DryingSettings, check_settings, check_start_size
     try:   # the range of dv, the engine, platform and minimizer: as dry's, before any file
         check_settings(DryingSettings(**settings), names={
             "dv": "--dv", "engine": "--engine", "platform": "--platform", "minimizer": "--minimizer"})
@@ -564,7 +572,7 @@ def _parse_sweep(args, parser):
         parser.error(problem)
     if args.scheduler is None:
         try:
-            start_method(args.platform)  # a bad OMM_COLLOID_START_METHOD, before any file
+            start_method(settings["platform"])  # a bad OMM_COLLOID_START_METHOD, before any file
         except ValueError as e:
             parser.error(str(e))
     jobs = make_jobs(ns, angles, seeds, ratios)

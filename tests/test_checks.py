@@ -49,6 +49,31 @@ def test_dry_refuses_bad_settings_before_any_work(tmp_path, field, value, needle
     assert not out.exists()
 
 
+def test_platform_names_are_taken_in_any_case_and_kept_in_openmm_s_spelling():
+    """``DryingSettings(platform="cuda")`` is OpenMM's CUDA (it had been refused as "not
+    available" while "CUDA" ran): the settings, and so final.json, hold OpenMM's spelling;
+    the checks and the platform choice take any case; an unknown name is still refused,
+    naming it and listing the valid ones."""
+    from omm_colloid.protocol import (available_platforms, check_minimizer, check_settings,
+                                      check_threads, normalize_platform, resolve_platform)
+    for given, spelled in (("reference", "Reference"), ("CPU", "CPU"), ("cpu", "CPU"),
+                           ("cuda", "CUDA"), ("Cuda", "CUDA"), ("opencl", "OpenCL"),
+                           ("OPENCL", "OpenCL"), ("AUTO", "auto"), ("auto", "auto")):
+        assert normalize_platform(given) == spelled
+        assert DryingSettings(platform=given).platform == spelled
+    assert normalize_platform("bogus") == "bogus" and normalize_platform(3) == 3
+    check_settings(DryingSettings(platform="reference"), Colloids.uniform(4, 90.0))
+    assert resolve_platform("cpu", 4) == "CPU" and resolve_platform("AUTO", 4) == "Reference"
+    check_minimizer("newton", platform="reference")
+    check_threads(2, "openmm", "cpu", 4)
+    with pytest.raises(ValueError) as e:
+        check_settings(DryingSettings(platform="nope"))
+    assert str(e.value) == (f"settings.platform: 'nope' is not available (available: "
+                            f"{', '.join(['auto', *available_platforms()])}; any case)")
+    r = dry(Colloids.uniform(3, 90.0), DryingSettings(platform="reference", max_steps=2))
+    assert r.to_json()["parameters"]["platform"] == "Reference"
+
+
 def test_a_start_coverage_too_crowded_to_place_the_spheres_names_the_field(tmp_path, monkeypatch):
     """start_coverage 0.6 lies in its range (0, 1), but at N = 9 the random start cannot
     place the spheres: the RuntimeError had said "could not place the particles" without

@@ -144,6 +144,29 @@ def test_cli_bad_input(tmp_path, args, needle):
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_platform_in_any_case(tmp_path, monkeypatch, capsys):
+    """``dry --platform reference`` (or cpu, in a --config too) runs on that platform, and
+    final.json records OpenMM's spelling; an unknown name is one line naming it and the
+    valid ones (auto, and this machine's platforms), exit 2, no folder."""
+    from omm_colloid.cli import main
+    monkeypatch.chdir(tmp_path)
+    assert main(["dry", "-n", "3", "--platform", "reference", "--max-steps", "2", "--out",
+                 "o", "--quiet"]) == 1   # (failed: the cap before V_c)
+    fin = json.loads((tmp_path / "o" / "final.json").read_text())
+    assert fin["parameters"]["platform"] == "Reference" == fin["openmm"]["platform"]
+    (tmp_path / "c.toml").write_text('platform = "cpu"\nn = 3\nmax_steps = 2\n')
+    assert main(["dry", "--config", "c.toml", "--out", "c", "--quiet"]) == 1
+    assert json.loads((tmp_path / "c" / "final.json").read_text())["parameters"][
+        "platform"] == "CPU"
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main(["dry", "-n", "3", "--platform", "nope", "--out", "x"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1
+    assert "--platform: 'nope' is not available (available: auto, Reference, CPU" in err[0]
+    assert not (tmp_path / "x").exists()
+
+
 def test_cli_empty_out_is_refused(tmp_path):
     # it had been taken as no --out: the run went to dry-N4-seed0/
     p = _cli("dry", "-n", "4", "--out", "", cwd=tmp_path)

@@ -296,9 +296,24 @@ def test_sweep_start_method_default_and_bad_value(monkeypatch):
     monkeypatch.delenv("OMM_COLLOID_START_METHOD", raising=False)
     assert start_method() == ("fork" if sys.platform.startswith("linux") else "spawn")
     assert start_method("CUDA") == start_method("OpenCL") == "spawn"
+    assert start_method("cuda") == start_method("opencl") == "spawn"   # (any case, as dry)
     monkeypatch.setenv("OMM_COLLOID_START_METHOD", "teleport")
     with pytest.raises(ValueError, match="OMM_COLLOID_START_METHOD=teleport"):
         start_method()
+
+
+def test_sweep_platform_in_any_case_is_recorded_in_openmm_s_spelling(tmp_path):
+    """``sweep --platform reference``: sweep.json (and so each run) holds "Reference", so a
+    rerun with --platform Reference goes on in the same folder."""
+    from omm_colloid.cli import build_parser
+    from omm_colloid.sweep import _parse_sweep
+    parser = build_parser()
+    args = parser.parse_args(["sweep", "-n", "3", "--platform", "reference", "--out",
+                              str(tmp_path / "o")])
+    assert _parse_sweep(args, args.parser)[1]["platform"] == "Reference"
+    p = _cli("-n", "3", "--platform", "nope", "--out", "o", cwd=tmp_path)
+    assert p.returncode == 2 and "--platform: 'nope' is not available (available: auto" \
+        in p.stderr.strip().splitlines()[-1]
 
 
 def test_sweep_cli_bad_input(tmp_path):
