@@ -285,7 +285,8 @@ def _parse_dry(args, parser):
     elif not out.strip():
         fail(f"--out: {out!r} is no folder name")
     problem = out_dir_problem(out, args.overwrite)
-    if problem:
+    capped = None if not problem or args.overwrite else _capped_run(out)
+    if problem and capped is None:
         fail(problem)
     try:
         colloids = Colloids(tuple(radii), tuple(angles))
@@ -308,7 +309,30 @@ def _parse_dry(args, parser):
         check_settings(settings, colloids, names={k: src(k, f) for k, f in DRY_FLAGS.items()})
     except ValueError as e:
         fail(str(e))
-    return colloids, settings, out
+    if capped is not None:   # the same run again: a larger --max-steps continues it
+        from .protocol import cap_mismatch, recorded_cap
+        cap, frames = recorded_cap(capped), capped.get("n_frames")
+        if settings.max_steps == cap:
+            fail(f"--out {out}: the run there already stopped at its cap of {cap} volume "
+                 f"steps (--max-steps {cap}) after {frames} frames: the same command with a "
+                 "larger --max-steps continues it, --overwrite starts it again")
+        mismatch = cap_mismatch(capped, colloids, settings)
+        if mismatch:
+            fail(f"{problem}; the run there, stopped at its step cap, is another ({mismatch})")
+    return colloids, settings, out, capped
+
+
+def _capped_run(out):
+    """final.json of the run in ``out`` that stopped at its step cap with its checkpoint
+    kept (:func:`omm_colloid.protocol.ended_at_cap`), which the same command with a larger
+    ``--max-steps`` continues; else None."""
+    from .output import read_final
+    from .protocol import CHECKPOINT_JSON, ended_at_cap, recorded_cap
+    fin = read_final(out) if os.path.isdir(out) else None
+    if (ended_at_cap(fin) and recorded_cap(fin) is not None
+            and os.path.isfile(os.path.join(out, CHECKPOINT_JSON))):
+        return fin
+    return None
 
 
 def _parse_resume(args, parser):
@@ -329,14 +353,30 @@ def _parse_resume(args, parser):
             parser.error(f"--resume: {out} has frames but no readable final.json: the run is "
                          f"still going, or was {KILLED_BEFORE_CHECKPOINT}")
         parser.error(f"--resume: {out} holds no readable final.json (not a run folder?)")
-    problem = resume_problem(out, fin)
+    raising = args.max_steps is not None   # --max-steps K: a larger cap (cap_mismatch)
+    problem = None if raising and _capped_run(out) is not None else resume_problem(out, fin)
     if problem:
         parser.error(f"--resume: {problem}")
     try:
-        return _settings_of_run(fin) + (out,)
+        colloids, settings = _settings_of_run(fin)
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         parser.error(f"--resume: {os.path.join(out, 'final.json')} is damaged "
                      f"({damage_reason(e)})")
+    if raising:
+        from dataclasses import replace
+        from .protocol import check_setting, recorded_cap
+        from .ranges import parse_int
+        try:
+            k = check_setting("max_steps", parse_int(args.max_steps), "--max-steps")
+        except (TypeError, ValueError) as e:
+            parser.error(str(e) if str(e).startswith("--max-steps")
+                         else f"--max-steps: not an integer: {args.max_steps!r}")
+        cap = recorded_cap(fin)
+        if cap is not None and k <= cap:
+            parser.error(f"--max-steps {k}: the run in {out} has the cap {cap} (--max-steps "
+                         f"{cap}); with --resume, --max-steps raises it: give more than {cap}")
+        settings = replace(settings, max_steps=k)
+    return colloids, settings, out
 
 
 def _settings_of_run(fin):
@@ -405,6 +445,7 @@ def _how_to_go_on(out):
 
 #: the options of ``dry`` that a resume takes (the rest are the run's, from its final.json)
 RESUME_OPTIONS = ("resume", "quiet", "json", "start_from", "start_above_critical")
+#: (and ``--max-steps`` above the run's own: a larger cap, :func:`omm_colloid.protocol.cap_mismatch`)
 
 
 def _run_options_given(args, parser):
@@ -425,7 +466,8 @@ def _cmd_dry(args, parser):
     import signal
     from .protocol import dry, off_droplet_summary
 
-    start = None
+    from .protocol import recorded_cap
+    start, resuming = None, bool(args.resume)
     for flag in ("resume", "config", "start_from"):   # --resume= had started a new run
         v = getattr(args, flag)
         if v is not None and not v.strip():
@@ -434,15 +476,24 @@ def _cmd_dry(args, parser):
         if args.start_from or args.start_above_critical is not None:
             given = "--start-from" if args.start_from else "--start-above-critical"
             parser.error(f"{given}: a resumed run goes on from its checkpoint, not a start")
-        given = _run_options_given(args, parser)
+        given = [g for g in _run_options_given(args, parser) if g != "--max-steps"]
         if given:   # they had been ignored without a word
             parser.error(f"--resume: {', '.join(given)} given: a resumed run goes on with "
                          f"its own settings ({os.path.join(args.resume, 'final.json')}); give "
-                         "--resume DIR alone (with --quiet, --json)")
+                         "--resume DIR alone (with --quiet, --json, or a larger --max-steps)")
         colloids, settings, out = _parse_resume(args, parser)
     else:
-        colloids, settings, out = _parse_dry(args, parser)
+        colloids, settings, out, capped = _parse_dry(args, parser)
         start = _parse_start(args, colloids, settings, parser)
+        if capped is not None:   # the run stopped at its cap goes on: from its own start
+            from .protocol import start_key
+            if start_key(capped.get("start")) != start_key(start):
+                parser.error(f"--out {out}: folder exists and is not empty (use --overwrite); "
+                             "the run there, stopped at its step cap, began at another start")
+            print(f"omm-colloid: note: the run in {out} stopped at its cap of "
+                  f"{recorded_cap(capped)} volume steps after {capped.get('n_frames')} frames; "
+                  f"it goes on from there to --max-steps {settings.max_steps}", file=sys.stderr)
+            start, resuming = None, True
     if settings.engine == "evolver":   # a missing binary: one line, exit 2, before any file
         from . import evolver
         try:
@@ -455,7 +506,7 @@ def _cmd_dry(args, parser):
               f"this process may use; the run goes on, slower than --threads {cpus}",
               file=sys.stderr)
     made = []   # the folders this command makes, removed again while empty if dry refuses
-    if not args.resume:
+    if not resuming:
         try:
             from .output import check_out_dir, folders_to_make
             made = folders_to_make(out)
@@ -464,7 +515,7 @@ def _cmd_dry(args, parser):
             parser.error(str(e))
     try:
         result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
-                     resume=bool(args.resume), start=start)
+                     resume=resuming, start=start)
     except KeyboardInterrupt as e:   # a second Ctrl-C inside a step, or one during start-up
         from .signals import interrupt_signal
         signum = interrupt_signal(e)
@@ -532,7 +583,13 @@ def _cmd_dry(args, parser):
               f"{result.n_contacts} contact{'' if result.n_contacts == 1 else 's'}, max overlap {100 * result.max_overlap:.3f} % of d0\n"
               f"{crit}\nfiles in {out}: topology.pdb trajectory.dcd frames.csv final.json")
     if result.status == "failed":
-        print(f"omm-colloid: run failed: {result.message}", file=sys.stderr)
+        from .protocol import CHECKPOINT_JSON, ended_at_cap
+        more = ""
+        if (ended_at_cap({"status": result.status, "end_reason": result.end_reason})
+                and os.path.isfile(os.path.join(out, CHECKPOINT_JSON))):
+            more = (f"; its checkpoint is kept: the same command with a larger --max-steps "
+                    f"(or omm-colloid dry --resume {out} --max-steps K) continues it")
+        print(f"omm-colloid: run failed: {result.message}{more}", file=sys.stderr)
         return 1
     return 0
 

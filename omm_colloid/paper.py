@@ -202,12 +202,9 @@ def _dry_from_job(job):
 
 
 def _start_key(start):
-    """What identifies a start: its droplet radius and centres (not the folder's path)."""
-    if start is None:
-        return None
-    if isinstance(start, dict):
-        return (float(start["droplet_radius"]), np.round(start["positions"], 9).tolist())
-    return (float(start[1]), np.round(np.asarray(start[0], float), 9).tolist())
+    """What identifies a start (:func:`omm_colloid.protocol.start_key`)."""
+    from .protocol import start_key
+    return start_key(start)
 
 
 class _FinishedRun:

@@ -937,6 +937,53 @@ def resume_mismatch(fin, colloids, settings, strict=False):
     return None
 
 
+#: the start of final.json's end_reason for a run that stopped at its step cap (max_steps)
+AT_CAP = "max_steps reached"
+
+
+def ended_at_cap(fin):
+    """Whether a final.json (read as ``fin``) records a run that stopped at its step cap
+    (status "failed", end_reason "max_steps reached ..."): its checkpoint is kept, and a
+    resume with a larger ``max_steps`` continues it (:func:`cap_mismatch`)."""
+    return (isinstance(fin, dict) and fin.get("status") == "failed"
+            and str(fin.get("end_reason") or "").startswith(AT_CAP))
+
+
+def recorded_cap(fin):
+    """The ``max_steps`` a final.json (read as ``fin``) records, or None."""
+    cap = (fin.get("parameters") or {}).get("max_steps") if isinstance(fin, dict) else None
+    return cap if isinstance(cap, int) and not isinstance(cap, bool) else None
+
+
+def cap_mismatch(fin, colloids, settings):
+    """:func:`resume_mismatch` for ``dry(resume=True)``, where ``settings.max_steps`` may
+    also be above the recorded one: up to the recorded cap a run with the larger cap takes
+    the same steps, so the resumed run, and one that stopped at its cap continued from its
+    checkpoint, is the run with the larger cap from its start. A cap lowered, or one that
+    stopped at its cap resumed without a larger one, is refused (one line)."""
+    from dataclasses import replace
+    was = recorded_cap(fin)
+    if was is not None and settings.max_steps < was:
+        return (f"it was dried with settings.max_steps = {was}: a resumed run may raise its "
+                f"cap, not lower it to {settings.max_steps}")
+    if ended_at_cap(fin) and (was is None or settings.max_steps == was):
+        return (f"it stopped at its cap of {was} volume steps (max_steps): continuing it needs "
+                "a larger max_steps")
+    if was is not None:
+        settings = replace(settings, max_steps=was)
+    return resume_mismatch(fin, colloids, settings)
+
+
+def start_key(start):
+    """What identifies a start, ``dry(start=)``'s tuple or final.json's ``start`` record: its
+    droplet radius and centres (not the folder's path); None for the random start."""
+    if start is None:
+        return None
+    if isinstance(start, dict):
+        return (float(start["droplet_radius"]), np.round(start["positions"], 9).tolist())
+    return (float(start[1]), np.round(np.asarray(start[0], float), 9).tolist())
+
+
 #: why a run cannot resume that left frames but no checkpoint, and what can be done
 KILLED_BEFORE_CHECKPOINT = ("killed (SIGKILL, a crash) before its first checkpoint; its frames "
                             "are readable (analyze), and --overwrite starts it again")
@@ -953,6 +1000,11 @@ def resume_problem(out_dir, fin):
                 f"{pid} is no drying, the run was killed: set final.json's status to "
                 "\"interrupted\" to resume it)")
     has_checkpoint = os.path.exists(os.path.join(out_dir, CHECKPOINT_JSON))
+    if ended_at_cap(fin) and has_checkpoint:
+        cap = recorded_cap(fin)
+        return (f"the run in {out_dir} stopped at its cap of {cap} volume steps (max_steps): "
+                f"--resume {out_dir} --max-steps K with K above {cap} continues it (so does "
+                "its own command with that --max-steps), --overwrite starts it again")
     if status == "running" and not has_checkpoint:
         return f"the run in {out_dir} was {KILLED_BEFORE_CHECKPOINT}"
     if status == "interrupted" and not has_checkpoint:
@@ -1119,7 +1171,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
             raise ValueError(problem)
     if resume:
         fin = read_final(out_dir, strict=True) if out_dir is not None else None
-        problem = "it holds no final.json" if fin is None else resume_mismatch(fin, colloids, given)
+        problem = "it holds no final.json" if fin is None else cap_mismatch(fin, colloids, given)
         if problem:
             raise ValueError(f"resume {out_dir}: {problem} (resume a run with the spheres and "
                              "settings of its final.json, as dry --resume does)")
@@ -1158,6 +1210,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                 mm.OpenMMException) as e:
             raise CheckpointDamaged(f"cannot resume: {CHECKPOINT_JSON} or frames.csv is "
                                     f"damaged or not this run's ({damage_reason(e)})") from None
+        if step0 > max_steps:   # (an engine's own cap): nothing to do, nothing changed
+            raise ValueError(f"resume {out_dir}: its checkpoint is at step {step0 - 1}, the "
+                             f"cap of {max_steps} volume steps (max_steps): nothing to continue")
         t0 -= ck.get("wall_s", 0.0)
         start_record = ck.get("start")   # a run begun with start= keeps the record
         writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
@@ -1200,6 +1255,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     status, reason, message = "completed", "", ""
     engine_end = False   # an EngineEnd: the backend no longer holds the last frame's droplet
     droplet_loaded = False   # a resumed run ended before its first step has not loaded it
+    at_cap = False   # stopped at max_steps: its checkpoint is kept, for a larger cap to continue
     bar = None
     need = steps_to_end(schedule, end_ratio, s)   # (None: no bound)
     # the notes that the run will reach max_steps: for a run kept in a folder or shown
@@ -1399,8 +1455,11 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                                     crit="yes" if critical else "no", refresh=False)
                     bar.update(1)
             else:
-                reason = "max_steps reached"
+                reason = AT_CAP
                 status = "failed"   # the end test has not fired: not a final cluster
+                # (the settings' cap: an engine's own, e.g. the Evolver's max_steps option,
+                # is not raised by a larger settings.max_steps)
+                at_cap = hook("max_steps") is None
                 if critical is None:   # still floating
                     reason += " before the critical volume"
                     message = (f"the cap of {max_steps} volume steps (max_steps) was reached "
@@ -1438,7 +1497,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                     # final.json first: a kill before the checkpoint is written or removed
                     # leaves the earlier checkpoint, which is consistent with its frames
                     writer.write_final({**result.to_json(), **extras})
-                    if result.status == "interrupted":
+                    if result.status == "interrupted" or at_cap:
+                        # (at the cap: the state after its last step, as a stop before the
+                        # next one keeps it; a resume with a larger max_steps goes on there)
                         if frames and last_step is not None:
                             # (a resumed run stopped before its first step keeps its
                             # checkpoint as it is: nothing was done since)

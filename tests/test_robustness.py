@@ -344,6 +344,90 @@ def test_the_step_cap_is_an_option_and_a_config_key(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def _dcd_positions(out):
+    import MDAnalysis as mda
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = mda.Universe(os.path.join(out, "topology.pdb"), os.path.join(out, "trajectory.dcd"))
+        return np.array([ts.positions.copy() for ts in u.trajectory])
+
+
+def test_a_run_stopped_at_its_step_cap_goes_on_with_a_larger_one(tmp_path, monkeypatch,
+                                                                   capsys):
+    """``dry -n 6 --max-steps 400 --out o`` stops at the cap after V_c ("failed") with its
+    checkpoint kept (it had been removed, and nothing could go on from the 401 frames):
+    the same command again says the run already stopped there, in one line, exit 2, the
+    folder as it was (so do --resume o alone, --resume o with a cap not above 400, and the
+    command with another seed, naming it); with a larger --max-steps (here the default) it
+    goes on from the frames there, to the straight run's frames, trajectory and final
+    packing; --resume DIR --max-steps K does the same for a run stopped at a smaller cap."""
+    from omm_colloid.cli import main
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "o"
+    cmd = ["dry", "-n", "6", "--out", "o", "--quiet"]
+    assert main(cmd + ["--max-steps", "400"]) == 1
+    fin = json.loads((out / "final.json").read_text())
+    assert fin["end_reason"] == "max_steps reached before the end test"
+    assert (out / "checkpoint.json").exists() and "its checkpoint is kept" in capsys.readouterr().err
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    for args, needle in (
+            (cmd + ["--max-steps", "400"], "--out o: the run there already stopped at its cap "
+             "of 400 volume steps (--max-steps 400) after 401 frames: the same command with a "
+             "larger --max-steps continues it, --overwrite starts it again"),
+            (cmd + ["--max-steps", "500", "--seed", "1"],
+             "the run there, stopped at its step cap, is another (it was dried with "
+             "settings.seed = 0, not 1)"),
+            (["dry", "--resume", "o"], "--resume o --max-steps K with K above 400 continues"),
+            (["dry", "--resume", "o", "--max-steps", "400"], "give more than 400"),
+            (["dry", "--resume", "o", "--max-steps", "0"], "--max-steps: must be at least 1")):
+        with pytest.raises(SystemExit) as e:
+            main(args)
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(lines) == 1 and needle in lines[0], lines
+        assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+    assert main(cmd) == 0   # the default cap, 20000
+    assert ("the run in o stopped at its cap of 400 volume steps after 401 frames"
+            in capsys.readouterr().err)
+    assert main(["dry", "-n", "6", "--out", "straight", "--quiet"]) == 0
+    went_on = json.loads((out / "final.json").read_text())
+    straight = json.loads((tmp_path / "straight" / "final.json").read_text())
+    for key in ("status", "end_reason", "positions", "critical", "stability", "n_frames",
+                "parameters"):
+        assert went_on[key] == straight[key], key
+    assert went_on["status"] == "completed" and not (out / "checkpoint.json").exists()
+    assert (out / "frames.csv").read_text() == (tmp_path / "straight" / "frames.csv").read_text()
+    assert np.array_equal(_dcd_positions(out), _dcd_positions(tmp_path / "straight"))
+    # --resume DIR --max-steps K: the same, in two parts
+    assert main(["dry", "-n", "6", "--out", "r", "--quiet", "--max-steps", "50"]) == 1
+    assert main(["dry", "--resume", "r", "--max-steps", "20000", "--quiet"]) == 0
+    assert (tmp_path / "r" / "frames.csv").read_text() == \
+        (tmp_path / "straight" / "frames.csv").read_text()
+
+
+def test_a_resumed_run_may_raise_its_cap_but_not_lower_it(tmp_path):
+    """``dry(resume=True)``: settings.max_steps above the run's recorded cap goes on (the same
+    steps as a run with that cap from the start), one below it is refused in one line with
+    nothing in the folder changed, and a run stopped at its cap needs a larger one."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    col = Colloids.uniform(4, 90.0)
+    out = _interrupted_n4(tmp_path / "cut")    # (max_steps 20000, 31 frames)
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    with pytest.raises(ValueError, match="a resumed run may raise its cap, not lower it to 100"):
+        dry(col, DryingSettings(seed=0, max_steps=100), out_dir=str(out), resume=True)
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+    r = dry(col, DryingSettings(seed=0, max_steps=20001), out_dir=str(out), resume=True)
+    assert r.status == "completed"
+    capped = tmp_path / "capped"
+    r = dry(col, DryingSettings(seed=0, max_steps=40), out_dir=str(capped))
+    assert r.status == "failed" and (capped / "checkpoint.json").exists()
+    with pytest.raises(ValueError, match="stopped at its cap of 40 volume steps"):
+        dry(col, DryingSettings(seed=0, max_steps=40), out_dir=str(capped), resume=True)
+    r = dry(col, DryingSettings(seed=0, max_steps=60), out_dir=str(capped), resume=True)
+    assert len(r.frames) == 61 and r.settings.max_steps == 60
+    assert json.loads((capped / "final.json").read_text())["parameters"]["max_steps"] == 60
+
+
 def _relative_steps(run):
     with open(run / "frames.csv") as fh:
         v = np.array([float(row["volume"]) for row in csv.DictReader(fh)])
