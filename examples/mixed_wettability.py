@@ -5,7 +5,9 @@
     python examples/mixed_wettability.py -n 6 --n1 2        # quicker
 
 n1 spheres have contact angle ``--angle1`` (degrees through the liquid: 160 is hydrophobic,
-sitting mostly outside the droplet), the other N - n1 ``--angle2``. The critical packing is a
+sitting mostly outside the droplet), the other N - n1 ``--angle2``; ``--n1 0`` or ``--n1 N``
+is the single-wettability run to compare with (its summary's psi of the other kind is null).
+The critical packing is a
 circle packing of unequal circles of influence psi_i = asin(a / d_i(R)); the final cluster
 differs from the single-wettability one. Writes ``OUT/run`` and ``OUT/summary.json`` (final and
 critical second moments, the paper's full-simulation value for N = 9 where it gives one).
@@ -33,8 +35,9 @@ def main(argv=None):
     p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--out", default="mixed_wettability")
     args = p.parse_args(argv)
-    if not 0 <= args.n1 <= args.n:
-        p.error("--n1 must lie in [0, n]")
+    if not 0 <= args.n1 <= args.n:   # (it had not named the value)
+        p.error(f"--n1: {args.n1} spheres at --angle1 is more than the {args.n} of -n "
+                f"(give 0 to {args.n})")
     check_out_dir(p, args.out)   # a file given as --out: one line, exit 2
 
     angles = (args.angle1,) * args.n1 + (args.angle2,) * (args.n - args.n1)

@@ -90,6 +90,26 @@ def test_sweep_seeds(tmp_path):
         assert float(r["final_second_moment"]) == pytest.approx(9.333, abs=0.01)  # Table 2
 
 
+def test_mixed_wettability_of_one_kind_is_the_single_wettability_run(tmp_path):
+    """``-n 5 --n1 5``: every sphere at --angle1 is a valid run, the single-wettability
+    reference (the same drying as the API's with five spheres at 160 deg), its summary's psi
+    of the absent kind null; --n1 above -n is one line naming both values, nothing written."""
+    _run(tmp_path, "mixed_wettability.py", "-n", "5", "--n1", "5", "--out", "one")
+    s = json.loads((tmp_path / "one" / "summary.json").read_text())
+    assert s["status"] == "completed" and s["angles_deg"] == [160.0] * 5
+    assert s["psi_deg_at_critical"]["20"] is None and s["psi_deg_at_critical"]["160"] > 0
+    import omm_colloid as oc
+    r = oc.dry(oc.Colloids.uniform(5, 160.0), oc.DryingSettings(seed=0))
+    assert s["final_second_moment"] == r.second_moment
+    proc = subprocess.run([sys.executable, str(EXAMPLES / "mixed_wettability.py"), "-n", "5",
+                           "--n1", "6", "--out", "x"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "--n1: 6 spheres at --angle1 is more than the 5 of -n (give 0 to 5)" in lines[0]
+    assert not (tmp_path / "x").exists()
+
+
 @pytest.mark.parametrize("script", ["dry_droplet.py", "own_simulation.py",
                                     "mixed_wettability.py", "sweep_seeds.py"])
 def test_example_refuses_a_file_as_out(tmp_path, script):
