@@ -158,27 +158,38 @@ def check_out_dir(path, overwrite):
 
 
 def folders_to_make(path):
-    """The folders that making ``path`` creates (``os.makedirs``), deepest first: ``path`` and
-    its missing parents; none where it exists. With :func:`remove_made_folders`, a command
-    that fails after making its output folder removes it again while still empty."""
-    made, p = [], os.path.abspath(path)
-    while not os.path.exists(p):
-        made.append(p)
-        parent = os.path.dirname(p)
-        if parent == p:
-            break
-        p = parent
-    return made
+    """The folders that making ``path`` creates (``os.makedirs``), deepest first, as real
+    absolute paths: ``path`` and its missing parents, and with ``..`` in ``path`` every missing
+    folder it passes through (``a/../b/c`` makes ``a`` too), ``..`` after an existing symlink
+    taken from the symlink's target as the system does; none where it exists. With
+    :func:`remove_made_folders`, a command that fails after making its output folder removes
+    them again while still empty (``os.path.abspath`` had dropped ``a/..`` and a symlink's
+    target, so such folders stayed behind)."""
+    made = []
+    cur = os.getcwd() if not os.path.isabs(path) else os.sep
+    for part in os.path.normcase(path).split(os.sep):
+        if part in ("", os.curdir):
+            continue
+        if part == os.pardir:
+            # from where the folder really is (a symlink's target) while it exists
+            cur = os.path.dirname(cur if cur in made else os.path.realpath(cur))
+            continue
+        cur = os.path.join(cur, part)
+        if cur not in made and not os.path.lexists(cur):
+            made.append(cur)
+    return made[::-1]
 
 
 def remove_made_folders(made):
     """Remove the folders :func:`folders_to_make` listed, deepest first, while they are empty
-    (a folder holding anything, e.g. a finished case's file, is kept, and its parents)."""
+    (a folder holding anything, e.g. a finished case's file, is kept, and its parents; only
+    empty folders are removed, so one that is not empty is passed over, not a stop: those of
+    ``a/../b/c`` are two branches)."""
     for d in made:
         try:
             os.rmdir(d)
         except OSError:
-            break
+            pass
 
 
 class DCDWriter:

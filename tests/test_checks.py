@@ -120,6 +120,40 @@ def test_dry_refusing_a_crowded_start_leaves_no_folder(tmp_path, monkeypatch, ca
             assert os.listdir(out) == []
 
 
+def test_a_refused_run_removes_the_folders_a_path_with_dotdot_made(tmp_path, monkeypatch,
+                                                                   capsys):
+    """``dry --out a/../b/c`` refused after the folders were made (the crowded start of the
+    test above) removes a, b and c: os.makedirs makes a too, which folders_to_make (by
+    os.path.abspath) had not listed, so it stayed; ``s/../n`` with s a symlink makes n beside
+    s's target, which had stayed too. A folder that was there before (keep, empty, and one
+    reached through ``..``) stays."""
+    from omm_colloid import protocol, system
+    from omm_colloid.cli import main
+    from omm_colloid.output import folders_to_make, remove_made_folders
+    monkeypatch.setattr(protocol, "random_start",
+                        lambda *a, **k: system.random_start(*a, **{**k, "max_tries": 0}))
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "keep").mkdir()
+    (tmp_path / "real" / "deep").mkdir(parents=True)
+    (tmp_path / "s").symlink_to(tmp_path / "real" / "deep")
+    before = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+    for out in ("a/../b/c", "keep/../keep/x/./y/../z", "s/../n", "a/../keep",
+                str(tmp_path / "q" / ".." / "r")):
+        with pytest.raises(SystemExit) as e:
+            main(["dry", "-n", "9", "--quiet", "--out", out])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1 and "could not place" in err[0], err
+        assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == before, out
+    assert os.listdir(tmp_path / "keep") == []
+    made = folders_to_make("a/../b/c")
+    assert made == [str(tmp_path / "b" / "c"), str(tmp_path / "b"), str(tmp_path / "a")]
+    os.makedirs("a/../b/c")
+    (tmp_path / "b" / "mine").write_text("")   # a file put there: b stays, a and c go
+    remove_made_folders(made)
+    assert sorted(os.listdir(tmp_path / "b")) == ["mine"] and not (tmp_path / "a").exists()
+    assert folders_to_make("keep") == [] and folders_to_make("s/../deep") == []
+
+
 def test_a_critical_tol_no_sphere_reaches_ends_the_run_when_the_liquid_is_gone():
     """critical_tol 0.5 lies in its range, but no sphere of the tetrahedron leaves the
     undeformed droplet by 0.5 a (|u| stays near 0.1 a): the drying had gone on to a volume
