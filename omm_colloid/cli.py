@@ -310,15 +310,19 @@ def _parse_dry(args, parser):
     except ValueError as e:
         fail(str(e))
     if capped is not None:   # the same run again: a larger --max-steps continues it
-        from .protocol import cap_mismatch, recorded_cap
+        from .protocol import other_run, recorded_cap
         cap, frames = recorded_cap(capped), capped.get("n_frames")
-        if settings.max_steps == cap:
-            fail(f"--out {out}: the run there already stopped at its cap of {cap} volume "
-                 f"steps (--max-steps {cap}) after {frames} frames: the same command with a "
-                 "larger --max-steps continues it, --overwrite starts it again")
-        mismatch = cap_mismatch(capped, colloids, settings)
+        # another run first: the advice to raise --max-steps is for this run's own command
+        mismatch = other_run(capped, colloids, settings)
         if mismatch:
             fail(f"{problem}; the run there, stopped at its step cap, is another ({mismatch})")
+        if settings.max_steps <= cap:
+            fail(f"--out {out}: the run there already stopped at its cap of {cap} volume "
+                 f"steps (--max-steps {cap}) after {frames} frames"
+                 + ("" if settings.max_steps == cap else
+                    f", and --max-steps {settings.max_steps} is below it")
+                 + ": the same command with a larger --max-steps continues it, --overwrite "
+                 "starts it again")
     return colloids, settings, out, capped
 
 

@@ -955,13 +955,25 @@ def recorded_cap(fin):
     return cap if isinstance(cap, int) and not isinstance(cap, bool) else None
 
 
+def other_run(fin, colloids, settings):
+    """:func:`resume_mismatch` with ``settings.max_steps`` left out (the cap a resume may
+    raise, :func:`cap_mismatch`)."""
+    from dataclasses import replace
+    was = recorded_cap(fin)
+    return resume_mismatch(fin, colloids, settings if was is None
+                           else replace(settings, max_steps=was))
+
+
 def cap_mismatch(fin, colloids, settings):
     """:func:`resume_mismatch` for ``dry(resume=True)``, where ``settings.max_steps`` may
     also be above the recorded one: up to the recorded cap a run with the larger cap takes
     the same steps, so the resumed run, and one that stopped at its cap continued from its
-    checkpoint, is the run with the larger cap from its start. A cap lowered, or one that
+    checkpoint, is the run with the larger cap from its start. Another run (spheres or
+    settings other than the cap, :func:`other_run`; named first), a cap lowered, or one that
     stopped at its cap resumed without a larger one, is refused (one line)."""
-    from dataclasses import replace
+    other = other_run(fin, colloids, settings)
+    if other:
+        return other
     was = recorded_cap(fin)
     if was is not None and settings.max_steps < was:
         return (f"it was dried with settings.max_steps = {was}: a resumed run may raise its "
@@ -969,9 +981,7 @@ def cap_mismatch(fin, colloids, settings):
     if ended_at_cap(fin) and (was is None or settings.max_steps == was):
         return (f"it stopped at its cap of {was} volume steps (max_steps): continuing it needs "
                 "a larger max_steps")
-    if was is not None:
-        settings = replace(settings, max_steps=was)
-    return resume_mismatch(fin, colloids, settings)
+    return None
 
 
 def start_key(start):

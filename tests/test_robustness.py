@@ -404,6 +404,35 @@ def test_a_run_stopped_at_its_step_cap_goes_on_with_a_larger_one(tmp_path, monke
         (tmp_path / "straight" / "frames.csv").read_text()
 
 
+def test_a_run_stopped_at_its_cap_names_another_run_before_its_cap(tmp_path, monkeypatch,
+                                                                    capsys):
+    """``dry`` into a folder holding a run stopped at its cap of 20: another run there (seed
+    1, 5 spheres) given the same cap is named as another (it had been told "already stopped
+    at its cap ... the same command with a larger --max-steps continues it", which then
+    refused it as another run); a smaller cap says it is below the run's. One line, exit 2,
+    nothing in the folder changed."""
+    from omm_colloid.cli import main
+    monkeypatch.chdir(tmp_path)
+    cmd = ["dry", "--out", "o", "--quiet", "--max-steps"]
+    assert main(cmd + ["20", "-n", "4"]) == 1
+    out = tmp_path / "o"
+    capsys.readouterr()
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    for args, needle in (
+            (["20", "-n", "4", "--seed", "1"],
+             "is another (it was dried with settings.seed = 0, not 1)"),
+            (["20", "-n", "5"], "is another (it was dried with 4 spheres, not 5)"),
+            (["10", "-n", "4", "--seed", "1"], "is another (it was dried with settings.seed"),
+            (["10", "-n", "4"], "already stopped at its cap of 20 volume steps (--max-steps "
+             "20) after 21 frames, and --max-steps 10 is below it: the same command with a "
+             "larger --max-steps continues it")):
+        with pytest.raises(SystemExit) as e:
+            main(cmd + args)
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(lines) == 1 and needle in lines[0], lines
+        assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+
+
 def test_a_resumed_run_may_raise_its_cap_but_not_lower_it(tmp_path):
     """``dry(resume=True)``: settings.max_steps above the run's recorded cap goes on (the same
     steps as a run with that cap from the start), one below it is refused in one line with
