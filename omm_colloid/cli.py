@@ -313,7 +313,8 @@ def _parse_dry(args, parser):
         from .protocol import other_run, recorded_cap
         cap, frames = recorded_cap(capped), capped.get("n_frames")
         # another run first: the advice to raise --max-steps is for this run's own command
-        mismatch = other_run(capped, colloids, settings)
+        # (its engine options too: a new one had gone on in the run without a word)
+        mismatch = other_run(capped, colloids, settings, same_options=True)
         if mismatch:
             fail(f"{problem}; the run there, stopped at its step cap, is another ({mismatch})")
         if settings.max_steps <= cap:

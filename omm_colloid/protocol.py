@@ -955,13 +955,23 @@ def recorded_cap(fin):
     return cap if isinstance(cap, int) and not isinstance(cap, bool) else None
 
 
-def other_run(fin, colloids, settings):
+def other_run(fin, colloids, settings, same_options=False):
     """:func:`resume_mismatch` with ``settings.max_steps`` left out (the cap a resume may
-    raise, :func:`cap_mismatch`)."""
+    raise, :func:`cap_mismatch`). ``same_options``: the engine options given must also be
+    those the record lists, no more (``dry`` with a larger ``--max-steps`` continuing a run
+    that stopped at its cap is given the run's whole command; ``resume_mismatch`` passes
+    over options the record lacks, which ``dry --resume`` adds from the Evolver's record)."""
+    import json
     from dataclasses import replace
     was = recorded_cap(fin)
-    return resume_mismatch(fin, colloids, settings if was is None
-                           else replace(settings, max_steps=was))
+    problem = resume_mismatch(fin, colloids, settings if was is None
+                              else replace(settings, max_steps=was))
+    record = (fin.get("parameters") or {}).get("engine_options")
+    if problem is None and same_options and isinstance(record, dict):
+        now = json.loads(json.dumps(settings.engine_options))
+        if now != record:
+            problem = f"it was dried with settings.engine_options = {record!r}, not {now!r}"
+    return problem
 
 
 def cap_mismatch(fin, colloids, settings):

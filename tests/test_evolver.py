@@ -1772,3 +1772,26 @@ def test_no_droplet_about_the_wetted_cores_is_an_engine_stop():
     R = 0.50380919094363     # V(R) ~ 5.6e-13 a^3: the liquid of four spheres gone
     with pytest.raises(EngineStop, match="about the wetted cores"):
         b._set_droplet(DropletState(R, col.a, col.theta_deg))
+
+
+@needs_evolver
+def test_a_capped_run_is_not_continued_with_another_engine_option(tmp_path, monkeypatch,
+                                                                   capsys):
+    """``dry --engine evolver --max-steps 2`` stopped at its cap; the command with a larger
+    --max-steps and an --engine-option the run did not have is another run (one line, exit 2,
+    the folder unchanged): it had gone on with steric_shell 0.05 from frames dried with 0, and
+    final.json had recorded 0.05 for all of them."""
+    from omm_colloid.cli import main
+    monkeypatch.chdir(tmp_path)
+    cmd = ["dry", "-n", "3", "--engine", "evolver", "--out", "o", "--quiet", "--max-steps"]
+    assert main(cmd + ["2"]) == 1
+    capsys.readouterr()
+    before = {f.name: f.read_bytes() for f in (tmp_path / "o").iterdir()}
+    assert "checkpoint_evolver.fe" in before
+    with pytest.raises(SystemExit) as e:
+        main(cmd + ["4", "--engine-option", "steric_shell=0.05"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(lines) == 1, lines
+    assert ("is another (it was dried with settings.engine_options = {}, not "
+            "{'steric_shell': 0.05})") in lines[0]
+    assert {f.name: f.read_bytes() for f in (tmp_path / "o").iterdir()} == before

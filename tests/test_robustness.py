@@ -433,6 +433,26 @@ def test_a_run_stopped_at_its_cap_names_another_run_before_its_cap(tmp_path, mon
         assert {f.name: f.read_bytes() for f in out.iterdir()} == before
 
 
+def test_other_run_with_same_options_compares_every_engine_option():
+    """protocol.other_run: ``same_options`` (the command line continuing a run stopped at its
+    cap, given the whole command) refuses an engine option the record does not list, which
+    resume_mismatch passes over (``dry --resume`` adds the Evolver's used options); the cap
+    is left out of both."""
+    from dataclasses import asdict
+    from omm_colloid.protocol import DryingSettings, other_run
+    from omm_colloid.system import Colloids
+    col = Colloids.uniform(3, 90.0)
+    was = DryingSettings(engine="evolver", max_steps=2)
+    fin = {"radii": list(col.radii), "contact_angles_deg": list(col.contact_angles_deg),
+           "parameters": json.loads(json.dumps(asdict(was)))}
+    more = DryingSettings(engine="evolver", max_steps=4, engine_options={"steric_shell": 0.05})
+    assert other_run(fin, col, more) is None
+    assert other_run(fin, col, more, same_options=True) == (
+        "it was dried with settings.engine_options = {}, not {'steric_shell': 0.05}")
+    assert other_run(fin, col, DryingSettings(engine="evolver", max_steps=4),
+                     same_options=True) is None
+
+
 def test_a_resumed_run_may_raise_its_cap_but_not_lower_it(tmp_path):
     """``dry(resume=True)``: settings.max_steps above the run's recorded cap goes on (the same
     steps as a run with that cap from the start), one below it is refused in one line with
