@@ -75,7 +75,8 @@ class ProfiledBackend(OpenMMBackend):
         pos, energy, fmax = super().relax()
         u = np.abs(np.linalg.norm(pos, axis=1) - self.d)
         self.records.append({"seconds": time.perf_counter() - t, "iterations": self.reporter.n - n0,
-                             "rounds": self.rounds, "max_force": fmax, "tolerance": self.tolerance,
+                             "rounds": self.rounds, "tightened": self.tightened,
+                             "max_force": fmax, "tolerance": self.tolerance,
                              "droplet_radius": self.R, "max_offset": float(np.max(u)),
                              "second_moment": float(second_moment(pos))})
         if self.save and time.perf_counter() - self.saved_at > SAVE_EVERY_S:

@@ -677,6 +677,7 @@ class OpenMMBackend:
         pos, energy, fmax, self.rounds = newton_relax(
             self.energy_forces, self.model_hessian,
             start, c.a, s.force_tol, s.max_iterations, rep["p"], s.potential)
+        self.tightened = 0   # (an L-BFGS rule)
         self.set_positions(pos)
         return pos, energy, fmax
 
