@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+import openmm as mm
 from openmm import app, unit
 from scipy.spatial import cKDTree
 
@@ -251,3 +252,29 @@ def test_relax_meets_the_largest_force_where_the_rms_is_met(tighten):
     else:   # the rule before: 20 calls, none of which moved
         assert b.rounds == s.max_relax_rounds and b.tightened == 0
         assert fmax == pytest.approx(fmax0, rel=1e-6)
+
+
+def test_relax_ends_where_a_lower_rms_target_does_not_help(monkeypatch):
+    """Where the minimiser cannot move (here it does nothing: the floor a single-precision
+    energy sets), one round with a lowered target is tried, then the relaxation ends: 2
+    calls, not the 20 of the round budget."""
+    c = Colloids.uniform(150, 90.0)
+    s = DryingSettings(platform="Reference")
+    b = OpenMMBackend(c, s)
+    st = DropletState(radius_for_coverage(0.3, c.a, c.theta_deg), c.a, c.theta_deg)
+    b.set_droplet(st)
+    pos = random_start(c, st.d, st.psi, np.random.default_rng(0))
+    b.set_positions(pos)
+    pos, _, _ = b.relax()
+    e = pos[7] / np.linalg.norm(pos[7])
+    trial = pos.copy()
+    trial[7] += 1e-3 * e
+    k = np.linalg.norm(b.forces(trial)[7]) / 1e-3
+    pos[7] += 1.15 * s.force_tol / k * e
+    b.set_positions(pos)
+    calls = []
+    monkeypatch.setattr(mm.LocalEnergyMinimizer, "minimize",
+                        lambda context, tol, iterations, *r: calls.append(tol))
+    _, _, fmax = b.relax()
+    assert fmax > s.force_tol and b.rounds == 2 and b.tightened == 1
+    assert len(calls) == 2 and calls[1] < 0.5 * calls[0]
