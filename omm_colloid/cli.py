@@ -569,10 +569,13 @@ def _cmd_dry(args, parser):
                      f"surface (up to {off['max']:.3g} a off it), where the linear law is "
                      "extrapolated (frames.csv off_droplet)")
         rx = result.relaxation
+        omm = getattr(result, "openmm", None)
         if rx is not None and not rx["met"]:
             crit += (f"\nfinal state NOT relaxed: largest force {rx['max_force']:.3g} gamma_D a, "
                      f"tolerance {rx['tolerance']:.3g} (frames.csv max_force)")
-        omm = getattr(result, "openmm", None)
+            if omm and omm["precision"] != "double" and settings.minimizer == "lbfgs":
+                crit += ("; L-BFGS stops at the floor that single-precision energies set: "
+                         "--platform Reference or --minimizer newton relax in double precision")
         where = ""
         if omm:   # the platform auto picked, or the one named
             from .protocol import AUTO_CPU_ABOVE

@@ -167,6 +167,24 @@ def test_cli_platform_in_any_case(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("platform, minimizer, hint", [
+    ("CPU", "lbfgs", True), ("Reference", "lbfgs", False), ("Reference", "newton", False)])
+def test_summary_of_an_unrelaxed_final_state(tmp_path, monkeypatch, capsys, platform,
+                                             minimizer, hint):
+    """A final state above its tolerance is named in the summary; on a single-precision
+    platform with L-BFGS the line says how to relax in double precision."""
+    import omm_colloid.protocol as protocol
+    from omm_colloid.cli import main
+    monkeypatch.setattr(protocol, "final_relaxation", lambda last, tol: {
+        "max_force": 0.25, "tolerance": 0.125, "met": False})
+    monkeypatch.chdir(tmp_path)
+    main(["dry", "-n", "4", "--platform", platform, "--minimizer", minimizer, "--max-steps",
+          "3", "--out", "o"])
+    out = capsys.readouterr().out
+    assert "final state NOT relaxed: largest force 0.25 gamma_D a, tolerance 0.125" in out
+    assert ("--platform Reference or --minimizer newton relax in double precision" in out) == hint
+
+
 def test_cli_empty_out_is_refused(tmp_path):
     # it had been taken as no --out: the run went to dry-N4-seed0/
     p = _cli("dry", "-n", "4", "--out", "", cwd=tmp_path)
