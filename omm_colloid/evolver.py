@@ -378,7 +378,8 @@ LINE_LIMIT = 1000
 
 def _block_lines(commands, limit=LINE_LIMIT):
     """``commands`` with each line longer than ``limit`` made one brace block, ``{ a;\n b;\n
-    ... }``, broken after its top-level ``;`` (not inside braces or quotes). Evolver parses
+    ... }``, broken after its top-level ``;`` (not inside braces, texts or ``/* */``
+    comments, which ``mesh_upkeep`` may hold: :func:`_check_upkeep`). Evolver parses
     the block whole, as it parses the line: the same vertices to the last digit, where one
     statement per line changes them (measured: M by ~1e-6 in a drying; likely because a
     parameter assigned on a line of its own is acted on before the next line is read)."""
@@ -388,7 +389,7 @@ def _block_lines(commands, limit=LINE_LIMIT):
             out.append(line)
             continue
         depth, start, parts = 0, 0, []
-        for i, ch, kind in _scan(line, comments=False):
+        for i, ch, kind in _scan(line):   # (a ; or " in a /* */ comment is not code)
             if kind != "code":
                 continue
             if ch in "{}":

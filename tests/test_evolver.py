@@ -764,6 +764,10 @@ def test_long_command_lines_become_one_block_over_several_lines():
         '{ a := 1;\nforeach vertex v do { v.x := 2; v.y := 3 };\nprint "p; q";\nrecalc }')
     assert ev._block_lines(long) == long
     assert ev._block_lines("g 5\n" + long, limit=10).startswith("g 5\n{ a := 1;\n")
+    # a comment (mesh_upkeep may hold one) is not code: no break at its ; nor a text at its "
+    note = 'u; /* tidy; then "refine */ V; print "x; y"; g 2'
+    assert ev._block_lines(note, limit=10) == (
+        '{ u;\n/* tidy; then "refine */ V;\nprint "x; y";\ng 2 }')
 
 
 @needs_evolver
