@@ -555,8 +555,8 @@ class OpenMMBackend:
     bounds the largest force only up to N = 100 (``max <= sqrt(N) RMS``). A round that met its RMS target with the largest force still
     above the tolerance lowers the target of the next round to ``0.5 RMS tol / max`` (half
     the largest force's share); called again with the same target, the minimiser would not
-    move (:data:`TIGHTEN_RMS`). Where a round with a lowered target does not lower the
-    largest force, the relaxation ends there.
+    move (:data:`TIGHTEN_RMS`). Where a round with a lowered target lowers neither the
+    largest force nor the RMS, the relaxation ends there.
 
     Units inside OpenMM: its nm is ``L`` a, L = :func:`length_scale` (the smallest radius),
     so the Context always holds spheres whose smallest radius is 1 and the settings for them
@@ -690,7 +690,7 @@ class OpenMMBackend:
         target = 0.1 * tol / L   # for OpenMM's criterion, the RMS of |F_i| (nm units)
         extra = () if self.reporter is None else (self.reporter,)
         self.tightened = 0
-        lowered, before = False, math.inf   # this round's target lowered; the force before it
+        lowered, before = False, (math.inf, math.inf)   # target lowered; (max, RMS) before
         for k in range(s.max_relax_rounds):
             self.rounds = k + 1
             mm.LocalEnergyMinimizer.minimize(self.context, target, s.max_iterations, *extra)
@@ -700,15 +700,15 @@ class OpenMMBackend:
             fmax = float(np.sqrt(np.max(f2))) * L
             if not math.isfinite(fmax) or fmax < tol:
                 break
-            if lowered and fmax >= before:   # a lower target did not help: no more rounds
-                break
+            rms = math.sqrt(float(np.mean(f2)))
+            if lowered and fmax >= before[0] and rms >= before[1]:
+                break   # a lower target lowered neither the largest force nor the RMS
             if k == 0 and self.single_precision:
                 noise = self.force_noise(self._positions(st))
                 tol = max(tol, self.NOISE_FACTOR * noise)
                 if fmax < tol:
                     break
-            rms = math.sqrt(float(np.mean(f2)))
-            lowered, before = False, fmax
+            lowered, before = False, (fmax, rms)
             if self.TIGHTEN_RMS and rms <= target:
                 # the minimiser stopped on its RMS criterion with the largest force still
                 # above tol (possible from N = 101 on: max <= sqrt(N) RMS); called again with

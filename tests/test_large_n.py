@@ -217,16 +217,19 @@ def test_precision_aware_tolerance(name):
         assert noise < 0.1 * fscale
 
 
-@pytest.mark.parametrize("tighten", [False, True])
-def test_relax_meets_the_largest_force_where_the_rms_is_met(tighten):
+@pytest.mark.parametrize("tighten, radius", [(False, 1.0), (True, 1.0), (True, 0.5)])
+def test_relax_meets_the_largest_force_where_the_rms_is_met(tighten, radius):
     """From N = 101 on OpenMM's criterion (the RMS of the particles' forces below 0.1
     force_tol) can hold while one sphere's force is above force_tol: here the only force is
     one sphere's, 1.15 force_tol, so the RMS is 1.15 force_tol / sqrt(150) < 0.1 force_tol.
     The rule before (``TIGHTEN_RMS = False``) then called the minimiser 20 times without a
-    move; the shipped rule lowers the RMS target and meets force_tol."""
-    c = Colloids.uniform(150, 90.0)
-    s = DryingSettings(platform="Reference")
+    move; the shipped rule lowers the RMS target and meets force_tol, also for spheres of
+    0.5 a (the Context in units of the smallest radius, force_tol scaled with it)."""
+    from omm_colloid.protocol import scaled_settings
+    c = Colloids.uniform(150, 90.0, radius)
+    s = scaled_settings(DryingSettings(platform="Reference"), c)
     b = OpenMMBackend(c, s)
+    assert b.TIGHTEN_RMS   # the class default
     b.TIGHTEN_RMS = tighten
     st = DropletState(radius_for_coverage(0.3, c.a, c.theta_deg), c.a, c.theta_deg)
     b.set_droplet(st)
@@ -248,7 +251,7 @@ def test_relax_meets_the_largest_force_where_the_rms_is_met(tighten):
     pos, _, fmax = b.relax()
     if tighten:
         assert fmax < s.force_tol and b.tightened >= 1
-        assert np.linalg.norm(pos[7]) == pytest.approx(st.d, abs=1e-5)
+        assert np.linalg.norm(pos[7]) == pytest.approx(st.d, abs=1e-5 * radius)
     else:   # the rule before: 20 calls, none of which moved
         assert b.rounds == s.max_relax_rounds and b.tightened == 0
         assert fmax == pytest.approx(fmax0, rel=1e-6)
