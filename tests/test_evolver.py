@@ -1359,7 +1359,7 @@ def test_engine_options_reach_the_settings_and_resume(tmp_path):
     args = parser.parse_args(["dry", "--config", str(cfg), "--engine-option",
                               "end_volume_ratio=10", "--engine-option", "kick=null",
                               "--out", str(tmp_path / "o")])
-    _, settings, _ = cli._parse_dry(args, args.parser)
+    _, settings, _, _ = cli._parse_dry(args, args.parser)
     assert settings.engine_options == {"steric_shell": 0.05, "kick": None,
                                        "end_volume_ratio": 10}
     old = tmp_path / "old"
