@@ -575,6 +575,14 @@ class OpenMMBackend:
     #: lower the minimiser's RMS target when a round met it with the largest force above the
     #: tolerance (:meth:`relax`); False: the rule before (benchmarks/relax_rounds.py compares)
     TIGHTEN_RMS = True
+    #: platforms whose Context is rebuilt from its System at each :meth:`set_droplet` (once a
+    #: volume step): the CPU platform's forces depend on the Context's history (its neighbour
+    #: list and atom order; single-precision sums in another order), so without this a run
+    #: resumed from its checkpoint in a fresh Context parted from the uninterrupted one at its
+    #: first step (N = 250: M in the 7th digit, then chaotically past V_c). Costs 13, 20 and
+    #: 55 ms per step at N = 250, 1000 and 1e4 (measured, session 42). Not checked on
+    #: CUDA/OpenCL, so not applied there.
+    RENEW_CONTEXT = ("CPU",)
 
     def __init__(self, colloids: Colloids, s: "DryingSettings"):
         L = self.length = length_scale(colloids)
@@ -597,6 +605,7 @@ class OpenMMBackend:
         self.settings = s
         self.colloids = colloids
         self.state = None
+        self._positions_set = False   # (a Context without positions cannot be rebuilt)
         self.tolerance = s.force_tol
         #: an ``openmm.MinimizationReporter`` passed to every minimiser call (None: none), e.g.
         #: to count L-BFGS iterations (benchmarks/profile_drying.py); ``rounds``: minimiser
@@ -632,6 +641,7 @@ class OpenMMBackend:
     def set_positions(self, pos):
         pos = np.asarray(pos)
         self.context.setPositions(pos if self.length == 1.0 else pos / self.length)
+        self._positions_set = True
 
     def _positions(self, st):
         """Positions (a) of an OpenMM State."""
@@ -645,6 +655,9 @@ class OpenMMBackend:
 
     def set_droplet(self, state):
         self.state = state
+        if self.platform in self.RENEW_CONTEXT and self._positions_set:
+            # (positions and parameters kept; the per-particle coefficients are set below)
+            self.context.reinitialize(preserveState=True)
         if self.length != 1.0:   # the same droplet in the Context's units
             red = self._reduced
             state = DropletState(state.R / self.length, red.radii, red.contact_angles_deg)
@@ -684,6 +697,7 @@ class OpenMMBackend:
 
     def relax(self):
         s = self.settings
+        self._positions_set = True   # (also where a checkpoint loaded them)
         if s.minimizer == "newton":
             return self._relax_newton()
         tol, L = s.force_tol, self.length

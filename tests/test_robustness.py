@@ -453,6 +453,27 @@ def test_other_run_with_same_options_compares_every_engine_option():
                      same_options=True) is None
 
 
+def test_a_resumed_run_on_the_cpu_platform_repeats_the_uninterrupted_one(tmp_path):
+    """N = 210 runs on the CPU platform (auto above 200), whose forces depend on the
+    Context's history (neighbour list, atom order): its Context is rebuilt at each volume
+    step (``OpenMMBackend.RENEW_CONTEXT``), so a run continued from its checkpoint in a fresh
+    Context gives the uninterrupted run's frames to the last digit. Without it (measured on
+    this machine, session 42) the two parted at the first frames after the checkpoint."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    col = Colloids.uniform(210, 90.0)
+    straight = dry(col, DryingSettings(max_steps=70), out_dir=str(tmp_path / "a"),
+                   progress=False)
+    assert straight.openmm["platform"] == "CPU"
+    dry(col, DryingSettings(max_steps=60), out_dir=str(tmp_path / "b"), progress=False)
+    resumed = dry(col, DryingSettings(max_steps=70), out_dir=str(tmp_path / "b"),
+                  progress=False, resume=True)
+    assert len(resumed.frames) == 71 and resumed.frames == straight.frames
+    assert (tmp_path / "a" / "frames.csv").read_bytes() == (
+        tmp_path / "b" / "frames.csv").read_bytes()
+    assert straight.positions.tobytes() == resumed.positions.tobytes()
+
+
 def test_a_resumed_run_may_raise_its_cap_but_not_lower_it(tmp_path):
     """``dry(resume=True)``: settings.max_steps above the run's recorded cap goes on (the same
     steps as a run with that cap from the start), one below it is refused in one line with
