@@ -287,7 +287,7 @@ def _parse_dry(args, parser):
     problem = out_dir_problem(out, args.overwrite)
     capped = None if not problem or args.overwrite else _capped_run(out)
     if problem and capped is None:
-        fail(problem)
+        fail(problem + _resumable_note(out))
     try:
         colloids = Colloids(tuple(radii), tuple(angles))
     except ValueError as e:   # (angles are checked above) radii out of range
@@ -325,6 +325,19 @@ def _parse_dry(args, parser):
                  + ": the same command with a larger --max-steps continues it, --overwrite "
                  "starts it again")
     return colloids, settings, out, capped
+
+
+def _resumable_note(out):
+    """``"; it holds an interrupted run: ..."`` where the folder ``out`` holds a run that
+    ``dry --resume`` continues (:func:`omm_colloid.protocol.resume_problem` finds nothing in
+    its way), else ``""``: the hint for the same command given again after a stop."""
+    from .output import read_final
+    from .protocol import ended_at_cap, resume_problem
+    fin = read_final(out) if os.path.isdir(out) else None   # (None where unreadable)
+    if (not isinstance(fin, dict) or fin.get("status") not in ("interrupted", "running")
+            or ended_at_cap(fin) or resume_problem(out, fin) is not None):
+        return ""
+    return f"; it holds an interrupted run, which omm-colloid dry --resume {out} continues"
 
 
 def _capped_run(out):

@@ -453,6 +453,28 @@ def test_other_run_with_same_options_compares_every_engine_option():
                      same_options=True) is None
 
 
+def test_the_same_command_after_a_stop_names_resume(tmp_path, monkeypatch, capsys):
+    """``dry --out DIR`` again on a folder holding an interrupted run is refused as before
+    (one line, exit 2, nothing changed), the line now saying that ``dry --resume DIR``
+    continues it; a folder holding a completed run gets the plain line."""
+    from omm_colloid.cli import main
+    out = _interrupted_n4(tmp_path / "cut")
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(["dry", "-n", "4", "--out", "cut"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1
+    assert ("folder exists and is not empty (use --overwrite); it holds an interrupted run, "
+            "which omm-colloid dry --resume cut continues") in err[0]
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+    assert main(["dry", "-n", "3", "--out", "done", "--quiet"]) == 0
+    with pytest.raises(SystemExit) as e:
+        main(["dry", "-n", "3", "--out", "done"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "folder exists and is not empty" in err and "--resume" not in err
+
+
 def test_a_resumed_run_on_the_cpu_platform_repeats_the_uninterrupted_one(tmp_path):
     """N = 210 runs on the CPU platform (auto above 200), whose forces depend on the
     Context's history (neighbour list, atom order): its Context is rebuilt at each volume
