@@ -217,6 +217,24 @@ def test_precision_aware_tolerance(name):
         assert noise < 0.1 * fscale
 
 
+def _one_sphere_held_off(b, c, s):
+    """Relax N spheres of ``c`` apart on a droplet of coverage 0.3 in backend ``b``, then
+    move sphere 7 off the interface until its restoring force is 1.15 ``s.force_tol``:
+    ``(droplet state, relaxed positions, start with sphere 7 moved)`` (a)."""
+    st = DropletState(radius_for_coverage(0.3, c.a, c.theta_deg), c.a, c.theta_deg)
+    b.set_droplet(st)
+    b.set_positions(random_start(c, st.d, st.psi, np.random.default_rng(0)))
+    pos, _, fmax = b.relax()
+    assert fmax < s.force_tol
+    e = pos[7] / np.linalg.norm(pos[7])
+    trial = pos.copy()
+    trial[7] += 1e-3 * e                      # off the interface: a linear restoring force
+    k = np.linalg.norm(b.forces(trial)[7]) / 1e-3
+    start = pos.copy()
+    start[7] += 1.15 * s.force_tol / k * e
+    return st, pos, start
+
+
 @pytest.mark.parametrize("tighten, radius", [(False, 1.0), (True, 1.0), (True, 0.5)])
 def test_relax_meets_the_largest_force_where_the_rms_is_met(tighten, radius):
     """From N = 101 on OpenMM's criterion (the RMS of the particles' forces below 0.1
@@ -231,19 +249,9 @@ def test_relax_meets_the_largest_force_where_the_rms_is_met(tighten, radius):
     b = OpenMMBackend(c, s)
     assert b.TIGHTEN_RMS   # the class default
     b.TIGHTEN_RMS = tighten
-    st = DropletState(radius_for_coverage(0.3, c.a, c.theta_deg), c.a, c.theta_deg)
-    b.set_droplet(st)
-    b.set_positions(random_start(c, st.d, st.psi, np.random.default_rng(0)))
-    pos, _, fmax = b.relax()
-    assert fmax < s.force_tol
+    st, pos, start = _one_sphere_held_off(b, c, s)
     f = b.forces(pos)
     assert np.max(np.linalg.norm(f, axis=1)) < 1e-3 * s.force_tol   # free spheres: no force
-    e = pos[7] / np.linalg.norm(pos[7])
-    trial = pos.copy()
-    trial[7] += 1e-3 * e                      # off the interface: a linear restoring force
-    k = np.linalg.norm(b.forces(trial)[7]) / 1e-3
-    start = pos.copy()
-    start[7] += 1.15 * s.force_tol / k * e
     f = b.forces(start)
     fmax0 = np.max(np.linalg.norm(f, axis=1))
     assert fmax0 == pytest.approx(1.15 * s.force_tol, rel=1e-3)
@@ -264,17 +272,8 @@ def test_relax_ends_where_a_lower_rms_target_does_not_help(monkeypatch):
     c = Colloids.uniform(150, 90.0)
     s = DryingSettings(platform="Reference")
     b = OpenMMBackend(c, s)
-    st = DropletState(radius_for_coverage(0.3, c.a, c.theta_deg), c.a, c.theta_deg)
-    b.set_droplet(st)
-    pos = random_start(c, st.d, st.psi, np.random.default_rng(0))
-    b.set_positions(pos)
-    pos, _, _ = b.relax()
-    e = pos[7] / np.linalg.norm(pos[7])
-    trial = pos.copy()
-    trial[7] += 1e-3 * e
-    k = np.linalg.norm(b.forces(trial)[7]) / 1e-3
-    pos[7] += 1.15 * s.force_tol / k * e
-    b.set_positions(pos)
+    _, _, start = _one_sphere_held_off(b, c, s)
+    b.set_positions(start)
     calls = []
     monkeypatch.setattr(mm.LocalEnergyMinimizer, "minimize",
                         lambda context, tol, iterations, *r: calls.append(tol))
