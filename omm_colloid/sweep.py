@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import errno
+import importlib
 import io
 import itertools
 import json
@@ -315,7 +316,8 @@ def local_cluster(workers, platform="auto"):
     profile = os.environ.get("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
     method = start_method(platform)
     if method == "fork":
-        from . import protocol  # noqa: F401  (what every run imports: the copies start ready)
+        # What every run imports, loaded here so that the forked copies start ready.
+        importlib.import_module(__package__ + ".protocol")
     import warnings
     with dask.config.set({"distributed.worker.multiprocessing-method": method,
                           "distributed.worker.profile.enabled":

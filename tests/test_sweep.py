@@ -1,5 +1,6 @@
 """omm-colloid sweep on a LocalCluster of 2 workers: results, skip on rerun, a failing run."""
 import csv
+import importlib
 import json
 import os
 import signal
@@ -258,7 +259,7 @@ def test_sweep_runs_largest_n_first(tmp_path):
 
 
 def _blas_pools():
-    import numpy  # noqa: F401  (as a run would: its BLAS pool loaded)
+    importlib.import_module("numpy")  # as a run would: its BLAS pool loaded
     from threadpoolctl import threadpool_info
     return [(p["internal_api"], p["num_threads"]) for p in threadpool_info()]
 
