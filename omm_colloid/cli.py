@@ -183,7 +183,7 @@ def _parse_dry(args, parser):
     from .protocol import (DryingSettings, check_dv_max_needs_adaptive, check_engine_options,
                            check_settings)
     from .forces import check_repulsion
-    from .output import out_dir_problem
+    from .output import out_dir_problem, read_final
     from .system import Colloids
 
     def fail(msg):
@@ -285,9 +285,11 @@ def _parse_dry(args, parser):
     elif not out.strip():
         fail(f"--out: {out!r} is no folder name")
     problem = out_dir_problem(out, args.overwrite)
-    capped = None if not problem or args.overwrite else _capped_run(out)
+    # the run there, read once for both hints below (None where unreadable)
+    fin = read_final(out) if problem and os.path.isdir(out) else None
+    capped = None if args.overwrite else _capped_run(out, fin)
     if problem and capped is None:
-        fail(problem + _resumable_note(out))
+        fail(problem + _resumable_note(out, fin))
     try:
         colloids = Colloids(tuple(radii), tuple(angles))
     except ValueError as e:   # (angles are checked above) radii out of range
@@ -327,26 +329,24 @@ def _parse_dry(args, parser):
     return colloids, settings, out, capped
 
 
-def _resumable_note(out):
-    """``"; it holds an interrupted run: ..."`` where the folder ``out`` holds a run that
-    ``dry --resume`` continues (:func:`omm_colloid.protocol.resume_problem` finds nothing in
-    its way), else ``""``: the hint for the same command given again after a stop."""
-    from .output import read_final
+def _resumable_note(out, fin):
+    """``"; it holds an interrupted run: ..."`` where the folder ``out``, whose final.json
+    is read as ``fin`` (None: none readable), holds a run that ``dry --resume`` continues
+    (:func:`omm_colloid.protocol.resume_problem` finds nothing in its way), else ``""``: the
+    hint for the same command given again after a stop."""
     from .protocol import ended_at_cap, resume_problem
-    fin = read_final(out) if os.path.isdir(out) else None   # (None where unreadable)
     if (not isinstance(fin, dict) or fin.get("status") not in ("interrupted", "running")
             or ended_at_cap(fin) or resume_problem(out, fin) is not None):
         return ""
     return f"; it holds an interrupted run, which omm-colloid dry --resume {out} continues"
 
 
-def _capped_run(out):
-    """final.json of the run in ``out`` that stopped at its step cap with its checkpoint
-    kept (:func:`omm_colloid.protocol.ended_at_cap`), which the same command with a larger
+def _capped_run(out, fin):
+    """``fin``, the final.json of the run in ``out`` (None: none readable), where that run
+    stopped at its step cap with its checkpoint kept
+    (:func:`omm_colloid.protocol.ended_at_cap`), which the same command with a larger
     ``--max-steps`` continues; else None."""
-    from .output import read_final
     from .protocol import CHECKPOINT_JSON, ended_at_cap, recorded_cap
-    fin = read_final(out) if os.path.isdir(out) else None
     if (ended_at_cap(fin) and recorded_cap(fin) is not None
             and os.path.isfile(os.path.join(out, CHECKPOINT_JSON))):
         return fin
@@ -372,7 +372,7 @@ def _parse_resume(args, parser):
                          f"still going, or was {KILLED_BEFORE_CHECKPOINT}")
         parser.error(f"--resume: {out} holds no readable final.json (not a run folder?)")
     raising = args.max_steps is not None   # --max-steps K: a larger cap (cap_mismatch)
-    problem = None if raising and _capped_run(out) is not None else resume_problem(out, fin)
+    problem = None if raising and _capped_run(out, fin) is not None else resume_problem(out, fin)
     if problem:
         parser.error(f"--resume: {problem}")
     try:
