@@ -66,7 +66,13 @@ def check_radii(radii, n=None, name="radii"):
     -1 are refused) and, where ``n`` is given, there is one radius or ``n`` of them (one is
     every sphere's). The one check of radii: :class:`Colloids`, the analysis classes, the
     force field's ``createSystem``."""
-    r = _per_sphere(radii, n, name, "radius")
+    return _radii_in_range(_per_sphere(radii, n, name, "radius"), name)
+
+
+def _radii_in_range(r, name):
+    """The float array ``r`` itself; ValueError (one line) unless each radius lies within
+    :data:`RADIUS_RANGE` (the range check of :func:`check_radii`, on numbers already
+    converted)."""
     lo, hi = RADIUS_RANGE
     bad = np.nonzero(~((np.atleast_1d(r) >= lo) & (np.atleast_1d(r) <= hi)))[0]   # (NaN too)
     if len(bad):
@@ -80,7 +86,13 @@ def check_contact_angles(angles, n=None, name="contact angles"):
     ``name``, the value and the sphere) unless each is a number (no bool) in (0, 180) and,
     where ``n`` is given, there is one angle or ``n`` of them. The one check of contact
     angles: :class:`Colloids`, the force field's ``createSystem``."""
-    t = _per_sphere(angles, n, name, "angle")
+    return _angles_in_range(_per_sphere(angles, n, name, "angle"), name)
+
+
+def _angles_in_range(t, name):
+    """The float array ``t`` itself; ValueError (one line) unless each angle lies in
+    (0, 180) degrees (the range check of :func:`check_contact_angles`, on numbers already
+    converted)."""
     bad = np.nonzero(~((np.atleast_1d(t) > 0) & (np.atleast_1d(t) < 180)))[0]   # (NaN too)
     if len(bad):
         raise ValueError(f"{name} must lie in (0, 180) degrees, got "
@@ -107,8 +119,8 @@ class Colloids:
             raise ValueError(f"need at least 2 particles, got {len(r)}")
         if len(r) > MAX_SPHERES:
             raise ValueError(f"need at most {MAX_SPHERES} particles, got {len(r)}")
-        check_radii(r)
-        check_contact_angles(t)
+        _radii_in_range(r, "radii")   # (r and t are float arrays already: no second
+        _angles_in_range(t, "contact angles")   # conversion by check_radii's _numbers)
         object.__setattr__(self, "radii", tuple(float(x) for x in r))
         object.__setattr__(self, "contact_angles_deg", tuple(float(x) for x in t))
 

@@ -255,6 +255,23 @@ def test_colloids_refuse_booleans_as_radii_or_contact_angles():
     assert c.radii == (1.0, 2.0) and c.contact_angles_deg == (90.0, 45.5)
 
 
+def test_colloids_check_shapes_before_ranges_naming_the_sphere():
+    """Colloids' own checks, in their order: two lists of one length (before any range), then
+    the radii's range, then the angles' (each naming the first sphere out of it)."""
+    for radii, angles, message in [
+            ((1.0, -1.0, 1.0), (90.0, 200.0), "radii and contact angles must be two lists of "
+                                             "the same length"),
+            ((1.0, -1.0, 0.0), (90.0, 200.0, 90.0), "radii must lie in [1e-12, 1e+12] a, got -1 "
+                                                    "(sphere 1)"),
+            ((1.0, 1.0, float("nan")), (90.0, 90.0, 90.0), "radii must lie in [1e-12, 1e+12] a, "
+                                                           "got nan (sphere 2)"),
+            ((1.0, 1.0, 1.0), (90.0, 0.0, 180.0), "contact angles must lie in (0, 180) degrees, "
+                                                  "got 0 (sphere 1)")]:
+        with pytest.raises(ValueError) as e:
+            Colloids(radii, angles)
+        assert str(e.value) == message
+
+
 def _energy(context):
     return context.getState(getEnergy=True).getPotentialEnergy()._value
 
