@@ -142,8 +142,8 @@ def run_case(engine, n, quick, steps, time_limit, start_coverage, snapshot):
     holder = {}
     make = protocol.make_backend
 
-    def make_timed(c, s):
-        holder["b"] = TimedBackend(make(c, s), s.critical_tol,
+    def make_timed(c, s, **kw):
+        holder["b"] = TimedBackend(make(c, s, **kw), s.critical_tol,
                                    after=steps - steps // 2 if quick else None,
                                    time_limit=time_limit)
         return holder["b"]

@@ -781,13 +781,18 @@ def _rescaled(s: "DryingSettings", L, inverse=False) -> "DryingSettings":
                    repulsion=rep)
 
 
-def make_backend(colloids: Colloids, s: "DryingSettings"):
-    """The relaxation backend of engine ``s.engine`` (see :class:`OpenMMBackend`)."""
-    if s.engine not in ("openmm", *ENGINES):
-        raise ValueError(f"unknown engine {s.engine!r} (available: openmm, {', '.join(ENGINES)})")
-    check_engine_options(s.engine, s.engine_options)
-    check_minimizer(s.minimizer, s.engine, s.platform)
-    check_threads(s.threads, s.engine, s.platform, colloids.n, s.minimizer)
+def make_backend(colloids: Colloids, s: "DryingSettings", checked=False):
+    """The relaxation backend of engine ``s.engine`` (see :class:`OpenMMBackend`). ValueError
+    (one line) for an engine, engine options, minimizer or thread count it cannot be built
+    with, unless ``checked``: :func:`dry`'s call, whose :func:`check_settings` has refused
+    those already (they are not changed by :func:`scaled_settings`)."""
+    if not checked:
+        if s.engine not in ("openmm", *ENGINES):
+            raise ValueError(f"unknown engine {s.engine!r} (available: openmm, "
+                             f"{', '.join(ENGINES)})")
+        check_engine_options(s.engine, s.engine_options)
+        check_minimizer(s.minimizer, s.engine, s.platform)
+        check_threads(s.threads, s.engine, s.platform, colloids.n, s.minimizer)
     if s.engine == "openmm":
         return OpenMMBackend(colloids, s)
     import importlib
@@ -1219,7 +1224,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     s = scaled_settings(given, colloids)
     t0 = time.time()
     a, th = colloids.a, colloids.theta_deg
-    backend = backend or make_backend(colloids, s)
+    backend = backend or make_backend(colloids, s, checked=True)   # (check_settings above)
     hook = lambda name, default=None: getattr(backend, name, default)  # noqa: E731
     schedule = schedule or default_schedule(s, hook("max_dv"))
     if resume and fin.get("schedule") is not None:   # (another schedule had gone on silently)

@@ -38,6 +38,12 @@ from omm_colloid.system import Colloids
     ("platform", "bogus", "settings.platform: 'bogus' is not available"),
     ("repulsion", {"eps": -1}, "repulsion.eps: must be above 0, got -1"),
     ("repulsion", {"foo": 1}, "repulsion.foo: unknown"),
+    # what make_backend refuses too (dry builds its backend unchecked, after these)
+    ("engine", "bogus", "settings.engine: 'bogus' is not available (available: openmm, "),
+    ("minimizer", "bogus", "settings.minimizer: 'bogus' is not one of lbfgs, newton"),
+    ("threads", 2, "settings.threads 2: N = 4 runs on the Reference platform"),
+    ("threads", 0, "settings.threads: must be a positive integer, got 0"),
+    ("engine_options", {"eps": 1}, "the openmm engine takes none (got eps;"),
 ])
 def test_dry_refuses_bad_settings_before_any_work(tmp_path, field, value, needle):
     """Before, regularization -1 or NaN dried to M = 3.6e32 with status "completed" and a
