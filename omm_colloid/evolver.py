@@ -1853,7 +1853,7 @@ def dry(colloids, settings=None, out_dir=None, progress=False, options=None):
     status "failed", its frames kept (the end reason says whether V_c was passed) and the
     surface as it failed in ``evolver_failure.fe``.
     """
-    from .protocol import DryingSettings, scaled_settings
+    from .protocol import DryingSettings
     from .protocol import dry as protocol_dry
 
     from dataclasses import replace
@@ -1861,5 +1861,6 @@ def dry(colloids, settings=None, out_dir=None, progress=False, options=None):
     # the options go into the settings, so that final.json records them and --resume reuses them
     s = replace(s, engine="evolver",
                 engine_options={**s.engine_options, **check_options(dict(options or {}))})
-    return protocol_dry(colloids, s, out_dir=out_dir, progress=progress,
-                        backend=Backend(colloids, scaled_settings(s, colloids)))
+    # (protocol.dry builds this module's Backend for engine "evolver", of the settings it
+    # scales: protocol.make_backend)
+    return protocol_dry(colloids, s, out_dir=out_dir, progress=progress)

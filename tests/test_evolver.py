@@ -513,6 +513,31 @@ def test_settle_relaxes_the_fresh_surface_with_the_centres_fixed():
 
 
 @needs_evolver
+def test_evolver_dry_builds_one_backend_of_the_settings_scaled_to_the_smallest_sphere(
+        monkeypatch):
+    """``evolver.dry`` leaves the Backend to ``protocol.dry`` (make_backend): one Backend,
+    of the settings scaled once to the smallest radius (0.5 a: critical_tol, shake and
+    force_tol times 0.5, eps times 0.25), its options those given."""
+    built = []
+    init = ev.Backend.__init__
+
+    def spy(self, colloids, settings, options=None):
+        built.append((settings, options))
+        init(self, colloids, settings, options)
+    monkeypatch.setattr(ev.Backend, "__init__", spy)
+    s = DryingSettings(engine="evolver", seed=1, shake=0.01)
+    r = ev.dry(Colloids((0.5, 0.6, 0.5, 0.7), (90.0,) * 4), s,
+               options={"line_points": 6, "max_steps": 1, "etol": 1e-4})
+    assert len(r.frames) == 2 and r.settings.shake == 0.01   # (the settings as given)
+    [(scaled, options)] = built
+    assert options is None and scaled.engine_options["line_points"] == 6
+    assert (scaled.critical_tol, scaled.shake, scaled.force_tol) == (
+        0.5 * s.critical_tol, 0.5 * 0.01, 0.5 * s.force_tol)
+    from omm_colloid.forces import REPULSION_DEFAULTS
+    assert scaled.repulsion["eps"] == 0.25 * REPULSION_DEFAULTS["eps"]
+
+
+@needs_evolver
 def test_short_run_writes_the_protocol_files(tmp_path):
     import mdtraj
     out = tmp_path / "run"
