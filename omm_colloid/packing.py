@@ -38,7 +38,7 @@ def second_moment_at_contact(pos, radii, tol=CONTACT_TOLERANCE):
     cluster is scaled about its centroid, so the scaled contacts touch on average."""
     p = np.asarray(pos, dtype=float)
     cand, dist, d0 = _pairs(p, radii, tol)
-    touching = dist < (1.0 + tol) * d0
+    touching = _touching(dist, d0, tol)
     if not np.any(touching):
         return float("nan")
     return second_moment(p) * float(np.mean(d0[touching] / dist[touching])) ** 2
@@ -76,6 +76,17 @@ def _pairs(pos, radii, tol):
     return cand, dist, d0
 
 
+def _touching(dist, d0, tol):
+    """Which of the pairs (centre distances ``dist``, contact distances ``d0``) are in contact:
+    ``dist < (1 + tol) d0`` (:data:`CONTACT_TOLERANCE`); the one place of that test."""
+    return dist < (1.0 + tol) * d0
+
+
+def _largest_overlap(dist, d0):
+    """``max(0, 1 - dist / d0)`` over the pairs (at least one), as a fraction of d0."""
+    return float(max(0.0, np.max(1.0 - dist / d0)))
+
+
 def overlap_and_contacts(pos, radii, tol=CONTACT_TOLERANCE):
     """``(max_overlap(pos, radii), len(contact_pairs(pos, radii, tol)))`` from one neighbour search.
 
@@ -84,14 +95,13 @@ def overlap_and_contacts(pos, radii, tol=CONTACT_TOLERANCE):
     cand, dist, d0 = _pairs(pos, radii, tol)
     if len(dist) == 0:
         return 0.0, 0
-    return (float(max(0.0, np.max(1.0 - dist / d0))),
-            int(np.count_nonzero(dist < (1.0 + tol) * d0)))
+    return _largest_overlap(dist, d0), int(np.count_nonzero(_touching(dist, d0, tol)))
 
 
 def contact_pairs(pos, radii, tol=CONTACT_TOLERANCE):
     """Index pairs ``(i, j)``, i < j, whose centre distance is below ``(1 + tol) (a_i + a_j)``."""
     cand, dist, d0 = _pairs(pos, radii, tol)
-    return cand[dist < (1.0 + tol) * d0]
+    return cand[_touching(dist, d0, tol)]
 
 
 def max_overlap(pos, radii):
@@ -99,7 +109,7 @@ def max_overlap(pos, radii):
     cand, dist, d0 = _pairs(pos, radii, 0.0)
     if len(dist) == 0:
         return 0.0
-    return float(max(0.0, np.max(1.0 - dist / d0)))
+    return _largest_overlap(dist, d0)
 
 
 def min_angle_deg(pos):
@@ -157,7 +167,7 @@ def close_contacts(pos, radii, tol=CONTACT_TOLERANCE, iterations=20, rtol=1e-12)
     from scipy.sparse.linalg import lsqr
     p = np.array(pos, dtype=float)
     cand, dist, d0 = _pairs(p, radii, tol)
-    touching = dist < (1.0 + tol) * d0
+    touching = _touching(dist, d0, tol)
     if not np.any(touching):
         return p
     (i, j), d0 = cand[touching].T, d0[touching]
