@@ -897,3 +897,19 @@ def test_angle_and_circle_gap_tree_equals_all_pairs(shape):
         assert gap == pytest.approx(-0.2) and n > 250
     assert theta == pytest.approx(th.min(), abs=1e-9)
     assert gap == pytest.approx((th - psi[i] - psi[j]).min(), abs=1e-9)
+
+
+@pytest.mark.parametrize("n", [4, 12, 64, 65, 300])
+def test_the_smallest_angle_of_analyze_and_of_a_drying_s_frames_agree(n):
+    """``AngularPacking`` (analysis.angle_and_circle_gap, which takes it from the pair angles of
+    its circle gap) and frames.csv (packing.min_angle_deg) give the smallest angle between two
+    directions: up to DENSE_MAX = 64 directions by two formulas (arccos of the dot product;
+    2 asin of half the chord), within 1e-9 deg; above it both from the same nearest chords
+    (to the last digits: one asin of an array, one of a number)."""
+    from omm_colloid.analysis import angle_and_circle_gap
+    from omm_colloid.packing import DENSE_MAX, min_angle_deg
+    rng = np.random.default_rng(n)
+    pos = rng.normal(size=(n, 3)) * rng.uniform(2.0, 3.0, size=(n, 1))
+    e = pos / np.linalg.norm(pos, axis=1)[:, None]
+    theta = np.rad2deg(angle_and_circle_gap(e, np.zeros(n))[0])
+    assert theta == pytest.approx(min_angle_deg(pos), abs=1e-12 if n > DENSE_MAX else 1e-9)
