@@ -138,9 +138,10 @@ def _items(text, kind, what):
 
 
 def int_list(lo=None, hi=None):
-    """``type=``: comma-separated integers within ``lo..hi``, in the order given."""
+    """``type=``: comma-separated integers within ``lo..hi``, in the order given (plain
+    digits: :func:`omm_colloid.ranges.parse_int`)."""
     def conv(text):
-        vals = _items(text, int, "an integer")
+        vals = _items(text, parse_int, "an integer")
         bad = [v for v in vals if (lo is not None and v < lo) or (hi is not None and v > hi)]
         if bad:
             _bad(f"need integers {_bounds(lo, hi)}, got {bad[0]} in {text!r}")

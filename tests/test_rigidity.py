@@ -139,6 +139,12 @@ def test_parse_float_refuses_underscores(tmp_path):
     for key, bad in (("dv", "1_0e-2"), ("max_steps", "1_0"), ("max_steps", "+5")):
         with pytest.raises(argparse.ArgumentTypeError):   # (the scripts' --dv: the review)
             setting(key)(bad)
+    from omm_colloid.script_options import int_list, spheres
+    assert int_list()(" 3, -1 ") == [3, -1]
+    for conv, bad in ((int_list(), "1_0"), (int_list(0), "+7"), (spheres(form="list"), "4_0"),
+                      (int_list(), "\u0663")):   # (runs/linear_law_check.py --ns 4_0 ran N = 40)
+        with pytest.raises(argparse.ArgumentTypeError, match="is not an integer"):
+            conv(bad)
     for argv in (["dry", "-n", "4", "--dv", "1_0e-2"], ["sweep", "-n", "3", "--dv", "0.0_1"],
                  ["critical", "-n", "4", "--budget", "1_0"]):
         p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", *argv, "--out", "x"]
