@@ -231,9 +231,12 @@ def _writable_folder(folder, text, make):
 
 
 def out_file(text):
-    """``type=``: a file to write (e.g. ``--json``): not a folder, in an existing folder."""
+    """``type=``: a file to write (e.g. ``--json``): not a folder, a file name at its end
+    (not ``''`` or ``dir/``), in an existing folder."""
     if os.path.isdir(text):
         _bad(f"is a folder, not a file: {text!r}")
+    if os.path.basename(text) in ("", ".", ".."):
+        _bad(f"need a path ending in a file name: {text!r}")
     _writable_folder(os.path.dirname(os.path.abspath(text)), text, make=False)
     return text
 

@@ -938,6 +938,21 @@ def test_evolver_critical_refuses_an_out_without_a_file_name(script_runs, tmp_pa
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.parametrize("out", ["", "newdir/", "."])
+def test_a_json_option_without_a_file_name_is_refused(script_runs, tmp_path, out):
+    """``--json`` (script_options.out_file: the benchmarks, runs/end_test_replay.py) without a
+    file name at its end is refused in one line, exit 2, before the work: ``--json ''`` had
+    run a whole benchmark and failed at its first write."""
+    import argparse
+    from omm_colloid.script_options import out_file
+    with pytest.raises(argparse.ArgumentTypeError, match="need a path ending in a file name"):
+        out_file(str(tmp_path / "newdir") + os.sep)
+    script = os.path.join(_ROOT, "runs", "end_test_replay.py")
+    _refused([sys.executable, script, str(script_runs / "om4"), "--json", out], tmp_path,
+             ["--json", repr(out)])
+    assert os.listdir(tmp_path) == []
+
+
 @pytest.mark.parametrize("script,arg,needles", [
     ("evolver_fold_check.py", "om4", ["RUN_DIR", "om4: not a run of the evolver engine"]),
     ("evolver_fold_check.py", "bad4", ["RUN_DIR", "final.json is not readable"]),
