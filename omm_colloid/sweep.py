@@ -546,6 +546,8 @@ def _parse_sweep(args, parser):
         dv = parse_float(args.dv)
     except ValueError:
         parser.error(f"--dv: not a number: {args.dv!r}")
+    if args.scheduler is not None and not args.scheduler.strip():   # (it had run locally)
+        parser.error(f"--scheduler: {args.scheduler!r} is no address")
     workers = os.cpu_count() or 1
     if args.workers is not None:
         try:

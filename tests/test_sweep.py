@@ -438,3 +438,9 @@ def test_sweep_unreachable_scheduler_writes_nothing(tmp_path):
     assert p.returncode == 2 and len(lines) == 1, p.stderr
     assert "--scheduler bogus: missing port number" in lines[0]
     assert not (tmp_path / "S").exists()
+    # an empty address: refused (it had run the sweep on a LocalCluster of its own)
+    p = _cli("-n", "3", "--scheduler", "", "--out", "S", "--quiet", cwd=tmp_path)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert "--scheduler: '' is no address" in lines[0]
+    assert not (tmp_path / "S").exists()
