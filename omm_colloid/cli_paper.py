@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import sys
 
-from .ranges import parse_list, parse_range
+from .ranges import parse_int, parse_list, parse_range
 
 __all__ = ["register"]
 
@@ -50,7 +50,7 @@ def register(sub):
                     "cores (README, 'Reproducing the paper'); --quick: a tiny grid in 10-30 s "
                     "(not the paper's numbers).")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", default=None,
                    help="worker processes (default: os.cpu_count())")
     p.add_argument("--quick", action="store_true",
                    help="tiny grid (N = 3, 4, 2 seeds, 2 angles; Table 1 N = 4, 5; one Figure 5 "
@@ -81,8 +81,13 @@ def _cmd_paper(args, parser):
     from .paper import PAPER_MARKER, PaperConfig, reproduce
     from .protocol import ENGINES
 
-    if args.workers is not None and args.workers < 1:
-        parser.error(f"--workers: need at least 1, got {args.workers}")
+    if args.workers is not None:   # plain digits (Python's int had read 1_0 as 10)
+        try:
+            args.workers = parse_int(args.workers)
+        except ValueError:
+            parser.error(f"--workers: not an integer: {args.workers!r}")
+        if args.workers < 1:
+            parser.error(f"--workers: need at least 1, got {args.workers}")
     engines = ["openmm", *ENGINES]
     if args.fig5_engine not in engines:
         parser.error(f"--fig5-engine: {args.fig5_engine!r} is not available "

@@ -127,6 +127,8 @@ def test_paper_rejects_bad_options(tmp_path, capsys):
                       # (one had silently stood for both: one folder, one table column)
                       (["--angles", "30,30.0000001"], "30.0 and 30.0000001 are the same angle"),
                       (["--workers", "0"], "--workers"),
+                      (["--workers", "1_0"], "--workers: not an integer: '1_0'"),
+                      (["--workers", "+2"], "--workers: not an integer: '+2'"),
                       # an empty value had been taken for the default (the whole grid ran)
                       (["--angles", ""], "--angles: an empty list"),
                       (["--seeds", ""], "--seeds: not a range"),
