@@ -660,8 +660,12 @@ def quiet_pipe(func, *args, resumes=None):
 
 
 def main(argv=None):
-    parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
+    try:   # (build_parser imports NumPy and OpenMM, most of a second: Ctrl-C there is one line)
+        parser = build_parser()
+        args, extra = parser.parse_known_args(argv)
+    except KeyboardInterrupt:
+        print(f"{os.path.basename(sys.argv[0])}: interrupted (SIGINT)", file=sys.stderr)
+        return 128 + 2
     if extra:   # named by the subcommand's parser: "omm-colloid dry: error: ..."
         args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
     return quiet_pipe(args.handler, args, args.parser)

@@ -1114,6 +1114,20 @@ sys.exit(quiet_pipe(paper.pool_map, job, ["long", "short"], 2, lambda i, it, r: 
 """
 
 
+def test_ctrl_c_while_the_command_line_starts_is_one_line(monkeypatch, capsys):
+    """Ctrl-C in omm-colloid's first second, while build_parser imports NumPy and OpenMM
+    (before quiet_pipe): one line and exit 130, not a KeyboardInterrupt traceback."""
+    from omm_colloid import cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["analyze", "."]) == 128 + signal.SIGINT
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.endswith(": interrupted (SIGINT)")
+
+
 @pytest.mark.parametrize("who", ["group", "idle worker"])
 def test_ctrl_c_to_a_pool_with_an_idle_worker_is_one_line(tmp_path, who):
     """SIGINT to a pool (its parent and workers, as Ctrl-C does) while one worker waits for
