@@ -284,6 +284,8 @@ def _parse_dry(args, parser):
         fail(f"--config: out must be a folder name (a string), got {out!r}")
     elif not out.strip():
         fail(f"--out: {out!r} is no folder name")
+    elif "\0" in out:   # (a config's; making it had been "error: embedded null byte" alone)
+        fail(f"--config: out {out!r} holds a NUL byte, which no path may")
     problem = out_dir_problem(out, args.overwrite)
     # the run there, read once for both hints below (None where unreadable)
     fin = read_final(out) if problem and os.path.isdir(out) else None

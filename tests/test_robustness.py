@@ -695,6 +695,12 @@ def test_a_config_whose_out_is_no_string_is_refused(tmp_path):
     p = _cli("dry", "--config", "c.toml", cwd=tmp_path)
     assert p.returncode == 2 and "--config: out must be a folder name" in p.stderr.splitlines()[-1]
     assert sorted(os.listdir(tmp_path)) == ["c.toml"]
+    # a NUL byte (TOML's \u0000): the line had been "error: embedded null byte", naming nothing
+    (tmp_path / "c.toml").write_text('n = 4\nout = "o\\u0000b"\n')
+    p = _cli("dry", "--config", "c.toml", cwd=tmp_path)
+    (line,) = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and "--config: out 'o\\x00b' holds a NUL byte" in line, line
+    assert sorted(os.listdir(tmp_path)) == ["c.toml"]
 
 
 def _no_nan(token):
