@@ -70,6 +70,8 @@ def _cmd_analyze(args, parser):
     from .output import atomic_write_text
 
     d = args.dir
+    if not d.strip():   # (it had been "DIR:  is not a folder")
+        parser.error(f"DIR: {d!r} is no path")
     if not os.path.isdir(d):
         parser.error(f"DIR: {d} is not a folder")
     error = None
@@ -130,6 +132,8 @@ def _cmd_compare(args, parser):
     from .minmoment import min_moment_cluster
 
     for d in args.dirs:
+        if not d.strip():
+            parser.error(f"DIR: {d!r} is no path")
         if not os.path.isfile(os.path.join(d, "final.json")):
             parser.error(f"DIR: {d} is not a drying run (no final.json)")
     seen = set()

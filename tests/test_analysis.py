@@ -351,6 +351,16 @@ def test_cli_analyze_errors(tmp_path, capsys, make):
     assert "error:" in err[-1] and ("not a drying run" in err[-1] or "not a folder" in err[-1])
 
 
+@pytest.mark.parametrize("argv", [["analyze", ""], ["compare", " "], ["compare", "", "."]])
+def test_cli_analyze_and_compare_name_an_empty_dir(tmp_path, capsys, argv):
+    """An empty DIR is named as such (the line had been "DIR:  is not a folder"), in one
+    line, exit 2."""
+    with pytest.raises(SystemExit) as ex:
+        main(argv)
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert ex.value.code == 2 and f"DIR: {argv[1]!r} is no path" in line, line
+
+
 def test_cli_analyze_corrupt_dcd_is_one_line(n4_run, tmp_path):
     """A DCD whose header is damaged: exit 2 and the one error line, without the traceback
     that MDAnalysis' half-built reader prints when it is freed."""
