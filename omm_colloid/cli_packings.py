@@ -117,8 +117,10 @@ def _parse_critical(args, parser):
     if args.max_seeds is not None:
         cs.max_seeds = _int(args.max_seeds, "--max-seeds", parser, lo=1)
         cs.min_seeds = min(cs.min_seeds, cs.max_seeds)
+    from .protocol import check_start_size
     try:
         colloids = Colloids(tuple(radii), tuple(angles))
+        check_start_size(colloids, cs.start_coverage)   # (as dry's: each seed's had raised it)
     except ValueError as e:   # (angles are checked above) radii out of range
         parser.error(f"--radii: {e}")
     return colloids, cs, seed

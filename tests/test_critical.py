@@ -252,6 +252,8 @@ def test_cli_reference_tammes(capsys):
     (["critical", "-n", "3", "--radii", "1,1,-1"], "not a positive radius"),
     (["critical", "-n", "3", "--radii", "1"], "expected 3 values"),
     (["critical", "-n", "3", "--radii", "1e300,1e300,1e300"], "--radii: radii must lie in"),
+    # a start the PDB topology cannot hold: a ValueError traceback from the first seed's drying
+    (["critical", "-n", "4", "--radii", "1,1,1,1e6"], "--radii: radii up to 1e+06 a"),
     (["critical", "-n", "99999999999999999999999"], "-n: must be at most 1000000"),
     (["rigidity", "-n", "4-3000000000"], "more than 1000000 values in '4-3000000000'"),
     (["critical", "-n", "3", "--budget", "-3"], "--budget"),
