@@ -139,19 +139,21 @@ def _items(text, kind, what):
 
 def int_list(lo=None, hi=None):
     """``type=``: comma-separated integers within ``lo..hi``, in the order given (plain
-    digits: :func:`omm_colloid.ranges.parse_int`)."""
+    digits: :func:`omm_colloid.ranges.parse_int`), each once (a value given twice is one, as
+    in ``sweep``: ``--n 7,7`` had dried N = 7 twice into the same folders)."""
     def conv(text):
         vals = _items(text, parse_int, "an integer")
         bad = [v for v in vals if (lo is not None and v < lo) or (hi is not None and v > hi)]
         if bad:
             _bad(f"need integers {_bounds(lo, hi)}, got {bad[0]} in {text!r}")
-        return vals
+        return list(dict.fromkeys(vals))
     conv.__name__ = "list"
     return conv
 
 
 def float_list(gt=None, ge=None, lt=None, le=None):
-    """``type=``: comma-separated finite numbers within the bounds, in the order given."""
+    """``type=``: comma-separated finite numbers within the bounds, in the order given, each
+    once (``90,90.0`` is one value)."""
     def conv(text):
         vals = _items(text, parse_float, "a number")
         for v in vals:
@@ -161,7 +163,7 @@ def float_list(gt=None, ge=None, lt=None, le=None):
                 bounds = _interval(gt, ge, lt, le)
                 _bad(f"need finite numbers{' ' + bounds if bounds else ''}, got {v:g} in "
                      f"{text!r}")
-        return vals
+        return list(dict.fromkeys(vals))
     conv.__name__ = "list"
     return conv
 

@@ -139,8 +139,11 @@ def test_parse_float_refuses_underscores(tmp_path):
     for key, bad in (("dv", "1_0e-2"), ("max_steps", "1_0"), ("max_steps", "+5")):
         with pytest.raises(argparse.ArgumentTypeError):   # (the scripts' --dv: the review)
             setting(key)(bad)
-    from omm_colloid.script_options import int_list, spheres
+    from omm_colloid.script_options import angle_list, int_list, spheres
     assert int_list()(" 3, -1 ") == [3, -1]
+    # a value given twice is one (saddles.py --n 4,4 had dried N = 4 twice into its folders)
+    assert int_list()("4,4,3,4") == [4, 3] and spheres(form="list")("7,7") == [7]
+    assert angle_list("90,30,90.0") == [90.0, 30.0]
     for conv, bad in ((int_list(), "1_0"), (int_list(0), "+7"), (spheres(form="list"), "4_0"),
                       (int_list(), "\u0663")):   # (runs/linear_law_check.py --ns 4_0 ran N = 40)
         with pytest.raises(argparse.ArgumentTypeError, match="is not an integer"):
