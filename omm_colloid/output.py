@@ -108,6 +108,8 @@ def out_dir_problem(path, overwrite=True, name="--out"):
     while not os.path.exists(nearest):
         nearest = os.path.dirname(nearest)
     if not os.path.isdir(nearest) or not os.access(nearest, os.W_OK):
+        if nearest == os.path.abspath(path):   # there already ("cannot create it" had said)
+            return f"{name} {path}: cannot write into it (not a writable folder)"
         return f"{name} {path}: cannot create it ({nearest} is not a writable folder)"
     return None
 

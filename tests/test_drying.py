@@ -277,6 +277,16 @@ def test_out_dir_problem(tmp_path):
     assert "(use --overwrite)" in out_dir_problem(str(tmp_path / "full"), overwrite=False)
     assert out_dir_problem(str(tmp_path / "full"), overwrite=True) is None
     assert not (tmp_path / "a").exists()
+    # an existing folder not writable (a read-only mount; root writes past chmod, so faked)
+    import omm_colloid.output as output
+    real = os.access
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(output.os, "access", lambda p, mode: False if os.path.samefile(
+            p, tmp_path / "full") else real(p, mode))
+        assert out_dir_problem(str(tmp_path / "full")) == (
+            f"--out {tmp_path / 'full'}: cannot write into it (not a writable folder)")
+        assert f"({tmp_path / 'full'} is not a writable folder)" in out_dir_problem(
+            str(tmp_path / "full" / "new"))
 
 
 def test_cli_start_from_another_run(tmp_path):
