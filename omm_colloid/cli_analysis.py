@@ -100,7 +100,7 @@ def _cmd_analyze(args, parser):
     try:
         atomic_write_text(out, buf.getvalue())
     except OSError as e:
-        print(f"omm-colloid: cannot write {out}: {e}", file=sys.stderr)
+        print(f"omm-colloid analyze: cannot write {out}: {e.strerror or e}", file=sys.stderr)
         return 1
     if args.json:
         res["n_frames"] = len(res["frame"])

@@ -272,6 +272,25 @@ def test_cli_analyze(n4_run, capsys):
     assert text[0].startswith("frame") and len(text) == len(r.frames) + 2
 
 
+def test_cli_analyze_on_a_folder_it_cannot_write_is_one_plain_line(n4_run, monkeypatch,
+                                                                    capsys):
+    """analysis.csv not writable (a read-only folder): one line naming it and why, exit 1;
+    it had held the OSError's repr with the hidden temporary file's path."""
+    import errno
+    from omm_colloid import output
+    _, out = n4_run
+
+    def refused(path, text):
+        raise PermissionError(errno.EPERM, "Operation not permitted",
+                              os.path.join(os.path.dirname(path), ".tmp-x" + "analysis.csv"))
+
+    monkeypatch.setattr(output, "atomic_write_text", refused)
+    assert main(["analyze", str(out)]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line == (f"omm-colloid analyze: cannot write {out / 'analysis.csv'}: "
+                    "Operation not permitted"), line
+
+
 def write_run(d, frames, radii, angles, critical_frame=None):
     """A completed run folder of the given frames (a), written as a drying writes it
     (output.RunWriter: topology.pdb with the radii, trajectory.dcd in Angstrom, frames.csv),
