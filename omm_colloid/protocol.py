@@ -47,6 +47,7 @@ The parameters in :class:`DryingSettings` are one set for every N, contact angle
 """
 from __future__ import annotations
 
+import copy
 import functools
 import math
 import os
@@ -296,7 +297,7 @@ class DryingResult:
     Units as in final.json's ``units``: lengths in a (the sphere radius unit; OpenMM's nm),
     second moments in a^2, volumes in a^3, energies in gamma_D a^2, forces in gamma_D a.
 
-    - ``colloids``, ``settings``: what was run (the settings as given, unscaled).
+    - ``colloids``, ``settings``: what was run (a copy of the settings as given, unscaled).
     - ``status``: "completed", "failed", "interrupted" (or "running" in a final.json written
       while the run goes on); ``end_reason``: why the ramp stopped, one line (e.g. "packing
       unchanged since frame 412"); ``message``: detail for a failure or interruption, or "".
@@ -1203,7 +1204,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         size = f" of {len(start)} items" if isinstance(start, (tuple, list)) else ""
         raise ValueError(f"start: need (positions, R) or (positions, R, info), got a "
                          f"{type(start).__name__}{size}")
-    given = settings or DryingSettings()
+    # a copy: the result records the settings it ran with, whatever the caller later changes
+    # in its object (a loop reusing one had given every result the last seed)
+    given = copy.deepcopy(settings) if settings is not None else DryingSettings()
     check_settings(given, colloids, new_run=not resume)
     if schedule is not None:
         check_schedule(schedule)

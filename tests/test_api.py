@@ -425,3 +425,16 @@ def test_forcefield_contact_angles_are_checked_only():
     assert "checked only" in oc.forcefield.__doc__
     with pytest.raises(ValueError, match="contact_angles must lie in"):
         ff.createSystem(top, contact_angles=[200.0] * 4)
+
+
+def test_result_keeps_the_settings_it_ran_with():
+    """A DryingResult records a copy of the settings: changing the DryingSettings given to
+    dry() afterwards (a loop over seeds reusing one object) leaves the result's settings and
+    to_json() those of final.json (they had been the caller's object, so every result of such
+    a loop reported the last seed and repulsion)."""
+    s = DryingSettings(seed=1, max_steps=2, repulsion={"p": 5000.0})
+    r = dry(Colloids.uniform(3, 90.0), s)
+    s.seed, s.repulsion["p"] = 7, 1000.0
+    assert r.settings.seed == 1 and r.settings.repulsion == {"p": 5000.0}
+    assert r.to_json()["parameters"]["seed"] == 1
+    assert r.to_json()["config"]["repulsion"] == {"p": 5000.0}
