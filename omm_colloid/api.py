@@ -60,6 +60,22 @@ __all__ = ["BuiltSystem", "build", "add_colloid_forces", "set_droplet_radius",
 START_COVERAGE = 0.3
 
 
+def _check_type(value, kind, name, example):
+    """TypeError (one line naming ``name`` and what it got) unless ``value`` is a ``kind``
+    (a list of radii for the colloids, or None for the Context, had been an AttributeError or
+    a many-line SWIG TypeError deep in)."""
+    if not isinstance(value, kind):
+        raise TypeError(f"{name}: need {example}, got {type(value).__name__}")
+
+
+def _context_of(target, name="context"):
+    """The ``openmm.Context`` of ``target`` (a Context, or a Simulation's); TypeError (one
+    line) for anything else."""
+    context = getattr(target, "context", target)
+    _check_type(context, mm.Context, name, "an openmm.Context or an openmm.app.Simulation")
+    return context
+
+
 @dataclass
 class BuiltSystem:
     """An OpenMM model of colloids on a droplet, as returned by :func:`build`.
@@ -138,6 +154,7 @@ def build(colloids: Colloids, potential="exp", law="fd", regularization=0.05, se
         The capillary coefficients are not in a Context yet: after creating one, call
         :func:`set_droplet_radius` (e.g. with ``built.droplet.R``).
     """
+    _check_type(colloids, Colloids, "colloids", "a Colloids, e.g. Colloids.uniform(9, 90.0)")
     check_setting("regularization", regularization, "regularization")
     check_setting("start_coverage", start_coverage, "start_coverage")
     if seed is not None:   # None: numpy's fresh entropy
@@ -218,7 +235,11 @@ def add_colloid_forces(system: mm.System, colloids: Colloids, potential="exp", l
     ValueError
         If the System does not have ``colloids.n`` particles, or a force group is not an
         integer 0..31.
+    TypeError
+        If ``system`` is not an ``openmm.System`` or ``colloids`` not a :class:`Colloids`.
     """
+    _check_type(system, mm.System, "system", "an openmm.System")
+    _check_type(colloids, Colloids, "colloids", "a Colloids, e.g. Colloids.uniform(9, 90.0)")
     if system.getNumParticles() != colloids.n:
         raise ValueError(f"the System has {system.getNumParticles()} particles; the colloids are "
                          f"{colloids.n} (they must be all its particles, in order)")
@@ -281,6 +302,8 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
     -------
     DropletState
     """
+    _check_type(context, mm.Context, "context", "an openmm.Context (a Simulation's .context)")
+    _check_type(colloids, Colloids, "colloids", "a Colloids, e.g. Colloids.uniform(9, 90.0)")
     if not isinstance(capillary_force, mm.CustomCVForce):
         raise ValueError(f"capillary_force: need the CustomCVForce that add_colloid_forces "
                          f"returns (BuiltSystem.capillary_force), got "
@@ -330,21 +353,32 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
     Raises
     ------
     ValueError
-        If no spherical droplet state has that volume (the liquid is gone).
+        If no spherical droplet state has that volume (the liquid is gone), or ``V`` lies
+        above the volume at ``previous_radius``.
     """
     try:
         V = number_in(V, "liquid volume V (a^3)", lo=0.0)
     except ValueError as e:
         raise ValueError(f"{e} (at 0 the liquid is gone)") from None
+    _check_type(colloids, Colloids, "colloids", "a Colloids, e.g. Colloids.uniform(9, 90.0)")
     a, th = colloids.a, colloids.theta_deg
-    if previous_radius is None:
+    given_bound = previous_radius is not None
+    if given_bound:   # (a string had been "could not convert string to float", unnamed)
+        previous_radius = number_in(previous_radius, "previous_radius (a)", lo=0.0)
+    else:
         # V(R) = 4 pi R^3 / 3 - (the lenses, at most the spheres' volume) exceeds V at this R
         # by at most 4 pi sum a^3 / 3, which rounding loses beside V for small spheres (radius
         # 1e-6 a, V = 10 had been refused, "volume above V(r_hi)"): 1e-9 more keeps it above
         # V, far beyond the rounding of V(R) (~1e-15 of the ball)
         previous_radius = (1.0 + 1e-9) * (3.0 * V / (4.0 * math.pi)
                                           + float(np.sum(a ** 3))) ** (1.0 / 3.0)
-    R = radius_from_volume(float(V), a, th, previous_radius)
+    try:
+        R = radius_from_volume(float(V), a, th, previous_radius)
+    except ValueError as e:   # V above the volume at the bound: the caller's bound, named
+        if not given_bound:
+            raise
+        raise ValueError(f"previous_radius (a): {e} (the radius bounds the droplet from "
+                         "above: give the previous step's, or None)") from None
     if R is None:
         raise ValueError(f"no spherical droplet state of volume {V} (the liquid is gone)")
     return set_droplet_radius(context, capillary_force, colloids, R, regularization)
@@ -352,7 +386,7 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
 
 def max_force(context: mm.Context) -> float:
     """Largest force on any particle of the Context (gamma_D a)."""
-    f = context.getState(getForces=True).getForces(asNumpy=True).value_in_unit(
+    f = _context_of(context).getState(getForces=True).getForces(asNumpy=True).value_in_unit(
         unit.kilojoule_per_mole / unit.nanometer)
     return float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f))))
 
@@ -384,7 +418,7 @@ def relax(target, force_tol=1e-4, max_rounds=20, max_iterations=2000) -> float:
     force_tol = check_setting("force_tol", force_tol, "force_tol")
     max_rounds = check_setting("max_relax_rounds", max_rounds, "max_rounds")   # (1.0 had failed
     max_iterations = check_setting("max_iterations", max_iterations, "max_iterations")  # in range)
-    context = getattr(target, "context", target)
+    context = _context_of(target, "target")
     for _ in range(max_rounds):
         mm.LocalEnergyMinimizer.minimize(context, 0.1 * force_tol, int(max_iterations))
         fmax = max_force(context)
@@ -449,6 +483,10 @@ def report(simulation) -> None:
     drying loop. Reporters that describe their needs as a dict (OpenMM >= 8.1, key
     ``include``) or as the older tuple are both understood.
     """
+    if not (isinstance(getattr(simulation, "context", None), mm.Context)
+            and isinstance(getattr(simulation, "reporters", None), list)):
+        raise TypeError(f"simulation: need an openmm.app.Simulation, got "
+                        f"{type(simulation).__name__}")
     for r in simulation.reporters:
         desc = r.describeNextReport(simulation)
         if isinstance(desc, dict):

@@ -36,6 +36,9 @@ def check_repulsion(params):
     for another key or a value that is not a finite number with eps > 0, p > 0 and cut > 1
     (the cutoff lies beyond contact, in units of d0)."""
     from .ranges import number_in
+    if not isinstance(params, dict):   # (a string had been an AttributeError: no .items)
+        raise ValueError(f"repulsion: need a dict of {', '.join(REPULSION_DEFAULTS)}, got "
+                         f"{params!r:.60}")
     out = {}
     for key, value in params.items():
         if key not in REPULSION_DEFAULTS:

@@ -438,3 +438,44 @@ def test_result_keeps_the_settings_it_ran_with():
     assert r.settings.seed == 1 and r.settings.repulsion == {"p": 5000.0}
     assert r.to_json()["parameters"]["seed"] == 1
     assert r.to_json()["config"]["repulsion"] == {"p": 5000.0}
+
+
+def test_api_calls_refuse_wrong_types_in_one_line():
+    """A list for the colloids, None for the System or Context, a string for the repulsion or
+    for previous_radius: each had been an AttributeError deep in (``'list' object has no
+    attribute 'n'``), a many-line SWIG TypeError (relax(None)) or an unnamed "could not
+    convert string to float"; now one line naming the argument."""
+    col = Colloids.uniform(3, 90.0)
+    system = mm.System()
+    for _ in range(col.n):
+        system.addParticle(1.0)
+    _, cap = add_colloid_forces(system, col)
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName("Reference"))
+    V = liquid_volume(3.0, col.a, col.theta_deg)
+    cases = [
+        (lambda: build([1.0, 1.0, 1.0]), TypeError, "colloids: need a Colloids"),
+        (lambda: build(col, repulsion="p=100"), ValueError, "repulsion: need a dict"),
+        (lambda: add_colloid_forces(None, col), TypeError, "system: need an openmm.System"),
+        (lambda: add_colloid_forces(system, [1.0] * 3), TypeError, "colloids: need a Colloids"),
+        (lambda: add_colloid_forces(system, col, repulsion=["eps"]), ValueError,
+         "repulsion: need a dict"),
+        (lambda: set_droplet_radius(ctx, cap, (1.0,) * 3, 3.0), TypeError,
+         "colloids: need a Colloids"),
+        (lambda: set_droplet_radius(None, cap, col, 3.0), TypeError,
+         "context: need an openmm.Context"),
+        (lambda: set_droplet_volume(ctx, cap, [1.0] * 3, V), TypeError,
+         "colloids: need a Colloids"),
+        (lambda: set_droplet_volume(ctx, cap, col, V, previous_radius="x"), ValueError,
+         "previous_radius (a): not a finite number: 'x'"),
+        (lambda: set_droplet_volume(ctx, cap, col, V, previous_radius=2.0), ValueError,
+         "previous_radius (a): volume"),
+        (lambda: relax(None), TypeError, "target: need an openmm.Context"),
+        (lambda: oc.max_force("ctx"), TypeError, "context: need an openmm.Context"),
+        (lambda: report(ctx), TypeError, "simulation: need an openmm.app.Simulation"),
+    ]
+    for call, kind, needle in cases:
+        with pytest.raises(kind) as e:
+            call()
+        assert needle in str(e.value) and "\n" not in str(e.value), (needle, str(e.value))
+    assert system.getNumForces() == 2   # nothing added by a refused call
+    assert set_droplet_volume(ctx, cap, col, V, previous_radius=3.5).R == pytest.approx(3.0)
