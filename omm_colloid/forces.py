@@ -186,6 +186,11 @@ def make_repulsion_force(radii, form="exp", eps=None, p=None, cut=None):
     openmm.CustomNonbondedForce
         Named ``"ExcludedVolume"`` (:data:`REPULSION_NAME`).
     """
+    from .system import check_radii
+    # (a radius of -1 or NaN had made a force of no meaning, a 2-D array a NumPy TypeError)
+    radii = check_radii(radii, name="radii")
+    if radii.ndim != 1 or len(radii) == 0:
+        raise ValueError(f"radii: need one radius per sphere, a list, got shape {radii.shape}")
     given = check_repulsion({k: v for k, v in (("eps", eps), ("p", p), ("cut", cut))
                              if v is not None})
     eps, p, cut = ({**REPULSION_DEFAULTS, **given}[k] for k in ("eps", "p", "cut"))
@@ -194,8 +199,8 @@ def make_repulsion_force(radii, form="exp", eps=None, p=None, cut=None):
     f.addGlobalParameter("p_rep", p)
     f.addGlobalParameter("cut_rep", cut)
     f.addPerParticleParameter("radius")
-    for a in np.asarray(radii, dtype=float):
-        f.addParticle([float(a)])
+    for a in radii.tolist():
+        f.addParticle([a])
     configure_repulsion_cutoff(f, radii)
     f.setName(REPULSION_NAME)
     return f
@@ -314,6 +319,8 @@ def make_capillary_force(n, law="fd"):
         Named ``"Capillary"`` (:data:`CAPILLARY_NAME`); its coefficients are meaningless until
         :func:`set_capillary_state` loads a droplet state into the Context.
     """
+    from .ranges import number_in
+    n = number_in(n, "n (spheres)", int, 1, True)   # (0 and -1 had made an empty force)
     if law not in CAPILLARY_LAWS:
         raise ValueError(f"unknown capillary law {law!r} (expected one of {CAPILLARY_LAWS})")
 

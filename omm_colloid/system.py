@@ -151,7 +151,9 @@ class Colloids:
 
 
 def make_topology(n):
-    """One chain, one element-less atom ``QC`` in residue ``COL`` per colloid."""
+    """One chain, one element-less atom ``QC`` in residue ``COL`` per colloid (``n`` >= 1)."""
+    from .ranges import number_in
+    n = number_in(n, "n (spheres)", int, 1, True)   # (0 and -1 had given an empty topology)
     top = app.Topology()
     chain = top.addChain("A")
     for _ in range(n):

@@ -424,3 +424,27 @@ def test_repulsion_pair_is_the_shifted_wall_and_its_taylor_continuation_is_c2(fo
         _, d1, d2 = repulsion_pair(x, form, hessian=True)
         assert d1 == pytest.approx((up - um) / (2 * h), rel=1e-6)
         assert d2 == pytest.approx((dp - dm) / (2 * h), rel=1e-6)
+
+
+def test_force_builders_refuse_bad_sizes_and_radii_in_one_line():
+    """make_repulsion_force with a radius of -1 or NaN had built a force of no meaning, with a
+    (4, 1) array a NumPy TypeError ("only 0-dimensional arrays ..."); make_capillary_force and
+    make_topology with 0 or -1 spheres had built an empty force or topology, with 2.5 a
+    TypeError from range(). Each is one ValueError naming the value."""
+    from omm_colloid.system import make_topology
+    cases = [(lambda: make_repulsion_force([1.0, -1.0]), "got -1 (sphere 1)"),
+             (lambda: make_repulsion_force([1.0, float("nan")]), "got nan (sphere 1)"),
+             (lambda: make_repulsion_force(np.ones((4, 1))), "got shape (4, 1)"),
+             (lambda: make_repulsion_force(1.0), "got shape ()"),
+             (lambda: make_capillary_force(0), "n (spheres): must be at least 1, got 0"),
+             (lambda: make_capillary_force(2.5), "n (spheres): not an integer: 2.5"),
+             (lambda: make_topology(-1), "n (spheres): must be at least 1, got -1"),
+             (lambda: make_topology(2.5), "n (spheres): not an integer: 2.5")]
+    for call, needle in cases:
+        with pytest.raises(ValueError) as e:
+            call()
+        assert needle in str(e.value) and "\n" not in str(e.value), (needle, str(e.value))
+    f = make_repulsion_force(np.array([1.0, 2.0]))
+    assert [f.getParticleParameters(i)[0] for i in range(2)] == [1.0, 2.0]
+    assert make_capillary_force(np.int64(3)).getCollectiveVariable(0).getNumParticles() == 3
+    assert make_topology(np.int64(2)).getNumAtoms() == 2
