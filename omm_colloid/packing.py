@@ -18,13 +18,25 @@ __all__ = ["CONTACT_TOLERANCE", "second_moment", "contact_pairs", "max_overlap",
 CONTACT_TOLERANCE = 0.01
 
 
+def _positions(pos, name="pos"):
+    """``pos`` as a float ``(N, 3)`` array; ValueError (one line naming ``name`` and the
+    shape) for another shape: a ``(3, N)`` array had been read as three points in N
+    dimensions (a second moment, contacts and angles of no meaning, without an error), a
+    ``(3 N,)`` one had been a NumPy einsum error."""
+    p = np.asarray(pos, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        hint = " (a (3, N) array? give its transpose)" if p.ndim == 2 and p.shape[0] == 3 else ""
+        raise ValueError(f"{name}: need positions of shape (N, 3), got shape {p.shape}{hint}")
+    return p
+
+
 def second_moment(pos):
     """``M = sum_i |r_i - r_0|^2``, ``r_0`` the centroid (units of a^2), summed, not averaged.
 
     The paper's M (identical spheres) is about the centre of mass, which is the centroid there.
     For spheres of other sizes this stays the unweighted sum about the centroid (what the
     minimal-moment tables rank), not a mass-weighted moment."""
-    p = np.asarray(pos, dtype=float)
+    p = _positions(pos)
     c = p - p.mean(axis=0)
     return float(np.einsum("ij,ij->", c, c))
 
@@ -36,7 +48,7 @@ def second_moment_at_contact(pos, radii, tol=CONTACT_TOLERANCE):
     where the contacts carry < 0.003 gamma_D a, so the tetrahedron's M is 6.048; 1.9989 a
     at 90 deg, M 5.9934); this separates that from a difference in the packing itself. The
     cluster is scaled about its centroid, so the scaled contacts touch on average."""
-    p = np.asarray(pos, dtype=float)
+    p = _positions(pos)
     cand, dist, d0 = _pairs(p, radii, tol)
     touching = _touching(dist, d0, tol)
     if not np.any(touching):
@@ -92,7 +104,7 @@ def overlap_and_contacts(pos, radii, tol=CONTACT_TOLERANCE):
 
     The per-frame numbers of a drying; one cKDTree instead of two.
     """
-    cand, dist, d0 = _pairs(pos, radii, tol)
+    cand, dist, d0 = _pairs(_positions(pos), radii, tol)
     if len(dist) == 0:
         return 0.0, 0
     return _largest_overlap(dist, d0), int(np.count_nonzero(_touching(dist, d0, tol)))
@@ -100,13 +112,13 @@ def overlap_and_contacts(pos, radii, tol=CONTACT_TOLERANCE):
 
 def contact_pairs(pos, radii, tol=CONTACT_TOLERANCE):
     """Index pairs ``(i, j)``, i < j, whose centre distance is below ``(1 + tol) (a_i + a_j)``."""
-    cand, dist, d0 = _pairs(pos, radii, tol)
+    cand, dist, d0 = _pairs(_positions(pos), radii, tol)
     return cand[_touching(dist, d0, tol)]
 
 
 def max_overlap(pos, radii):
     """Largest overlap ``max(0, 1 - r_ij / d0_ij)`` over all pairs, as a fraction of d0."""
-    cand, dist, d0 = _pairs(pos, radii, 0.0)
+    cand, dist, d0 = _pairs(_positions(pos), radii, 0.0)
     if len(dist) == 0:
         return 0.0
     return _largest_overlap(dist, d0)
@@ -117,7 +129,7 @@ def min_angle_deg(pos):
 
     On a droplet centred at the origin this is the angular separation of the circle packing.
     """
-    p = np.asarray(pos, dtype=float)
+    p = _positions(pos)
     u = p / np.linalg.norm(p, axis=1)[:, None]
     if len(u) <= DENSE_MAX:
         chord = float(np.sqrt(np.min(_all_pairs(u)[2])))
@@ -141,8 +153,11 @@ def shape_distance(pos_a, pos_b, scale_free=True):
     With ``scale_free`` both are first scaled to unit RMS radius, so a uniform compression of the
     soft contacts does not count as a change of packing. Units: a (or RMS radii if scale-free).
     """
-    x = np.asarray(pos_a, float) - np.mean(pos_a, axis=0)
-    y = np.asarray(pos_b, float) - np.mean(pos_b, axis=0)
+    x, y = _positions(pos_a, "pos_a"), _positions(pos_b, "pos_b")
+    if x.shape != y.shape:   # (another N had been a NumPy broadcast error)
+        raise ValueError(f"pos_a, pos_b: {len(x)} and {len(y)} spheres: the same labelled "
+                         "spheres are needed (compare_packings relabels)")
+    x, y = x - x.mean(axis=0), y - y.mean(axis=0)
     if scale_free:
         x = x / np.sqrt(np.mean(np.einsum("ij,ij->i", x, x)))
         y = y / np.sqrt(np.mean(np.einsum("ij,ij->i", y, y)))
@@ -165,7 +180,7 @@ def close_contacts(pos, radii, tol=CONTACT_TOLERANCE, iterations=20, rtol=1e-12)
     residual is below ``rtol * max d0`` or after ``iterations`` steps."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.linalg import lsqr
-    p = np.array(pos, dtype=float)
+    p = np.array(_positions(pos), dtype=float)   # (a copy: moved below)
     cand, dist, d0 = _pairs(p, radii, tol)
     touching = _touching(dist, d0, tol)
     if not np.any(touching):
@@ -198,7 +213,7 @@ def is_rigid(pos, radii, tol=CONTACT_TOLERANCE, rtol=1e-8):
     The tetrahedron, octahedron, triangular and pentagonal bipyramids are rigid; the square
     pyramid (8 contacts for 3N - 6 = 9; its square folds, the path to the bipyramid) and any
     cluster with a rattler are not. Dense SVD, O(N^3): for the small clusters of an end test."""
-    p = np.asarray(pos, dtype=float)
+    p = _positions(pos)
     n = len(p)
     if n < 2:
         return True

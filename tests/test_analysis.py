@@ -942,3 +942,30 @@ def test_the_smallest_angle_of_analyze_and_of_a_drying_s_frames_agree(n):
     e = pos / np.linalg.norm(pos, axis=1)[:, None]
     theta = np.rad2deg(angle_and_circle_gap(e, np.zeros(n))[0])
     assert theta == pytest.approx(min_angle_deg(pos), abs=1e-12 if n > DENSE_MAX else 1e-9)
+
+
+def test_packing_functions_refuse_positions_that_are_not_n_by_3():
+    """A (3, N) array (positions transposed) had been taken as three points in N dimensions:
+    second moment, contacts, overlap, angles, shape distance and rigidity of no meaning,
+    without an error; a flat (3 N,) one a NumPy einsum error. Each is one ValueError with
+    the shape. The octahedron of touching unit spheres (vertices sqrt(2) a from its centre)
+    has M = 6 * 2 = 12 a^2 and 12 contacts."""
+    from omm_colloid.packing import max_overlap, min_angle_deg, overlap_and_contacts
+    octa = np.sqrt(2.0) * np.vstack([np.eye(3), -np.eye(3)])
+    assert second_moment(octa) == pytest.approx(12.0, rel=1e-14)
+    assert len(contact_pairs(octa, 1.0)) == 12 and is_rigid(octa, 1.0)
+    assert min_angle_deg(octa) == pytest.approx(90.0)
+    t = octa[:5].T   # (3, 5)
+    calls = [second_moment, lambda p: second_moment_at_contact(p, 1.0),
+             lambda p: contact_pairs(p, 1.0), lambda p: max_overlap(p, 1.0),
+             lambda p: overlap_and_contacts(p, 1.0), min_angle_deg,
+             lambda p: close_contacts(p, 1.0), lambda p: is_rigid(p, 1.0),
+             lambda p: shape_distance(p, p)]
+    for call in calls:
+        for bad, shape in ((t, "(3, 5)"), (octa.ravel(), "(18,)")):
+            with pytest.raises(ValueError) as e:
+                call(bad)
+            assert f"need positions of shape (N, 3), got shape {shape}" in str(e.value)
+            assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match="6 and 5 spheres"):
+        shape_distance(octa, octa[:5])
