@@ -236,26 +236,37 @@ def _tammes_dir():
     return resources.files("omm_colloid.data.tammes")
 
 
+def _whole(n):
+    """``n`` as an int; ValueError (one line) unless a whole number (4.5 had been N = 4's
+    packing and angle, "x" an unnamed ``int()`` error)."""
+    from .ranges import number_in
+    return number_in(n, "n (spheres)", int)
+
+
 def load_reference_packing(n):
     """Best-known Tammes packing of ``n`` circles (unit vectors), shipped with the package.
 
     Sources: Lai, Yue, Hao, Glover & Lv, Computers & Operations Research 151, 106121 (2023)
     for N = 6..60; Hardin, Sloane & Smith, Tables of spherical codes, for N = 4, 5
-    (see ``omm_colloid/data/tammes/README.md``).
+    (see ``omm_colloid/data/tammes/README.md``). KeyError for another whole ``n``,
+    ValueError (one line) for one that is not a whole number.
     """
-    f = _tammes_dir().joinpath(f"tammes_N{int(n):03d}.xyz")
+    n = _whole(n)
+    f = _tammes_dir().joinpath(f"tammes_N{n:03d}.xyz")
     if not f.is_file():
         raise KeyError(f"no reference packing for N={n} (available: 4..60)")
     return np.loadtxt(str(f), comments="#")
 
 
 def reference_angle_deg(n):
-    """Best-known minimal angular separation of ``n`` circles (degrees), or None."""
+    """Best-known minimal angular separation of ``n`` circles (degrees), or None where none
+    is shipped; ValueError (one line) for an ``n`` that is not a whole number."""
+    n = _whole(n)
     f = _tammes_dir().joinpath("angles_N004-060.txt")
     for line in f.read_text().splitlines():
         if line.startswith("#") or not line.strip():
             continue
         k, ang = line.split()[:2]
-        if int(k) == int(n):
+        if int(k) == n:
             return float(ang)
     return None

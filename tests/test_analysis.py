@@ -969,3 +969,21 @@ def test_packing_functions_refuse_positions_that_are_not_n_by_3():
             assert "\n" not in str(e.value)
     with pytest.raises(ValueError, match="6 and 5 spheres"):
         shape_distance(octa, octa[:5])
+
+
+def test_reference_packings_refuse_a_count_that_is_not_whole():
+    """N = 4.5 had been given N = 4's Tammes packing and angle (int() truncated it), "x" an
+    unnamed int() error; N without a shipped packing stays a KeyError, or None for the
+    angle. Each shipped packing is N unit vectors at its listed angle."""
+    from omm_colloid.packing import min_angle_deg, reference_angle_deg
+    for call in (load_reference_packing, reference_angle_deg):
+        for bad, shown in ((4.5, "4.5"), ("x", "'x'"), (True, "True")):
+            with pytest.raises(ValueError, match=re.escape(f"n (spheres): not an integer: {shown}")):
+                call(bad)
+    with pytest.raises(KeyError, match="N=61"):
+        load_reference_packing(61)
+    assert reference_angle_deg(3) is None
+    for n in (4, 12, np.int64(60), 9.0):
+        e = load_reference_packing(n)
+        assert e.shape == (int(n), 3) and np.allclose(np.linalg.norm(e, axis=1), 1.0)
+        assert min_angle_deg(e) == pytest.approx(reference_angle_deg(n), abs=1e-6)
