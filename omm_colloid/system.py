@@ -135,18 +135,22 @@ class Colloids:
 
     @property
     def n(self):
+        """Number of spheres N."""
         return len(self.radii)
 
     @property
     def a(self):
+        """Radii ``a_i`` as an ``(N,)`` float array (units of a), a new array each call."""
         return np.asarray(self.radii)
 
     @property
     def theta_deg(self):
+        """Contact angles ``theta_i`` as an ``(N,)`` float array (degrees, through the liquid)."""
         return np.asarray(self.contact_angles_deg)
 
     @property
     def identical(self):
+        """True when every sphere has the same radius and contact angle."""
         return len(set(self.radii)) == 1 and len(set(self.contact_angles_deg)) == 1
 
 
