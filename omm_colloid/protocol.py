@@ -54,7 +54,7 @@ import os
 import platform as _platform
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 import openmm as mm
@@ -214,6 +214,26 @@ OPENMM_ONLY = ("platform", "potential", "law", "regularization", "repulsion", "s
                "force_tol", "max_relax_rounds", "max_iterations")
 #: the choices of the text fields of :class:`DryingSettings`
 SETTINGS_CHOICES = {"potential": ("exp", "power"), "law": ("fd", "volume")}
+
+
+def _python_number(v):
+    """A NumPy scalar (or 0-d array) as the Python number it holds; anything else as is."""
+    if isinstance(v, np.generic) or isinstance(v, np.ndarray) and v.ndim == 0:
+        return v.item()
+    return v
+
+
+def python_numbers(s: "DryingSettings") -> "DryingSettings":
+    """``s`` with every NumPy scalar among its fields and its dicts' values (a seed from
+    ``np.arange``, an ``np.float32`` step) replaced, in place, by the Python number it holds,
+    so that ``DryingResult.to_json()`` is plain JSON and records what final.json does
+    (``json.dumps`` had refused an ``np.int64`` seed or an ``np.float32`` dv)."""
+    for f in fields(s):
+        v = getattr(s, f.name)
+        if isinstance(v, dict):
+            v = {k: _python_number(x) for k, x in v.items()}
+        setattr(s, f.name, _python_number(v))
+    return s
 
 
 def check_setting(key, v, name=None):
@@ -1206,7 +1226,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
                          f"{type(start).__name__}{size}")
     # a copy: the result records the settings it ran with, whatever the caller later changes
     # in its object (a loop reusing one had given every result the last seed)
-    given = copy.deepcopy(settings) if settings is not None else DryingSettings()
+    given = python_numbers(copy.deepcopy(settings)) if settings is not None else DryingSettings()
     check_settings(given, colloids, new_run=not resume)
     if schedule is not None:
         check_schedule(schedule)

@@ -479,3 +479,19 @@ def test_api_calls_refuse_wrong_types_in_one_line():
         assert needle in str(e.value) and "\n" not in str(e.value), (needle, str(e.value))
     assert system.getNumForces() == 2   # nothing added by a refused call
     assert set_droplet_volume(ctx, cap, col, V, previous_radius=3.5).R == pytest.approx(3.0)
+
+
+def test_result_of_numpy_numbers_in_the_settings_is_plain_json():
+    """Settings of NumPy numbers (a seed from np.arange, an np.float32 dv or repulsion value)
+    had left them in DryingResult.settings and to_json(), which json.dumps refused
+    ("Object of type int64 is not JSON serializable"), while final.json held plain numbers."""
+    import json
+    s = DryingSettings(seed=np.arange(3)[2], dv=np.float32(0.02), max_steps=2,
+                       repulsion={"p": np.float32(5000.0)}, adaptive=np.bool_(False))
+    r = dry(Colloids.uniform(3, 90.0), s)
+    assert type(r.settings.seed) is int and r.settings.seed == 2
+    assert type(r.settings.dv) is float and r.settings.dv == float(np.float32(0.02))
+    assert type(r.settings.repulsion["p"]) is float and r.settings.adaptive is False
+    parsed = json.loads(json.dumps(r.to_json()))
+    assert parsed["parameters"]["seed"] == 2 and parsed["config"]["repulsion"] == {"p": 5000.0}
+    assert type(s.seed) is np.int64   # the caller's object is left as it was
