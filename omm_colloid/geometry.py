@@ -414,9 +414,13 @@ class DropletState:
 
     def __init__(self, R, radii, contact_angles_deg):
         # the formulas above with d computed once (tested equal to the public functions)
+        R = float(R)
+        if not R > 0.0 or R == np.inf:   # (-1, 0 and NaN had given coefficients of no droplet)
+            raise ValueError(f"DropletState: droplet radius R (a) must be a finite number "
+                             f"above 0, got {R!r}")
         a, th = _arrays(radii, contact_angles_deg)
         cth = np.cos(th)
-        self.R = float(R)
+        self.R = R
         self.d = _d(R, a, cth)
         self.cos_beta = _cos_beta(R, a, cth, self.d)
         self.psi = _psi(a, self.d)

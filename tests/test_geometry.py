@@ -465,3 +465,14 @@ def test_interface_energy_gives_pieranski_s_trapping_energy_on_a_flat_interface(
         assert E_in - E == pytest.approx(np.pi * a * a * (1 - c) ** 2, **tol)
         assert E_out - E == pytest.approx(np.pi * a * a * (1 + c) ** 2, **tol)
         assert min(E_in, E_out) - E == pytest.approx(np.pi * a * a * (1 - abs(c)) ** 2, **tol)
+
+
+def test_droplet_state_refuses_a_radius_that_is_no_droplet():
+    """DropletState(-1, ...), (0, ...) and (nan, ...) had given coefficients of no droplet
+    (d, cos beta, caps) without an error; now one ValueError naming the radius."""
+    for R in (-1.0, 0.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=r"DropletState: droplet radius R \(a\) must be a "
+                                             r"finite number above 0, got"):
+            g.DropletState(R, [1.0, 1.0], [90.0, 90.0])
+    st = g.DropletState(3.0, [1.0, 1.0], [90.0, 90.0])
+    assert st.d[0] == pytest.approx(np.sqrt(10.0)) and st.R == 3.0
