@@ -1233,6 +1233,11 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     if resume and start is not None:
         raise ValueError("start=: a resumed run goes on from its checkpoint; give start= or "
                          "resume=True, not both")
+    if out_dir is not None and (isinstance(out_dir, bytes)
+                                or not isinstance(out_dir, (str, os.PathLike))):
+        # (5 had been os.makedirs' TypeError; b"dir" made the folder, then failed joining)
+        raise TypeError(f"out_dir: need a folder path (str or os.PathLike), got "
+                        f"{out_dir!r:.60}")
     if out_dir is not None:   # a file, a folder that cannot be made, a run still going there
         problem = (out_dir_problem(str(out_dir), name="out_dir") if str(out_dir)
                    else "out_dir: '' names no folder (None: no files)")

@@ -495,3 +495,18 @@ def test_result_of_numpy_numbers_in_the_settings_is_plain_json():
     parsed = json.loads(json.dumps(r.to_json()))
     assert parsed["parameters"]["seed"] == 2 and parsed["config"]["repulsion"] == {"p": 5000.0}
     assert type(s.seed) is np.int64   # the caller's object is left as it was
+
+
+def test_dry_refuses_an_out_dir_that_is_no_path(tmp_path, monkeypatch):
+    """out_dir=5 had been os.makedirs' TypeError ("expected str, bytes or os.PathLike
+    object"), not naming out_dir; b"dir" had made the folder and then failed joining str and
+    bytes. Now one TypeError naming out_dir, before anything is made; a pathlib.Path works."""
+    col = Colloids.uniform(3, 90.0)
+    monkeypatch.chdir(tmp_path)
+    for bad in (5, b"bytes_dir", ["x"]):
+        with pytest.raises(TypeError, match=r"out_dir: need a folder path \(str or "
+                                            r"os.PathLike\), got"):
+            dry(col, DryingSettings(max_steps=1), out_dir=bad)
+    assert os.listdir(tmp_path) == []
+    r = dry(col, DryingSettings(max_steps=1), out_dir=tmp_path / "run")
+    assert os.path.isfile(r.paths["final"])
