@@ -66,9 +66,17 @@ RANK_TOLERANCE = 1e-7
 
 
 def unit_directions(pos):
-    """Unit vectors ``e_i = r_i / |r_i|`` from the droplet centre (the origin)."""
-    p = np.asarray(pos, dtype=float)
-    return p / np.linalg.norm(p, axis=1)[:, None]
+    """Unit vectors ``e_i = r_i / |r_i|`` from the droplet centre (the origin); ValueError
+    (one line) for positions not of shape (N, 3) (a (3, N) array had been a NumPy broadcast
+    error) or one at the origin (no direction: NaN had been taken for it)."""
+    from .packing import _positions
+    p = _positions(pos, "directions")
+    norm = np.linalg.norm(p, axis=1)
+    if not np.all(norm > 0.0):
+        k = int(np.flatnonzero(~(norm > 0.0))[0])
+        raise ValueError(f"directions: sphere {k} is at the droplet centre (or not finite): "
+                         f"{p[k].tolist()}, no direction")
+    return p / norm[:, None]
 
 
 def _angles(e):
@@ -208,6 +216,25 @@ def _backbone(e, K, T, rtol):
     return sorted(int(x) for x in best)
 
 
+def _checked_pairs(pairs, n):
+    """``pairs`` as an ``(n_c, 2)`` int array; ValueError (one line) unless each is two
+    distinct sphere indices 0..n-1 (99 of 9 spheres had been an IndexError, 1.5 taken as 1)."""
+    try:
+        p = np.asarray(pairs, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"pairs: not an array of sphere indices: {pairs!r:.60}") from None
+    if p.size and (p.ndim != 2 or p.shape[1] != 2):
+        raise ValueError(f"pairs: need shape (n_c, 2), got shape {p.shape}")
+    p = p.reshape(-1, 2)
+    bad = ~(np.isfinite(p) & (p == np.round(p)) & (p >= 0) & (p < n)).all(axis=1) \
+        | (p[:, 0] == p[:, 1])
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"pairs[{k}]: {p[k].tolist()} is not two distinct sphere indices "
+                         f"0..{n - 1}")
+    return p.astype(int)
+
+
 def rigidity(directions, pairs=None, tol=PACKING_ANGLE_TOLERANCE, rank_tol=RANK_TOLERANCE):
     """Contacts, independent forces, modes and rattlers of a packing on the sphere.
 
@@ -226,9 +253,12 @@ def rigidity(directions, pairs=None, tol=PACKING_ANGLE_TOLERANCE, rank_tol=RANK_
     -------
     Rigidity
     """
+    from .ranges import number_in
     e = unit_directions(directions)
     n = len(e)
-    pairs = packing_contacts(e, tol) if pairs is None else np.asarray(pairs, int).reshape(-1, 2)
+    tol = number_in(tol, "tol", lo=0.0, lo_in=True)   # (-1 had found no contact, silently)
+    rank_tol = number_in(rank_tol, "rank_tol", lo=0.0)
+    pairs = packing_contacts(e, tol) if pairs is None else _checked_pairs(pairs, n)
     nc = len(pairs)
     A = equilibrium_matrix(e, pairs)
     # every column has norm 1 (F) or |e_i - e_j| sqrt(2) (contacts): scale-free threshold

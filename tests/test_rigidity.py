@@ -312,3 +312,28 @@ def test_jam_residual_lets_a_sphere_out_of_contact_carry_no_pull():
     tet[0] = c + 1.05 * (tet[0] - c)
     assert len(contact_pairs(tet, 1.0)) == 3
     assert jam_residual(tet, centre=c) > 1e-3
+
+
+def test_rigidity_refuses_bad_directions_pairs_or_tolerance_in_one_line():
+    """A (3, N) array of directions had been a NumPy broadcast error, a sphere at the origin
+    a NaN direction, a contact (0, 99) of 9 spheres an IndexError, (1, 1) or (0, 1.5) taken
+    (as a self-contact, as (0, 1)), tol = -1 a packing of no contacts, silently. Each is one
+    ValueError naming what is wrong; the reference N = 9 keeps the paper's counts."""
+    from omm_colloid.packing import load_reference_packing
+    from omm_colloid.rigidity import rigidity, unit_directions
+    e = load_reference_packing(9)
+    cases = [(lambda: rigidity(e.T), "directions: need positions of shape (N, 3), got shape (3, 9)"),
+             (lambda: unit_directions(np.vstack([e, [0.0, 0.0, 0.0]])),
+              "directions: sphere 9 is at the droplet centre"),
+             (lambda: rigidity(e, pairs=[(0, 99)]), "pairs[0]: [0.0, 99.0] is not two distinct"),
+             (lambda: rigidity(e, pairs=[(0, 1), (1, 1)]), "pairs[1]: [1.0, 1.0] is not two"),
+             (lambda: rigidity(e, pairs=[(0, 1.5)]), "pairs[0]: [0.0, 1.5] is not two"),
+             (lambda: rigidity(e, pairs=[(0, 1, 2)]), "pairs: need shape (n_c, 2), got shape (1, 3)"),
+             (lambda: rigidity(e, tol=-1), "tol: must be at least 0, got -1")]
+    for call, needle in cases:
+        with pytest.raises(ValueError) as err:
+            call()
+        assert needle in str(err.value) and "\n" not in str(err.value), (needle, str(err.value))
+    r = rigidity(e)
+    assert (r.n_c, r.n_f, r.n_m) == (18, 3, 1)
+    assert rigidity(e, pairs=np.array(r.pairs)).n_c == 18 and rigidity(e, pairs=[]).n_c == 0
