@@ -102,20 +102,22 @@ class Contacts(AnalysisBase):
     Parameters
     ----------
     atomgroup : AtomGroup
-    radii : float or (N,) array
-        Sphere radii in units of a (default 1): one for every sphere, or N of them, each a
-        number within ``system.RADIUS_RANGE`` (else ValueError in one line,
-        :func:`~omm_colloid.system.check_radii`; NaN or -1 had found 0 contacts).
+    radii : float or (N,) array, optional
+        Sphere radii in units of a: one for every sphere, or N of them, each a number within
+        ``system.RADIUS_RANGE`` (else ValueError in one line,
+        :func:`~omm_colloid.system.check_radii`; NaN or -1 had found 0 contacts). Default
+        (None): the radii that ``dry``'s ``topology.pdb`` holds in its B-factor column
+        (:func:`topology_radii`), else 1 a for every sphere.
     tol : float
         Relative gap counted as contact (default ``CONTACT_TOLERANCE`` = 0.01), at least 0.
 
     Results: ``results.pairs`` (list of ``(n_c, 2)`` int arrays), ``results.n_contacts``.
     """
 
-    def __init__(self, atomgroup, radii=1.0, tol=CONTACT_TOLERANCE, **kwargs):
+    def __init__(self, atomgroup, radii=None, tol=CONTACT_TOLERANCE, **kwargs):
         super().__init__(atomgroup.universe.trajectory, **kwargs)
         self._ag = atomgroup
-        self.radii = check_radii(radii, atomgroup.n_atoms)
+        self.radii = _given_or_topology_radii(radii, atomgroup)
         self.tol = number_in(tol, "tol", lo=0.0, lo_in=True)
 
     def _prepare(self):
@@ -135,13 +137,13 @@ class AngularPacking(AnalysisBase):
     ``min_circle_gap_deg`` (``min theta_ij - psi_i - psi_j``), ``coverage``
     (``sum (1 - cos psi_i) / 2``); ``directions`` (``(n_frames, N, 3)`` unit vectors) and
     ``psi_deg`` (``(n_frames, N)``, circle half-angles ``asin(a_i / |r_i|)``). ``radii``
-    (a): as for :class:`Contacts`.
+    (a): as for :class:`Contacts` (default: the topology's, else 1 a).
     """
 
-    def __init__(self, atomgroup, radii=1.0, **kwargs):
+    def __init__(self, atomgroup, radii=None, **kwargs):
         super().__init__(atomgroup.universe.trajectory, **kwargs)
         self._ag = atomgroup
-        self.radii = check_radii(radii, atomgroup.n_atoms)
+        self.radii = _given_or_topology_radii(radii, atomgroup)
 
     def _prepare(self):
         n, f = self._ag.n_atoms, self.n_frames
@@ -394,21 +396,39 @@ RADII_SOURCES = ("final.json", "topology.pdb B-factors", "none: radius 1 a")
 
 def _run_radii(fin, u):
     """``(radii (a), source)`` of a run: final.json's (read as ``fin``; checked by
-    :func:`load_run`), else the PDB's
-    B-factor column (radius in Angstrom, ``output.pdb_with_spheres``) where every value is
-    there and rounded by at most ``output.PDB_FIELD_ERROR`` (the contacts are counted within
-    1 % of a_i + a_j; PDBs written before it hold zeros; spheres below 0.005 a are too
-    coarse, above 1e4 a do not fit), else 1 a for every sphere."""
-    n = u.atoms.n_atoms
+    :func:`load_run`), else the PDB's B-factor column (:func:`topology_radii`; the contacts
+    are counted within 1 % of a_i + a_j), else 1 a for every sphere."""
     if "radii" in fin:
         return np.asarray(fin["radii"], dtype=float), RADII_SOURCES[0]
+    radii = topology_radii(u.atoms)
+    if radii is not None:
+        return radii, RADII_SOURCES[1]
+    return np.ones(u.atoms.n_atoms), RADII_SOURCES[2]
+
+
+def topology_radii(atoms):
+    """The sphere radii (a) that ``dry``'s ``topology.pdb`` holds in its B-factor column
+    (radius in Angstrom, ``output.pdb_with_spheres``), read from an MDAnalysis AtomGroup, or
+    None where the column is missing or any value is not such a radius (rounded by more than
+    ``output.PDB_FIELD_ERROR``: zeros, as other PDB writers and older runs leave it; spheres
+    below 0.005 a are too coarse, above 1e4 a do not fit)."""
     try:
-        beta = np.asarray(u.atoms.tempfactors, dtype=float)
+        beta = np.asarray(atoms.tempfactors, dtype=float)
     except AttributeError:       # a topology without the column
-        beta = np.zeros(n)
-    if all(pdb_field_error(b) <= PDB_FIELD_ERROR for b in beta):
-        return beta / 10.0, RADII_SOURCES[1]
-    return np.ones(n), RADII_SOURCES[2]
+        return None
+    if len(beta) and all(pdb_field_error(b) <= PDB_FIELD_ERROR for b in beta):
+        return beta / 10.0
+    return None
+
+
+def _given_or_topology_radii(radii, atomgroup):
+    """``radii`` checked (:func:`~omm_colloid.system.check_radii`), or where None the
+    topology's (:func:`topology_radii`), else 1 a: the analysis classes' radii."""
+    if radii is None:
+        radii = topology_radii(atomgroup)
+        if radii is None:
+            radii = 1.0
+    return check_radii(radii, atomgroup.n_atoms)
 
 
 def analyze_run(run_dir):

@@ -155,6 +155,30 @@ def test_analysis_classes_refuse_radii_they_cannot_use():
     assert list(Contacts(u.atoms, [1.0] * 4).run().results.n_contacts) == [6]
     assert AngularPacking(u.atoms, 1.0).run().results.coverage[0] > 0
 
+def test_analysis_classes_take_the_radii_of_dry_s_topology_by_default(tmp_path):
+    """Contacts and AngularPacking without radii read topology.pdb's B-factor column (radius
+    in Angstrom), as analyze does: a polydisperse cluster's contacts and circles are those of
+    its own radii (radius 1 for all had found 5 contacts of this cluster's 9); a topology
+    without such a column (here zeros, as other PDB writers leave it) is taken as radius 1."""
+    from omm_colloid.analysis import load_run, topology_radii
+    radii = (1.0, 1.0, 1.0, 1.3, 0.8)
+    r = dry(Colloids(radii, (90.0,) * 5), DryingSettings(), out_dir=str(tmp_path / "poly"))
+    u = load_run(str(tmp_path / "poly"))
+    np.testing.assert_allclose(topology_radii(u.atoms), radii)
+    own = Contacts(u.atoms, radii).run().results.n_contacts
+    assert own[-1] == r.n_contacts == 9
+    np.testing.assert_array_equal(Contacts(u.atoms).run().results.n_contacts, own)
+    assert Contacts(u.atoms, 1.0).run().results.n_contacts[-1] == 5
+    np.testing.assert_array_equal(AngularPacking(u.atoms).run().results.psi_deg,
+                                  AngularPacking(u.atoms, radii).run().results.psi_deg)
+    bare = universe([TETRA])                      # no B-factor column: radius 1
+    assert topology_radii(bare.atoms) is None
+    assert list(Contacts(bare.atoms).run().results.n_contacts) == [6]
+    bare.add_TopologyAttr("tempfactors", [0.0] * 4)   # zeros: no radii either
+    assert topology_radii(bare.atoms) is None
+    assert list(Contacts(bare.atoms).run().results.n_contacts) == [6]
+
+
 def test_angular_packing_of_octahedron():
     """Six spheres at |r| = d on the axes: min angle 90 deg, psi = asin(1/d)."""
     d = 1.0 / np.sin(np.pi / 4)  # circles of 45 deg touch at 90 deg: gap 0
