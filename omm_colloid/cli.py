@@ -40,10 +40,22 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def version_line():
+    """``omm-colloid X (OpenMM Y, NumPy Z, Python W)``: what ``omm-colloid --version`` prints,
+    the versions a bug report needs (final.json records them for each run too)."""
+    import platform
+    import numpy
+    import openmm
+    from . import __version__
+    return (f"omm-colloid {__version__} (OpenMM {openmm.__version__}, NumPy {numpy.__version__}, "
+            f"Python {platform.python_version()})")
+
+
 def build_parser():
     p = OneLineParser(
         prog="omm-colloid",
         description="Evaporation-driven assembly of colloidal spheres on a droplet (OpenMM).")
+    p.add_argument("--version", action="version", version=version_line())
     sub = p.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)

@@ -755,3 +755,19 @@ def test_progress_bar_counts_frames_and_shows_the_last_frames_values(tmp_path, c
         assert float(m) == pytest.approx(row["second_moment"], abs=1e-4)
         assert float(v) == pytest.approx(row["volume"], rel=1e-3)
     assert shown[-1][0] == "4"
+
+
+def test_version_names_the_package_and_what_it_runs_on(capsys):
+    """omm-colloid --version: one line, exit 0, the package's version and OpenMM's, NumPy's
+    and Python's (what a bug report needs), before any subcommand is asked for."""
+    import platform
+    import numpy
+    import openmm
+    import omm_colloid
+    from omm_colloid.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    out = capsys.readouterr().out.splitlines()
+    assert e.value.code == 0 and out == [
+        f"omm-colloid {omm_colloid.__version__} (OpenMM {openmm.__version__}, NumPy "
+        f"{numpy.__version__}, Python {platform.python_version()})"]
