@@ -70,6 +70,9 @@ DRY_DEFAULTS = {"n": 9, "contact_angle": None, "contact_angles": None, "radii": 
                 "threads": 1, "max_steps": 20000, "adaptive": False, "dv_max": 0.1}
 
 
+#: the options of ``dry`` that a config may give as a TOML list (one value per sphere)
+CONFIG_LISTS = ("contact_angles", "radii")
+
 #: the flag (or --config key) of each DryingSettings field that ``dry`` takes
 DRY_FLAGS = {"dv": "--dv", "regularization": "--regularization", "saddle_kick": "--saddle-kick",
              "seed": "--seed", "threads": "--threads", "potential": "--potential",
@@ -181,6 +184,8 @@ def _load_config(path, fail):
             fail(f"--config: unknown option {k!r} in {path} "
                  f"(known: {', '.join(sorted(DRY_DEFAULTS))})")
         if isinstance(v, list):
+            if key not in CONFIG_LISTS:   # (joined, [4] had been read as 4, ["a", "b"] as "a,b")
+                fail(f"--config: {k} takes one value, not a list: {v!r}")
             v = ",".join(str(x) for x in v)
         out[key] = v
     if out.get("repulsion") is not None and not isinstance(out["repulsion"], dict):

@@ -638,7 +638,11 @@ def test_config_file_and_override(tmp_path):
                                           ("contact-angle = 90\ncontact-angles = [90, 90, 90]",
                                            "not both"),
                                           ('engine = "evolver"\n[engine_options]\nsteric_shell = -1',
-                                           "--config [engine_options]: Evolver option steric_shell")])
+                                           "--config [engine_options]: Evolver option steric_shell"),
+                                          # (lists had been joined: [4] read as 4, a folder "a,b")
+                                          ("n = [4]", "--config: n takes one value, not a list: [4]"),
+                                          ('out = ["a", "b"]',
+                                           "--config: out takes one value, not a list: ['a', 'b']")])
 def test_bad_config(tmp_path, text, needle):
     (tmp_path / "bad.toml").write_text(text)
     p = _cli("dry", "--config", "bad.toml", "--out", "o", cwd=tmp_path)
