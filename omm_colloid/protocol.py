@@ -368,7 +368,8 @@ class DryingResult:
         return max(0, len(self.frames) - 1)
 
     def to_json(self):
-        """The content of final.json."""
+        """The content of final.json, as Python values: NaN stays NaN here, where final.json
+        holds null (``output.json_text``, which also makes ``json.dumps`` of it strict JSON)."""
         return {
             "status": self.status,
             "end_reason": self.end_reason,
