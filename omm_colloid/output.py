@@ -23,7 +23,7 @@ from openmm import app, unit
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
            "json_text", "json_object", "check_out_dir", "out_dir_problem", "folders_to_make",
            "remove_made_folders", "read_final", "final_spheres_problem", "read_frame_rows",
-           "UNENDED"]
+           "UNENDED", "FolderLock"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
@@ -145,6 +145,49 @@ def still_running(fin):
     except (PermissionError, OverflowError):
         return True
     return True
+
+
+class FolderLock:
+    """The run folders a drying writes into, each locked while it does (``fcntl.flock`` on
+    the folder, exclusive, let go when the drying ends or its process dies, SIGKILL too): a
+    second drying into a folder at the same time is refused instead of writing into the
+    first one's files. final.json's "running" (:func:`still_running`) names a run only once
+    it has started; two ``dry --resume DIR`` given at once had both passed that check and
+    both appended their frames (frames.csv twice as long, a DCD no reader opens), both
+    ending "completed". A context manager, whose exit lets go of every folder :meth:`hold`
+    took. Where ``fcntl`` is missing (Windows) or a filesystem refuses locks, nothing is
+    locked."""
+
+    def __init__(self):
+        self._fds = []
+
+    def hold(self, path):
+        """Lock the folder ``path``; ValueError (one line) while another drying holds it."""
+        try:
+            import fcntl
+        except ImportError:
+            return
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except OSError:   # (what cannot be read is refused by the writes that follow)
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            os.close(fd)
+            if isinstance(e, BlockingIOError):
+                raise ValueError(f"another drying is writing into {path} (it holds the "
+                                 "folder's lock): wait for it to end, or stop it") from None
+            return
+        self._fds.append(fd)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        while self._fds:
+            os.close(self._fds.pop())
+        return False
 
 
 def check_out_dir(path, overwrite):

@@ -63,8 +63,8 @@ from . import __version__
 from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
                      check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
-from .output import (UNENDED, RunWriter, json_object, json_text, out_dir_problem, read_final,
-                     read_frame_rows, still_running)
+from .output import (UNENDED, FolderLock, RunWriter, json_object, json_text, out_dir_problem,
+                     read_final, read_frame_rows, still_running)
 from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule, check_schedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
@@ -1212,8 +1212,19 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     as ``start``, with the dict ``info`` (where it came from) merged in. ``should_stop``: a
     callable asked before each volume step; when it returns true the run ends as on SIGINT
     (status "interrupted", its checkpoint written; a sweep's worker, where no signal reaches
-    the drying thread, is stopped this way).
+    the drying thread, is stopped this way). While it writes into ``out_dir`` the folder is
+    locked (:class:`~omm_colloid.output.FolderLock`): a second drying into it at the same
+    time is refused (ValueError), before it changes anything there.
     """
+    with FolderLock() as lock:
+        return _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start,
+                    should_stop, lock)
+
+
+def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start, should_stop,
+         lock):
+    """:func:`dry`, with ``lock`` (a :class:`~omm_colloid.output.FolderLock`) taking
+    ``out_dir`` before the first file there is read for a resume or written."""
     if not isinstance(colloids, Colloids):   # (a wrong type had been an AttributeError deep in)
         raise TypeError(f"colloids: need a Colloids, got {type(colloids).__name__}")
     if settings is not None and not isinstance(settings, DryingSettings):
@@ -1245,6 +1256,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         if problem:
             raise ValueError(problem)
     if resume:
+        if out_dir is not None and os.path.isdir(out_dir):
+            lock.hold(out_dir)   # (before its files are read: another resume may be writing)
         fin = read_final(out_dir, strict=True) if out_dir is not None else None
         problem = "it holds no final.json" if fin is None else cap_mismatch(fin, colloids, given)
         if problem:
@@ -1324,6 +1337,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
         last_step = kept = None
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
+            lock.hold(out_dir)
             remove_earlier_run_files(out_dir)
         writer = RunWriter(out_dir, backend.topology, pos, radii=colloids.radii,
                            contact_angles_deg=colloids.contact_angles_deg) if out_dir else None

@@ -1496,3 +1496,45 @@ def test_overwrite_refuses_a_folder_whose_run_is_still_going(tmp_path):
         other.wait()
     p = _cli("dry", "-n", "4", "--out", "live", "--overwrite", "--quiet", cwd=tmp_path)
     assert p.returncode == 0, p.stderr   # once it is gone, --overwrite starts afresh
+
+
+def test_a_second_drying_into_a_folder_being_written_is_refused(tmp_path):
+    """While a drying writes into a folder, it holds the folder's lock (``fcntl.flock``, let
+    go when it ends or its process dies): a second one into it (``dry --resume`` given
+    twice at once, a ``dry(out_dir=)`` in the same process) is refused in one line before
+    it changes anything there. Before, two resumes started together both passed the check
+    of final.json's "running" (written only once a run has started) and both appended their
+    frames: frames.csv twice as long, the DCD's frame count not its length, both
+    "completed"."""
+    fcntl = pytest.importorskip("fcntl")
+    from omm_colloid.output import FolderLock
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    out = _interrupted_n4(tmp_path / "cut")
+
+    def files():
+        return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.iterdir()}
+    before = files()
+    fd = os.open(out, os.O_RDONLY)   # as the other drying's process holds it
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        p = _cli("dry", "--resume", "cut", "--quiet", cwd=tmp_path)
+        assert p.returncode == 2, p.stderr
+        (line,) = p.stderr.strip().splitlines()
+        assert "--resume: cut: another drying is writing into cut" in line, line
+        assert files() == before
+    finally:
+        os.close(fd)
+    with FolderLock() as lock:   # in this process (a sweep's threads): the same
+        lock.hold(str(out))
+        with pytest.raises(ValueError, match="another drying is writing into"):
+            dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out),
+                resume=True)
+        with pytest.raises(ValueError, match="another drying is writing into"):
+            dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out))
+        assert files() == before
+    p = _cli("dry", "--resume", "cut", "--quiet", "--json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr   # let go: it resumes, and the straight run's result
+    assert json.loads(p.stdout)["second_moment"] == dry(
+        Colloids.uniform(4, 90.0), DryingSettings(seed=0)).second_moment
+    assert len(_rows(out / "frames.csv")) == _dcd_frames(out)
