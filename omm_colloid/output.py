@@ -267,11 +267,15 @@ class DCDWriter:
             magic = fh.read(8)
             if magic[4:8] != b"CORD" or struct.unpack("<i", magic[:4])[0] != 84:
                 raise ValueError("cannot append to a file with an invalid DCD header")
-            self.n_frames = struct.unpack("<i", fh.read(4))[0]
-            fh.seek(92, os.SEEK_SET)
-            comments = struct.unpack("<i", fh.read(4))[0]
-            fh.seek(104 + comments, os.SEEK_SET)
-            n = struct.unpack("<i", fh.read(4))[0]
+            try:   # (a header cut short had been a struct.error, a traceback)
+                self.n_frames = struct.unpack("<i", fh.read(4))[0]
+                fh.seek(92, os.SEEK_SET)
+                comments = struct.unpack("<i", fh.read(4))[0]
+                fh.seek(104 + comments, os.SEEK_SET)
+                n = struct.unpack("<i", fh.read(4))[0]
+            except (struct.error, ValueError, OSError):   # (OSError: a seek before 0)
+                raise ValueError("cannot append to a file with an invalid DCD header "
+                                 "(cut short)") from None
             if n != self.n_atoms:
                 raise ValueError(f"cannot append {self.n_atoms} atoms to a DCD file of {n} atoms")
             # keep the first keep_frames (a resume from an older checkpoint) of the frames

@@ -317,6 +317,24 @@ def test_a_dcd_shorter_than_its_header_is_cut_to_its_whole_frames(tmp_path):
     np.testing.assert_allclose(t.xyz[:, 0, 0], [0.0, 7.0])
 
 
+def test_a_dcd_header_cut_short_is_refused_in_one_line(tmp_path):
+    """A DCD whose header is cut short (a kill or a full disk as it was written): appending
+    to it (``dry --resume``) is a ValueError, which the command line says in one line with
+    exit 2, the file left as it was; before, a struct.error and a traceback."""
+    from omm_colloid.output import DCDWriter
+    path = tmp_path / "t.dcd"
+    with open(path, "wb") as fh:
+        w = DCDWriter(fh, 4)
+        w.write(np.zeros((4, 3)))
+    whole = path.read_bytes()
+    for size in (50, 100, 110):   # within the counts, the comments, the atom count
+        path.write_bytes(whole[:size])
+        with open(path, "r+b") as fh:
+            with pytest.raises(ValueError, match="invalid DCD header"):
+                DCDWriter(fh, 4, append=True)
+        assert path.read_bytes() == whole[:size]
+
+
 def test_a_stop_in_the_final_hessian_check_still_writes_final_json(tmp_path, monkeypatch):
     """A second Ctrl-C during the Hessian check of a completed run: final.json says
     "completed" with every frame (before: "running" and 0 frames), then the interrupt goes on
