@@ -670,7 +670,13 @@ def quiet_pipe(func, *args, resumes=None):
         print(f"{os.path.basename(sys.argv[0])}: {e}" + (f"; {RESUMES_NOTE}" if resumes else ""),
               file=sys.stderr)
         return 1
-    except KeyboardInterrupt as e:
+    except (KeyboardInterrupt, ImportError) as e:
+        # (a signal inside an extension module's initialisation, e.g. SciPy's when dry
+        # imports it, comes as ImportError("initialization failed") from the interrupt)
+        if isinstance(e, ImportError):
+            if not isinstance(e.__cause__, KeyboardInterrupt):
+                raise
+            e = e.__cause__
         import signal
         signum = interrupt_signal(e)
         print(f"{os.path.basename(sys.argv[0])}: interrupted ({signal.Signals(signum).name})"
@@ -678,15 +684,20 @@ def quiet_pipe(func, *args, resumes=None):
         return 128 + signum
 
 
-def main(argv=None):
-    try:   # (build_parser imports NumPy and OpenMM, most of a second: Ctrl-C there is one line)
-        parser = build_parser()
-        args, extra = parser.parse_known_args(argv)
-    except KeyboardInterrupt:
-        print(f"{os.path.basename(sys.argv[0])}: interrupted (SIGINT)", file=sys.stderr)
-        return 128 + 2
+def _parse_args(argv):
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
     if extra:   # named by the subcommand's parser: "omm-colloid dry: error: ..."
         args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
+
+
+def main(argv=None):
+    # the parser imports the commands' modules (NumPy, OpenMM: a few tenths of a second), so
+    # a Ctrl-C or SIGTERM there is one line and 128 + it too, not a traceback
+    args = quiet_pipe(_parse_args, argv)
+    if isinstance(args, int):
+        return args
     return quiet_pipe(args.handler, args, args.parser)
 
 

@@ -1538,3 +1538,33 @@ def test_a_second_drying_into_a_folder_being_written_is_refused(tmp_path):
     assert json.loads(p.stdout)["second_moment"] == dry(
         Colloids.uniform(4, 90.0), DryingSettings(seed=0)).second_moment
     assert len(_rows(out / "frames.csv")) == _dcd_frames(out)
+
+
+def test_a_stop_signal_while_the_modules_load_is_one_line(monkeypatch, capsys):
+    """Ctrl-C or SIGTERM in a command's first second, while the parser imports the commands'
+    modules (NumPy, OpenMM) or ``dry`` imports SciPy, whose extension's initialisation turns
+    the interrupt into ImportError("initialization failed"): one line and 128 + the signal,
+    as later in the run. Both had been tracebacks (the second with exit 1). An ImportError
+    of another cause is still raised."""
+    from omm_colloid import cli
+
+    def stopped():
+        raise KeyboardInterrupt(signal.SIGINT)
+    monkeypatch.setattr(cli, "build_parser", stopped)
+    assert cli.main(["dry", "--help"]) == 128 + signal.SIGINT
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.endswith("interrupted (SIGINT)")
+
+    def initialisation_stopped():
+        try:
+            raise KeyboardInterrupt(signal.SIGTERM)
+        except KeyboardInterrupt as e:
+            raise ImportError("initialization failed") from e
+    assert cli.quiet_pipe(initialisation_stopped) == 128 + signal.SIGTERM
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.endswith("interrupted (SIGTERM)")
+
+    def missing():
+        raise ImportError("no module named nothing")
+    with pytest.raises(ImportError, match="no module named nothing"):
+        cli.quiet_pipe(missing)
