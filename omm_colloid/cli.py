@@ -13,6 +13,7 @@ import json
 import math
 import os
 import re
+import shlex
 import sys
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES", "OneLineParser"]
@@ -357,7 +358,8 @@ def _resumable_note(out, fin):
     if (not isinstance(fin, dict) or fin.get("status") not in ("interrupted", "running")
             or ended_at_cap(fin) or resume_problem(out, fin) is not None):
         return ""
-    return f"; it holds an interrupted run, which omm-colloid dry --resume {out} continues"
+    return (f"; it holds an interrupted run, which omm-colloid dry --resume {shlex.quote(out)} "
+            "continues")
 
 
 def _capped_run(out, fin):
@@ -472,7 +474,7 @@ def _how_to_go_on(out):
     from .output import read_final
     from .protocol import CHECKPOINT_JSON
     if os.path.exists(os.path.join(out, CHECKPOINT_JSON)):
-        return f"continue with: omm-colloid dry --resume {out}"
+        return f"continue with: omm-colloid dry --resume {shlex.quote(out)}"
     if (read_final(out) or {}).get("status") in ("completed", "failed"):
         return ("the run had ended (final.json), only its final Hessian check was cut "
                 "short (stability: null)")
@@ -628,7 +630,7 @@ def _cmd_dry(args, parser):
         if (ended_at_cap({"status": result.status, "end_reason": result.end_reason})
                 and os.path.isfile(os.path.join(out, CHECKPOINT_JSON))):
             more = (f"; its checkpoint is kept: the same command with a larger --max-steps "
-                    f"(or omm-colloid dry --resume {out} --max-steps K) continues it")
+                    f"(or omm-colloid dry --resume {shlex.quote(out)} --max-steps K) continues it")
         print(f"omm-colloid: run failed: {result.message}{more}", file=sys.stderr)
         return 1
     return 0

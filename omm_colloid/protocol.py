@@ -52,6 +52,7 @@ import functools
 import math
 import os
 import platform as _platform
+import shlex
 import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -1071,8 +1072,8 @@ def resume_problem(out_dir, fin):
     if ended_at_cap(fin) and has_checkpoint:
         cap = recorded_cap(fin)
         return (f"the run in {out_dir} stopped at its cap of {cap} volume steps (max_steps): "
-                f"--resume {out_dir} --max-steps K with K above {cap} continues it (so does "
-                "its own command with that --max-steps), --overwrite starts it again")
+                f"--resume {shlex.quote(str(out_dir))} --max-steps K with K above {cap} continues "
+                "it (so does its own command with that --max-steps), --overwrite starts it again")
     if status == "running" and not has_checkpoint:
         return f"the run in {out_dir} was {KILLED_BEFORE_CHECKPOINT}"
     if status == "interrupted" and not has_checkpoint:

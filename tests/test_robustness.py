@@ -475,6 +475,39 @@ def test_the_same_command_after_a_stop_names_resume(tmp_path, monkeypatch, capsy
     assert e.value.code == 2 and "folder exists and is not empty" in err and "--resume" not in err
 
 
+def test_the_commands_the_lines_name_are_quoted_for_the_shell(tmp_path, monkeypatch, capsys):
+    """A folder whose name has a space: each line that names a command to go on with
+    (interrupted, the same command again, stopped at the cap) quotes it, so that the command
+    pasted into a shell works; it had read ``omm-colloid dry --resume my run``."""
+    from omm_colloid.cli import main
+    from omm_colloid.protocol import dry
+    _interrupted_n4(tmp_path / "my run")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(["dry", "-n", "4", "--out", "my run"])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and "omm-colloid dry --resume 'my run' continues" in line, line
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 3
+    monkeypatch.setattr("omm_colloid.protocol.dry", lambda *a, **k: dry(
+        *a, **k, should_stop=stop))
+    assert main(["dry", "--resume", "my run", "--quiet"]) == 130
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.endswith("continue with: omm-colloid dry --resume 'my run'"), line
+    monkeypatch.undo()
+    monkeypatch.chdir(tmp_path)
+    assert main(["dry", "-n", "3", "--out", "my cap", "--max-steps", "5", "--quiet"]) == 1
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "(or omm-colloid dry --resume 'my cap' --max-steps K)" in line, line
+    with pytest.raises(SystemExit) as e:
+        main(["dry", "--resume", "my cap"])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and "--resume 'my cap' --max-steps K with K above 5" in line, line
+
+
 def test_a_resumed_run_on_the_cpu_platform_repeats_the_uninterrupted_one(tmp_path):
     """N = 210 runs on the CPU platform (auto above 200), whose forces depend on the
     Context's history (neighbour list, atom order): its Context is rebuilt at each volume
