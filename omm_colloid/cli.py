@@ -380,6 +380,9 @@ def _parse_resume(args, parser):
     from .protocol import (CHECKPOINT_JSON, KILLED_BEFORE_CHECKPOINT, damage_reason,
                            resume_problem)
     out = args.resume
+    if not os.path.isdir(out):   # (it had said "holds no readable final.json" of these too)
+        parser.error(f"--resume: {out}: " + ("not a folder (a run's folder holds its final.json)"
+                                             if os.path.exists(out) else "no such folder"))
     try:
         fin = read_final(out, strict=True)
     except ValueError as e:   # there, but not readable

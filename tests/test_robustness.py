@@ -263,7 +263,13 @@ def test_a_resumed_run_killed_hard_resumes_again_from_its_checkpoint(tmp_path):
 
 def test_resume_refuses_a_completed_or_missing_run(tmp_path):
     p = _cli("dry", "--resume", "nowhere", cwd=tmp_path)
-    assert p.returncode == 2 and "--resume" in p.stderr.splitlines()[-1]
+    assert p.returncode == 2 and "--resume: nowhere: no such folder" in p.stderr.splitlines()[-1]
+    (tmp_path / "a-file").write_text("x")   # (both had been "holds no readable final.json")
+    p = _cli("dry", "--resume", "a-file", cwd=tmp_path)
+    assert p.returncode == 2 and "--resume: a-file: not a folder" in p.stderr.splitlines()[-1]
+    (tmp_path / "empty").mkdir()
+    p = _cli("dry", "--resume", "empty", cwd=tmp_path)
+    assert p.returncode == 2 and "empty holds no readable final.json" in p.stderr
     assert _cli("dry", "-n", "3", "--out", "done", "--quiet", cwd=tmp_path).returncode == 0
     p = _cli("dry", "--resume", "done", cwd=tmp_path)
     assert p.returncode == 2 and "not an interrupted run" in p.stderr
