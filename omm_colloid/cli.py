@@ -506,6 +506,7 @@ def moment_text(x):
 
 def _cmd_dry(args, parser):
     import signal
+    _loading(["omm_colloid.protocol"])   # (SciPy)
     from .protocol import dry, off_droplet_summary
 
     from .protocol import recorded_cap
@@ -689,7 +690,23 @@ def quiet_pipe(func, *args, resumes=None):
         return 128 + signum
 
 
+def _loading(names):
+    """Import the modules ``names`` with SIGINT and SIGTERM noted, not acted on, then raise
+    KeyboardInterrupt(signal) for the one noted, if any: raised inside an import, the
+    interrupt could be lost (in a weakref callback of the import machinery: "Exception
+    ignored", and the command went on) or come as ImportError (an extension's
+    initialisation). A second Ctrl-C later still stops at once
+    (:class:`~omm_colloid.signals.deferred_signals`)."""
+    from .signals import deferred_signals
+    with deferred_signals() as loading:
+        for name in names:
+            importlib.import_module(name)
+    if loading.signum is not None:
+        raise KeyboardInterrupt(loading.signum)
+
+
 def _parse_args(argv):
+    _loading(COMMAND_MODULES)   # (NumPy, OpenMM)
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:   # named by the subcommand's parser: "omm-colloid dry: error: ..."

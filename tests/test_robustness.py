@@ -1584,7 +1584,8 @@ def test_a_stop_signal_while_the_modules_load_is_one_line(monkeypatch, capsys):
     modules (NumPy, OpenMM) or ``dry`` imports SciPy, whose extension's initialisation turns
     the interrupt into ImportError("initialization failed"): one line and 128 + the signal,
     as later in the run. Both had been tracebacks (the second with exit 1). An ImportError
-    of another cause is still raised."""
+    of another cause is still raised. The imports run with the signals deferred, so that one
+    is not lost in a callback of the import machinery."""
     from omm_colloid import cli
 
     def stopped():
@@ -1607,3 +1608,22 @@ def test_a_stop_signal_while_the_modules_load_is_one_line(monkeypatch, capsys):
         raise ImportError("no module named nothing")
     with pytest.raises(ImportError, match="no module named nothing"):
         cli.quiet_pipe(missing)
+    # a signal while the import machinery runs a weakref callback: raised there, the
+    # interrupt was "Exception ignored" and the command went on (here: to its exit 2)
+    import importlib
+    import weakref
+    monkeypatch.undo()
+    real = importlib.import_module
+
+    def loading(name, *args):
+        class Lock:
+            pass
+        lock = Lock()
+        ref = weakref.ref(lock, lambda _: os.kill(os.getpid(), signal.SIGTERM))
+        del lock
+        monkeypatch.setattr(importlib, "import_module", real)
+        return ref and real(name, *args)
+    monkeypatch.setattr(importlib, "import_module", loading)
+    assert cli.main(["dry", "--resume", "nowhere"]) == 128 + signal.SIGTERM
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.endswith("interrupted (SIGTERM)")
