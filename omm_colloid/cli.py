@@ -475,10 +475,16 @@ def _how_to_go_on(out):
     """What the user can do with the interrupted run in ``out``: resume it from its
     checkpoint, or, where none was written (no step done), start it again."""
     from .output import read_final
-    from .protocol import CHECKPOINT_JSON
+    from .protocol import CHECKPOINT_JSON, ended_at_cap, recorded_cap
+    fin = read_final(out) or {}
     if os.path.exists(os.path.join(out, CHECKPOINT_JSON)):
+        if ended_at_cap(fin):   # stopped as it began to go on past its cap: still at it
+            cap = recorded_cap(fin)   # (--resume DIR alone is refused there)
+            return (f"the run there still stops at its cap of {cap} volume steps: the same "
+                    f"command again, or omm-colloid dry --resume {shlex.quote(out)} "
+                    f"--max-steps K with K above {cap}, continues it")
         return f"continue with: omm-colloid dry --resume {shlex.quote(out)}"
-    if (read_final(out) or {}).get("status") in ("completed", "failed"):
+    if fin.get("status") in ("completed", "failed"):
         return ("the run had ended (final.json), only its final Hessian check was cut "
                 "short (stability: null)")
     return ("no step was checkpointed, so there is nothing to resume: the same command with "

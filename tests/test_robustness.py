@@ -514,6 +514,37 @@ def test_the_commands_the_lines_name_are_quoted_for_the_shell(tmp_path, monkeypa
     assert e.value.code == 2 and "--resume 'my cap' --max-steps K with K above 5" in line, line
 
 
+def test_a_stop_as_a_capped_run_begins_to_go_on_names_a_larger_cap(tmp_path, monkeypatch,
+                                                                     capsys):
+    """A run stopped at its cap, whose continuation (its command with a larger --max-steps,
+    or ``--resume DIR --max-steps K``) is stopped by Ctrl-C before its first step (the
+    engine being built): the line names what continues it, the same command again or
+    ``--resume DIR --max-steps K``; it had said ``continue with: omm-colloid dry --resume
+    DIR``, which is refused at the cap. That command then goes on as a straight run."""
+    from omm_colloid import protocol
+    from omm_colloid.cli import main
+    monkeypatch.chdir(tmp_path)
+    assert main(["dry", "-n", "4", "--out", "cap", "--max-steps", "20", "--quiet"]) == 1
+    before = {f.name: f.read_bytes() for f in (tmp_path / "cap").iterdir()}
+    capsys.readouterr()
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt(signal.SIGINT)
+    with monkeypatch.context() as m:
+        m.setattr(protocol, "make_backend", stopped)
+        for argv in (["dry", "-n", "4", "--out", "cap", "--max-steps", "40", "--quiet"],
+                     ["dry", "--resume", "cap", "--max-steps", "40", "--quiet"]):
+            assert main(argv) == 130
+            line = capsys.readouterr().err.strip().splitlines()[-1]
+            assert line.endswith("the run there still stops at its cap of 20 volume steps: "
+                                 "the same command again, or omm-colloid dry --resume cap "
+                                 "--max-steps K with K above 20, continues it"), line
+            assert {f.name: f.read_bytes() for f in (tmp_path / "cap").iterdir()} == before
+    assert main(["dry", "--resume", "cap", "--max-steps", "20000", "--quiet"]) == 0
+    assert main(["dry", "-n", "4", "--out", "straight", "--quiet"]) == 0
+    assert _rows(tmp_path / "cap" / "frames.csv") == _rows(tmp_path / "straight" / "frames.csv")
+
+
 def test_a_resumed_run_on_the_cpu_platform_repeats_the_uninterrupted_one(tmp_path):
     """N = 210 runs on the CPU platform (auto above 200), whose forces depend on the
     Context's history (neighbour list, atom order): its Context is rebuilt at each volume
