@@ -415,8 +415,12 @@ def _parse_resume(args, parser):
                          else f"--max-steps: not an integer: {args.max_steps!r}")
         cap = recorded_cap(fin)
         if cap is not None and k <= cap:
+            from .protocol import ended_at_cap
+            alone = ("" if ended_at_cap(fin) else
+                     f", or leave it out: --resume {shlex.quote(out)} goes on with its own cap")
             parser.error(f"--max-steps {k}: the run in {out} has the cap {cap} (--max-steps "
-                         f"{cap}); with --resume, --max-steps raises it: give more than {cap}")
+                         f"{cap}); with --resume, --max-steps raises it: give more than "
+                         f"{cap}{alone}")
         settings = replace(settings, max_steps=k)
     return colloids, settings, out
 

@@ -590,6 +590,22 @@ def test_a_resumed_run_may_raise_its_cap_but_not_lower_it(tmp_path):
     assert json.loads((capped / "final.json").read_text())["parameters"]["max_steps"] == 60
 
 
+def test_resume_with_its_own_cap_says_that_resume_alone_goes_on(tmp_path, capsys):
+    """dry --resume DIR --max-steps K with K the cap of an interrupted run (not one stopped
+    at it) is refused, the line saying that --resume DIR alone goes on; a capped run's line
+    does not offer that (it needs a larger cap)."""
+    from omm_colloid.cli import main
+    out = _interrupted_n4(tmp_path / "cut")    # (max_steps 20000)
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    with pytest.raises(SystemExit) as e:
+        main(["dry", "--resume", str(out), "--max-steps", "20000"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(lines) == 1, lines
+    assert (f"give more than 20000, or leave it out: --resume {out} goes on with its own cap"
+            in lines[0]), lines
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+
+
 def _relative_steps(run):
     with open(run / "frames.csv") as fh:
         v = np.array([float(row["volume"]) for row in csv.DictReader(fh)])
