@@ -344,6 +344,9 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar):
     # first, so the last runs to finish are short ones and no worker idles long at the
     # end of a sweep over N.
     todo.sort(key=lambda j: -j["n"])
+    # absolute: a worker of a --scheduler cluster has a working folder of its own, in which
+    # a relative --out had put the runs (and looked for the stop file)
+    out = os.path.abspath(out)
     stop_path = _stop_path(out)
     futures = [client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
                              stop_path, pure=False, priority=j["n"]) for j in todo]

@@ -247,6 +247,24 @@ def test_sweep_records_a_failing_run(tmp_path):
     assert set(read_results(str(tmp_path / "s" / "results.csv"))) == set(by_key)
 
 
+def test_a_relative_out_is_the_sweep_s_folder_on_workers_elsewhere(tmp_path, monkeypatch):
+    """A relative ``--out`` with workers whose working folder is another (those of a
+    ``--scheduler`` cluster): the runs go to ``out/runs`` all the same (they had been written
+    under the workers' own folder, beside a results.csv that named them)."""
+    from distributed import Client, LocalCluster
+    (tmp_path / "here").mkdir()
+    (tmp_path / "there").mkdir()
+    monkeypatch.chdir(tmp_path / "here")
+    jobs = make_jobs([3], [90.0], [0])
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        client.run(os.chdir, str(tmp_path / "there"))
+        rows = run_sweep(jobs, "s", client=client)
+    assert rows[0]["status"] == "completed", rows
+    assert (tmp_path / "here" / "s" / "runs" / jobs[0]["key"] / "final.json").is_file()
+    assert not (tmp_path / "there" / "s").exists()
+
+
 def test_sweep_runs_largest_n_first(tmp_path):
     """On one worker the runs finish in order of decreasing N (the costly ones start first)."""
     from distributed import Client
