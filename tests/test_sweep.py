@@ -160,6 +160,35 @@ def test_a_sweep_leaves_a_run_that_another_process_dries(tmp_path):
     assert sorted(os.listdir(run_dir)) == ["final.json"]
 
 
+def test_a_second_sweep_into_a_folder_a_live_sweep_holds_is_refused(tmp_path):
+    """Two sweeps at once into one --out had both run the runs neither had recorded yet (one
+    deleting the other's finished run to dry it again), and the last to end rewrote
+    results.csv with its own rows only: finished runs lost their rows. The running sweep
+    holds runs/.running (pid, host); another is refused while that process lives, and one
+    left by a killed sweep is taken over."""
+    import platform
+    out = tmp_path / "s"
+    (out / "runs").mkdir(parents=True)
+    (out / "results.csv").write_text(",".join(RESULT_COLUMNS) + "\n")
+    lock = out / "runs" / ".running"
+    jobs = make_jobs([3], [90.0], [0])
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        lock.write_text(json.dumps({"status": "running",
+                                    "running": {"pid": other.pid, "host": platform.node()}}))
+        with pytest.raises(ValueError, match=f"another sweep is running in it \\(pid "
+                                             f"{other.pid}"):
+            run_sweep(jobs, str(out), workers=1)
+    finally:
+        other.kill()
+        other.wait()
+    assert lock.exists() and not (out / "runs" / jobs[0]["key"]).exists()
+    assert not (out / "sweep.json").exists()
+    rows = run_sweep(jobs, str(out), workers=1)   # its process is gone: a stale file
+    assert [r["status"] for r in rows] == ["completed"]
+    assert not lock.exists() and set(read_results(str(out / "results.csv"))) == {jobs[0]["key"]}
+
+
 def test_a_full_disk_is_not_recorded_as_the_run_s_failure(tmp_path, monkeypatch):
     """A run whose files cannot be written for a full disk (ENOSPC) is left unrecorded
     ("interrupted"), so that the same sweep with space freed resumes it; it had been kept as
