@@ -120,9 +120,10 @@ class EngineStop(RuntimeError):
 
 
 class CheckpointDamaged(ValueError):
-    """``dry(resume=True)`` on a folder whose checkpoint.json or frames.csv is damaged or
-    not the run's (one line; every file left as it was). ``omm-colloid dry --resume`` reports
-    it; a sweep or ``paper``, which own their run folders, start such a run afresh."""
+    """``dry(resume=True)`` on a folder whose checkpoint.json, frames.csv or trajectory.dcd is
+    damaged or not the run's (one line; every file left as it was). ``omm-colloid dry
+    --resume`` reports it; a sweep or ``paper``, which own their run folders, start such a run
+    afresh."""
 
 
 class EngineEnd(RuntimeError):
@@ -1304,7 +1305,12 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
                              f"cap of {max_steps} volume steps (max_steps): nothing to continue")
         t0 -= ck.get("wall_s", 0.0)
         start_record = ck.get("start")   # a run begun with start= keeps the record
-        writer = RunWriter(out_dir, backend.topology, pos, append=True, keep_frames=len(frames))
+        try:   # a DCD cut short or gone: damaged as well (a sweep or paper starts afresh)
+            writer = RunWriter(out_dir, backend.topology, pos, append=True,
+                               keep_frames=len(frames))
+        except (ValueError, FileNotFoundError) as e:   # (a header cut short too)
+            raise CheckpointDamaged(f"cannot resume: trajectory.dcd is damaged or not this "
+                                    f"run's ({damage_reason(e)})") from None
         stale = os.path.join(out_dir, "analysis.csv")  # of the frames before: the run adds more
         if os.path.isfile(stale):
             os.unlink(stale)

@@ -233,6 +233,39 @@ def test_a_damaged_checkpoint_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path
     assert float(row["second_moment"]) == dry(col, DryingSettings(seed=0)).second_moment
 
 
+@pytest.mark.parametrize("damage", ["cut", "deleted", "header"])
+def test_a_damaged_dcd_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path, damage):
+    """A stopped run whose trajectory.dcd was cut short, deleted or cut inside its header is
+    dried again from the start, as one with a damaged checkpoint (it had been recorded as
+    failed for good, "the DCD file holds 3 whole frames, fewer than the 40 to keep"; in
+    ``paper`` a traceback that the same command met again)."""
+    from omm_colloid.protocol import CheckpointDamaged, DryingSettings, dry
+    from omm_colloid.sweep import job_colloids, run_one
+    job = make_jobs([4], [90.0], [0])[0]
+    run_dir = tmp_path / job["key"]
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 40
+    col = job_colloids(job)
+    assert dry(col, DryingSettings(seed=0), out_dir=str(run_dir),
+               should_stop=stop).status == "interrupted"
+    dcd = run_dir / "trajectory.dcd"
+    if damage == "deleted":
+        dcd.unlink()
+    else:
+        with open(dcd, "r+b") as fh:
+            fh.truncate(10 if damage == "header" else 500)
+    before = {f: (run_dir / f).read_bytes() for f in os.listdir(run_dir)}
+    with pytest.raises(CheckpointDamaged, match="trajectory.dcd is damaged"):
+        dry(col, DryingSettings(seed=0), out_dir=str(run_dir), resume=True)
+    assert {f: (run_dir / f).read_bytes() for f in os.listdir(run_dir)} == before
+    row = run_one(job, str(run_dir))
+    assert row["status"] == "completed", row
+    assert float(row["second_moment"]) == dry(col, DryingSettings(seed=0)).second_moment
+
+
 def test_a_resumed_run_s_row_has_its_whole_wall_time(tmp_path):
     """results.csv's wall_s is final.json's: a run that a stopped sweep left and the next one
     resumed gets the time of all its parts (it had been the resumed part's only, less than
