@@ -374,10 +374,11 @@ def local_cluster(workers, platform="auto"):
                             dashboard_address=None, env=env, preload=[__name__])
 
 
-def _run_jobs(client, todo, out, settings, rows, res_path, bar):
+def _run_jobs(client, todo, out, settings, rows, res_path, bar, keys=None):
     """Submit ``todo`` to ``client`` and append each run's row to ``res_path`` (and ``rows``)
     as it finishes; a task that is lost is recorded as failed, a run that a stop interrupted
-    is not recorded (the next sweep resumes it).
+    is not recorded (the next sweep resumes it). ``keys``: the runs of this sweep, those
+    whose failures the progress bar counts (all of ``rows`` where None).
 
     Ctrl-C or SIGTERM (KeyboardInterrupt here): :data:`STOP_FILE` is written, so every run
     ends after its current step with its checkpoint and no waiting run starts; the rows of
@@ -401,7 +402,7 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar):
         while left:
             try:
                 for fut in as_completed(list(left)):
-                    _record(fut, by_future[fut], rows, w, fh, bar)
+                    _record(fut, by_future[fut], rows, w, fh, bar, keys)
                     left.discard(fut)
             except KeyboardInterrupt as e:
                 if stopping is not None:
@@ -418,7 +419,7 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar):
         raise stopping
 
 
-def _record(fut, job, rows, w, fh, bar):
+def _record(fut, job, rows, w, fh, bar, keys=None):
     """The row of a finished task, appended to results.csv (not for an interrupted run)."""
     try:
         row = fut.result()
@@ -433,7 +434,9 @@ def _record(fut, job, rows, w, fh, bar):
     w.writerow(row)
     fh.flush()
     if bar is not None:
-        failed = sum(r["status"] != "completed" for r in rows.values())
+        # this sweep's runs, as the bar's count: not the failures of another grid's rows
+        failed = sum(r["status"] != "completed" for k, r in rows.items()
+                     if keys is None or k in keys)
         bar.set_postfix(failed=failed, refresh=False)
         bar.update(1)
 
@@ -514,7 +517,8 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
                            file=sys.stderr, desc="sweep")
             from .signals import interrupt_once
             with interrupt_once():
-                _run_jobs(client, todo, out, settings, rows, res_path, bar)
+                _run_jobs(client, todo, out, settings, rows, res_path, bar,
+                          {j["key"] for j in jobs})
         ended = True
     finally:
         if bar is not None:

@@ -327,6 +327,23 @@ def test_a_relative_out_is_the_sweep_s_folder_on_workers_elsewhere(tmp_path, mon
     assert not (tmp_path / "there" / "s").exists()
 
 
+def test_the_progress_bar_counts_the_failures_of_this_sweep_s_runs(tmp_path, capsys):
+    """A folder whose results.csv holds a failed run of another grid: the bar of a sweep whose
+    one run completes ends at failed=0 (it had counted every row's, "1/1 failed=1" above the
+    closing line's "0 failed")."""
+    out = tmp_path / "s"
+    out.mkdir()
+    with open(out / "results.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerow({"key": "n9-theta90-ratio1-seed0", "n": 9, "contact_angle": 90.0,
+                    "radii_ratio": 1.0, "seed": 0, "status": "failed", "wall_s": 1.0})
+    rows = run_sweep(make_jobs([3], [90.0], [0]), str(out), workers=1, progress=True)
+    assert [r["status"] for r in rows] == ["completed", "failed"]   # (N = 3, N = 9)
+    err = capsys.readouterr().err
+    assert "failed=" in err and err.rsplit("failed=", 1)[1].startswith("0"), err[-300:]
+
+
 def test_sweep_runs_largest_n_first(tmp_path):
     """On one worker the runs finish in order of decreasing N (the costly ones start first)."""
     from distributed import Client
