@@ -77,7 +77,7 @@ def register(sub):
 
 def _cmd_paper(args, parser):
     from dataclasses import replace
-    from .output import check_out_dir, own_folder_problem
+    from .output import FolderLock, check_out_dir, own_folder_problem
     from .paper import PAPER_MARKER, PaperConfig, reproduce
     from .protocol import ENGINES
 
@@ -122,8 +122,14 @@ def _cmd_paper(args, parser):
         check_out_dir(args.out, args.overwrite or again)
     except ValueError as e:
         parser.error(str(e))
-    summary = reproduce(args.out, c, workers=args.workers or os.cpu_count() or 1,
-                        progress=not args.quiet)
+    with FolderLock() as lock:   # a second paper into args.out at once: one line, exit 2
+        try:
+            lock.hold(args.out)
+        except ValueError:
+            parser.error(f"--out {args.out}: another omm-colloid paper is running in it (it "
+                         "holds the folder's lock): wait for it to end, or give another --out")
+        summary = reproduce(args.out, c, workers=args.workers or os.cpu_count() or 1,
+                            progress=not args.quiet)
     f3, f5 = summary["fig3"], summary["fig5"]
     print(f"omm-colloid paper: {summary['n_jobs']} jobs in {summary['wall_s']:.0f} s "
           f"({summary['workers']} workers) -> {os.path.join(args.out, 'REPORT.md')}\n"

@@ -119,6 +119,25 @@ def test_paper_takes_up_its_own_earlier_folder(tmp_path, monkeypatch, capsys):
     assert main(["paper", "--out", str(tmp_path), "--quick"]) == 0 and calls == [str(tmp_path)]
 
 
+def test_a_second_paper_into_a_folder_in_use_is_one_line(tmp_path, monkeypatch, capsys):
+    """paper holds its --out's lock (output.FolderLock) while it reproduces: a second one
+    into the same folder at once is refused in one line, exit 2, nothing run or changed; two
+    at once had both ended in a traceback (each run folder's own lock refusing the other)."""
+    from omm_colloid import paper
+    from omm_colloid.output import FolderLock
+    calls = []
+    monkeypatch.setattr(paper, "reproduce", lambda out, *a, **k: calls.append(out))
+    (tmp_path / paper.PAPER_MARKER).write_text("{}")
+    with FolderLock() as other:          # as the first paper holds it
+        other.hold(str(tmp_path))
+        with pytest.raises(SystemExit) as e:
+            main(["paper", "--out", str(tmp_path), "--quick"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(lines) == 1 and not calls, lines
+    assert "another omm-colloid paper is running in it" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [paper.PAPER_MARKER]
+
+
 def test_paper_rejects_bad_options(tmp_path, capsys):
     from omm_colloid import paper
     for argv, msg in ((["--fig5-engine", "nope"], "--fig5-engine"),
