@@ -16,6 +16,7 @@ import platform
 import struct
 import tempfile
 import time
+import weakref
 
 import numpy as np
 from openmm import app, unit
@@ -155,8 +156,11 @@ class FolderLock:
     it has started; two ``dry --resume DIR`` given at once had both passed that check and
     both appended their frames (frames.csv twice as long, a DCD no reader opens), both
     ending "completed". A context manager, whose exit lets go of every folder :meth:`hold`
-    took. Where ``fcntl`` is missing (Windows) or a filesystem refuses locks, nothing is
-    locked."""
+    took. A process forked while a lock is held (``paper``'s pool workers) closes its copy
+    of the descriptor at once (:func:`os.register_at_fork`), so that it does not keep the
+    folder locked: a pool worker left waiting for ever by a parent killed with SIGKILL had
+    held ``paper``'s --out locked, every later ``paper`` there refused. Where ``fcntl`` is
+    missing (Windows) or a filesystem refuses locks, nothing is locked."""
 
     def __init__(self):
         self._fds = []
@@ -180,6 +184,7 @@ class FolderLock:
                                  "folder's lock): wait for it to end, or stop it") from None
             return
         self._fds.append(fd)
+        _HELD_LOCKS.add(self)
 
     def __enter__(self):
         return self
@@ -187,7 +192,29 @@ class FolderLock:
     def __exit__(self, *exc):
         while self._fds:
             os.close(self._fds.pop())
+        _HELD_LOCKS.discard(self)
         return False
+
+
+#: the :class:`FolderLock` objects holding a folder in this process
+_HELD_LOCKS = weakref.WeakSet()
+
+
+def _let_go_in_child():
+    """In a process just forked: close the copies of the held folders' descriptors (the
+    parent's locks stay held: a flock lasts while any copy of its descriptor is open)."""
+    for lock in list(_HELD_LOCKS):
+        for fd in lock._fds:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        lock._fds.clear()
+    _HELD_LOCKS.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_let_go_in_child)
 
 
 def check_out_dir(path, overwrite):

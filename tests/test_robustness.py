@@ -1626,6 +1626,31 @@ def test_a_second_drying_into_a_folder_being_written_is_refused(tmp_path):
     assert len(_rows(out / "frames.csv")) == _dcd_frames(out)
 
 
+def test_a_process_forked_under_a_folder_lock_does_not_keep_it(tmp_path):
+    """A process forked while a FolderLock is held (paper's pool workers, forked while paper
+    holds its --out) closes its copy of the descriptor: the folder is free once the holder
+    lets go, the child still alive. A pool worker left waiting for ever by a paper killed
+    with SIGKILL had kept the folder locked, every later paper there refused ("another
+    omm-colloid paper is running in it")."""
+    pytest.importorskip("fcntl")
+    from omm_colloid.output import FolderLock
+    r, w = os.pipe()
+    with FolderLock() as lock:
+        lock.hold(str(tmp_path))
+        pid = os.fork()
+        if pid == 0:   # the child: lives until the parent has tried the lock
+            os.close(w)
+            os.read(r, 1)
+            os._exit(0)
+    os.close(r)
+    try:
+        with FolderLock() as again:
+            again.hold(str(tmp_path))   # no ValueError: the child does not hold it
+    finally:
+        os.close(w)
+        os.waitpid(pid, 0)
+
+
 def test_a_stop_signal_while_the_modules_load_is_one_line(monkeypatch, capsys):
     """Ctrl-C or SIGTERM in a command's first second, while the parser imports the commands'
     modules (NumPy, OpenMM) or ``dry`` imports SciPy, whose extension's initialisation turns
