@@ -1635,20 +1635,25 @@ def test_a_process_forked_under_a_folder_lock_does_not_keep_it(tmp_path):
     pytest.importorskip("fcntl")
     from omm_colloid.output import FolderLock
     r, w = os.pipe()
+    ready_r, ready_w = os.pipe()
     with FolderLock() as lock:
         lock.hold(str(tmp_path))
         pid = os.fork()
         if pid == 0:   # the child: lives until the parent has tried the lock
             os.close(w)
+            os.write(ready_w, b"1")   # (its fork handlers have run)
             os.read(r, 1)
             os._exit(0)
     os.close(r)
     try:
+        assert os.read(ready_r, 1) == b"1"
         with FolderLock() as again:
             again.hold(str(tmp_path))   # no ValueError: the child does not hold it
     finally:
         os.close(w)
         os.waitpid(pid, 0)
+        os.close(ready_r)
+        os.close(ready_w)
 
 
 def test_a_stop_signal_while_the_modules_load_is_one_line(monkeypatch, capsys):
