@@ -24,7 +24,7 @@ from openmm import app, unit
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
            "json_text", "json_object", "check_out_dir", "out_dir_problem", "folders_to_make",
            "remove_made_folders", "read_final", "final_spheres_problem", "read_frame_rows",
-           "UNENDED", "FolderLock"]
+           "UNENDED", "FolderLock", "FolderBusy"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
@@ -148,6 +148,11 @@ def still_running(fin):
     return True
 
 
+class FolderBusy(ValueError):
+    """:meth:`FolderLock.hold` on a folder that another drying holds (one line): the caller
+    may wait and try again (a sweep leaves the run unrecorded), not a failure of the run."""
+
+
 class FolderLock:
     """The run folders a drying writes into, each locked while it does (``fcntl.flock`` on
     the folder, exclusive, let go when the drying ends or its process dies, SIGKILL too): a
@@ -166,7 +171,8 @@ class FolderLock:
         self._fds = []
 
     def hold(self, path):
-        """Lock the folder ``path``; ValueError (one line) while another drying holds it."""
+        """Lock the folder ``path``; :class:`FolderBusy` (a ValueError, one line) while
+        another drying holds it."""
         try:
             import fcntl
         except ImportError:
@@ -180,7 +186,7 @@ class FolderLock:
         except OSError as e:
             os.close(fd)
             if isinstance(e, BlockingIOError):
-                raise ValueError(f"another drying is writing into {path} (it holds the "
+                raise FolderBusy(f"another drying is writing into {path} (it holds the "
                                  "folder's lock): wait for it to end, or stop it") from None
             return
         self._fds.append(fd)

@@ -39,8 +39,9 @@ import sys
 import threading
 import time
 
-from .output import (atomic_write_text, json_object, json_text, out_dir_problem,
-                     own_folder_problem, read_final, still_running, write_json)
+from .output import (FolderBusy, FolderLock, atomic_write_text, json_object, json_text,
+                     out_dir_problem, own_folder_problem, read_final, still_running,
+                     write_json)
 from .ranges import number_tag, parse_float, parse_int, parse_list, parse_range as _parse_range
 from .signals import deferred_signals
 
@@ -156,6 +157,20 @@ def _resumable(run_dir, fin, colloids, s):
     return bool(fin) and same_run(fin, colloids, s) and resume_problem(run_dir, fin) is None
 
 
+#: the end reason of a run whose folder another drying holds (:class:`~.output.FolderLock`)
+_BUSY = "its folder is being written by another drying (it holds the folder's lock)"
+
+
+def _folder_busy(run_dir):
+    """Whether another drying holds ``run_dir``'s lock (:class:`~.output.FolderLock`) now."""
+    try:
+        with FolderLock() as probe:
+            probe.hold(run_dir)
+    except FolderBusy:
+        return True
+    return False
+
+
 def run_one(job, run_dir, settings=None, stop_path=None):
     """Dry one job into ``run_dir`` and return its results.csv row.
 
@@ -168,7 +183,9 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     it), once ``stop_path`` exists or the worker got SIGTERM; it does not start then. Never
     raises for a failing run: an exception becomes status ``failed``, except a full disk
     (ENOSPC, EDQUOT), which the run did not cause: "interrupted", so that the next sweep,
-    with space freed, resumes it instead of keeping it as failed.
+    with space freed, resumes it instead of keeping it as failed. A folder that another
+    drying writes into (final.json "running" in a live process, or its lock held:
+    :class:`~omm_colloid.output.FolderLock`) is neither emptied nor run: "interrupted" too.
     """
     from .protocol import CheckpointDamaged, DryingSettings, dry, still_running
     t0 = time.time()
@@ -189,6 +206,9 @@ def run_one(job, run_dir, settings=None, stop_path=None):
             row.update(status="interrupted", end_reason="still running in another process "
                        f"(pid {fin['running']['pid']})", wall_s=time.time() - t0)
             return row
+        if _folder_busy(run_dir):   # (before "running" is written: its lock, not deleted)
+            row.update(status="interrupted", end_reason=_BUSY, wall_s=time.time() - t0)
+            return row
         def afresh():   # another run, or one stopped inside a step: the folder emptied
             if os.path.isdir(run_dir):
                 shutil.rmtree(run_dir)
@@ -208,6 +228,9 @@ def run_one(job, run_dir, settings=None, stop_path=None):
                    critical_min_angle_deg=c.get("min_angle_deg"), n_frames=len(r.frames),
                    message=r.message, wall_s=r.wall_s)
     except Exception as e:  # recorded, the sweep goes on
+        if isinstance(e, FolderBusy):   # another drying took the folder meanwhile: not ours
+            row.update(status="interrupted", end_reason=_BUSY, wall_s=time.time() - t0)
+            return row
         if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
             # a full disk is not the run's result: not recorded, the next sweep resumes it
             row.update(status="interrupted", end_reason="its files could not be written "

@@ -160,6 +160,40 @@ def test_a_sweep_leaves_a_run_that_another_process_dries(tmp_path):
     assert sorted(os.listdir(run_dir)) == ["final.json"]
 
 
+def test_a_sweep_leaves_a_run_folder_whose_lock_another_drying_holds(tmp_path):
+    """A run folder that another drying holds (its FolderLock, taken before final.json says
+    "running": a resume reading its checkpoint, an engine being built) is neither emptied
+    nor run, and not recorded as failed: the row is left out ("interrupted"), as for a
+    final.json "running". The folder of another run had been deleted and dried over (the
+    lock on the deleted folder holding nothing), and a resumable one recorded "failed" for
+    good (the drying's ValueError "another drying is writing into ...")."""
+    pytest.importorskip("fcntl")
+    from omm_colloid.output import FolderLock
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.sweep import run_one
+    job = make_jobs([4], [90.0], [0])[0]
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "frames.csv").write_text("another run's\n")
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 20
+    mine = tmp_path / "mine"
+    assert dry(job_colloids(job), DryingSettings(seed=0), out_dir=str(mine),
+               should_stop=stop).status == "interrupted"
+    for run_dir in (other, mine):   # not this run's (emptied, afresh) / resumable
+        before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+        with FolderLock() as lock:
+            lock.hold(str(run_dir))
+            row = run_one(job, str(run_dir))
+        assert row["status"] == "interrupted", row
+        assert "being written by another drying" in row["end_reason"]
+        assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before
+    assert run_one(job, str(mine))["status"] == "completed"   # let go: it resumes
+
+
 def test_a_second_sweep_into_a_folder_a_live_sweep_holds_is_refused(tmp_path):
     """Two sweeps at once into one --out had both run the runs neither had recorded yet (one
     deleting the other's finished run to dry it again), and the last to end rewrote
