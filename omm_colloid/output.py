@@ -444,6 +444,14 @@ class RunWriter:
         if not append:
             self._write_topology(first_positions)
         self._dcd_fh = open(self.paths["trajectory"], "r+b" if append else "wb")
+        try:
+            self._init_files(topology, append, keep_frames)
+        except BaseException:   # (a DCD refused: not left open while the error is handled,
+            self._dcd_fh.close()   # where a sweep or paper deletes the folder to start afresh)
+            raise
+
+    def _init_files(self, topology, append, keep_frames):
+        """The DCD writer on the open trajectory, and frames.csv (see :meth:`__init__`)."""
         self._dcd = DCDWriter(self._dcd_fh, topology.getNumAtoms(), append=append,
                               keep_frames=keep_frames)
         if append:

@@ -335,6 +335,40 @@ def test_a_dcd_header_cut_short_is_refused_in_one_line(tmp_path):
         assert path.read_bytes() == whole[:size]
 
 
+def test_a_damaged_dcd_on_resume_is_not_left_open(tmp_path):
+    """dry(resume=True) on a trajectory.dcd cut short is CheckpointDamaged, the DCD closed
+    while that is handled: a sweep or paper then deletes the folder to dry it afresh (on
+    Windows an open file cannot be deleted: the run had been failed after all). RunWriter
+    had left the file open, held by the error's context until it was collected."""
+    from omm_colloid.protocol import CheckpointDamaged
+    out = tmp_path / "r"
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 20
+    assert dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out),
+               should_stop=stop).status == "interrupted"
+    with open(out / "trajectory.dcd", "r+b") as fh:
+        fh.truncate(500)
+    with pytest.raises(CheckpointDamaged, match="trajectory.dcd") as e:
+        dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out), resume=True)
+    if os.path.isdir("/proc/self/fd"):   # (Linux: this process's open files)
+        opened = []
+        for fd in os.listdir("/proc/self/fd"):
+            try:
+                opened.append(os.readlink(f"/proc/self/fd/{fd}"))
+            except OSError:
+                pass
+        assert str(out / "trajectory.dcd") not in opened, e.value
+    import gc
+    import warnings
+    del e
+    with warnings.catch_warnings():   # nothing left to close at collection either
+        warnings.simplefilter("error", ResourceWarning)
+        gc.collect()
+
+
 def test_a_stop_in_the_final_hessian_check_still_writes_final_json(tmp_path, monkeypatch):
     """A second Ctrl-C during the Hessian check of a completed run: final.json says
     "completed" with every frame (before: "running" and 0 frames), then the interrupt goes on
