@@ -409,12 +409,19 @@ def _run_radii(fin, u):
 def topology_radii(atoms):
     """The sphere radii (a) that ``dry``'s ``topology.pdb`` holds in its B-factor column
     (radius in Angstrom, ``output.pdb_with_spheres``), read from an MDAnalysis AtomGroup, or
-    None where the column is missing or any value is not such a radius (rounded by more than
+    None where the atoms are not this package's spheres (atom ``QC`` in residue ``COL``,
+    ``system.make_topology``: another program's B-factors are no radii), the column is
+    missing or any value is not such a radius (rounded by more than
     ``output.PDB_FIELD_ERROR``: zeros, as other PDB writers and older runs leave it; spheres
     below 0.005 a are too coarse, above 1e4 a do not fit)."""
+    from .system import ATOM, RESIDUE
     try:
+        ours = (all(str(x) == ATOM for x in atoms.names)
+                and all(str(x) == RESIDUE for x in atoms.resnames))
         beta = np.asarray(atoms.tempfactors, dtype=float)
-    except AttributeError:       # a topology without the column
+    except AttributeError:       # a topology without names or the column
+        return None
+    if not ours:
         return None
     if len(beta) and all(pdb_field_error(b) <= PDB_FIELD_ERROR for b in beta):
         return beta / 10.0

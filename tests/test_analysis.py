@@ -177,6 +177,12 @@ def test_analysis_classes_take_the_radii_of_dry_s_topology_by_default(tmp_path):
     bare.add_TopologyAttr("tempfactors", [0.0] * 4)   # zeros: no radii either
     assert topology_radii(bare.atoms) is None
     assert list(Contacts(bare.atoms).run().results.n_contacts) == [6]
+    bare.add_TopologyAttr("names", ["QC"] * 4)      # another program's B-factors: no radii
+    bare.add_TopologyAttr("resnames", ["ALA"])
+    bare.atoms.tempfactors = [25.37] * 4
+    assert topology_radii(bare.atoms) is None
+    bare.residues.resnames = ["COL"]                 # this package's spheres: radii
+    np.testing.assert_allclose(topology_radii(bare.atoms), [2.537] * 4)
 
 
 def test_angular_packing_of_octahedron():
