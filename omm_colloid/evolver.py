@@ -212,6 +212,16 @@ EVOLVER_DEFAULTS = {
     "start_coverage": None,  # start coverage (None: the settings')
 }
 
+#: the options of :data:`EVOLVER_DEFAULTS` that are lengths (a) or forces (gamma_D a), 1, and
+#: energies (gamma_D a^2), 2: set for spheres of radius 1 a, a run applies them times L and
+#: L^2, L the smallest radius (``protocol.length_scale``), as ``protocol.scaled_settings`` the
+#: settings', so that spheres of radius s dry as a copy of those of radius 1 scaled by s (taken
+#: as given, spheres of 0.01 a were let go of at the start: a contact line of 0.007 a is below
+#: detach_radius 0.02 a)
+SCALED_OPTIONS = {"spacing": 1, "reduced_h": 1, "max_move": 1, "kick": 1, "max_penetration": 1,
+                  "detach_radius": 1, "reduced_gtol": 1, "critical_force": 1,
+                  "eps": 2, "etol": 2, "newton_tol": 2}
+
 #: Options accepted besides EVOLVER_DEFAULTS: the binary's path (else find_evolver's search).
 EVOLVER_EXTRA_OPTIONS = ("binary",)
 #: Options that may be None (what None means: the comments above).
@@ -1139,6 +1149,12 @@ class Backend:
         from .system import make_topology
         given = {**getattr(settings, "engine_options", {}), **(options or {})}
         self.opt = {**EVOLVER_DEFAULTS, **check_options(given)}
+        self.options = dict(self.opt)   # as given, for final.json (and so for --resume)
+        from .protocol import length_scale
+        L = length_scale(colloids)
+        for key, power in SCALED_OPTIONS.items():   # (the run's: SCALED_OPTIONS)
+            if self.opt[key] is not None:
+                self.opt[key] = self.opt[key] * L ** power
         self.end_volume_ratio = self.opt["end_volume_ratio"]
         self.end_closed_contacts = self.opt["end_closed_contacts"]
         self.end_rigid = self.opt["end_rigid"]
@@ -1627,7 +1643,7 @@ class Backend:
 
     def final_extras(self):
         """``{"evolver": ...}`` for final.json: options, binary, Evolver wall time, mesh size."""
-        return {"evolver": {"options": dict(self.opt), "binary": self.binary,
+        return {"evolver": {"options": dict(self.options), "binary": self.binary,
                             "wall_evolver_s": self.wall_evolver,
                             "iterations": self.total_iterations,
                             "unconverged_steps": self.unconverged_steps,

@@ -574,6 +574,25 @@ def test_short_run_writes_the_protocol_files(tmp_path):
 
 
 @needs_evolver
+@pytest.mark.parametrize("scale", [0.01, 100.0])
+def test_spheres_of_another_size_dry_as_a_scaled_copy(tmp_path, scale):
+    """The options in a, gamma_D a and gamma_D a^2 (detach_radius, max_move, etol, eps, ...)
+    apply times the smallest radius L, L and L^2 (evolver.SCALED_OPTIONS), as the settings
+    do: spheres of 0.01 a had been let go of at the start (their contact lines of 0.007 a
+    below detach_radius 0.02 a), and those of 100 a ended 0.6 % off the copy in 3 steps
+    (max_move 0.05 a per round). final.json records the options as given."""
+    opts = {"line_points": 8, "max_steps": 2}
+    one = ev.dry(Colloids.uniform(3, 90.0), DryingSettings(engine="evolver"), options=opts)
+    r = ev.dry(Colloids((scale,) * 3, (90.0,) * 3), DryingSettings(engine="evolver"),
+               out_dir=str(tmp_path), options=opts)
+    assert r.status == one.status and len(r.frames) == len(one.frames) == 3
+    for a, b in zip(r.frames, one.frames):
+        assert a["second_moment"] == pytest.approx(scale ** 2 * b["second_moment"], rel=1e-4)
+    fin = json.load(open(tmp_path / "final.json"))
+    assert fin["evolver"]["options"]["detach_radius"] == ev.EVOLVER_DEFAULTS["detach_radius"]
+
+
+@needs_evolver
 def test_newton_scheme_follows_a_volume_step():
     """After a 5 % volume decrease, the newton scheme (the default until session 11) moves
     the three spheres inward by ~0.03 a to Young's distance d = sqrt(R^2 + a^2) of the
