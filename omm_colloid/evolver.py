@@ -1155,6 +1155,7 @@ class Backend:
         for key, power in SCALED_OPTIONS.items():   # (the run's: SCALED_OPTIONS)
             if self.opt[key] is not None:
                 self.opt[key] = self.opt[key] * L ** power
+        self.critical_steps = self.opt["critical_steps"]
         self.end_volume_ratio = self.opt["end_volume_ratio"]
         self.end_closed_contacts = self.opt["end_closed_contacts"]
         self.end_rigid = self.opt["end_rigid"]

@@ -86,7 +86,9 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 
 #: Optional members of a backend and what :func:`dry` does without them:
 #: ``forces(pos)`` (no Hessian check: ``stability`` None), ``is_critical(pos, state)``
-#: (default: ``max_i |u_i| > critical_tol``), ``end_volume_ratio`` (default: the settings'),
+#: (default: ``max_i |u_i| > critical_tol``), ``critical_steps`` (how many frames in a row
+#: ``is_critical`` needs, default 1: one it reports within that many frames of a given start
+#: is that start's, already jammed), ``end_volume_ratio`` (default: the settings'),
 #: ``end_closed_contacts`` (True: the end test compares shapes with their contacts closed;
 #: default False), ``end_rigid`` (True: the end test fires only on a rigid packing; default
 #: False), ``max_dv`` (largest relative volume step, default none), ``max_steps``
@@ -105,10 +107,10 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: ``set_positions``) keep what the engine holds beyond the positions, in the files named by
 #: ``checkpoint_files`` (removed when the run ends); without them a resumed run starts the
 #: engine afresh from the checkpointed positions.
-BACKEND_HOOKS = ("forces", "is_critical", "end_volume_ratio", "end_closed_contacts", "end_rigid",
-                 "max_dv", "max_steps", "start_coverage", "start_radius", "kicks", "linear_law",
-                 "free_area", "close", "final_extras", "save_failure", "save_state",
-                 "load_state", "checkpoint_files")
+BACKEND_HOOKS = ("forces", "is_critical", "critical_steps", "end_volume_ratio",
+                 "end_closed_contacts", "end_rigid", "max_dv", "max_steps", "start_coverage",
+                 "start_radius", "kicks", "linear_law", "free_area", "close", "final_extras",
+                 "save_failure", "save_state", "load_state", "checkpoint_files")
 
 
 class EngineStop(RuntimeError):
@@ -1505,9 +1507,10 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
                             f"{max_steps - step} are left of max_steps: the run will stop at "
                             "the cap unless another end (liquid gone, linear law invalid) "
                             "comes first (dry --max-steps raises it)", file=sys.stderr)
-                    if row["frame"] == 0 and start_record is not None:
+                    if row["frame"] < hook("critical_steps", 1) and start_record is not None:
                         # a given start already jammed: V_c lies at or above it, not in this
                         # run; the ramp goes on as below V_c, but no critical volume is reported
+                        # (the Evolver's test needs 3 frames: it had reported frame 2's)
                         critical["at_start"] = True
                     if s.stop_at_critical:
                         reason = ("the start is already below the critical volume"

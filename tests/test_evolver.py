@@ -156,6 +156,25 @@ def test_a_start_below_the_critical_volume_keeps_the_spheres_where_they_are():
         b.close()
 
 
+@needs_evolver
+def test_a_start_already_jammed_has_no_critical_volume_of_its_own(tmp_path):
+    """Started from a jammed frame of another run (the OpenMM engine's at 0.8 of its V_c),
+    the run reports no critical volume and start_below_critical, as the OpenMM engine does:
+    the Evolver's jam test needs critical_steps = 3 frames in a row, and the run had reported
+    its frame 2 as V_c."""
+    from omm_colloid.analysis import start_from_run
+    from omm_colloid.protocol import dry as protocol_dry
+    col = Colloids.uniform(4, 90.0)
+    omm = protocol_dry(col, DryingSettings(), out_dir=str(tmp_path / "omm"))
+    k = next(f["frame"] for f in omm.frames if f["volume"] < 0.8 * omm.critical["volume"])
+    start = start_from_run(str(tmp_path / "omm"), 4, frame=k)
+    r = protocol_dry(col, DryingSettings(engine="evolver", engine_options={"max_steps": 3}),
+                     out_dir=str(tmp_path / "ev"), start=start)
+    fin = json.load(open(tmp_path / "ev" / "final.json"))
+    assert len(r.frames) == 4 and r.critical is None and fin["critical"] is None
+    assert fin["start_below_critical"] is True
+
+
 _CUBE = """vertices
 1 0 0 0
 2 1 0 0
