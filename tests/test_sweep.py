@@ -244,12 +244,11 @@ def test_a_full_disk_is_not_recorded_as_the_run_s_failure(tmp_path, monkeypatch)
     assert run_one(job, str(tmp_path / f"r{errno.ENOSPC}"))["status"] == "completed"
 
 
-def test_a_damaged_checkpoint_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path):
-    """The sweep owns its run folders: a stopped run whose checkpoint is damaged is dried
-    again from the start (it had been recorded as failed, for good, with advice to use an
-    option the sweep does not have), to the straight run's result."""
+def _stopped_n4_job(tmp_path):
+    """``(job, run_dir, colloids)``: the sweep's job N = 4, 90 deg, seed 0, dried into its
+    folder under ``tmp_path`` and stopped cleanly after 40 steps (a checkpoint kept)."""
     from omm_colloid.protocol import DryingSettings, dry
-    from omm_colloid.sweep import job_colloids, run_one
+    from omm_colloid.sweep import job_colloids
     job = make_jobs([4], [90.0], [0])[0]
     run_dir = tmp_path / job["key"]
     calls = [0]
@@ -260,6 +259,16 @@ def test_a_damaged_checkpoint_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path
     col = job_colloids(job)
     assert dry(col, DryingSettings(seed=0), out_dir=str(run_dir),
                should_stop=stop).status == "interrupted"
+    return job, run_dir, col
+
+
+def test_a_damaged_checkpoint_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path):
+    """The sweep owns its run folders: a stopped run whose checkpoint is damaged is dried
+    again from the start (it had been recorded as failed, for good, with advice to use an
+    option the sweep does not have), to the straight run's result."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.sweep import run_one
+    job, run_dir, col = _stopped_n4_job(tmp_path)
     ck = json.loads((run_dir / "checkpoint.json").read_text())
     (run_dir / "checkpoint.json").write_text(json.dumps({**ck, "positions": [[0, 0, 0]]}))
     row = run_one(job, str(run_dir))
@@ -274,17 +283,8 @@ def test_a_damaged_dcd_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path, damag
     failed for good, "the DCD file holds 3 whole frames, fewer than the 40 to keep"; in
     ``paper`` a traceback that the same command met again)."""
     from omm_colloid.protocol import CheckpointDamaged, DryingSettings, dry
-    from omm_colloid.sweep import job_colloids, run_one
-    job = make_jobs([4], [90.0], [0])[0]
-    run_dir = tmp_path / job["key"]
-    calls = [0]
-
-    def stop():
-        calls[0] += 1
-        return calls[0] > 40
-    col = job_colloids(job)
-    assert dry(col, DryingSettings(seed=0), out_dir=str(run_dir),
-               should_stop=stop).status == "interrupted"
+    from omm_colloid.sweep import run_one
+    job, run_dir, col = _stopped_n4_job(tmp_path)
     dcd = run_dir / "trajectory.dcd"
     if damage == "deleted":
         dcd.unlink()
