@@ -41,6 +41,22 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def workers_option(text, parser):
+    """``--workers K`` of ``sweep`` and ``paper`` as an int (None where not given): plain
+    digits (:func:`~omm_colloid.ranges.parse_int`; Python's ``int`` had read ``1_0`` as 10),
+    at least 1; else ``parser.error`` (one line, exit 2)."""
+    from .ranges import parse_int
+    if text is None:
+        return None
+    try:
+        workers = parse_int(text)
+    except ValueError:
+        parser.error(f"--workers: not an integer: {text!r}")
+    if workers < 1:
+        parser.error(f"--workers: need at least 1, got {workers}")
+    return workers
+
+
 def version_line():
     """``omm-colloid X (OpenMM Y, NumPy Z, Python W)``: what ``omm-colloid --version`` prints,
     the versions a bug report needs (final.json records them for each run too)."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import sys
 
-from .ranges import parse_int, parse_list, parse_range
+from .ranges import parse_list, parse_range
 
 __all__ = ["register"]
 
@@ -77,17 +77,12 @@ def register(sub):
 
 def _cmd_paper(args, parser):
     from dataclasses import replace
-    from .output import FolderLock, check_out_dir, own_folder_problem
+    from .output import FolderBusy, FolderLock, check_out_dir, own_folder_problem
     from .paper import PAPER_MARKER, PaperConfig, reproduce
     from .protocol import ENGINES
 
-    if args.workers is not None:   # plain digits (Python's int had read 1_0 as 10)
-        try:
-            args.workers = parse_int(args.workers)
-        except ValueError:
-            parser.error(f"--workers: not an integer: {args.workers!r}")
-        if args.workers < 1:
-            parser.error(f"--workers: need at least 1, got {args.workers}")
+    from .cli import workers_option
+    args.workers = workers_option(args.workers, parser)
     engines = ["openmm", *ENGINES]
     if args.fig5_engine not in engines:
         parser.error(f"--fig5-engine: {args.fig5_engine!r} is not available "
@@ -125,7 +120,7 @@ def _cmd_paper(args, parser):
     with FolderLock() as lock:   # a second paper into args.out at once: one line, exit 2
         try:
             lock.hold(args.out)
-        except ValueError:
+        except FolderBusy:
             parser.error(f"--out {args.out}: another omm-colloid paper is running in it (it "
                          "holds the folder's lock): wait for it to end, or give another --out")
         summary = reproduce(args.out, c, workers=args.workers or os.cpu_count() or 1,

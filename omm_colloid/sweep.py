@@ -42,7 +42,7 @@ import time
 from .output import (FolderBusy, FolderLock, atomic_write_text, json_object, json_text,
                      out_dir_problem, own_folder_problem, read_final, still_running,
                      write_json)
-from .ranges import number_tag, parse_float, parse_int, parse_list, parse_range as _parse_range
+from .ranges import number_tag, parse_float, parse_list, parse_range as _parse_range
 from .signals import deferred_signals
 
 __all__ = ["RESULT_COLUMNS", "make_jobs", "job_key", "job_colloids", "run_one", "run_sweep",
@@ -632,14 +632,8 @@ def _parse_sweep(args, parser):
         parser.error(f"--dv: not a number: {args.dv!r}")
     if args.scheduler is not None and not args.scheduler.strip():   # (it had run locally)
         parser.error(f"--scheduler: {args.scheduler!r} is no address")
-    workers = os.cpu_count() or 1
-    if args.workers is not None:
-        try:
-            workers = parse_int(args.workers)
-        except ValueError:
-            parser.error(f"--workers: not an integer: {args.workers!r}")
-        if workers < 1:
-            parser.error(f"--workers: need at least 1, got {workers}")
+    from .cli import workers_option
+    workers = workers_option(args.workers, parser) or os.cpu_count() or 1
     from .protocol import DryingSettings, check_settings, check_start_size, normalize_platform
     # OpenMM's spelling ("cuda" -> "CUDA"): sweep.json and every run's final.json record it,
     # and a rerun with --platform CUDA goes on in the same folder
