@@ -192,6 +192,11 @@ class FolderLock:
         self._fds.append(fd)
         _HELD_LOCKS.add(self)
 
+    @property
+    def held(self):
+        """Whether this lock holds a folder (never where nothing can be locked)."""
+        return bool(self._fds)
+
     def __enter__(self):
         return self
 

@@ -18,7 +18,7 @@ failed) and leaves those rows unchanged; a run interrupted before its row was wr
 started again from scratch. A run that fails (the drying ends "failed", or raises) gets a row
 with status ``failed`` and its message; the others go on. A rerun with other protocol
 settings into the same ``DIR`` is refused, and so is a second sweep into a ``DIR`` in which
-one is running (``DIR/runs/.running``).
+one is running (it holds ``DIR``'s lock, :class:`~omm_colloid.output.FolderLock`).
 
 Size ratio ``r`` (``--radii-ratio``): a binary mixture, the first ``ceil(N/2)`` spheres of
 radius 1 (a) and the other ``floor(N/2)`` of radius ``r``; ``r = 1`` is identical spheres.
@@ -33,15 +33,13 @@ import itertools
 import json
 import math
 import os
-import platform
 import shutil
 import sys
 import threading
 import time
 
-from .output import (FolderBusy, FolderLock, atomic_write_text, json_object, json_text,
-                     out_dir_problem, own_folder_problem, read_final, still_running,
-                     write_json)
+from .output import (FolderBusy, FolderLock, atomic_write_text, json_object, out_dir_problem,
+                     own_folder_problem, read_final, write_json)
 from .ranges import number_tag, parse_float, parse_list, parse_range as _parse_range
 from .signals import deferred_signals
 
@@ -107,46 +105,16 @@ def _stop_path(out):
     return os.path.join(out, "runs", STOP_FILE)
 
 
-#: the file in ``DIR/runs`` that a running sweep holds (its pid and host, as a running
-#: final.json): a second sweep into the same ``DIR`` is refused while that process lives
-RUNNING_FILE = ".running"
-
-
-def _running_problem(out):
-    """One line saying that another sweep, alive on this machine, runs in ``out``, or None
-    (none, or one killed: its :data:`RUNNING_FILE` is stale)."""
-    path = os.path.join(out, "runs", RUNNING_FILE)
+def _hold_out(lock, out):
+    """Lock the folder ``out`` for this sweep (:class:`~.output.FolderLock`, let go when the
+    sweep ends or its process dies); a one-line ValueError where another sweep holds it. Two
+    sweeps at once into one ``--out`` had both run the runs neither had recorded yet, and
+    each rewrote results.csv without the other's rows."""
     try:
-        with open(path) as fh:
-            fin = json.load(fh)
-    except (OSError, ValueError):   # none, or not readable: no sweep holds it
-        return None
-    if not isinstance(fin, dict) or not still_running(fin):
-        return None
-    pid = fin["running"]["pid"]
-    return (f"--out {out}: another sweep is running in it (pid {pid} on this machine): wait "
-            f"for it or give another --out (if pid {pid} is no sweep, delete {path})")
-
-
-def _claim(out):
-    """Create ``out/runs/`` :data:`RUNNING_FILE` for this process; ValueError where another
-    live sweep holds it (two sweeps at once had both run the runs neither had recorded yet,
-    and each rewrote results.csv without the other's rows)."""
-    path = os.path.join(out, "runs", RUNNING_FILE)
-    text = json_text({"status": "running",
-                      "running": {"pid": os.getpid(), "host": platform.node()}}) + "\n"
-    while True:
-        try:
-            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-        except FileExistsError:
-            problem = _running_problem(out)
-            if problem:
-                raise ValueError(problem) from None
-            os.unlink(path)   # left by a sweep that was killed
-            continue
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        return path
+        lock.hold(out)
+    except FolderBusy:
+        raise ValueError(f"--out {out}: another sweep is running in it (it holds the "
+                         "folder's lock): wait for it to end, or give another --out") from None
 
 
 def _resumable(run_dir, fin, colloids, s):
@@ -488,7 +456,14 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
     if "platform" in settings:   # OpenMM's spelling, as sweep.json and the runs record it
         from .protocol import normalize_platform
         settings["platform"] = normalize_platform(settings["platform"])
-    meta_path = os.path.join(out, "sweep.json")
+    with FolderLock() as lock:
+        if os.path.isdir(out):   # (before a cluster starts; a new folder: once made, below)
+            _hold_out(lock, out)
+        return _run_sweep(lock, jobs, out, settings, workers, scheduler, progress, client)
+
+
+def _check_settings(meta_path, settings, out):
+    """ValueError (one line) where ``out``'s sweep.json holds other protocol settings."""
     if os.path.exists(meta_path):
         old = _read_settings(meta_path)
         new = json.loads(json.dumps(settings))
@@ -497,9 +472,12 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
                              for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k))
             raise ValueError(f"--out {out}: holds a sweep with other settings ({diff}); "
                              "use another folder")
-    problem = _running_problem(out)   # (before a cluster starts; claimed below)
-    if problem:
-        raise ValueError(problem)
+
+
+def _run_sweep(lock, jobs, out, settings, workers, scheduler, progress, client):
+    """:func:`run_sweep`, ``lock`` holding ``out`` if it exists (else taken once made)."""
+    meta_path = os.path.join(out, "sweep.json")
+    _check_settings(meta_path, settings, out)
     res_path = os.path.join(out, "results.csv")
     rows = read_results(res_path)
     todo = [j for j in jobs if j["key"] not in rows]
@@ -522,10 +500,13 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
                 raise KeyboardInterrupt(held.signum)
     bar = None
     ended = False
-    claimed = None
+    claimed = False
     try:
         os.makedirs(os.path.join(out, "runs"), exist_ok=True)
-        claimed = _claim(out)
+        if not lock.held:   # a folder made just now (a sweep that made it too: refused)
+            _hold_out(lock, out)
+            _check_settings(meta_path, settings, out)
+        claimed = True
         rows = read_results(res_path)   # (as a sweep that held it meanwhile left the file)
         todo = [j for j in todo if j["key"] not in rows]
         if not os.path.exists(meta_path):
@@ -548,11 +529,8 @@ def run_sweep(jobs, out, settings=None, workers=2, scheduler=None, progress=Fals
             bar.close()
         if own:
             held = _close(client, cluster)
-        if claimed is not None:
-            try:
-                _write_results(res_path, rows)   # sorted, also after an interrupt
-            finally:
-                os.unlink(claimed)
+        if claimed:
+            _write_results(res_path, rows)   # sorted, also after an interrupt
     if own and ended and held.signum is not None:   # every run ended; the signal asked to stop
         raise KeyboardInterrupt(held.signum)
     return [rows[k] for k in sorted(rows, key=lambda k: _sort_key(rows[k]))]

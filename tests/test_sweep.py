@@ -197,30 +197,59 @@ def test_a_sweep_leaves_a_run_folder_whose_lock_another_drying_holds(tmp_path):
 def test_a_second_sweep_into_a_folder_a_live_sweep_holds_is_refused(tmp_path):
     """Two sweeps at once into one --out had both run the runs neither had recorded yet (one
     deleting the other's finished run to dry it again), and the last to end rewrote
-    results.csv with its own rows only: finished runs lost their rows. The running sweep
-    holds runs/.running (pid, host); another is refused while that process lives, and one
-    left by a killed sweep is taken over."""
-    import platform
+    results.csv with its own rows only: finished runs lost their rows. A running sweep holds
+    its --out's lock (output.FolderLock, as a drying holds its run folder); another is
+    refused while it does, before it writes anything, and runs once that process is gone
+    (killed: SIGKILL lets go of a flock too)."""
     out = tmp_path / "s"
-    (out / "runs").mkdir(parents=True)
-    (out / "results.csv").write_text(",".join(RESULT_COLUMNS) + "\n")
-    lock = out / "runs" / ".running"
+    out.mkdir()
     jobs = make_jobs([3], [90.0], [0])
-    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    holder = ("import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDONLY); "
+              "fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)")
+    other = subprocess.Popen([sys.executable, "-c", holder, str(out)], stdout=subprocess.PIPE,
+                             text=True)
     try:
-        lock.write_text(json.dumps({"status": "running",
-                                    "running": {"pid": other.pid, "host": platform.node()}}))
-        with pytest.raises(ValueError, match=f"another sweep is running in it \\(pid "
-                                             f"{other.pid}"):
+        assert other.stdout.readline() == "held\n"
+        with pytest.raises(ValueError, match=f"--out {out}: another sweep is running in it "
+                                             "\\(it holds the folder's lock\\)"):
             run_sweep(jobs, str(out), workers=1)
+        assert list(out.iterdir()) == []   # nothing written, no cluster's files either
     finally:
         other.kill()
         other.wait()
-    assert lock.exists() and not (out / "runs" / jobs[0]["key"]).exists()
-    assert not (out / "sweep.json").exists()
-    rows = run_sweep(jobs, str(out), workers=1)   # its process is gone: a stale file
+    rows = run_sweep(jobs, str(out), workers=1)   # its process is gone: the lock with it
     assert [r["status"] for r in rows] == ["completed"]
-    assert not lock.exists() and set(read_results(str(out / "results.csv"))) == {jobs[0]["key"]}
+    assert set(read_results(str(out / "results.csv"))) == {jobs[0]["key"]}
+    assert sorted(p.name for p in (out / "runs").iterdir()) == [jobs[0]["key"]]
+
+
+def test_a_sweep_holds_its_out_folder_while_it_runs(tmp_path):
+    """The lock is held from before the cluster starts (an existing --out) or from when the
+    folder is made (a new one) until the sweep ends: a drying's own lock probe on --out
+    finds it busy from inside a run, and free after."""
+    from omm_colloid import sweep as sweep_mod
+    from omm_colloid.output import FolderBusy, FolderLock
+    seen = []
+    real = sweep_mod._run_jobs
+
+    def probing(client, todo, out, *a):
+        with FolderLock() as probe:
+            try:
+                probe.hold(out)
+                seen.append("free")
+            except FolderBusy:
+                seen.append("busy")
+        return real(client, todo, out, *a)
+
+    import unittest.mock as mock
+    for out in (tmp_path / "new", tmp_path / "old"):
+        if out.name == "old":
+            out.mkdir()
+        with mock.patch.object(sweep_mod, "_run_jobs", probing):
+            run_sweep(make_jobs([3], [90.0], [0]), str(out), workers=1)
+        with FolderLock() as after:
+            after.hold(str(out))   # let go at the end: no FolderBusy
+    assert seen == ["busy", "busy"]
 
 
 def test_a_full_disk_is_not_recorded_as_the_run_s_failure(tmp_path, monkeypatch):
