@@ -300,6 +300,7 @@ class DCDWriter:
         self._fh = fh
         self.n_atoms = int(n_atoms)
         self._record = struct.pack("<i", 4 * self.n_atoms)
+        self._frame_bytes = 3 * (4 * self.n_atoms + 8)   # X, Y, Z records with their markers
         if append:
             fh.seek(0, os.SEEK_SET)
             magic = fh.read(8)
@@ -319,7 +320,7 @@ class DCDWriter:
             # keep the first keep_frames (a resume from an older checkpoint) of the frames
             # both counted in the header and whole on disk, and cut what follows (a frame
             # whose write a kill cut short)
-            first, frame_bytes = 104 + comments + 8, 3 * (4 * self.n_atoms + 8)
+            first, frame_bytes = 104 + comments + 8, self._frame_bytes
             whole = (fh.seek(0, os.SEEK_END) - first) // frame_bytes
             keep = min(self.n_frames, whole)
             if keep_frames is not None:
@@ -333,6 +334,7 @@ class DCDWriter:
                 self.n_frames = keep
                 self._write_counts()
             fh.seek(0, os.SEEK_END)
+            self._first = first
         else:
             self.n_frames = 0
             dt = 1.0 / 0.04888821  # 1 ps in AKMA time units, as openmm.app.DCDFile writes it
@@ -344,6 +346,20 @@ class DCDWriter:
             header += struct.pack("<4i", 164, 4, self.n_atoms, 4)
             fh.write(header)
             fh.flush()
+            self._first = len(header)
+
+    def read_frame(self, k):
+        """Frame ``k`` (0-based, below ``n_frames``) read back from the file, (N, 3) in nm
+        (= a; float32 in Angstrom on disk). The file must be opened for reading too."""
+        if not 0 <= k < self.n_frames:
+            raise IndexError(f"frame {k} of a DCD file of {self.n_frames} frames")
+        fh = self._fh
+        fh.seek(self._first + k * self._frame_bytes, os.SEEK_SET)
+        data = fh.read(self._frame_bytes)
+        fh.seek(0, os.SEEK_END)
+        # each record: its length marker, N float32, the marker again
+        xyz = np.frombuffer(data, dtype="<f4").reshape(3, self.n_atoms + 2)[:, 1:-1]
+        return xyz.T.astype(float) / 10.0   # Angstrom -> nm
 
     def write(self, positions):
         """Append one frame, ``positions`` (N, 3) in nm (= a), and flush it to the OS."""
@@ -438,7 +454,9 @@ class RunWriter:
         that many (DCD and frames.csv), e.g. those written after the checkpoint resumed;
         ``radii`` (a), ``contact_angles_deg``: written into the PDB (:func:`pdb_with_spheres`).
         topology.pdb holds ``first_positions`` until the first frame, then that frame's (the
-        start relaxed: for the Evolver engine up to 0.3 a from the unrelaxed start)."""
+        start relaxed: for the Evolver engine up to 0.3 a from the unrelaxed start). A run
+        continued (``append``) whose topology.pdb is missing gets it again, from the DCD's
+        first frame (``restored_topology`` true): without it no reader opens the trajectory."""
         self.out_dir = out_dir
         self.topology = topology
         self.paths = {k: os.path.join(out_dir, f) for k, f in
@@ -449,10 +467,16 @@ class RunWriter:
         if not append:
             self._write_topology(first_positions)
         self._dcd_fh = open(self.paths["trajectory"], "r+b" if append else "wb")
+        self.restored_topology = append and not os.path.isfile(self.paths["topology"])
         try:
             self._init_files(topology, append, keep_frames)
+            if self.restored_topology:   # (once the DCD is taken: a refused resume writes none)
+                self._write_topology(self._dcd.read_frame(0) if self._dcd.n_frames
+                                     else first_positions)
         except BaseException:   # (a DCD refused: not left open while the error is handled,
             self._dcd_fh.close()   # where a sweep or paper deletes the folder to start afresh)
+            if hasattr(self, "_csv_fh"):
+                self._csv_fh.close()
             raise
 
     def _init_files(self, topology, append, keep_frames):

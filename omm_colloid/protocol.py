@@ -1309,10 +1309,14 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
         start_record = ck.get("start")   # a run begun with start= keeps the record
         try:   # a DCD cut short or gone: damaged as well (a sweep or paper starts afresh)
             writer = RunWriter(out_dir, backend.topology, pos, append=True,
-                               keep_frames=len(frames))
+                               keep_frames=len(frames), radii=colloids.radii,
+                               contact_angles_deg=colloids.contact_angles_deg)
         except (ValueError, FileNotFoundError) as e:   # (a header cut short too)
             raise CheckpointDamaged(f"cannot resume: trajectory.dcd is damaged or not this "
                                     f"run's ({damage_reason(e)})") from None
+        if writer.restored_topology:
+            print(f"omm-colloid: note: {writer.paths['topology']} was missing: written again "
+                  "(the run's spheres at its first frame)", file=sys.stderr)
         stale = os.path.join(out_dir, "analysis.csv")  # of the frames before: the run adds more
         if os.path.isfile(stale):
             os.unlink(stale)

@@ -674,6 +674,32 @@ def test_resume_of_a_damaged_checkpoint_is_bad_input(tmp_path):
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
+def test_a_resume_writes_a_missing_topology_again(tmp_path):
+    """``dry --resume DIR`` whose topology.pdb was deleted writes it again (the run's spheres,
+    their radii and contact angles in the B-factor and occupancy columns, at its first
+    frame), as the run had: the trajectory opens in MDAnalysis with every frame. It had
+    stayed missing, the DCD unreadable by MDAnalysis, mdtraj and VMD."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    calls = [0]
+
+    def stop():
+        calls[0] += 1
+        return calls[0] > 30
+    col = Colloids((1.0, 1.2, 0.9, 1.1), (90.0, 100.0, 80.0, 90.0))
+    assert dry(col, DryingSettings(seed=0), out_dir=str(tmp_path / "cut"),
+               should_stop=stop).status == "interrupted"
+    top = tmp_path / "cut" / "topology.pdb"
+    was = [line for line in top.read_text().splitlines() if not line.startswith("REMARK")]
+    top.unlink()
+    p = _cli("dry", "--resume", "cut", "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert f"note: {os.path.join('cut', 'topology.pdb')} was missing: written again" in p.stderr
+    assert [line for line in top.read_text().splitlines()
+            if not line.startswith("REMARK")] == was
+    assert _dcd_frames(tmp_path / "cut") == len(_rows(tmp_path / "cut" / "frames.csv")) > 30
+
+
 def test_resume_refuses_the_options_it_would_ignore(tmp_path, capsys):
     """``dry --resume DIR -n 9 --dv 0.02``: the run goes on with its own settings, so the
     options given beside --resume are refused, named in one line (they had been ignored
