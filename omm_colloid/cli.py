@@ -595,8 +595,12 @@ def _cmd_dry(args, parser):
         from .output import remove_made_folders
         from .protocol import CheckpointDamaged
         remove_made_folders(made)   # (a random start too crowded had left the empty --out)
-        advice = ("; the frames are readable (analyze), and --overwrite starts the run again"
-                  if isinstance(e, CheckpointDamaged) else "")
+        advice = ""
+        if isinstance(e, CheckpointDamaged):   # (analyze reads topology.pdb and the DCD)
+            readable = all(os.path.isfile(os.path.join(out, f))
+                           for f in ("topology.pdb", "trajectory.dcd"))
+            advice = (("; the frames are readable (analyze), and" if readable else ";")
+                      + " --overwrite starts the run again")
         parser.error(f"{'--resume: ' if args.resume else ''}{out}: {e}{advice}")
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "

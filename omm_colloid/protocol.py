@@ -1298,6 +1298,10 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
                                        ck["anchor"][2])
             pos = good = prev = np.asarray(ck["positions"])
             state = DropletState(R, a, th)
+        except FileNotFoundError as e:   # frames.csv deleted (it had been "cannot go on", exit 1)
+            if e.filename is None:   # (no checkpoint.json: _load_checkpoint's own line)
+                raise
+            raise CheckpointDamaged(_missing_file(e)) from None
         except (KeyError, TypeError, ValueError, AttributeError, IndexError,
                 mm.OpenMMException) as e:
             raise CheckpointDamaged(f"cannot resume: {CHECKPOINT_JSON} or frames.csv is "
@@ -1311,7 +1315,9 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
             writer = RunWriter(out_dir, backend.topology, pos, append=True,
                                keep_frames=len(frames), radii=colloids.radii,
                                contact_angles_deg=colloids.contact_angles_deg)
-        except (ValueError, FileNotFoundError) as e:   # (a header cut short too)
+        except FileNotFoundError as e:
+            raise CheckpointDamaged(_missing_file(e)) from None
+        except ValueError as e:   # (a header cut short too)
             raise CheckpointDamaged(f"cannot resume: trajectory.dcd is damaged or not this "
                                     f"run's ({damage_reason(e)})") from None
         if writer.restored_topology:
@@ -1750,6 +1756,12 @@ def off_droplet_summary(frames):
     off = [(i, v) for i, v in vals if v > 0.0]
     return {"frames": len(off), "first_frame": off[0][0] if off else None,
             "max": max(v for _, v in off) if off else None}
+
+
+def _missing_file(e):
+    """:class:`CheckpointDamaged`'s line for a file of the run that a resume found missing
+    (``e``: the FileNotFoundError naming it)."""
+    return f"cannot resume: {os.path.basename(e.filename)} is missing"
 
 
 def damage_reason(e):

@@ -700,6 +700,25 @@ def test_a_resume_writes_a_missing_topology_again(tmp_path):
     assert _dcd_frames(tmp_path / "cut") == len(_rows(tmp_path / "cut" / "frames.csv")) > 30
 
 
+@pytest.mark.parametrize("name,advice", [
+    ("frames.csv", "; the frames are readable (analyze), and --overwrite starts the run again"),
+    ("trajectory.dcd", "; --overwrite starts the run again")])
+def test_resume_names_the_missing_file(tmp_path, name, advice):
+    """``dry --resume DIR`` without frames.csv or trajectory.dcd: exit 2 and one line naming
+    the missing file, every other file left as it was; without frames.csv it had been exit 1,
+    "cannot go on: No such file or directory" (and a sweep recorded the run as failed instead
+    of drying it again); a missing DCD had been "damaged", and "readable (analyze)"."""
+    out = _interrupted_n4(tmp_path / "cut")
+    (out / name).unlink()
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    p = _cli("dry", "--resume", "cut", cwd=tmp_path)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert lines[0].startswith(f"omm-colloid dry: error: --resume: cut: cannot resume: {name} "
+                               f"is missing{advice} ("), lines[0]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_resume_refuses_the_options_it_would_ignore(tmp_path, capsys):
     """``dry --resume DIR -n 9 --dv 0.02``: the run goes on with its own settings, so the
     options given beside --resume are refused, named in one line (they had been ignored

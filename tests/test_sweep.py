@@ -305,6 +305,18 @@ def test_a_damaged_checkpoint_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path
     assert float(row["second_moment"]) == dry(col, DryingSettings(seed=0)).second_moment
 
 
+def test_a_sweep_s_run_without_its_frame_table_starts_afresh(tmp_path):
+    """A stopped run whose frames.csv was deleted is dried again from the start, as one with
+    a damaged checkpoint; it had been recorded as failed ("exception FileNotFoundError")."""
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.sweep import run_one
+    job, run_dir, col = _stopped_n4_job(tmp_path)
+    (run_dir / "frames.csv").unlink()
+    row = run_one(job, str(run_dir))
+    assert row["status"] == "completed", row
+    assert float(row["second_moment"]) == dry(col, DryingSettings(seed=0)).second_moment
+
+
 @pytest.mark.parametrize("damage", ["cut", "deleted", "header"])
 def test_a_damaged_dcd_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path, damage):
     """A stopped run whose trajectory.dcd was cut short, deleted or cut inside its header is
@@ -321,7 +333,8 @@ def test_a_damaged_dcd_in_a_sweep_s_folder_starts_the_run_afresh(tmp_path, damag
         with open(dcd, "r+b") as fh:
             fh.truncate(10 if damage == "header" else 500)
     before = {f: (run_dir / f).read_bytes() for f in os.listdir(run_dir)}
-    with pytest.raises(CheckpointDamaged, match="trajectory.dcd is damaged"):
+    with pytest.raises(CheckpointDamaged, match="trajectory.dcd is "
+                       + ("missing" if damage == "deleted" else "damaged")):
         dry(col, DryingSettings(seed=0), out_dir=str(run_dir), resume=True)
     assert {f: (run_dir / f).read_bytes() for f in os.listdir(run_dir)} == before
     row = run_one(job, str(run_dir))
