@@ -1218,7 +1218,7 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     (status "interrupted", its checkpoint written; a sweep's worker, where no signal reaches
     the drying thread, is stopped this way). While it writes into ``out_dir`` the folder is
     locked (:class:`~omm_colloid.output.FolderLock`): a second drying into it at the same
-    time is refused (ValueError), before it changes anything there.
+    time is refused (ValueError), before it builds its engine or changes anything there.
     """
     with FolderLock() as lock:
         return _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start,
@@ -1228,7 +1228,8 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
 def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start, should_stop,
          lock):
     """:func:`dry`, with ``lock`` (a :class:`~omm_colloid.output.FolderLock`) taking
-    ``out_dir`` before the first file there is read for a resume or written."""
+    ``out_dir`` before the engine is built and the first file there is read for a resume
+    or written (a folder that is not there yet: once it is made)."""
     if not isinstance(colloids, Colloids):   # (a wrong type had been an AttributeError deep in)
         raise TypeError(f"colloids: need a Colloids, got {type(colloids).__name__}")
     if settings is not None and not isinstance(settings, DryingSettings):
@@ -1259,9 +1260,12 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
                    else "out_dir: '' names no folder (None: no files)")
         if problem:
             raise ValueError(problem)
+    if out_dir is not None and os.path.isdir(out_dir):
+        # before a resume reads the run's files (another resume may be writing them) and
+        # before the engine is built (seconds at large N, minutes for the Evolver's): a
+        # drying refused had built its engine first (a folder made below is taken there)
+        lock.hold(out_dir)
     if resume:
-        if out_dir is not None and os.path.isdir(out_dir):
-            lock.hold(out_dir)   # (before its files are read: another resume may be writing)
         fin = read_final(out_dir, strict=True) if out_dir is not None else None
         problem = "it holds no final.json" if fin is None else cap_mismatch(fin, colloids, given)
         if problem:
@@ -1356,7 +1360,8 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
         last_step = kept = None
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
-            lock.hold(out_dir)
+            if not lock.held:   # (a folder made just now)
+                lock.hold(out_dir)
             remove_earlier_run_files(out_dir)
         writer = RunWriter(out_dir, backend.topology, pos, radii=colloids.radii,
                            contact_angles_deg=colloids.contact_angles_deg) if out_dir else None

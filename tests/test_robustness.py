@@ -1671,6 +1671,43 @@ def test_a_second_drying_into_a_folder_being_written_is_refused(tmp_path):
     assert len(_rows(out / "frames.csv")) == _dcd_frames(out)
 
 
+def test_a_drying_refused_by_the_folder_lock_builds_no_engine(tmp_path, monkeypatch):
+    """A drying into a folder that another holds is refused before it builds its engine
+    (seconds at large N, minutes for the Evolver's): a new run there had built it first,
+    then been refused. A folder that a drying makes is held from when it is made."""
+    pytest.importorskip("fcntl")
+    from omm_colloid import protocol
+    from omm_colloid.output import FolderBusy, FolderLock
+    from omm_colloid.protocol import DryingSettings, dry
+    from omm_colloid.system import Colloids
+    out = _interrupted_n4(tmp_path / "cut")
+    new = tmp_path / "new"
+    new.mkdir()
+    built, make = [], protocol.make_backend
+    monkeypatch.setattr(protocol, "make_backend",
+                        lambda *a, **k: built.append(a) or make(*a, **k))
+    with FolderLock() as other:
+        other.hold(str(out))
+        other.hold(str(new))
+        for d, resume in ((out, True), (out, False), (new, False)):
+            with pytest.raises(FolderBusy):
+                dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(d),
+                    resume=resume)
+    assert not built and not os.listdir(new)
+    made, busy = tmp_path / "made" / "r", []
+
+    def probe():   # while the run goes on: is its folder held?
+        try:
+            with FolderLock() as lock:
+                lock.hold(str(made))
+        except FolderBusy:
+            busy.append(True)
+        return True
+    assert dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(made),
+               should_stop=probe).status == "interrupted"
+    assert busy == [True] and len(built) == 1
+
+
 def test_a_process_forked_under_a_folder_lock_does_not_keep_it(tmp_path):
     """A process forked while a FolderLock is held (paper's pool workers, forked while paper
     holds its --out) closes its copy of the descriptor: the folder is free once the holder
