@@ -511,6 +511,27 @@ def _how_to_go_on(out):
             "--overwrite starts it again")
 
 
+def _final_text(out):
+    """The text of ``out``'s final.json, or None where there is none readable."""
+    try:
+        with open(os.path.join(out, "final.json"), "rb") as fh:
+            return fh.read()
+    except OSError:
+        return None
+
+
+def _nothing_kept(out, made):
+    """The rest of the line for a new run stopped before its first frame, which ``dry``
+    leaves none of its files of; the folders in ``made`` (the ones the command made) are
+    removed again where empty."""
+    from .output import remove_made_folders
+    remove_made_folders(made)
+    where = (f"{out} removed again" if made and not os.path.exists(out)
+             else f"no file of it in {out}")
+    return (f"before the first frame: nothing to keep ({where}); the same command starts "
+            "the run again")
+
+
 #: the options of ``dry`` that a resume takes (the rest are the run's, from its final.json)
 RESUME_OPTIONS = ("resume", "quiet", "json", "start_from", "start_above_critical")
 #: (and ``--max-steps`` above the run's own: a larger cap, :func:`omm_colloid.protocol.cap_mismatch`)
@@ -582,14 +603,20 @@ def _cmd_dry(args, parser):
             check_out_dir(out, overwrite=True)   # checked in _parse_dry; made here
         except ValueError as e:
             parser.error(str(e))
+    earlier = None if resuming else _final_text(out)   # (an earlier run's, --overwrite)
     try:
         result = dry(colloids, settings, out_dir=out, progress=not args.quiet,
                      resume=resuming, start=start)
     except KeyboardInterrupt as e:   # a second Ctrl-C inside a step, or one during start-up
         from .signals import interrupt_signal
         signum = interrupt_signal(e)
-        print(f"omm-colloid: interrupted ({signal.Signals(signum).name}); the frames so far are "
-              f"kept in {out}; {_how_to_go_on(out)}", file=sys.stderr)
+        name = signal.Signals(signum).name
+        if not resuming and _final_text(out) in (None, earlier):   # none of this run's files
+            print(f"omm-colloid: interrupted ({name}) {_nothing_kept(out, made)}",
+                  file=sys.stderr)
+        else:
+            print(f"omm-colloid: interrupted ({name}); the frames so far are kept in {out}; "
+                  f"{_how_to_go_on(out)}", file=sys.stderr)
         return 128 + signum
     except ValueError as e:   # a resumed folder whose checkpoint or DCD is damaged: bad input
         from .output import remove_made_folders
@@ -602,6 +629,10 @@ def _cmd_dry(args, parser):
             advice = (("; the frames are readable (analyze), and" if readable else ";")
                       + " --overwrite starts the run again")
         parser.error(f"{'--resume: ' if args.resume else ''}{out}: {e}{advice}")
+    if result.status == "interrupted" and not resuming and not result.frames:
+        name = f"({signal.Signals(result.signal).name}) " if result.signal else ""
+        print(f"omm-colloid: interrupted {name}{_nothing_kept(out, made)}", file=sys.stderr)
+        return 143 if result.signal == signal.SIGTERM else 130
     if result.status == "interrupted":
         print(f"omm-colloid: interrupted after {len(result.frames)} frames; all kept in {out}; "
               f"{_how_to_go_on(out)}", file=sys.stderr)

@@ -535,6 +535,13 @@ class RunWriter:
     def write_final(self, data):
         write_json(self.paths["final"], data)
 
+    def remove(self):
+        """Close and delete the run's files (a run stopped before its first frame)."""
+        self.close()
+        for path in self.paths.values():
+            if os.path.isfile(path):
+                os.unlink(path)
+
 
 #: the statuses of a run that has not ended (final.json): still going, or killed after a
 #: checkpoint ("running"), or stopped with its frames kept ("interrupted")

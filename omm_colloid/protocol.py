@@ -64,8 +64,9 @@ from . import __version__
 from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
                      check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
-from .output import (UNENDED, FolderLock, RunWriter, json_object, json_text, out_dir_problem,
-                     read_final, read_frame_rows, still_running)
+from .output import (UNENDED, FolderLock, RunWriter, folders_to_make, json_object, json_text,
+                     out_dir_problem, read_final, read_frame_rows, remove_made_folders,
+                     still_running)
 from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule, check_schedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
@@ -1218,7 +1219,9 @@ def dry(colloids: Colloids, settings: DryingSettings | None = None, out_dir=None
     (status "interrupted", its checkpoint written; a sweep's worker, where no signal reaches
     the drying thread, is stopped this way). While it writes into ``out_dir`` the folder is
     locked (:class:`~omm_colloid.output.FolderLock`): a second drying into it at the same
-    time is refused (ValueError), before it builds its engine or changes anything there.
+    time is refused (ValueError), before it builds its engine or changes anything there. A
+    new run stopped before its first frame keeps none of its files, nor a folder it made:
+    nothing was computed.
     """
     with FolderLock() as lock:
         return _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start,
@@ -1359,12 +1362,11 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
         frames, critical, anchor, step0, V_next = [], None, None, 0, None
         last_step = kept = None
         if out_dir:
+            made = folders_to_make(str(out_dir))
             os.makedirs(out_dir, exist_ok=True)
             if not lock.held:   # (a folder made just now)
                 lock.hold(out_dir)
-            remove_earlier_run_files(out_dir)
-        writer = RunWriter(out_dir, backend.topology, pos, radii=colloids.radii,
-                           contact_angles_deg=colloids.contact_angles_deg) if out_dir else None
+        writer = None   # (a new run's files are written below, its stop signals deferred)
     status, reason, message = "completed", "", ""
     engine_end = False   # an EngineEnd: the backend no longer holds the last frame's droplet
     droplet_loaded = False   # a resumed run ended before its first step has not loaded it
@@ -1415,12 +1417,16 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
         writer.write_final({**running.to_json(), **extras,
                             "running": {"pid": os.getpid(), "host": _platform.node()}})
 
-    if writer:
-        write_running()
     saved_at = time.time()
     body_done = False
     with _Interrupt() as stop:
         try:
+            if out_dir and not resume:   # a stop from here on ends in the block below
+                remove_earlier_run_files(out_dir)
+                writer = RunWriter(out_dir, backend.topology, pos, radii=colloids.radii,
+                                   contact_angles_deg=colloids.contact_angles_deg)
+            if writer:
+                write_running()
             for step in range(step0, max_steps + 1):
                 if stop.signum is not None or (should_stop is not None and should_stop()):
                     status, reason = "interrupted", "interrupted"
@@ -1608,9 +1614,17 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
                     writer.close()
                     if status == "interrupted" or raised is not None:
                         result.status = "interrupted"
-                    # final.json first: a kill before the checkpoint is written or removed
-                    # leaves the earlier checkpoint, which is consistent with its frames
-                    writer.write_final({**result.to_json(), **extras})
+                    if result.status == "interrupted" and not frames and not resume:
+                        # a new run stopped before its first frame: nothing was computed, so
+                        # none of its files is kept (they had been kept, final.json at times
+                        # not yet written, and the same command refused the folder)
+                        writer.remove()
+                        remove_made_folders(made)
+                        result.paths = {}
+                    else:
+                        # final.json first: a kill before the checkpoint is written or
+                        # removed leaves the earlier checkpoint, consistent with its frames
+                        writer.write_final({**result.to_json(), **extras})
                     if result.status == "interrupted" or at_cap:
                         # (at the cap: the state after its last step, as a stop before the
                         # next one keeps it; a resume with a larger max_steps goes on there)

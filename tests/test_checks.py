@@ -4,7 +4,6 @@ resumes as the straight run or says why it cannot."""
 import json
 import os
 import re
-import shutil
 import struct
 
 import numpy as np
@@ -388,14 +387,32 @@ def test_a_stop_in_the_final_hessian_check_still_writes_final_json(tmp_path, mon
 
 
 def test_a_run_interrupted_before_its_first_step_says_there_is_nothing_to_resume(tmp_path):
-    """Before: "has status 'interrupted', not an interrupted run with a checkpoint"."""
+    """Before: "has status 'interrupted', not an interrupted run with a checkpoint". (Such
+    a folder is one an earlier version left: a new run stopped before its first frame
+    now keeps no file, test_a_new_run_stopped_before_its_first_frame_keeps_no_file.)"""
     from omm_colloid.output import read_final
     from omm_colloid.protocol import resume_problem
-    out = str(tmp_path / "r")
-    r = dry(Colloids.uniform(4, 90.0), DryingSettings(), out_dir=out, should_stop=lambda: True)
-    assert r.status == "interrupted" and not r.frames
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "final.json").write_text(json.dumps({"status": "interrupted", "n_frames": 0}))
     assert "interrupted before its first step: there is nothing to resume" in \
-        resume_problem(out, read_final(out))
+        resume_problem(str(out), read_final(str(out)))
+
+
+def test_a_new_run_stopped_before_its_first_frame_keeps_no_file(tmp_path):
+    """Nothing was computed, so nothing is kept: none of the run's files (an earlier run's,
+    which it replaces, removed as before), nor the folders it made; other files stay. They
+    had been kept, with final.json "interrupted" and 0 frames, and the same command then
+    refused the folder ("use --overwrite")."""
+    c, s = Colloids.uniform(4, 90.0), DryingSettings()
+    r = dry(c, s, out_dir=str(tmp_path / "a" / "r"), should_stop=lambda: True)
+    assert r.status == "interrupted" and not r.frames and r.paths == {}
+    assert not (tmp_path / "a").exists()
+    out = tmp_path / "b"
+    assert dry(c, s, out_dir=str(out), should_stop=_stop_after(5)).status == "interrupted"
+    (out / "notes.txt").write_text("mine")
+    assert dry(c, s, out_dir=str(out), should_stop=lambda: True).status == "interrupted"
+    assert os.listdir(out) == ["notes.txt"]
 
 
 def test_checks_take_what_worked_before():
@@ -619,8 +636,9 @@ def test_a_resume_without_the_engine_state_says_it_starts_afresh(tmp_path, capsy
 
 
 def test_the_cli_says_how_to_go_on_after_an_interrupt_before_any_step(tmp_path):
-    """A hard stop in the first step leaves no checkpoint, so the line does not say
-    ``--resume`` (before: "the same command goes on from them", which refuses the folder)."""
+    """A hard stop in the first step leaves no frame: nothing is kept, the folder the command
+    made is removed again, and the line says that the same command starts the run (it had
+    said --overwrite; before that, "the same command goes on from them")."""
     import subprocess
     import sys
     code = ("import sys, omm_colloid.protocol as p, omm_colloid.cli as c\n"
@@ -630,10 +648,9 @@ def test_the_cli_says_how_to_go_on_after_an_interrupt_before_any_step(tmp_path):
                        cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 130
     assert r.stderr.strip().splitlines() == [
-        "omm-colloid: interrupted (SIGINT); the frames so far are kept in o; no step was "
-        "checkpointed, so there is nothing to resume: the same command with --overwrite starts "
-        "it again"], r.stderr
-    shutil.rmtree(tmp_path / "o")
+        "omm-colloid: interrupted (SIGINT) before the first frame: nothing to keep (o removed "
+        "again); the same command starts the run again"], r.stderr
+    assert not (tmp_path / "o").exists()
     # a stop in the final Hessian check: the run had ended, nothing to resume or overwrite
     code = ("import sys, omm_colloid.protocol as p, omm_colloid.cli as c\n"
             "p.final_stability = lambda *a: (_ for _ in ()).throw(KeyboardInterrupt)\n"
@@ -642,6 +659,44 @@ def test_the_cli_says_how_to_go_on_after_an_interrupt_before_any_step(tmp_path):
                        cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 130 and "the run had ended (final.json), only its final Hessian " \
         "check was cut short" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("where", ["engine", "files"])
+def test_a_new_run_stopped_before_its_first_frame_says_so(tmp_path, where):
+    """``dry --out o`` stopped by SIGTERM while its engine is built, or while it writes its
+    files (topology.pdb written, the DCD, frames.csv and final.json not yet): exit 143, one
+    line saying that nothing was kept, and the same command then dries the run. The second
+    had left topology.pdb alone, without final.json; the line said the frames were kept and
+    to use --overwrite, --resume called it no run folder. Given --overwrite over an earlier
+    run, a stop before the new run writes anything leaves that run as it was."""
+    import subprocess
+    import sys
+    hook = ("p.make_backend = stop" if where == "engine" else
+            "w = o.RunWriter._write_topology\n"
+            "o.RunWriter._write_topology = lambda self, x: (w(self, x), stop())")
+    code = ("import os, signal, sys, omm_colloid.protocol as p, omm_colloid.output as o, "
+            "omm_colloid.cli as c\n"
+            "def stop(*a, **k):\n    os.kill(os.getpid(), signal.SIGTERM)\n" + hook + "\n"
+            "sys.exit(c.main(sys.argv[1:]))\n")
+
+    def run(*args, patched=True):
+        return subprocess.run([sys.executable, *(["-c", code] if patched else
+                                                  ["-m", "omm_colloid.cli"]),
+                               "dry", "-n", "4", "--out", "o", "--quiet", *args],
+                              cwd=tmp_path, capture_output=True, text=True)
+    r = run()
+    assert r.returncode == 143 and r.stderr.strip().splitlines() == [
+        "omm-colloid: interrupted (SIGTERM) before the first frame: nothing to keep (o removed "
+        "again); the same command starts the run again"], r.stderr
+    assert not (tmp_path / "o").exists()
+    assert run(patched=False).returncode == 0
+    before = {f: (tmp_path / "o" / f).read_bytes() for f in os.listdir(tmp_path / "o")}
+    r = run("--overwrite", "--seed", "1")
+    assert r.returncode == 143 and r.stderr.strip().splitlines() == [
+        "omm-colloid: interrupted (SIGTERM) before the first frame: nothing to keep (no file "
+        "of it in o); the same command starts the run again"], r.stderr
+    after = {f: (tmp_path / "o" / f).read_bytes() for f in os.listdir(tmp_path / "o")}
+    assert after == (before if where == "engine" else {})
 
 
 def test_a_final_json_that_is_no_object_is_no_run(tmp_path):
