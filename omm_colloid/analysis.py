@@ -281,18 +281,23 @@ class StartError(ValueError):
         self.option, self.message = option, message
 
 
-def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
+def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None,
+                   contact_angles=None):
     """``(positions (n, 3) in a, droplet radius in a, info)``: a frame of the run in ``run_dir``
     to begin a drying at (``protocol.dry(start=)``; ``omm-colloid dry --start-from``).
 
     ``frame``: its index (negative: from the end; default the last); or ``above_critical`` X:
     the last frame whose volume is at least X times the run's critical volume (final.json).
     ``radii``: this run's sphere radii (a), which must be the run's (its final.json), else
-    its frames would overlap or float apart. ``info`` = {"from" (absolute folder), "frame",
-    "volume"}. Raises :class:`StartError` (one line) for a folder without frames, a wrong
-    sphere count or other radii, a frame out of range, X not positive, no critical volume or
-    no frame above X V_c, or both ``frame`` and X, and for damaged files (final.json,
-    frames.csv, topology.pdb, trajectory.dcd: not readable, wrong types), naming the file.
+    its frames would overlap or float apart; ``contact_angles``: this run's (degrees), which
+    must be those of the run's final.json where it records them, else its spheres sit at
+    other distances from the droplet centre (the Surface Evolver engine had meshed such a
+    frame as a jammed one, the OpenMM engine relaxed it as given). ``info`` = {"from"
+    (absolute folder), "frame", "volume"}. Raises :class:`StartError` (one line) for a folder
+    without frames, a wrong sphere count, other radii or contact angles, a frame out of
+    range, X not positive, no critical volume or no frame above X V_c, or both ``frame`` and
+    X, and for damaged files (final.json, frames.csv, topology.pdb, trajectory.dcd: not
+    readable, wrong types), naming the file.
     """
     import math
 
@@ -325,12 +330,17 @@ def start_from_run(run_dir, n, frame=None, above_critical=None, radii=None):
                 raise StartError("start-from", f"{os.path.join(run_dir, 'frames.csv')}: frame "
                                  f"{k}: " + (f"no {col}" if v is None else
                                              f"{col} {v!r} is not a number"))
-    if radii is not None:
-        theirs = _run_radii(fin, u)[0]
-        if not np.allclose(theirs, radii, rtol=1e-9, atol=0.0):
-            k = int(np.argmax(np.abs(theirs - np.asarray(radii, dtype=float))))
-            raise StartError("start-from", f"{run_dir}'s sphere {k} has radius {theirs[k]:g} a, "
-                             f"this run's {radii[k]:g} a: start from a run of the same spheres")
+    for what, unit, ours, theirs in (
+            ("radius", " a", radii, None if radii is None else _run_radii(fin, u)[0]),
+            ("contact angle", " deg", contact_angles, fin.get("contact_angles_deg"))):
+        if ours is None or theirs is None:   # (a final.json without angles: not known)
+            continue
+        theirs, ours = np.asarray(theirs, dtype=float), np.asarray(ours, dtype=float)
+        if not np.allclose(theirs, ours, rtol=1e-9, atol=0.0):
+            k = int(np.argmax(np.abs(theirs - ours)))
+            raise StartError("start-from", f"{run_dir}'s sphere {k} has {what} {theirs[k]:g}"
+                             f"{unit}, this run's {ours[k]:g}{unit}: start from a run of the "
+                             "same spheres")
     if above_critical is not None:
         try:
             x = parse_float(above_critical)   # (1_0 had been read as 10)

@@ -481,7 +481,8 @@ def _parse_start(args, colloids, settings, parser):
     if sep and head and re.fullmatch(r"-?[0-9]+", tail):   # (str.isdigit took "\u00b2")
         run_dir, frame = head, int(tail)
     try:
-        pos, R, info = start_from_run(run_dir, colloids.n, frame, above, colloids.radii)
+        pos, R, info = start_from_run(run_dir, colloids.n, frame, above, colloids.radii,
+                                      colloids.contact_angles_deg)
     except StartError as e:
         parser.error(f"--{e.option}: {e.message}")
     try:

@@ -173,15 +173,16 @@ def _dry_from_job(job):
     from .system import Colloids
     s = DryingSettings(seed=job["seed"], stop_at_critical=job["stop_at_critical"],
                        **job["settings"])
+    colloids = Colloids((1.0,) * job["n"], job["angles"])
     start = None
     if job.get("start"):
         from .analysis import start_from_run
         start = start_from_run(job["start"]["from"], job["n"],
-                               above_critical=job["start"]["above_critical"])
+                               above_critical=job["start"]["above_critical"],
+                               radii=colloids.radii, contact_angles=colloids.contact_angles_deg)
     from . import __version__
     from .output import read_final
     from .protocol import CheckpointDamaged, resume_problem, same_run, source_digest
-    colloids = Colloids((1.0,) * job["n"], job["angles"])
     fin = read_final(job["out"])
     versions = (fin or {}).get("versions", {})
     if fin is not None and (not same_run(fin, colloids, s)

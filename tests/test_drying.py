@@ -292,7 +292,8 @@ def test_out_dir_problem(tmp_path):
 def test_cli_start_from_another_run(tmp_path):
     """``--start-from DIR[:FRAME]`` / ``--start-above-critical X`` begin at a frame of an earlier
     run (its centres and droplet radius, recorded in final.json); every bad use: exit 2, one
-    line naming the option, no files."""
+    line naming the option, no files; a frame of other spheres (radii or contact angles:
+    one check for every engine) is refused."""
     assert _cli("dry", "-n", "5", "--out", "base", "--quiet", cwd=tmp_path).returncode == 0
     base = json.loads((tmp_path / "base" / "final.json").read_text())
     rows = list(csv.DictReader(open(tmp_path / "base" / "frames.csv")))
@@ -319,6 +320,13 @@ def test_cli_start_from_another_run(tmp_path):
             (["-n", "6", "--start-from", "base"], "base has 5 spheres, this run 6"),
             (["--radii", "1,1,1,1,2", "--start-from", "base"],
              "base's sphere 4 has radius 1 a, this run's 2 a"),
+            # other contact angles: the spheres of the frame sit at other distances (the
+            # Evolver engine had meshed such a frame as a jammed one, OpenMM relaxed it)
+            (["--contact-angle", "150", "--start-from", "base"],
+             "base's sphere 0 has contact angle 90 deg, this run's 150 deg: start from a run "
+             "of the same spheres"),
+            (["--contact-angles", "90,90,90,30,90", "--engine", "evolver", "--start-from",
+              "base"], "base's sphere 3 has contact angle 90 deg, this run's 30 deg"),
             (["--start-from", "base:9999"], "frame 9999: base has frames 0.."),
             (["--start-from", "base", "--start-above-critical", "-1"], "-1 is not a positive"),
             (["--start-from", "base", "--start-above-critical", "1e9"], "no frame of base"),
