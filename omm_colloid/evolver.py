@@ -98,6 +98,11 @@ __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "
 #: Names tried for the Surface Evolver binary (Debian ``evolver-nox`` installs both).
 EVOLVER_NAMES = ("evolver", "evolver-nox-d")
 
+#: most free-surface vertices a start mesh may have, the highest ``max_vertices``
+#: (:func:`check_mesh_size`). A spacing of 1e-3 a on the start droplet of N = 4 (radius
+#: 1.2 a) asked for 2.1e7, and the mesh was built for more than 10 min in 5 GB.
+MAX_MESH_VERTICES = 1_000_000
+
 #: Engine parameters (all lengths in a, energies in gamma_D a^2).
 EVOLVER_DEFAULTS = {
     "line_points": 16,      # vertices on each contact line at the start (12 was too coarse:
@@ -106,6 +111,11 @@ EVOLVER_DEFAULTS = {
     "spacing": None,        # free-surface edge length at the start (a); None: the mean
                             # contact-line spacing (a fixed 0.3 a went wrong on the 150 deg
                             # droplet of radius 0.5-0.6 a: N = 4 flew apart, M 9 -> 26)
+    "max_vertices": 10000,  # a start mesh of more free-surface vertices is refused before the
+                            # run begins (Backend.check_start): the engine's runs had 2e2-4.4e3
+                            # (runs/EVOLVER_RECORD.md); the contact lines' spacing, which sets
+                            # the mesh, shrinks as sin(theta) toward 0 and 180 deg, and N = 4 at
+                            # 5 deg (3e4 vertices) had not relaxed its first step in 12 min
     "steric_shell": 0.0,    # the liquid wets a core of radius (1 - steric_shell) a of each
                             # sphere; U_R still acts at contact of the radii a (a steric
                             # layer). Keeps touching spheres' contact lines ~steric_shell a
@@ -234,6 +244,7 @@ SCHEMES = ("newton", "reduced", "split", "joint")
 #: Evolver builds for hours without answering a signal)
 EVOLVER_RANGES = {
     "line_points": (3, True, 256, True), "spacing": (0.0, False, None, False),
+    "max_vertices": (12, True, MAX_MESH_VERTICES, True),
     "steric_shell": (0.0, True, 0.5, False), "eps": (0.0, False, None, False),
     "p": (0.0, False, None, False), "etol": (0.0, False, None, False),
     "block": (1, True, None, False), "max_blocks": (1, True, None, False),
@@ -451,6 +462,12 @@ def _is_evolver(binary):
     return binary
 
 
+def _round_up(x):
+    """``x`` > 0 rounded up to two significant digits, as text (for a suggested option)."""
+    scale = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return f"{math.ceil(x / scale - 1e-9) * scale:.2g}"
+
+
 def _frame(e):
     """Two unit vectors completing the unit vector ``e`` to a right-handed frame."""
     t = np.array([1.0, 0.0, 0.0]) if abs(e[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -467,25 +484,36 @@ def _fibonacci(n):
     return np.column_stack([np.sqrt(1 - z * z) * np.cos(ph), np.sqrt(1 - z * z) * np.sin(ph), z])
 
 
-#: most free-surface vertices a start mesh may have (:func:`contact_mesh`); the engine's
-#: meshes have 1e3-2e3 (runs/EVOLVER_RECORD.md). A spacing of 1e-3 a on the start droplet of
-#: N = 4 (radius 1.2 a) asked for 2.1e7, and the mesh was built for more than 10 min in 5 GB.
-MAX_MESH_VERTICES = 1_000_000
+def mesh_spacing(R, cos_beta, line_points, spacing=None):
+    """Free-surface edge length (a) of :func:`contact_mesh`: ``spacing``, else the mean
+    spacing of the contact lines' ``line_points`` vertices on the droplet of radius ``R``
+    (their circles' cosines ``cos_beta``). The lines shrink as sin(theta) toward contact
+    angles of 0 and 180 deg, and the mesh's vertices grow as 1 / spacing^2."""
+    sb = np.sqrt(np.clip(1.0 - np.asarray(cos_beta, float) ** 2, 0.0, None))
+    return spacing or float(np.mean(2.0 * np.pi * R * sb / line_points))
 
 
-def check_mesh_size(R, h, what="spacing"):
+def mesh_vertices(R, h):
     """Free-surface vertices of a start mesh of edge length ``h`` (a) on a droplet of radius
-    ``R``; :class:`~omm_colloid.protocol.EngineStop` naming ``what`` (the option that set
-    ``h``) where that is more than :data:`MAX_MESH_VERTICES`. Callable before any mesh."""
-    n_surface = 4.0 * np.pi * R * R / (0.5 * math.sqrt(3.0) * h * h)
-    if not n_surface <= MAX_MESH_VERTICES:
+    ``R`` (a): the points :func:`contact_mesh` spreads over the whole sphere before it cuts
+    the holes."""
+    return 4.0 * np.pi * R * R / (0.5 * math.sqrt(3.0) * h * h)
+
+
+def check_mesh_size(R, h, what="spacing", limit=MAX_MESH_VERTICES):
+    """:func:`mesh_vertices`; :class:`~omm_colloid.protocol.EngineStop` naming ``what`` (the
+    option that set ``h``) where that is more than ``limit`` (option ``max_vertices``, at
+    most :data:`MAX_MESH_VERTICES`). Callable before any mesh."""
+    n_surface = mesh_vertices(R, h)
+    if not n_surface <= limit:
         raise EngineStop(f"start mesh: an edge length of {h:.3g} a ({what}) on the droplet of "
                          f"radius {R:.4g} a needs {n_surface:.3g} vertices, more than "
-                         f"{MAX_MESH_VERTICES:.0e}: give a larger spacing")
+                         f"{limit:.3g}: give a larger spacing")
     return n_surface
 
 
-def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
+def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None,
+                 max_vertices=MAX_MESH_VERTICES):
     """Triangulation of a droplet sphere of radius ``R`` with one circular hole per sphere.
 
     Parameters
@@ -499,9 +527,11 @@ def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
     line_points : int
         Vertices on each contact line.
     spacing : float, optional
-        Target edge length on the free surface (a); default the mean contact-line spacing.
-        One that asks for more than :data:`MAX_MESH_VERTICES` free-surface vertices raises
-        :class:`~omm_colloid.protocol.EngineStop` naming it.
+        Target edge length on the free surface (a); default the mean contact-line spacing
+        (:func:`mesh_spacing`). One that asks for more than ``max_vertices`` free-surface
+        vertices raises :class:`~omm_colloid.protocol.EngineStop` naming it.
+    max_vertices : int
+        At most :data:`MAX_MESH_VERTICES` (:func:`check_mesh_size`).
 
     Returns
     -------
@@ -522,9 +552,9 @@ def contact_mesh(R, dirs, cos_beta, line_points=12, spacing=None):
         ring = R * (c * e + s * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v))
         pts.append(ring)
         lab += [i] * line_points
-    h = spacing or float(np.mean(2.0 * np.pi * R * sb / line_points))
+    h = mesh_spacing(R, cb, line_points, spacing)
     n_surface = check_mesh_size(R, h, "spacing" if spacing else
-                                "the contact lines' spacing, line_points")
+                                "the contact lines' spacing, line_points", max_vertices)
     fib = _fibonacci(max(12, int(n_surface)))
     beta = np.arccos(np.clip(cb, -1, 1))
     ang = np.arccos(np.clip(fib @ dirs.T, -1.0, 1.0))
@@ -1151,7 +1181,7 @@ class Backend:
         self.opt = {**EVOLVER_DEFAULTS, **check_options(given)}
         self.options = dict(self.opt)   # as given, for final.json (and so for --resume)
         from .protocol import length_scale
-        L = length_scale(colloids)
+        L = self.length = length_scale(colloids)
         for key, power in SCALED_OPTIONS.items():   # (the run's: SCALED_OPTIONS)
             if self.opt[key] is not None:
                 self.opt[key] = self.opt[key] * L ** power
@@ -1262,17 +1292,22 @@ class Backend:
                 "area": self.surface_area, "lines": self.line_radii,
                 "bfgs": None if self._bfgs is None else self._bfgs.copy()}
 
-    def _set_droplet(self, state):
-        from .geometry import (DropletState, contact_line_clearance, liquid_volume,
-                               radius_from_volume)
-        self.volume = liquid_volume(state.R, self.a, self.th)   # the protocol's volume
+    def _wet_state(self, state):
+        """``(liquid volume, droplet state)`` of the protocol's ``state``: the same volume
+        about the wetted cores (``steric_shell``), a slightly smaller droplet."""
+        from .geometry import DropletState, liquid_volume, radius_from_volume
+        volume = liquid_volume(state.R, self.a, self.th)   # the protocol's volume
         if np.any(self.a_wet != self.a):
-            # the same liquid volume about the wetted cores: a slightly smaller droplet
-            R = radius_from_volume(self.volume, self.a_wet, self.th, state.R)
+            R = radius_from_volume(volume, self.a_wet, self.th, state.R)
             if R is None:   # (a volume too small to tell from none: geometry)
-                raise EngineStop(f"no droplet of volume {self.volume:.3g} a^3 about the "
+                raise EngineStop(f"no droplet of volume {volume:.3g} a^3 about the "
                                  "wetted cores (the liquid is gone)")
             state = DropletState(R, self.a_wet, self.th)
+        return volume, state
+
+    def _set_droplet(self, state):
+        from .geometry import contact_line_clearance
+        self.volume, state = self._wet_state(state)
         self.clearance = float(np.min(contact_line_clearance(state.R, self.a_wet, self.th,
                                                              self.a)))
         if self.state is None:
@@ -1767,6 +1802,52 @@ class Backend:
             self.workdir = None
 
     # -- internals -------------------------------------------------------------------------
+    def _start_geometry(self, c, state):
+        """``(R, directions, cos_beta, centres)`` of the start mesh for sphere centres ``c``
+        (a, about the droplet centre) on the droplet ``state`` (about the wetted cores): its
+        sphere's radius, the unit vectors to the spheres, the cosines of its holes' angular
+        radii and where the spheres start (:meth:`_start`)."""
+        r = np.linalg.norm(c, axis=1)
+        e = c / r[:, None]
+        if np.max(np.abs(r - state.d)) > self.settings.critical_tol:
+            R = start_mesh_radius(state.R, r, self.a_wet)
+            return R, e, start_contact_circles(R, e, r, self.a_wet), c
+        return state.R, e, state.cos_beta, e * state.d[:, None]
+
+    def check_start(self, pos, state):
+        """Protocol hook, before a new run writes anything or starts Evolver: ValueError
+        (one line, naming the contact angles, the mesh size and the options that change it)
+        when the start mesh for the centres ``pos`` (a) on the droplet ``state`` would have
+        more free-surface vertices than ``max_vertices``, a surface the engine does not relax
+        in reasonable time. The contact lines' spacing, which sets the mesh, shrinks as
+        sin(theta) toward 0 and 180 deg: N = 4 at 5 deg asks for 3e4 vertices, and had not
+        relaxed its first step in 12 min (2e3 vertices at 20 deg: 36 s). A start that
+        cannot be meshed at all is left to fail at its first step, naming the spheres
+        (:func:`start_contact_circles`)."""
+        o = self.opt
+        try:
+            _, wet = self._wet_state(state)
+            R, _, cos_beta, _ = self._start_geometry(np.asarray(pos, float), wet)
+        except EngineStop:
+            return
+        h = mesh_spacing(R, cos_beta, o["line_points"], o["spacing"])
+        n, limit = mesh_vertices(R, h), o["max_vertices"]
+        if n <= limit:
+            return
+        angles = sorted(set(np.atleast_1d(self.th).tolist()))
+        angles = f"{'s' * (len(angles) > 1)} {', '.join(f'{x:g}' for x in angles)}"
+        # what fits: the edge length grown by sqrt(n / limit) (not fewer points per line:
+        # 12 were too coarse at 90 deg, EVOLVER_DEFAULTS)
+        coarse = _round_up(h * math.sqrt(n / limit) / self.length)
+        which = ("spacing" if o["spacing"] else
+                 f"the spacing of the {o['line_points']}-point contact lines")
+        raise ValueError(
+            f"Surface Evolver engine: contact angle{angles} deg: the start mesh needs "
+            f"{n:.2g} free-surface vertices (edge length {h:.3g} a, {which}, on a droplet of "
+            f"radius {R:.3g} a), more than max_vertices {limit:g}, a surface the engine "
+            f"does not relax in reasonable time: give engine option spacing={coarse} or more "
+            "(a coarser free surface, untried at such angles) or raise max_vertices")
+
     def _start(self, state):
         """Write the datafile and start Evolver. The spheres sit on the spherical droplet at
         Young's angle (``state.d``) unless one of them is off that interface by more than
@@ -1775,27 +1856,18 @@ class Backend:
         (:func:`start_mesh_radius`, :func:`start_contact_circles`); projecting a jammed
         frame onto the interface would push its spheres into one another."""
         o = self.opt
-        c = self.centres - self.offset
-        r = np.linalg.norm(c, axis=1)
-        e = c / r[:, None]
-        R = state.R
-        if np.max(np.abs(r - state.d)) > self.settings.critical_tol:
-            R = start_mesh_radius(R, r, self.a_wet)
-            cos_beta = start_contact_circles(R, e, r, self.a_wet)
-            self.centres = c
-        else:
-            cos_beta = state.cos_beta
-            self.centres = e * state.d[:, None]
+        R, e, cos_beta, self.centres = self._start_geometry(self.centres - self.offset, state)
         self.offset = np.zeros(3)
-        verts, tris, on_line = contact_mesh(R, e, cos_beta, o["line_points"], o["spacing"])
+        verts, tris, on_line = contact_mesh(R, e, cos_beta, o["line_points"], o["spacing"],
+                                            o["max_vertices"])
         text = datafile_text(self.centres, self.a_wet, self.cth, -e, verts, tris, on_line,
                              self.volume, o["eps"], o["p"], optimize=True,
                              steric_radii=self.a)
         def write(path):
             with open(path, "w") as fh:
                 fh.write(text)
-        self._open_session(write)
         self.n_vertices = len(verts)
+        self._open_session(write)
 
     def _open_session(self, write):
         """Start Evolver on the datafile ``write(path)`` puts at ``workdir/droplet.fe``."""

@@ -95,7 +95,9 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: False), ``max_dv`` (largest relative volume step, default none), ``max_steps``
 #: (default: the settings'), ``start_coverage`` (default: the settings'),
 #: ``start_radius(pos, R)`` (a smaller radius to begin at, the random start's directions
-#: kept; default: begin at the start coverage), ``kicks`` (False: no saddle kicks; a
+#: kept; default: begin at the start coverage), ``check_start(pos, state)`` (called for a
+#: new run on its start, before any file is written: ValueError, one line, for a start the
+#: engine cannot run; default: none), ``kicks`` (False: no saddle kicks; a
 #: number: their RMS size in a, instead of the settings' ``saddle_kick``),
 #: ``linear_law`` (False: the ``min_cos_beta`` end test of the linear law does not apply),
 #: ``free_area(state)`` (frames.csv's free_area, default ``state.free_area``), ``close()``,
@@ -110,8 +112,9 @@ ENGINES_WITH_OPTIONS = ("evolver",)
 #: engine afresh from the checkpointed positions.
 BACKEND_HOOKS = ("forces", "is_critical", "critical_steps", "end_volume_ratio",
                  "end_closed_contacts", "end_rigid", "max_dv", "max_steps", "start_coverage",
-                 "start_radius", "kicks", "linear_law", "free_area", "close", "final_extras",
-                 "save_failure", "save_state", "load_state", "checkpoint_files")
+                 "start_radius", "check_start", "kicks", "linear_law", "free_area", "close",
+                 "final_extras", "save_failure", "save_state", "load_state",
+                 "checkpoint_files")
 
 
 class EngineStop(RuntimeError):
@@ -1357,6 +1360,8 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
                 if R_start < R:   # same directions, radial heights of the smaller droplet
                     R, V, state = R_start, liquid_volume(R_start, a, th), DropletState(R_start, a, th)
                     pos = pos / np.linalg.norm(pos, axis=1)[:, None] * state.d[:, None]
+        if hook("check_start"):   # (before any file: a start it cannot run is bad input)
+            backend.check_start(pos, state)
         good = prev = pos
         backend.set_positions(pos)
         frames, critical, anchor, step0, V_next = [], None, None, 0, None

@@ -93,7 +93,9 @@ def pull(theta, R, points, spacing, h, max_delta, path, progress=True, cluster="
     dirs = np.array(CLUSTERS[cluster])
     n = len(dirs)
     col = Colloids.uniform(n, theta)
-    opts = {"line_points": points}
+    # (a static pull, not a drying: its mesh is bounded by main's check of --spacing, not
+    # by the engine's max_vertices)
+    opts = {"line_points": points, "max_vertices": ev.MAX_MESH_VERTICES}
     if spacing:
         opts["spacing"] = spacing
     b = ev.Backend(col, DryingSettings(), opts)

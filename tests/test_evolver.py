@@ -100,6 +100,51 @@ def test_a_mesh_finer_than_its_bound_is_refused_before_it_is_built():
     assert ev.contact_mesh(R, dirs, cb, 10, spacing=30 * h)[0].shape[1] == 3
 
 
+@needs_evolver
+@pytest.mark.parametrize("angle, needs, coarse", [(5.0, "3e+04", "spacing=0.098"),
+                                                  (175.0, "3e+04", "spacing=0.022"),
+                                                  (2.0, "1.9e+05", "spacing=0.098")])
+def test_a_start_mesh_too_fine_to_relax_is_refused_before_the_run(tmp_path, monkeypatch,
+                                                                  angle, needs, coarse):
+    """Contact lines shrink as sin(theta): at 2-5 and 175-178 deg the start mesh of N = 4
+    has 3e4-2e5 vertices, and the run had hung (N = 4 at 5 deg had not relaxed its first
+    step in 12 min). Now ``dry`` refuses it in one line before any file or Evolver, naming
+    the angle, the size and the options that coarsen it; what it suggests passes the check,
+    as does a larger max_vertices, and the default angles are not touched."""
+    p = subprocess.run([sys.executable, "-m", "omm_colloid.cli", "dry", "-n", "4",
+                        "--contact-angle", f"{angle:g}", "--engine", "evolver", "--out",
+                        str(tmp_path / "x"), "--quiet"], capture_output=True, text=True,
+                       timeout=120)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and not (tmp_path / "x").exists(), p.stderr
+    assert (f"contact angle {angle:g} deg: the start mesh needs {needs} free-surface "
+            f"vertices") in lines[0]
+    assert "more than max_vertices 10000" in lines[0] and f"give engine option {coarse} or " \
+        "more" in lines[0]
+    from omm_colloid.protocol import dry as protocol_dry
+    col, seen = Colloids.uniform(4, angle), []
+    real = ev.Backend.check_start
+
+    def check_start(b, pos, state):
+        seen.append((pos, state))
+        return real(b, pos, state)
+    with monkeypatch.context() as m:
+        m.setattr(ev.Backend, "check_start", check_start)
+        with pytest.raises(ValueError, match="the start mesh needs"):
+            protocol_dry(col, DryingSettings(engine="evolver"), out_dir=str(tmp_path / "y"))
+    assert not (tmp_path / "y").exists()
+    (pos, st), = seen   # the protocol's start: what the suggested options pass
+    for option in (coarse, "max_vertices=1000000"):
+        key, value = option.split("=")
+        b = ev.Backend(col, DryingSettings(), {key: json.loads(value)})
+        assert b.check_start(pos, st) is None and b.session is None
+    for fine in (20.0, 90.0, 150.0, 160.0):   # the record's angles: as before
+        col = Colloids.uniform(4, fine)
+        st = DropletState(1.2 if fine < 90 else 0.6, col.a, col.theta_deg)
+        start = pos / np.linalg.norm(pos, axis=1)[:, None] * st.d[:, None]
+        assert ev.Backend(col, DryingSettings()).check_start(start, st) is None
+
+
 def test_start_circles_of_spheres_on_the_interface_are_young_s():
     """Geometry limit: spheres at their interface distances d_i(R) meet the droplet sphere in
     the contact circles of Young's angle (the spherical state's cos beta), mixed angles too,
