@@ -217,6 +217,11 @@ EVOLVER_DEFAULTS = {
                             # redone with the newton scheme (its own halves included), then
                             # the reduced scheme goes on (session 23: N = 4 at 150 deg, seeds
                             # 1 and 3, failed in the first steps, which newton passes; README)
+    "command_timeout": None,  # seconds one Evolver command may run; past it Evolver is
+                            # killed as hung and the step fails (EngineStop: retry_splits
+                            # redoes it on a new process, as after a crash). None: the
+                            # generous bound of Backend.command_timeout_s, scaled with the
+                            # mesh and N (a command that never ended had hung the run)
     "max_dv": 0.01,         # largest relative volume step (the paper: 1 % or less)
     "max_steps": None,      # cap on volume steps (None: the settings')
     "start_coverage": None,  # start coverage (None: the settings')
@@ -235,7 +240,8 @@ SCALED_OPTIONS = {"spacing": 1, "reduced_h": 1, "max_move": 1, "kick": 1, "max_p
 #: Options accepted besides EVOLVER_DEFAULTS: the binary's path (else find_evolver's search).
 EVOLVER_EXTRA_OPTIONS = ("binary",)
 #: Options that may be None (what None means: the comments above).
-_NONE_OK = ("spacing", "start_gap", "kick", "max_steps", "start_coverage", "critical_force")
+_NONE_OK = ("spacing", "start_gap", "kick", "max_steps", "start_coverage", "critical_force",
+            "command_timeout")
 SCHEMES = ("newton", "reduced", "split", "joint")
 #: the range of each number among :data:`EVOLVER_DEFAULTS` (lowest, lowest included, highest,
 #: highest included; None: unbounded): beyond it a run fails far from its cause or runs
@@ -245,6 +251,7 @@ SCHEMES = ("newton", "reduced", "split", "joint")
 EVOLVER_RANGES = {
     "line_points": (3, True, 256, True), "spacing": (0.0, False, None, False),
     "max_vertices": (12, True, MAX_MESH_VERTICES, True),
+    "command_timeout": (0.0, False, None, False),
     "steric_shell": (0.0, True, 0.5, False), "eps": (0.0, False, None, False),
     "p": (0.0, False, None, False), "etol": (0.0, False, None, False),
     "block": (1, True, None, False), "max_blocks": (1, True, None, False),
@@ -1022,11 +1029,15 @@ class EvolverSession:
 
     :meth:`run` sends commands and returns their printed output (up to a sentinel line);
     ``history`` keeps the last commands (``> ...``) and output lines, for a failure's log.
+    ``timeout`` (seconds, None: none) bounds each :meth:`run`: Evolver still busy then is
+    killed and the call raises :class:`~omm_colloid.protocol.EngineStop` (a command that
+    never ends, e.g. a ``while`` loop in ``mesh_upkeep``, had hung the run for ever).
     """
 
-    def __init__(self, datafile, binary=None, workdir=None):
+    def __init__(self, datafile, binary=None, workdir=None, timeout=None):
         self.binary = find_evolver(binary)
         self.history = collections.deque(maxlen=400)
+        self.timeout = timeout
         datafile = os.path.abspath(datafile)   # Evolver runs in workdir
         self.datafile = datafile
         self.proc = subprocess.Popen([self.binary, "-x", datafile], stdin=subprocess.PIPE,
@@ -1042,44 +1053,62 @@ class EvolverSession:
         # exits, and, on Linux, when Python is killed (_parent_death_signal; session 27 found
         # three orphans of SIGTERM'd scripts at 50-74 % of a core each)
         self._reaper = weakref.finalize(self, _kill, self.proc)
-        self._load_timed_out = False
+        self._timed_out = False
+        self.run("", LOAD_TIMEOUT_S)  # wait until the datafile is loaded
+
+    def run(self, commands, timeout=None):
+        """Send ``commands`` (Evolver command language); return their output lines. After
+        ``timeout`` seconds (default: the session's ``timeout``) Evolver is killed and
+        EngineStop names the command."""
         import threading
-
-        def give_up():
-            self._load_timed_out = True
-            _kill(self.proc)
-        timer = threading.Timer(LOAD_TIMEOUT_S, give_up)
-        timer.daemon = True
-        timer.start()
-        try:
-            self.run("")  # wait until the datafile is loaded
-        finally:
-            timer.cancel()
-
-    def run(self, commands):
-        """Send ``commands`` (Evolver command language); return their output lines."""
         if self.proc.poll() is not None:
             raise EngineStop(f"Surface Evolver exited (code {self.proc.returncode})")
+        timeout = self.timeout if timeout is None else timeout
+        head = commands.split("\n")[0][:60] or "loading the datafile"
         self.history.append("> " + commands)
-        self.proc.stdin.write(_block_lines(commands) + f'\nprint "{_MARK}"\n')
-        self.proc.stdin.flush()
+        timer, lock, done = None, threading.Lock(), []
+
+        def give_up():
+            with lock:   # (not once the answer is in: the process is sound)
+                if not done:
+                    self._timed_out = True
+                    _kill(self.proc)
+        if timeout is not None:
+            timer = threading.Timer(timeout, give_up)
+            timer.daemon = True
+            timer.start()
         out = []
-        while True:
-            line = self.proc.stdout.readline()
-            if not line:
-                self.proc.wait()
-                if self._load_timed_out:
-                    raise EngineStop(f"Surface Evolver did not load {self.datafile} in "
-                                     f"{LOAD_TIMEOUT_S:g} s: it waits for more of it (cut or "
-                                     "damaged, e.g. inside a { ... } block)")
-                head = commands.split("\n")[0][:60] or "loading the datafile"
-                raise EngineStop(f"Surface Evolver exited unexpectedly (code "
-                                 f"{self.proc.returncode}, on: {head}):\n" + "".join(out[-20:]))
-            self.history.append(line.rstrip("\n"))
-            if _MARK in line and "print" not in line:
-                break
-            out.append(line)
-        return [l.replace("Enter command:", "").replace("more>", "").strip() for l in out]
+        try:
+            try:
+                self.proc.stdin.write(_block_lines(commands) + f'\nprint "{_MARK}"\n')
+                self.proc.stdin.flush()
+            except OSError:   # (gone while the write waited: read the end below)
+                pass
+            while True:
+                line = self.proc.stdout.readline()
+                if not line:
+                    break
+                self.history.append(line.rstrip("\n"))
+                if _MARK in line and "print" not in line:
+                    return [l.replace("Enter command:", "").replace("more>", "").strip()
+                            for l in out]
+                out.append(line)
+        finally:
+            with lock:
+                done.append(True)
+            if timer is not None:
+                timer.cancel()
+        self.proc.wait()
+        if self._timed_out and not commands:
+            raise EngineStop(f"Surface Evolver did not load {self.datafile} in "
+                             f"{timeout:g} s: it waits for more of it (cut or "
+                             "damaged, e.g. inside a { ... } block)")
+        if self._timed_out:
+            raise EngineStop(f"Surface Evolver did not finish a command in {timeout:g} s "
+                             f"(on: {head}): stopped as hung (Evolver option "
+                             "command_timeout)")
+        raise EngineStop(f"Surface Evolver exited unexpectedly (code "
+                         f"{self.proc.returncode}, on: {head}):\n" + "".join(out[-20:]))
 
     def values(self, expr_list):
         """Evaluate a list of Evolver expressions; returns floats."""
@@ -1848,6 +1877,23 @@ class Backend:
             f"does not relax in reasonable time: give engine option spacing={coarse} or more "
             "(a coarser free surface, untried at such angles) or raise max_vertices")
 
+    def command_timeout_s(self):
+        """Seconds one Evolver command may run (option ``command_timeout``; None: scaled with
+        the mesh): 600 s plus 0.1 ms per vertex for each of ``2 P^2 + 100 I`` energy
+        evaluations, P = 3 (N - 1) centre coordinates (the finite-difference Hessian of a
+        joint Newton step, Evolver's ``optparamhess``) and I the gradient iterations of one
+        round's command. One energy evaluation took 4.2 us per vertex, two to four other
+        processes beside it (runs/EVOLVER_RECORD.md), so the bound is 20 times the
+        heaviest command's cost or more: it only stops a command that never ends."""
+        o = self.opt
+        if o["command_timeout"] is not None:
+            return float(o["command_timeout"])
+        P = 3 * (self.colloids.n - 1)
+        iters = (o["surface_iters"] + o["block"] + o["sphere_iters"] + o["saddle_iters"]
+                 + 5)
+        return 600.0 + 1e-4 * (getattr(self, "n_vertices", None) or 0) * (2 * P * P
+                                                                             + 100 * iters)
+
     def _start(self, state):
         """Write the datafile and start Evolver. The spheres sit on the spherical droplet at
         Young's angle (``state.d``) unless one of them is off that interface by more than
@@ -1878,7 +1924,8 @@ class Backend:
             self._remove_workdir = weakref.finalize(self, shutil.rmtree, self.workdir, True)
         path = os.path.join(self.workdir, "droplet.fe")
         write(path)
-        self.session = EvolverSession(path, self.binary, self.workdir)
+        self.session = EvolverSession(path, self.binary, self.workdir,
+                                      timeout=self.command_timeout_s())
         self.session.run("conj_grad off")   # Evolver ignores CG while parameters optimise
 
     def _predict(self, old, new):

@@ -278,6 +278,90 @@ def test_a_datafile_cut_inside_a_block_is_an_engine_stop_not_a_hang(tmp_path, mo
         s.close()
 
 
+#: an Evolver command that never ends (the kind of hang the command timeout stops)
+_FOREVER = "ommc_n := 0; while 1 do ommc_n := ommc_n + 1"
+
+
+@needs_evolver
+def test_a_command_that_never_ends_is_stopped_not_waited_for(tmp_path):
+    """A command that never ends (here a ``while`` loop; a ``mesh_upkeep`` could hold one)
+    had kept the session waiting for ever: now Evolver is killed after the session's
+    ``timeout`` (or the call's) and EngineStop names the command; sound commands answer as
+    before, and no timeout is the default of a bare session."""
+    from omm_colloid.protocol import EngineStop
+    cube = tmp_path / "cube.fe"
+    cube.write_text(_CUBE)
+    s = ev.EvolverSession(str(cube), timeout=2.0)
+    try:
+        assert s.values(["total_area"]) == [6.0]
+        t0 = time.time()
+        with pytest.raises(EngineStop, match=r"did not finish a command in 2 s \(on: ommc_n "
+                                             r":= 0; while .*\): stopped as hung"):
+            s.run(_FOREVER)
+        assert time.time() - t0 < 30 and s.proc.poll() is not None
+    finally:
+        s.close()
+    s = ev.EvolverSession(str(cube))
+    try:
+        assert s.timeout is None
+        with pytest.raises(EngineStop, match="in 1 s"):
+            s.run(_FOREVER, timeout=1.0)
+    finally:
+        s.close()
+
+
+@needs_evolver
+@pytest.mark.parametrize("hangs", ["once", "always"])
+def test_a_hung_step_ends_the_run_failed_with_its_frames(tmp_path, monkeypatch, hangs):
+    """A step whose Evolver command never ends: after ``command_timeout`` Evolver is killed
+    and the step is redone on a new process from the dump before it (``retry_splits``, as
+    after a crash); a hang that comes back every time ends the run "failed", its frames and
+    that dump kept, the message naming the hang. Before, the run waited for ever."""
+    real, tries = ev.Backend._relax, []
+
+    def hanging(b):
+        if len(b.rounds) == 2 and (hangs == "always" or not tries):   # from step 2 on
+            tries.append(b.session.timeout)
+            b.session.run(_FOREVER)
+        return real(b)
+    monkeypatch.setattr(ev.Backend, "_relax", hanging)
+    out = tmp_path / "run"
+    t0 = time.time()
+    r = ev.dry(Colloids.uniform(3, 90.0), DryingSettings(engine="evolver", seed=1),
+               out_dir=str(out), options={"line_points": 6, "etol": 1e-4, "settle": 0,
+                                          "command_timeout": 3, "retry_splits": 1,
+                                          "fallback_newton": False, "max_steps": 2})
+    fin = json.load(open(out / "final.json"))
+    assert time.time() - t0 < 120 and tries[0] == 3.0
+    assert fin["evolver"]["evolver_restarts"] == 1   # (the half step: on a new process)
+    rows = list(csv.DictReader(open(out / "frames.csv")))
+    if hangs == "once":   # redone in halves on a new Evolver: the run goes on
+        assert len(tries) == 1 and len(r.frames) == len(rows) == 3
+        assert fin["evolver"]["split_steps"] == 1 and "hung" not in r.message   # (the cap)
+        return
+    assert len(tries) == 2 and r.status == "failed" and len(r.frames) == len(rows) == 2
+    assert r.message.startswith("Surface Evolver did not finish a command in 3 s (on: "
+                                "ommc_n := 0; while") and "stopped as hung" in r.message
+    assert "(volume" in r.message and "step 2)" in r.message
+    assert os.path.exists(r.paths["evolver_before_failure"])
+    assert "> " + _FOREVER in open(r.paths["evolver_failure_log"]).read()
+
+
+def test_the_default_command_timeout_grows_with_the_mesh_and_the_spheres():
+    """None (the default): 600 s plus 1e-4 s per vertex and energy evaluation of the heaviest
+    command, far above what a command costs (N = 9, 516 vertices: a joint Newton step took
+    6.4 s, the bound is 856 s); a number: that."""
+    b = ev.Backend.__new__(ev.Backend)
+    b.opt, b.colloids = dict(ev.EVOLVER_DEFAULTS), Colloids.uniform(9, 90.0)
+    b.n_vertices = 516
+    assert b.command_timeout_s() == pytest.approx(600 + 1e-4 * 516 * (2 * 24 ** 2 + 3800))
+    assert b.command_timeout_s() > 100 * 6.37
+    b.n_vertices = 2 * 516
+    assert b.command_timeout_s() - 600 == pytest.approx(2 * (1e-4 * 516 * 4952))
+    b.opt["command_timeout"] = 42
+    assert b.command_timeout_s() == 42.0
+
+
 @needs_evolver
 def test_evolver_does_not_outlive_a_script_that_crashes(tmp_path):
     """A script that dies with an exception after a relaxation, without closing its backend,
