@@ -384,10 +384,12 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar, keys=None):
     # a relative --out had put the runs (and looked for the stop file)
     out = os.path.abspath(out)
     stop_path = _stop_path(out)
-    futures = [client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
-                             stop_path, pure=False, priority=j["n"]) for j in todo]
-    by_future = dict(zip(futures, todo))
-    left, stopping = set(futures), None
+    # a recorded run's future is let go at once (its row no longer kept on its worker): a
+    # worker lost later (SIGKILL) had Dask dry again, emptying its folder first, every
+    # finished run whose row it still held, the sweep ending amid those runs at times
+    by_future = {client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
+                               stop_path, pure=False, priority=j["n"]): j for j in todo}
+    left, stopping = set(by_future), None
     with open(res_path, "a", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
         while left:
@@ -395,10 +397,12 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar, keys=None):
                 for fut in as_completed(list(left)):
                     _record(fut, by_future[fut], rows, w, fh, bar, keys)
                     left.discard(fut)
+                    del by_future[fut]
+                    fut.release()
             except KeyboardInterrupt as e:
                 if stopping is not None:
                     raise
-                stopping = e
+                stopping = e.with_traceback(None)   # (its frames held futures)
                 with open(stop_path, "w") as stop_fh:
                     stop_fh.write("stop\n")
                 if bar is not None:

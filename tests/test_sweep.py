@@ -141,6 +141,32 @@ def test_a_stopped_sweep_resumes_its_runs(tmp_path, sig, straight_n9):
     busy.close()
 
 
+def test_a_recorded_run_s_row_is_not_kept_on_its_worker(tmp_path):
+    """Once its row is recorded, a run's result is let go on its worker: a worker lost later
+    (SIGKILL, the out-of-memory killer) had Dask dry every finished run whose row it still
+    held again, emptying its folder first, and the sweep ended amid those runs at times."""
+    import time
+    from distributed import Client
+    from omm_colloid import sweep as sweep_mod
+    held = []
+    real = sweep_mod._record
+
+    def counting(fut, *a, **k):
+        real(fut, *a, **k)
+        t0 = time.time()   # (let go through the scheduler: within moments)
+        while time.time() - t0 < 5 and sum(client.run(
+                lambda dask_worker: len(dask_worker.data)).values()) > 1:
+            time.sleep(0.05)
+        held.append(sum(client.run(lambda dask_worker: len(dask_worker.data)).values()))
+
+    import unittest.mock as mock
+    with local_cluster(1) as cluster, Client(cluster) as client, \
+            mock.patch.object(sweep_mod, "_record", counting):
+        rows = run_sweep(make_jobs([3], [90.0], [0, 1, 2]), str(tmp_path / "s"), client=client)
+    assert [r["status"] for r in rows] == ["completed"] * 3
+    assert held[-1] <= 1, held   # (the old code: 3, every row)
+
+
 def test_a_sweep_leaves_a_run_that_another_process_dries(tmp_path):
     """A run folder whose final.json says "running" in a live process on this machine (a
     sweep started twice on one folder) is neither deleted nor run: the row is left out."""
