@@ -148,7 +148,9 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     ``wall_s`` is final.json's: the drying's wall time, a resumed run's over all its parts
     (for a run that raised: the time this call took). It ends after its
     current step, status "interrupted" (no row is recorded for it; the next sweep resumes
-    it), once ``stop_path`` exists or the worker got SIGTERM; it does not start then. Never
+    it), once ``stop_path`` exists; it does not start then. Where only its worker got
+    SIGTERM (:func:`_stop_worker`), it ends after its step too, or does not start, and raises
+    ``distributed.Reschedule``: another worker resumes it. Never
     raises for a failing run: an exception becomes status ``failed``, except a full disk
     (ENOSPC, EDQUOT), which the run did not cause: "interrupted", so that the next sweep,
     with space freed, resumes it instead of keeping it as failed. A folder that another
@@ -158,11 +160,21 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     from .protocol import CheckpointDamaged, DryingSettings, dry, still_running
     t0 = time.time()
     row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
+    moved = False
+
+    def stopping():   # the whole sweep
+        return stop_path is not None and os.path.exists(stop_path)
 
     def stop():
-        return _WORKER_STOP.is_set() or (stop_path is not None and os.path.exists(stop_path))
+        return _WORKER_STOP.is_set() or stopping()
+
+    def elsewhere():   # this worker alone stopped (SIGTERM): the run goes on on another
+        from distributed import Reschedule
+        return Reschedule(f"{job['key']}: its worker was stopped")
 
     if stop():
+        if not stopping():
+            raise elsewhere()
         row.update(status="interrupted", end_reason="not started: the sweep is stopping",
                    wall_s=0.0)
         return row
@@ -189,6 +201,7 @@ def run_one(job, run_dir, settings=None, stop_path=None):
         except CheckpointDamaged:   # (resume only) the folder is the sweep's: start afresh
             afresh()
             r = dry(colloids, s, out_dir=run_dir, should_stop=stop)
+        moved = r.status == "interrupted" and _WORKER_STOP.is_set() and not stopping()
         c = r.critical or {}
         row.update(status=r.status, end_reason=r.end_reason, second_moment=r.second_moment,
                    n_contacts=r.n_contacts, max_overlap=r.max_overlap,
@@ -206,6 +219,8 @@ def run_one(job, run_dir, settings=None, stop_path=None):
             return row
         row.update(status="failed", end_reason=f"exception {type(e).__name__}",
                    message=str(e).splitlines()[0] if str(e) else "")
+    if moved:
+        raise elsewhere()
     # a drying's own wall time, final.json's (a resumed run's over all its parts, not only
     # this sweep's share); else the time this task took
     row.setdefault("wall_s", time.time() - t0)
@@ -314,13 +329,48 @@ def dask_setup(worker=None):
     if (os.environ.get(LOCAL_WORKER_ENV) == "1"
             and threading.current_thread() is threading.main_thread()):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, lambda signum, frame: _WORKER_STOP.set())
+        signal.signal(signal.SIGTERM, lambda signum, frame: _stop_worker(worker))
     if os.environ.get(LOCAL_WORKER_ENV) == "1":
         # the scheduler lives in the sweep's own process: a heartbeat that finds it gone is
         # that process closing the cluster (a stopped sweep), whose race Dask logs as an
         # ERROR with three tracebacks on the sweep's stderr (seen in a loaded CI run)
         import logging
         logging.getLogger("distributed.worker").addFilter(_NoClosingHeartbeat())
+
+
+def _stop_worker(worker):
+    """SIGTERM in a worker of :func:`local_cluster`: its run ends after its step
+    (:data:`_WORKER_STOP`) and goes back to the scheduler for another worker, where it
+    resumes (:func:`run_one` raises ``Reschedule``); the worker itself takes no more runs and
+    leaves the cluster (:func:`_leave`). It had stayed, answering "not started" at once to
+    every later run it was given, so that it took nearly all of them from the other workers
+    (9 of 10 runs not finished, on 2 workers)."""
+    if not _WORKER_STOP.is_set() and worker is not None:
+        worker.loop.add_callback(_leave, worker)
+    _WORKER_STOP.set()
+
+
+async def _leave(worker):
+    """A stopped worker's way out (:func:`_stop_worker`): nothing more starts on it or is
+    given to it (closing_gracefully), and once its run ended and the sweep has taken its rows
+    it retires (the runs it was given go to the others, not counted as lost): the scheduler
+    closes it and its nanny, which does not start another."""
+    import asyncio
+    from distributed.core import Status
+    if worker.status != Status.running:   # closing already (the sweep ends)
+        return
+    worker.status = Status.closing_gracefully
+    while worker.state.executing:
+        await asyncio.sleep(0.05)
+    for _ in range(100):   # its runs' rows fetched (and let go) by the sweep: none to move
+        if not worker.data:
+            break
+        await asyncio.sleep(0.05)
+    try:   # (the scheduler closes it, after its own status messages: none comes too late)
+        await worker.scheduler.retire_workers(workers=[worker.address], close_workers=True,
+                                              remove=True, stimulus_id=f"sigterm-{time.time()}")
+    except Exception:   # closed meanwhile (the sweep ending): nothing left to do
+        pass
 
 
 class _NoClosingHeartbeat:
@@ -390,16 +440,24 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar, keys=None):
     by_future = {client.submit(run_one, j, os.path.join(out, "runs", j["key"]), settings,
                                stop_path, pure=False, priority=j["n"]): j for j in todo}
     left, stopping = set(by_future), None
+    workers = _Workers(client)
     with open(res_path, "a", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+        done = as_completed(list(left))
         while left:
             try:
-                for fut in as_completed(list(left)):
-                    _record(fut, by_future[fut], rows, w, fh, bar, keys)
-                    left.discard(fut)
-                    del by_future[fut]
-                    fut.release()
+                if not done.has_ready():
+                    if workers.gone(stopping is None, bar):
+                        break   # none left to run the others: not recorded, as stopped runs
+                    time.sleep(0.1)
+                    continue
+                fut = next(done)
+                _record(fut, by_future[fut], rows, w, fh, bar, keys)
+                left.discard(fut)
+                del by_future[fut]
+                fut.release()
             except KeyboardInterrupt as e:
+                done = as_completed(list(left))   # (one taken from it may be unrecorded)
                 if stopping is not None:
                     raise
                 stopping = e.with_traceback(None)   # (its frames held futures)
@@ -412,6 +470,40 @@ def _run_jobs(client, todo, out, settings, rows, res_path, bar, keys=None):
                       file=sys.stderr, flush=True)
     if stopping is not None:
         raise stopping
+
+
+class _Workers:
+    """The workers of a sweep's own cluster (``client.cluster``; a ``--scheduler``'s are not
+    watched: it may get workers later), for :func:`_run_jobs` to say when one leaves (SIGTERM
+    to it: :func:`_stop_worker`) and to stop waiting once none is left (the runs not done
+    would wait for ever)."""
+
+    #: the states of a worker (a LocalCluster's nanny) that has left or is leaving
+    LEAVING = ("closing", "closing_gracefully", "closed", "failed")
+
+    def __init__(self, client):
+        self._cluster = getattr(client, "cluster", None)
+        self._total = self._live = self._count()
+
+    def _count(self):
+        if self._cluster is None:
+            return None
+        return sum(w.status.name not in self.LEAVING for w in list(self._cluster.workers.values()))
+
+    def gone(self, say=True, bar=None):
+        """Whether no worker is left; a line on stderr (where ``say``: not while the sweep
+        stops) when one has left since the last call."""
+        live = self._count()
+        if live is None or live >= self._live:
+            return False
+        self._live = live
+        if say:
+            if bar is not None:
+                bar.clear()
+            print("omm-colloid sweep: " + (
+                f"a worker was stopped; its run resumes on another ({live} of {self._total} "
+                "left)" if live else "every worker was stopped"), file=sys.stderr, flush=True)
+        return live == 0
 
 
 def _record(fut, job, rows, w, fh, bar, keys=None):

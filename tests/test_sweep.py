@@ -141,6 +141,50 @@ def test_a_stopped_sweep_resumes_its_runs(tmp_path, sig, straight_n9):
     busy.close()
 
 
+def _children(pid):
+    """The pids of the processes whose parent is ``pid`` (Linux: /proc)."""
+    kids = []
+    for stat in os.listdir("/proc"):
+        try:
+            with open(f"/proc/{stat}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat))
+    return kids
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_sweep_goes_on_when_one_of_its_workers_gets_sigterm(tmp_path, straight_n9):
+    """SIGTERM to one local worker (not to the sweep): its run ends after its step and is
+    resumed on the other worker, the stopped worker leaves, one line says so, and the sweep
+    ends with every row, exit 0, the M of straight runs. The worker had stayed, answering
+    "not started" at once to every later run it was given, so that it took nearly all of
+    them (9 of 10 runs not finished, on 2 workers), exit 1."""
+    import time
+    args = ["-n", "9", "--seeds", "0-1", "--dv", "0.002", "--workers", "2", "--quiet"]
+    cmd = [sys.executable, "-m", "omm_colloid.cli", "sweep", *args, "--out", "s"]
+    p = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    t0 = time.time()
+    while time.time() - t0 < 120 and sum(   # both runs going
+            len(f.read_text().splitlines()) > 300 for f in (tmp_path / "s").rglob("frames.csv")) < 2:
+        time.sleep(0.05)
+    workers = [k for k in _children(p.pid)
+               if b"resource_tracker" not in open(f"/proc/{k}/cmdline", "rb").read()]
+    assert len(workers) == 2, workers
+    os.kill(workers[0], signal.SIGTERM)
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    assert "Traceback" not in err and err.strip().splitlines() == [
+        "omm-colloid sweep: a worker was stopped; its run resumes on another (1 of 2 left)"], err
+    assert out.startswith("2 runs (2 completed, 0 failed; 2 run now"), out
+    rows = _rows(tmp_path / "s" / "results.csv")
+    assert [float(r["second_moment"]) for r in rows] == [straight_n9[0], straight_n9[1]]
+    assert not any(k in _children(p.pid) for k in workers)
+
+
 def test_a_recorded_run_s_row_is_not_kept_on_its_worker(tmp_path):
     """Once its row is recorded, a run's result is let go on its worker: a worker lost later
     (SIGKILL, the out-of-memory killer) had Dask dry every finished run whose row it still
