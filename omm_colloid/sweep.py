@@ -494,7 +494,7 @@ class _Workers:
         """Whether no worker is left; a line on stderr (where ``say``: not while the sweep
         stops) when one has left since the last call."""
         live = self._count()
-        if live is None or live >= self._live:
+        if live is None or (live and live >= self._live):
             return False
         self._live = live
         if say:

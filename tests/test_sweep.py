@@ -185,6 +185,25 @@ def test_a_sweep_goes_on_when_one_of_its_workers_gets_sigterm(tmp_path, straight
     assert not any(k in _children(p.pid) for k in workers)
 
 
+def test_a_sweep_whose_every_worker_is_stopped_ends(tmp_path, capsys):
+    """SIGTERM to the only worker: it leaves the cluster (it had stayed, answering "not
+    started" to every run), and the sweep, with no worker left, ends without the rows of
+    the runs it could not run instead of waiting for ever."""
+    import time
+    from distributed import Client
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        (pid,) = client.run(os.getpid).values()
+        os.kill(pid, signal.SIGTERM)
+        rows = run_sweep(make_jobs([3], [90.0], [0, 1]), str(tmp_path / "s"), client=client)
+        t0 = time.time()
+        while time.time() - t0 < 10 and client.scheduler_info()["workers"]:
+            time.sleep(0.05)
+        assert client.scheduler_info()["workers"] == {}
+    assert rows == [] and _rows(tmp_path / "s" / "results.csv") == []
+    assert capsys.readouterr().err.strip().splitlines()[-1] == \
+        "omm-colloid sweep: every worker was stopped"
+
+
 def test_a_recorded_run_s_row_is_not_kept_on_its_worker(tmp_path):
     """Once its row is recorded, a run's result is let go on its worker: a worker lost later
     (SIGKILL, the out-of-memory killer) had Dask dry every finished run whose row it still
