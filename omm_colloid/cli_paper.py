@@ -77,7 +77,7 @@ def register(sub):
 
 def _cmd_paper(args, parser):
     from dataclasses import replace
-    from .output import FolderBusy, FolderLock, check_out_dir, own_folder_problem
+    from .output import FolderBusy, FolderLock, check_out_dir, out_busy_problem, own_folder_problem
     from .paper import PAPER_MARKER, PaperConfig, reproduce
     from .protocol import ENGINES
 
@@ -117,12 +117,11 @@ def _cmd_paper(args, parser):
         check_out_dir(args.out, args.overwrite or again)
     except ValueError as e:
         parser.error(str(e))
-    with FolderLock() as lock:   # a second paper into args.out at once: one line, exit 2
+    with FolderLock() as lock:   # a second paper (or a sweep) into args.out: one line, exit 2
         try:
             lock.hold(args.out)
         except FolderBusy:
-            parser.error(f"--out {args.out}: another omm-colloid paper is running in it (it "
-                         "holds the folder's lock): wait for it to end, or give another --out")
+            parser.error(out_busy_problem(args.out))
         summary = reproduce(args.out, c, workers=args.workers or os.cpu_count() or 1,
                             progress=not args.quiet)
     f3, f5 = summary["fig3"], summary["fig5"]

@@ -24,7 +24,7 @@ from openmm import app, unit
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
            "json_text", "json_object", "check_out_dir", "out_dir_problem", "folders_to_make",
            "remove_made_folders", "read_final", "final_spheres_problem", "read_frame_rows",
-           "UNENDED", "FolderLock", "FolderBusy"]
+           "UNENDED", "FolderLock", "FolderBusy", "out_busy_problem"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
@@ -127,6 +127,13 @@ def own_folder_problem(path):
         return (f"--out {path}: holds a drying run (final.json, trajectory.dcd): give a folder "
                 "of its own")
     return None
+
+
+def out_busy_problem(path):
+    """The one line of a ``sweep`` or ``paper`` whose ``--out`` another of them holds (its
+    :class:`FolderLock`): either refuses the other, whose name it cannot know."""
+    return (f"--out {path}: another omm-colloid sweep or paper is running in it (it holds the "
+            "folder's lock): wait for it to end, or give another --out")
 
 
 def still_running(fin):

@@ -38,8 +38,8 @@ import sys
 import threading
 import time
 
-from .output import (FolderBusy, FolderLock, atomic_write_text, json_object, out_dir_problem,
-                     own_folder_problem, read_final, write_json)
+from .output import (FolderBusy, FolderLock, atomic_write_text, json_object, out_busy_problem,
+                     out_dir_problem, own_folder_problem, read_final, still_running, write_json)
 from .ranges import number_tag, parse_float, parse_list, parse_range as _parse_range
 from .signals import deferred_signals
 
@@ -105,16 +105,41 @@ def _stop_path(out):
     return os.path.join(out, "runs", STOP_FILE)
 
 
+#: the file in ``DIR/runs`` in which the sweeps of omm-colloid before the folder lock named
+#: themselves (their pid and host, as a running final.json)
+LEGACY_RUNNING_FILE = ".running"
+
+
 def _hold_out(lock, out):
     """Lock the folder ``out`` for this sweep (:class:`~.output.FolderLock`, let go when the
-    sweep ends or its process dies); a one-line ValueError where another sweep holds it. Two
-    sweeps at once into one ``--out`` had both run the runs neither had recorded yet, and
-    each rewrote results.csv without the other's rows."""
+    sweep ends or its process dies); a one-line ValueError where another sweep (or a
+    ``paper``) holds it. Two sweeps at once into one ``--out`` had both run the runs neither
+    had recorded yet, and each rewrote results.csv without the other's rows.
+
+    An older sweep's :data:`LEGACY_RUNNING_FILE` (it holds no lock): one alive on this
+    machine refuses this sweep too; a stale one (that sweep killed) is deleted. Both had been
+    passed over, the file left for good."""
     try:
         lock.hold(out)
     except FolderBusy:
-        raise ValueError(f"--out {out}: another sweep is running in it (it holds the "
-                         "folder's lock): wait for it to end, or give another --out") from None
+        raise ValueError(out_busy_problem(out)) from None
+    path = os.path.join(out, "runs", LEGACY_RUNNING_FILE)
+    try:
+        with open(path) as fh:
+            fin = json.load(fh)
+    except FileNotFoundError:
+        return
+    except (OSError, ValueError):   # not readable: no sweep holds it
+        fin = None
+    if isinstance(fin, dict) and still_running(fin):
+        pid = fin["running"]["pid"]
+        raise ValueError(f"--out {out}: a sweep of an older omm-colloid is running in it (pid "
+                         f"{pid} on this machine, {path}): wait for it to end, or give another "
+                         f"--out (if pid {pid} is no sweep, delete {path})")
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
 
 
 def _resumable(run_dir, fin, colloids, s):
@@ -157,7 +182,7 @@ def run_one(job, run_dir, settings=None, stop_path=None):
     drying writes into (final.json "running" in a live process, or its lock held:
     :class:`~omm_colloid.output.FolderLock`) is neither emptied nor run: "interrupted" too.
     """
-    from .protocol import CheckpointDamaged, DryingSettings, dry, still_running
+    from .protocol import CheckpointDamaged, DryingSettings, dry
     t0 = time.time()
     row = {k: job[k] for k in ("key", "n", "contact_angle", "radii_ratio", "seed")}
     moved = False

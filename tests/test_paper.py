@@ -134,7 +134,7 @@ def test_a_second_paper_into_a_folder_in_use_is_one_line(tmp_path, monkeypatch, 
             main(["paper", "--out", str(tmp_path), "--quick"])
     lines = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(lines) == 1 and not calls, lines
-    assert "another omm-colloid paper is running in it" in lines[0]
+    assert "another omm-colloid sweep or paper is running in it" in lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == [paper.PAPER_MARKER]
 
 

@@ -299,8 +299,9 @@ def test_a_second_sweep_into_a_folder_a_live_sweep_holds_is_refused(tmp_path):
                              text=True)
     try:
         assert other.stdout.readline() == "held\n"
-        with pytest.raises(ValueError, match=f"--out {out}: another sweep is running in it "
-                                             "\\(it holds the folder's lock\\)"):
+        with pytest.raises(ValueError, match=f"--out {out}: another omm-colloid sweep or "
+                                             "paper is running in it \\(it holds the folder's "
+                                             "lock\\)"):
             run_sweep(jobs, str(out), workers=1)
         assert list(out.iterdir()) == []   # nothing written, no cluster's files either
     finally:
@@ -310,6 +311,36 @@ def test_a_second_sweep_into_a_folder_a_live_sweep_holds_is_refused(tmp_path):
     assert [r["status"] for r in rows] == ["completed"]
     assert set(read_results(str(out / "results.csv"))) == {jobs[0]["key"]}
     assert sorted(p.name for p in (out / "runs").iterdir()) == [jobs[0]["key"]]
+
+
+def test_an_older_sweep_s_running_file_refuses_while_it_lives_and_is_then_deleted(tmp_path):
+    """A folder of a sweep of an older omm-colloid (runs/.running, its pid and host; it held
+    no lock): while that sweep lives on this machine another is refused (both had run the
+    runs neither had recorded), and one left by a killed sweep is deleted (it had stayed for
+    good). No cluster starts: the one run has its row."""
+    import platform
+    out = tmp_path / "s"
+    (out / "runs").mkdir(parents=True)
+    jobs = make_jobs([3], [90.0], [0])
+    with open(out / "results.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerow({"key": jobs[0]["key"], "n": 3, "contact_angle": 90.0, "radii_ratio": 1.0,
+                    "seed": 0, "status": "completed", "wall_s": 1.0})
+    running = out / "runs" / ".running"
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        running.write_text(json.dumps({"status": "running", "running": {
+            "pid": other.pid, "host": platform.node()}}))
+        with pytest.raises(ValueError, match=f"--out {out}: a sweep of an older omm-colloid "
+                                             f"is running in it \\(pid {other.pid} on this"):
+            run_sweep(jobs, str(out))
+        assert running.exists()
+    finally:
+        other.kill()
+        other.wait()
+    assert [r["status"] for r in run_sweep(jobs, str(out))] == ["completed"]
+    assert not running.exists()
 
 
 def test_a_sweep_holds_its_out_folder_while_it_runs(tmp_path):
