@@ -265,12 +265,13 @@ def read_results(path):
 
     A file that is not readable UTF-8 CSV, whose header is not a sweep's, or a row whose n,
     contact_angle, radii_ratio or seed is not a number, raises ValueError (one line naming
-    the file)."""
+    the file). A UTF-8 byte-order mark (a spreadsheet's "CSV UTF-8", saved after deleting a
+    row to run it again) is read past: it had made the header not a sweep's."""
     rows = {}
     if not os.path.exists(path):
         return rows
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             reader = csv.DictReader(fh)
             need = {"key", "status", "wall_s"}
             if reader.fieldnames is not None and not need <= set(reader.fieldnames):
@@ -306,11 +307,16 @@ def _sort_key(row):
 
 
 def _write_results(path, rows):
+    """``rows`` into results.csv, sorted: :data:`RESULT_COLUMNS`, then any column a user added
+    (a note beside the runs: it had been dropped by the next sweep; rows appended later leave
+    it blank)."""
+    extra = [k for k in dict.fromkeys(k for r in rows.values() for k in r)
+             if isinstance(k, str) and k not in RESULT_COLUMNS]
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=RESULT_COLUMNS + extra, lineterminator="\n")
     w.writeheader()
     for row in sorted(rows.values(), key=_sort_key):
-        w.writerow({k: row.get(k, "") for k in RESULT_COLUMNS})
+        w.writerow({k: row.get(k) or "" for k in RESULT_COLUMNS + extra})
     atomic_write_text(path, buf.getvalue())
 
 

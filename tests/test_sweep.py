@@ -671,6 +671,34 @@ def test_sweep_cli_damaged_folder(tmp_path, name, text, needle):
     assert f"s/{name} is not readable" in lines[0] and needle in lines[0], p.stderr
     assert os.listdir(tmp_path / "s") == [name] and (tmp_path / "s" / name).read_bytes() == text
 
+def test_a_results_csv_saved_by_a_spreadsheet_is_read(tmp_path):
+    """results.csv saved by a spreadsheet after deleting a row (README: the way to run a run
+    again): a UTF-8 byte-order mark and CRLF line ends. Its rows count as done, no run starts
+    (it had been refused: "its header '\\ufeffkey,n,...' is not a sweep's")."""
+    out = tmp_path / "s"
+    out.mkdir()
+    jobs = make_jobs([3], [90.0], [0])
+    (out / "results.csv").write_bytes(b"\xef\xbb\xbf" + (",".join(RESULT_COLUMNS) + "\r\n" + (
+        f"{jobs[0]['key']},3,90.0,1.0,0,completed,,4.0,,,,,,,0.5,\r\n")).encode())
+    rows = run_sweep(jobs, str(out), workers=1)
+    assert [(r["key"], r["status"], r["second_moment"]) for r in rows] == [
+        (jobs[0]["key"], "completed", "4.0")]
+    assert not (out / "runs" / jobs[0]["key"]).exists()
+
+
+def test_a_column_added_to_results_csv_is_kept(tmp_path):
+    """A column a user added to results.csv (a note beside the runs) stays: the same command
+    leaves the file byte for byte unchanged (the rewrite had dropped the column)."""
+    out = tmp_path / "s"
+    out.mkdir()
+    jobs = make_jobs([3], [90.0], [0])
+    text = (",".join(RESULT_COLUMNS) + ",note\n"
+            f"{jobs[0]['key']},3,90.0,1.0,0,completed,,4.0,,,,,,,0.5,,\"kept, quoted\"\n")
+    (out / "results.csv").write_text(text)
+    assert run_sweep(jobs, str(out), workers=1)[0]["note"] == "kept, quoted"
+    assert (out / "results.csv").read_text() == text
+
+
 _STOPPED_AS_IT_STARTS = """
 import os, signal, sys
 from omm_colloid import sweep
