@@ -397,6 +397,9 @@ async def _leave(worker):
         if not worker.data:
             break
         await asyncio.sleep(0.05)
+    heartbeat = worker.periodic_callbacks.get("heartbeat")
+    if heartbeat is not None:   # (one sent once it is removed: three lines of Dask warnings)
+        heartbeat.stop()
     try:   # (the scheduler closes it, after its own status messages: none comes too late)
         await worker.scheduler.retire_workers(workers=[worker.address], close_workers=True,
                                               remove=True, stimulus_id=f"sigterm-{time.time()}")
