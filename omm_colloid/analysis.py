@@ -64,7 +64,32 @@ def _positions_a(atomgroup):
     return atomgroup.positions.astype(float) / ANGSTROM_PER_A
 
 
-class SecondMoment(AnalysisBase):
+class _SphereAnalysis(AnalysisBase):
+    """An ``AnalysisBase`` over the spheres of ``atomgroup``: an MDAnalysis AtomGroup of at
+    least ``min_spheres`` atoms, or a Universe (its atoms); TypeError (one line naming what
+    was given) for anything else (a list had been an AttributeError from deep inside),
+    ValueError for too few atoms. The one check of the analysis classes' atoms."""
+
+    #: the fewest atoms the analysis takes
+    min_spheres = 1
+
+    def __init__(self, atomgroup, **kwargs):
+        from MDAnalysis import AtomGroup, Universe
+        if isinstance(atomgroup, Universe):
+            atomgroup = atomgroup.atoms
+        if not isinstance(atomgroup, AtomGroup):
+            shown = " ".join(repr(atomgroup).split())   # (an array's repr has lines)
+            raise TypeError(f"{type(self).__name__}: need an MDAnalysis AtomGroup (u.atoms) or "
+                            f"Universe, got {type(atomgroup).__name__}: {shown:.60}")
+        if atomgroup.n_atoms < self.min_spheres:
+            raise ValueError(f"{type(self).__name__}: need at least {self.min_spheres} "
+                             f"atom{'s' * (self.min_spheres > 1)}, the AtomGroup has "
+                             f"{atomgroup.n_atoms}")
+        super().__init__(atomgroup.universe.trajectory, **kwargs)
+        self._ag = atomgroup
+
+
+class SecondMoment(_SphereAnalysis):
     """Second moment and radius of gyration of an AtomGroup, per frame.
 
     ``M = sum_i |r_i - r_0|^2`` (a^2), ``R_g = sqrt(M / N)`` (a). Results:
@@ -72,10 +97,6 @@ class SecondMoment(AnalysisBase):
     """
 
     _analysis_algorithm_is_parallelizable = True
-
-    def __init__(self, atomgroup, **kwargs):
-        super().__init__(atomgroup.universe.trajectory, **kwargs)
-        self._ag = atomgroup
 
     @classmethod
     def get_supported_backends(cls):
@@ -96,12 +117,12 @@ class SecondMoment(AnalysisBase):
                                     "radius_of_gyration": ResultsGroup.ndarray_hstack})
 
 
-class Contacts(AnalysisBase):
+class Contacts(_SphereAnalysis):
     """Contact pairs per frame (see the module docstring for the criterion).
 
     Parameters
     ----------
-    atomgroup : AtomGroup
+    atomgroup : AtomGroup or Universe
     radii : float or (N,) array, optional
         Sphere radii in units of a: one for every sphere, or N of them, each a number within
         ``system.RADIUS_RANGE`` (else ValueError in one line,
@@ -115,9 +136,8 @@ class Contacts(AnalysisBase):
     """
 
     def __init__(self, atomgroup, radii=None, tol=CONTACT_TOLERANCE, **kwargs):
-        super().__init__(atomgroup.universe.trajectory, **kwargs)
-        self._ag = atomgroup
-        self.radii = _given_or_topology_radii(radii, atomgroup)
+        super().__init__(atomgroup, **kwargs)
+        self.radii = _given_or_topology_radii(radii, self._ag)
         self.tol = number_in(tol, "tol", lo=0.0, lo_in=True)
 
     def _prepare(self):
@@ -130,7 +150,7 @@ class Contacts(AnalysisBase):
         self.results.n_contacts = np.array([len(p) for p in self.results.pairs], dtype=int)
 
 
-class AngularPacking(AnalysisBase):
+class AngularPacking(_SphereAnalysis):
     """The circle packing on the droplet seen from its centre (the origin), per frame.
 
     Results (arrays over frames): ``min_angle_deg`` (smallest angle between two directions),
@@ -140,10 +160,11 @@ class AngularPacking(AnalysisBase):
     (a): as for :class:`Contacts` (default: the topology's, else 1 a).
     """
 
+    min_spheres = 2   # (one had been NumPy's "zero-size array to reduction operation")
+
     def __init__(self, atomgroup, radii=None, **kwargs):
-        super().__init__(atomgroup.universe.trajectory, **kwargs)
-        self._ag = atomgroup
-        self.radii = _given_or_topology_radii(radii, atomgroup)
+        super().__init__(atomgroup, **kwargs)
+        self.radii = _given_or_topology_radii(radii, self._ag)
 
     def _prepare(self):
         n, f = self._ag.n_atoms, self.n_frames

@@ -155,6 +155,32 @@ def test_analysis_classes_refuse_radii_they_cannot_use():
     assert list(Contacts(u.atoms, [1.0] * 4).run().results.n_contacts) == [6]
     assert AngularPacking(u.atoms, 1.0).run().results.coverage[0] > 0
 
+def test_analysis_classes_refuse_what_is_no_atomgroup():
+    """A list, an Atom or None (no AtomGroup) had been an AttributeError from deep inside
+    (``'list' object has no attribute 'universe'``); now one TypeError naming what was given,
+    from every class; an empty AtomGroup, or one sphere for AngularPacking (NumPy's
+    "zero-size array" error), a ValueError; a Universe stands for its atoms."""
+    u = universe([TETRA])
+    for cls in (SecondMoment, Contacts, AngularPacking):
+        for bad, shown in [([1, 2], "list: [1, 2]"), (u.atoms[0], "Atom: <Atom 1"),
+                           (None, "NoneType: None"), (TETRA, "ndarray")]:
+            with pytest.raises(TypeError) as e:
+                cls(bad)
+            assert str(e.value).startswith(f"{cls.__name__}: need an MDAnalysis AtomGroup "
+                                           f"(u.atoms) or Universe, got {shown}"), e.value
+            assert "\n" not in str(e.value)
+        with pytest.raises(ValueError, match=f"^{cls.__name__}: need at least "
+                                             r"\d atoms?, the AtomGroup has 0$"):
+            cls(u.atoms[[]])
+    with pytest.raises(ValueError, match="^AngularPacking: need at least 2 atoms, the "
+                                         "AtomGroup has 1$"):
+        AngularPacking(u.atoms[:1])
+    assert SecondMoment(u.atoms[:1]).run().results.second_moment[0] == 0.0
+    np.testing.assert_allclose(SecondMoment(u).run().results.second_moment, [6.0], rtol=1e-6)
+    assert list(Contacts(u).run().results.n_contacts) == [6]
+    assert AngularPacking(u).run().results.coverage[0] > 0
+
+
 def test_analysis_classes_take_the_radii_of_dry_s_topology_by_default(tmp_path):
     """Contacts and AngularPacking without radii read topology.pdb's B-factor column (radius
     in Angstrom), as analyze does: a polydisperse cluster's contacts and circles are those of
