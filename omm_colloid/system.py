@@ -191,7 +191,39 @@ def build_system(colloids: Colloids, potential="exp", law="fd", regularization=0
     return system, top
 
 
-def random_start(colloids: Colloids, d, psi, rng, max_tries=None, crowded_by=None):
+def _finite_per_sphere(values, n, name, what, zero=False):
+    """``values`` as an ``(n,)`` float array, one value (every sphere's) or ``n``
+    (:func:`_per_sphere`); ValueError (one line naming ``name``, the value and the sphere)
+    unless each is finite and above 0 (at least 0 with ``zero``)."""
+    v = _per_sphere(values, n, name, what)
+    bad = np.nonzero(~(np.isfinite(v) & ((v >= 0) if zero else (v > 0))))[0]
+    if len(bad):
+        raise ValueError(f"{name} must be finite and {'at least' if zero else 'above'} 0, got "
+                         f"{v[bad[0]]:g} (sphere {bad[0]})")
+    return v
+
+
+def _generator(rng):
+    """``rng`` as a random generator: a ``numpy.random.Generator`` (or a legacy
+    ``RandomState``) itself; None (fresh entropy, as ``build(seed=None)``), a seed (an
+    integer at least 0), a ``SeedSequence`` or a ``BitGenerator`` through
+    ``numpy.random.default_rng``; TypeError (one line) for anything else (None and 0 had
+    been an AttributeError: "'NoneType' object has no attribute 'normal'")."""
+    import numbers
+    if isinstance(rng, (np.random.Generator, np.random.RandomState)):
+        return rng
+    if isinstance(rng, numbers.Integral) and not isinstance(rng, (bool, np.bool_)):
+        if rng < 0:
+            raise ValueError(f"rng: a seed must be at least 0, got {rng}")
+        return np.random.default_rng(int(rng))
+    if rng is None or isinstance(rng, (np.random.SeedSequence, np.random.BitGenerator)):
+        return np.random.default_rng(rng)
+    shown = " ".join(repr(rng).split())
+    raise TypeError(f"rng: need a numpy.random.Generator, a seed (an integer at least 0) or "
+                    f"None, got {type(rng).__name__}: {shown:.60}")
+
+
+def random_start(colloids: Colloids, d, psi, rng=None, max_tries=None, crowded_by=None):
     """Random non-overlapping directions, particle i at distance ``d[i]`` from the origin.
 
     Random sequential addition of the circles of influence (half-angles ``psi``, radians):
@@ -204,13 +236,24 @@ def random_start(colloids: Colloids, d, psi, rng, max_tries=None, crowded_by=Non
     cells around a candidate are examined: O(N) time and memory for a fixed coverage,
     instead of comparing each candidate with all placed particles. The candidates and the
     acceptance test are those of the plain rejection loop, so a seed gives the same start as
-    before. ``max_tries`` (default ``200000 + 100 N``) bounds the candidates drawn; raises
-    ``RuntimeError`` if the droplet is too crowded, or, where ``crowded_by`` names the input
-    that made it so (``"settings.start_coverage 0.6"``), ValueError (one line) naming it.
+    before. ``d`` (a) and ``psi``: one value for every sphere or N of them, finite, ``d``
+    above 0 and ``psi`` at least 0. ``rng``: a ``numpy.random.Generator``, or a seed or None
+    (fresh entropy) for ``numpy.random.default_rng``. ``max_tries`` (default
+    ``200000 + 100 N``) bounds the candidates drawn; raises ``RuntimeError`` if the droplet
+    is too crowded, or, where ``crowded_by`` names the input that made it so
+    (``"settings.start_coverage 0.6"``), ValueError (one line) naming it. Bad input is a
+    one-line TypeError or ValueError naming it (a NaN psi had placed overlapping spheres).
     """
+    from .ranges import number_in
+    if not isinstance(colloids, Colloids):
+        raise TypeError(f"colloids: need a Colloids, e.g. Colloids.uniform(9, 90.0), got "
+                        f"{type(colloids).__name__}")
     n = colloids.n
-    psi = np.asarray(psi, dtype=float)
-    max_tries = 200000 + 100 * n if max_tries is None else int(max_tries)
+    d = _finite_per_sphere(d, n, "d", "distance")
+    psi = _finite_per_sphere(psi, n, "psi", "angle", zero=True)
+    rng = _generator(rng)
+    max_tries = (200000 + 100 * n if max_tries is None
+                 else number_in(max_tries, "max_tries", int, 0, True))
     h = 2.0 * math.sin(min(math.pi, 2.1 * float(np.max(psi))) / 2.0)
     h = max(h, 1e-6)
     cells: dict = {}
@@ -239,4 +282,4 @@ def random_start(colloids: Colloids, d, psi, rng, max_tries=None, crowded_by=Non
         dirs[placed] = v
         cells.setdefault(c, []).append(placed)
         placed += 1
-    return dirs * np.asarray(d)[:, None]
+    return dirs * d[:, None]

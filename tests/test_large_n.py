@@ -63,6 +63,38 @@ def test_random_start_large_n_no_conflict():
         random_start(c, st.d, st.psi * 3.0, np.random.default_rng(0), max_tries=20000)
 
 
+def test_random_start_takes_none_or_a_seed_and_refuses_bad_input_in_one_line():
+    """rng=None had been an AttributeError ('NoneType' object has no attribute 'normal'):
+    now fresh entropy (numpy.random.default_rng(), as build(seed=None)); a seed is
+    default_rng(seed)'s start. A NaN or negative psi had placed spheres that overlap, a
+    scalar d an IndexError, a short d a broadcast error: each is now one line naming it."""
+    c = Colloids.uniform(6, 90.0)
+    st = _start(c)
+    ref = random_start(c, st.d, st.psi, np.random.default_rng(4))
+    np.testing.assert_array_equal(random_start(c, st.d, st.psi, 4), ref)
+    np.testing.assert_array_equal(random_start(c, st.d, st.psi, np.int64(4)), ref)
+    for pos in (random_start(c, st.d, st.psi, None), random_start(c, st.d, st.psi)):
+        np.testing.assert_allclose(np.linalg.norm(pos, axis=1), st.d)
+    np.testing.assert_allclose(np.linalg.norm(random_start(c, 5.0, 0.1, 0), axis=1), 5.0)
+    for args, kind, needle in [
+            ((c, st.d, st.psi, "0"), TypeError, "rng: need a numpy.random.Generator, a seed "
+                                                "(an integer at least 0) or None, got str: '0'"),
+            ((c, st.d, st.psi, True), TypeError, "got bool: True"),
+            ((c, st.d, st.psi, -1), ValueError, "rng: a seed must be at least 0, got -1"),
+            ((c, st.d, np.full(6, np.nan), 0), ValueError,
+             "psi must be finite and at least 0, got nan (sphere 0)"),
+            ((c, st.d, -st.psi, 0), ValueError, "psi must be finite and at least 0, got -"),
+            ((c, st.d[:5], st.psi, 0), ValueError, "d: 5 values for 6 spheres"),
+            ((c, np.inf, st.psi, 0), ValueError, "d must be finite and above 0, got inf"),
+            ((c, st.d, np.ones((2, 3)), 0), ValueError, "psi: an array of shape (2, 3)"),
+            ((6, st.d, st.psi, 0), TypeError, "colloids: need a Colloids")]:
+        with pytest.raises(kind) as e:
+            random_start(*args)
+        assert needle in str(e.value) and "\n" not in str(e.value), e.value
+    with pytest.raises(ValueError, match="^max_tries: must be at least 0, got -1$"):
+        random_start(c, st.d, st.psi, 0, max_tries=-1)
+
+
 def _openmm_dcd(path, top, frames):
     with open(path, "wb") as fh:
         w = app.DCDFile(fh, top, 1.0 * unit.picoseconds)
