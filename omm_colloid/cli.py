@@ -35,10 +35,40 @@ def _float_list(text, what):
 class OneLineParser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose errors are one line, ``prog: error: message``, and exit 2:
     the usage block that argparse prints first is left to ``--help``. The subcommands'
-    parsers are of this class too (``add_subparsers`` takes the parent's class)."""
+    parsers are of this class too (``add_subparsers`` takes the parent's class).
+
+    A parser with a positional of ``nargs="+"`` or ``"*"`` (``compare DIR...``, the run
+    scripts' folders) takes its options between the positionals too, as users type them
+    (``compare A --json B``: argparse's ``parse_known_intermixed_args``); plain parsing had
+    ended the positionals at the first option ("unrecognized arguments: B"). Arguments with
+    ``--`` (``compare --json -- -dir``) are parsed plainly, as before."""
+
+    _intermixing = False
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):
+        args = sys.argv[1:] if args is None else list(args)
+        # ("--": argparse's intermixed parse loses it, and "-- -dir" read -dir as an option)
+        if self._intermixing or not self._takes_many() or "--" in args:
+            return super().parse_known_args(args, namespace)
+        self._intermixing = True   # (the intermixed parse calls this method twice)
+        try:
+            return self.parse_known_intermixed_args(args, namespace)
+        finally:
+            self._intermixing = False
+
+    def _takes_many(self):
+        """A positional takes several values, and none makes intermixing impossible (a
+        subcommand, REMAINDER, a mutually exclusive group)."""
+        many = [a for a in self._get_positional_actions()
+                if a.nargs in (argparse.ONE_OR_MORE, argparse.ZERO_OR_MORE)]
+        blocked = any(a.nargs in (argparse.PARSER, argparse.REMAINDER)
+                      for a in self._get_positional_actions()) or any(
+            not a.option_strings for g in self._mutually_exclusive_groups
+            for a in g._group_actions)
+        return bool(many) and not blocked
 
 
 def workers_option(text, parser):

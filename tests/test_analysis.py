@@ -780,6 +780,39 @@ def test_compare_says_cached_only_where_the_cache_was_written(n4_run, capsys, mo
         assert ("(cached from now on)" in err) == said
 
 
+def test_compare_takes_options_between_its_folders(n4_run, capsys, monkeypatch):
+    """``compare A --json B``, as users type it, had failed ("unrecognized arguments: B":
+    argparse ends an nargs="+" positional at the first option); every OneLineParser with
+    such a positional (compare, the run scripts' folders) now parses them intermixed.
+    Unknown options and missing folders are still one line, exit 2."""
+    import omm_colloid.minmoment as mm
+    from omm_colloid.cli import OneLineParser
+    monkeypatch.setattr(mm, "min_moment_cluster", lambda n: {
+        **_tetrahedron(n), "cached": True, "cache_file": None, "wall_s": 0.0})
+    out = str(n4_run[1])
+    for argv in (["compare", out, "--json", out], ["compare", "--json", out, out],
+                 ["compare", out, out, "--json"]):
+        assert main(argv) == 0
+        rows = json.loads(capsys.readouterr().out)
+        assert [r["n"] for r in rows] == [4, 4] and rows[0]["same_as_min_moment"], argv
+    for argv, needle in ((["compare", "--json"], "the following arguments are required: DIR"),
+                         (["compare", out, "--bogus", out], "unrecognized arguments: --bogus")):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1 and needle in err[0], err
+    p = OneLineParser(prog="script")
+    p.add_argument("folders", nargs="+")
+    p.add_argument("--out", default=None)
+    p.add_argument("-n", type=int, default=0)
+    args = p.parse_args(["a", "--out", "o", "b", "-n", "3", "c"])
+    assert (args.folders, args.out, args.n) == (["a", "b", "c"], "o", 3)
+    # "--" still ends the options (the intermixed parse had lost it: "-r" an option)
+    args = p.parse_args(["--out", "o", "--", "-r", "b"])
+    assert (args.folders, args.out) == (["-r", "b"], "o")
+    assert p.parse_args(["--", "-r"]).folders == ["-r"]
+
+
 @pytest.mark.parametrize("radii, needle", [
     ([None] * 4, "radii: not a list of 4 numbers: item 0 is None"),
     ([-1] * 4, "radii must lie in [1e-12, 1e+12] a, got -1 (sphere 0)"),
