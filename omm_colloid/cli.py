@@ -8,6 +8,7 @@ starts.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import math
@@ -16,7 +17,7 @@ import re
 import shlex
 import sys
 
-__all__ = ["main", "build_parser", "COMMAND_MODULES", "OneLineParser"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES", "OneLineParser", "script_imports"]
 
 #: Modules providing subcommands (``register(subparsers)``), in the order of ``--help``.
 COMMAND_MODULES = ["omm_colloid.cli", "omm_colloid.cli_analysis", "omm_colloid.cli_packings",
@@ -782,19 +783,51 @@ def quiet_pipe(func, *args, resumes=None):
         return 128 + signum
 
 
-def _loading(names):
-    """Import the modules ``names`` with SIGINT and SIGTERM noted, not acted on, then raise
-    KeyboardInterrupt(signal) for the one noted, if any: raised inside an import, the
-    interrupt could be lost (in a weakref callback of the import machinery: "Exception
-    ignored", and the command went on) or come as ImportError (an extension's
-    initialisation). A second Ctrl-C later still stops at once
+@contextlib.contextmanager
+def _imports_then_interrupt():
+    """Context manager around imports: SIGINT and SIGTERM are noted inside, not acted on,
+    and KeyboardInterrupt(signal) is raised after the block for the one noted, if any:
+    raised inside an import, the interrupt could be lost (in a weakref callback of the
+    import machinery: "Exception ignored", and the command went on) or come as ImportError
+    (an extension's initialisation). A second Ctrl-C later still stops at once
     (:class:`~omm_colloid.signals.deferred_signals`)."""
     from .signals import deferred_signals
     with deferred_signals() as loading:
-        for name in names:
-            importlib.import_module(name)
+        yield
     if loading.signum is not None:
         raise KeyboardInterrupt(loading.signum)
+
+
+def _loading(names):
+    """Import the modules ``names`` (:func:`_imports_then_interrupt`)."""
+    with _imports_then_interrupt():
+        for name in names:
+            importlib.import_module(name)
+
+
+class script_imports:
+    """``with script_imports():`` around a run script's module-level imports (NumPy, OpenMM,
+    the package's modules; ``omm_colloid.cli`` itself is light): a Ctrl-C or SIGTERM during
+    them ends the script as :func:`quiet_pipe` ends its ``main``, with one line and 128 + the
+    signal (130 for Ctrl-C), not a traceback; the signal is acted on after the imports
+    (:func:`_imports_then_interrupt`, as the command line's :func:`_loading`). Any other
+    error of the imports goes on as it came."""
+
+    def __enter__(self):
+        self._block = _imports_then_interrupt()
+        self._block.__enter__()
+        return self
+
+    def __exit__(self, typ, value, tb):
+        def end():
+            self._block.__exit__(typ, value, tb)   # KeyboardInterrupt for a signal noted
+            if value is not None:
+                raise value
+
+        code = quiet_pipe(end)   # (an error that is no interrupt is raised again there)
+        if code is not None:
+            sys.exit(code)
+        return False
 
 
 def _parse_args(argv):

@@ -32,10 +32,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "out", "critical")
 DEFAULT_NS = "4-30,40,50,60,70,80,90,100"
 
-from omm_colloid.reference import PAPER_TABLE1  # reference column only
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.paper import pool_map
-from omm_colloid.script_options import integer, spheres
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.reference import PAPER_TABLE1  # reference column only
+    from omm_colloid.paper import pool_map
+    from omm_colloid.script_options import integer, spheres
 
 
 def best_known(n):

@@ -21,13 +21,15 @@ import json
 import os
 import sys
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.analysis import _quiet_failed_readers, load_run
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.output import UNENDED, read_final
-from omm_colloid.protocol import read_frames, replay_end_test
-from omm_colloid.script_options import existing_dir, integer, number, out_file
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.analysis import _quiet_failed_readers, load_run
+    from omm_colloid.output import UNENDED, read_final
+    from omm_colloid.protocol import read_frames, replay_end_test
+    from omm_colloid.script_options import existing_dir, integer, number, out_file
 
 
 def replay(run_dir, tol=None, ratio=None, closed=None, rigid=None):

@@ -21,15 +21,17 @@ import json
 import os
 import sys
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.analysis import load_run
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.evolver import EVOLVER_DEFAULTS, contact_forces
-from omm_colloid.geometry import critical_volume
-from omm_colloid.packing import reference_angle_deg
-from omm_colloid.rigidity import JAM_TOLERANCE, jam_residual
-from omm_colloid.script_options import existing_dir, out_prefix
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.analysis import load_run
+    from omm_colloid.evolver import EVOLVER_DEFAULTS, contact_forces
+    from omm_colloid.geometry import critical_volume
+    from omm_colloid.packing import reference_angle_deg
+    from omm_colloid.rigidity import JAM_TOLERANCE, jam_residual
+    from omm_colloid.script_options import existing_dir, out_prefix
 
 FORCE_LIMIT = 0.1   # the sessions 5-10 default of ``critical_force``
 STEPS = EVOLVER_DEFAULTS["critical_steps"]

@@ -20,12 +20,14 @@ import csv
 import os
 import sys
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.output import read_frame_rows
-from omm_colloid.reference import PAPER_TABLE2
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import check, existing_dir, run_dir, run_final
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.output import read_frame_rows
+    from omm_colloid.reference import PAPER_TABLE2
+    from omm_colloid.script_options import check, existing_dir, run_dir, run_final
 
 
 def load(p, what, d, engine):

@@ -19,12 +19,14 @@ import os
 import sys
 import warnings
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid import evolver as ev
-from omm_colloid.analysis import NoFrames, load_run_frames
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import existing_dir, run_final
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid import evolver as ev
+    from omm_colloid.analysis import NoFrames, load_run_frames
+    from omm_colloid.script_options import existing_dir, run_final
 
 
 def check_run(run_dir, fin):

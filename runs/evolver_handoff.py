@@ -28,15 +28,17 @@ import json
 import os
 import sys
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.analysis import _positions_a, load_run_frames
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.comparison import compare_packings
-from omm_colloid.output import write_json
-from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop signal ends the loop
-from omm_colloid.system import Colloids
-from omm_colloid.script_options import check_out_dir, int_list, run_dir
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.analysis import _positions_a, load_run_frames
+    from omm_colloid.comparison import compare_packings
+    from omm_colloid.output import write_json
+    from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop ends the loop
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import check_out_dir, int_list, run_dir
 
 COLUMNS = ["frame", "volume", "droplet_radius", "evolver_second_moment", "evolver_height_spread",
            "first_height_spread", "first_relax_rmsd",

@@ -19,11 +19,13 @@ from __future__ import annotations
 import re
 import sys
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid import evolver as ev
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import existing_file, need_evolver
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid import evolver as ev
+    from omm_colloid.script_options import existing_file, need_evolver
 
 
 def spheres_in(path):

@@ -23,13 +23,15 @@ import sys
 import time
 from collections import defaultdict
 
-from omm_colloid import evolver
-from omm_colloid.protocol import DryingSettings
-from omm_colloid.protocol import dry as protocol_dry
-from omm_colloid.system import Colloids
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import (angle, check_out_dir, evolver_options, integer,
-                                        need_evolver, spheres)
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid import evolver
+    from omm_colloid.protocol import DryingSettings
+    from omm_colloid.protocol import dry as protocol_dry
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import (angle, check_out_dir, evolver_options, integer,
+                                            need_evolver, spheres)
 
 
 def kind(cmd, fixed=False):

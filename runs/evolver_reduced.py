@@ -19,12 +19,14 @@ import os
 import sys
 import time
 
-from omm_colloid import evolver
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.protocol import DryingSettings, stop_if_interrupted
-from omm_colloid.system import Colloids
-from omm_colloid.script_options import (angle, check_out_dir, evolver_options, integer,
-                                        need_evolver, number, spheres)
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid import evolver
+    from omm_colloid.protocol import DryingSettings, stop_if_interrupted
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import (angle, check_out_dir, evolver_options, integer,
+                                            need_evolver, number, spheres)
 
 
 def main(argv=None):

@@ -12,8 +12,10 @@ import csv
 import json
 import os
 import sys
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import check_out_dir, existing_dir
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.script_options import check_out_dir, existing_dir
 
 COLS = [("n", "N", "{}"), ("angle", "theta", "{:g}"), ("M_min_ref", "M_2 (ref.)", "{}"),
         ("M_evolver", "M Evolver", "{:.4f}"), ("dev_evolver_pct", "dev. %", "{:+.3f}"),

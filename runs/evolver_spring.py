@@ -47,11 +47,13 @@ import os
 import sys
 import time
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.output import folders_to_make, remove_made_folders
-from omm_colloid.script_options import check_out_dir, float_list, int_list, number
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.output import folders_to_make, remove_made_folders
+    from omm_colloid.script_options import check_out_dir, float_list, int_list, number
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 #: pull step in delta (a) and the largest pull, per contact angle: the liquid lets go of a

@@ -13,11 +13,13 @@ small and vertices inside the spheres is a crumpled mesh.
 import re
 import sys
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.evolver import line_radii, penetration
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import existing_file
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.evolver import line_radii, penetration
+    from omm_colloid.script_options import existing_file
 
 TINY_FACET = 1e-6   # a^2
 

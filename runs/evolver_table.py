@@ -18,15 +18,17 @@ import os
 import sys
 import time
 
-from omm_colloid import evolver
-from omm_colloid.packing import shape_distance
-from omm_colloid.protocol import DryingSettings, stop_if_interrupted
-from omm_colloid.protocol import dry_or_stop as dry   # a stop signal ends the loop
-from omm_colloid.reference import PAPER_TABLE2
-from omm_colloid.system import Colloids
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import angle_list, check_out_dir, evolver_options, integer, \
-    need_evolver, spheres
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid import evolver
+    from omm_colloid.packing import shape_distance
+    from omm_colloid.protocol import DryingSettings, stop_if_interrupted
+    from omm_colloid.protocol import dry_or_stop as dry   # a stop signal ends the loop
+    from omm_colloid.reference import PAPER_TABLE2
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import angle_list, check_out_dir, evolver_options, integer, \
+        need_evolver, spheres
 
 FIELDS = ["n", "angle", "seed", "M_min_ref", "M_evolver", "M_openmm", "dev_evolver_pct",
           "dev_openmm_pct", "evolver_vs_openmm_pct", "packing_rmsd", "evolver_status",

@@ -20,11 +20,13 @@ from __future__ import annotations
 import os
 import sys
 
-from omm_colloid.paper import FIG5_MIXTURES, fig5
-from omm_colloid.protocol import ENGINES
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import (WORKERS_HELP, check_out_dir, integer, need_evolver,
-                                        number, setting, setting_range)
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.paper import FIG5_MIXTURES, fig5
+    from omm_colloid.protocol import ENGINES
+    from omm_colloid.script_options import (WORKERS_HELP, check_out_dir, integer, need_evolver,
+                                            number, setting, setting_range)
 
 
 def main(argv=None):

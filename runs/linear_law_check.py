@@ -24,13 +24,15 @@ import csv
 import os
 import sys
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.forces import capillary_hessian
-from omm_colloid.geometry import DropletState, critical_radius, spherical_hessian
-from omm_colloid.packing import reference_angle_deg
-from omm_colloid.script_options import angle_list, check_out_dir, spheres
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.forces import capillary_hessian
+    from omm_colloid.geometry import DropletState, critical_radius, spherical_hessian
+    from omm_colloid.packing import reference_angle_deg
+    from omm_colloid.script_options import angle_list, check_out_dir, spheres
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RATIOS = (1.2, 2.0, 5.0)

@@ -19,9 +19,11 @@ import os
 import sys
 import time
 
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.paper import pool_map
-from omm_colloid.script_options import check_out_dir, int_list, integer, spheres
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.paper import pool_map
+    from omm_colloid.script_options import check_out_dir, int_list, integer, spheres
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "out", "min_moment_budget")

@@ -26,10 +26,12 @@ import sys
 import time
 from collections import Counter
 
-import numpy as np
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.paper import pool_map
-from omm_colloid.script_options import integer, spheres
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+    from omm_colloid.paper import pool_map
+    from omm_colloid.script_options import integer, spheres
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "out", "min_moment")

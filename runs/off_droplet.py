@@ -23,15 +23,17 @@ import sys
 import time
 import warnings
 
-import numpy as np
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.analysis import load_run
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.output import atomic_write_text, read_final, write_json
-from omm_colloid.protocol import (DryingSettings, dry_or_stop, off_droplet_summary, read_frames,
-                                  replay_end_test)
-from omm_colloid.script_options import check_out_dir, float_list, spheres
-from omm_colloid.system import Colloids
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.analysis import load_run
+    from omm_colloid.output import atomic_write_text, read_final, write_json
+    from omm_colloid.protocol import (DryingSettings, dry_or_stop, off_droplet_summary,
+                                      read_frames, replay_end_test)
+    from omm_colloid.script_options import check_out_dir, float_list, spheres
+    from omm_colloid.system import Colloids
 
 
 def one_case(n, theta, out, progress=False):

@@ -18,11 +18,13 @@ import os
 import sys
 import time
 
-from omm_colloid.output import atomic_write_text, write_json
-from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop signal ends the loop
-from omm_colloid.system import Colloids
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import check_out_dir, integer, spheres
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.output import atomic_write_text, write_json
+    from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop ends the loop
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import check_out_dir, integer, spheres
 
 TOLERANCES = (0.8e-4, 1e-4, 1.25e-4)
 

@@ -23,9 +23,11 @@ from __future__ import annotations
 import os
 import sys
 
-from omm_colloid.paper import NS_TABLE2, table2
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import WORKERS_HELP, check_out_dir, integer
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.paper import NS_TABLE2, table2
+    from omm_colloid.script_options import WORKERS_HELP, check_out_dir, integer
 
 
 def main(argv=None):

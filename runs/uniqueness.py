@@ -14,9 +14,12 @@ from __future__ import annotations
 import os
 import sys
 
-from omm_colloid.paper import uniqueness
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import (WORKERS_HELP, angle_list, check_out_dir, integer, spheres)
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.paper import uniqueness
+    from omm_colloid.script_options import (WORKERS_HELP, angle_list, check_out_dir, integer,
+                                            spheres)
 
 
 def main(argv=None):

@@ -1786,3 +1786,54 @@ def test_a_stop_signal_while_the_modules_load_is_one_line(monkeypatch, capsys):
     assert cli.main(["dry", "--resume", "nowhere"]) == 128 + signal.SIGTERM
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.endswith("interrupted (SIGTERM)")
+
+
+# a run script started with an import finder that sends the process SIG once, when the
+# script imports MODULE (its module-level imports, NumPy or the package's heavy modules)
+_STOP_DURING_IMPORT = """
+import os, runpy, signal, sys
+script, module, sig = sys.argv[1], sys.argv[2], getattr(signal, sys.argv[3])
+class Stop:
+    def find_spec(self, name, path=None, target=None):
+        if name == module:
+            sys.meta_path.remove(self)
+            os.kill(os.getpid(), sig)
+        return None
+sys.meta_path.insert(0, Stop())
+sys.argv = [script, "--help"]
+runpy.run_path(script, run_name="__main__")
+"""
+
+
+@pytest.mark.parametrize("script, module, sig", [
+    ("table2.py", "omm_colloid.paper", "SIGINT"), ("off_droplet.py", "numpy", "SIGTERM"),
+    ("evolver_table.py", "omm_colloid.protocol", "SIGINT")])
+def test_a_stop_signal_during_a_run_script_s_imports_is_one_line(script, module, sig):
+    """Ctrl-C (or SIGTERM) while a run script imports its modules, before its main runs
+    under quiet_pipe: one line, ``SCRIPT: interrupted (SIG)``, and 128 + the signal, as the
+    command line (cli._loading); it had been a KeyboardInterrupt traceback (killed by the
+    signal; SIGTERM without a word)."""
+    p = subprocess.run([sys.executable, "-c", _STOP_DURING_IMPORT,
+                        os.path.join(_ROOT, "runs", script), module, sig],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 128 + getattr(signal, sig), (p.returncode, p.stderr)
+    assert p.stderr.strip().splitlines() == [f"{script}: interrupted ({sig})"], p.stderr
+    assert p.stdout == ""    # (stopped before its --help)
+
+
+def test_every_run_script_imports_its_modules_under_script_imports():
+    """Each runs/*.py imports everything beyond the standard library and omm_colloid.cli
+    inside ``with script_imports():`` (the test above, for every script)."""
+    import ast
+    light = set(sys.stdlib_module_names) | {"__future__", "omm_colloid.cli"}
+    scripts = sorted(f for f in os.listdir(os.path.join(_ROOT, "runs")) if f.endswith(".py"))
+    assert len(scripts) > 20
+    for name in scripts:
+        tree = ast.parse(open(os.path.join(_ROOT, "runs", name)).read())
+        outside = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))
+                   and any(m not in light and m.split(".")[0] not in light for m in (
+                       [a.name for a in n.names] if isinstance(n, ast.Import) else [n.module]))]
+        guarded = [n for n in tree.body if isinstance(n, ast.With) and any(
+            isinstance(w.context_expr, ast.Call) and getattr(w.context_expr.func, "id", None)
+            == "script_imports" for w in n.items)]
+        assert not outside and len(guarded) == 1, (name, [ast.unparse(n) for n in outside])
