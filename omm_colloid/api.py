@@ -49,7 +49,7 @@ from .geometry import DropletState, radius_for_coverage, radius_from_volume
 from .packing import second_moment
 from .protocol import check_setting
 from .ranges import number_in
-from .system import Colloids, build_system, make_topology, random_start
+from .system import Colloids, build_system, check_colloids, make_topology, random_start
 
 __all__ = ["BuiltSystem", "build", "add_colloid_forces", "set_droplet_radius",
            "set_droplet_volume", "relax", "max_force", "SecondMomentReporter",
@@ -154,7 +154,7 @@ def build(colloids: Colloids, potential="exp", law="fd", regularization=0.05, se
         The capillary coefficients are not in a Context yet: after creating one, call
         :func:`set_droplet_radius` (e.g. with ``built.droplet.R``).
     """
-    _check_type(colloids, Colloids, "colloids", "a Colloids, e.g. Colloids.uniform(9, 90.0)")
+    check_colloids(colloids)
     check_setting("regularization", regularization, "regularization")
     check_setting("start_coverage", start_coverage, "start_coverage")
     if seed is not None:   # None: numpy's fresh entropy
@@ -239,7 +239,7 @@ def add_colloid_forces(system: mm.System, colloids: Colloids, potential="exp", l
         If ``system`` is not an ``openmm.System`` or ``colloids`` not a :class:`Colloids`.
     """
     _check_type(system, mm.System, "system", "an openmm.System")
-    _check_type(colloids, Colloids, "colloids", "a Colloids, e.g. Colloids.uniform(9, 90.0)")
+    check_colloids(colloids)
     if system.getNumParticles() != colloids.n:
         raise ValueError(f"the System has {system.getNumParticles()} particles; the colloids are "
                          f"{colloids.n} (they must be all its particles, in order)")
@@ -303,7 +303,7 @@ def set_droplet_radius(context: mm.Context, capillary_force, colloids: Colloids,
     DropletState
     """
     _check_type(context, mm.Context, "context", "an openmm.Context (a Simulation's .context)")
-    _check_type(colloids, Colloids, "colloids", "a Colloids, e.g. Colloids.uniform(9, 90.0)")
+    check_colloids(colloids)
     if not isinstance(capillary_force, mm.CustomCVForce):
         raise ValueError(f"capillary_force: need the CustomCVForce that add_colloid_forces "
                          f"returns (BuiltSystem.capillary_force), got "
@@ -360,7 +360,7 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
         V = number_in(V, "liquid volume V (a^3)", lo=0.0)
     except ValueError as e:
         raise ValueError(f"{e} (at 0 the liquid is gone)") from None
-    _check_type(colloids, Colloids, "colloids", "a Colloids, e.g. Colloids.uniform(9, 90.0)")
+    check_colloids(colloids)
     a, th = colloids.a, colloids.theta_deg
     given_bound = previous_radius is not None
     if given_bound:   # (a string had been "could not convert string to float", unnamed)
@@ -454,6 +454,10 @@ class SecondMomentReporter:
     def __init__(self, reportInterval=1, file=None):
         # (0 had failed in describeNextReport: ZeroDivisionError; -2 gave negative steps)
         self._interval = number_in(reportInterval, "reportInterval", int, 1, True)
+        if file is not None and not callable(getattr(file, "write", None)):
+            # (a path had failed at the first report, in the middle of a simulation)
+            raise TypeError(f"file: need a file-like object (open(path, 'w')) or None, got "
+                            f"{type(file).__name__}: {' '.join(repr(file).split()):.60}")
         self._file = file
         self.current_volume = float("nan")
         self.second_moment: list = []

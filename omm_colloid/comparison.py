@@ -27,6 +27,7 @@ packing when ``rmsd <= tol``, default :data:`SAME_PACKING_TOL` = 0.02 (RMS radii
 """
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 
@@ -184,13 +185,18 @@ def compare_packings(pos_a, pos_b, center=True, scale_free=True, tol=SAME_PACKIN
     Raises
     ------
     ValueError
-        In one line naming the argument: positions that are not those of at least 2 spheres,
+        In one line naming the argument: ``center`` or ``scale_free`` not True or False;
+        positions that are not those of at least 2 spheres,
         shape (N, 3) or (3 N,) (a (3, N) array is refused, not read as other points), not
         finite, or with ``scale_free`` all at one point; a ``tol`` or ``seed_tol`` below 0,
         an ``n_seeds`` or ``max_seeds`` below 1; ``exclude_a`` items that are not distinct
         indices 0..N-1 of X, or all of them.
     """
     from .ranges import number_in
+    for name, flag in (("center", center), ("scale_free", scale_free)):
+        if not isinstance(flag, (bool, np.bool_)):   # ("no" or None had been taken as given)
+            raise ValueError(f"{name}: need True or False, got "
+                             f"{' '.join(repr(flag).split()):.60}")
     x, y = (_checked_positions(p, name, center, scale_free)
             for name, p in (("pos_a", pos_a), ("pos_b", pos_b)))
     tol = number_in(tol, "tol", lo=0.0, lo_in=True)
@@ -400,7 +406,7 @@ def _final_problem(fin):
     (final or critical) that are not N x 3 numbers (the final ones may be null), final ones
     all at one point, critical ones not finite or at the droplet centre (they are
     directions), a critical that is not an object or null, a status that is not a string, a
-    second moment that is not a number or null."""
+    second moment that is not a finite number or null."""
     from .output import final_spheres_problem
     missing = [k for k in ("n_particles", "radii", "contact_angles_deg", "positions")
                if k not in fin]
@@ -420,9 +426,10 @@ def _final_problem(fin):
             return f"positions: all {n} spheres at one point {fin['positions'][0]!r}"
     if not isinstance(fin.get("status"), (str, type(None))):
         return f"status: not a string: {fin['status']!r}"
-    for key in ("second_moment", "second_moment_at_contact"):
-        if fin.get(key) is not None and not _is_number(fin[key]):
-            return f"{key}: not a number: {fin[key]!r}"
+    for key in ("second_moment", "second_moment_at_contact"):   # (a run writes NaN as null:
+        v = fin.get(key)                                         # Infinity had been "+inf%")
+        if v is not None and not (_is_number(v) and math.isfinite(v)):
+            return f"{key}: not a finite number: {v!r}"
     crit = fin.get("critical")
     if crit is not None and not isinstance(crit, dict):
         return f"critical: not an object or null: {crit!r}"

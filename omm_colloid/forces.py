@@ -320,7 +320,9 @@ def make_capillary_force(n, law="fd"):
         :func:`set_capillary_state` loads a droplet state into the Context.
     """
     from .ranges import number_in
-    n = number_in(n, "n (spheres)", int, 1, True)   # (0 and -1 had made an empty force)
+    from .system import MAX_SPHERES
+    # (0 and -1 had made an empty force; 1e300 filled the memory)
+    n = number_in(n, "n (spheres)", int, 1, True, MAX_SPHERES, True)
     if law not in CAPILLARY_LAWS:
         raise ValueError(f"unknown capillary law {law!r} (expected one of {CAPILLARY_LAWS})")
 

@@ -41,6 +41,33 @@ def _arrays(radii, contact_angles_deg):
     return a, th
 
 
+def _spheres(radii, contact_angles_deg):
+    """:func:`_arrays` of :class:`DropletState`, or ValueError (one line naming the value and
+    the sphere) unless they are one value or a list each (not bools), of the same length,
+    the radii finite and above 0, the angles in (0, 180) degrees (NaN, -1 or a 2-D array
+    had given coefficients of no sphere without an error). Not :func:`system.check_radii`:
+    a drying's reduced radii (divided by the smallest) may exceed its range."""
+    v = [np.asarray(x) for x in (radii, contact_angles_deg)]
+    for name, x in zip(("radii", "contact angles"), v):
+        if x.dtype == bool or x.dtype.kind not in "iuf" or x.ndim > 1:
+            raise ValueError(f"DropletState: {name}: need one number or a list of numbers, got "
+                             f"{' '.join(repr(x.tolist()).split()):.60}")
+    try:
+        a, th = _arrays(*v)
+    except ValueError:
+        raise ValueError(f"DropletState: {v[0].size} radii for {v[1].size} contact "
+                         "angles") from None
+    deg = np.rad2deg(th)
+    for name, x, ok, need in (("radii", a, np.isfinite(a) & (a > 0), "finite and above 0"),
+                              ("contact angles", deg, (th > 0) & (th < np.pi),
+                               "in (0, 180) degrees")):
+        bad = np.nonzero(~ok)[0]
+        if len(bad):
+            raise ValueError(f"DropletState: {name} must be {need}, got {x[bad[0]]:g} "
+                             f"(sphere {bad[0]})")
+    return a, th
+
+
 # The formulas, on validated arrays (a, cos theta; R a number or an array that broadcasts with
 # them): the one place of each. The public functions below, the root search of
 # radius_from_volume and DropletState (one per volume step) call these.
@@ -414,11 +441,15 @@ class DropletState:
 
     def __init__(self, R, radii, contact_angles_deg):
         # the formulas above with d computed once (tested equal to the public functions)
-        R = float(R)
+        given = R
+        try:   # (True had been R = 1, "5" R = 5)
+            R = np.nan if isinstance(R, (bool, np.bool_, str, bytes)) else float(R)
+        except (TypeError, ValueError):
+            R = np.nan
         if not R > 0.0 or R == np.inf:   # (-1, 0 and NaN had given coefficients of no droplet)
             raise ValueError(f"DropletState: droplet radius R (a) must be a finite number "
-                             f"above 0, got {R!r}")
-        a, th = _arrays(radii, contact_angles_deg)
+                             f"above 0, got {' '.join(repr(given).split()):.60}")
+        a, th = _spheres(radii, contact_angles_deg)
         cth = np.cos(th)
         self.R = R
         self.d = _d(R, a, cth)

@@ -25,11 +25,12 @@ def number_in(v, name, kind=float, lo=None, lo_in=False, hi=None, hi_in=False):
     string, NaN), or outside the range from ``lo`` to ``hi`` (None: unbounded; ``*_in``: the
     end included). The one number check of the settings, the API and the start."""
     import math
-    try:
-        x = float(v) if not isinstance(v, (bool, str, bytes)) else math.nan
+    try:   # (NumPy's bool too: np.True_ had been 1)
+        x = math.nan if isinstance(v, (bool, str, bytes)) or _is_numpy_bool(v) else float(v)
     except (TypeError, ValueError):
         x = math.nan
     shown = repr(v) if isinstance(v, (int, float, str)) or not math.isfinite(x) else repr(x)
+    shown = " ".join(shown.split())[:80]   # (a 2-D array's repr had been lines)
     if not math.isfinite(x) or (kind is int and not x.is_integer()):
         raise ValueError(f"{name}: not {'an integer' if kind is int else 'a finite number'}: "
                          f"{shown}")
@@ -38,6 +39,11 @@ def number_in(v, name, kind=float, lo=None, lo_in=False, hi=None, hi_in=False):
         raise ValueError(f"{name}: must {'be' if hi is None else 'lie in'} "
                          f"{_range_text(lo, lo_in, hi, hi_in)}, got {shown}")
     return int(x) if kind is int else x
+
+
+def _is_numpy_bool(v):
+    """``v`` is a NumPy bool (``np.True_``; this module does not import NumPy)."""
+    return type(v).__module__ == "numpy" and type(v).__name__ in ("bool", "bool_")
 
 
 def parse_int(text):

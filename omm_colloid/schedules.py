@@ -120,7 +120,7 @@ class Adaptive(VolumeSchedule):
         self.quiet_tol = number_in(quiet_tol, "Adaptive: quiet_tol", float, 0.0, True)
         if not isinstance(grow_below_critical, bool):
             raise ValueError(f"Adaptive: grow_below_critical: need True or False, got "
-                             f"{grow_below_critical!r}")
+                             f"{' '.join(repr(grow_below_critical).split()):.60}")
         self.grow_below_critical = grow_below_critical
         self._dv_now = self.dv
 

@@ -11,8 +11,8 @@ from openmm import app
 from .forcefield import load_forcefield
 from .forces import check_repulsion, configure_repulsion_cutoff
 
-__all__ = ["Colloids", "check_radii", "check_contact_angles", "make_topology", "build_system",
-           "random_start"]
+__all__ = ["Colloids", "check_radii", "check_contact_angles", "check_colloids", "make_topology",
+           "build_system", "random_start"]
 
 RESIDUE = "COL"
 ATOM = "QC"
@@ -126,11 +126,12 @@ class Colloids:
 
     @classmethod
     def uniform(cls, n, contact_angle_deg=90.0, radius=1.0):
-        """``n`` identical spheres (n >= 2, a whole number): radius ``radius`` (a, default 1)
-        and contact angle ``contact_angle_deg`` (degrees through the liquid, in (0, 180),
-        default 90). ValueError (one line) for another ``n``, radius or angle."""
+        """``n`` identical spheres (a whole number from 2 to :data:`MAX_SPHERES`): radius
+        ``radius`` (a, default 1) and contact angle ``contact_angle_deg`` (degrees through the
+        liquid, in (0, 180), default 90). ValueError (one line) for another ``n``, radius or
+        angle."""
         from .ranges import number_in
-        n = number_in(n, "number of spheres n", int, 2, True)
+        n = number_in(n, "number of spheres n", int, 2, True, MAX_SPHERES, True)
         return cls((radius,) * n, (contact_angle_deg,) * n)   # (float(True) had been 1 deg)
 
     @property
@@ -154,10 +155,21 @@ class Colloids:
         return len(set(self.radii)) == 1 and len(set(self.contact_angles_deg)) == 1
 
 
+def check_colloids(colloids):
+    """TypeError (one line naming what was given) unless ``colloids`` is a :class:`Colloids`
+    (a number or list had been an AttributeError deep inside: 'int' object has no attribute
+    'n')."""
+    if not isinstance(colloids, Colloids):
+        raise TypeError(f"colloids: need a Colloids, e.g. Colloids.uniform(9, 90.0), got "
+                        f"{type(colloids).__name__}")
+
+
 def make_topology(n):
-    """One chain, one element-less atom ``QC`` in residue ``COL`` per colloid (``n`` >= 1)."""
+    """One chain, one element-less atom ``QC`` in residue ``COL`` per colloid (``n`` from 1
+    to :data:`MAX_SPHERES`)."""
     from .ranges import number_in
-    n = number_in(n, "n (spheres)", int, 1, True)   # (0 and -1 had given an empty topology)
+    # (0 and -1 had given an empty topology; 1e300 filled the memory)
+    n = number_in(n, "n (spheres)", int, 1, True, MAX_SPHERES, True)
     top = app.Topology()
     chain = top.addChain("A")
     for _ in range(n):
@@ -173,6 +185,7 @@ def build_system(colloids: Colloids, potential="exp", law="fd", regularization=0
     ``repulsion`` optionally overrides the excluded-volume global parameters
     (``{"eps": ..., "p": ...}``). Returns ``(system, topology)``.
     """
+    check_colloids(colloids)
     repulsion = check_repulsion(repulsion or {})
     top = make_topology(colloids.n)
     ff = load_forcefield(potential)
@@ -245,9 +258,7 @@ def random_start(colloids: Colloids, d, psi, rng=None, max_tries=None, crowded_b
     one-line TypeError or ValueError naming it (a NaN psi had placed overlapping spheres).
     """
     from .ranges import number_in
-    if not isinstance(colloids, Colloids):
-        raise TypeError(f"colloids: need a Colloids, e.g. Colloids.uniform(9, 90.0), got "
-                        f"{type(colloids).__name__}")
+    check_colloids(colloids)
     n = colloids.n
     d = _finite_per_sphere(d, n, "d", "distance")
     psi = _finite_per_sphere(psi, n, "psi", "angle", zero=True)

@@ -667,7 +667,9 @@ def test_cli_compare(n4_run, tmp_path, monkeypatch):
     ("critical", "yes", "critical: not an object or null: 'yes'"),
     ("positions", [[0.0, 0.0, 1.0]], "positions: not 4 x 3 numbers"),
     ("radii", ["x", 1, 1, 1], "radii: not a list of 4 numbers: item 0 is 'x'"),
-    ("second_moment", "6", "second_moment: not a number: '6'"),
+    ("second_moment", "6", "second_moment: not a finite number: '6'"),
+    ("second_moment", float("inf"), "second_moment: not a finite number: inf"),   # (+inf%)
+    ("second_moment_at_contact", float("nan"), "second_moment_at_contact: not a finite number"),
     ("contact_angles_deg", None, "no contact_angles_deg"),
     # these had been a ZeroDivisionError traceback, 'SVD did not converge' without the file
     # (twice with RuntimeWarnings), and 'no minimal-moment cluster beyond N = 32' for N = 1

@@ -558,7 +558,7 @@ def test_the_api_functions_refuse_bad_input_in_one_line():
     cases = [
         (lambda: Colloids.uniform(2.7, 90.0), "number of spheres n: not an integer: 2.7"),
         (lambda: Colloids.uniform(True, 90.0), "n: not an integer: True"),
-        (lambda: Colloids.uniform(-3, 90.0), "n: must be at least 2, got -3"),
+        (lambda: Colloids.uniform(-3, 90.0), "n: must lie in [2, 1e+06], got -3"),
         (lambda: Colloids((1.0, -1.0), (90.0, 90.0)), "got -1 (sphere 1)"),
         (lambda: oc.build(c, repulsion={"eps": -1}), "repulsion.eps: must be above 0, got -1"),
         (lambda: oc.build(c, repulsion={"epsilon": 5}), "repulsion.epsilon: unknown"),
@@ -582,6 +582,57 @@ def test_the_api_functions_refuse_bad_input_in_one_line():
         assert needle in str(e.value) and "\n" not in str(e.value), needle
     oc.set_droplet_radius(ctx, b.capillary_force, c, b.droplet.R)
     assert oc.relax(ctx) < 1e-4   # the checks let good input through
+
+
+def test_the_public_api_refuses_wrong_types_and_values_found_by_fuzzing():
+    """Found by feeding the public API (``omm_colloid.__all__``) NaN, inf, 1e300, strings,
+    NumPy bools and 2-D arrays: each is now one line, TypeError or ValueError, naming it.
+    Before: 1e300 spheres filled the memory (make_topology, make_capillary_force; an
+    OverflowError in Colloids.uniform); np.True_ was taken as 1; a 2-D array's repr broke the
+    message into lines; build_system(5) was an AttributeError; DropletState took NaN or -1
+    radii, angles of 200 degrees, R = True or "5" and gave coefficients of no sphere;
+    SecondMomentReporter(file="log.txt") failed at the first report, mid-simulation;
+    compare_packings(center="no") compared as if center=True."""
+    tet = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
+    cases = [
+        (lambda: Colloids.uniform(1e300), ValueError,
+         "number of spheres n: must lie in [2, 1e+06], got 1e+300"),
+        (lambda: oc.make_topology(1e300), ValueError, "n (spheres): must lie in [1, 1e+06]"),
+        (lambda: oc.make_capillary_force(1e300), ValueError, "must lie in [1, 1e+06]"),
+        (lambda: oc.make_topology(np.True_), ValueError, "n (spheres): not an integer: np.True_"),
+        (lambda: oc.ConstantRate(np.True_), ValueError, "not a finite number: np.True_"),
+        (lambda: oc.make_topology(np.ones((2, 2))), ValueError,
+         "n (spheres): not an integer: array([[1., 1.], [1., 1.]])"),
+        (lambda: oc.Adaptive(grow_below_critical=np.ones((2, 2))), ValueError,
+         "grow_below_critical: need True or False, got array([[1., 1.], [1., 1.]])"),
+        (lambda: oc.build_system(5), TypeError, "colloids: need a Colloids, e.g. "
+                                                "Colloids.uniform(9, 90.0), got int"),
+        (lambda: oc.DropletState(True, [1, 1], [90, 90]), ValueError,
+         "droplet radius R (a) must be a finite number above 0, got True"),
+        (lambda: oc.DropletState("5", [1, 1], [90, 90]), ValueError, "above 0, got '5'"),
+        (lambda: oc.droplet_state(5.0, [float("nan"), 1], [90, 90]), ValueError,
+         "DropletState: radii must be finite and above 0, got nan (sphere 0)"),
+        (lambda: oc.DropletState(5.0, [1, -1], 90), ValueError, "got -1 (sphere 1)"),
+        (lambda: oc.DropletState(5.0, 1, [90, 200]), ValueError,
+         "DropletState: contact angles must be in (0, 180) degrees, got 200 (sphere 1)"),
+        (lambda: oc.DropletState(5.0, np.ones((2, 2)), 90), ValueError,
+         "DropletState: radii: need one number or a list of numbers, got [[1.0, 1.0], "),
+        (lambda: oc.DropletState(5.0, [1, 1, 1], [90, 90]), ValueError,
+         "DropletState: 3 radii for 2 contact angles"),
+        (lambda: oc.DropletState(5.0, [1, None], 90), ValueError, "got [1, None]"),
+        (lambda: oc.SecondMomentReporter(file="log.txt"), TypeError,
+         "file: need a file-like object (open(path, 'w')) or None, got str: 'log.txt'"),
+        (lambda: compare_packings(tet, tet, center="no"), ValueError,
+         "center: need True or False, got 'no'"),
+        (lambda: oc.same_packing(tet, tet, scale_free=None), ValueError,
+         "scale_free: need True or False, got None")]
+    for call, kind, needle in cases:
+        with pytest.raises(kind) as e:
+            call()
+        assert needle in str(e.value) and "\n" not in str(e.value), (needle, str(e.value))
+    st = oc.DropletState(np.float64(5.0), np.int64(1), np.array(90.0))   # NumPy numbers pass
+    assert st.d == pytest.approx([np.sqrt(26.0)])
+    assert compare_packings(tet, tet[::-1], center=np.False_).same
 
 
 def test_engine_settings_that_no_engine_would_use_are_refused():

@@ -436,9 +436,9 @@ def test_force_builders_refuse_bad_sizes_and_radii_in_one_line():
              (lambda: make_repulsion_force([1.0, float("nan")]), "got nan (sphere 1)"),
              (lambda: make_repulsion_force(np.ones((4, 1))), "got shape (4, 1)"),
              (lambda: make_repulsion_force(1.0), "got shape ()"),
-             (lambda: make_capillary_force(0), "n (spheres): must be at least 1, got 0"),
+             (lambda: make_capillary_force(0), "n (spheres): must lie in [1, 1e+06], got 0"),
              (lambda: make_capillary_force(2.5), "n (spheres): not an integer: 2.5"),
-             (lambda: make_topology(-1), "n (spheres): must be at least 1, got -1"),
+             (lambda: make_topology(-1), "n (spheres): must lie in [1, 1e+06], got -1"),
              (lambda: make_topology(2.5), "n (spheres): not an integer: 2.5")]
     for call, needle in cases:
         with pytest.raises(ValueError) as e:
