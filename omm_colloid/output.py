@@ -573,7 +573,8 @@ def final_spheres_problem(fin, n):
     """What makes the spheres of a final.json (read as ``fin``) of ``n`` spheres unusable, in a
     few words, or None: its ``radii`` and ``contact_angles_deg``, where present, must each be
     a list of ``n`` numbers that :class:`~omm_colloid.system.Colloids` takes (radii within
-    ``RADIUS_RANGE``, angles in (0, 180) degrees, at least 2 spheres). The one check of them
+    ``RADIUS_RANGE``, angles in (0, 180) degrees, at least 2 spheres), its ``n_particles``,
+    where present, an int. The one check of them
     for the readers of a run (compare, analyze, --start-from). Fewer than 2 spheres names
     ``n_particles`` and its value (``n`` is the caller's count: final.json's, or topology.pdb's
     where final.json records none)."""
@@ -585,6 +586,9 @@ def final_spheres_problem(fin, n):
         if got == n and type(got) is int:
             return f"n_particles {got!r}: need at least 2 spheres"
         return f"{spheres}, n_particles {got!r}: need at least 2"   # ("1", 1.0, True)
+    got = fin.get("n_particles", n)
+    if type(got) is not int:   # (NaN, 4.0 or "4" had passed analyze and --start-from)
+        return f"n_particles: not a positive integer: {got!r:.40}"
     for key in ("radii", "contact_angles_deg"):
         if key not in fin:
             continue

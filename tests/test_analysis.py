@@ -820,17 +820,22 @@ def test_compare_takes_options_between_its_folders(n4_run, capsys, monkeypatch):
     ([-1] * 4, "radii must lie in [1e-12, 1e+12] a, got -1 (sphere 0)"),
     ([1, 1, 1, 0], "radii must lie in [1e-12, 1e+12] a, got 0 (sphere 3)"),
     ("abcd", "radii: not a list of 4 numbers: 'abcd'"),
-    ([1, 1, 1], "radii: 3 values for 4 spheres")])
+    ([1, 1, 1], "radii: 3 values for 4 spheres"),
+    ((float("nan"),), "n_particles: not a positive integer: nan"),   # (tuple: n_particles)
+    (("4",), "n_particles: not a positive integer: '4'")])
 def test_cli_analyze_refuses_damaged_radii(n4_run, tmp_path, capsys, radii, needle):
     """final.json's radii are checked (output.final_spheres_problem, shared with compare):
     null and -1 had given exit 0 with NaN gaps or no contacts in analysis.csv, "abcd" an
-    error naming neither the file nor the field, 3 radii a silent fallback to the PDB's."""
+    error naming neither the file nor the field, 3 radii a silent fallback to the PDB's.
+    An n_particles of NaN or "4" (compare refused it) had passed analyze."""
     import shutil
     _, out = n4_run
     d = tmp_path / "run"
     shutil.copytree(out, d, ignore=shutil.ignore_patterns("analysis.csv"))
     fin = json.loads((d / "final.json").read_text())
-    (d / "final.json").write_text(json.dumps({**fin, "radii": radii}))
+    fin = ({**fin, "n_particles": radii[0]} if isinstance(radii, tuple) else
+           {**fin, "radii": radii})
+    (d / "final.json").write_text(json.dumps(fin))
     with pytest.raises(SystemExit) as e:
         main(["analyze", str(d)])
     err = capsys.readouterr().err.strip().splitlines()
