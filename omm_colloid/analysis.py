@@ -157,7 +157,8 @@ class AngularPacking(_SphereAnalysis):
     ``min_circle_gap_deg`` (``min theta_ij - psi_i - psi_j``), ``coverage``
     (``sum (1 - cos psi_i) / 2``); ``directions`` (``(n_frames, N, 3)`` unit vectors) and
     ``psi_deg`` (``(n_frames, N)``, circle half-angles ``asin(a_i / |r_i|)``). ``radii``
-    (a): as for :class:`Contacts` (default: the topology's, else 1 a).
+    (a): as for :class:`Contacts` (default: the topology's, else 1 a). At least 2 spheres;
+    a sphere at the origin (no direction) is a ValueError naming its frame.
     """
 
     min_spheres = 2   # (one had been NumPy's "zero-size array to reduction operation")
@@ -177,6 +178,11 @@ class AngularPacking(_SphereAnalysis):
     def _single_frame(self):
         r = _positions_a(self._ag)
         dist = np.linalg.norm(r, axis=1)
+        if not np.all(dist > 0):   # (it had given NaN angles without a word)
+            k = int(np.argmin(np.where(np.isnan(dist), -1.0, dist)))
+            raise ValueError(f"AngularPacking: frame {self._ts.frame}: sphere {k} at "
+                             f"{np.round(r[k], 6).tolist()} a has no direction from the droplet "
+                             "centre (the origin)")
         e = r / dist[:, None]
         psi = np.arcsin(np.clip(self.radii / dist, -1.0, 1.0))
         theta, gap = angle_and_circle_gap(e, psi)

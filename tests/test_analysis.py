@@ -1083,3 +1083,14 @@ def test_reference_packings_refuse_a_count_that_is_not_whole():
         e = load_reference_packing(n)
         assert e.shape == (int(n), 3) and np.allclose(np.linalg.norm(e, axis=1), 1.0)
         assert min_angle_deg(e) == pytest.approx(reference_angle_deg(n), abs=1e-6)
+
+
+def test_angular_packing_names_a_sphere_without_a_direction():
+    """A sphere at the droplet centre (or at NaN) had given NaN angles, gap and directions
+    without a word; now a one-line ValueError naming the frame and the sphere."""
+    frames = [TETRA * 3.0, np.vstack([TETRA[:3] * 3.0, [[0.0, 0.0, 0.0]]])]
+    with pytest.raises(ValueError, match=r"^AngularPacking: frame 1: sphere 3 at \[0.0, 0.0, "
+                                         r"0.0\] a has no direction from the droplet centre"):
+        AngularPacking(universe(frames)).run()
+    a = AngularPacking(universe(frames[:1])).run()
+    assert np.isfinite(a.results.min_angle_deg).all()
