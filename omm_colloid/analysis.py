@@ -42,8 +42,8 @@ import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 from scipy.spatial import cKDTree
 
-from .output import (PDB_FIELD_ERROR, UNENDED, final_spheres_problem, pdb_field_error,
-                     read_final, read_frame_rows)
+from .output import (PDB_FIELD_ERROR, UNENDED, check_folder_path, final_spheres_problem,
+                     pdb_field_error, read_final, read_frame_rows)
 from .packing import CONTACT_TOLERANCE, DENSE_MAX, contact_pairs, second_moment
 from .ranges import number_in, parse_float
 from .system import check_radii
@@ -249,6 +249,7 @@ def load_run(run_dir, final=None):
     """
     import MDAnalysis as mda
 
+    check_folder_path(run_dir, "run_dir")
     top = os.path.join(run_dir, "topology.pdb")
     traj = os.path.join(run_dir, "trajectory.dcd")
     missing = [os.path.basename(p) for p in (top, traj) if not os.path.isfile(p)]
@@ -481,7 +482,7 @@ def analyze_run(run_dir):
     Radii come from ``final.json``, else from topology.pdb's B-factor column, else radius 1
     (``radii`` and ``radii_source``, one of :data:`RADII_SOURCES`, say which).
     """
-    fin = _read_final(run_dir)
+    fin = _read_final(check_folder_path(run_dir, "run_dir"))
     u = load_run(run_dir, fin)
     ag = u.atoms
     radii, source = _run_radii(fin, u)

@@ -303,9 +303,9 @@ def compare_run(run_dir, min_moment=None):
     fields are damaged (:func:`_final_problem`: wrong types, positions of the wrong shape).
     """
     from .packing import load_reference_packing, min_angle_deg, reference_angle_deg
-    from .output import UNENDED, read_final
+    from .output import UNENDED, check_folder_path, read_final
 
-    fin = read_final(run_dir)
+    fin = read_final(check_folder_path(run_dir, "run_dir"))
     if not fin:
         raise ValueError(f"{run_dir}: not a drying run (no readable final.json)")
     problem = _final_problem(fin)

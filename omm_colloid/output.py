@@ -24,7 +24,7 @@ from openmm import app, unit
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
            "json_text", "json_object", "check_out_dir", "out_dir_problem", "folders_to_make",
            "remove_made_folders", "read_final", "final_spheres_problem", "read_frame_rows",
-           "UNENDED", "FolderLock", "FolderBusy", "out_busy_problem"]
+           "UNENDED", "FolderLock", "FolderBusy", "out_busy_problem", "check_folder_path"]
 
 #: Columns of frames.csv (units: a^3, a, a^2, gamma_D a^2, gamma_D a, fraction of d0, count, a^2,
 #: deg, a). ``off_droplet``: ``max_i (| |r_i| - R | - a_i)``, positive when a sphere's surface
@@ -621,6 +621,19 @@ def json_object(value, whose):
         return value
     kind = _JSON_KINDS.get(type(value), type(value).__name__)
     raise ValueError(f"a JSON {kind}, not {whose} object")
+
+
+def check_folder_path(path, name):
+    """``path`` itself; TypeError (one line naming ``name`` and what it got) unless it is a
+    folder path, a str or an ``os.PathLike`` of one (None or 5 had been os.path's "expected
+    str, bytes or os.PathLike object", naming neither; ``b"dir"`` failed joining with a
+    str). The one check of the API's folder arguments (``dry``'s ``out_dir``, the run
+    readers' ``run_dir``)."""
+    if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)) \
+            or isinstance(os.fspath(path), bytes):
+        raise TypeError(f"{name}: need a folder path (str or os.PathLike), got "
+                        f"{' '.join(repr(path).split()):.60}")
+    return path
 
 
 def read_final(out_dir, strict=False):

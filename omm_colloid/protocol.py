@@ -64,9 +64,9 @@ from . import __version__
 from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
                      check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
 from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
-from .output import (UNENDED, FolderLock, RunWriter, folders_to_make, json_object, json_text,
-                     out_dir_problem, read_final, read_frame_rows, remove_made_folders,
-                     still_running)
+from .output import (UNENDED, FolderLock, RunWriter, check_folder_path, folders_to_make,
+                     json_object, json_text, out_dir_problem, read_final, read_frame_rows,
+                     remove_made_folders, still_running)
 from .ranges import number_in
 from .schedules import Adaptive, Geometric, StepInfo, VolumeSchedule, check_schedule
 from .packing import (close_contacts, is_rigid, min_angle_deg, overlap_and_contacts,
@@ -1256,12 +1256,8 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
     if resume and start is not None:
         raise ValueError("start=: a resumed run goes on from its checkpoint; give start= or "
                          "resume=True, not both")
-    if out_dir is not None and (isinstance(out_dir, bytes)
-                                or not isinstance(out_dir, (str, os.PathLike))):
-        # (5 had been os.makedirs' TypeError; b"dir" made the folder, then failed joining)
-        raise TypeError(f"out_dir: need a folder path (str or os.PathLike), got "
-                        f"{out_dir!r:.60}")
     if out_dir is not None:   # a file, a folder that cannot be made, a run still going there
+        check_folder_path(out_dir, "out_dir")   # (5 had been os.makedirs' TypeError)
         problem = (out_dir_problem(str(out_dir), name="out_dir") if str(out_dir)
                    else "out_dir: '' names no folder (None: no files)")
         if problem:

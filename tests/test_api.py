@@ -497,6 +497,24 @@ def test_result_of_numpy_numbers_in_the_settings_is_plain_json():
     assert type(s.seed) is np.int64   # the caller's object is left as it was
 
 
+def test_the_run_readers_refuse_a_run_dir_that_is_no_path(tmp_path):
+    """load_run, analyze_run and compare_run of None, 5, b"dir" or a list had been os.path's
+    TypeError ("expected str, bytes or os.PathLike object", "Can't mix strings and bytes"),
+    naming neither the argument nor what it got: now one TypeError naming run_dir (the
+    check of dry's out_dir, output.check_folder_path); a pathlib.Path still reads."""
+    import pathlib
+    from omm_colloid import analyze_run, compare_run, load_run
+    for read in (load_run, analyze_run, compare_run):
+        for bad, shown in ((None, "None"), (5, "5"), (b"dir", "b'dir'"), (["d"], "['d']")):
+            with pytest.raises(TypeError) as e:
+                read(bad)
+            assert str(e.value) == ("run_dir: need a folder path (str or os.PathLike), got "
+                                    + shown), (read, e.value)
+        with pytest.raises(FileNotFoundError if read is not compare_run else ValueError,
+                           match="not a drying run"):
+            read(pathlib.Path(tmp_path))
+
+
 def test_dry_refuses_an_out_dir_that_is_no_path(tmp_path, monkeypatch):
     """out_dir=5 had been os.makedirs' TypeError ("expected str, bytes or os.PathLike
     object"), not naming out_dir; b"dir" had made the folder and then failed joining str and
