@@ -45,7 +45,7 @@ from openmm import unit
 from .forces import (CAPILLARY_NAME, REPULSION_NAME, check_repulsion, find_force,
                      make_capillary_force,
                      make_repulsion_force, set_capillary_state)
-from .geometry import DropletState, radius_for_coverage, radius_from_volume
+from .geometry import MAX_DROPLET_RADIUS, DropletState, radius_for_coverage, radius_from_volume
 from .packing import second_moment
 from .protocol import check_setting
 from .ranges import number_in
@@ -364,7 +364,8 @@ def set_droplet_volume(context: mm.Context, capillary_force, colloids: Colloids,
     a, th = colloids.a, colloids.theta_deg
     given_bound = previous_radius is not None
     if given_bound:   # (a string had been "could not convert string to float", unnamed)
-        previous_radius = number_in(previous_radius, "previous_radius (a)", lo=0.0)
+        previous_radius = number_in(previous_radius, "previous_radius (a)", lo=0.0,
+                                    hi=MAX_DROPLET_RADIUS, hi_in=True)   # (1e300: overflow)
     else:
         # V(R) = 4 pi R^3 / 3 - (the lenses, at most the spheres' volume) exceeds V at this R
         # by at most 4 pi sum a^3 / 3, which rounding loses beside V for small spheres (radius

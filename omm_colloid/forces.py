@@ -417,6 +417,10 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
     stores; the drying protocol, which never serializes, does not: one more SWIG call per
     sphere and collective variable).
 
+    A ``force`` that is no CustomCVForce or a ``state`` that is no DropletState is a TypeError,
+    a ``regularization`` outside ``[0, 1)`` (NaN, -1: the forces of no droplet; 0: no
+    floor) a ValueError, each in one line.
+
     Parameters
     ----------
     context : openmm.Context
@@ -430,6 +434,13 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
     store : bool
         Write the state into ``force`` (its System) as well (above).
     """
+    from .ranges import number_in
+    if not isinstance(force, mm.CustomCVForce):   # (they had been AttributeErrors deep in)
+        raise TypeError(f"force: need the capillary CustomCVForce (make_capillary_force), got "
+                        f"{type(force).__name__}")
+    if not isinstance(state, DropletState):
+        raise TypeError(f"state: need a DropletState, got {type(state).__name__}")
+    regularization = number_in(regularization, "regularization", float, 0.0, True, 1.0)
     k, w, q, A, K = capillary_weights(state)
     inner = force.getInnerContext(context)
     inner_system = inner.getSystem()

@@ -41,6 +41,11 @@ def _arrays(radii, contact_angles_deg):
     return a, th
 
 
+#: the largest droplet radius (a) a state takes: its volume, 4 pi R^3 / 3, stays a float
+#: (R = 1e300 had been an OverflowError deep in the free-area floor)
+MAX_DROPLET_RADIUS = 1e100
+
+
 def _spheres(radii, contact_angles_deg):
     """:func:`_arrays` of :class:`DropletState`, or ValueError (one line naming the value and
     the sphere) unless they are one value or a list each (not bools), of the same length,
@@ -449,6 +454,9 @@ class DropletState:
         if not R > 0.0 or R == np.inf:   # (-1, 0 and NaN had given coefficients of no droplet)
             raise ValueError(f"DropletState: droplet radius R (a) must be a finite number "
                              f"above 0, got {' '.join(repr(given).split()):.60}")
+        if R > MAX_DROPLET_RADIUS:
+            raise ValueError(f"DropletState: droplet radius R (a) must be at most "
+                             f"{MAX_DROPLET_RADIUS:g}, got {R:g}")
         a, th = _spheres(radii, contact_angles_deg)
         cth = np.cos(th)
         self.R = R

@@ -635,6 +635,39 @@ def test_the_public_api_refuses_wrong_types_and_values_found_by_fuzzing():
     assert compare_packings(tet, tet[::-1], center=np.False_).same
 
 
+def test_the_capillary_state_setters_refuse_bad_input_in_one_line():
+    """set_capillary_state (public) took a regularization of NaN or -1 (forces of no droplet)
+    and failed on a force or state of the wrong kind with an AttributeError deep inside;
+    set_droplet_radius(R=1e300) and set_droplet_volume(previous_radius=1e300) had been an
+    OverflowError in the free-area floor. Each is now one line."""
+    from omm_colloid.geometry import MAX_DROPLET_RADIUS
+    c = Colloids.uniform(4, 90.0)
+    b = oc.build(c)
+    ctx = mm.Context(b.system, mm.VerletIntegrator(1e-3),
+                     mm.Platform.getPlatformByName("Reference"))
+    ctx.setPositions(b.positions)
+    cap, st = b.capillary_force, b.droplet
+    cases = [
+        (lambda: oc.set_capillary_state(ctx, cap, st, float("nan")), ValueError,
+         "regularization: not a finite number: nan"),
+        (lambda: oc.set_capillary_state(ctx, cap, st, -1.0), ValueError,
+         "regularization: must lie in [0, 1), got -1.0"),
+        (lambda: oc.set_capillary_state(ctx, None, st, 0.05), TypeError,
+         "force: need the capillary CustomCVForce (make_capillary_force), got NoneType"),
+        (lambda: oc.set_capillary_state(ctx, cap, 3.0, 0.05), TypeError,
+         "state: need a DropletState, got float"),
+        (lambda: oc.set_droplet_radius(ctx, cap, c, 1e300), ValueError,
+         f"droplet radius R (a) must be at most {MAX_DROPLET_RADIUS:g}, got 1e+300"),
+        (lambda: oc.set_droplet_volume(ctx, cap, c, 10.0, previous_radius=1e300), ValueError,
+         "previous_radius (a): must lie in (0, 1e+100], got 1e+300")]
+    for call, kind, needle in cases:
+        with pytest.raises(kind) as e:
+            call()
+        assert needle in str(e.value) and "\n" not in str(e.value), (needle, str(e.value))
+    oc.set_capillary_state(ctx, cap, st, 0.05)
+    assert oc.relax(ctx) < 1e-4
+
+
 def test_engine_settings_that_no_engine_would_use_are_refused():
     """OpenMM-only settings given to the Evolver engine (``--potential power``, a platform,
     a kick) were ignored without a word and recorded as if used; out-of-range Evolver
