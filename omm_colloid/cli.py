@@ -107,7 +107,14 @@ def build_parser():
     sub = p.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    name_choices(sub)
     return p
+
+
+def name_choices(sub):
+    """Let argparse name the subcommands ``sub`` (an ``add_subparsers`` action) offers where
+    none is given: "required: {dry,sweep,...}" instead of its internal dest ("command")."""
+    sub.metavar = "{" + ",".join(sub.choices) + "}"
 
 
 #: Options of ``dry`` that a TOML config may set (same names, dashes or underscores), defaults.

@@ -17,7 +17,7 @@ import argparse
 import math
 import sys
 
-from .cli import _float_list, add_sphere_options
+from .cli import _float_list, add_sphere_options, name_choices
 from .ranges import parse_float, parse_int, parse_range
 
 __all__ = ["register", "parse_range"]
@@ -57,6 +57,7 @@ def register(sub):
                    help="N or a range: 3-14, 5, 3,5,10-12 (N in 2..32)")
     m.add_argument("--json", action="store_true", help="print JSON")
     m.set_defaults(handler=_cmd_min_moment, parser=m)
+    name_choices(rs)
 
 
 def _int(text, what, parser, lo=None, hi=None):

@@ -126,7 +126,7 @@ def _cmd_paper(args, parser):
                             progress=not args.quiet)
     f3, f5 = summary["fig3"], summary["fig5"]
     print(f"omm-colloid paper: {summary['n_jobs']} jobs in {summary['wall_s']:.0f} s "
-          f"({summary['workers']} workers) -> {os.path.join(args.out, 'REPORT.md')}\n"
+          f"({summary['workers']} worker{'s' if summary['workers'] != 1 else ''}) -> {os.path.join(args.out, 'REPORT.md')}\n"
           f"Table 2 (90 deg): " + ", ".join(f"N={n}: {m:.3f}" for n, m in
                                              summary["table2"].items()) + "\n"
           f"Figure 3: M_critical = {f3['M_critical']:.4f}, M_final = {f3['M_final']:.4f}\n"

@@ -894,3 +894,17 @@ def test_a_row_half_written_after_the_checkpoint_does_not_stop_a_resume(tmp_path
         frames = [int(row["frame"]) for row in csv.DictReader(fh)]
     assert frames == list(range(len(r.frames)))
     np.testing.assert_array_equal(r.positions, dry(c, s).positions)
+
+
+def test_a_missing_subcommand_is_named_by_its_choices(capsys):
+    """``omm-colloid`` and ``omm-colloid reference`` without a subcommand had said "the
+    following arguments are required: command" / "reference_kind" (argparse's internal
+    dest); now the line lists what may be given, and stays one line with exit 2."""
+    from omm_colloid.cli import main
+    for argv, choices in (([], "{dry,analyze,compare,rigidity,critical,reference,sweep,paper}"),
+                          (["reference"], "{tammes,min-moment}")):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1
+        assert f"the following arguments are required: {choices}" in err[0]
