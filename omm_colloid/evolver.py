@@ -1061,11 +1061,11 @@ class EvolverSession:
         ``timeout`` seconds (default: the session's ``timeout``) Evolver is killed and
         EngineStop names the command."""
         import threading
-        if self.proc.poll() is not None:
-            raise EngineStop(f"Surface Evolver exited (code {self.proc.returncode})")
-        timeout = self.timeout if timeout is None else timeout
         head = commands.split("\n")[0][:60] or "loading the datafile"
         self.history.append("> " + commands)
+        if self.proc.poll() is not None:   # (dead before: the same line as dying on it, which
+            raise self._exited(head, [])   # a kill's timing had decided between)
+        timeout = self.timeout if timeout is None else timeout
         timer, lock, done = None, threading.Lock(), []
 
         def give_up():
@@ -1107,8 +1107,13 @@ class EvolverSession:
             raise EngineStop(f"Surface Evolver did not finish a command in {timeout:g} s "
                              f"(on: {head}): stopped as hung (Evolver option "
                              "command_timeout)")
-        raise EngineStop(f"Surface Evolver exited unexpectedly (code "
-                         f"{self.proc.returncode}, on: {head}):\n" + "".join(out[-20:]))
+        raise self._exited(head, out)
+
+    def _exited(self, head, out):
+        """The EngineStop of an Evolver that died on the command ``head`` (its last lines
+        ``out``)."""
+        return EngineStop(f"Surface Evolver exited unexpectedly (code {self.proc.returncode}, "
+                          f"on: {head}):\n" + "".join(out[-20:]))
 
     def values(self, expr_list):
         """Evaluate a list of Evolver expressions; returns floats."""

@@ -1002,14 +1002,20 @@ def test_a_long_move_reaches_evolver_as_a_block_with_the_same_result():
 
 
 @needs_evolver
-def test_evolver_dying_keeps_the_last_dump_and_a_log(tmp_path):
+@pytest.mark.parametrize("reaped", [False, True])
+def test_evolver_dying_keeps_the_last_dump_and_a_log(tmp_path, reaped):
     """When Evolver itself dies, the error names the command it died on, and save_failure
     keeps what is left: the dump taken before the step (retry_splits), which Evolver loads
-    again, and the last commands and lines of the session."""
+    again, and the last commands and lines of the session. The same whether the process is
+    already gone when the command comes (``reaped``) or dies while it is sent: that had
+    been "Surface Evolver exited (code -9)", naming no command, and the kill's timing had
+    decided between the two (a flaky test under load)."""
     col, b = _two_spheres({"line_points": 6, "etol": 1e-4, "settle": 0, "retry_splits": 1})
     try:
         b.set_droplet(DropletState(1.47, col.a, col.theta_deg))    # dumps the 1.5 surface
         b.session.proc.kill()
+        if reaped:
+            b.session.proc.wait()
         with pytest.raises(ev.EngineStop, match=r"exited unexpectedly \(code -9, on: recalc\)"):
             b.session.run("recalc")
         paths = b.save_failure(str(tmp_path))
