@@ -510,25 +510,34 @@ class _Workers:
     """The workers of a sweep's own cluster (``client.cluster``; a ``--scheduler``'s are not
     watched: it may get workers later), for :func:`_run_jobs` to say when one leaves (SIGTERM
     to it: :func:`_stop_worker`) and to stop waiting once none is left (the runs not done
-    would wait for ever)."""
+    would wait for ever). A cluster that has had no worker yet (an adaptive one at 0, a
+    batch system's jobs still queued) is waited for: it had been taken for one whose
+    workers were all stopped, and the sweep ended at once without a row."""
 
     #: the states of a worker (a LocalCluster's nanny) that has left or is leaving
     LEAVING = ("closing", "closing_gracefully", "closed", "failed")
 
     def __init__(self, client):
         self._cluster = getattr(client, "cluster", None)
+        self._seen = False   # a worker was there (leaving ones stay listed a while)
         self._total = self._live = self._count()
 
     def _count(self):
-        if self._cluster is None:
+        workers = getattr(self._cluster, "workers", None)
+        if not isinstance(workers, dict):   # (no cluster, or not one that lists its workers)
             return None
-        return sum(w.status.name not in self.LEAVING for w in list(self._cluster.workers.values()))
+        workers = list(workers.values())
+        self._seen = self._seen or bool(workers)
+        return sum(w.status.name not in self.LEAVING for w in workers)
 
     def gone(self, say=True, bar=None):
         """Whether no worker is left; a line on stderr (where ``say``: not while the sweep
         stops) when one has left since the last call."""
         live = self._count()
-        if live is None or (live and live >= self._live):
+        if live is None or not self._seen:
+            return False
+        if live and live >= self._live:   # (more may come: an adaptive cluster's)
+            self._live, self._total = live, max(self._total, live)
             return False
         self._live = live
         if say:

@@ -204,6 +204,19 @@ def test_a_sweep_whose_every_worker_is_stopped_ends(tmp_path, capsys):
         "omm-colloid sweep: every worker was stopped"
 
 
+def test_a_sweep_on_a_cluster_without_workers_yet_waits_for_them(tmp_path, capsys):
+    """A client whose cluster has no worker yet (adaptive from 0, as a batch system's is
+    used) is not one whose workers were all stopped: the sweep waits for the workers its
+    runs bring, and every run has its row. It had ended at once, "every worker was
+    stopped", with no row."""
+    from distributed import Client
+    with local_cluster(0) as cluster, Client(cluster) as client:
+        cluster.adapt(minimum=0, maximum=1, interval="200ms")
+        rows = run_sweep(make_jobs([3], [90.0], [0]), str(tmp_path / "s"), client=client)
+    assert [r["status"] for r in rows] == ["completed"]
+    assert "every worker was stopped" not in capsys.readouterr().err
+
+
 def test_a_recorded_run_s_row_is_not_kept_on_its_worker(tmp_path):
     """Once its row is recorded, a run's result is let go on its worker: a worker lost later
     (SIGKILL, the out-of-memory killer) had Dask dry every finished run whose row it still
