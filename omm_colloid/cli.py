@@ -667,7 +667,9 @@ def _cmd_dry(args, parser):
                            for f in ("topology.pdb", "trajectory.dcd"))
             advice = (("; the frames are readable (analyze), and" if readable else ";")
                       + " --overwrite starts the run again")
-        parser.error(f"{'--resume: ' if args.resume else ''}{out}: {e}{advice}")
+        from .protocol import RunRefused
+        where = "" if isinstance(e, RunRefused) else f"{out}: "   # (the run's, not the folder's)
+        parser.error(f"{'--resume: ' if args.resume else ''}{where}{e}{advice}")
     if result.status == "interrupted" and not resuming and not result.frames:
         name = f"({signal.Signals(result.signal).name}) " if result.signal else ""
         print(f"omm-colloid: interrupted {name}{_nothing_kept(out, made)}", file=sys.stderr)
@@ -754,8 +756,9 @@ def quiet_pipe(func, *args, resumes=None):
     drying in progress stops cleanly first) end it with one line and 128 + the signal
     number; ``resumes`` (default: the command's ``resumes`` attribute, set by ``paper`` and
     ``sweep``) adds that running it again goes on (:data:`RESUMES_NOTE`). An OSError (stdout
-    on a full disk) is one line and 1. The command line and the run scripts end through
-    this."""
+    on a full disk) is one line and 1; a run refused before it starts
+    (:class:`~omm_colloid.protocol.RunRefused`) one line and 2. The command line and the run
+    scripts end through this."""
     from .signals import WorkerLost, interrupt_once, interrupt_signal
     if resumes is None:
         resumes = bool(args) and getattr(args[0], "resumes", False)
@@ -776,6 +779,12 @@ def quiet_pipe(func, *args, resumes=None):
         print(f"{os.path.basename(sys.argv[0])}: {e}" + (f"; {RESUMES_NOTE}" if resumes else ""),
               file=sys.stderr)
         return 1
+    except ValueError as e:   # a run refused before it starts (a run script's spheres or options)
+        from .protocol import RunRefused
+        if not isinstance(e, RunRefused):
+            raise
+        print(f"{os.path.basename(sys.argv[0])}: error: {e}", file=sys.stderr)
+        return 2
     except (KeyboardInterrupt, ImportError) as e:
         # (a signal inside an extension module's initialisation, e.g. SciPy's when dry
         # imports it, comes as ImportError("initialization failed") from the interrupt)

@@ -87,7 +87,7 @@ import weakref
 import numpy as np
 
 from .forces import repulsion_step_fraction
-from .protocol import EngineEnd, EngineStop
+from .protocol import EngineEnd, EngineStop, RunRefused
 
 __all__ = ["EvolverNotFound", "find_evolver", "contact_mesh", "datafile_text", "area_jump",
            "line_radii", "line_points", "pole_offsets", "centred_poles", "detached",
@@ -1849,8 +1849,8 @@ class Backend:
         return state.R, e, state.cos_beta, e * state.d[:, None]
 
     def check_start(self, pos, state):
-        """Protocol hook, before a new run writes anything or starts Evolver: ValueError
-        (one line, naming the contact angles, the mesh size and the options that change it)
+        """Protocol hook, before a new run writes anything or starts Evolver: RunRefused
+        (a ValueError, one line, naming the contact angles, the mesh size and the options that change it)
         when the start mesh for the centres ``pos`` (a) on the droplet ``state`` would have
         more free-surface vertices than ``max_vertices``, a surface the engine does not relax
         in reasonable time. The contact lines' spacing, which sets the mesh, shrinks as
@@ -1875,7 +1875,7 @@ class Backend:
         coarse = _round_up(h * math.sqrt(n / limit) / self.length)
         which = ("spacing" if o["spacing"] else
                  f"the spacing of the {o['line_points']}-point contact lines")
-        raise ValueError(
+        raise RunRefused(
             f"Surface Evolver engine: contact angle{angles} deg: the start mesh needs "
             f"{n:.2g} free-surface vertices (edge length {h:.3g} a, {which}, on a droplet of "
             f"radius {R:.3g} a), more than max_vertices {limit:g}, a surface the engine "

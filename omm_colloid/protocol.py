@@ -75,7 +75,7 @@ from .signals import deferred_signals
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
-           "EngineEnd", "end_test", "replay_end_test", "source_digest"]
+           "EngineEnd", "RunRefused", "CheckpointDamaged", "end_test", "replay_end_test", "source_digest"]
 
 OVERLAP_LIMIT = 0.01
 
@@ -123,6 +123,14 @@ class EngineStop(RuntimeError):
     end test (packing unchanged over the volume ratio) has not passed, so the last packing is
     not a final cluster (an Evolver mesh folding at N = 4, 150 deg, made the critical test fire
     three steps before the stop; counting that run "completed" reported a wrong cluster)."""
+
+
+class RunRefused(ValueError):
+    """A new run refused before it starts: its spheres, start or engine options cannot be
+    dried as given (a droplet beyond the PDB's reach or holding no liquid, an Evolver start
+    mesh too fine to relax). One line naming the value and what to change; nothing is
+    written. ``omm-colloid dry`` and the run scripts (:func:`omm_colloid.cli.quiet_pipe`)
+    report it as one line, exit 2."""
 
 
 class CheckpointDamaged(ValueError):
@@ -865,7 +873,7 @@ def check_start_size(colloids, start_coverage):
     if not reach < PDB_MAX_A:
         what = (f"the start droplet (radius {R:.3g} a) reaches" if math.isfinite(R)
                 else "the spheres reach")
-        raise ValueError(f"radii up to {big:g} a: {what} beyond the {PDB_MAX_A:g} a the PDB "
+        raise RunRefused(f"radii up to {big:g} a: {what} beyond the {PDB_MAX_A:g} a the PDB "
                          "topology holds; the drying scales with the radii: give them in "
                          "larger units")
     return R
@@ -878,7 +886,7 @@ def check_start_volume(R, colloids):
     R = number_in(R, "start droplet radius", lo=0.0)
     V = liquid_volume(R, colloids.a, colloids.theta_deg)
     if not V > 0:
-        raise ValueError(f"the droplet of radius {R:.6g} a holds no liquid with these spheres "
+        raise RunRefused(f"the droplet of radius {R:.6g} a holds no liquid with these spheres "
                          f"(volume {V:.3g} a^3)")
     return V
 

@@ -101,6 +101,21 @@ def test_a_mesh_finer_than_its_bound_is_refused_before_it_is_built():
 
 
 @needs_evolver
+def test_a_run_script_given_a_start_mesh_too_fine_says_so_in_one_line(tmp_path):
+    """The refusal is a RunRefused, which the run scripts' quiet_pipe reports in one line,
+    exit 2, as ``omm-colloid dry`` does: runs/evolver_speed.py (and evolver_table,
+    evolver_reduced, evolver_profile) at 5 deg had ended in a ValueError traceback, exit 1."""
+    script = os.path.join(os.path.dirname(os.path.dirname(__file__)), "runs", "evolver_speed.py")
+    p = subprocess.run([sys.executable, script, "--n", "4", "--angle", "5", "--steps", "1",
+                        "--out", str(tmp_path / "x"), "--quiet"], capture_output=True,
+                       text=True, timeout=120)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert lines[0].startswith("evolver_speed.py: error: Surface Evolver engine: contact "
+                               "angle 5 deg: the start mesh needs")
+
+
+@needs_evolver
 @pytest.mark.parametrize("angle, needs, coarse", [(5.0, "3e+04", "spacing=0.098"),
                                                   (175.0, "3e+04", "spacing=0.022"),
                                                   (2.0, "1.9e+05", "spacing=0.098")])
@@ -117,6 +132,7 @@ def test_a_start_mesh_too_fine_to_relax_is_refused_before_the_run(tmp_path, monk
                        timeout=120)
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and not (tmp_path / "x").exists(), p.stderr
+    assert lines[0].startswith("omm-colloid dry: error: Surface Evolver engine: ")   # (no --out)
     assert (f"contact angle {angle:g} deg: the start mesh needs {needs} free-surface "
             f"vertices") in lines[0]
     assert "more than max_vertices 10000" in lines[0] and f"give engine option {coarse} or " \
