@@ -515,7 +515,10 @@ def check_mesh_size(R, h, what="spacing", limit=MAX_MESH_VERTICES):
     if not n_surface <= limit:
         raise EngineStop(f"start mesh: an edge length of {h:.3g} a ({what}) on the droplet of "
                          f"radius {R:.4g} a needs {n_surface:.3g} vertices, more than "
-                         f"{limit:.3g}: give a larger spacing")
+                         f"{limit:.3g}"
+                         + (": give a larger spacing" if limit >= MAX_MESH_VERTICES else
+                            f" (engine option max_vertices): give a larger spacing or raise "
+                            f"max_vertices, up to {MAX_MESH_VERTICES:.3g}"))
     return n_surface
 
 

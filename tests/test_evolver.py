@@ -98,6 +98,11 @@ def test_a_mesh_finer_than_its_bound_is_refused_before_it_is_built():
     with pytest.raises(EngineStop):
         ev.contact_mesh(R, dirs, cb, 10, spacing=0.999 * h)
     assert ev.contact_mesh(R, dirs, cb, 10, spacing=30 * h)[0].shape[1] == 3
+    # under the option max_vertices (a mesh rebuilt after the start: a resume without its
+    # surface) the line names the option too, which had been left out
+    with pytest.raises(EngineStop, match=r"more than 1e\+04 \(engine option max_vertices\): "
+                       r"give a larger spacing or raise max_vertices, up to 1e\+06"):
+        ev.contact_mesh(R, dirs, cb, 10, spacing=1e-2, max_vertices=10_000)
 
 
 @needs_evolver
