@@ -138,7 +138,7 @@ def _hold_out(lock, out):
                          f"--out (if pid {pid} is no sweep, delete {path})")
     try:
         os.unlink(path)
-    except FileNotFoundError:
+    except OSError:   # (gone meanwhile, or not ours to delete: stale either way, passed over)
         pass
 
 
