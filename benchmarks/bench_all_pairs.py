@@ -20,10 +20,12 @@ import json
 import sys
 import time
 
-import omm_colloid.protocol as protocol
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.system import Colloids
-from omm_colloid.script_options import int_list, integer, out_file, spheres
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import omm_colloid.protocol as protocol
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import int_list, integer, out_file, spheres
 
 
 def main(argv=None):

@@ -19,9 +19,11 @@ import sys
 import tempfile
 import time
 
-from omm_colloid.sweep import local_cluster, make_jobs, run_one, start_method
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import integer, out_file
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.sweep import local_cluster, make_jobs, run_one, start_method
+    from omm_colloid.script_options import integer, out_file
 
 
 def timed_run(job, out):

@@ -49,9 +49,11 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import integer, number, out_file
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+    from omm_colloid.script_options import integer, number, out_file
 
 
 QUICK_CASES = [("openmm", 100), ("numpy", 100), ("openmm", 1000), ("numpy", 1000),

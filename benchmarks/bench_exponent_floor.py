@@ -29,11 +29,14 @@ import json
 import sys
 import time
 
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.forces import REPULSION_NAME, find_force
-from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry_or_stop as dry   # a stop signal ends the loop
-from omm_colloid.system import Colloids
-from omm_colloid.script_options import integer, out_file
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.forces import REPULSION_NAME, find_force
+    from omm_colloid.protocol import (DryingSettings, OpenMMBackend,
+                                      dry_or_stop as dry)   # a stop ends the loop
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import integer, out_file
 
 
 FLOORS = ("max(p_rep*(1-x), p_rep*(1-cut_rep))", "max(-p_rep*log(x), -p_rep*log(cut_rep))")

@@ -37,15 +37,17 @@ import platform
 import sys
 import time
 
-import numpy as np
-import openmm as mm
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.forces import all_pairs_repulsion, make_repulsion_force
-from omm_colloid.geometry import DropletState, radius_for_coverage
-from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop signal ends the loop
-from omm_colloid.system import Colloids, random_start
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import integer, out_file, spheres
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+    import openmm as mm
+
+    from omm_colloid.forces import all_pairs_repulsion, make_repulsion_force
+    from omm_colloid.geometry import DropletState, radius_for_coverage
+    from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop ends the loop
+    from omm_colloid.system import Colloids, random_start
+    from omm_colloid.script_options import integer, out_file, spheres
 
 
 def one(n, engine, repeat):

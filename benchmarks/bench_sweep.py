@@ -22,11 +22,13 @@ import sys
 import tempfile
 import time
 
-from tqdm import tqdm
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.sweep import make_jobs, run_one, run_sweep, start_method
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import integer, out_file
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from tqdm import tqdm
+
+    from omm_colloid.sweep import make_jobs, run_one, run_sweep, start_method
+    from omm_colloid.script_options import integer, out_file
 
 
 def main(argv=None):

@@ -19,10 +19,12 @@ import json
 import sys
 import time
 
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop signal ends the loop
-from omm_colloid.system import Colloids
-from omm_colloid.script_options import angle, out_file, spheres
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    from omm_colloid.protocol import DryingSettings, dry_or_stop as dry   # a stop ends the loop
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import angle, out_file, spheres
 
 
 VARIANTS = [("default", {}), ("force_tol 5e-5", {"force_tol": 5e-5}),

@@ -24,14 +24,16 @@ import json
 import sys
 import time
 
-import numpy as np
-import openmm as mm
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
-from omm_colloid.packing import second_moment
-from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
-from omm_colloid.system import Colloids
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.script_options import number, out_file, spheres
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+    import openmm as mm
+
+    from omm_colloid.packing import second_moment
+    from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
+    from omm_colloid.system import Colloids
+    from omm_colloid.script_options import number, out_file, spheres
 
 
 #: seconds of wall time between two saves of the records during the run

@@ -30,16 +30,19 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from omm_colloid.cli import OneLineParser, quiet_pipe
-from omm_colloid.packing import shape_distance
-from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
-from omm_colloid.script_options import integer, number, out_file, spheres
-from omm_colloid.system import Colloids
+from omm_colloid.cli import OneLineParser, quiet_pipe, script_imports
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from profile_drying import CountIterations  # noqa: E402
+
+with script_imports():   # a Ctrl-C in them: one line, exit 130
+    import numpy as np
+
+    from omm_colloid.packing import shape_distance
+    from omm_colloid.protocol import DryingSettings, OpenMMBackend, dry
+    from omm_colloid.script_options import integer, number, out_file, spheres
+    from omm_colloid.system import Colloids
+
+    from profile_drying import CountIterations
 
 
 class _Done(Exception):

@@ -1806,30 +1806,36 @@ runpy.run_path(script, run_name="__main__")
 
 
 @pytest.mark.parametrize("script, module, sig", [
-    ("table2.py", "omm_colloid.paper", "SIGINT"), ("off_droplet.py", "numpy", "SIGTERM"),
-    ("evolver_table.py", "omm_colloid.protocol", "SIGINT")])
+    ("runs/table2.py", "omm_colloid.paper", "SIGINT"),
+    ("runs/off_droplet.py", "numpy", "SIGTERM"),
+    ("runs/evolver_table.py", "omm_colloid.protocol", "SIGINT"),
+    ("benchmarks/bench_small.py", "numpy", "SIGINT"),
+    ("benchmarks/fire_vs_lbfgs.py", "profile_drying", "SIGTERM")])
 def test_a_stop_signal_during_a_run_script_s_imports_is_one_line(script, module, sig):
-    """Ctrl-C (or SIGTERM) while a run script imports its modules, before its main runs
-    under quiet_pipe: one line, ``SCRIPT: interrupted (SIG)``, and 128 + the signal, as the
-    command line (cli._loading); it had been a KeyboardInterrupt traceback (killed by the
-    signal; SIGTERM without a word)."""
+    """Ctrl-C (or SIGTERM) while a run script (or a benchmark) imports its modules, before
+    its main runs under quiet_pipe: one line, ``SCRIPT: interrupted (SIG)``, and 128 + the
+    signal, as the command line (cli._loading); it had been a KeyboardInterrupt traceback
+    (killed by the signal; SIGTERM without a word)."""
     p = subprocess.run([sys.executable, "-c", _STOP_DURING_IMPORT,
-                        os.path.join(_ROOT, "runs", script), module, sig],
+                        os.path.join(_ROOT, script), module, sig],
                        capture_output=True, text=True, timeout=120)
+    name = os.path.basename(script)
     assert p.returncode == 128 + getattr(signal, sig), (p.returncode, p.stderr)
-    assert p.stderr.strip().splitlines() == [f"{script}: interrupted ({sig})"], p.stderr
+    assert p.stderr.strip().splitlines() == [f"{name}: interrupted ({sig})"], p.stderr
     assert p.stdout == ""    # (stopped before its --help)
 
 
-def test_every_run_script_imports_its_modules_under_script_imports():
-    """Each runs/*.py imports everything beyond the standard library and omm_colloid.cli
-    inside ``with script_imports():`` (the test above, for every script)."""
+@pytest.mark.parametrize("folder, at_least", [("runs", 21), ("benchmarks", 12)])
+def test_every_run_script_imports_its_modules_under_script_imports(folder, at_least):
+    """Each runs/*.py and benchmarks/*.py imports everything beyond the standard library and
+    omm_colloid.cli inside ``with script_imports():`` (the test above, for every script; the
+    benchmarks' had printed a traceback)."""
     import ast
     light = set(sys.stdlib_module_names) | {"__future__", "omm_colloid.cli"}
-    scripts = sorted(f for f in os.listdir(os.path.join(_ROOT, "runs")) if f.endswith(".py"))
-    assert len(scripts) > 20
+    scripts = sorted(f for f in os.listdir(os.path.join(_ROOT, folder)) if f.endswith(".py"))
+    assert len(scripts) >= at_least
     for name in scripts:
-        tree = ast.parse(open(os.path.join(_ROOT, "runs", name)).read())
+        tree = ast.parse(open(os.path.join(_ROOT, folder, name)).read())
         outside = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))
                    and any(m not in light and m.split(".")[0] not in light for m in (
                        [a.name for a in n.names] if isinstance(n, ast.Import) else [n.module]))]
