@@ -42,12 +42,28 @@ class OneLineParser(argparse.ArgumentParser):
     scripts' folders) takes its options between the positionals too, as users type them
     (``compare A --json B``: argparse's ``parse_known_intermixed_args``); plain parsing had
     ended the positionals at the first option ("unrecognized arguments: B"). Arguments with
-    ``--`` (``compare --json -- -dir``) are parsed plainly, as before."""
+    ``--`` (``compare --json -- -dir``) are parsed plainly, as before.
+
+    An argument that reads as a negative number or a list of numbers (``-1,1``, ``-30,90``,
+    ``-1e3``, ``-inf``) is a value, never an option: ``--radii -1,1`` reaches the option's own
+    check, which names the bad radius (argparse takes only ``-1`` and ``-.5`` so, and had
+    said "expected one argument")."""
 
     _intermixing = False
 
+    #: arguments that are values though they begin with "-" (:meth:`_parse_optional`)
+    _NUMBER_LIKE = re.compile(r"-(\.?[0-9]|(inf|infinity|nan)(,|$))", re.IGNORECASE)
+
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def _parse_optional(self, arg_string):
+        # (argparse's test of a negative number comes after its matching of option prefixes:
+        # "-nan" had been dry's "-n an")
+        if (self._NUMBER_LIKE.match(arg_string)
+                and arg_string not in self._option_string_actions):
+            return None
+        return super()._parse_optional(arg_string)
 
     def parse_known_args(self, args=None, namespace=None):
         args = sys.argv[1:] if args is None else list(args)

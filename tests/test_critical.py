@@ -251,6 +251,14 @@ def test_cli_reference_tammes(capsys):
      "--contact-angle: 'abc' is not a number (in 'abc', a comma-separated list)"),
     (["critical", "-n", "3", "--radii", "1,1,-1"], "not a positive radius"),
     (["critical", "-n", "3", "--radii", "1"], "expected 3 values"),
+    # values beginning with "-" reach the options' checks (argparse: "expected one argument")
+    (["critical", "-n", "4", "--radii", "-1,1,1,1"], "--radii: -1.0 is not a positive radius"),
+    (["dry", "-n", "2", "--radii", "-1,1", "--out", "/nonexistent/x"],
+     "--radii: -1.0 is not a positive radius"),
+    (["dry", "-n", "2", "--contact-angles", "-30,90", "--out", "/nonexistent/x"],
+     "--contact-angles: -30.0 is outside the open interval"),
+    (["dry", "--dv", "-1e-3", "--out", "/nonexistent/x"], "--dv: must lie in [1e-09, 0.1]"),
+    (["dry", "--dv", "-nan", "--out", "/nonexistent/x"], "--dv: not a finite number"),   # (-n an)
     (["critical", "-n", "3", "--radii", "1e300,1e300,1e300"], "--radii: radii must lie in"),
     # a start the PDB topology cannot hold: a ValueError traceback from the first seed's drying
     (["critical", "-n", "4", "--radii", "1,1,1,1e6"], "--radii: radii up to 1e+06 a"),
