@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import importlib
 import json
 import math
@@ -42,7 +43,9 @@ class OneLineParser(argparse.ArgumentParser):
     scripts' folders) takes its options between the positionals too, as users type them
     (``compare A --json B``: argparse's ``parse_known_intermixed_args``); plain parsing had
     ended the positionals at the first option ("unrecognized arguments: B"). Arguments with
-    ``--`` (``compare --json -- -dir``) are parsed plainly, as before.
+    ``--`` (``compare --json -- -dir``) are parsed plainly, as before. An unknown option
+    among the positionals is named alone ("unrecognized arguments: --bogus" for ``compare A
+    --bogus B``; argparse had named the positionals after it too).
 
     An argument that reads as a negative number or a list of numbers (``-1,1``, ``-30,90``,
     ``-1e3``, ``-inf``) is a value, never an option: ``--radii -1,1`` reaches the option's own
@@ -72,7 +75,18 @@ class OneLineParser(argparse.ArgumentParser):
             return super().parse_known_args(args, namespace)
         self._intermixing = True   # (the intermixed parse calls this method twice)
         try:
-            return self.parse_known_intermixed_args(args, namespace)
+            fresh = copy.copy(namespace)   # (the first parse fills namespace)
+            namespace, extras = self.parse_known_intermixed_args(args, namespace)
+            unknown = [a for a in extras if self._parse_optional(a) is not None]
+            if unknown and len(unknown) < len(extras):
+                # argparse ends the positionals at an unknown option and leaves those after
+                # it over too: parsed again without the unknown options, they are all
+                rest = list(args)
+                for a in unknown:
+                    rest.remove(a)
+                namespace, extras = self.parse_known_intermixed_args(rest, fresh)
+                extras = unknown + extras
+            return namespace, extras
         finally:
             self._intermixing = False
 

@@ -786,7 +786,8 @@ def test_compare_takes_options_between_its_folders(n4_run, capsys, monkeypatch):
     """``compare A --json B``, as users type it, had failed ("unrecognized arguments: B":
     argparse ends an nargs="+" positional at the first option); every OneLineParser with
     such a positional (compare, the run scripts' folders) now parses them intermixed.
-    Unknown options and missing folders are still one line, exit 2."""
+    Unknown options and missing folders are still one line, exit 2; the line names the
+    unknown options alone."""
     import omm_colloid.minmoment as mm
     from omm_colloid.cli import OneLineParser
     monkeypatch.setattr(mm, "min_moment_cluster", lambda n: {
@@ -798,7 +799,11 @@ def test_compare_takes_options_between_its_folders(n4_run, capsys, monkeypatch):
         rows = json.loads(capsys.readouterr().out)
         assert [r["n"] for r in rows] == [4, 4] and rows[0]["same_as_min_moment"], argv
     for argv, needle in ((["compare", "--json"], "the following arguments are required: DIR"),
-                         (["compare", out, "--bogus", out], "unrecognized arguments: --bogus")):
+                         # (the folder after the unknown option had been named with it)
+                         (["compare", out, "--bogus", out],
+                          "unrecognized arguments: --bogus (see omm-colloid compare --help)"),
+                         (["compare", out, "--bogus=1", out, "--worse"],
+                          "unrecognized arguments: --bogus=1 --worse (see")):
         with pytest.raises(SystemExit) as e:
             main(argv)
         err = capsys.readouterr().err.strip().splitlines()
