@@ -192,11 +192,9 @@ def compare_packings(pos_a, pos_b, center=True, scale_free=True, tol=SAME_PACKIN
         an ``n_seeds`` or ``max_seeds`` below 1; ``exclude_a`` items that are not distinct
         indices 0..N-1 of X, or all of them.
     """
-    from .ranges import number_in
-    for name, flag in (("center", center), ("scale_free", scale_free)):
-        if not isinstance(flag, (bool, np.bool_)):   # ("no" or None had been taken as given)
-            raise ValueError(f"{name}: need True or False, got "
-                             f"{' '.join(repr(flag).split()):.60}")
+    from .ranges import flag, number_in
+    # ("no" or None had been taken as given)
+    center, scale_free = flag(center, "center"), flag(scale_free, "scale_free")
     x, y = (_checked_positions(p, name, center, scale_free)
             for name, p in (("pos_a", pos_a), ("pos_b", pos_b)))
     tol = number_in(tol, "tol", lo=0.0, lo_in=True)

@@ -419,7 +419,8 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
 
     A ``force`` that is no CustomCVForce or a ``state`` that is no DropletState is a TypeError,
     a ``regularization`` outside ``[0, 1)`` (NaN, -1: the forces of no droplet; 0: no
-    floor) a ValueError, each in one line.
+    floor) or a ``store`` that is not True or False (``"no"`` had stored) a ValueError, each
+    in one line.
 
     Parameters
     ----------
@@ -434,13 +435,14 @@ def set_capillary_state(context, force, state: DropletState, regularization: flo
     store : bool
         Write the state into ``force`` (its System) as well (above).
     """
-    from .ranges import number_in
+    from .ranges import flag, number_in
     if not isinstance(force, mm.CustomCVForce):   # (they had been AttributeErrors deep in)
         raise TypeError(f"force: need the capillary CustomCVForce (make_capillary_force), got "
                         f"{type(force).__name__}")
     if not isinstance(state, DropletState):
         raise TypeError(f"state: need a DropletState, got {type(state).__name__}")
     regularization = number_in(regularization, "regularization", float, 0.0, True, 1.0)
+    store = flag(store, "store")
     k, w, q, A, K = capillary_weights(state)
     inner = force.getInnerContext(context)
     inner_system = inner.getSystem()

@@ -1,13 +1,14 @@
 """Numbers a user gives: lists on the command line, integer ranges (``"4-29"``, ``"4,9,12"``,
 ``"3-5,9"``) and comma-separated numbers (``"30,90,150"``), the one place where such text is
-split (each command wraps the ``ValueError`` in its own error line); and :func:`number_in`,
-the one check of a number and its range (settings, API arguments, repulsion parameters)."""
+split (each command wraps the ``ValueError`` in its own error line); :func:`number_in`,
+the one check of a number and its range (settings, API arguments, repulsion parameters), and
+:func:`flag`, the one check of an API's True/False argument."""
 from __future__ import annotations
 
 import re
 
-__all__ = ["parse_range", "parse_list", "parse_int", "parse_float", "number_in", "number_tag",
-           "MAX_RANGE_VALUES"]
+__all__ = ["parse_range", "parse_list", "parse_int", "parse_float", "number_in", "flag",
+           "number_tag", "MAX_RANGE_VALUES"]
 
 #: the most values one range gives (``"0-3000000000"`` would fill the memory first)
 MAX_RANGE_VALUES = 1_000_000
@@ -39,6 +40,14 @@ def number_in(v, name, kind=float, lo=None, lo_in=False, hi=None, hi_in=False):
         raise ValueError(f"{name}: must {'be' if hi is None else 'lie in'} "
                          f"{_range_text(lo, lo_in, hi, hi_in)}, got {shown}")
     return int(x) if kind is int else x
+
+
+def flag(v, name):
+    """``v`` as a bool, or ValueError in one line naming ``name`` and the value unless it is
+    True or False (NumPy's too): "no", None or 1 are no flag."""
+    if not (isinstance(v, bool) or _is_numpy_bool(v)):
+        raise ValueError(f"{name}: need True or False, got {' '.join(repr(v).split()):.60}")
+    return bool(v)
 
 
 def _is_numpy_bool(v):

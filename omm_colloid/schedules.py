@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import DropletState, liquid_volume
-from .ranges import number_in
+from .ranges import flag, number_in
 
 __all__ = ["StepInfo", "VolumeSchedule", "Geometric", "ConstantRate", "Adaptive",
            "schedule_from_dict", "check_schedule"]
@@ -118,10 +118,7 @@ class Adaptive(VolumeSchedule):
         self.dv = number_in(dv, "Adaptive: dv", float, 0.0, False, 1.0, False)
         self.dv_max = number_in(dv_max, "Adaptive: dv_max", float, self.dv, True, 1.0, False)
         self.quiet_tol = number_in(quiet_tol, "Adaptive: quiet_tol", float, 0.0, True)
-        if not isinstance(grow_below_critical, bool):
-            raise ValueError(f"Adaptive: grow_below_critical: need True or False, got "
-                             f"{' '.join(repr(grow_below_critical).split()):.60}")
-        self.grow_below_critical = grow_below_critical
+        self.grow_below_critical = flag(grow_below_critical, "Adaptive: grow_below_critical")
         self._dv_now = self.dv
 
     def get_state(self):

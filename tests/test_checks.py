@@ -639,7 +639,8 @@ def test_the_capillary_state_setters_refuse_bad_input_in_one_line():
     """set_capillary_state (public) took a regularization of NaN or -1 (forces of no droplet)
     and failed on a force or state of the wrong kind with an AttributeError deep inside;
     set_droplet_radius(R=1e300) and set_droplet_volume(previous_radius=1e300) had been an
-    OverflowError in the free-area floor. Each is now one line."""
+    OverflowError in the free-area floor; a store of "no" or None had been taken as given.
+    Each is now one line."""
     from omm_colloid.geometry import MAX_DROPLET_RADIUS
     c = Colloids.uniform(4, 90.0)
     b = oc.build(c)
@@ -656,6 +657,10 @@ def test_the_capillary_state_setters_refuse_bad_input_in_one_line():
          "force: need the capillary CustomCVForce (make_capillary_force), got NoneType"),
         (lambda: oc.set_capillary_state(ctx, cap, 3.0, 0.05), TypeError,
          "state: need a DropletState, got float"),
+        (lambda: oc.set_capillary_state(ctx, cap, st, 0.05, store="no"), ValueError,
+         "store: need True or False, got 'no'"),   # (it had stored)
+        (lambda: oc.set_capillary_state(ctx, cap, st, 0.05, store=None), ValueError,
+         "store: need True or False, got None"),
         (lambda: oc.set_droplet_radius(ctx, cap, c, 1e300), ValueError,
          f"droplet radius R (a) must be at most {MAX_DROPLET_RADIUS:g}, got 1e+300"),
         (lambda: oc.set_droplet_volume(ctx, cap, c, 10.0, previous_radius=1e300), ValueError,
@@ -666,6 +671,7 @@ def test_the_capillary_state_setters_refuse_bad_input_in_one_line():
         assert needle in str(e.value) and "\n" not in str(e.value), (needle, str(e.value))
     oc.set_capillary_state(ctx, cap, st, 0.05)
     assert oc.relax(ctx) < 1e-4
+    oc.set_capillary_state(ctx, cap, st, 0.05, store=np.True_)   # NumPy's bools pass
 
 
 def test_engine_settings_that_no_engine_would_use_are_refused():
