@@ -66,7 +66,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import brentq, minimize
 
-from .geometry import center_distance, cos_beta, liquid_volume
+from .geometry import _arrays, _cos_beta, _d, center_distance, liquid_volume
 from .packing import contact_pairs, max_overlap, min_angle_deg
 from .protocol import DryingSettings, dry_or_stop
 from .rigidity import JAM_TOLERANCE, jam_residual, unit_directions as _unit
@@ -117,9 +117,13 @@ def _r_min(a, th):
 def contact_cosine(R, a, th, i, j):
     """``cos t_ij(R) = (d_i^2 + d_j^2 - (a_i + a_j)^2) / (2 d_i d_j)`` of the pairs ``(i, j)``
     and its derivative in R (1/a), with ``d d_i / dR = cos(beta_i)``:
-    ``dc/dR = (d_i d_i' + d_j d_j') / (d_i d_j) - c (d_i'/d_i + d_j'/d_j)``."""
-    d = center_distance(R, a, th)
-    dp = cos_beta(R, a, th)
+    ``dc/dR = (d_i d_i' + d_j d_j') / (d_i d_j) - c (d_i'/d_i + d_j'/d_j)``. The formulas of
+    :func:`~omm_colloid.geometry.center_distance` and ``cos_beta`` without their checks: the
+    solvers call this in their loops, with a Colloids' radii and angles."""
+    ar, t = _arrays(a, th)
+    cth = np.cos(t)
+    d = _d(R, ar, cth)
+    dp = _cos_beta(R, ar, cth, d)
     a = np.asarray(a, float) * np.ones(len(d))
     di, dj, s = d[i], d[j], a[i] + a[j]
     c = (di * di + dj * dj - s * s) / (2.0 * di * dj)

@@ -46,31 +46,69 @@ def _arrays(radii, contact_angles_deg):
 MAX_DROPLET_RADIUS = 1e100
 
 
-def _spheres(radii, contact_angles_deg):
-    """:func:`_arrays` of :class:`DropletState`, or ValueError (one line naming the value and
-    the sphere) unless they are one value or a list each (not bools), of the same length,
-    the radii finite and above 0, the angles in (0, 180) degrees (NaN, -1 or a 2-D array
-    had given coefficients of no sphere without an error). Not :func:`system.check_radii`:
-    a drying's reduced radii (divided by the smallest) may exceed its range."""
-    v = [np.asarray(x) for x in (radii, contact_angles_deg)]
-    for name, x in zip(("radii", "contact angles"), v):
-        if x.dtype == bool or x.dtype.kind not in "iuf" or x.ndim > 1:
-            raise ValueError(f"DropletState: {name}: need one number or a list of numbers, got "
-                             f"{' '.join(repr(x.tolist()).split()):.60}")
+def _numbers(x, who, name):
+    """``x`` as an array, or ValueError (one line naming ``who``, ``name`` and the value)
+    unless it is one number or a list of numbers (not bools)."""
+    v = np.asarray(x)
+    if v.dtype == bool or v.dtype.kind not in "iuf" or v.ndim > 1:
+        raise ValueError(f"{who}: {name}: need one number or a list of numbers, got "
+                         f"{' '.join(repr(v.tolist()).split()):.60}")
+    return v
+
+
+def _need(who, name, x, ok, need):
+    """ValueError (one line naming ``who``, ``name``, the first value of ``x`` where ``ok``
+    is False and its sphere) unless ``ok`` holds everywhere."""
+    bad = np.flatnonzero(~ok)
+    if len(bad):
+        raise ValueError(f"{who}: {name} must be {need}, got {np.ravel(x)[bad[0]]:g} "
+                         f"(sphere {bad[0]})")
+
+
+def _spheres(radii, contact_angles_deg, who="DropletState"):
+    """:func:`_arrays` of :class:`DropletState` and the public functions (``who``, named in
+    the error), or ValueError (one line naming the value and the sphere) unless they are one
+    value or a list each (not bools), of the same length, the radii finite and above 0, the
+    angles in (0, 180) degrees (NaN, -1 or a 2-D array had given coefficients of no sphere
+    without an error). Not :func:`system.check_radii`: a drying's reduced radii (divided by
+    the smallest) may exceed its range."""
+    v = [_numbers(x, who, name) for x, name in ((radii, "radii"),
+                                                (contact_angles_deg, "contact angles"))]
     try:
         a, th = _arrays(*v)
     except ValueError:
-        raise ValueError(f"DropletState: {v[0].size} radii for {v[1].size} contact "
-                         "angles") from None
-    deg = np.rad2deg(th)
-    for name, x, ok, need in (("radii", a, np.isfinite(a) & (a > 0), "finite and above 0"),
-                              ("contact angles", deg, (th > 0) & (th < np.pi),
-                               "in (0, 180) degrees")):
-        bad = np.nonzero(~ok)[0]
-        if len(bad):
-            raise ValueError(f"DropletState: {name} must be {need}, got {x[bad[0]]:g} "
-                             f"(sphere {bad[0]})")
+        raise ValueError(f"{who}: {v[0].size} radii for {v[1].size} contact angles") from None
+    _need(who, "radii", a, np.isfinite(a) & (a > 0), "finite and above 0")
+    _need(who, "contact angles", np.rad2deg(th), (th > 0) & (th < np.pi), "in (0, 180) degrees")
     return a, th
+
+
+def _droplet_radius(R, who="DropletState", array=False, name="droplet radius R (a)"):
+    """``R`` as a float (with ``array``: a float array, an ``R`` of several radii that
+    broadcasts with the spheres), or ValueError (one line naming ``who`` and the value)
+    unless it is finite, above 0 and at most :data:`MAX_DROPLET_RADIUS` (True had been
+    R = 1, "5" R = 5; -1, 0 and NaN had given coefficients of no droplet)."""
+    given = R
+    try:
+        if isinstance(R, (bool, np.bool_, str, bytes)) or (
+                array and np.asarray(R).dtype.kind not in "iuf"):
+            raise TypeError
+        R = np.asarray(R, dtype=float) if array and np.ndim(R) else float(R)
+    except (TypeError, ValueError):
+        R = np.nan
+    if np.ndim(R):   # several radii: the first wrong one is named
+        bad, big = ~(R > 0.0) | (R == np.inf), R > MAX_DROPLET_RADIUS
+        wrong = bad if np.any(bad) else big if np.any(big) else None
+        shown = None if wrong is None else f"{R.ravel()[np.argmax(wrong.ravel())]:g}"
+        is_bad = wrong is bad
+    else:   # (as given where it is no number; a float: DropletState's, at every volume step)
+        is_bad = not R > 0.0 or R == np.inf
+        shown = (" ".join(repr(given).split())[:60] if is_bad
+                 else f"{R:g}" if R > MAX_DROPLET_RADIUS else None)
+    if shown is not None:
+        need = "a finite number above 0" if is_bad else f"at most {MAX_DROPLET_RADIUS:g}"
+        raise ValueError(f"{who}: {name} must be {need}, got {shown}")
+    return R
 
 
 # The formulas, on validated arrays (a, cos theta; R a number or an array that broadcasts with
@@ -109,25 +147,32 @@ def _cap(R, a, cth, sth, d, cb):
 
 
 def _volume(R, a, cth):
-    return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, _d(R, a, cth))))
+    return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(_lens(R, a, _d(R, a, cth))))
 
 
+# The public functions check their arguments as DropletState does (_droplet_radius, _spheres:
+# NaN, -1 or an angle of 200 deg had given numbers of no droplet) and then call the formulas
+# above; the loops inside them (root searches), critical.contact_cosine and the drying's step
+# (_radius_from_volume) call those, so the per-step cost is that of before the checks.
 def center_distance(R, radii, contact_angles_deg):
     """Equilibrium centre distance ``d_i(R)`` (units of a)."""
-    a, th = _arrays(radii, contact_angles_deg)
+    R = _droplet_radius(R, "center_distance", array=True)
+    a, th = _spheres(radii, contact_angles_deg, "center_distance")
     return _d(R, a, np.cos(th))
 
 
 def cos_beta(R, radii, contact_angles_deg):
     """``cos(beta_i) = (R - a_i cos theta_i) / d_i`` (dimensionless)."""
-    a, th = _arrays(radii, contact_angles_deg)
+    R = _droplet_radius(R, "cos_beta", array=True)
+    a, th = _spheres(radii, contact_angles_deg, "cos_beta")
     cth = np.cos(th)
     return _cos_beta(R, a, cth, _d(R, a, cth))
 
 
 def cap_area(R, radii, contact_angles_deg):
     """Area ``A_i = 2 pi R^2 (1 - cos beta_i)`` of the droplet cap replaced by particle i (a^2)."""
-    a, th = _arrays(radii, contact_angles_deg)
+    R = _droplet_radius(R, "cap_area", array=True)
+    a, th = _spheres(radii, contact_angles_deg, "cap_area")
     cth = np.cos(th)
     d = _d(R, a, cth)
     return _cap(R, a, cth, np.sin(th), d, _cos_beta(R, a, cth, d))
@@ -135,6 +180,7 @@ def cap_area(R, radii, contact_angles_deg):
 
 def free_area(R, radii, contact_angles_deg):
     """Free area ``D = 4 pi R^2 - sum_i A_i`` (a^2). Negative once the caps would overlap."""
+    R = _droplet_radius(R, "free_area")
     return 4.0 * np.pi * R * R - np.sum(cap_area(R, radii, contact_angles_deg))
 
 
@@ -143,10 +189,22 @@ def lens_volume(R, a, d):
     (a^3 for ``R``, ``a``, ``d`` in a).
 
     Exact for all ``d >= 0`` (disjoint, intersecting or nested balls); vectorised over ``a, d``.
+    ValueError (one line) unless ``R``, ``a`` are finite and above 0, ``d`` finite and at
+    least 0, ``a`` and ``d`` one number or a list each, of the same length.
     """
-    a = np.asarray(a, dtype=float)
-    d = np.asarray(d, dtype=float)
-    a, d = np.broadcast_arrays(a, d)
+    R = _droplet_radius(R, "lens_volume")
+    a, d = (_numbers(x, "lens_volume", name).astype(float) for x, name in ((a, "a"), (d, "d")))
+    try:
+        a, d = np.broadcast_arrays(a, d)
+    except ValueError:
+        raise ValueError(f"lens_volume: {a.size} radii a for {d.size} distances d") from None
+    _need("lens_volume", "a", a, np.isfinite(a) & (a > 0), "finite and above 0")
+    _need("lens_volume", "d", d, np.isfinite(d) & (d >= 0), "finite and at least 0")
+    return _lens(R, a, d)
+
+
+def _lens(R, a, d):
+    """:func:`lens_volume` of checked arrays ``a``, ``d`` of one shape."""
     nested = d <= np.abs(R - a)
     cross = (~nested) & (d < R + a)
     if cross.all():  # the drying's case: every sphere straddles the interface (no masking)
@@ -164,13 +222,29 @@ def _lens_cross(R, a, d):
             / (12.0 * d))
 
 
+def _lengths(x, a, who, name, zero=False):
+    """``x`` (a), one per sphere of ``a`` (:func:`_spheres`), as a float array, or ValueError
+    (one line) unless finite and above 0 (``zero``: at least 0)."""
+    x = _numbers(x, who, name).astype(float)
+    try:
+        x = np.broadcast_to(x, a.shape)
+    except ValueError:
+        raise ValueError(f"{who}: {x.size} values of {name} for {a.size} "
+                         f"sphere{'' if a.size == 1 else 's'}") from None
+    _need(who, name, x, np.isfinite(x) & ((x >= 0) if zero else (x > 0)),
+          f"finite and {'at least' if zero else 'above'} 0")
+    return x
+
+
 def liquid_volume(R, radii, contact_angles_deg, d=None):
     """Liquid volume ``V(R)`` of the spherical state, particles at ``d_i(R)`` (a^3); with
     ``d``, the particles' centres at those distances instead (the droplet still a sphere)."""
-    a, th = _arrays(radii, contact_angles_deg)
+    R = _droplet_radius(R, "liquid_volume")
+    a, th = _spheres(radii, contact_angles_deg, "liquid_volume")
     if d is None:
         return _volume(R, a, np.cos(th))
-    return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(lens_volume(R, a, d)))
+    d = _lengths(d, a, "liquid_volume", "d", zero=True)
+    return 4.0 / 3.0 * np.pi * R ** 3 - float(np.sum(_lens(R, a, d)))
 
 
 def _cut(R, a, d, th=None):
@@ -207,12 +281,13 @@ def interface_energy(R, radii, contact_angles_deg, d=None):
     the paper's eq. (1) up to a constant (Young's law; the particles' dry area enters as
     ``-W_i``). At ``d_i(R)`` it is stationary under the Laplace pressure ``2/R`` (Young's law);
     :func:`spherical_hessian` is its expansion at fixed volume."""
-    a, th = _arrays(radii, contact_angles_deg)
+    R = _droplet_radius(R, "interface_energy")
+    a, th = _spheres(radii, contact_angles_deg, "interface_energy")
     if d is None:   # d_i(R) in a form that keeps its digits where R ~ a and theta -> 0
         d = np.sqrt((R - a) ** 2 + 4.0 * R * a * np.sin(th / 2.0) ** 2)
         cap, wet = _cut(R, a, d, th)
     else:
-        cap, wet = _cut(R, a, d)
+        cap, wet = _cut(R, a, _lengths(d, a, "interface_energy", "d", zero=True))
     return 4.0 * np.pi * R * R - float(np.sum(cap + np.cos(th) * wet))
 
 
@@ -232,7 +307,8 @@ def spherical_hessian(R, radii, contact_angles_deg):
 
     For small particles (``a << R``) the pair coefficient is ``4 pi A/D``, twice eq. (fd)'s
     ``k c = 2 pi cos(beta) A cos(beta) / D``; MODEL.md's law (``--law volume``) has ``2 k c``."""
-    a, th = _arrays(radii, contact_angles_deg)
+    R = _droplet_radius(R, "spherical_hessian")
+    a, th = _spheres(radii, contact_angles_deg, "spherical_hessian")
     cth = np.cos(th)
     d = _d(R, a, cth)
     cb = _cos_beta(R, a, cth, d)
@@ -268,8 +344,24 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
     told to hold it (a drying whose critical volume never came had gone on to such a volume
     and failed there, "volume ... is above V(r_hi)"). A ``V`` above V(r_hi) by no more than
     that resolution (the rounding of the root found for a previous volume) gives ``r_hi``;
-    further above, ValueError.
+    further above, ValueError; and ValueError (one line) for a ``V`` that is not finite (a
+    negative one is V(R) where the spheres' lenses overlap), an ``r_hi`` that is no droplet
+    radius (:class:`DropletState`'s check), an ``r_lo`` outside ``(0, r_hi)`` or spheres
+    that are none (NaN had given None, a negative ``r_hi`` a root of no droplet).
     """
+    from .ranges import number_in
+    who = "radius_from_volume"
+    V = number_in(V, f"{who}: V (a^3)")
+    hi = _droplet_radius(r_hi, who, name="r_hi (a)")
+    if r_lo is not None:
+        r_lo = number_in(r_lo, f"{who}: r_lo (a)", float, 0.0, False, hi, False)
+    _spheres(radii, contact_angles_deg, who)
+    return _radius_from_volume(V, radii, contact_angles_deg, hi, r_lo)
+
+
+def _radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
+    """:func:`radius_from_volume` without its checks: the drying's root search at every
+    volume step, on its checked spheres (the checks would add ~10 % to it)."""
     a, th = _arrays(radii, contact_angles_deg)
     cth = np.cos(th)
 
@@ -319,7 +411,8 @@ def radius_from_volume(V, radii, contact_angles_deg, r_hi, r_lo=None):
 
 def influence_angle(R, radii, contact_angles_deg):
     """Half-angle ``psi_i = asin(a_i / d_i)`` of the circle of influence (radians)."""
-    a, th = _arrays(radii, contact_angles_deg)
+    R = _droplet_radius(R, "influence_angle", array=True)
+    a, th = _spheres(radii, contact_angles_deg, "influence_angle")
     return _psi(a, _d(R, a, np.cos(th)))
 
 
@@ -336,13 +429,17 @@ def contact_line_clearance(R, radii, contact_angles_deg, touch_radii=None):
     engine) must pinch to nothing between them. Negative: the contact lines would cross before
     the spheres touch. For ``a >= d`` (a sphere engulfing the droplet's centre) the touching
     angle is clipped to 90 deg and the value means little."""
-    beta = np.arccos(np.clip(cos_beta(R, radii, contact_angles_deg), -1.0, 1.0))
+    who = "contact_line_clearance"
+    R = _droplet_radius(R, who, array=True)
+    a, th = _spheres(radii, contact_angles_deg, who)
+    cth = np.cos(th)
+    d = _d(R, a, cth)
+    beta = np.arccos(np.clip(_cos_beta(R, a, cth, d), -1.0, 1.0))
     if touch_radii is None:
-        psi = influence_angle(R, radii, contact_angles_deg)
+        psi = _psi(a, d)
     else:
-        a, th = _arrays(radii, contact_angles_deg)
-        psi = np.arcsin(np.clip(np.asarray(touch_radii, float)
-                                / center_distance(R, a, np.rad2deg(th)), -1.0, 1.0))
+        t = _lengths(touch_radii, a, who, "touch_radii")
+        psi = np.arcsin(np.clip(t / d, -1.0, 1.0))
     return R * (psi - beta)
 
 
@@ -353,15 +450,24 @@ def critical_radius(packing_angle_deg, radius=1.0, contact_angle_deg=90.0):
 
     Two neighbours at angle ``t`` touch when ``d(R) = a / sin(t / 2)``; solving
     ``R^2 - 2 R a cos(theta) + a^2 = d^2`` for its positive root gives
-    ``R_c = a cos(theta) + sqrt(d^2 - a^2 sin^2(theta))``.
+    ``R_c = a cos(theta) + sqrt(d^2 - a^2 sin^2(theta))``. ValueError (one line) for a
+    packing angle outside (0, 180] degrees or a sphere that is none (:class:`DropletState`'s
+    check).
     """
+    from .ranges import number_in
+    number_in(packing_angle_deg, "critical_radius: packing_angle_deg", float, 0.0, False, 180.0,
+              True)
+    _spheres(radius, contact_angle_deg, "critical_radius")
     d = radius / np.sin(np.deg2rad(packing_angle_deg) / 2.0)
     th = np.deg2rad(contact_angle_deg)
     return radius * np.cos(th) + np.sqrt(d * d - (radius * np.sin(th)) ** 2)
 
 
 def critical_volume(packing_angle_deg, n, radius=1.0, contact_angle_deg=90.0):
-    """Critical liquid volume ``V_c = V(R_c)`` for ``n`` identical spheres (a^3)."""
+    """Critical liquid volume ``V_c = V(R_c)`` for ``n`` identical spheres (a^3); ``n`` an
+    integer of at least 1, else ValueError (one line), as for :func:`critical_radius`."""
+    from .ranges import number_in
+    n = number_in(n, "critical_volume: n", int, 1, True)
     R = critical_radius(packing_angle_deg, radius, contact_angle_deg)
     return liquid_volume(R, np.full(n, radius), np.full(n, contact_angle_deg))
 
@@ -373,11 +479,18 @@ def radius_for_coverage(fraction, radii, contact_angles_deg):
     Coverage is ``sum_i (1 - cos psi_i) / 2``; it decreases with R. Used to start the drying
     well above the critical volume for any mixture of sizes and contact angles. Every bound
     and tolerance is relative to the smallest radius (as the run's length scale), so spheres
-    of any size give the same droplet in their units.
+    of any size give the same droplet in their units. ValueError (one line) for a ``fraction``
+    that is not finite and above 0 (0 had looped until R overflowed) or spheres that are
+    none (:class:`DropletState`'s check).
     """
+    from .ranges import number_in
+    fraction = number_in(fraction, "radius_for_coverage: fraction", float, 0.0, False)
+    a, th = _spheres(radii, contact_angles_deg, "radius_for_coverage")
+    cth = np.cos(th)
+
     def g(r):
-        return np.sum(1.0 - np.cos(influence_angle(r, radii, contact_angles_deg))) / 2.0 - fraction
-    a_max, a_min = float(np.max(radii)), float(np.min(radii))
+        return np.sum(1.0 - np.cos(_psi(a, _d(r, a, cth)))) / 2.0 - fraction
+    a_max, a_min = float(np.max(a)), float(np.min(a))
     lo = a_max * (1.0 + 1e-9)
     while g(lo) < 0:  # tiny droplet still under-covered (few particles): shrink further
         lo *= 0.5
@@ -398,22 +511,34 @@ def radius_for_gap(directions, gap, radii, contact_angles_deg, r_hi):
     directions is an exact equilibrium of the full surface energy as well as of the linear law
     (no lateral capillary force on a spherical droplet): nothing moves but the radial heights.
     Returns ``r_hi`` when the gap there is already smaller. Dense pairs (O(N^2) memory): meant
-    for the small N of the Surface Evolver engine.
+    for the small N of the Surface Evolver engine. ValueError (one line) for ``directions``
+    that are not N finite non-zero 3-vectors, a ``gap`` below 0, an ``r_hi`` that is no
+    droplet radius or spheres that are none (:class:`DropletState`'s check), or not N.
     """
     from scipy.spatial.distance import pdist
 
-    e = np.asarray(directions, float)
-    e = e / np.linalg.norm(e, axis=1)[:, None]
-    a, th = _arrays(radii, contact_angles_deg)
-    a = np.broadcast_to(a, (len(e),))
+    from .ranges import number_in
+    who = "radius_for_gap"
+    e = np.asarray(directions)
+    norm = np.linalg.norm(e, axis=-1) if e.dtype.kind in "iuf" and e.ndim == 2 else None
+    if norm is None or e.shape[1] != 3 or not np.all(np.isfinite(norm) & (norm > 0)):
+        raise ValueError(f"{who}: directions: need N finite non-zero vectors, shape (N, 3), "
+                         f"got {' '.join(repr(e.tolist()).split()):.60}")
+    e = e / norm[:, None]
+    gap = number_in(gap, f"{who}: gap", float, 0.0, True)
+    hi = _droplet_radius(r_hi, who, name="r_hi (a)")
+    a, th = _spheres(radii, contact_angles_deg, who)
+    try:
+        a = np.broadcast_to(a, (len(e),))
+    except ValueError:
+        raise ValueError(f"{who}: {a.size} radii for {len(e)} directions") from None
     cth = np.broadcast_to(np.cos(th), (len(e),))
     if len(e) < 2:
-        return float(r_hi)
+        return hi
     d0 = pdist(a[:, None], lambda u, v: u[0] + v[0])
 
     def g(R):
         return float(np.min(pdist(e * _d(R, a, cth)[:, None]) / d0)) - 1.0 - gap
-    hi = float(r_hi)
     if g(hi) <= 0:
         return hi
     a_min = float(np.min(a))
@@ -446,17 +571,7 @@ class DropletState:
 
     def __init__(self, R, radii, contact_angles_deg):
         # the formulas above with d computed once (tested equal to the public functions)
-        given = R
-        try:   # (True had been R = 1, "5" R = 5)
-            R = np.nan if isinstance(R, (bool, np.bool_, str, bytes)) else float(R)
-        except (TypeError, ValueError):
-            R = np.nan
-        if not R > 0.0 or R == np.inf:   # (-1, 0 and NaN had given coefficients of no droplet)
-            raise ValueError(f"DropletState: droplet radius R (a) must be a finite number "
-                             f"above 0, got {' '.join(repr(given).split()):.60}")
-        if R > MAX_DROPLET_RADIUS:
-            raise ValueError(f"DropletState: droplet radius R (a) must be at most "
-                             f"{MAX_DROPLET_RADIUS:g}, got {R:g}")
+        R = _droplet_radius(R)
         a, th = _spheres(radii, contact_angles_deg)
         cth = np.cos(th)
         self.R = R

@@ -63,7 +63,8 @@ import openmm as mm
 from . import __version__
 from .forces import (ALL_PAIRS_MAX, CAPILLARY_NAME, REPULSION_DEFAULTS, REPULSION_NAME,
                      check_repulsion, find_force, set_capillary_state, use_all_pairs_repulsion)
-from .geometry import DropletState, liquid_volume, radius_for_coverage, radius_from_volume
+from .geometry import DropletState, liquid_volume, radius_for_coverage
+from .geometry import _radius_from_volume   # (unchecked: the spheres are, once, at the start)
 from .output import (UNENDED, FolderLock, RunWriter, check_folder_path, folders_to_make,
                      json_object, json_text, out_dir_problem, read_final, read_frame_rows,
                      remove_made_folders, still_running)
@@ -1448,7 +1449,7 @@ def _dry(colloids, settings, out_dir, progress, resume, schedule, backend, start
                     if critical is not None and V_new < s.liquid_gone_fraction * critical["volume"]:
                         reason = "liquid gone"
                         break
-                    R_new = radius_from_volume(V_new, a, th, R)
+                    R_new = _radius_from_volume(V_new, a, th, R)
                     if R_new is None:
                         reason = "liquid gone"
                         if critical is None:   # nothing jammed: no cluster (it had "completed")

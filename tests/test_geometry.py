@@ -476,3 +476,63 @@ def test_droplet_state_refuses_a_radius_that_is_no_droplet():
             g.DropletState(R, [1.0, 1.0], [90.0, 90.0])
     st = g.DropletState(3.0, [1.0, 1.0], [90.0, 90.0])
     assert st.d[0] == pytest.approx(np.sqrt(10.0)) and st.R == 3.0
+
+
+@pytest.mark.parametrize("call, needle", [
+    (lambda: g.center_distance(float("nan"), 1.0, 90.0),
+     "center_distance: droplet radius R (a) must be a finite number above 0, got nan"),
+    (lambda: g.center_distance([2.0, -1.0], 1.0, 90.0), "must be a finite number above 0, got -1"),
+    (lambda: g.cos_beta(2.0, [1.0, -1.0], 90.0),
+     "cos_beta: radii must be finite and above 0, got -1 (sphere 1)"),
+    (lambda: g.cap_area(2.0, 1.0, 200.0),
+     "cap_area: contact angles must be in (0, 180) degrees, got 200 (sphere 0)"),
+    (lambda: g.free_area(-2.0, 1.0, 90.0), "free_area: droplet radius R (a) must be a finite"),
+    (lambda: g.influence_angle(1e300, 1.0, 90.0),
+     "influence_angle: droplet radius R (a) must be at most 1e+100, got 1e+300"),
+    (lambda: g.lens_volume(2.0, 1.0, -1.0), "lens_volume: d must be finite and at least 0, got -1"),
+    (lambda: g.lens_volume(2.0, [1.0, 1.0], [1.0, 1.0, 1.0]), "lens_volume: 2 radii a for 3 dis"),
+    (lambda: g.liquid_volume(0.0, 1.0, 90.0), "liquid_volume: droplet radius R (a) must be a"),
+    (lambda: g.liquid_volume(2.0, 1.0, 90.0, d=float("nan")),
+     "liquid_volume: d must be finite and at least 0, got nan (sphere 0)"),
+    (lambda: g.interface_energy(2.0, [1.0, 1.0], 90.0, d=[1.0, 2.0, 3.0]),
+     "interface_energy: 3 values of d for 2 spheres"),
+    (lambda: g.spherical_hessian(True, [1.0], [90.0]), "got True"),
+    (lambda: g.radius_from_volume(float("nan"), 1.0, 90.0, 3.0),
+     "radius_from_volume: V (a^3): not a finite number: nan"),   # (it had returned None)
+    (lambda: g.radius_from_volume(float("inf"), 1.0, 90.0, 3.0), "V (a^3): not a finite number"),
+    (lambda: g.radius_from_volume(5.0, 1.0, 90.0, -3.0),
+     "radius_from_volume: r_hi (a) must be a finite number above 0, got -3"),
+    (lambda: g.radius_from_volume(5.0, 1.0, 90.0, 3.0, r_lo=4.0), "r_lo (a): must lie in (0, 3)"),
+    (lambda: g.critical_radius(200.0), "critical_radius: packing_angle_deg: must lie in (0, 180]"),
+    (lambda: g.critical_radius(60.0, 1.0, 0.0), "critical_radius: contact angles must be in"),
+    (lambda: g.critical_volume(60.0, 0), "critical_volume: n: must be at least 1, got 0"),
+    (lambda: g.radius_for_coverage(0.0, [1.0, 1.0], 90.0),   # (it had looped to R = inf)
+     "radius_for_coverage: fraction: must be above 0, got 0"),
+    (lambda: g.radius_for_gap(np.zeros((3, 3)), 0.05, 1.0, 90.0, 5.0),
+     "radius_for_gap: directions: need N finite non-zero vectors, shape (N, 3)"),
+    (lambda: g.radius_for_gap(np.eye(3), -1.0, 1.0, 90.0, 5.0), "gap: must be at least 0"),
+    (lambda: g.radius_for_gap(np.eye(3), 0.05, [1.0, 1.0], 90.0, 5.0), "2 radii for 3 directions"),
+    (lambda: g.contact_line_clearance(2.0, 1.0, 90.0, touch_radii=-1.0),
+     "contact_line_clearance: touch_radii must be finite and above 0, got -1 (sphere 0)")])
+def test_the_public_functions_refuse_bad_arguments_in_one_line(call, needle):
+    """Each public function of geometry (its __all__) checks its arguments as DropletState
+    does, with its own name: NaN, negative or out-of-range ones had given numbers of no
+    droplet (a negative R a centre distance, NaN a volume of None) without a word."""
+    with pytest.raises(ValueError) as e:
+        call()
+    assert needle in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_every_public_function_is_checked():
+    """Every function of geometry's __all__ refuses R = NaN (or its first argument NaN)."""
+    import inspect
+    for name in g.__all__:
+        f = getattr(g, name)
+        if not inspect.isfunction(f):
+            continue
+        args = {"R": float("nan"), "radii": 1.0, "contact_angles_deg": 90.0, "a": 1.0, "d": 1.0,
+                "V": float("nan"), "r_hi": 3.0, "packing_angle_deg": float("nan"), "n": 4,
+                "fraction": float("nan"), "directions": np.eye(3), "gap": float("nan")}
+        params = [p for p in inspect.signature(f).parameters.values() if p.default is p.empty]
+        with pytest.raises(ValueError, match="nan"):
+            f(*[args[p.name] for p in params])
