@@ -341,13 +341,8 @@ def test_a_damaged_dcd_on_resume_is_not_left_open(tmp_path):
     had left the file open, held by the error's context until it was collected."""
     from omm_colloid.protocol import CheckpointDamaged
     out = tmp_path / "r"
-    calls = [0]
-
-    def stop():
-        calls[0] += 1
-        return calls[0] > 20
     assert dry(Colloids.uniform(4, 90.0), DryingSettings(seed=0), out_dir=str(out),
-               should_stop=stop).status == "interrupted"
+               should_stop=_stop_after(20)).status == "interrupted"
     with open(out / "trajectory.dcd", "r+b") as fh:
         fh.truncate(500)
     with pytest.raises(CheckpointDamaged, match="trajectory.dcd") as e:
