@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 from .output import (PDB_FIELD_ERROR, UNENDED, check_folder_path, final_spheres_problem,
                      pdb_field_error, read_final, read_frame_rows)
 from .packing import CONTACT_TOLERANCE, DENSE_MAX, contact_pairs, second_moment
-from .ranges import number_in, parse_float
+from .ranges import number_in, parse_float, shown_value
 from .system import check_radii
 
 __all__ = ["ANGSTROM_PER_A", "SecondMoment", "Contacts", "AngularPacking", "angle_and_circle_gap",
@@ -78,9 +78,9 @@ class _SphereAnalysis(AnalysisBase):
         if isinstance(atomgroup, Universe):
             atomgroup = atomgroup.atoms
         if not isinstance(atomgroup, AtomGroup):
-            shown = " ".join(repr(atomgroup).split())   # (an array's repr has lines)
             raise TypeError(f"{type(self).__name__}: need an MDAnalysis AtomGroup (u.atoms) or "
-                            f"Universe, got {type(atomgroup).__name__}: {shown:.60}")
+                            f"Universe, got {type(atomgroup).__name__}: "
+                            f"{shown_value(atomgroup)}")
         if atomgroup.n_atoms < self.min_spheres:
             raise ValueError(f"{type(self).__name__}: need at least {self.min_spheres} "
                              f"atom{'s' * (self.min_spheres > 1)}, the AtomGroup has "

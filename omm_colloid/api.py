@@ -48,7 +48,7 @@ from .forces import (CAPILLARY_NAME, REPULSION_NAME, check_repulsion, find_force
 from .geometry import MAX_DROPLET_RADIUS, DropletState, radius_for_coverage, radius_from_volume
 from .packing import second_moment
 from .protocol import check_setting
-from .ranges import number_in
+from .ranges import number_in, shown_value
 from .system import Colloids, build_system, check_colloids, make_topology, random_start
 
 __all__ = ["BuiltSystem", "build", "add_colloid_forces", "set_droplet_radius",
@@ -458,7 +458,7 @@ class SecondMomentReporter:
         if file is not None and not callable(getattr(file, "write", None)):
             # (a path had failed at the first report, in the middle of a simulation)
             raise TypeError(f"file: need a file-like object (open(path, 'w')) or None, got "
-                            f"{type(file).__name__}: {' '.join(repr(file).split()):.60}")
+                            f"{type(file).__name__}: {shown_value(file)}")
         self._file = file
         self.current_volume = float("nan")
         self.second_moment: list = []

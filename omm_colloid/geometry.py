@@ -25,6 +25,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import brentq
 
+from .ranges import shown_value
+
 __all__ = [
     "center_distance", "cos_beta", "cap_area", "free_area", "lens_volume", "liquid_volume",
     "interface_energy", "spherical_hessian",
@@ -52,7 +54,7 @@ def _numbers(x, who, name):
     v = np.asarray(x)
     if v.dtype == bool or v.dtype.kind not in "iuf" or v.ndim > 1:
         raise ValueError(f"{who}: {name}: need one number or a list of numbers, got "
-                         f"{' '.join(repr(v.tolist()).split()):.60}")
+                         f"{shown_value(v.tolist())}")
     return v
 
 
@@ -103,7 +105,7 @@ def _droplet_radius(R, who="DropletState", array=False, name="droplet radius R (
         is_bad = wrong is bad
     else:   # (as given where it is no number; a float: DropletState's, at every volume step)
         is_bad = not R > 0.0 or R == np.inf
-        shown = (" ".join(repr(given).split())[:60] if is_bad
+        shown = (shown_value(given) if is_bad
                  else f"{R:g}" if R > MAX_DROPLET_RADIUS else None)
     if shown is not None:
         need = "a finite number above 0" if is_bad else f"at most {MAX_DROPLET_RADIUS:g}"
@@ -523,7 +525,7 @@ def radius_for_gap(directions, gap, radii, contact_angles_deg, r_hi):
     norm = np.linalg.norm(e, axis=-1) if e.dtype.kind in "iuf" and e.ndim == 2 else None
     if norm is None or e.shape[1] != 3 or not np.all(np.isfinite(norm) & (norm > 0)):
         raise ValueError(f"{who}: directions: need N finite non-zero vectors, shape (N, 3), "
-                         f"got {' '.join(repr(e.tolist()).split()):.60}")
+                         f"got {shown_value(e.tolist())}")
     e = e / norm[:, None]
     gap = number_in(gap, f"{who}: gap", float, 0.0, True)
     hi = _droplet_radius(r_hi, who, name="r_hi (a)")

@@ -21,6 +21,8 @@ import weakref
 import numpy as np
 from openmm import app, unit
 
+from .ranges import shown_value
+
 __all__ = ["FRAME_COLUMNS", "RunWriter", "DCDWriter", "atomic_write_text", "write_json",
            "json_text", "json_object", "check_out_dir", "out_dir_problem", "folders_to_make",
            "remove_made_folders", "read_final", "final_spheres_problem", "read_frame_rows",
@@ -632,7 +634,7 @@ def check_folder_path(path, name):
     if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)) \
             or isinstance(os.fspath(path), bytes):
         raise TypeError(f"{name}: need a folder path (str or os.PathLike), got "
-                        f"{' '.join(repr(path).split()):.60}")
+                        f"{shown_value(path)}")
     return path
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 
 __all__ = ["parse_range", "parse_list", "parse_int", "parse_float", "number_in", "flag",
-           "number_tag", "MAX_RANGE_VALUES"]
+           "shown_value", "number_tag", "MAX_RANGE_VALUES"]
 
 #: the most values one range gives (``"0-3000000000"`` would fill the memory first)
 MAX_RANGE_VALUES = 1_000_000
@@ -30,8 +30,7 @@ def number_in(v, name, kind=float, lo=None, lo_in=False, hi=None, hi_in=False):
         x = math.nan if isinstance(v, (bool, str, bytes)) or _is_numpy_bool(v) else float(v)
     except (TypeError, ValueError):
         x = math.nan
-    shown = repr(v) if isinstance(v, (int, float, str)) or not math.isfinite(x) else repr(x)
-    shown = " ".join(shown.split())[:80]   # (a 2-D array's repr had been lines)
+    shown = shown_value(v if isinstance(v, (int, float, str)) or not math.isfinite(x) else x, 80)
     if not math.isfinite(x) or (kind is int and not x.is_integer()):
         raise ValueError(f"{name}: not {'an integer' if kind is int else 'a finite number'}: "
                          f"{shown}")
@@ -46,8 +45,14 @@ def flag(v, name):
     """``v`` as a bool, or ValueError in one line naming ``name`` and the value unless it is
     True or False (NumPy's too): "no", None or 1 are no flag."""
     if not (isinstance(v, bool) or _is_numpy_bool(v)):
-        raise ValueError(f"{name}: need True or False, got {' '.join(repr(v).split()):.60}")
+        raise ValueError(f"{name}: need True or False, got {shown_value(v)}")
     return bool(v)
+
+
+def shown_value(v, width=60):
+    """``repr(v)`` on one line (an array's repr has several), cut at ``width`` characters:
+    how an error line shows a value it refuses."""
+    return " ".join(repr(v).split())[:width]
 
 
 def _is_numpy_bool(v):

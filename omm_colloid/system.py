@@ -10,6 +10,7 @@ from openmm import app
 
 from .forcefield import load_forcefield
 from .forces import check_repulsion, configure_repulsion_cutoff
+from .ranges import shown_value
 
 __all__ = ["Colloids", "check_radii", "check_contact_angles", "check_colloids", "make_topology",
            "build_system", "random_start"]
@@ -231,9 +232,8 @@ def _generator(rng):
         return np.random.default_rng(int(rng))
     if rng is None or isinstance(rng, (np.random.SeedSequence, np.random.BitGenerator)):
         return np.random.default_rng(rng)
-    shown = " ".join(repr(rng).split())
     raise TypeError(f"rng: need a numpy.random.Generator, a seed (an integer at least 0) or "
-                    f"None, got {type(rng).__name__}: {shown:.60}")
+                    f"None, got {type(rng).__name__}: {shown_value(rng)}")
 
 
 def random_start(colloids: Colloids, d, psi, rng=None, max_tries=None, crowded_by=None):
