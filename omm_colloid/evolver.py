@@ -1852,11 +1852,11 @@ class Backend:
         return state.R, e, state.cos_beta, e * state.d[:, None]
 
     def check_start(self, pos, state):
-        """Protocol hook, before a new run writes anything or starts Evolver: RunRefused
-        (a ValueError, one line, naming the contact angles, the mesh size and the options that change it)
-        when the start mesh for the centres ``pos`` (a) on the droplet ``state`` would have
-        more free-surface vertices than ``max_vertices``, a surface the engine does not relax
-        in reasonable time. The contact lines' spacing, which sets the mesh, shrinks as
+        """Protocol hook, before a new run writes anything or starts Evolver: RunRefused (a
+        ValueError, one line, naming the contact angles, the mesh size and the options that
+        change it) when the start mesh for the centres ``pos`` (a) on the droplet ``state``
+        would have more free-surface vertices than ``max_vertices``, a surface the engine
+        does not relax in reasonable time. The contact lines' spacing, which sets the mesh, shrinks as
         sin(theta) toward 0 and 180 deg: N = 4 at 5 deg asks for 3e4 vertices, and had not
         relaxed its first step in 12 min (2e3 vertices at 20 deg: 36 s). A start that
         cannot be meshed at all is left to fail at its first step, naming the spheres

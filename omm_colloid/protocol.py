@@ -76,7 +76,8 @@ from .signals import deferred_signals
 from .system import Colloids, build_system, random_start
 
 __all__ = ["DryingSettings", "DryingResult", "dry", "available_platforms", "EngineStop",
-           "EngineEnd", "RunRefused", "CheckpointDamaged", "end_test", "replay_end_test", "source_digest"]
+           "EngineEnd", "RunRefused", "CheckpointDamaged", "end_test", "replay_end_test",
+           "source_digest"]
 
 OVERLAP_LIMIT = 0.01
 
